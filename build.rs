@@ -1,0 +1,19 @@
+//! Bakes the project-local library folders (filled by scripts/setup.sh) into the rpath of
+//! every binary and test, so `bench` runs with no LD_LIBRARY_PATH.
+use std::path::PathBuf;
+
+fn main() {
+    let root = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
+    let mujoco_lib = std::env::var("MUJOCO_DYNAMIC_LINK_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| root.join(".deps/mujoco/lib"));
+    if !mujoco_lib.join("libmujoco.so").exists() {
+        panic!(
+            "MuJoCo 3.17.0 not found in {}: run scripts/setup.sh first",
+            mujoco_lib.display()
+        );
+    }
+    println!("cargo:rustc-link-arg=-Wl,-rpath,{}", mujoco_lib.display());
+    println!("cargo:rerun-if-changed=build.rs");
+    println!("cargo:rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
+}

@@ -1,0 +1,8 @@
+//! mjdrive: a headless, reproducible closed-loop driving benchmark on MuJoCo.
+//!
+//! Data flows one way: `town` (file -> road network -> MJCF) -> `sim` (MuJoCo models)
+//! -> later stages (world, sensors, agents, benchmark). See README.md for the map.
+
+pub mod rng;
+pub mod sim;
+pub mod town;

@@ -1,0 +1,27 @@
+//! The MuJoCo boundary: the version check and model compilation with errors that say
+//! what failed instead of panicking inside the bindings.
+
+use mujoco_rs::prelude::*;
+
+/// The only MuJoCo release this crate is built and tested against.
+pub const MUJOCO_VERSION: &str = "3.17.0";
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("MuJoCo {found} is loaded but mjdrive needs exactly {MUJOCO_VERSION} (run scripts/setup.sh)")]
+    Version { found: String },
+    #[error("MuJoCo rejected the model {model}: {msg}")]
+    Compile { model: String, msg: String },
+}
+
+/// Fails unless the loaded libmujoco is exactly `MUJOCO_VERSION`.
+pub fn check_version() -> Result<(), SimError> {
+    let found = mujoco_rs::mujoco_version();
+    if found == MUJOCO_VERSION { Ok(()) } else { Err(SimError::Version { found: found.to_string() }) }
+}
+
+/// Compiles MJCF text; `what` names the model in errors.
+pub fn compile(xml: &str, what: &str) -> Result<MjModel, SimError> {
+    check_version()?;
+    MjModel::from_xml_string(xml).map_err(|e| SimError::Compile { model: what.to_string(), msg: e.to_string().replace('\n', " ") })
+}

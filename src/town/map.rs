@@ -1,0 +1,179 @@
+//! The bird-view map picture (`bench town map`): lanes, markings, sidewalks, buildings,
+//! vegetation, traffic lights and junction ids, rasterised from the exact geometry.
+//! North is up. Later stages draw trajectories and events on the same canvas.
+
+use super::Town;
+use super::geom::{Aabb, ConvexPoly, V2};
+use super::network::{MarkingKind, PieceKind};
+use image::{Rgb, RgbImage};
+
+pub struct MapCanvas {
+    pub img: RgbImage,
+    bounds: Aabb,
+    /// Pixels per metre.
+    scale: f64,
+}
+
+fn c8(c: [f64; 3]) -> Rgb<u8> {
+    Rgb([(c[0] * 255.0).round() as u8, (c[1] * 255.0).round() as u8, (c[2] * 255.0).round() as u8])
+}
+
+impl MapCanvas {
+    pub fn new(bounds: Aabb, scale: f64, background: Rgb<u8>) -> MapCanvas {
+        let w = ((bounds.max.x - bounds.min.x) * scale).ceil().max(1.0) as u32;
+        let h = ((bounds.max.y - bounds.min.y) * scale).ceil().max(1.0) as u32;
+        MapCanvas { img: RgbImage::from_pixel(w, h, background), bounds, scale }
+    }
+
+    fn to_px(&self, p: V2) -> (f64, f64) {
+        ((p.x - self.bounds.min.x) * self.scale, (self.bounds.max.y - p.y) * self.scale)
+    }
+
+    fn to_world(&self, px: u32, py: u32) -> V2 {
+        V2 { x: self.bounds.min.x + (px as f64 + 0.5) / self.scale, y: self.bounds.max.y - (py as f64 + 0.5) / self.scale }
+    }
+
+    /// Pixel range covering a world box, clipped to the image.
+    fn px_range(&self, b: Aabb) -> Option<(u32, u32, u32, u32)> {
+        let (x0, y1) = self.to_px(b.min);
+        let (x1, y0) = self.to_px(b.max);
+        let (w, h) = (self.img.width() as f64, self.img.height() as f64);
+        if x1 < 0.0 || y1 < 0.0 || x0 >= w || y0 >= h {
+            return None;
+        }
+        Some((x0.max(0.0) as u32, y0.max(0.0) as u32, x1.min(w - 1.0) as u32, y1.min(h - 1.0) as u32))
+    }
+
+    pub fn fill_poly(&mut self, poly: &ConvexPoly, c: Rgb<u8>) {
+        let Some((x0, y0, x1, y1)) = self.px_range(poly.aabb()) else { return };
+        for py in y0..=y1 {
+            for px in x0..=x1 {
+                if poly.contains(self.to_world(px, py)) {
+                    self.img.put_pixel(px, py, c);
+                }
+            }
+        }
+    }
+
+    pub fn disc(&mut self, centre: V2, radius_m: f64, c: Rgb<u8>) {
+        let r = radius_m.max(0.5 / self.scale);
+        let b = Aabb { min: V2 { x: centre.x - r, y: centre.y - r }, max: V2 { x: centre.x + r, y: centre.y + r } };
+        let Some((x0, y0, x1, y1)) = self.px_range(b) else { return };
+        for py in y0..=y1 {
+            for px in x0..=x1 {
+                if self.to_world(px, py).dist(centre) <= r {
+                    self.img.put_pixel(px, py, c);
+                }
+            }
+        }
+    }
+
+    /// A polyline `width_m` wide (drawn as discs along it, fine for maps).
+    pub fn polyline(&mut self, pts: &[V2], width_m: f64, c: Rgb<u8>) {
+        let step = 0.5 / self.scale;
+        for w in pts.windows(2) {
+            let n = (w[0].dist(w[1]) / step).ceil().max(1.0) as usize;
+            for i in 0..=n {
+                self.disc(w[0] + (w[1] - w[0]) * (i as f64 / n as f64), width_m / 2.0, c);
+            }
+        }
+    }
+
+    /// Text in a 3x5 pixel font (digits, a few capitals), `px` screen pixels per font
+    /// pixel, centred on `centre`, on a dark box so it reads on any background.
+    pub fn label(&mut self, centre: V2, text: &str, px: u32, c: Rgb<u8>) {
+        let glyphs: Vec<[u8; 5]> = text.chars().map(glyph).collect();
+        let w = glyphs.len() as u32 * 4 * px + px;
+        let h = 7 * px;
+        let (cx, cy) = self.to_px(centre);
+        let (ox, oy) = ((cx - w as f64 / 2.0).max(0.0) as u32, (cy - h as f64 / 2.0).max(0.0) as u32);
+        for y in oy..(oy + h).min(self.img.height()) {
+            for x in ox..(ox + w).min(self.img.width()) {
+                self.img.put_pixel(x, y, Rgb([20, 20, 20]));
+            }
+        }
+        for (k, g) in glyphs.iter().enumerate() {
+            for (row, bits) in g.iter().enumerate() {
+                for col in 0..3 {
+                    if bits & (0b100 >> col) == 0 {
+                        continue;
+                    }
+                    for dy in 0..px {
+                        for dx in 0..px {
+                            let x = ox + px + k as u32 * 4 * px + col * px + dx;
+                            let y = oy + px + row as u32 * px + dy;
+                            if x < self.img.width() && y < self.img.height() {
+                                self.img.put_pixel(x, y, c);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn glyph(ch: char) -> [u8; 5] {
+    match ch {
+        '0' => [7, 5, 5, 5, 7],
+        '1' => [2, 6, 2, 2, 7],
+        '2' => [7, 1, 7, 4, 7],
+        '3' => [7, 1, 7, 1, 7],
+        '4' => [5, 5, 7, 1, 1],
+        '5' => [7, 4, 7, 1, 7],
+        '6' => [7, 4, 7, 5, 7],
+        '7' => [7, 1, 1, 1, 1],
+        '8' => [7, 5, 7, 5, 7],
+        '9' => [7, 5, 7, 1, 7],
+        'J' => [1, 1, 1, 5, 7],
+        'S' => [7, 4, 7, 1, 7],
+        'G' => [7, 4, 5, 5, 7],
+        'X' => [5, 5, 2, 5, 5],
+        _ => [0, 0, 2, 0, 0],
+    }
+}
+
+impl Town {
+    /// Draws the town at `scale` pixels per metre.
+    pub fn map_canvas(&self, scale: f64) -> MapCanvas {
+        let st = &self.spec.style;
+        let net = &self.network;
+        let mut cv = MapCanvas::new(self.bounds(), scale, c8(st.ground));
+        for p in &net.pieces {
+            let c = match p.kind {
+                PieceKind::Lane { .. } => c8(st.road),
+                PieceKind::Junction { .. } => c8([st.road[0] * 0.9, st.road[1] * 0.9, st.road[2] * 0.9]),
+                PieceKind::Sidewalk => c8(st.sidewalk),
+            };
+            cv.fill_poly(&p.poly, c);
+        }
+        for p in &net.curbs {
+            cv.fill_poly(p, c8(st.curb));
+        }
+        for m in &net.markings {
+            let c = match m.kind {
+                MarkingKind::Centre => c8(st.centre_line),
+                MarkingKind::Edge => c8(st.edge_line),
+            };
+            // Markings are thinner than a pixel at map scales: draw them at least one wide.
+            cv.fill_poly(&m.poly, c);
+            if scale < 8.0 {
+                cv.polyline(&[m.poly.pts[0], m.poly.pts[1]], 1.0 / scale, c);
+            }
+        }
+        for b in &self.props.buildings {
+            let f = st.facades[b.facade].wall;
+            cv.fill_poly(&b.poly, c8([f[0] * 0.8, f[1] * 0.8, f[2] * 0.8]));
+        }
+        for t in &self.props.trees {
+            cv.disc(t.pos, if t.bush { 1.0 } else { t.height * 0.25 }, c8(st.vegetation.foliage));
+        }
+        for tl in &self.props.lights {
+            cv.disc(tl.pos, 0.8, Rgb([230, 40, 30]));
+        }
+        for (k, j) in net.junctions.iter().enumerate() {
+            cv.label(j.pos, &format!("J{k}"), (scale.round() as u32).max(2), Rgb([255, 230, 90]));
+        }
+        cv
+    }
+}
