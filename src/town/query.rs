@@ -43,6 +43,12 @@ impl Footprint {
     }
 }
 
+/// More than 90 degrees between a lane's direction and a heading (perpendicular, up to
+/// rounding, is not opposite).
+fn is_opposite(lane_dir: V2, heading: V2) -> bool {
+    lane_dir.dot(heading) < -1e-9
+}
+
 impl Network {
     /// The area under point `p` for a car with heading `yaw`.
     pub fn area_at(&self, p: V2, yaw: f64) -> Area {
@@ -55,7 +61,7 @@ impl Network {
             }
             return match piece.kind {
                 PieceKind::Lane { dir } => {
-                    if dir.dot(h) < 0.0 {
+                    if is_opposite(dir, h) {
                         Area::OppositeLane
                     } else {
                         Area::OwnLane
@@ -86,7 +92,7 @@ impl Network {
             match piece.kind {
                 PieceKind::Lane { dir } => {
                     road += a;
-                    if dir.dot(h) < 0.0 {
+                    if is_opposite(dir, h) {
                         opposite += a;
                     }
                 }

@@ -1,0 +1,56 @@
+#![allow(dead_code)]
+//! Small hand-made towns for tests.
+
+/// Style and lights sections every test town shares.
+pub const STYLE: &str = r#"
+[style]
+ground = [0.3, 0.4, 0.2]
+road = [0.2, 0.2, 0.2]
+sidewalk = [0.6, 0.6, 0.6]
+curb = [0.7, 0.7, 0.7]
+centre_line = [0.9, 0.8, 0.1]
+edge_line = [0.9, 0.9, 0.9]
+building_width = [10.0, 20.0]
+building_depth = [8.0, 12.0]
+building_height = [5.0, 10.0]
+setback = 1.0
+vegetation_density = 0.5
+facades = [{ pattern = "checker", wall = [0.5, 0.3, 0.2], window = [0.1, 0.1, 0.1], repeat = 0.3 }]
+
+[style.vegetation]
+kind = "round"
+trunk = [0.3, 0.2, 0.1]
+foliage = [0.2, 0.4, 0.1]
+height = [5.0, 8.0]
+bush_share = 0.3
+"#;
+
+pub const ROAD: &str = r#"
+[road]
+lane_width = 3.5
+road_width = 7.0
+sidewalk_width = 3.0
+curb_height = 0.15
+corner_radius = 12.0
+junction_radius = 6.0
+"#;
+
+/// A 200 m x 100 m rectangular loop (four corners, no junctions) with a north-south
+/// street at x = 100 that makes two T-junctions, at (100, 0) and (100, 100).
+pub fn loop_town() -> String {
+    format!(
+        r#"name = "loop"
+seed = 3
+nodes = [
+  {{ id = "sw", x = 0.0, y = 0.0 }}, {{ id = "se", x = 200.0, y = 0.0 }},
+  {{ id = "ne", x = 200.0, y = 100.0 }}, {{ id = "nw", x = 0.0, y = 100.0 }},
+  {{ id = "s", x = 100.0, y = 0.0 }}, {{ id = "n", x = 100.0, y = 100.0 }},
+]
+roads = [
+  {{ from = "sw", to = "s" }}, {{ from = "s", to = "se" }}, {{ from = "se", to = "ne" }},
+  {{ from = "ne", to = "n" }}, {{ from = "n", to = "nw" }}, {{ from = "nw", to = "sw" }},
+  {{ from = "s", to = "n" }},
+]
+{ROAD}{STYLE}"#
+    )
+}
