@@ -303,9 +303,9 @@ impl Arc {
     }
 }
 
-/// Largest angle of one polygon piece of a curve (7.5 degrees: the polygon's area error
-/// on a 12 m radius is under 0.1%).
-pub const MAX_PIECE_ANGLE: f64 = std::f64::consts::PI / 24.0;
+/// Largest angle of one polygon piece of a curve: 5 degrees, where a chord polygon's
+/// area falls short of the true annulus by theta^2 / 6 = 0.13%.
+pub const MAX_PIECE_ANGLE: f64 = std::f64::consts::PI / 36.0;
 
 pub fn polyline_length(pts: &[V2]) -> f64 {
     pts.windows(2).map(|w| w[0].dist(w[1])).sum()
@@ -339,7 +339,7 @@ mod tests {
         let arc = Arc { c: v2(0.0, 0.0), a0: 0.0, sweep: std::f64::consts::FRAC_PI_2 };
         let area: f64 = arc.ring(8.5, 15.5).iter().map(|(p, _)| p.area()).sum();
         let exact = std::f64::consts::FRAC_PI_4 * (15.5f64.powi(2) - 8.5f64.powi(2));
-        assert!((area - exact).abs() / exact < 2e-3, "{area} vs {exact}");
+        assert!((area - exact).abs() / exact < 1.5e-3, "{area} vs {exact}");
     }
 
     #[test]
