@@ -5,4 +5,6 @@
 
 pub mod rng;
 pub mod sim;
+pub mod sensors;
 pub mod town;
+pub mod world;

@@ -15,6 +15,30 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Drive the ego car with fixed controls and print its trajectory (one line per 100 ms).
+    Drive {
+        /// Town name or path to a town .toml file.
+        #[arg(long)]
+        town: String,
+        /// Weather preset id (1, 3, 6, 8, 4, 14).
+        #[arg(long, default_value_t = 1)]
+        weather: u32,
+        /// Start pose index: the midpoint of road lane N, heading along it.
+        #[arg(long, default_value_t = 0)]
+        pose: usize,
+        /// Control steps (10 per simulated second).
+        #[arg(long, default_value_t = 100)]
+        steps: u64,
+        /// Steer in [-1, 1]; positive steers right (CARLA/CIL convention).
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        steer: f32,
+        /// Throttle in [0, 1].
+        #[arg(long, default_value_t = 0.5)]
+        throttle: f32,
+        /// Brake in [0, 1].
+        #[arg(long, default_value_t = 0.0)]
+        brake: f32,
+    },
     /// Inspect a town: figures, bird-view map, MJCF model.
     Town {
         #[command(subcommand)]
@@ -69,6 +93,25 @@ fn main() {
 fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Town { cmd } => town(cmd),
+        Cmd::Drive { town, weather, pose, steps, steer, throttle, brake } => {
+            let t = std::sync::Arc::new(Town::resolve(&town)?);
+            let w = mjdrive::world::Weather::by_id(weather)?;
+            let mut world = mjdrive::world::World::new(t, w, vec![])?;
+            let p = world.pose(pose)?;
+            world.reset(p);
+            let c = mjdrive::world::Control { steer, throttle, brake };
+            anyhow::ensure!(c.sanitised() == Some(c), "controls out of range: steer {steer} must be in [-1, 1], throttle {throttle} and brake {brake} in [0, 1]");
+            println!("frame\ttime_s\tx_m\ty_m\tyaw_deg\tspeed_kmh");
+            for _ in 0..steps {
+                let r = world.step(c);
+                let m = world.measurements();
+                println!("{}\t{:.1}\t{:.3}\t{:.3}\t{:.2}\t{:.2}", m.frame, m.time, m.pos[0], m.pos[1], m.yaw.to_degrees(), m.forward_speed * 3.6);
+                if let Err(e) = r {
+                    anyhow::bail!("episode failed: {e}");
+                }
+            }
+            Ok(())
+        }
     }
 }
 

@@ -2,6 +2,7 @@
 //! what failed instead of panicking inside the bindings.
 
 use mujoco_rs::prelude::*;
+use mujoco_rs::wrappers::mj_auxiliary::MjVfs;
 
 /// The only MuJoCo release this crate is built and tested against.
 pub const MUJOCO_VERSION: &str = "3.17.0";
@@ -24,4 +25,17 @@ pub fn check_version() -> Result<(), SimError> {
 pub fn compile(xml: &str, what: &str) -> Result<MjModel, SimError> {
     check_version()?;
     MjModel::from_xml_string(xml).map_err(|e| SimError::Compile { model: what.to_string(), msg: e.to_string().replace('\n', " ") })
+}
+
+/// Compiles MJCF text that `<include>`s other files, given as (name, text) pairs served
+/// from a virtual file system.
+pub fn compile_with_files(xml: &str, files: &[(&str, &str)], what: &str) -> Result<MjModel, SimError> {
+    check_version()?;
+    let err = |e: &dyn std::fmt::Display| SimError::Compile { model: what.to_string(), msg: e.to_string().replace('\n', " ") };
+    let mut vfs = MjVfs::new();
+    vfs.add_from_buffer("main.xml", xml.as_bytes()).map_err(|e| err(&e))?;
+    for (name, text) in files {
+        vfs.add_from_buffer(name, text.as_bytes()).map_err(|e| err(&e))?;
+    }
+    MjModel::from_xml_vfs("main.xml", &vfs).map_err(|e| err(&e))
 }

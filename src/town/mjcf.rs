@@ -119,6 +119,12 @@ impl Emitter {
 
 impl Town {
     pub fn mjcf_parts(&self) -> MjcfParts {
+        self.mjcf_parts_wet(0.0)
+    }
+
+    /// The town's MJCF with the road and sidewalks looking `wet` (0 dry .. 1 soaked):
+    /// darker and glossier. Only materials change; geometry and physics do not.
+    pub fn mjcf_parts_wet(&self, wet: f64) -> MjcfParts {
         let net = &self.network;
         let st = &self.spec.style;
         let ch = net.road.curb_height;
@@ -140,8 +146,22 @@ impl Town {
             ("lamp_yellow", [0.35, 0.3, 0.05]),
             ("lamp_green", [0.05, 0.3, 0.08]),
         ];
+        let wet = wet.clamp(0.0, 1.0);
         for (name, c) in solid {
-            let _ = writeln!(e.assets, "    <material name=\"{name}\" rgba=\"{} 1\" specular=\"0.1\"/>", rgb(c));
+            let soaked = matches!(name, "road" | "sidewalk" | "curb" | "ground");
+            let (c, spec, shine) = if soaked {
+                let k = 1.0 - 0.4 * wet;
+                ([c[0] * k, c[1] * k, c[2] * k], 0.1 + 0.6 * wet, 0.2 + 0.7 * wet)
+            } else {
+                (c, 0.1, 0.2)
+            };
+            let _ = writeln!(
+                e.assets,
+                "    <material name=\"{name}\" rgba=\"{} 1\" specular=\"{}\" shininess=\"{}\"/>",
+                rgb(c),
+                f(spec),
+                f(shine)
+            );
         }
         for (k, fa) in st.facades.iter().enumerate() {
             match fa.pattern {

@@ -54,3 +54,25 @@ roads = [
 {ROAD}{STYLE}"#
     )
 }
+
+/// A 1600 m x 200 m rectangle of roads: long straights for speed and braking tests.
+pub fn track_town() -> String {
+    format!(
+        r#"name = "track"
+seed = 5
+nodes = [
+  {{ id = "sw", x = 0.0, y = 0.0 }}, {{ id = "se", x = 1600.0, y = 0.0 }},
+  {{ id = "ne", x = 1600.0, y = 200.0 }}, {{ id = "nw", x = 0.0, y = 200.0 }},
+]
+roads = [
+  {{ from = "sw", to = "se" }}, {{ from = "se", to = "ne" }},
+  {{ from = "ne", to = "nw" }}, {{ from = "nw", to = "sw" }},
+]
+{ROAD}{STYLE}
+[lights]
+enabled = false
+pole_height = 4.0
+setback = 1.0
+"#
+    )
+}
