@@ -39,6 +39,25 @@ enum Cmd {
         #[arg(long, default_value_t = 0.0)]
         brake: f32,
     },
+    /// Render every camera at a start pose: full 800x600 RGB, depth (16-bit mm PNG and an
+    /// 8-bit preview), segmentation, and the 200x88 network views (with active depth).
+    Render {
+        /// Town name or path to a town .toml file.
+        #[arg(long)]
+        town: String,
+        /// Weather preset id (1, 3, 6, 8, 4, 14).
+        #[arg(long, default_value_t = 1)]
+        weather: u32,
+        /// Start pose index: the midpoint of road lane N, heading along it.
+        #[arg(long, default_value_t = 0)]
+        pose: usize,
+        /// Cameras to render (comma-separated): center, left, right.
+        #[arg(long, default_value = "center,left,right", value_delimiter = ',')]
+        cameras: Vec<String>,
+        /// Output folder.
+        #[arg(short, long)]
+        out: PathBuf,
+    },
     /// Inspect a town: figures, bird-view map, MJCF model.
     Town {
         #[command(subcommand)]
@@ -93,6 +112,7 @@ fn main() {
 fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Town { cmd } => town(cmd),
+        Cmd::Render { town, weather, pose, cameras, out } => render(&town, weather, pose, &cameras, &out),
         Cmd::Drive { town, weather, pose, steps, steer, throttle, brake } => {
             let t = std::sync::Arc::new(Town::resolve(&town)?);
             let w = mjdrive::world::Weather::by_id(weather)?;
@@ -148,6 +168,42 @@ fn town(cmd: TownCmd) -> Result<()> {
             println!("wrote {} ({} geoms, compiled: ngeom = {})", out.display(), geoms, model.ffi().ngeom);
         }
     }
+    Ok(())
+}
+
+fn render(town: &str, weather: u32, pose: usize, cameras: &[String], out: &std::path::Path) -> Result<()> {
+    use mjdrive::sensors::{camera::CameraMount, depth, png, render::*};
+    let all = CameraMount::protocol_set();
+    let mounts: Vec<CameraMount> = cameras
+        .iter()
+        .map(|n| all.iter().find(|m| &m.name == n).cloned().ok_or_else(|| anyhow::anyhow!("--cameras: unknown camera '{n}' (center, left, right)")))
+        .collect::<Result<_>>()?;
+    let t = std::sync::Arc::new(Town::resolve(town)?);
+    let w = mjdrive::world::Weather::by_id(weather)?;
+    let mut world = mjdrive::world::World::new(t, w, mounts.clone())?;
+    let p = world.pose(pose)?;
+    world.reset(p);
+    // Let the car settle on its springs before taking pictures.
+    for _ in 0..5 {
+        world.step(mjdrive::world::Control::default())?;
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut r = Renderer::new(&world.model, w.fog_end > 0.0)?;
+    for (i, m) in mounts.iter().enumerate() {
+        let n = &m.name;
+        let full = r.render(&mut world.data, i, View::Full { width: 800, height: 600 }, Want::ALL, m)?;
+        png::save_rgb(&full, &out.join(format!("{n}_rgb.png")))?;
+        png::save_depth_mm(&full.depth, 800, 600, &out.join(format!("{n}_depth_mm.png")))?;
+        png::save_depth_preview(&full.depth, 800, 600, &out.join(format!("{n}_depth_preview.png")))?;
+        png::save_seg(&full.seg, 800, 600, &out.join(format!("{n}_seg.png")))?;
+        let net = r.render(&mut world.data, i, View::Network, Want::ALL, m)?;
+        png::save_rgb(&net, &out.join(format!("{n}_net_rgb.png")))?;
+        png::save_depth_mm(&net.depth, net.width, net.height, &out.join(format!("{n}_net_depth_mm.png")))?;
+        let active = depth::active_depth(&net.depth, net.width as usize, net.height as usize);
+        png::save_gray(&depth::to_channel(&active), net.width, net.height, &out.join(format!("{n}_net_active_depth.png")))?;
+        png::save_seg(&net.seg, net.width, net.height, &out.join(format!("{n}_net_seg.png")))?;
+    }
+    println!("wrote {} cameras to {}", mounts.len(), out.display());
     Ok(())
 }
 

@@ -1,0 +1,130 @@
+//! "Active" depth: ground-truth depth post-processed to look like a LiDAR-derived depth
+//! map, as the paper does (protocol section 3): keep 1-100 m, quantise to 4 cm, inpaint
+//! the pixels left without a value, then a median filter; and its 0..255 network channel.
+
+/// Valid range (m) and quantisation step (m).
+pub const MIN_M: f32 = 1.0;
+pub const MAX_M: f32 = 100.0;
+pub const STEP_M: f32 = 0.04;
+/// Side of the square median filter (pixels).
+pub const MEDIAN: usize = 5;
+
+/// Active depth (m) from raw depth (m), both row-major `w` x `h`.
+pub fn active_depth(raw: &[f32], w: usize, h: usize) -> Vec<f32> {
+    assert_eq!(raw.len(), w * h);
+    // 1. Range gate and quantisation; NaN marks a hole.
+    let mut d: Vec<f32> = raw
+        .iter()
+        .map(|&v| if v.is_finite() && (MIN_M..=MAX_M).contains(&v) { (v / STEP_M).round() * STEP_M } else { f32::NAN })
+        .collect();
+    inpaint(&mut d, w, h);
+    median(&d, w, h, MEDIAN)
+}
+
+/// Fills holes (NaN) from their valid 8-neighbours, ring by ring inwards: each pass gives
+/// every hole that touches a value the mean of the values it touches. Passes read the
+/// previous pass only, so the result does not depend on scan order. An image with no
+/// valid pixel at all becomes MAX_M everywhere.
+pub fn inpaint(d: &mut [f32], w: usize, h: usize) {
+    if d.iter().all(|v| v.is_nan()) {
+        d.fill(MAX_M);
+        return;
+    }
+    loop {
+        let prev = d.to_vec();
+        let mut holes = 0;
+        for y in 0..h {
+            for x in 0..w {
+                if !prev[y * w + x].is_nan() {
+                    continue;
+                }
+                let (mut s, mut n) = (0.0f32, 0);
+                for dy in -1i32..=1 {
+                    for dx in -1i32..=1 {
+                        let (xx, yy) = (x as i32 + dx, y as i32 + dy);
+                        if (dx, dy) == (0, 0) || xx < 0 || yy < 0 || xx >= w as i32 || yy >= h as i32 {
+                            continue;
+                        }
+                        let v = prev[yy as usize * w + xx as usize];
+                        if !v.is_nan() {
+                            s += v;
+                            n += 1;
+                        }
+                    }
+                }
+                if n > 0 {
+                    d[y * w + x] = s / n as f32;
+                } else {
+                    holes += 1;
+                }
+            }
+        }
+        if holes == 0 {
+            break;
+        }
+    }
+}
+
+/// Square median filter of side `k` (odd), clamping at the borders.
+pub fn median(d: &[f32], w: usize, h: usize, k: usize) -> Vec<f32> {
+    let r = (k / 2) as i32;
+    let mut win = Vec::with_capacity(k * k);
+    let mut out = vec![0.0; w * h];
+    for y in 0..h as i32 {
+        for x in 0..w as i32 {
+            win.clear();
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let xx = (x + dx).clamp(0, w as i32 - 1) as usize;
+                    let yy = (y + dy).clamp(0, h as i32 - 1) as usize;
+                    win.push(d[yy * w + xx]);
+                }
+            }
+            let mid = win.len() / 2;
+            win.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+            out[(y as usize) * w + x as usize] = win[mid];
+        }
+    }
+    out
+}
+
+/// The network channel: 0 m -> 0, 100 m -> 255, linear, clamped.
+pub fn to_channel(d: &[f32]) -> Vec<u8> {
+    d.iter().map(|&v| ((v / MAX_M).clamp(0.0, 1.0) * 255.0).round() as u8).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn range_gate_quantise_and_inpaint() {
+        // 3x3: centre too near (0.5 m) and one corner too far (500 m) become holes and are
+        // filled from their neighbours; values snap to 4 cm.
+        let raw = [10.01, 10.01, 10.01, 10.01, 0.5, 10.01, 10.01, 10.01, 500.0];
+        let mut d: Vec<f32> = raw.iter().map(|&v| if (MIN_M..=MAX_M).contains(&v) { (v / STEP_M).round() * STEP_M } else { f32::NAN }).collect();
+        assert!(d[4].is_nan() && d[8].is_nan());
+        inpaint(&mut d, 3, 3);
+        assert!(d.iter().all(|v| (v - 10.0).abs() < 1e-4), "{d:?}");
+        let a = active_depth(&raw, 3, 3);
+        assert!(a.iter().all(|v| (v - 10.0).abs() < 1e-4), "{a:?}");
+    }
+
+    #[test]
+    fn median_removes_a_speck_and_keeps_an_edge() {
+        let (w, h) = (9, 9);
+        let mut d: Vec<f32> = (0..w * h).map(|i| if i % w < 4 { 5.0 } else { 20.0 }).collect();
+        d[4 * w + 6] = 2.0; // a speck inside the 20 m half
+        let m = median(&d, w, h, 5);
+        assert_eq!(m[4 * w + 6], 20.0);
+        assert_eq!(m[4 * w + 1], 5.0);
+        assert_eq!(m[4 * w + 7], 20.0);
+    }
+
+    #[test]
+    fn all_holes_become_far_and_channel_maps_0_to_100_m() {
+        let a = active_depth(&[f32::INFINITY; 4], 2, 2);
+        assert_eq!(a, vec![MAX_M; 4]);
+        assert_eq!(to_channel(&[0.0, 50.0, 100.0, 300.0]), vec![0, 128, 255, 255]);
+    }
+}

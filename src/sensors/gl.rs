@@ -1,0 +1,59 @@
+//! A headless OpenGL context from Mesa's OSMesa (llvmpipe): no display, no GPU. MuJoCo
+//! renders into its own offscreen framebuffer inside this context.
+//!
+//! A GL context is current on one thread only, so `GlContext` is neither `Send` nor
+//! `Sync`: each worker thread makes its own.
+
+use std::ffi::c_void;
+use std::marker::PhantomData;
+
+#[link(name = "OSMesa")]
+unsafe extern "C" {
+    fn OSMesaCreateContextExt(format: u32, depth_bits: i32, stencil_bits: i32, accum_bits: i32, sharelist: *mut c_void) -> *mut c_void;
+    fn OSMesaMakeCurrent(ctx: *mut c_void, buffer: *mut c_void, kind: u32, width: i32, height: i32) -> u8;
+    fn OSMesaDestroyContext(ctx: *mut c_void);
+}
+
+const OSMESA_RGBA: u32 = 0x1908;
+const GL_UNSIGNED_BYTE: u32 = 0x1401;
+
+#[derive(Debug, thiserror::Error)]
+pub enum GlError {
+    #[error("OSMesa could not create a GL context (is libosmesa6 installed? run scripts/setup.sh)")]
+    Create,
+    #[error("OSMesa could not make its GL context current")]
+    MakeCurrent,
+}
+
+pub struct GlContext {
+    ctx: *mut c_void,
+    // The default framebuffer OSMesa draws into; MuJoCo uses its own FBO, so it stays small.
+    _buffer: Vec<u8>,
+    _not_send: PhantomData<*const ()>,
+}
+
+impl GlContext {
+    pub fn new() -> Result<GlContext, GlError> {
+        let (w, h) = (64, 64);
+        let mut buffer = vec![0u8; 4 * w * h];
+        // SAFETY: plain C calls; the buffer outlives the context (both owned by self).
+        unsafe {
+            let ctx = OSMesaCreateContextExt(OSMESA_RGBA, 24, 8, 0, std::ptr::null_mut());
+            if ctx.is_null() {
+                return Err(GlError::Create);
+            }
+            if OSMesaMakeCurrent(ctx, buffer.as_mut_ptr().cast(), GL_UNSIGNED_BYTE, w as i32, h as i32) == 0 {
+                OSMesaDestroyContext(ctx);
+                return Err(GlError::MakeCurrent);
+            }
+            Ok(GlContext { ctx, _buffer: buffer, _not_send: PhantomData })
+        }
+    }
+}
+
+impl Drop for GlContext {
+    fn drop(&mut self) {
+        // SAFETY: ctx came from OSMesaCreateContextExt and is destroyed once.
+        unsafe { OSMesaDestroyContext(self.ctx) };
+    }
+}

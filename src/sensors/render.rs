@@ -1,0 +1,295 @@
+//! Offscreen rendering of RGB, metric depth and class segmentation through MuJoCo's
+//! `mjr_*` calls on an OSMesa context. Shadows and multisampling are off (5-10x faster
+//! on llvmpipe); fog is on only when the weather has fog.
+//!
+//! The network view (`View::Network`) renders straight at the CIL crop's field of view:
+//! the crop (rows 115-510 of 800x600) is anisotropically resized to 200x88, which a GL
+//! projection cannot do, so we render 200x99 square pixels over the crop's frustum and
+//! resample the rows to 88. `tests/sensors.rs` checks it against crop + resize of a
+//! full 800x600 render.
+
+use super::camera::{CROP_BOTTOM, CROP_TOP, CameraMount, FULL_H, FULL_W, NET_H, NET_W, crop_tangents};
+use super::gl::{GlContext, GlError};
+use super::seg::{SegClass, class_table};
+use mujoco_rs::prelude::*;
+use mujoco_rs::wrappers::mj_model::traits::ModelType;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SensorError {
+    #[error(transparent)]
+    Gl(#[from] GlError),
+    #[error("image {width}x{height} is larger than the offscreen buffer {max_w}x{max_h}")]
+    TooLarge { width: u32, height: u32, max_w: u32, max_h: u32 },
+    #[error("camera {0} does not exist in the model")]
+    NoCamera(usize),
+    #[error("reading pixels failed: {0}")]
+    Read(String),
+}
+
+/// Which images to produce.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Want {
+    pub rgb: bool,
+    pub depth: bool,
+    pub seg: bool,
+}
+
+impl Want {
+    pub const ALL: Want = Want { rgb: true, depth: true, seg: true };
+    pub const RGBD: Want = Want { rgb: true, depth: true, seg: false };
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum View {
+    /// The camera's own 4:3 view at any size (800x600 is the protocol's image).
+    Full { width: u32, height: u32 },
+    /// The 200x88 network input: the CIL crop of the full view.
+    Network,
+}
+
+/// Row-major images, top row first. Empty vectors for what was not wanted.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Images {
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<u8>,
+    /// Distance along the camera axis (m).
+    pub depth: Vec<f32>,
+    /// `SegClass` ids.
+    pub seg: Vec<u8>,
+}
+
+/// Height of the square-pixel render behind the network view.
+const NET_RENDER_H: u32 = 99;
+
+pub struct Renderer {
+    ctx: MjrContext,
+    scene: MjvScene,
+    opt: MjvOption,
+    pert: MjvPerturb,
+    classes: Vec<SegClass>,
+    fog: bool,
+    rgb_buf: Vec<u8>,
+    depth_buf: Vec<f32>,
+    // Dropped last: the GL context must outlive everything MuJoCo made in it.
+    _gl: GlContext,
+}
+
+impl Renderer {
+    /// A renderer for `model` on this thread. `fog` enables the model's fog.
+    pub fn new(model: &MjModel, fog: bool) -> Result<Renderer, SensorError> {
+        let gl = GlContext::new()?;
+        // SAFETY: the OSMesa context is current on this thread and lives in `self`,
+        // dropped after the MuJoCo context.
+        let mut ctx = unsafe { MjrContext::new(model) };
+        ctx.offscreen();
+        let scene = MjvScene::new(model, 20_000);
+        let n = (FULL_W * FULL_H) as usize;
+        Ok(Renderer {
+            ctx,
+            scene,
+            opt: MjvOption::default(),
+            pert: MjvPerturb::default(),
+            classes: class_table(model),
+            fog,
+            rgb_buf: vec![0; 3 * n],
+            depth_buf: vec![0.0; n],
+            _gl: gl,
+        })
+    }
+
+    pub fn render<M: ModelType>(&mut self, data: &mut MjData<M>, camera: usize, view: View, want: Want, mount: &CameraMount) -> Result<Images, SensorError> {
+        if camera >= data.model().ffi().ncam as usize {
+            return Err(SensorError::NoCamera(camera));
+        }
+        let (w, h) = match view {
+            View::Full { width, height } => (width, height),
+            View::Network => (NET_W, NET_RENDER_H),
+        };
+        if w > FULL_W || h > FULL_H || w == 0 || h == 0 {
+            return Err(SensorError::TooLarge { width: w, height: h, max_w: FULL_W, max_h: FULL_H });
+        }
+        let mut cam = MjvCamera::new_fixed(camera);
+        self.scene.update(data, &self.opt, &self.pert, &mut cam);
+        let (near, far) = {
+            let c = &self.scene.ffi().camera[0];
+            (c.frustum_near as f64, c.frustum_far as f64)
+        };
+        if view == View::Network {
+            // Square pixels over the crop: half-width tan(hfov/2); vertical span to match
+            // 99 rows, centred on the crop.
+            let (top, bottom) = crop_tangents(mount);
+            let half_w = (mount.hfov_deg.to_radians() / 2.0).tan();
+            let span = 2.0 * half_w * NET_RENDER_H as f64 / NET_W as f64;
+            let mid = 0.5 * (top + bottom);
+            // SAFETY: only the projection of the two scene cameras is changed.
+            let sc = unsafe { self.scene.ffi_mut() };
+            for c in sc.camera.iter_mut() {
+                c.frustum_top = (near * (mid + span / 2.0)) as f32;
+                c.frustum_bottom = (near * (mid - span / 2.0)) as f32;
+                c.frustum_center = 0.0;
+            }
+        }
+        {
+            // SAFETY: flags are plain bytes indexed by mjtRndFlag.
+            let f = &mut unsafe { self.scene.ffi_mut() }.flags;
+            f[MjtRndFlag::mjRND_SHADOW as usize] = 0;
+            f[MjtRndFlag::mjRND_REFLECTION as usize] = 0;
+            f[MjtRndFlag::mjRND_FOG as usize] = self.fog as u8;
+            f[MjtRndFlag::mjRND_SEGMENT as usize] = 0;
+            f[MjtRndFlag::mjRND_IDCOLOR as usize] = 0;
+        }
+        let vp = MjrRectangle { left: 0, bottom: 0, width: w as i32, height: h as i32 };
+        let n = (w * h) as usize;
+        let mut out = Images { width: w, height: h, ..Default::default() };
+        if want.rgb || want.depth {
+            self.scene.render(&vp, &self.ctx);
+            self.ctx
+                .read_pixels(Some(&mut self.rgb_buf[..3 * n]), Some(&mut self.depth_buf[..n]), &vp)
+                .map_err(|e| SensorError::Read(e.to_string()))?;
+            if want.rgb {
+                out.rgb = flip_rows(&self.rgb_buf[..3 * n], w, h, 3);
+            }
+            if want.depth {
+                // Window depth d in [0, 1] back to eye distance along the axis.
+                let lin: Vec<f32> = self.depth_buf[..n].iter().map(|&d| (near * far / (far - d as f64 * (far - near))) as f32).collect();
+                out.depth = flip_rows(&lin, w, h, 1);
+            }
+        }
+        if want.seg {
+            {
+                let f = &mut unsafe { self.scene.ffi_mut() }.flags;
+                f[MjtRndFlag::mjRND_SEGMENT as usize] = 1;
+                f[MjtRndFlag::mjRND_IDCOLOR as usize] = 1;
+                f[MjtRndFlag::mjRND_FOG as usize] = 0;
+            }
+            self.scene.render(&vp, &self.ctx);
+            self.ctx.read_pixels(Some(&mut self.rgb_buf[..3 * n]), None, &vp).map_err(|e| SensorError::Read(e.to_string()))?;
+            let sc = self.scene.ffi();
+            let ngeom = sc.ngeom as usize;
+            // SAFETY: the scene holds `ngeom` geoms at `geoms`.
+            let geoms = unsafe { std::slice::from_raw_parts(sc.geoms, ngeom) };
+            let lut: Vec<u8> = geoms
+                .iter()
+                .map(|g| {
+                    if g.objtype == MjtObj::mjOBJ_GEOM as i32 && g.objid >= 0 && (g.objid as usize) < self.classes.len() {
+                        self.classes[g.objid as usize] as u8
+                    } else {
+                        SegClass::Other as u8
+                    }
+                })
+                .collect();
+            let ids: Vec<u8> = self.rgb_buf[..3 * n]
+                .chunks_exact(3)
+                .map(|p| {
+                    let id = p[0] as usize | (p[1] as usize) << 8 | (p[2] as usize) << 16;
+                    if id == 0 { SegClass::Other as u8 } else { lut.get(id - 1).copied().unwrap_or(SegClass::Other as u8) }
+                })
+                .collect();
+            out.seg = flip_rows(&ids, w, h, 1);
+        }
+        if view == View::Network {
+            out = resample_rows_to_crop(&out, mount);
+        }
+        Ok(out)
+    }
+}
+
+fn flip_rows<T: Copy>(src: &[T], w: u32, h: u32, ch: usize) -> Vec<T> {
+    let row = w as usize * ch;
+    let mut out = Vec::with_capacity(src.len());
+    for y in (0..h as usize).rev() {
+        out.extend_from_slice(&src[y * row..(y + 1) * row]);
+    }
+    out
+}
+
+/// From the 200x99 square-pixel render to the 200x88 network view: each output row's
+/// centre, in tangent units of the crop, is sampled from the render (linear between rows
+/// for RGB and depth, nearest for classes).
+fn resample_rows_to_crop(img: &Images, mount: &CameraMount) -> Images {
+    let (top, bottom) = crop_tangents(mount);
+    let half_w = (mount.hfov_deg.to_radians() / 2.0).tan();
+    let span = 2.0 * half_w * NET_RENDER_H as f64 / NET_W as f64;
+    let mid = 0.5 * (top + bottom);
+    let r_top = mid + span / 2.0;
+    let src_h = img.height as usize;
+    let w = img.width as usize;
+    let rows: Vec<(usize, usize, f32)> = (0..NET_H as usize)
+        .map(|r| {
+            let t = top - (r as f64 + 0.5) * (top - bottom) / NET_H as f64;
+            let s = ((r_top - t) / span * src_h as f64 - 0.5).clamp(0.0, (src_h - 1) as f64);
+            let s0 = s.floor() as usize;
+            let s1 = (s0 + 1).min(src_h - 1);
+            (s0, s1, (s - s0 as f64) as f32)
+        })
+        .collect();
+    let lerp_u8 = |src: &[u8], ch: usize| -> Vec<u8> {
+        let mut out = Vec::with_capacity(NET_H as usize * w * ch);
+        for &(a, b, f) in &rows {
+            for i in 0..w * ch {
+                let (p, q) = (src[a * w * ch + i] as f32, src[b * w * ch + i] as f32);
+                out.push((p + (q - p) * f).round() as u8);
+            }
+        }
+        out
+    };
+    let mut out = Images { width: img.width, height: NET_H, ..Default::default() };
+    if !img.rgb.is_empty() {
+        out.rgb = lerp_u8(&img.rgb, 3);
+    }
+    if !img.depth.is_empty() {
+        for &(a, b, f) in &rows {
+            for x in 0..w {
+                let (p, q) = (img.depth[a * w + x], img.depth[b * w + x]);
+                out.depth.push(p + (q - p) * f);
+            }
+        }
+    }
+    if !img.seg.is_empty() {
+        for &(a, b, f) in &rows {
+            let src = if f < 0.5 { a } else { b };
+            out.seg.extend_from_slice(&img.seg[src * w..(src + 1) * w]);
+        }
+    }
+    out
+}
+
+/// The reference network view: crop rows [115, 510) of a full 800x600 image and resize
+/// to 200x88 bilinearly (sampling at pixel centres), as the CIL code does.
+pub fn crop_and_resize(full: &Images) -> Images {
+    assert_eq!((full.width, full.height), (FULL_W, FULL_H), "crop_and_resize needs an 800x600 image");
+    let (w, h) = (FULL_W as usize, FULL_H as usize);
+    let crop_h = (CROP_BOTTOM - CROP_TOP) as f64;
+    let sample = |ox: usize, oy: usize| {
+        let sx = ((ox as f64 + 0.5) * w as f64 / NET_W as f64 - 0.5).clamp(0.0, (w - 1) as f64);
+        let sy = (CROP_TOP as f64 + (oy as f64 + 0.5) * crop_h / NET_H as f64 - 0.5).clamp(0.0, (h - 1) as f64);
+        (sx, sy)
+    };
+    let mut out = Images { width: NET_W, height: NET_H, ..Default::default() };
+    for oy in 0..NET_H as usize {
+        for ox in 0..NET_W as usize {
+            let (sx, sy) = sample(ox, oy);
+            let (x0, y0) = (sx.floor() as usize, sy.floor() as usize);
+            let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+            let (fx, fy) = (sx - x0 as f64, sy - y0 as f64);
+            let bil = |get: &dyn Fn(usize, usize) -> f64| {
+                let top = get(x0, y0) * (1.0 - fx) + get(x1, y0) * fx;
+                let bot = get(x0, y1) * (1.0 - fx) + get(x1, y1) * fx;
+                top * (1.0 - fy) + bot * fy
+            };
+            if !full.rgb.is_empty() {
+                for c in 0..3 {
+                    out.rgb.push(bil(&|x, y| full.rgb[(y * w + x) * 3 + c] as f64).round() as u8);
+                }
+            }
+            if !full.depth.is_empty() {
+                out.depth.push(bil(&|x, y| full.depth[y * w + x] as f64) as f32);
+            }
+            if !full.seg.is_empty() {
+                out.seg.push(full.seg[sy.round() as usize * w + sx.round() as usize]);
+            }
+        }
+    }
+    out
+}
