@@ -1,0 +1,146 @@
+//! Cameras on the real renderer (OSMesa + MuJoCo), headless: metric depth, segmentation
+//! classes, the network-view fast path, weather looks, and weather-independent physics.
+
+mod common;
+
+use mjdrive::sensors::camera::CameraMount;
+use mjdrive::sensors::render::{Images, Renderer, View, Want, crop_and_resize};
+use mjdrive::sensors::seg::SegClass;
+use mjdrive::town::Town;
+use mjdrive::world::{Control, Weather, World};
+use std::sync::Arc;
+
+fn town1() -> Arc<Town> {
+    Arc::new(Town::resolve("town1").unwrap())
+}
+
+/// Town 1, pose 3: westbound in the middle of a 140 m straight, looking down the road.
+fn world(weather: u32, cams: Vec<CameraMount>) -> World {
+    let mut w = World::new(town1(), Weather::by_id(weather).unwrap(), cams).unwrap();
+    let p = w.pose(3).unwrap();
+    w.reset(p);
+    for _ in 0..5 {
+        w.step(Control::default()).unwrap();
+    }
+    w
+}
+
+#[test]
+fn depth_of_a_wall_is_its_distance_along_the_axis() {
+    // A camera 1.4 m up looking along +x at a wall whose face is at x = 12.5 m.
+    let xml = r#"<mujoco><visual><global offwidth="800" offheight="600"/><quality shadowsize="0" offsamples="0"/></visual>
+      <statistic extent="100" center="0 0 0"/><visual><map znear="0.001" zfar="10"/></visual>
+      <worldbody><light directional="true" dir="0 0 -1"/>
+        <geom type="plane" size="50 50 1" rgba="0.3 0.5 0.3 1"/>
+        <geom type="box" pos="13 0 5" size="0.5 20 5" rgba="0.8 0.8 0.8 1"/>
+        <camera name="c" pos="0 0 1.4" xyaxes="0 -1 0 0 0 1" fovy="60"/>
+      </worldbody></mujoco>"#;
+    let model = mjdrive::sim::compile(xml, "wall").unwrap();
+    let mut data = model.make_data();
+    data.forward();
+    let mut r = Renderer::new(&model, false).unwrap();
+    let mount = CameraMount::protocol("c", 0.0);
+    let im = r.render(&mut data, 0, View::Full { width: 320, height: 240 }, Want::RGBD, &mount).unwrap();
+    for (x, y) in [(160, 120), (20, 100), (300, 60), (160, 20)] {
+        let d = im.depth[y * 320 + x];
+        assert!((d - 12.5).abs() < 0.05, "depth at ({x}, {y}) = {d}");
+    }
+    // The floor near the bottom of the image is closer than the wall.
+    assert!(im.depth[239 * 320 + 160] < 5.0);
+}
+
+fn share(seg: &[u8], w: usize, rows: std::ops::Range<usize>, cols: std::ops::Range<usize>, class: SegClass) -> f64 {
+    let mut n = 0;
+    let mut hit = 0;
+    for y in rows {
+        for x in cols.clone() {
+            n += 1;
+            hit += (seg[y * w + x] == class as u8) as usize;
+        }
+    }
+    hit as f64 / n as f64
+}
+
+#[test]
+fn segmentation_down_the_road_has_road_below_and_lane_limits_beside() {
+    let mount = CameraMount::protocol("center", 0.0);
+    let mut w = world(1, vec![mount.clone()]);
+    let mut r = Renderer::new(&w.model, false).unwrap();
+    let im = r.render(&mut w.data, 0, View::Full { width: 800, height: 600 }, Want::ALL, &mount).unwrap();
+    let s = &im.seg;
+    // Bottom centre-right: our lane (road surface).
+    assert!(share(s, 800, 500..600, 420..560, SegClass::Road) > 0.9);
+    // The double centre line crosses the bottom rows left of centre, and the sidewalk
+    // fills the bottom-right corner: both are lane limits.
+    let lim_left = share(s, 800, 560..600, 0..400, SegClass::LaneLimit);
+    assert!(lim_left > 0.01 && lim_left < 0.5, "centre line share {lim_left}");
+    assert!(share(s, 800, 300..330, 760..800, SegClass::LaneLimit) > 0.5, "sidewalk on the right");
+    // Sky and buildings above the horizon.
+    assert!(share(s, 800, 0..100, 0..800, SegClass::Other) > 0.99);
+    assert!(!s.contains(&(SegClass::Pedestrian as u8)));
+    // RGB agrees: the road is darker than the sky.
+    let lum = |y: usize, x: usize| im.rgb[(y * 800 + x) * 3..(y * 800 + x) * 3 + 3].iter().map(|&v| v as f64).sum::<f64>();
+    assert!(lum(580, 480) < lum(20, 400));
+}
+
+fn mean_abs(a: &[u8], b: &[u8]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (*x as f64 - *y as f64).abs()).sum::<f64>() / a.len() as f64
+}
+
+#[test]
+fn network_view_fast_path_matches_crop_and_resize() {
+    for cam in CameraMount::protocol_set() {
+        let mut w = world(1, vec![cam.clone()]);
+        let mut r = Renderer::new(&w.model, false).unwrap();
+        let full = r.render(&mut w.data, 0, View::Full { width: 800, height: 600 }, Want::ALL, &cam).unwrap();
+        let slow = crop_and_resize(&full);
+        let fast = r.render(&mut w.data, 0, View::Network, Want::ALL, &cam).unwrap();
+        assert_eq!((fast.width, fast.height), (200, 88));
+        let rgb = mean_abs(&fast.rgb, &slow.rgb);
+        assert!(rgb < 8.0, "{}: mean |RGB difference| {rgb}", cam.name);
+        let seg_agree = fast.seg.iter().zip(&slow.seg).filter(|(a, b)| a == b).count() as f64 / fast.seg.len() as f64;
+        assert!(seg_agree > 0.97, "{}: segmentation agrees on {seg_agree}", cam.name);
+        let mut rel: Vec<f64> = fast.depth.iter().zip(&slow.depth).filter(|(_, s)| **s < 100.0).map(|(f, s)| ((f - s) / s).abs() as f64).collect();
+        rel.sort_by(f64::total_cmp);
+        let med = rel[rel.len() / 2];
+        assert!(med < 0.02, "{}: median relative depth error {med}", cam.name);
+        // A wrong principal offset would shift the horizon: compare where the road starts.
+        let road_rows = |im: &Images| (0..88).find(|&y| im.seg[y * 200 + 100] == SegClass::Road as u8).unwrap();
+        assert!((road_rows(&fast) as i32 - road_rows(&slow) as i32).abs() <= 1, "{}", cam.name);
+    }
+}
+
+fn stats(im: &Images) -> (f64, f64) {
+    let lum: Vec<f64> = im.rgb.chunks_exact(3).map(|p| 0.299 * p[0] as f64 + 0.587 * p[1] as f64 + 0.114 * p[2] as f64).collect();
+    let mean = lum.iter().sum::<f64>() / lum.len() as f64;
+    let var = lum.iter().map(|l| (l - mean).powi(2)).sum::<f64>() / lum.len() as f64;
+    (mean, var.sqrt())
+}
+
+#[test]
+fn every_pair_of_weathers_looks_different_and_drives_the_same() {
+    let mount = CameraMount::protocol("center", 0.0);
+    let mut looks = vec![];
+    let mut states = vec![];
+    for wid in [1, 3, 6, 8, 4, 14] {
+        let weather = Weather::by_id(wid).unwrap();
+        let mut w = world(wid, vec![mount.clone()]);
+        let mut r = Renderer::new(&w.model, weather.fog_end > 0.0).unwrap();
+        let im = r.render(&mut w.data, 0, View::Network, Want::RGBD, &mount).unwrap();
+        let mean_rgb: Vec<f64> = (0..3).map(|c| im.rgb.iter().skip(c).step_by(3).map(|&v| v as f64).sum::<f64>() / (200.0 * 88.0)).collect();
+        looks.push((wid, mean_rgb, stats(&im)));
+        for i in 0..30 {
+            w.step(Control { steer: 0.1 * ((i % 7) as f32 - 3.0) / 3.0, throttle: 0.6, brake: 0.0 }).unwrap();
+        }
+        states.push(w.data.qpos().iter().map(|v| v.to_bits()).collect::<Vec<u64>>());
+    }
+    for i in 0..looks.len() {
+        for j in i + 1..looks.len() {
+            let (a, b) = (&looks[i], &looks[j]);
+            let colour: f64 = (0..3).map(|c| (a.1[c] - b.1[c]).abs()).sum();
+            let contrast = (a.2.1 - b.2.1).abs();
+            assert!(colour > 6.0 || contrast > 4.0, "weathers {} and {} look alike: colour diff {colour:.1}, contrast diff {contrast:.1}", a.0, b.0);
+        }
+        assert!(states[i] == states[0], "weather {} changed the physics", looks[i].0);
+    }
+}
