@@ -3,6 +3,7 @@
 //! Data flows one way: `town` (file -> road network -> MJCF) -> `sim` (MuJoCo models)
 //! -> later stages (world, sensors, agents, benchmark). See README.md for the map.
 
+pub mod perf;
 pub mod rng;
 pub mod sim;
 pub mod sensors;

@@ -58,6 +58,21 @@ enum Cmd {
         #[arg(short, long)]
         out: PathBuf,
     },
+    /// Throughput on this machine: physics-only control steps/s and camera frames/s
+    /// (a benchmark; tests never time anything).
+    Perf {
+        /// Town name or path to a town .toml file.
+        #[arg(long, default_value = "town1")]
+        town: String,
+        /// Control steps timed per figure.
+        #[arg(long, default_value_t = 300)]
+        steps: usize,
+        /// Print one JSON object (keys: physics_steps_per_s, center_rgbd_200x88_fps,
+        /// three_cams_rgbd_200x88_fps, center_rgbd_800x600_fps, three_cams_all_200x88_fps,
+        /// machine, town, steps).
+        #[arg(long)]
+        json: bool,
+    },
     /// Inspect a town: figures, bird-view map, MJCF model.
     Town {
         #[command(subcommand)]
@@ -112,6 +127,22 @@ fn main() {
 fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Town { cmd } => town(cmd),
+        Cmd::Perf { town, steps, json } => {
+            anyhow::ensure!(steps > 0, "--steps must be at least 1");
+            let p = mjdrive::perf::run(std::sync::Arc::new(Town::resolve(&town)?), steps)?;
+            if json {
+                println!("{}", serde_json::to_string(&p)?);
+            } else {
+                println!("machine                          {}", p.machine);
+                println!("town / steps                     {} / {}", p.town, p.steps);
+                println!("physics only                     {:8.0} control steps/s (10 physics steps each)", p.physics_steps_per_s);
+                println!("centre RGB+depth 200x88          {:8.1} frames/s (physics included)", p.center_rgbd_200x88_fps);
+                println!("3 cameras RGB+depth 200x88       {:8.1} frames/s", p.three_cams_rgbd_200x88_fps);
+                println!("3 cameras RGB+depth+seg 200x88   {:8.1} frames/s", p.three_cams_all_200x88_fps);
+                println!("centre RGB+depth 800x600         {:8.1} frames/s", p.center_rgbd_800x600_fps);
+            }
+            Ok(())
+        }
         Cmd::Render { town, weather, pose, cameras, out } => render(&town, weather, pose, &cameras, &out),
         Cmd::Drive { town, weather, pose, steps, steer, throttle, brake } => {
             let t = std::sync::Arc::new(Town::resolve(&town)?);

@@ -79,7 +79,8 @@ mod tests {
     #[test]
     fn fovy_of_a_100_degree_4_3_camera() {
         let m = CameraMount::protocol("c", 0.0);
-        assert!((m.fovy_deg() - 83.62).abs() < 0.01, "{}", m.fovy_deg());
+        // 2 atan(tan(50 deg) * 3/4) = 83.58 degrees.
+        assert!((m.fovy_deg() - 83.58).abs() < 0.01, "{}", m.fovy_deg());
         let (t, b) = crop_tangents(&m);
         assert!(t > 0.0 && b < 0.0 && b.abs() > t, "the crop is below the image centre");
     }

@@ -40,6 +40,8 @@ pub struct MjcfParts {
 #[derive(Default)]
 struct Mesh {
     verts: Vec<[f64; 3]>,
+    /// Texture coordinates, one per vertex, or empty.
+    uv: Vec<[f64; 2]>,
     faces: Vec<[usize; 3]>,
 }
 
@@ -64,11 +66,82 @@ impl Mesh {
         }
     }
 
+    /// A textured box: walls and roof with texture coordinates in metres x `repeat`, so
+    /// the facade pattern keeps its scale on every building.
+    fn textured_box(&mut self, c: V2, dir: V2, half_len: f64, half_depth: f64, height: f64, repeat: f64) {
+        let n = dir.left();
+        let corners = [c - dir * half_len - n * half_depth, c + dir * half_len - n * half_depth, c + dir * half_len + n * half_depth, c - dir * half_len + n * half_depth];
+        for i in 0..4 {
+            let (a, b) = (corners[i], corners[(i + 1) % 4]);
+            let l = a.dist(b);
+            let base = self.verts.len();
+            for (p, s, z) in [(a, 0.0, 0.0), (b, l, 0.0), (b, l, height), (a, 0.0, height)] {
+                self.verts.push([p.x, p.y, z]);
+                self.uv.push([s * repeat, z * repeat]);
+            }
+            self.faces.push([base, base + 1, base + 2]);
+            self.faces.push([base, base + 2, base + 3]);
+        }
+        for (z, up) in [(height, true), (0.0, false)] {
+            let base = self.verts.len();
+            for p in &corners {
+                self.verts.push([p.x, p.y, z]);
+                self.uv.push([p.x * repeat, p.y * repeat]);
+            }
+            if up {
+                self.faces.push([base, base + 1, base + 2]);
+                self.faces.push([base, base + 2, base + 3]);
+            } else {
+                self.faces.push([base, base + 2, base + 1]);
+                self.faces.push([base, base + 3, base + 2]);
+            }
+        }
+    }
+
+    /// A closed low-poly ellipsoid (for tree crowns and bushes).
+    fn ellipsoid(&mut self, c: [f64; 3], r: [f64; 3]) {
+        const SLICES: usize = 8;
+        const STACKS: usize = 5;
+        let base = self.verts.len();
+        self.verts.push([c[0], c[1], c[2] + r[2]]);
+        for i in 1..STACKS {
+            let phi = std::f64::consts::PI * i as f64 / STACKS as f64;
+            for j in 0..SLICES {
+                let th = std::f64::consts::TAU * j as f64 / SLICES as f64;
+                self.verts.push([c[0] + r[0] * phi.sin() * th.cos(), c[1] + r[1] * phi.sin() * th.sin(), c[2] + r[2] * phi.cos()]);
+            }
+        }
+        let bottom = self.verts.len();
+        self.verts.push([c[0], c[1], c[2] - r[2]]);
+        let ring = |i: usize, j: usize| base + 1 + (i - 1) * SLICES + j % SLICES;
+        for j in 0..SLICES {
+            self.faces.push([base, ring(1, j), ring(1, j + 1)]);
+            self.faces.push([bottom, ring(STACKS - 1, j + 1), ring(STACKS - 1, j)]);
+        }
+        for i in 1..STACKS - 1 {
+            for j in 0..SLICES {
+                self.faces.push([ring(i, j), ring(i + 1, j), ring(i + 1, j + 1)]);
+                self.faces.push([ring(i, j), ring(i + 1, j + 1), ring(i, j + 1)]);
+            }
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        self.faces.is_empty()
+    }
+
     fn write_asset(&self, out: &mut String, name: &str) {
         let _ = write!(out, "    <mesh name=\"{name}\" vertex=\"");
         for (k, v) in self.verts.iter().enumerate() {
             let sep = if k == 0 { "" } else { " " };
             let _ = write!(out, "{sep}{} {} {}", f(v[0]), f(v[1]), f(v[2]));
+        }
+        if !self.uv.is_empty() {
+            out.push_str("\" texcoord=\"");
+            for (k, t) in self.uv.iter().enumerate() {
+                let sep = if k == 0 { "" } else { " " };
+                let _ = write!(out, "{sep}{} {}", f(t[0]), f(t[1]));
+            }
         }
         out.push_str("\" face=\"");
         for (k, t) in self.faces.iter().enumerate() {
@@ -184,8 +257,7 @@ impl Town {
             }
             let _ = writeln!(
                 e.assets,
-                "    <material name=\"facade{k}\" texture=\"facade{k}\" texrepeat=\"{r} {r}\" texuniform=\"true\" specular=\"0.05\"/>",
-                r = f(fa.repeat)
+                "    <material name=\"facade{k}\" texture=\"facade{k}\" texrepeat=\"1 1\" specular=\"0.05\"/>"
             );
         }
 
@@ -193,7 +265,7 @@ impl Town {
         let b = self.bounds();
         let c = V2 { x: 0.5 * (b.min.x + b.max.x), y: 0.5 * (b.min.y + b.max.y) };
         e.geom(&format!(
-            "name=\"ground\" type=\"plane\" pos=\"{} {} 0\" size=\"{} {} 1\" material=\"ground\" contype=\"0\" conaffinity=\"{STATIC_AFFINITY}\"",
+            "name=\"ground\" type=\"plane\" pos=\"{} {} 0\" size=\"{} {} 50\" material=\"ground\" contype=\"0\" conaffinity=\"{STATIC_AFFINITY}\"",
             f(c.x),
             f(c.y),
             f(0.5 * (b.max.x - b.min.x)),
@@ -258,73 +330,84 @@ impl Town {
         MjcfParts { assets: e.assets, worldbody: e.body, geoms: e.geoms }
     }
 
+    /// Furniture is drawn as a few merged meshes (one per facade material, one for all
+    /// crowns, trunks, poles, housings): on llvmpipe each drawn geom costs a draw call, and
+    /// hundreds of them dominate the frame time. What must collide (buildings, trunks,
+    /// bushes, poles) also gets a hidden primitive in the collision group. Lamps stay
+    /// separate geoms because the light cycles recolour them one by one.
     fn emit_props(&self, e: &mut Emitter, props: &Props) {
-        let solid = format!("contype=\"0\" conaffinity=\"{STATIC_AFFINITY}\"");
+        let hidden = format!("contype=\"0\" conaffinity=\"{STATIC_AFFINITY}\" group=\"{COLLISION_GROUP}\"");
         let drawn = "contype=\"0\" conaffinity=\"0\"";
+        let st = &self.spec.style;
+        let mut facades: Vec<Mesh> = st.facades.iter().map(|_| Mesh::default()).collect();
         for (i, bd) in props.buildings.iter().enumerate() {
+            facades[bd.facade].textured_box(bd.centre, bd.dir, bd.half_len, bd.half_depth, bd.height, st.facades[bd.facade].repeat);
             e.geom(&format!(
-                "name=\"bldg_{i}\" type=\"box\" pos=\"{} {} {}\" size=\"{} {} {}\" quat=\"{}\" material=\"facade{}\" {solid}",
+                "name=\"bldg_{i}\" type=\"box\" pos=\"{} {} {}\" size=\"{} {} {}\" quat=\"{}\" {hidden}",
                 f(bd.centre.x),
                 f(bd.centre.y),
                 f(bd.height / 2.0),
                 f(bd.half_len),
                 f(bd.half_depth),
                 f(bd.height / 2.0),
-                yaw_quat(bd.dir.angle()),
-                bd.facade
+                yaw_quat(bd.dir.angle())
             ));
         }
-        let kind = self.spec.style.vegetation.kind;
+        let kind = st.vegetation.kind;
+        let mut crowns = Mesh::default();
+        let mut trunks = Mesh::default();
+        let octagon = |c: V2, r: f64| ConvexPoly::new((0..8).map(|k| c + V2::from_angle(k as f64 * std::f64::consts::FRAC_PI_4) * r).collect());
         for (i, t) in props.trees.iter().enumerate() {
-            let (x, y, h) = (f(t.pos.x), f(t.pos.y), t.height);
+            let (x, y, h) = (t.pos.x, t.pos.y, t.height);
             if t.bush {
-                e.geom(&format!(
-                    "name=\"bush_{i}\" type=\"ellipsoid\" pos=\"{x} {y} {}\" size=\"1 1 {}\" material=\"foliage\" {solid}",
-                    f(h / 2.0),
-                    f(h / 2.0)
-                ));
+                crowns.ellipsoid([x, y, h / 2.0], [1.0, 1.0, h / 2.0]);
+                e.geom(&format!("name=\"bush_{i}\" type=\"ellipsoid\" pos=\"{} {} {}\" size=\"1 1 {}\" {hidden}", f(x), f(y), f(h / 2.0), f(h / 2.0)));
                 continue;
             }
-            e.geom(&format!(
-                "name=\"tree_{i}_trunk\" type=\"cylinder\" pos=\"{x} {y} {}\" size=\"0.15 {}\" material=\"trunk\" {solid}",
-                f(h * 0.3),
-                f(h * 0.3)
-            ));
-            let crown = match kind {
-                TreeKind::Round => format!("type=\"sphere\" pos=\"{x} {y} {}\" size=\"{}\"", f(h * 0.7), f(h * 0.3)),
-                TreeKind::Conifer => {
-                    format!("type=\"ellipsoid\" pos=\"{x} {y} {}\" size=\"{r} {r} {}\"", f(h * 0.58), f(h * 0.42), r = f(h * 0.16))
-                }
-            };
-            e.geom(&format!("name=\"tree_{i}_crown\" {crown} material=\"foliage\" {drawn}"));
+            trunks.prism(&octagon(t.pos, 0.15), 0.0, h * 0.6);
+            e.geom(&format!("name=\"tree_{i}_trunk\" type=\"cylinder\" pos=\"{} {} {}\" size=\"0.15 {}\" {hidden}", f(x), f(y), f(h * 0.3), f(h * 0.3)));
+            match kind {
+                TreeKind::Round => crowns.ellipsoid([x, y, h * 0.7], [h * 0.3; 3]),
+                TreeKind::Conifer => crowns.ellipsoid([x, y, h * 0.58], [h * 0.16, h * 0.16, h * 0.42]),
+            }
         }
         let ph = self.spec.lights.pole_height;
+        let mut poles = Mesh::default();
+        let mut housings = Mesh::default();
         for (k, tl) in props.lights.iter().enumerate() {
-            let (x, y) = (tl.pos.x, tl.pos.y);
+            poles.prism(&octagon(tl.pos, 0.1), 0.0, ph);
             e.geom(&format!(
-                "name=\"tl{k}_pole\" type=\"cylinder\" pos=\"{} {} {}\" size=\"0.1 {}\" material=\"tl_pole\" {solid}",
-                f(x),
-                f(y),
+                "name=\"tl{k}_pole\" type=\"cylinder\" pos=\"{} {} {}\" size=\"0.1 {}\" {hidden}",
+                f(tl.pos.x),
+                f(tl.pos.y),
                 f(ph / 2.0),
                 f(ph / 2.0)
             ));
-            let head = V2 { x, y } + tl.facing * 0.2;
-            e.geom(&format!(
-                "name=\"tl{k}_housing\" type=\"box\" pos=\"{} {} {}\" size=\"0.17 0.17 0.5\" quat=\"{}\" material=\"tl_housing\" {drawn}",
-                f(head.x),
-                f(head.y),
-                f(ph - 0.5),
-                yaw_quat(tl.facing.angle())
-            ));
+            let head = tl.pos + tl.facing * 0.2;
+            housings.prism(&ConvexPoly::rect(head, tl.facing, 0.17, 0.17), ph - 1.0, ph);
             let lamp = head + tl.facing * 0.17;
             for (j, colour) in ["red", "yellow", "green"].iter().enumerate() {
                 e.geom(&format!(
-                    "name=\"tl{k}_{colour}\" type=\"sphere\" pos=\"{} {} {}\" size=\"0.12\" material=\"lamp_{colour}\" {drawn}",
+                    "name=\"tl{k}_{colour}\" type=\"box\" pos=\"{} {} {}\" size=\"0.02 0.11 0.11\" quat=\"{}\" material=\"lamp_{colour}\" {drawn}",
                     f(lamp.x),
                     f(lamp.y),
-                    f(ph - 0.18 - 0.3 * j as f64)
+                    f(ph - 0.18 - 0.3 * j as f64),
+                    yaw_quat(tl.facing.angle())
                 ));
             }
+        }
+        let mut merged: Vec<(String, &Mesh, String)> =
+            facades.iter().enumerate().map(|(k, m)| (format!("bldg_facade{k}"), m, format!("facade{k}"))).collect();
+        merged.push(("tree_crowns".into(), &crowns, "foliage".into()));
+        merged.push(("tree_trunks".into(), &trunks, "trunk".into()));
+        merged.push(("tl_poles".into(), &poles, "tl_pole".into()));
+        merged.push(("tl_housings".into(), &housings, "tl_housing".into()));
+        for (name, mesh, mat) in merged {
+            if mesh.is_empty() {
+                continue;
+            }
+            mesh.write_asset(&mut e.assets, &name);
+            e.geom(&format!("name=\"{name}\" type=\"mesh\" mesh=\"{name}\" material=\"{mat}\" {drawn}"));
         }
     }
 

@@ -115,7 +115,8 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount]) -> 
     let _ = writeln!(s, "  <statistic extent=\"{EXTENT}\" center=\"{:.1} {:.1} 0\"/>", 0.5 * (b.min.x + b.max.x), 0.5 * (b.min.y + b.max.y));
     s.push_str("  <visual>\n");
     let _ = writeln!(s, "    <global offwidth=\"{}\" offheight=\"{}\"/>", crate::sensors::camera::FULL_W, crate::sensors::camera::FULL_H);
-    s.push_str("    <quality shadowsize=\"0\" offsamples=\"0\"/>\n");
+    // Fewer slices on the few remaining primitives (wheels): llvmpipe pays per triangle.
+    s.push_str("    <quality shadowsize=\"0\" offsamples=\"0\" numslices=\"16\" numstacks=\"8\"/>\n");
     let _ = writeln!(s, "    <map znear=\"0.001\" zfar=\"10\"{fog}/>");
     let _ = writeln!(s, "    <headlight ambient=\"{}\" diffuse=\"0 0 0\" specular=\"0 0 0\"/>", rgb(w.ambient));
     let _ = writeln!(s, "    <rgba fog=\"{} 1\" haze=\"{} 1\"/>", rgb(w.fog_rgb), rgb(w.sky_horizon));

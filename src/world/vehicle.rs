@@ -65,16 +65,17 @@ impl Default for VehicleParams {
 
 impl VehicleParams {
     /// Left and right front road-wheel angles (rad, counter-clockwise positive) with
-    /// Ackermann geometry: the inner wheel turns more.
+    /// Ackermann geometry: the inner wheel turns `|steer| * max_steer`, the outer wheel
+    /// less, so both roll around the same centre on the rear axle line.
     pub fn steer_angles(&self, steer: f64) -> (f64, f64) {
-        let delta = -steer.clamp(-1.0, 1.0) * self.max_steer;
-        if delta.abs() < 1e-6 {
-            return (delta, delta);
+        let inner = steer.clamp(-1.0, 1.0).abs() * self.max_steer;
+        if inner < 1e-6 {
+            return (0.0, 0.0);
         }
-        let r = self.wheelbase / delta.abs().tan();
-        let inner = (self.wheelbase / (r - self.track / 2.0)).atan();
-        let outer = (self.wheelbase / (r + self.track / 2.0)).atan();
-        if delta > 0.0 { (inner, outer) } else { (-outer, -inner) }
+        let r_inner = self.wheelbase / inner.tan();
+        let outer = (self.wheelbase / (r_inner + self.track)).atan();
+        // Positive steer turns right (clockwise): the right wheel is the inner one.
+        if steer > 0.0 { (-outer, -inner) } else { (inner, outer) }
     }
 
     /// Torque on each wheel (fl, fr, rl, rr) for the control and wheel spin rates (rad/s).
@@ -108,7 +109,7 @@ mod tests {
         let (l, r) = p.steer_angles(1.0);
         assert!(l < 0.0 && r < 0.0, "right turn is clockwise");
         assert!(r.abs() > l.abs(), "the right wheel is inside a right turn");
-        assert!((r.abs() - p.max_steer).abs() < 0.1);
+        assert!((r.abs() - p.max_steer).abs() < 1e-12, "inner wheel at full lock is max_steer");
         let (l, r) = p.steer_angles(-0.5);
         assert!(l > r && r > 0.0);
         assert_eq!(p.steer_angles(0.0), (0.0, 0.0));
