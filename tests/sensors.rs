@@ -144,3 +144,22 @@ fn every_pair_of_weathers_looks_different_and_drives_the_same() {
         assert!(states[i] == states[0], "weather {} changed the physics", looks[i].0);
     }
 }
+
+#[test]
+fn rain_is_drawn_but_segmentation_ignores_the_weather() {
+    let mount = CameraMount::protocol("center", 0.0);
+    let grab = |wid: u32| {
+        let weather = Weather::by_id(wid).unwrap();
+        let mut w = world(wid, vec![mount.clone()]);
+        let mut r = Renderer::new(&w.model, weather.fog_end > 0.0).unwrap();
+        r.render(&mut w.data, 0, View::Network, Want::ALL, &mount).unwrap()
+    };
+    let (clear, rain) = (grab(1), grab(6));
+    assert!(rain.seg == clear.seg, "segmentation changed with the weather");
+    assert!(mean_abs(&rain.rgb, &clear.rgb) > 5.0);
+    // Heavy rain has streaks: the world model carries them on its rain body.
+    let w = world(6, vec![mount.clone()]);
+    assert!(w.model.name_to_id(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, "rain").is_some());
+    let w = world(1, vec![mount]);
+    assert!(w.model.name_to_id(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, "rain").is_none());
+}

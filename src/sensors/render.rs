@@ -116,19 +116,7 @@ impl Renderer {
             (c.frustum_near as f64, c.frustum_far as f64)
         };
         if view == View::Network {
-            // Square pixels over the crop: half-width tan(hfov/2); vertical span to match
-            // 99 rows, centred on the crop.
-            let (top, bottom) = crop_tangents(mount);
-            let half_w = (mount.hfov_deg.to_radians() / 2.0).tan();
-            let span = 2.0 * half_w * NET_RENDER_H as f64 / NET_W as f64;
-            let mid = 0.5 * (top + bottom);
-            // SAFETY: only the projection of the two scene cameras is changed.
-            let sc = unsafe { self.scene.ffi_mut() };
-            for c in sc.camera.iter_mut() {
-                c.frustum_top = (near * (mid + span / 2.0)) as f32;
-                c.frustum_bottom = (near * (mid - span / 2.0)) as f32;
-                c.frustum_center = 0.0;
-            }
+            self.network_frustum(near, mount);
         }
         {
             // SAFETY: flags are plain bytes indexed by mjtRndFlag.
@@ -157,6 +145,13 @@ impl Renderer {
             }
         }
         if want.seg {
+            // Weather effects are not objects: redo the scene without them.
+            let mut opt = self.opt.clone();
+            opt.geomgroup[crate::world::WEATHER_GROUP as usize] = 0;
+            self.scene.update(data, &opt, &self.pert, &mut cam);
+            if view == View::Network {
+                self.network_frustum(near, mount);
+            }
             {
                 let f = &mut unsafe { self.scene.ffi_mut() }.flags;
                 f[MjtRndFlag::mjRND_SEGMENT as usize] = 1;
@@ -192,6 +187,25 @@ impl Renderer {
             out = resample_rows_to_crop(&out, mount);
         }
         Ok(out)
+    }
+}
+
+impl Renderer {
+    /// Square pixels over the CIL crop: half-width tan(hfov/2), vertical span to match
+    /// the 99 rendered rows, centred on the crop. Applied after every scene update,
+    /// which resets the projection.
+    fn network_frustum(&mut self, near: f64, mount: &CameraMount) {
+        let (top, bottom) = crop_tangents(mount);
+        let half_w = (mount.hfov_deg.to_radians() / 2.0).tan();
+        let span = 2.0 * half_w * NET_RENDER_H as f64 / NET_W as f64;
+        let mid = 0.5 * (top + bottom);
+        // SAFETY: only the projection of the two scene cameras is changed.
+        let sc = unsafe { self.scene.ffi_mut() };
+        for c in sc.camera.iter_mut() {
+            c.frustum_top = (near * (mid + span / 2.0)) as f32;
+            c.frustum_bottom = (near * (mid - span / 2.0)) as f32;
+            c.frustum_center = 0.0;
+        }
     }
 }
 

@@ -139,8 +139,37 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount]) -> 
         s = w.sun_specular
     );
     s.push_str(&parts.worldbody);
+    s.push_str(&rain_mjcf(w));
     s.push_str("  </worldbody>\n</mujoco>\n");
     (s, vehicle)
+}
+
+/// Geom group of weather effects (rain streaks): drawn in RGB, left out of segmentation.
+pub const WEATHER_GROUP: u32 = 2;
+/// Rain streaks fill a box around the car this big (m: ahead/behind, sideways, up).
+const RAIN_BOX: [f64; 3] = [30.0, 16.0, 6.0];
+/// Fall speed of the streak field (m per control step).
+const RAIN_FALL: f64 = 0.8;
+
+/// Rain as thin translucent streaks on a mocap body that the world keeps around the car.
+/// Streak positions are fixed by the weather id, so a weather always rains the same way.
+fn rain_mjcf(w: &Weather) -> String {
+    let n = (w.rain * 400.0).round() as usize;
+    if n == 0 {
+        return String::new();
+    }
+    let mut rng = crate::rng::Rng::new(w.id as u64, 0x7261_696e);
+    let mut s = String::from("    <body name=\"rain\" mocap=\"true\">\n");
+    for i in 0..n {
+        let (x, y, z) = (rng.uniform(-RAIN_BOX[0] / 2.0, RAIN_BOX[0] / 2.0), rng.uniform(-RAIN_BOX[1] / 2.0, RAIN_BOX[1] / 2.0), rng.uniform(0.0, RAIN_BOX[2]));
+        let _ = writeln!(
+            s,
+            "      <geom name=\"rain_{i}\" type=\"capsule\" fromto=\"{x:.2} {y:.2} {z:.2} {x:.2} {y:.2} {:.2}\" size=\"0.008\" rgba=\"0.75 0.78 0.85 0.35\" contype=\"0\" conaffinity=\"0\" group=\"{WEATHER_GROUP}\"/>",
+            z + 0.5
+        );
+    }
+    s.push_str("    </body>\n");
+    s
 }
 
 /// Model indices the world reads and writes each step.
@@ -152,6 +181,8 @@ struct EgoIds {
     steer_act: [usize; 2],
     torque_act: [usize; 4],
     spin_dof: [usize; 4],
+    /// Mocap index of the rain body, when the weather rains.
+    rain: Option<usize>,
 }
 
 pub struct World {
@@ -191,7 +222,8 @@ impl World {
         for c in &cameras {
             id(m, MjtObjBase::mjOBJ_CAMERA, "camera", &format!("cam_{}", c.name))?;
         }
-        let ids = EgoIds { body, qpos: m.jnt_qposadr()[root] as usize, qvel: m.jnt_dofadr()[root] as usize, steer_act, torque_act, spin_dof };
+        let rain = m.name_to_id(MjtObjBase::mjOBJ_BODY, "rain").map(|b| m.body_mocapid()[b] as usize);
+        let ids = EgoIds { body, qpos: m.jnt_qposadr()[root] as usize, qvel: m.jnt_dofadr()[root] as usize, steer_act, torque_act, spin_dof, rain };
         let data = MjData::new(model.clone());
         let mut w = World { town, weather, cameras, params: VehicleParams::default(), model, data, ids, frame: 0, control: Control::default(), prev_vel: [0.0; 3], accel: [0.0; 3] };
         let p = start_poses(&w.town)[0];
@@ -218,8 +250,9 @@ impl World {
         qpos[q + 4] = 0.0;
         qpos[q + 5] = 0.0;
         qpos[q + 6] = (pose.yaw / 2.0).sin();
-        self.data.forward();
         self.frame = 0;
+        self.move_rain();
+        self.data.forward();
         self.control = Control::default();
         self.prev_vel = [0.0; 3];
         self.accel = [0.0; 3];
@@ -256,6 +289,7 @@ impl World {
             self.data.step();
         }
         self.frame += 1;
+        self.move_rain();
         let v = self.velocity();
         let a_world: [f64; 3] = std::array::from_fn(|i| (v[i] - self.prev_vel[i]) / CONTROL_DT);
         self.prev_vel = v;
@@ -263,6 +297,16 @@ impl World {
         // Car frame: columns of the body rotation are the car's axes in the world.
         self.accel = std::array::from_fn(|k| (0..3).map(|i| m[3 * i + k] * a_world[i]).sum());
         self.check()
+    }
+
+    /// Centres the streak field on the car, falling and wrapping every few frames. Drawn
+    /// only: the rain body has no physical effect.
+    fn move_rain(&mut self) {
+        let Some(r) = self.ids.rain else { return };
+        let q = self.ids.qpos;
+        let (x, y) = (self.data.qpos()[q], self.data.qpos()[q + 1]);
+        let fall = (self.frame as f64 * RAIN_FALL) % RAIN_BOX[2];
+        self.data.mocap_pos_mut()[r] = [x, y, RAIN_BOX[2] - fall - RAIN_BOX[2] / 2.0 + 0.5];
     }
 
     fn velocity(&self) -> [f64; 3] {
