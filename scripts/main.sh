@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The project's main job (README "Quick start"). Installs what is missing, builds
-# `bench`, and runs the main pipeline that exists so far: both towns generated, checked
-# in MuJoCo, and written to out/ as MJCF, bird-view maps and figures.
+# `bench`, and runs the pipeline that exists so far: both towns generated, checked in
+# MuJoCo and written to out/ (MJCF, bird-view maps, figures); every camera rendered in
+# each town under a training and a test weather; and the throughput benchmark.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh
@@ -14,3 +15,6 @@ for t in town1 town2; do
     "$BENCH" town mjcf --town "$t" -o "out/$t.xml"
     "$BENCH" town map --town "$t" -o "out/$t.png"
 done
+"$BENCH" render --town town1 --weather 1 --pose 3 -o out/render-town1-w1
+"$BENCH" render --town town2 --weather 14 --pose 3 -o out/render-town2-w14
+"$BENCH" perf | tee out/perf.txt
