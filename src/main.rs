@@ -17,15 +17,8 @@ struct Cli {
 enum Cmd {
     /// Drive the ego car with fixed controls and print its trajectory (one line per 100 ms).
     Drive {
-        /// Town name or path to a town .toml file.
-        #[arg(long)]
-        town: String,
-        /// Weather preset id (1, 3, 6, 8, 4, 14).
-        #[arg(long, default_value_t = 1)]
-        weather: u32,
-        /// Start pose index: the midpoint of road lane N, heading along it.
-        #[arg(long, default_value_t = 0)]
-        pose: usize,
+        #[command(flatten)]
+        at: WorldArgs,
         /// Control steps (10 per simulated second).
         #[arg(long, default_value_t = 100)]
         steps: u64,
@@ -42,15 +35,8 @@ enum Cmd {
     /// Render every camera at a start pose: full 800x600 RGB, depth (16-bit mm PNG and an
     /// 8-bit preview), segmentation, and the 200x88 network views (with active depth).
     Render {
-        /// Town name or path to a town .toml file.
-        #[arg(long)]
-        town: String,
-        /// Weather preset id (1, 3, 6, 8, 4, 14).
-        #[arg(long, default_value_t = 1)]
-        weather: u32,
-        /// Start pose index: the midpoint of road lane N, heading along it.
-        #[arg(long, default_value_t = 0)]
-        pose: usize,
+        #[command(flatten)]
+        at: WorldArgs,
         /// Cameras to render (comma-separated): center, left, right.
         #[arg(long, default_value = "center,left,right", value_delimiter = ',')]
         cameras: Vec<String>,
@@ -78,6 +64,32 @@ enum Cmd {
         #[command(subcommand)]
         cmd: TownCmd,
     },
+}
+
+/// Where a world command runs: town, weather and start pose.
+#[derive(clap::Args)]
+struct WorldArgs {
+    /// Town name or path to a town .toml file.
+    #[arg(long)]
+    town: String,
+    /// Weather preset id (1, 3, 6, 8, 4, 14).
+    #[arg(long, default_value_t = 1)]
+    weather: u32,
+    /// Start pose index: the midpoint of road lane N, heading along it.
+    #[arg(long, default_value_t = 0)]
+    pose: usize,
+}
+
+impl WorldArgs {
+    /// The world with the car reset at the start pose.
+    fn world(&self, cameras: Vec<mjdrive::sensors::camera::CameraMount>) -> Result<mjdrive::world::World> {
+        let t = std::sync::Arc::new(Town::resolve(&self.town)?);
+        let w = mjdrive::world::Weather::by_id(self.weather)?;
+        let mut world = mjdrive::world::World::new(t, w, cameras)?;
+        let p = world.pose(self.pose)?;
+        world.reset(p);
+        Ok(world)
+    }
 }
 
 #[derive(Subcommand)]
@@ -143,13 +155,9 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Render { town, weather, pose, cameras, out } => render(&town, weather, pose, &cameras, &out),
-        Cmd::Drive { town, weather, pose, steps, steer, throttle, brake } => {
-            let t = std::sync::Arc::new(Town::resolve(&town)?);
-            let w = mjdrive::world::Weather::by_id(weather)?;
-            let mut world = mjdrive::world::World::new(t, w, vec![])?;
-            let p = world.pose(pose)?;
-            world.reset(p);
+        Cmd::Render { at, cameras, out } => render(&at, &cameras, &out),
+        Cmd::Drive { at, steps, steer, throttle, brake } => {
+            let mut world = at.world(vec![])?;
             let c = mjdrive::world::Control { steer, throttle, brake };
             anyhow::ensure!(c.sanitised() == Some(c), "controls out of range: steer {steer} must be in [-1, 1], throttle {throttle} and brake {brake} in [0, 1]");
             println!("frame\ttime_s\tx_m\ty_m\tyaw_deg\tspeed_kmh");
@@ -202,24 +210,20 @@ fn town(cmd: TownCmd) -> Result<()> {
     Ok(())
 }
 
-fn render(town: &str, weather: u32, pose: usize, cameras: &[String], out: &std::path::Path) -> Result<()> {
+fn render(at: &WorldArgs, cameras: &[String], out: &std::path::Path) -> Result<()> {
     use mjdrive::sensors::{camera::CameraMount, depth, png, render::*};
     let all = CameraMount::protocol_set();
     let mounts: Vec<CameraMount> = cameras
         .iter()
         .map(|n| all.iter().find(|m| &m.name == n).cloned().ok_or_else(|| anyhow::anyhow!("--cameras: unknown camera '{n}' (center, left, right)")))
         .collect::<Result<_>>()?;
-    let t = std::sync::Arc::new(Town::resolve(town)?);
-    let w = mjdrive::world::Weather::by_id(weather)?;
-    let mut world = mjdrive::world::World::new(t, w, mounts.clone())?;
-    let p = world.pose(pose)?;
-    world.reset(p);
+    let mut world = at.world(mounts.clone())?;
     // Let the car settle on its springs before taking pictures.
     for _ in 0..5 {
         world.step(mjdrive::world::Control::default())?;
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let mut r = Renderer::new(&world.model, w.fog_end > 0.0)?;
+    let mut r = Renderer::new(&world.model, world.weather.fog_end > 0.0)?;
     for (i, m) in mounts.iter().enumerate() {
         let n = &m.name;
         let full = r.render(&mut world.data, i, View::Full { width: 800, height: 600 }, Want::ALL, m)?;
