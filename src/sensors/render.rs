@@ -195,18 +195,24 @@ impl Renderer {
     /// the 99 rendered rows, centred on the crop. Applied after every scene update,
     /// which resets the projection.
     fn network_frustum(&mut self, near: f64, mount: &CameraMount) {
-        let (top, bottom) = crop_tangents(mount);
-        let half_w = (mount.hfov_deg.to_radians() / 2.0).tan();
-        let span = 2.0 * half_w * NET_RENDER_H as f64 / NET_W as f64;
-        let mid = 0.5 * (top + bottom);
+        let (r_top, span) = network_render_rows(mount);
         // SAFETY: only the projection of the two scene cameras is changed.
         let sc = unsafe { self.scene.ffi_mut() };
         for c in sc.camera.iter_mut() {
-            c.frustum_top = (near * (mid + span / 2.0)) as f32;
-            c.frustum_bottom = (near * (mid - span / 2.0)) as f32;
+            c.frustum_top = (near * r_top) as f32;
+            c.frustum_bottom = (near * (r_top - span)) as f32;
             c.frustum_center = 0.0;
         }
     }
+}
+
+/// Top (tangent units, y up) and vertical span of the 200x99 square-pixel render behind
+/// the network view, centred on the CIL crop.
+fn network_render_rows(mount: &CameraMount) -> (f64, f64) {
+    let (top, bottom) = crop_tangents(mount);
+    let half_w = (mount.hfov_deg.to_radians() / 2.0).tan();
+    let span = 2.0 * half_w * NET_RENDER_H as f64 / NET_W as f64;
+    (0.5 * (top + bottom) + span / 2.0, span)
 }
 
 fn flip_rows<T: Copy>(src: &[T], w: u32, h: u32, ch: usize) -> Vec<T> {
@@ -223,10 +229,7 @@ fn flip_rows<T: Copy>(src: &[T], w: u32, h: u32, ch: usize) -> Vec<T> {
 /// for RGB and depth, nearest for classes).
 fn resample_rows_to_crop(img: &Images, mount: &CameraMount) -> Images {
     let (top, bottom) = crop_tangents(mount);
-    let half_w = (mount.hfov_deg.to_radians() / 2.0).tan();
-    let span = 2.0 * half_w * NET_RENDER_H as f64 / NET_W as f64;
-    let mid = 0.5 * (top + bottom);
-    let r_top = mid + span / 2.0;
+    let (r_top, span) = network_render_rows(mount);
     let src_h = img.height as usize;
     let w = img.width as usize;
     let rows: Vec<(usize, usize, f32)> = (0..NET_H as usize)

@@ -80,9 +80,10 @@ impl Network {
         let total = poly.area();
         let h = V2::from_angle(fp.yaw);
         let (mut opposite, mut road, mut sidewalk) = (0.0, 0.0, 0.0);
-        for i in self.index.query(poly.aabb()) {
+        let bbox = poly.aabb();
+        for i in self.index.query(bbox) {
             let piece = &self.pieces[i];
-            if !piece.bbox.overlaps(&poly.aabb()) {
+            if !piece.bbox.overlaps(&bbox) {
                 continue;
             }
             let a = poly.intersection_area(&piece.poly);

@@ -8,7 +8,6 @@ pub mod weather;
 use crate::sensors::camera::CameraMount;
 use crate::sim::{self, SimError};
 use crate::town::Town;
-use crate::town::geom::V2;
 use crate::town::network::LaneKind;
 use mujoco_rs::prelude::*;
 use std::fmt::Write;
@@ -360,10 +359,5 @@ impl World {
             accel: self.accel,
             control: self.control,
         }
-    }
-
-    pub fn position2(&self) -> V2 {
-        let m = self.measurements();
-        V2 { x: m.pos[0], y: m.pos[1] }
     }
 }
