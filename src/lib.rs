@@ -3,7 +3,11 @@
 //! Data flows one way: `town` (file -> road network -> MJCF) -> `sim` (MuJoCo models)
 //! -> later stages (world, sensors, agents, benchmark). See README.md for the map.
 
+pub mod actors;
+pub mod agents;
+pub mod bench;
 pub mod perf;
+pub mod plan;
 pub mod rng;
 pub mod sim;
 pub mod sensors;

@@ -15,11 +15,39 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Drive the ego car with fixed controls and print its trajectory (one line per 100 ms).
+    /// Drive one episode. With `--agent expert` (the default): random route N of the
+    /// town, with or without traffic, until the goal or the time budget; prints a summary
+    /// and with --record writes the per-frame log. With `--agent constant`: fixed
+    /// controls from start pose --pose, printing the trajectory (one line per 100 ms).
     Drive {
         #[command(flatten)]
         at: WorldArgs,
-        /// Control steps (10 per simulated second).
+        /// Who drives: expert (privileged autopilot) or constant (the fixed controls below).
+        #[arg(long, default_value = "expert")]
+        agent: String,
+        /// Route number: a seeded random start and goal on the town's road lanes.
+        #[arg(long, default_value_t = 0)]
+        route: u64,
+        /// Traffic: none, or dynamic (the protocol's counts: Town 1 20 cars and 50
+        /// pedestrians, Town 2 15 and 50; other towns 20 and 50).
+        #[arg(long, default_value = "none")]
+        traffic: String,
+        /// Override the number of NPC cars / pedestrians.
+        #[arg(long)]
+        vehicles: Option<usize>,
+        #[arg(long)]
+        pedestrians: Option<usize>,
+        /// Episode seed (traffic placement, light phases); default: the route number.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Folder for the episode: frames.csv (per-frame log), episode.json (summary),
+        /// map.png (trajectory on the town map).
+        #[arg(long)]
+        record: Option<PathBuf>,
+        /// With --record: also save the centre camera's 200x88 RGB every K frames.
+        #[arg(long)]
+        frames_every: Option<u64>,
+        /// Control steps (constant agent; 10 per simulated second).
         #[arg(long, default_value_t = 100)]
         steps: u64,
         /// Steer in [-1, 1]; positive steers right (CARLA/CIL convention).
@@ -31,12 +59,18 @@ enum Cmd {
         /// Brake in [0, 1].
         #[arg(long, default_value_t = 0.0)]
         brake: f32,
+        /// Start pose index (constant agent): the midpoint of road lane N.
+        #[arg(long, default_value_t = 0)]
+        pose: usize,
     },
     /// Render every camera at a start pose: full 800x600 RGB, depth (16-bit mm PNG and an
     /// 8-bit preview), segmentation, and the 200x88 network views (with active depth).
     Render {
         #[command(flatten)]
         at: WorldArgs,
+        /// Start pose index: the midpoint of road lane N, heading along it.
+        #[arg(long, default_value_t = 0)]
+        pose: usize,
         /// Cameras to render (comma-separated): center, left, right.
         #[arg(long, default_value = "center,left,right", value_delimiter = ',')]
         cameras: Vec<String>,
@@ -75,18 +109,19 @@ struct WorldArgs {
     /// Weather preset id (1, 3, 6, 8, 4, 14).
     #[arg(long, default_value_t = 1)]
     weather: u32,
-    /// Start pose index: the midpoint of road lane N, heading along it.
-    #[arg(long, default_value_t = 0)]
-    pose: usize,
 }
 
 impl WorldArgs {
-    /// The world with the car reset at the start pose.
-    fn world(&self, cameras: Vec<mjdrive::sensors::camera::CameraMount>) -> Result<mjdrive::world::World> {
+    fn world(&self, cameras: Vec<mjdrive::sensors::camera::CameraMount>, capacity: mjdrive::actors::TrafficCounts) -> Result<mjdrive::world::World> {
         let t = std::sync::Arc::new(Town::resolve(&self.town)?);
         let w = mjdrive::world::Weather::by_id(self.weather)?;
-        let mut world = mjdrive::world::World::new(t, w, cameras)?;
-        let p = world.pose(self.pose)?;
+        Ok(mjdrive::world::World::with_traffic(t, w, cameras, capacity)?)
+    }
+
+    /// The world without traffic, the car at rest at start pose `pose`.
+    fn world_at(&self, cameras: Vec<mjdrive::sensors::camera::CameraMount>, pose: usize) -> Result<mjdrive::world::World> {
+        let mut world = self.world(cameras, mjdrive::actors::TrafficCounts::NONE)?;
+        let p = world.pose(pose)?;
         world.reset(p);
         Ok(world)
     }
@@ -155,9 +190,13 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Render { at, cameras, out } => render(&at, &cameras, &out),
-        Cmd::Drive { at, steps, steer, throttle, brake } => {
-            let mut world = at.world(vec![])?;
+        Cmd::Render { at, pose, cameras, out } => render(&at, pose, &cameras, &out),
+        Cmd::Drive { at, agent, route, traffic, vehicles, pedestrians, seed, record, frames_every, steps, steer, throttle, brake, pose } => {
+            if agent == "expert" {
+                return drive_expert(&at, route, &traffic, vehicles, pedestrians, seed, record.as_deref(), frames_every);
+            }
+            anyhow::ensure!(agent == "constant", "--agent: unknown agent '{agent}' (expert, constant)");
+            let mut world = at.world_at(vec![], pose)?;
             let c = mjdrive::world::Control { steer, throttle, brake };
             anyhow::ensure!(c.sanitised() == Some(c), "controls out of range: steer {steer} must be in [-1, 1], throttle {throttle} and brake {brake} in [0, 1]");
             println!("frame\ttime_s\tx_m\ty_m\tyaw_deg\tspeed_kmh");
@@ -210,20 +249,118 @@ fn town(cmd: TownCmd) -> Result<()> {
     Ok(())
 }
 
-fn render(at: &WorldArgs, cameras: &[String], out: &std::path::Path) -> Result<()> {
+/// The protocol's dynamic-task traffic for a town (protocol section 5).
+fn dynamic_traffic(town: &str) -> mjdrive::actors::TrafficCounts {
+    let vehicles = if town == "town2" { 15 } else { 20 };
+    mjdrive::actors::TrafficCounts { vehicles, pedestrians: 50 }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn drive_expert(at: &WorldArgs, route: u64, traffic: &str, vehicles: Option<usize>, pedestrians: Option<usize>, seed: Option<u64>, record: Option<&std::path::Path>, frames_every: Option<u64>) -> Result<()> {
+    use mjdrive::bench::episode::{self, EpisodeSpec, FrameRecord};
+    let base = match traffic {
+        "none" => mjdrive::actors::TrafficCounts::NONE,
+        "dynamic" => dynamic_traffic(&Town::resolve(&at.town)?.name),
+        t => anyhow::bail!("--traffic: unknown traffic '{t}' (none, dynamic)"),
+    };
+    let counts = mjdrive::actors::TrafficCounts { vehicles: vehicles.unwrap_or(base.vehicles), pedestrians: pedestrians.unwrap_or(base.pedestrians) };
+    if let Some(k) = frames_every {
+        anyhow::ensure!(k > 0, "--frames-every must be at least 1");
+        anyhow::ensure!(record.is_some(), "--frames-every needs --record DIR");
+    }
+    let cams = if frames_every.is_some() { vec![mjdrive::sensors::camera::CameraMount::protocol_set()[0].clone()] } else { vec![] };
+    let mut world = at.world(cams, counts)?;
+    let town = world.town.clone();
+    let r = mjdrive::plan::random_route(&town, route, 100.0);
+    let spec = EpisodeSpec { start: r.start, goal: r.goal, traffic: counts, seed: seed.unwrap_or(route) };
+    let mut agent = mjdrive::agents::expert::Expert::new();
+    let mut renderer = match frames_every {
+        Some(_) => Some(mjdrive::sensors::render::Renderer::new(&world.model, world.weather.fog_end > 0.0)?),
+        None => None,
+    };
+    if let Some(dir) = record {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let mut frame_err: Option<anyhow::Error> = None;
+    let mut save = |rec: &FrameRecord, imgs: Option<&[mjdrive::sensors::render::Images]>| {
+        if let (Some(dir), Some(k), Some(imgs)) = (record, frames_every, imgs)
+            && rec.frame % k == 0
+            && let Err(e) = mjdrive::sensors::png::save_rgb(&imgs[0], &dir.join(format!("frame_{:05}.png", rec.frame)))
+        {
+            frame_err.get_or_insert(e.into());
+        }
+    };
+    let sink: Option<&mut episode::FrameSink> = if frames_every.is_some() { Some(&mut save) } else { None };
+    let res = episode::run(&mut world, &mut agent, &spec, renderer.as_mut(), sink)?;
+    if let Some(e) = frame_err {
+        return Err(e.context("saving camera frames"));
+    }
+    let km: f64 = res.log.windows(2).map(|w| ((w[1].x - w[0].x).powi(2) + (w[1].y - w[0].y).powi(2)).sqrt()).sum::<f64>() / 1000.0;
+    let last = res.log.last().copied();
+    println!("town {} weather {} route {route} seed {}: {:?}", town.name, at.weather, spec.seed, res.ending);
+    println!("route {:.0} m, budget {:.0} s, driven {:.3} km in {:.1} s, {} frames, {} re-plans", res.route_length, res.time_budget, km, res.duration, res.frames, res.replans);
+    println!("traffic placed: {} cars, {} pedestrians", res.placed.vehicles, res.placed.pedestrians);
+    if let Some(l) = last {
+        println!("collision impulse (kg m/s): vehicles {:.0}, pedestrians {:.0}, other {:.0}", l.collision_vehicles, l.collision_pedestrians, l.collision_other);
+    }
+    if let Some(dir) = record {
+        let mut csv = String::from(FrameRecord::CSV_HEADER);
+        csv.push('\n');
+        for f in &res.log {
+            csv.push_str(&f.csv());
+            csv.push('\n');
+        }
+        write_atomic(&dir.join("frames.csv"), csv.as_bytes())?;
+        let summary = serde_json::json!({"town": town.name, "weather": at.weather, "route": route, "spec": spec, "result": res, "km": km});
+        write_atomic(&dir.join("episode.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
+        let mut cv = town.map_canvas(2.0);
+        draw_trajectory(&mut cv, &res.log);
+        cv.img.save(dir.join("map.png")).with_context(|| format!("writing {}", dir.join("map.png").display()))?;
+        println!("wrote {}", dir.display());
+    }
+    Ok(())
+}
+
+/// The driven path in blue, with dots where the footprint went onto the opposite lane
+/// (orange) or the sidewalk (purple) and where a collision impulse rose (red).
+fn draw_trajectory(cv: &mut mjdrive::town::map::MapCanvas, log: &[mjdrive::bench::episode::FrameRecord]) {
+    use image::Rgb;
+    let pts: Vec<mjdrive::town::geom::V2> = log.iter().map(|f| mjdrive::town::geom::v2(f.x, f.y)).collect();
+    cv.polyline(&pts, 0.8, Rgb([30, 90, 220]));
+    for w in log.windows(2) {
+        let p = mjdrive::town::geom::v2(w[1].x, w[1].y);
+        if w[1].opposite_lane > 0.4 {
+            cv.disc(p, 1.0, Rgb([255, 140, 0]));
+        }
+        if w[1].sidewalk > 0.3 {
+            cv.disc(p, 1.0, Rgb([150, 40, 200]));
+        }
+        let c = |f: &mjdrive::bench::episode::FrameRecord| f.collision_vehicles + f.collision_pedestrians + f.collision_other;
+        if c(&w[1]) > c(&w[0]) {
+            cv.disc(p, 1.8, Rgb([230, 20, 20]));
+        }
+    }
+    if let (Some(a), Some(b)) = (pts.first(), pts.last()) {
+        cv.disc(*a, 2.0, Rgb([20, 160, 40]));
+        cv.disc(*b, 2.0, Rgb([20, 20, 20]));
+    }
+}
+
+fn render(at: &WorldArgs, pose: usize, cameras: &[String], out: &std::path::Path) -> Result<()> {
     use mjdrive::sensors::{camera::CameraMount, depth, png, render::*};
     let all = CameraMount::protocol_set();
     let mounts: Vec<CameraMount> = cameras
         .iter()
         .map(|n| all.iter().find(|m| &m.name == n).cloned().ok_or_else(|| anyhow::anyhow!("--cameras: unknown camera '{n}' (center, left, right)")))
         .collect::<Result<_>>()?;
-    let mut world = at.world(mounts.clone())?;
+    let mut world = at.world_at(mounts.clone(), pose)?;
     // Let the car settle on its springs before taking pictures.
     for _ in 0..5 {
         world.step(mjdrive::world::Control::default())?;
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut r = Renderer::new(&world.model, world.weather.fog_end > 0.0)?;
+    r.set_geom_colours(&world.lamp_colours());
     for (i, m) in mounts.iter().enumerate() {
         let n = &m.name;
         let full = r.render(&mut world.data, i, View::Full { width: 800, height: 600 }, Want::ALL, m)?;

@@ -4,6 +4,7 @@
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng as _, SeedableRng};
 
+#[derive(Debug, Clone)]
 pub struct Rng(ChaCha8Rng);
 
 impl Rng {

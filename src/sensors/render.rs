@@ -71,6 +71,8 @@ pub struct Renderer {
     fog: bool,
     rgb_buf: Vec<u8>,
     depth_buf: Vec<f32>,
+    /// Per geom: an rgba and emission that replace the model's in RGB (traffic lamps).
+    colours: Vec<Option<([f32; 4], f32)>>,
     // Dropped last: the GL context must outlive everything MuJoCo made in it.
     _gl: GlContext,
 }
@@ -94,8 +96,19 @@ impl Renderer {
             fog,
             rgb_buf: vec![0; 3 * n],
             depth_buf: vec![0.0; n],
+            colours: vec![None; model.ffi().ngeom as usize],
             _gl: gl,
         })
+    }
+
+    /// Colours for some geoms in the RGB images from now on: (geom id, rgba, emission).
+    /// The world's lamp states go through here (`World::lamp_colours`).
+    pub fn set_geom_colours(&mut self, colours: &[(usize, [f32; 4], f32)]) {
+        for (g, rgba, e) in colours {
+            if let Some(slot) = self.colours.get_mut(*g) {
+                *slot = Some((*rgba, *e));
+            }
+        }
     }
 
     pub fn render<M: ModelType>(&mut self, data: &mut MjData<M>, camera: usize, view: View, want: Want, mount: &CameraMount) -> Result<Images, SensorError> {
@@ -118,6 +131,7 @@ impl Renderer {
         if view == View::Network {
             self.network_frustum(near, mount);
         }
+        self.recolour();
         {
             // SAFETY: flags are plain bytes indexed by mjtRndFlag.
             let f = &mut unsafe { self.scene.ffi_mut() }.flags;
@@ -191,6 +205,20 @@ impl Renderer {
 }
 
 impl Renderer {
+    fn recolour(&mut self) {
+        // SAFETY: the scene holds `ngeom` initialised geoms at `geoms`; only colours change.
+        let sc = unsafe { self.scene.ffi_mut() };
+        let geoms = unsafe { std::slice::from_raw_parts_mut(sc.geoms, sc.ngeom as usize) };
+        for g in geoms {
+            if g.objtype == MjtObj::mjOBJ_GEOM as i32
+                && let Some(Some((rgba, e))) = self.colours.get(g.objid as usize)
+            {
+                g.rgba = *rgba;
+                g.emission = *e;
+            }
+        }
+    }
+
     /// Square pixels over the CIL crop: half-width tan(hfov/2), vertical span to match
     /// the 99 rendered rows, centred on the crop. Applied after every scene update,
     /// which resets the projection.

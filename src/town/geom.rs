@@ -7,7 +7,7 @@
 
 use std::ops::{Add, Mul, Neg, Sub};
 
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, serde::Serialize)]
 pub struct V2 {
     pub x: f64,
     pub y: f64,
@@ -311,6 +311,74 @@ pub fn polyline_length(pts: &[V2]) -> f64 {
     pts.windows(2).map(|w| w[0].dist(w[1])).sum()
 }
 
+/// Where a point projects onto a polyline: arc length `s` of the nearest point, its
+/// distance, its signed lateral offset (> 0 left of the direction of travel) and the
+/// unit direction of the segment there.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Projection {
+    pub s: f64,
+    pub dist: f64,
+    pub lateral: f64,
+    pub dir: V2,
+}
+
+pub fn project(pts: &[V2], p: V2) -> Projection {
+    let mut best = Projection { s: 0.0, dist: f64::INFINITY, lateral: 0.0, dir: v2(1.0, 0.0) };
+    let mut s0 = 0.0;
+    for w in pts.windows(2) {
+        let ab = w[1] - w[0];
+        let l = ab.len();
+        if l < 1e-12 {
+            continue;
+        }
+        let d = ab * (1.0 / l);
+        let t = (p - w[0]).dot(d).clamp(0.0, l);
+        let q = w[0] + d * t;
+        let dist = q.dist(p);
+        if dist < best.dist - 1e-12 {
+            best = Projection { s: s0 + t, dist, lateral: d.cross(p - w[0]), dir: d };
+        }
+        s0 += l;
+    }
+    best
+}
+
+/// The point at arc length `s` (clamped to the polyline) and the unit direction there.
+pub fn point_at(pts: &[V2], s: f64) -> (V2, V2) {
+    let mut left = s.max(0.0);
+    let mut last = (pts[0], v2(1.0, 0.0));
+    for w in pts.windows(2) {
+        let ab = w[1] - w[0];
+        let l = ab.len();
+        if l < 1e-12 {
+            continue;
+        }
+        let d = ab * (1.0 / l);
+        if left <= l {
+            return (w[0] + d * left, d);
+        }
+        left -= l;
+        last = (w[1], d);
+    }
+    last
+}
+
+/// The polyline offset sideways by `off` (> 0 to the left), vertex by vertex along the
+/// mean normal of the two adjacent segments (exact for arcs and straight lines).
+pub fn offset_polyline(pts: &[V2], off: f64) -> Vec<V2> {
+    let n = pts.len();
+    (0..n)
+        .map(|i| {
+            let a = if i == 0 { pts[1] - pts[0] } else { pts[i] - pts[i - 1] }.norm();
+            let b = if i + 1 == n { pts[n - 1] - pts[n - 2] } else { pts[i + 1] - pts[i] }.norm();
+            let m = (a + b).norm().left();
+            // Scale so the offset is `off` from both segments at a corner.
+            let k = off / m.dot(a.left()).max(0.5);
+            pts[i] + m * k
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -347,5 +415,19 @@ mod tests {
         assert_eq!(seg_seg_dist(v2(0.0, 0.0), v2(2.0, 0.0), v2(1.0, -1.0), v2(1.0, 1.0)), 0.0);
         assert!((seg_seg_dist(v2(0.0, 0.0), v2(2.0, 0.0), v2(0.0, 3.0), v2(2.0, 3.0)) - 3.0).abs() < 1e-12);
         assert!((wrap_angle(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
+    }
+
+    #[test]
+    fn projection_and_point_at_agree_on_an_l_shape() {
+        let pts = [v2(0.0, 0.0), v2(10.0, 0.0), v2(10.0, 10.0)];
+        let pr = project(&pts, v2(4.0, 1.5));
+        assert!((pr.s - 4.0).abs() < 1e-12 && (pr.lateral - 1.5).abs() < 1e-12);
+        let pr = project(&pts, v2(11.0, 5.0));
+        assert!((pr.s - 15.0).abs() < 1e-12 && (pr.lateral + 1.0).abs() < 1e-12, "{pr:?}");
+        let (q, d) = point_at(&pts, 15.0);
+        assert!(q.dist(v2(10.0, 5.0)) < 1e-12 && d.dist(v2(0.0, 1.0)) < 1e-12);
+        assert_eq!(point_at(&pts, 99.0).0, v2(10.0, 10.0));
+        let off = offset_polyline(&pts, -1.0);
+        assert!(off[0].dist(v2(0.0, -1.0)) < 1e-12 && off[1].dist(v2(11.0, -1.0)) < 1e-12 && off[2].dist(v2(11.0, 10.0)) < 1e-12, "{off:?}");
     }
 }

@@ -121,11 +121,29 @@ pub struct LightsSpec {
     pub pole_height: f64,
     /// Distance of the pole before the junction zone, along the approach (m).
     pub setback: f64,
+    /// Signal cycle (s): each junction gives green to its through road, then to its
+    /// stem; each green is followed by yellow, then all-red clearance.
+    #[serde(default = "default_green")]
+    pub green: f64,
+    #[serde(default = "default_yellow")]
+    pub yellow: f64,
+    #[serde(default = "default_all_red")]
+    pub all_red: f64,
+}
+
+fn default_green() -> f64 {
+    10.0
+}
+fn default_yellow() -> f64 {
+    3.0
+}
+fn default_all_red() -> f64 {
+    2.0
 }
 
 impl Default for LightsSpec {
     fn default() -> Self {
-        LightsSpec { enabled: true, pole_height: 4.0, setback: 1.0 }
+        LightsSpec { enabled: true, pole_height: 4.0, setback: 1.0, green: default_green(), yellow: default_yellow(), all_red: default_all_red() }
     }
 }
 
@@ -246,6 +264,11 @@ impl TownSpec {
         unit("style.vegetation.bush_share", s.vegetation.bush_share)?;
         if self.lights.enabled {
             positive("lights.pole_height", self.lights.pole_height)?;
+            positive("lights.green", self.lights.green)?;
+            positive("lights.yellow", self.lights.yellow)?;
+            if !(self.lights.all_red.is_finite() && self.lights.all_red >= 0.0) {
+                return Err(fe("lights.all_red", format!("must be >= 0, got {}", self.lights.all_red)));
+            }
             if !(self.lights.setback.is_finite() && self.lights.setback >= 0.0) {
                 return Err(fe("lights.setback", format!("must be >= 0, got {}", self.lights.setback)));
             }

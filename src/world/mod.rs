@@ -1,14 +1,19 @@
-//! The world: a town, the ego car and a weather composed into one MuJoCo model, stepped
-//! at 10 Hz over a fixed 10 ms physics step, with measurements and divergence checks.
-//! Deterministic: the same town, weather, pose and controls give bitwise-identical states.
+//! The world: a town, the ego car, the actors (lights, NPC cars, pedestrians) and a
+//! weather composed into one MuJoCo model, stepped at 10 Hz over a fixed 10 ms physics
+//! step, with measurements (pose, speed, footprint fractions, collision impulses by
+//! kind) and divergence checks. Deterministic: the same town, weather, episode seed and
+//! controls give bitwise-identical states.
 
 pub mod vehicle;
 pub mod weather;
 
+use crate::actors::{self, Actors, Body2, LightState, TrafficCounts};
 use crate::sensors::camera::CameraMount;
 use crate::sim::{self, SimError};
 use crate::town::Town;
+use crate::town::geom::{V2, v2, wrap_angle};
 use crate::town::network::LaneKind;
+use crate::town::query::{Footprint, Fractions};
 use mujoco_rs::prelude::*;
 use std::fmt::Write;
 use std::sync::Arc;
@@ -70,7 +75,27 @@ pub struct Measurements {
     pub accel: [f64; 3],
     /// The control applied during the last step (after clamping).
     pub control: Control,
+    /// Shares of the car's footprint on the opposite lane, off the road surface
+    /// (sidewalk or beyond), and on sidewalks.
+    pub fractions: Fractions,
+    /// Accumulated collision impulse since the episode began (kg m/s), by what was hit.
+    pub collision: Impulses,
 }
+
+/// Accumulated normal contact impulse between the ego car and what it touched (kg m/s).
+/// Contacts at a relative speed below `MIN_COLLISION_SPEED` are not counted.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct Impulses {
+    pub vehicles: f64,
+    pub pedestrians: f64,
+    pub other: f64,
+}
+
+/// 1 km/h: slower contacts are resting contacts, not collisions (protocol section 4).
+pub const MIN_COLLISION_SPEED: f64 = 1.0 / 3.6;
+/// The ego car's footprint (m), as in mjcf/vehicle.xml.
+pub const EGO_LENGTH: f64 = 4.5;
+pub const EGO_WIDTH: f64 = 1.9;
 
 /// Start poses of a town: the middle of every road lane, heading along it. Pose `k` is
 /// lane `k`'s midpoint, so a pose index is stable for a given town file.
@@ -89,7 +114,7 @@ pub fn start_poses(town: &Town) -> Vec<Pose2> {
 
 /// Composes the world MJCF: town (with the weather's wet look), vehicle, cameras, light,
 /// sky and fog. Returns the main document; the vehicle goes in as an included file.
-pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount]) -> (String, String) {
+pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], capacity: TrafficCounts) -> (String, String) {
     let parts = town.mjcf_parts_wet(weather.wet);
     let mut cams = String::new();
     for c in cameras {
@@ -138,6 +163,7 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount]) -> 
         s = w.sun_specular
     );
     s.push_str(&parts.worldbody);
+    s.push_str(&actors::actors_mjcf(capacity));
     s.push_str(&rain_mjcf(w));
     s.push_str("  </worldbody>\n</mujoco>\n");
     (s, vehicle)
@@ -182,6 +208,23 @@ struct EgoIds {
     spin_dof: [usize; 4],
     /// Mocap index of the rain body, when the weather rains.
     rain: Option<usize>,
+    /// Mocap indices of the actor slots.
+    npc_mocap: Vec<usize>,
+    ped_mocap: Vec<usize>,
+    /// What each geom belongs to, for collision accounting.
+    owner: Vec<Owner>,
+    /// Per traffic light: the geom ids of its red, yellow and green lamps.
+    lamps: Vec<[usize; 3]>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Owner {
+    Ego,
+    /// What the car drives on: the ground plane and the sidewalk blocks.
+    Ground,
+    Npc(usize),
+    Ped(usize),
+    Static,
 }
 
 pub struct World {
@@ -191,11 +234,16 @@ pub struct World {
     pub params: VehicleParams,
     pub model: Arc<MjModel>,
     pub data: MjData<Arc<MjModel>>,
+    pub actors: Actors,
     ids: EgoIds,
     frame: u64,
     control: Control,
     prev_vel: [f64; 3],
     accel: [f64; 3],
+    fractions: Fractions,
+    impulses: Impulses,
+    /// Junction connectors the ego driver has claimed (see `actors::vehicles`).
+    ego_claims: Vec<usize>,
 }
 
 fn id(model: &MjModel, kind: MjtObjBase, kind_name: &'static str, name: &str) -> Result<usize, WorldError> {
@@ -203,8 +251,15 @@ fn id(model: &MjModel, kind: MjtObjBase, kind_name: &'static str, name: &str) ->
 }
 
 impl World {
+    /// A world without traffic (lights still cycle).
     pub fn new(town: Arc<Town>, weather: Weather, cameras: Vec<CameraMount>) -> Result<World, WorldError> {
-        let (xml, vehicle) = compose_mjcf(&town, &weather, &cameras);
+        World::with_traffic(town, weather, cameras, TrafficCounts::NONE)
+    }
+
+    /// A world with room for `capacity` NPC cars and pedestrians; `reset_episode`
+    /// places them.
+    pub fn with_traffic(town: Arc<Town>, weather: Weather, cameras: Vec<CameraMount>, capacity: TrafficCounts) -> Result<World, WorldError> {
+        let (xml, vehicle) = compose_mjcf(&town, &weather, &cameras, capacity);
         let model = Arc::new(sim::compile_with_files(&xml, &[("vehicle.xml", &vehicle)], &format!("world {} weather {}", town.name, weather.id))?);
         let m = &model;
         let body = id(m, MjtObjBase::mjOBJ_BODY, "body", "ego")?;
@@ -222,9 +277,57 @@ impl World {
             id(m, MjtObjBase::mjOBJ_CAMERA, "camera", &format!("cam_{}", c.name))?;
         }
         let rain = m.name_to_id(MjtObjBase::mjOBJ_BODY, "rain").map(|b| m.body_mocapid()[b] as usize);
-        let ids = EgoIds { body, qpos: m.jnt_qposadr()[root] as usize, qvel: m.jnt_dofadr()[root] as usize, steer_act, torque_act, spin_dof, rain };
+        let mocap = |name: String| -> Result<usize, WorldError> { Ok(m.body_mocapid()[id(m, MjtObjBase::mjOBJ_BODY, "body", &name)?] as usize) };
+        let npc_mocap = (0..capacity.vehicles).map(|i| mocap(actors::npc_body(i))).collect::<Result<Vec<_>, _>>()?;
+        let ped_mocap = (0..capacity.pedestrians).map(|i| mocap(actors::ped_body(i))).collect::<Result<Vec<_>, _>>()?;
+        let npc_bodies: Vec<usize> = (0..capacity.vehicles).map(|i| m.name_to_id(MjtObjBase::mjOBJ_BODY, &actors::npc_body(i)).unwrap_or(usize::MAX)).collect();
+        let ped_bodies: Vec<usize> = (0..capacity.pedestrians).map(|i| m.name_to_id(MjtObjBase::mjOBJ_BODY, &actors::ped_body(i)).unwrap_or(usize::MAX)).collect();
+        let owner = (0..m.ffi().ngeom as usize)
+            .map(|g| {
+                let b = m.geom_bodyid()[g] as usize;
+                let name = m.id_to_name(MjtObjBase::mjOBJ_GEOM, g).unwrap_or("");
+                if m.body_rootid()[b] as usize == body {
+                    Owner::Ego
+                } else if let Some(i) = npc_bodies.iter().position(|&x| x == b) {
+                    Owner::Npc(i)
+                } else if let Some(i) = ped_bodies.iter().position(|&x| x == b) {
+                    Owner::Ped(i)
+                } else if name == "ground" || name.starts_with("walk_col") {
+                    Owner::Ground
+                } else {
+                    Owner::Static
+                }
+            })
+            .collect();
+        let lamps = (0..town.props.lights.len())
+            .map(|k| -> Result<[usize; 3], WorldError> {
+                Ok([
+                    id(m, MjtObjBase::mjOBJ_GEOM, "geom", &format!("tl{k}_red"))?,
+                    id(m, MjtObjBase::mjOBJ_GEOM, "geom", &format!("tl{k}_yellow"))?,
+                    id(m, MjtObjBase::mjOBJ_GEOM, "geom", &format!("tl{k}_green"))?,
+                ])
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let ids = EgoIds { body, qpos: m.jnt_qposadr()[root] as usize, qvel: m.jnt_dofadr()[root] as usize, steer_act, torque_act, spin_dof, rain, npc_mocap, ped_mocap, owner, lamps };
         let data = MjData::new(model.clone());
-        let mut w = World { town, weather, cameras, params: VehicleParams::default(), model, data, ids, frame: 0, control: Control::default(), prev_vel: [0.0; 3], accel: [0.0; 3] };
+        let actors = Actors::new(&town, capacity);
+        let mut w = World {
+            town,
+            weather,
+            cameras,
+            params: VehicleParams::default(),
+            model,
+            data,
+            actors,
+            ids,
+            frame: 0,
+            control: Control::default(),
+            prev_vel: [0.0; 3],
+            accel: [0.0; 3],
+            fractions: Fractions::default(),
+            impulses: Impulses::default(),
+            ego_claims: vec![],
+        };
         let p = start_poses(&w.town)[0];
         w.reset(p);
         Ok(w)
@@ -236,8 +339,20 @@ impl World {
         poses.get(index).copied().ok_or(WorldError::PoseOutOfRange { town: self.town.name.clone(), index, count: poses.len() })
     }
 
+    /// Starts an episode: the car at rest at `pose`, `traffic` actors placed from
+    /// `seed` (at most the world's capacity) and light phases drawn from `seed`. Returns
+    /// the traffic actually placed.
+    pub fn reset_episode(&mut self, pose: Pose2, seed: u64, traffic: TrafficCounts) -> TrafficCounts {
+        self.reset(pose);
+        let placed = self.actors.spawn(&self.town, seed, traffic, pose);
+        self.place_actors(1.0, &self.actor_poses(), &self.actor_poses());
+        self.data.forward();
+        placed
+    }
+
     /// Places the car at rest at `pose`, a few centimetres above the road so it settles
-    /// onto its springs; everything else back to the model's initial state.
+    /// onto its springs; everything else back to the model's initial state (actors keep
+    /// their places; see `reset_episode`).
     pub fn reset(&mut self, pose: Pose2) {
         self.data.reset();
         let q = self.ids.qpos;
@@ -251,10 +366,154 @@ impl World {
         qpos[q + 6] = (pose.yaw / 2.0).sin();
         self.frame = 0;
         self.move_rain();
+        let poses = self.actor_poses();
+        self.place_actors(1.0, &poses, &poses);
         self.data.forward();
         self.control = Control::default();
         self.prev_vel = [0.0; 3];
         self.accel = [0.0; 3];
+        self.impulses = Impulses::default();
+        self.ego_claims.clear();
+        self.fractions = self.town.network.footprint_fractions(&self.footprint());
+    }
+
+    /// The ego car's footprint now.
+    pub fn footprint(&self) -> Footprint {
+        let q = self.ids.qpos;
+        let m = self.body_rot();
+        Footprint { centre: v2(self.data.qpos()[q], self.data.qpos()[q + 1]), yaw: m[3].atan2(m[0]), length: EGO_LENGTH, width: EGO_WIDTH }
+    }
+
+    /// The ego car as the actors see it.
+    pub fn ego_body(&self) -> Body2 {
+        let fp = self.footprint();
+        let v = self.velocity();
+        Body2 { pos: fp.centre, yaw: fp.yaw, speed: v2(v[0], v[1]).dot(V2::from_angle(fp.yaw)), half_len: EGO_LENGTH / 2.0, half_wid: EGO_WIDTH / 2.0 }
+    }
+
+    /// Sets the junction connectors the ego's driver claims for the next step (the
+    /// expert takes part in the junction rule of `actors::vehicles`; other drivers don't).
+    pub fn set_ego_claims(&mut self, claims: Vec<usize>) {
+        self.ego_claims = claims;
+    }
+
+    /// The T-junction connectors the car's body is on, whichever driver it has: NPCs
+    /// treat them as taken.
+    fn connectors_under_ego(&self, ego: &Body2) -> Vec<usize> {
+        let net = &self.town.network;
+        let Some(j) = net.junctions.iter().position(|j| (ego.pos - j.pos).x.abs() < j.extent + 2.0 && (ego.pos - j.pos).y.abs() < j.extent + 2.0) else {
+            return vec![];
+        };
+        let node = net.junctions[j].node;
+        (0..net.lanes.len())
+            .filter(|&l| matches!(net.lanes[l].kind, LaneKind::Connector { node: n, .. } if n == node))
+            .filter(|&l| crate::town::geom::project(&net.lanes[l].pts, ego.pos).dist < ego.half_wid + 1.5)
+            .collect()
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.data.ffi().time
+    }
+
+    /// State of each traffic light now.
+    pub fn light_states(&self) -> Vec<LightState> {
+        let t = self.time();
+        (0..self.actors.lights.len()).map(|k| self.actors.lights.state(k, t)).collect()
+    }
+
+    /// Colours of the lamp geoms for the renderer: (geom id, rgba, emission), lit or dark.
+    pub fn lamp_colours(&self) -> Vec<(usize, [f32; 4], f32)> {
+        const LIT: [[f32; 4]; 3] = [[1.0, 0.12, 0.08, 1.0], [1.0, 0.78, 0.1, 1.0], [0.15, 1.0, 0.35, 1.0]];
+        const DARK: [f32; 4] = [0.07, 0.07, 0.07, 1.0];
+        let mut out = Vec::new();
+        for (k, st) in self.light_states().into_iter().enumerate() {
+            let on = match st {
+                LightState::Red => 0,
+                LightState::Yellow => 1,
+                LightState::Green => 2,
+            };
+            for (j, &g) in self.ids.lamps[k].iter().enumerate() {
+                out.push(if j == on { (g, LIT[j], 0.9) } else { (g, DARK, 0.0) });
+            }
+        }
+        out
+    }
+
+    /// Where each actor body goes: (x, y, z, yaw), NPCs then walkers.
+    fn actor_poses(&self) -> Vec<[f64; 4]> {
+        let net = &self.town.network;
+        let curb = net.road.curb_height;
+        let mut out = Vec::with_capacity(self.ids.npc_mocap.len() + self.ids.ped_mocap.len());
+        for i in 0..self.ids.npc_mocap.len() {
+            out.push(match self.actors.npcs.get(i) {
+                Some(n) => [n.body.pos.x, n.body.pos.y, 0.0, n.body.yaw],
+                None => [6.0 * i as f64, 0.0, actors::PARKED_Z, 0.0],
+            });
+        }
+        for i in 0..self.ids.ped_mocap.len() {
+            out.push(match self.actors.walkers.get(i) {
+                Some(w) => {
+                    let z = if net.area_at(w.body.pos, 0.0) == crate::town::query::Area::Sidewalk { curb } else { 0.0 };
+                    [w.body.pos.x, w.body.pos.y, z, w.body.yaw]
+                }
+                None => [2.0 * i as f64, 10.0, actors::PARKED_Z, 0.0],
+            });
+        }
+        out
+    }
+
+    /// Moves the actor bodies a fraction `f` of the way from `from` to `to`.
+    fn place_actors(&mut self, f: f64, from: &[[f64; 4]], to: &[[f64; 4]]) {
+        let ids: Vec<usize> = self.ids.npc_mocap.iter().chain(self.ids.ped_mocap.iter()).copied().collect();
+        for (k, &mid) in ids.iter().enumerate() {
+            let (a, b) = (from[k], to[k]);
+            let yaw = a[3] + f * wrap_angle(b[3] - a[3]);
+            self.data.mocap_pos_mut()[mid] = [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])];
+            self.data.mocap_quat_mut()[mid] = [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()];
+        }
+    }
+
+    /// Adds this physics step's ego contacts to the impulse totals and marks the actors
+    /// the car touched.
+    fn account_contacts(&mut self) {
+        let v = self.velocity();
+        let ego_v = v2(v[0], v[1]);
+        let n = self.data.ffi().ncon as usize;
+        for c in 0..n {
+            let con = &self.data.contact()[c];
+            let (g1, g2) = (con.geom1 as usize, con.geom2 as usize);
+            let (o1, o2) = (self.ids.owner[g1], self.ids.owner[g2]);
+            let other = match (o1, o2) {
+                (Owner::Ego, o) | (o, Owner::Ego) if o != Owner::Ego => o,
+                _ => continue,
+            };
+            let other_v = match other {
+                Owner::Ground => continue,
+                Owner::Npc(i) => self.actors.npcs.get(i).map_or(V2::default(), |a| a.body.velocity()),
+                Owner::Ped(i) => self.actors.walkers.get(i).map_or(V2::default(), |a| a.body.velocity()),
+                _ => V2::default(),
+            };
+            if (ego_v - other_v).len() < MIN_COLLISION_SPEED {
+                continue;
+            }
+            let f = self.data.contact_force(c)[0].abs() * PHYSICS_DT;
+            match other {
+                Owner::Npc(i) => {
+                    self.impulses.vehicles += f;
+                    if let Some(a) = self.actors.npcs.get_mut(i) {
+                        a.hit = true;
+                    }
+                }
+                Owner::Ped(i) => {
+                    self.impulses.pedestrians += f;
+                    if let Some(a) = self.actors.walkers.get_mut(i) {
+                        a.hit = true;
+                    }
+                }
+                _ => self.impulses.other += f,
+            }
+        }
     }
 
     /// Applies `control` (clamped; NaN refused by the caller, see `Control::sanitised`)
@@ -263,7 +522,18 @@ impl World {
         let c = control.sanitised().unwrap_or_default();
         self.control = c;
         let (l, r) = self.params.steer_angles(c.steer as f64);
-        for _ in 0..SUBSTEPS {
+        // Actors decide on the state at the start of the step, then glide there.
+        let from = self.actor_poses();
+        if !self.actors.npcs.is_empty() || !self.actors.walkers.is_empty() {
+            let ego = self.ego_body();
+            let t = self.time();
+            let mut taken = std::mem::take(&mut self.ego_claims);
+            taken.extend(self.connectors_under_ego(&ego));
+            self.actors.step(&self.town.network, t, ego, &taken, CONTROL_DT);
+        }
+        let to = self.actor_poses();
+        for k in 0..SUBSTEPS {
+            self.place_actors((k + 1) as f64 / SUBSTEPS as f64, &from, &to);
             let spin: [f64; 4] = std::array::from_fn(|i| self.data.qvel()[self.ids.spin_dof[i]]);
             let torques = self.params.wheel_torques(&c, spin);
             let v = self.velocity();
@@ -286,8 +556,10 @@ impl World {
                 f[1] = 0.0;
             }
             self.data.step();
+            self.account_contacts();
         }
         self.frame += 1;
+        self.fractions = self.town.network.footprint_fractions(&self.footprint());
         self.move_rain();
         let v = self.velocity();
         let a_world: [f64; 3] = std::array::from_fn(|i| (v[i] - self.prev_vel[i]) / CONTROL_DT);
@@ -358,6 +630,8 @@ impl World {
             forward_speed: v[0] * heading[0] + v[1] * heading[1] + v[2] * heading[2],
             accel: self.accel,
             control: self.control,
+            fractions: self.fractions,
+            collision: self.impulses,
         }
     }
 }

@@ -1,0 +1,204 @@
+//! Everything in the world besides the ego car: traffic lights, NPC vehicles and
+//! pedestrians. Each is advanced by the world once per control step, before the physics,
+//! from its own seeded RNG; the world then moves their (kinematic) bodies smoothly over
+//! the physics substeps.
+
+pub mod lights;
+pub mod vehicles;
+pub mod walkers;
+
+use crate::rng::Rng;
+use crate::town::Town;
+use crate::town::geom::V2;
+use crate::town::network::{LaneKind, Network};
+use crate::world::Pose2;
+pub use lights::{LightState, Lights};
+use std::fmt::Write;
+pub use vehicles::Npc;
+pub use walkers::{WalkGraph, Walker};
+
+/// How many vehicles and pedestrians (a world's capacity, or an episode's counts).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrafficCounts {
+    pub vehicles: usize,
+    pub pedestrians: usize,
+}
+
+impl TrafficCounts {
+    pub const NONE: TrafficCounts = TrafficCounts { vehicles: 0, pedestrians: 0 };
+}
+
+/// A moving thing seen from above: a box (cars) or a disc (walkers) with a speed along
+/// its heading.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Body2 {
+    pub pos: V2,
+    pub yaw: f64,
+    pub speed: f64,
+    pub half_len: f64,
+    pub half_wid: f64,
+}
+
+impl Body2 {
+    pub fn car(pos: V2, yaw: f64, speed: f64) -> Body2 {
+        Body2 { pos, yaw, speed, half_len: vehicles::NPC_HALF_LEN, half_wid: vehicles::NPC_HALF_WID }
+    }
+    pub fn walker(pos: V2, yaw: f64, speed: f64) -> Body2 {
+        let r = walkers::WALKER_RADIUS;
+        Body2 { pos, yaw, speed, half_len: r, half_wid: r }
+    }
+    pub fn dir(&self) -> V2 {
+        V2::from_angle(self.yaw)
+    }
+    pub fn velocity(&self) -> V2 {
+        self.dir() * self.speed
+    }
+    /// Is `q` inside the body grown by `mx` along and `my` across it?
+    pub fn covers(&self, q: V2, mx: f64, my: f64) -> bool {
+        let d = q - self.pos;
+        let f = self.dir();
+        d.dot(f).abs() <= self.half_len + mx && d.cross(f).abs() <= self.half_wid + my
+    }
+}
+
+pub struct Actors {
+    pub capacity: TrafficCounts,
+    pub lights: Lights,
+    pub npcs: Vec<Npc>,
+    pub walkers: Vec<Walker>,
+    pub walk: WalkGraph,
+    pub conflicts: Vec<Vec<usize>>,
+}
+
+/// Spawned cars keep this far apart (m), and this far from the ego's start.
+const SPAWN_GAP: f64 = 12.0;
+const SPAWN_EGO_GAP: f64 = 30.0;
+const SPAWN_WALKER_EGO_GAP: f64 = 10.0;
+
+impl Actors {
+    pub fn new(town: &Town, capacity: TrafficCounts) -> Actors {
+        let net = &town.network;
+        Actors { capacity, lights: Lights::new(town, 0), npcs: vec![], walkers: vec![], walk: WalkGraph::build(net), conflicts: vehicles::conflicts(net) }
+    }
+
+    /// Places `counts` actors (at most the capacity) from `seed`, away from the ego
+    /// start, and draws the light phases. Returns the counts actually placed.
+    pub fn spawn(&mut self, town: &Town, seed: u64, counts: TrafficCounts, ego: Pose2) -> TrafficCounts {
+        let net = &town.network;
+        self.lights = Lights::new(town, seed);
+        self.npcs.clear();
+        self.walkers.clear();
+        let ego = crate::town::geom::v2(ego.x, ego.y);
+        let mut rng = Rng::new(seed, 0x7370_6177_6e);
+        let lanes: Vec<usize> = (0..net.lanes.len()).filter(|&l| matches!(net.lanes[l].kind, LaneKind::Road { .. }) && net.lanes[l].length > 10.0).collect();
+        let want = counts.vehicles.min(self.capacity.vehicles);
+        let mut tries = 0;
+        while self.npcs.len() < want && tries < 5000 && !lanes.is_empty() {
+            tries += 1;
+            let lane = lanes[rng.below(lanes.len())];
+            let s = rng.uniform(vehicles::NPC_HALF_LEN + 1.0, net.lanes[lane].length - vehicles::NPC_HALF_LEN - 1.0);
+            let (p, _) = crate::town::geom::point_at(&net.lanes[lane].pts, s);
+            if p.dist(ego) < SPAWN_EGO_GAP || self.npcs.iter().any(|n| n.body.pos.dist(p) < SPAWN_GAP) {
+                continue;
+            }
+            let i = self.npcs.len() as u64;
+            self.npcs.push(Npc::new(net, lane, s, seed, i));
+        }
+        let want = counts.pedestrians.min(self.capacity.pedestrians);
+        let mut tries = 0;
+        while self.walkers.len() < want && tries < 5000 && !self.walk.edges.is_empty() {
+            tries += 1;
+            let w = Walker::new(&self.walk, &mut rng, seed, self.walkers.len() as u64);
+            if w.body.pos.dist(ego) < SPAWN_WALKER_EGO_GAP {
+                continue;
+            }
+            self.walkers.push(w);
+        }
+        TrafficCounts { vehicles: self.npcs.len(), pedestrians: self.walkers.len() }
+    }
+
+    /// Connectors that cars are on or have claimed: (car index, lane); the ego is car
+    /// `npcs.len()`.
+    pub fn taken(&self, net: &Network, ego_taken: &[usize]) -> Vec<(usize, usize)> {
+        let mut t = Vec::new();
+        for (i, n) in self.npcs.iter().enumerate() {
+            if let Some(c) = n.on_connector(net) {
+                t.push((i, c));
+            }
+            if let Some(c) = n.claim {
+                t.push((i, c));
+            }
+        }
+        t.extend(ego_taken.iter().map(|&c| (self.npcs.len(), c)));
+        t
+    }
+
+    /// Advances everything by `dt` seconds; `time` is the simulated time at the start
+    /// of the step. `ego_taken`: the connectors the ego car is on or has claimed.
+    pub fn step(&mut self, net: &Network, time: f64, ego: Body2, ego_taken: &[usize], dt: f64) {
+        let mut cars: Vec<Body2> = self.npcs.iter().map(|n| n.body).collect();
+        cars.push(ego);
+        let walkers: Vec<Body2> = self.walkers.iter().map(|w| w.body).collect();
+        let mut taken = self.taken(net, ego_taken);
+        let scene = vehicles::Scene { net, lights: &self.lights, time, cars: &cars, walkers: &walkers, conflicts: &self.conflicts };
+        for (i, n) in self.npcs.iter_mut().enumerate() {
+            n.step(&scene, i, &mut taken, dt);
+        }
+        let mut cars: Vec<Body2> = self.npcs.iter().map(|n| n.body).collect();
+        cars.push(ego);
+        for w in &mut self.walkers {
+            w.step(&self.walk, &cars, dt);
+        }
+    }
+}
+
+/// Body names of actor slot `i`.
+pub fn npc_body(i: usize) -> String {
+    format!("npc_{i}")
+}
+pub fn ped_body(i: usize) -> String {
+    format!("ped_{i}")
+}
+
+/// Where unused actor bodies wait: under the ground, out of every camera's view.
+pub const PARKED_Z: f64 = -30.0;
+
+/// Mocap bodies for `capacity` actors. Colours come from the slot index, so a model is
+/// the same for every episode; geom names carry the segmentation class.
+pub fn actors_mjcf(capacity: TrafficCounts) -> String {
+    const PAINT: [[f64; 3]; 8] = [
+        [0.7, 0.1, 0.1],
+        [0.85, 0.85, 0.85],
+        [0.1, 0.1, 0.12],
+        [0.2, 0.35, 0.2],
+        [0.8, 0.6, 0.1],
+        [0.35, 0.35, 0.4],
+        [0.15, 0.2, 0.5],
+        [0.5, 0.3, 0.2],
+    ];
+    const CLOTHES: [[f64; 3]; 6] = [[0.2, 0.2, 0.5], [0.5, 0.1, 0.1], [0.15, 0.15, 0.15], [0.6, 0.55, 0.4], [0.1, 0.4, 0.3], [0.7, 0.7, 0.7]];
+    let rgb = |c: [f64; 3]| format!("{:.2} {:.2} {:.2} 1", c[0], c[1], c[2]);
+    // Collide with the ego chassis (contype 3 conaffinity 2), never with the town.
+    let col = "contype=\"2\" conaffinity=\"2\"";
+    let vis = "contype=\"0\" conaffinity=\"0\"";
+    let mut s = String::new();
+    for i in 0..capacity.vehicles {
+        let n = npc_body(i);
+        let _ = writeln!(s, "    <body name=\"{n}\" mocap=\"true\" pos=\"{} 0 {PARKED_Z}\">", 6.0 * i as f64);
+        let _ = writeln!(s, "      <geom name=\"{n}_body\" type=\"box\" pos=\"0 0 0.62\" size=\"2.2 0.9 0.3\" rgba=\"{}\" {col}/>", rgb(PAINT[i % PAINT.len()]));
+        let _ = writeln!(s, "      <geom name=\"{n}_cabin\" type=\"box\" pos=\"-0.25 0 1.17\" size=\"1.2 0.8 0.27\" rgba=\"0.08 0.1 0.12 1\" {col}/>");
+        for (k, (x, y)) in [(1.4, 0.82), (1.4, -0.82), (-1.4, 0.82), (-1.4, -0.82)].into_iter().enumerate() {
+            let _ = writeln!(s, "      <geom name=\"{n}_wheel{k}\" type=\"cylinder\" pos=\"{x} {y} 0.34\" size=\"0.34 0.1\" euler=\"1.5708 0 0\" rgba=\"0.05 0.05 0.05 1\" {vis}/>");
+        }
+        s.push_str("    </body>\n");
+    }
+    for i in 0..capacity.pedestrians {
+        let n = ped_body(i);
+        let _ = writeln!(s, "    <body name=\"{n}\" mocap=\"true\" pos=\"{} 10 {PARKED_Z}\">", 2.0 * i as f64);
+        let _ = writeln!(s, "      <geom name=\"{n}_body\" type=\"capsule\" fromto=\"0 0 0.45 0 0 1.3\" size=\"0.22\" rgba=\"{}\" {col}/>", rgb(CLOTHES[i % CLOTHES.len()]));
+        let _ = writeln!(s, "      <geom name=\"{n}_head\" type=\"sphere\" pos=\"0 0 1.62\" size=\"0.12\" rgba=\"0.8 0.65 0.5 1\" {vis}/>");
+        s.push_str("    </body>\n");
+    }
+    s
+}

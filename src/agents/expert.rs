@@ -1,0 +1,204 @@
+//! The privileged expert: it reads the route, the lane centrelines, every actor and the
+//! light states. Pure pursuit on the route's centreline for steering; a speed target
+//! from the protocol's speeds (about 35 km/h on straights, 15 km/h in turns), lowered to
+//! stop before red lights, cars and walkers ahead; a PI controller to reach it.
+
+use super::{Agent, Observation};
+use crate::actors::vehicles::{is_turn, junction_entry};
+use crate::actors::{Body2, LightState};
+use crate::town::geom::{V2, point_at};
+use crate::town::network::Network;
+use crate::world::{Control, VehicleParams};
+
+/// Target speeds (m/s).
+pub const CRUISE: f64 = 35.0 / 3.6;
+pub const TURN: f64 = 15.0 / 3.6;
+/// Deceleration used to plan slowing down for turns (m/s^2) and for stops.
+const PLAN_DECEL: f64 = 1.5;
+const STOP_DECEL: f64 = 3.0;
+/// How far ahead the expert looks along its route (m).
+const HORIZON: f64 = 50.0;
+/// Distances kept to what is ahead (m, front bumper to obstacle).
+const CAR_GAP: f64 = 3.5;
+const WALKER_GAP: f64 = 4.5;
+const LINE_GAP: f64 = 0.8;
+
+#[derive(Debug, Clone)]
+pub struct Expert {
+    params: VehicleParams,
+    integral: f64,
+    claims: Vec<usize>,
+    /// The speed it aimed at in the last step (m/s), for logs.
+    pub target_speed: f64,
+}
+
+impl Default for Expert {
+    fn default() -> Self {
+        Expert::new()
+    }
+}
+
+struct Sample {
+    d: f64,
+    p: V2,
+}
+
+impl Expert {
+    pub fn new() -> Expert {
+        Expert { params: VehicleParams::default(), integral: 0.0, claims: vec![], target_speed: 0.0 }
+    }
+
+    fn samples(net: &Network, slices: &[(usize, f64, f64)]) -> Vec<Sample> {
+        let mut out = Vec::new();
+        let mut base = 0.0;
+        for &(lane, from, to) in slices {
+            let mut s = from;
+            while s < to {
+                out.push(Sample { d: base + (s - from), p: point_at(&net.lanes[lane].pts, s).0 });
+                s += 1.0;
+            }
+            base += to - from;
+        }
+        out
+    }
+
+    /// Steering toward the route point `lookahead` metres ahead (pure pursuit about the
+    /// rear axle), as a command in [-1, 1] with positive to the right.
+    fn steer(&self, ego: &Body2, target: V2) -> f64 {
+        let f = ego.dir();
+        let rear = ego.pos - f * (self.params.wheelbase / 2.0);
+        let to = target - rear;
+        let l = to.len().max(0.5);
+        let alpha = f.cross(to).atan2(f.dot(to));
+        let kappa = 2.0 * alpha.sin() / l;
+        if kappa.abs() < 1e-6 {
+            return 0.0;
+        }
+        let r = 1.0 / kappa.abs();
+        let r_inner = (r - self.params.track / 2.0).max(self.params.wheelbase * 0.5);
+        let inner = (self.params.wheelbase / r_inner).atan();
+        let cmd = (inner / self.params.max_steer).min(1.0);
+        // Left (counter-clockwise) curvature is a negative steer command.
+        if kappa > 0.0 { -cmd } else { cmd }
+    }
+}
+
+impl Agent for Expert {
+    fn name(&self) -> String {
+        "expert".into()
+    }
+
+    fn reset(&mut self) {
+        self.integral = 0.0;
+        self.claims.clear();
+        self.target_speed = 0.0;
+    }
+
+    fn claims(&self) -> Vec<usize> {
+        self.claims.clone()
+    }
+
+    fn act(&mut self, obs: &Observation) -> Control {
+        let world = obs.world;
+        let net = &world.town.network;
+        let ego = world.ego_body();
+        let v: f64 = obs.measurements.forward_speed;
+        let t = world.time();
+        let slices = obs.route.ahead(net, HORIZON);
+        let samples = Expert::samples(net, &slices);
+        let remaining = obs.route.remaining(net);
+
+        // --- steering -------------------------------------------------------------------
+        let lookahead = (2.5 + 0.4 * v.max(0.0)).clamp(3.5, 8.0);
+        let target = samples.iter().find(|s| s.d >= lookahead).or(samples.last()).map(|s| s.p);
+        let steer = match target {
+            Some(p) if remaining > 0.5 => self.steer(&ego, p),
+            _ => 0.0,
+        };
+
+        // --- speed target ---------------------------------------------------------------
+        let mut vt: f64 = CRUISE;
+        let mut d = -obs.route.s;
+        for &l in obs.route.route.lanes.iter().skip(obs.route.idx) {
+            if d > HORIZON {
+                break;
+            }
+            if is_turn(net, l) {
+                vt = vt.min((TURN * TURN + 2.0 * PLAN_DECEL * d.max(0.0)).sqrt());
+            }
+            d += net.lanes[l].length;
+        }
+        let stop_at = |gap: f64, margin: f64| (2.0 * STOP_DECEL * (gap - margin).max(0.0)).sqrt();
+
+        // Cars and walkers on the path.
+        let actors = &world.actors;
+        let near = |b: &Body2| b.pos.dist(ego.pos) < HORIZON + 6.0;
+        let cars: Vec<&Body2> = actors.npcs.iter().map(|n| &n.body).filter(|b| near(b)).collect();
+        let walkers: Vec<&Body2> = actors.walkers.iter().map(|w| &w.body).filter(|b| near(b)).collect();
+        'scan: for s in samples.iter().filter(|s| s.d > 0.0) {
+            for c in &cars {
+                if c.covers(s.p, 0.5, ego.half_wid + 0.35) {
+                    let gap = s.d - ego.half_len;
+                    vt = vt.min(stop_at(gap, CAR_GAP) + c.speed.max(0.0) * 0.8);
+                    break 'scan;
+                }
+            }
+            for w in &walkers {
+                let soon = w.pos + w.velocity() * 1.5;
+                if w.covers(s.p, 0.5, ego.half_wid + 0.6) || s.p.dist(soon) < ego.half_wid + 0.8 {
+                    let gap = s.d - ego.half_len;
+                    vt = vt.min(stop_at(gap, WALKER_GAP));
+                    break 'scan;
+                }
+            }
+        }
+
+        // Lights and the junction rule at the next T-junction on the route.
+        self.claims.clear();
+        let mut to_end = 0.0;
+        for (i, &(lane, from, to)) in slices.iter().enumerate() {
+            if junction_entry(net, lane).is_some() {
+                if i == 0 {
+                    // Inside the junction: keep its connector.
+                    self.claims.push(lane);
+                    break;
+                }
+                let (j, road) = junction_entry(net, lane).expect("checked above");
+                let gap = to_end - ego.half_len;
+                let light = actors.lights.approach_state(j, road, t);
+                let must_stop = match light {
+                    LightState::Green => false,
+                    LightState::Yellow => gap > v * v / (2.0 * STOP_DECEL),
+                    LightState::Red => true,
+                };
+                let taken = actors.taken(net, &[]);
+                let blocked = taken.iter().any(|&(_, c)| actors.conflicts[lane].contains(&c));
+                if must_stop || blocked {
+                    vt = vt.min(stop_at(gap, LINE_GAP));
+                } else if gap < v * v / (2.0 * STOP_DECEL) + 5.0 {
+                    self.claims.push(lane);
+                }
+                break;
+            }
+            to_end += to - from;
+        }
+        // Near the goal: arrive, then stop.
+        vt = vt.min(stop_at(remaining + 1.5, 0.0).max(1.0));
+        self.target_speed = vt;
+
+        // --- PI speed control -----------------------------------------------------------
+        let err = vt - v;
+        let mut c = Control { steer: steer as f32, throttle: 0.0, brake: 0.0 };
+        if vt < 0.2 && v < 0.5 {
+            self.integral = 0.0;
+            c.brake = 1.0;
+        } else if err >= -0.3 {
+            self.integral = (self.integral + err * 0.1).clamp(0.0, 4.0);
+            c.throttle = (0.3 * err + 0.08 * self.integral + 0.02 * vt).clamp(0.0, 1.0) as f32;
+        } else {
+            self.integral *= 0.9;
+            c.brake = (0.25 * -err).clamp(0.0, 1.0) as f32;
+        }
+        c
+    }
+}

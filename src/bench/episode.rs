@@ -1,0 +1,200 @@
+//! One episode: a world reset to a start, a route to a goal, an agent driving until it
+//! arrives, runs out of time, or the episode fails. The per-frame log is everything the
+//! metrics need; nothing outside the episode's spec and the agent affects it.
+
+use crate::actors::TrafficCounts;
+use crate::agents::{Agent, Observation};
+use crate::plan::{self, Command, LanePos, Route, RouteTracker};
+use crate::sensors::render::{Images, Renderer, View, Want};
+use crate::world::World;
+
+/// Success: within this distance (m, 2D) of the goal (protocol section 5).
+pub const SUCCESS_RADIUS: f64 = 2.0;
+
+/// Time budget (s) for a route of `length` m: driven at 10 km/h, plus 10 s.
+pub fn time_budget(length: f64) -> f64 {
+    length / (10.0 / 3.6) + 10.0
+}
+
+/// What defines an episode once the world (town, weather) is chosen.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct EpisodeSpec {
+    pub start: LanePos,
+    pub goal: LanePos,
+    pub traffic: TrafficCounts,
+    /// Seeds the traffic, the light phases and anything random in the agent's world.
+    pub seed: u64,
+}
+
+/// One line of the per-frame log.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FrameRecord {
+    pub frame: u64,
+    pub time: f64,
+    pub x: f64,
+    pub y: f64,
+    pub yaw: f64,
+    pub speed: f64,
+    pub steer: f32,
+    pub throttle: f32,
+    pub brake: f32,
+    pub command: u8,
+    pub opposite_lane: f64,
+    pub off_road: f64,
+    pub sidewalk: f64,
+    pub collision_vehicles: f64,
+    pub collision_pedestrians: f64,
+    pub collision_other: f64,
+    /// Distance left along the route and straight-line distance to the goal (m).
+    pub remaining: f64,
+    pub goal_distance: f64,
+}
+
+impl FrameRecord {
+    pub const CSV_HEADER: &'static str = "frame,time,x,y,yaw,speed,steer,throttle,brake,command,opposite_lane,off_road,sidewalk,collision_vehicles,collision_pedestrians,collision_other,remaining,goal_distance";
+
+    /// A CSV line; floats in Rust's shortest round-trip form, so logs compare bitwise.
+    pub fn csv(&self) -> String {
+        format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            self.frame,
+            self.time,
+            self.x,
+            self.y,
+            self.yaw,
+            self.speed,
+            self.steer,
+            self.throttle,
+            self.brake,
+            self.command,
+            self.opposite_lane,
+            self.off_road,
+            self.sidewalk,
+            self.collision_vehicles,
+            self.collision_pedestrians,
+            self.collision_other,
+            self.remaining,
+            self.goal_distance
+        )
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Ending {
+    Success,
+    Timeout,
+    /// The simulation diverged or the agent returned an invalid control.
+    Failed { reason: String },
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct EpisodeResult {
+    pub ending: Ending,
+    pub route_length: f64,
+    pub time_budget: f64,
+    /// Simulated seconds driven.
+    pub duration: f64,
+    pub frames: usize,
+    pub replans: u32,
+    /// Controls outside their range, clamped before use.
+    pub clamped_controls: u32,
+    pub placed: TrafficCounts,
+    #[serde(skip)]
+    pub log: Vec<FrameRecord>,
+}
+
+impl EpisodeResult {
+    pub fn success(&self) -> bool {
+        self.ending == Ending::Success
+    }
+}
+
+fn record(world: &World, tracker: &RouteTracker, command: Command) -> FrameRecord {
+    let m = world.measurements();
+    let net = &world.town.network;
+    let (g, _) = tracker.route.goal.point(net);
+    FrameRecord {
+        frame: m.frame,
+        time: m.time,
+        x: m.pos[0],
+        y: m.pos[1],
+        yaw: m.yaw,
+        speed: m.forward_speed,
+        steer: m.control.steer,
+        throttle: m.control.throttle,
+        brake: m.control.brake,
+        command: command.code(),
+        opposite_lane: m.fractions.opposite_lane,
+        off_road: m.fractions.off_road,
+        sidewalk: m.fractions.sidewalk,
+        collision_vehicles: m.collision.vehicles,
+        collision_pedestrians: m.collision.pedestrians,
+        collision_other: m.collision.other,
+        remaining: tracker.remaining(net),
+        goal_distance: g.dist(crate::town::geom::v2(m.pos[0], m.pos[1])),
+    }
+}
+
+/// Optional per-frame output: the record and, when rendering, the images.
+pub type FrameSink<'a> = dyn FnMut(&FrameRecord, Option<&[Images]>) + 'a;
+
+/// Runs one episode. `renderer` is needed when the agent wants images or `sink` wants
+/// them; every camera of the world is rendered at the network view.
+pub fn run(world: &mut World, agent: &mut dyn Agent, spec: &EpisodeSpec, mut renderer: Option<&mut Renderer>, sink: Option<&mut FrameSink>) -> Result<EpisodeResult, plan::PlanError> {
+    let net = world.town.network.clone();
+    let route: Route = plan::route(&net, spec.start, spec.goal)?;
+    let budget = time_budget(route.length);
+    let placed = world.reset_episode(spec.start.pose(&net), spec.seed, spec.traffic);
+    agent.reset();
+    let mut tracker = RouteTracker::new(route.clone());
+    let mut log = Vec::new();
+    let mut clamped = 0u32;
+    let mut sink = sink;
+    let (goal, _) = spec.goal.point(&net);
+    let ending = loop {
+        let m = world.measurements();
+        let pos = crate::town::geom::v2(m.pos[0], m.pos[1]);
+        tracker.update(&net, pos, m.yaw);
+        let command = tracker.command(&net, SUCCESS_RADIUS);
+        let rec = record(world, &tracker, command);
+        let want_images = agent.needs_images() || sink.is_some() && renderer.is_some();
+        let images: Option<Vec<Images>> = match (&mut renderer, want_images) {
+            (Some(r), true) => {
+                r.set_geom_colours(&world.lamp_colours());
+                let cams = world.cameras.clone();
+                match cams.iter().enumerate().map(|(i, cam)| r.render(&mut world.data, i, View::Network, Want::ALL, cam)).collect::<Result<Vec<_>, _>>() {
+                    Ok(v) => Some(v),
+                    Err(e) => break Ending::Failed { reason: format!("rendering failed at frame {}: {e}", m.frame) },
+                }
+            }
+            _ => None,
+        };
+        if let Some(s) = sink.as_deref_mut() {
+            s(&rec, images.as_deref());
+        }
+        log.push(rec);
+        if pos.dist(goal) <= SUCCESS_RADIUS {
+            break Ending::Success;
+        }
+        if m.time >= budget {
+            break Ending::Timeout;
+        }
+        let control = {
+            let obs = Observation { measurements: &m, command, images: images.as_deref(), world, route: &tracker };
+            agent.act(&obs)
+        };
+        let Some(c) = control.sanitised() else {
+            break Ending::Failed { reason: format!("agent '{}' returned a non-finite control {control:?} at frame {}", agent.name(), m.frame) };
+        };
+        if c != control {
+            clamped += 1;
+        }
+        world.set_ego_claims(agent.claims());
+        if let Err(d) = world.step(c) {
+            break Ending::Failed { reason: format!("simulation diverged: {d}") };
+        }
+    };
+    let last = log.last().map_or(0.0, |r| r.time);
+    Ok(EpisodeResult { ending, route_length: route.length, time_budget: budget, duration: last, frames: log.len(), replans: tracker.replans, clamped_controls: clamped, placed, log })
+}

@@ -1,0 +1,4 @@
+//! The benchmark: episodes (one start, one goal, one agent) and, built on them, the
+//! CoRL 2017 suite runner, metrics and reports.
+
+pub mod episode;

@@ -1,0 +1,328 @@
+//! Routes on the directed lane graph and the high-level command of each frame.
+//!
+//! A route is a chain of lanes from a start position on one lane to a goal position on
+//! another, shortest by centreline length (Dijkstra, ties broken by lane index so the
+//! same query always gives the same route). `RouteTracker` follows the car along it,
+//! re-plans when the car leaves it, and gives the protocol's command: "follow lane" more
+//! than `COMMAND_DISTANCE` from the next T-junction, otherwise that junction's manoeuvre.
+
+use crate::rng::Rng;
+use crate::town::Town;
+use crate::town::geom::{V2, point_at, project, wrap_angle};
+use crate::town::network::{LaneKind, Network, NodeKind, Turn};
+use crate::world::Pose2;
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+/// The CIL high-level command codes (protocol section 4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[repr(u8)]
+pub enum Command {
+    ReachGoal = 0,
+    FollowLane = 2,
+    Left = 3,
+    Right = 4,
+    Straight = 5,
+}
+
+impl Command {
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+    pub fn from_code(c: u8) -> Option<Command> {
+        Some(match c {
+            0 => Command::ReachGoal,
+            2 => Command::FollowLane,
+            3 => Command::Left,
+            4 => Command::Right,
+            5 => Command::Straight,
+            _ => return None,
+        })
+    }
+    fn of_turn(t: Turn) -> Command {
+        match t {
+            Turn::Left => Command::Left,
+            Turn::Right => Command::Right,
+            Turn::Straight => Command::Straight,
+        }
+    }
+}
+
+/// Closer than this to the next junction along the route (m), the command is its manoeuvre.
+pub const COMMAND_DISTANCE: f64 = 33.0;
+/// A car this far (m) from every lane centreline of its heading is off the lane graph.
+pub const MAX_LANE_OFFSET: f64 = 4.0;
+
+/// A position on a lane: lane index and arc length along its centreline.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct LanePos {
+    pub lane: usize,
+    pub s: f64,
+}
+
+impl LanePos {
+    pub fn point(&self, net: &Network) -> (V2, V2) {
+        point_at(&net.lanes[self.lane].pts, self.s)
+    }
+    pub fn pose(&self, net: &Network) -> Pose2 {
+        let (p, d) = self.point(net);
+        Pose2 { x: p.x, y: p.y, yaw: d.angle() }
+    }
+}
+
+/// The lane position nearest to `p` among lanes heading within 60 degrees of `yaw`, and
+/// its distance; `None` when no such lane is within `MAX_LANE_OFFSET`.
+pub fn locate(net: &Network, p: V2, yaw: f64) -> Option<(LanePos, f64)> {
+    let mut best: Option<(LanePos, f64)> = None;
+    for (i, lane) in net.lanes.iter().enumerate() {
+        let pr = project(&lane.pts, p);
+        if pr.dist > MAX_LANE_OFFSET || wrap_angle(pr.dir.angle() - yaw).abs() > std::f64::consts::FRAC_PI_3 {
+            continue;
+        }
+        // Prefer road lanes to connectors at equal distance (their ends coincide).
+        let score = pr.dist + if matches!(lane.kind, LaneKind::Connector { .. }) { 1e-6 } else { 0.0 };
+        if best.as_ref().is_none_or(|b| score < b.1) {
+            best = Some((LanePos { lane: i, s: pr.s }, score));
+        }
+    }
+    best
+}
+
+/// A planned route: `lanes[0]` from `start.s`, whole lanes, then the last lane up to `goal.s`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Route {
+    pub lanes: Vec<usize>,
+    pub start: LanePos,
+    pub goal: LanePos,
+    /// Length along the centrelines (m).
+    pub length: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    #[error("lane {lane} does not exist (the town has {count} lanes)")]
+    NoLane { lane: usize, count: usize },
+    #[error("no route from lane {from} to lane {to}")]
+    NoRoute { from: usize, to: usize },
+}
+
+#[derive(PartialEq)]
+struct Item(f64, usize);
+impl Eq for Item {}
+impl Ord for Item {
+    fn cmp(&self, o: &Self) -> Ordering {
+        // Min-heap on cost, then on lane index.
+        o.0.total_cmp(&self.0).then(o.1.cmp(&self.1))
+    }
+}
+impl PartialOrd for Item {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+
+/// The shortest route from `start` to `goal`.
+pub fn route(net: &Network, start: LanePos, goal: LanePos) -> Result<Route, PlanError> {
+    let count = net.lanes.len();
+    for l in [start.lane, goal.lane] {
+        if l >= count {
+            return Err(PlanError::NoLane { lane: l, count });
+        }
+    }
+    if start.lane == goal.lane && goal.s >= start.s {
+        return Ok(Route { lanes: vec![start.lane], start, goal, length: goal.s - start.s });
+    }
+    // Dijkstra over lanes; the cost of reaching a lane is the distance to its start.
+    let mut dist = vec![f64::INFINITY; count];
+    let mut prev = vec![usize::MAX; count];
+    let mut heap = BinaryHeap::new();
+    let first = net.lanes[start.lane].length - start.s;
+    for &n in &net.lanes[start.lane].next {
+        if first < dist[n] {
+            dist[n] = first;
+            prev[n] = start.lane;
+            heap.push(Item(first, n));
+        }
+    }
+    while let Some(Item(d, l)) = heap.pop() {
+        if d > dist[l] || l == goal.lane {
+            continue;
+        }
+        let nd = d + net.lanes[l].length;
+        for &n in &net.lanes[l].next {
+            if nd < dist[n] {
+                dist[n] = nd;
+                prev[n] = l;
+                heap.push(Item(nd, n));
+            }
+        }
+    }
+    if !dist[goal.lane].is_finite() {
+        return Err(PlanError::NoRoute { from: start.lane, to: goal.lane });
+    }
+    let mut lanes = vec![goal.lane];
+    let mut l = goal.lane;
+    // The start lane can be the goal lane (goal behind the start): stop at the first
+    // return to it, which is the loop's beginning.
+    loop {
+        l = prev[l];
+        lanes.push(l);
+        if l == start.lane {
+            break;
+        }
+    }
+    lanes.reverse();
+    Ok(Route { lanes, start, goal, length: dist[goal.lane] + goal.s })
+}
+
+/// The node of a T-junction connector, if `lane` is one.
+fn junction_turn(net: &Network, lane: usize) -> Option<Turn> {
+    match net.lanes[lane].kind {
+        LaneKind::Connector { node, turn, .. } if net.nodes[node].kind == NodeKind::TJunction => Some(turn),
+        _ => None,
+    }
+}
+
+/// Follows the car along its route: progress, remaining distance, command, re-planning.
+#[derive(Debug, Clone)]
+pub struct RouteTracker {
+    pub route: Route,
+    /// Index in `route.lanes` of the lane the car is on, and its arc length there.
+    pub idx: usize,
+    pub s: f64,
+    /// Times the route was re-planned because the car left it.
+    pub replans: u32,
+}
+
+impl RouteTracker {
+    pub fn new(route: Route) -> RouteTracker {
+        let s = route.start.s;
+        RouteTracker { route, idx: 0, s, replans: 0 }
+    }
+
+    /// Where the car is on the current lane list; `None` when not on the next few lanes.
+    fn find_on_route(&self, net: &Network, p: V2, yaw: f64) -> Option<(usize, f64)> {
+        let end = (self.idx + 3).min(self.route.lanes.len());
+        for i in self.idx..end {
+            let lane = &net.lanes[self.route.lanes[i]];
+            let pr = project(&lane.pts, p);
+            let at_end = pr.s >= lane.length - 1e-6 && i + 1 < end;
+            if pr.dist < 2.5 && wrap_angle(pr.dir.angle() - yaw).abs() < std::f64::consts::FRAC_PI_3 && !at_end {
+                return Some((i, pr.s));
+            }
+        }
+        None
+    }
+
+    /// Moves progress to the car's pose; re-plans to the same goal when the car has left
+    /// the route for another lane. A car off every lane keeps its last progress.
+    pub fn update(&mut self, net: &Network, p: V2, yaw: f64) {
+        if let Some((i, s)) = self.find_on_route(net, p, yaw) {
+            // Never move backwards along a lane already passed.
+            if i > self.idx || s > self.s {
+                self.idx = i;
+                self.s = s;
+            }
+            return;
+        }
+        if let Some((lp, _)) = locate(net, p, yaw) {
+            if let Ok(r) = route(net, lp, self.route.goal) {
+                self.route = r;
+                self.idx = 0;
+                self.s = lp.s;
+                self.replans += 1;
+            }
+        }
+    }
+
+    /// Distance left along the route (m).
+    pub fn remaining(&self, net: &Network) -> f64 {
+        let r = &self.route;
+        if self.idx + 1 == r.lanes.len() {
+            return (r.goal.s - self.s).max(0.0);
+        }
+        let mut d = net.lanes[r.lanes[self.idx]].length - self.s;
+        for &l in &r.lanes[self.idx + 1..r.lanes.len() - 1] {
+            d += net.lanes[l].length;
+        }
+        d + r.goal.s
+    }
+
+    /// The protocol command at the current progress. `goal_radius`: within it the
+    /// command is "reach goal".
+    pub fn command(&self, net: &Network, goal_radius: f64) -> Command {
+        if self.remaining(net) <= goal_radius {
+            return Command::ReachGoal;
+        }
+        let lanes = &self.route.lanes;
+        if let Some(t) = junction_turn(net, lanes[self.idx]) {
+            return Command::of_turn(t);
+        }
+        let mut d = net.lanes[lanes[self.idx]].length - self.s;
+        for &l in &lanes[self.idx + 1..] {
+            if d > COMMAND_DISTANCE {
+                break;
+            }
+            if let Some(t) = junction_turn(net, l) {
+                return Command::of_turn(t);
+            }
+            d += net.lanes[l].length;
+        }
+        Command::FollowLane
+    }
+
+    /// The route ahead of the car as lane slices: (lane, from s, to s), up to `horizon` m.
+    pub fn ahead(&self, net: &Network, horizon: f64) -> Vec<(usize, f64, f64)> {
+        let r = &self.route;
+        let mut out = Vec::new();
+        let mut left = horizon;
+        for (k, &l) in r.lanes.iter().enumerate().skip(self.idx) {
+            let from = if k == self.idx { self.s } else { 0.0 };
+            let to = if k + 1 == r.lanes.len() { r.goal.s } else { net.lanes[l].length };
+            let take = (to - from).max(0.0).min(left);
+            out.push((l, from, from + take));
+            left -= take;
+            if left <= 0.0 {
+                break;
+            }
+        }
+        out
+    }
+}
+
+/// A seeded random position on a road lane, at least `margin` m from its ends.
+pub fn random_lane_pos(net: &Network, rng: &mut Rng, margin: f64) -> LanePos {
+    let road_lanes: Vec<usize> = (0..net.lanes.len()).filter(|&l| matches!(net.lanes[l].kind, LaneKind::Road { .. }) && net.lanes[l].length > 2.0 * margin).collect();
+    let lane = road_lanes[rng.below(road_lanes.len())];
+    let s = rng.uniform(margin, net.lanes[lane].length - margin);
+    LanePos { lane, s }
+}
+
+/// Random route number `index` of a town: start and goal on road lanes with a route at
+/// least `min_len` m long. Seeded by the town's seed and `index` alone.
+pub fn random_route(town: &Town, index: u64, min_len: f64) -> Route {
+    let net = &town.network;
+    let mut rng = Rng::new(town.spec.seed ^ 0x726f_7574_6573, index);
+    loop {
+        let a = random_lane_pos(net, &mut rng, 5.0);
+        let b = random_lane_pos(net, &mut rng, 5.0);
+        if let Ok(r) = route(net, a, b)
+            && r.length >= min_len
+        {
+            return r;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn command_codes_round_trip() {
+        for c in [Command::ReachGoal, Command::FollowLane, Command::Left, Command::Right, Command::Straight] {
+            assert_eq!(Command::from_code(c.code()), Some(c));
+        }
+        assert_eq!(Command::from_code(1), None);
+    }
+}
