@@ -93,6 +93,22 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// The expert's quality bar: N seeded random routes with the protocol's dynamic
+    /// traffic; prints success, events, collisions and speed (a benchmark, not a test).
+    /// Exits non-zero when fewer than 98% of the episodes are clean.
+    ExpertBar {
+        #[command(flatten)]
+        at: WorldArgs,
+        /// Number of routes (route numbers 0..N).
+        #[arg(long, default_value_t = 50)]
+        routes: u64,
+        /// Worker threads.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Print one JSON object per episode instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Inspect a town: figures, bird-view map, MJCF model.
     Town {
         #[command(subcommand)]
@@ -190,6 +206,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Cmd::ExpertBar { at, routes, jobs, json } => expert_bar(&at, routes, jobs, json),
         Cmd::Render { at, pose, cameras, out } => render(&at, pose, &cameras, &out),
         Cmd::Drive { at, agent, route, traffic, vehicles, pedestrians, seed, record, frames_every, steps, steer, throttle, brake, pose } => {
             if agent == "expert" {
@@ -318,6 +335,62 @@ fn drive_expert(at: &WorldArgs, route: u64, traffic: &str, vehicles: Option<usiz
         cv.img.save(dir.join("map.png")).with_context(|| format!("writing {}", dir.join("map.png").display()))?;
         println!("wrote {}", dir.display());
     }
+    Ok(())
+}
+
+fn expert_bar(at: &WorldArgs, routes: u64, jobs: usize, json: bool) -> Result<()> {
+    anyhow::ensure!(routes > 0, "--routes must be at least 1");
+    anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
+    let town = std::sync::Arc::new(Town::resolve(&at.town)?);
+    let weather = mjdrive::world::Weather::by_id(at.weather)?;
+    let traffic = dynamic_traffic(&town.name);
+    let ids: Vec<u64> = (0..routes).collect();
+    let t0 = std::time::Instant::now();
+    let eps = mjdrive::bench::bar::run(town.clone(), weather, traffic, &ids, jobs, &|n| eprint!("\r{n}/{routes} episodes"))?;
+    eprintln!();
+    let wall = t0.elapsed().as_secs_f64();
+    let frames: usize = eps.iter().map(|e| e.result.frames).sum();
+    if json {
+        for e in &eps {
+            println!("{}", serde_json::json!({"route": e.route, "ending": e.result.ending, "km": e.km, "events": e.events, "caused_collisions": e.caused_collisions, "route_length": e.result.route_length, "duration": e.result.duration}));
+        }
+    } else {
+        println!("route  ending      length_m  time_s  budget_s  sidewalk  opposite  coll(v/p/o)  caused");
+        for e in &eps {
+            let ending = match &e.result.ending {
+                mjdrive::bench::episode::Ending::Failed { reason } => format!("failed: {reason}"),
+                x => format!("{x:?}").to_lowercase(),
+            };
+            let ev = &e.events;
+            println!(
+                "{:5}  {:10}  {:8.0}  {:6.1}  {:8.0}  {:8}  {:8}  {:>11}  {:6}",
+                e.route,
+                ending,
+                e.result.route_length,
+                e.result.duration,
+                e.result.time_budget,
+                ev.sidewalk,
+                ev.opposite_lane,
+                format!("{}/{}/{}", ev.collision_vehicles, ev.collision_pedestrians, ev.collision_other),
+                e.caused_collisions
+            );
+        }
+    }
+    let clean = eps.iter().filter(|e| e.clean()).count();
+    let success = eps.iter().filter(|e| e.result.success()).count();
+    let km: f64 = eps.iter().map(|e| e.km).sum();
+    println!(
+        "{}: {success}/{} reached the goal, {clean} clean ({:.1}%), {:.2} km; {} cars, {} pedestrians; {frames} frames in {wall:.1} s wall = {:.0} frames/s ({jobs} jobs) on {}",
+        town.name,
+        eps.len(),
+        100.0 * clean as f64 / eps.len() as f64,
+        km,
+        traffic.vehicles,
+        traffic.pedestrians,
+        frames as f64 / wall,
+        mjdrive::perf::machine()
+    );
+    anyhow::ensure!(clean as f64 >= 0.98 * eps.len() as f64, "the expert met the bar in {clean} of {} episodes; 98% needed", eps.len());
     Ok(())
 }
 

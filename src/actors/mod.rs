@@ -134,14 +134,20 @@ impl Actors {
         t
     }
 
+    /// The rest of every crossing a walker is on.
+    pub fn crossings(&self) -> Vec<(V2, V2)> {
+        self.walkers.iter().filter_map(|w| w.crossing_rest(&self.walk)).collect()
+    }
+
     /// Advances everything by `dt` seconds; `time` is the simulated time at the start
     /// of the step. `ego_taken`: the connectors the ego car is on or has claimed.
     pub fn step(&mut self, net: &Network, time: f64, ego: Body2, ego_taken: &[usize], dt: f64) {
         let mut cars: Vec<Body2> = self.npcs.iter().map(|n| n.body).collect();
         cars.push(ego);
         let walkers: Vec<Body2> = self.walkers.iter().map(|w| w.body).collect();
+        let crossings = self.crossings();
         let mut taken = self.taken(net, ego_taken);
-        let scene = vehicles::Scene { net, lights: &self.lights, time, cars: &cars, walkers: &walkers, conflicts: &self.conflicts };
+        let scene = vehicles::Scene { net, lights: &self.lights, time, cars: &cars, walkers: &walkers, crossings: &crossings, conflicts: &self.conflicts };
         for (i, n) in self.npcs.iter_mut().enumerate() {
             n.step(&scene, i, &mut taken, dt);
         }

@@ -15,7 +15,7 @@
 use super::Body2;
 use super::lights::{LightState, Lights};
 use crate::rng::Rng;
-use crate::town::geom::{V2, point_at};
+use crate::town::geom::{V2, point_at, seg_point_dist, seg_seg_dist};
 use crate::town::network::{LaneKind, Network, NodeKind, Turn};
 
 /// Half length and half width of an NPC car (m).
@@ -31,7 +31,7 @@ const IDM_A: f64 = 2.0;
 const IDM_B: f64 = 3.0;
 const IDM_S0: f64 = 2.5;
 const IDM_T: f64 = 1.0;
-const MAX_DECEL: f64 = 9.0;
+const MAX_DECEL: f64 = 6.0;
 /// How far ahead a car looks for obstacles (m) and how finely (m).
 const LOOKAHEAD: f64 = 45.0;
 const SAMPLE: f64 = 1.0;
@@ -49,7 +49,7 @@ pub fn conflicts(net: &Network) -> Vec<Vec<usize>> {
             if i == j || nj != ni || li.prev == lj.prev {
                 continue;
             }
-            let close = li.pts.iter().any(|p| lj.pts.windows(2).any(|w| crate::town::geom::seg_point_dist(w[0], w[1], *p) < CONFLICT_GAP));
+            let close = li.pts.windows(2).any(|a| lj.pts.windows(2).any(|b| seg_seg_dist(a[0], a[1], b[0], b[1]) < CONFLICT_GAP));
             if close {
                 out[i].push(j);
             }
@@ -95,6 +95,8 @@ pub struct Scene<'a> {
     /// Every car (NPCs by index, then the ego last) and every walker.
     pub cars: &'a [Body2],
     pub walkers: &'a [Body2],
+    /// The rest of each crossing a walker is on (see `Walker::crossing_rest`).
+    pub crossings: &'a [(V2, V2)],
     pub conflicts: &'a [Vec<usize>],
 }
 
@@ -162,7 +164,8 @@ impl Npc {
         let here = self.body.pos;
         let near_cars: Vec<&Body2> = sc.cars.iter().enumerate().filter(|&(j, c)| j != me && c.pos.dist(here) < LOOKAHEAD + 6.0).map(|(_, c)| c).collect();
         let near_walkers: Vec<&Body2> = sc.walkers.iter().filter(|w| w.pos.dist(here) < LOOKAHEAD + 6.0).collect();
-        if near_cars.is_empty() && near_walkers.is_empty() {
+        let near_crossings: Vec<&(V2, V2)> = sc.crossings.iter().filter(|c| seg_point_dist(c.0, c.1, here) < LOOKAHEAD + 6.0).collect();
+        if near_cars.is_empty() && near_walkers.is_empty() && near_crossings.is_empty() {
             return None;
         }
         let mut d = NPC_HALF_LEN * 0.5;
@@ -177,6 +180,11 @@ impl Npc {
                 // A walker counts where it is and where it will be in a second.
                 let ahead = w.pos + w.velocity() * 1.0;
                 if w.covers(q, 0.4, NPC_HALF_WID + 0.5) || q.dist(ahead) < NPC_HALF_WID + 0.6 {
+                    return Some((d - NPC_HALF_LEN, 0.0));
+                }
+            }
+            for c in &near_crossings {
+                if seg_point_dist(c.0, c.1, q) < NPC_HALF_WID + 1.0 {
                     return Some((d - NPC_HALF_LEN, 0.0));
                 }
             }

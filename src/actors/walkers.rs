@@ -165,9 +165,12 @@ impl Walker {
     /// Is a crossing free of cars for long enough to walk over it?
     fn safe_to_cross(g: &WalkGraph, e: usize, cars: &[Body2]) -> bool {
         let pts = &g.edges[e].pts;
+        // Clear if every car could still stop comfortably before the crossing, allowing
+        // for the time the walk takes.
+        let walk = g.edges[e].length / 1.2;
         cars.iter().all(|c| {
             let d = project(pts, c.pos).dist;
-            d > 8.0 + 3.5 * c.speed
+            d > 8.0 + c.speed * walk.min(6.0)
         })
     }
 
@@ -245,8 +248,19 @@ impl Walker {
         let _ = g.other(e, n);
     }
 
-    /// On a crossing (or waiting to start one)?
+    /// On a crossing?
     pub fn crossing(&self, g: &WalkGraph) -> bool {
-        g.edges[self.edge].crossing
+        g.edges[self.edge].crossing && self.waiting.is_none()
+    }
+
+    /// While crossing: the part of the crossing still ahead of the walker, from where it
+    /// is to the far kerb. Cars treat that whole line as taken, as drivers do.
+    pub fn crossing_rest(&self, g: &WalkGraph) -> Option<(V2, V2)> {
+        if !self.crossing(g) || self.hit {
+            return None;
+        }
+        let e = &g.edges[self.edge];
+        let end = if self.forward { g.nodes[e.b] } else { g.nodes[e.a] };
+        Some((self.body.pos, end))
     }
 }

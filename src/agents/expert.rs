@@ -6,7 +6,7 @@
 use super::{Agent, Observation};
 use crate::actors::vehicles::{is_turn, junction_entry};
 use crate::actors::{Body2, LightState};
-use crate::town::geom::{V2, point_at};
+use crate::town::geom::{V2, point_at, seg_point_dist};
 use crate::town::network::Network;
 use crate::world::{Control, VehicleParams};
 
@@ -135,11 +135,14 @@ impl Agent for Expert {
         let near = |b: &Body2| b.pos.dist(ego.pos) < HORIZON + 6.0;
         let cars: Vec<&Body2> = actors.npcs.iter().map(|n| &n.body).filter(|b| near(b)).collect();
         let walkers: Vec<&Body2> = actors.walkers.iter().map(|w| &w.body).filter(|b| near(b)).collect();
+        let crossings = actors.crossings();
         'scan: for s in samples.iter().filter(|s| s.d > 0.0) {
             for c in &cars {
                 if c.covers(s.p, 0.5, ego.half_wid + 0.35) {
+                    // Able to stop behind it even if it brakes hard (6 m/s^2).
                     let gap = s.d - ego.half_len;
-                    vt = vt.min(stop_at(gap, CAR_GAP) + c.speed.max(0.0) * 0.8);
+                    let lv = c.speed.max(0.0);
+                    vt = vt.min((2.0 * STOP_DECEL * (gap - CAR_GAP + lv * lv / 12.0).max(0.0)).sqrt());
                     break 'scan;
                 }
             }
@@ -148,6 +151,12 @@ impl Agent for Expert {
                 if w.covers(s.p, 0.5, ego.half_wid + 0.6) || s.p.dist(soon) < ego.half_wid + 0.8 {
                     let gap = s.d - ego.half_len;
                     vt = vt.min(stop_at(gap, WALKER_GAP));
+                    break 'scan;
+                }
+            }
+            for c in &crossings {
+                if seg_point_dist(c.0, c.1, s.p) < ego.half_wid + 1.2 {
+                    vt = vt.min(stop_at(s.d - ego.half_len, WALKER_GAP - 1.0));
                     break 'scan;
                 }
             }

@@ -2,3 +2,5 @@
 //! CoRL 2017 suite runner, metrics and reports.
 
 pub mod episode;
+pub mod bar;
+pub mod metrics;
