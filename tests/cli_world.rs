@@ -8,7 +8,7 @@ fn bench(args: &[&str]) -> std::process::Output {
 
 #[test]
 fn drive_prints_a_trajectory_that_moves_forward() {
-    let out = bench(&["drive", "--town", "town1", "--pose", "3", "--steps", "30", "--throttle", "0.8"]);
+    let out = bench(&["drive", "--agent", "constant", "--town", "town1", "--pose", "3", "--steps", "30", "--throttle", "0.8"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
     let rows: Vec<Vec<f64>> = text.lines().skip(1).map(|l| l.split('\t').map(|v| v.parse().unwrap()).collect()).collect();
@@ -24,14 +24,39 @@ fn drive_prints_a_trajectory_that_moves_forward() {
 fn drive_rejects_bad_input_in_one_line() {
     for (args, needle) in [
         (vec!["drive", "--town", "town1", "--weather", "2"], "unknown weather id 2"),
-        (vec!["drive", "--town", "town1", "--pose", "9999"], "start pose 9999 is out of range"),
-        (vec!["drive", "--town", "town1", "--throttle", "1.5"], "controls out of range"),
+        (vec!["drive", "--agent", "constant", "--town", "town1", "--pose", "9999"], "start pose 9999 is out of range"),
+        (vec!["drive", "--agent", "constant", "--town", "town1", "--throttle", "1.5"], "controls out of range"),
+        (vec!["drive", "--agent", "pilot", "--town", "town1"], "unknown agent 'pilot'"),
+        (vec!["drive", "--town", "town1", "--traffic", "heavy"], "unknown traffic 'heavy'"),
     ] {
         let out = bench(&args);
         assert_eq!(out.status.code(), Some(1), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(needle) && err.trim().lines().count() == 1, "{args:?}: {err}");
     }
+}
+
+#[test]
+fn drive_expert_records_an_episode_log_and_map() {
+    let dir = std::env::temp_dir().join(format!("mjdrive-drive-{}", std::process::id()));
+    let out = bench(&["drive", "--town", "town2", "--weather", "1", "--route", "3", "--agent", "expert", "--traffic", "dynamic", "--record", dir.to_str().unwrap(), "--frames-every", "100"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("Success") && text.contains("15 cars, 50 pedestrians"), "{text}");
+    let csv = std::fs::read_to_string(dir.join("frames.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next().unwrap(), mjdrive::bench::episode::FrameRecord::CSV_HEADER);
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    assert!(rows.len() > 100);
+    // The last frame is within 2 m of the goal; commands are protocol codes.
+    assert!(rows.last().unwrap()[17] <= 2.0);
+    assert!(rows.iter().all(|r| [0.0, 2.0, 3.0, 4.0, 5.0].contains(&r[9])));
+    let ep: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("episode.json")).unwrap()).unwrap();
+    assert_eq!(ep["result"]["ending"]["kind"], "success");
+    assert!(image::open(dir.join("map.png")).is_ok());
+    let frame = image::open(dir.join("frame_00100.png")).unwrap();
+    assert_eq!((frame.width(), frame.height()), (200, 88));
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

@@ -118,6 +118,26 @@ impl Actors {
         TrafficCounts { vehicles: self.npcs.len(), pedestrians: self.walkers.len() }
     }
 
+    /// Staged scenes (tests, demos): a parked car at a lane position, if there is room.
+    pub fn stage_parked_car(&mut self, net: &Network, lane: usize, s: f64) -> bool {
+        if self.npcs.len() >= self.capacity.vehicles {
+            return false;
+        }
+        let mut n = Npc::new(net, lane, s, 0, self.npcs.len() as u64);
+        n.hit = true;
+        self.npcs.push(n);
+        true
+    }
+
+    /// Staged scenes: a pedestrian standing still at `pos`, if there is room.
+    pub fn stage_standing_walker(&mut self, pos: V2, yaw: f64) -> bool {
+        if self.walkers.len() >= self.capacity.pedestrians {
+            return false;
+        }
+        self.walkers.push(Walker::standing(&self.walk, pos, yaw));
+        true
+    }
+
     /// Connectors that cars are on or have claimed: (car index, lane); the ego is car
     /// `npcs.len()`.
     pub fn taken(&self, net: &Network, ego_taken: &[usize]) -> Vec<(usize, usize)> {

@@ -127,6 +127,8 @@ pub struct Walker {
     pub waiting: Option<(usize, f64)>,
     /// Knocked down by the ego car: stays where it is.
     pub hit: bool,
+    /// A walker standing at a fixed place (staged scenes in tests), never moving.
+    pub fixed: Option<Body2>,
     pub body: Body2,
     rng: Rng,
 }
@@ -147,6 +149,7 @@ impl Walker {
             wander,
             waiting: None,
             hit: false,
+            fixed: None,
             body: Body2::walker(v2(0.0, 0.0), 0.0, 0.0),
             rng: own,
         };
@@ -154,7 +157,18 @@ impl Walker {
         w
     }
 
+    /// A walker that stands at `pos` (on the road or anywhere) and never moves.
+    pub fn standing(g: &WalkGraph, pos: V2, yaw: f64) -> Walker {
+        let mut w = Walker::new(g, &mut Rng::new(0, 0), 0, 0);
+        w.fixed = Some(Body2::walker(pos, yaw, 0.0));
+        w.body = w.fixed.expect("just set");
+        w
+    }
+
     fn pose(&self, g: &WalkGraph) -> Body2 {
+        if let Some(b) = self.fixed {
+            return b;
+        }
         let e = &g.edges[self.edge];
         let (p, d) = point_at(&e.pts, self.s);
         let pos = p + d.left() * self.lateral;
@@ -176,6 +190,9 @@ impl Walker {
 
     /// Advances by `dt` seconds. `cars`: every vehicle (NPCs and the ego).
     pub fn step(&mut self, g: &WalkGraph, cars: &[Body2], dt: f64) {
+        if self.fixed.is_some() {
+            return;
+        }
         if self.hit {
             self.body.speed = 0.0;
             return;

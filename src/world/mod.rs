@@ -350,6 +350,13 @@ impl World {
         placed
     }
 
+    /// Moves the actor bodies to where the actors are now (after staging actors by hand).
+    pub fn sync_actors(&mut self) {
+        let poses = self.actor_poses();
+        self.place_actors(1.0, &poses, &poses);
+        self.data.forward();
+    }
+
     /// Places the car at rest at `pose`, a few centimetres above the road so it settles
     /// onto its springs; everything else back to the model's initial state (actors keep
     /// their places; see `reset_episode`).

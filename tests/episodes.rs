@@ -1,0 +1,165 @@
+//! Per-frame infraction measurements on staged scenes, the expert's bar on seeded
+//! routes with full traffic, and episode reproducibility.
+
+mod common;
+
+use mjdrive::actors::TrafficCounts;
+use mjdrive::agents::{Agent, Observation};
+use mjdrive::bench::episode::{self, Ending, EpisodeSpec, FrameRecord};
+use mjdrive::bench::metrics::{EventCounts, EventKind, kind_events};
+use mjdrive::town::Town;
+use mjdrive::town::geom::v2;
+use mjdrive::world::{Control, Pose2, Weather, World};
+use std::sync::Arc;
+
+fn track(capacity: TrafficCounts) -> World {
+    let t = Town::from_toml(&common::track_town(), "track", "track.toml").unwrap();
+    World::with_traffic(Arc::new(t), Weather::by_id(1).unwrap(), vec![], capacity).unwrap()
+}
+
+/// Drives straight, holding `kmh`, until the car has stopped against something or
+/// `frames` have passed; returns the log as frame records.
+fn drive_into(w: &mut World, kmh: f64, frames: usize) -> Vec<FrameRecord> {
+    let mut log = vec![];
+    for i in 0..frames {
+        let m = w.measurements();
+        log.push(FrameRecord {
+            frame: m.frame,
+            time: m.time,
+            x: m.pos[0],
+            y: m.pos[1],
+            yaw: m.yaw,
+            speed: m.forward_speed,
+            steer: 0.0,
+            throttle: 0.0,
+            brake: 0.0,
+            command: 2,
+            opposite_lane: m.fractions.opposite_lane,
+            off_road: m.fractions.off_road,
+            sidewalk: m.fractions.sidewalk,
+            collision_vehicles: m.collision.vehicles,
+            collision_pedestrians: m.collision.pedestrians,
+            collision_other: m.collision.other,
+            remaining: 0.0,
+            goal_distance: 0.0,
+        });
+        let hit = m.collision.vehicles + m.collision.pedestrians + m.collision.other > 0.0;
+        if hit && i > 0 && log.len() > 40 && m.forward_speed.abs() < 0.2 {
+            break;
+        }
+        let err = kmh / 3.6 - m.forward_speed;
+        let c = if hit { Control { steer: 0.0, throttle: 0.0, brake: 1.0 } } else { Control { steer: 0.0, throttle: (0.5 * err + 0.15).clamp(0.0, 1.0) as f32, brake: 0.0 } };
+        w.step(c).unwrap();
+    }
+    log
+}
+
+fn speed_at_first_contact(log: &[FrameRecord]) -> f64 {
+    let i = log.iter().position(|f| f.collision_vehicles + f.collision_pedestrians + f.collision_other > 0.0).expect("a collision happened");
+    log[i - 1].speed * 3.6
+}
+
+#[test]
+fn a_car_parked_across_the_centre_line_is_half_on_the_opposite_lane() {
+    let mut w = track(TrafficCounts::NONE);
+    w.reset(Pose2 { x: 400.0, y: 0.0, yaw: 0.0 });
+    let f = w.measurements().fractions;
+    assert!((f.opposite_lane - 0.5).abs() < 1e-9 && f.off_road == 0.0, "{f:?}");
+    // Right side of the road, in its own lane: nothing.
+    w.reset(Pose2 { x: 400.0, y: -1.75, yaw: 0.0 });
+    let f = w.measurements().fractions;
+    assert!(f.opposite_lane == 0.0 && f.off_road == 0.0, "{f:?}");
+    // On the sidewalk (3.5 to 6.5 m right of the centre line): all off-road.
+    w.reset(Pose2 { x: 400.0, y: -5.0, yaw: 0.0 });
+    let f = w.measurements().fractions;
+    assert!((f.off_road - 1.0).abs() < 1e-9 && (f.sidewalk - 1.0).abs() < 1e-9, "{f:?}");
+}
+
+#[test]
+fn hitting_a_pedestrian_at_20_kmh_is_one_pedestrian_collision() {
+    let mut w = track(TrafficCounts { vehicles: 0, pedestrians: 1 });
+    w.reset_episode(Pose2 { x: 100.0, y: -1.75, yaw: 0.0 }, 0, TrafficCounts::NONE);
+    assert!(w.actors.stage_standing_walker(v2(150.0, -1.75), 1.57));
+    w.sync_actors();
+    let log = drive_into(&mut w, 20.0, 300);
+    let v = speed_at_first_contact(&log);
+    assert!((17.0..23.0).contains(&v), "hit at {v:.1} km/h");
+    let e = EventCounts::of(&log);
+    assert_eq!((e.collision_pedestrians, e.collision_vehicles, e.collision_other), (1, 0, 0), "{e:?}");
+    let last = log.last().unwrap();
+    assert!(last.collision_pedestrians > 300.0, "impulse {}", last.collision_pedestrians);
+    assert!(w.actors.walkers[0].hit);
+}
+
+#[test]
+fn running_into_a_parked_car_is_one_vehicle_collision() {
+    let mut w = track(TrafficCounts { vehicles: 1, pedestrians: 0 });
+    w.reset_episode(Pose2 { x: 100.0, y: -1.75, yaw: 0.0 }, 0, TrafficCounts::NONE);
+    let net = w.town.network.clone();
+    let (lp, _) = mjdrive::plan::locate(&net, v2(160.0, -1.75), 0.0).unwrap();
+    assert!(w.actors.stage_parked_car(&net, lp.lane, lp.s));
+    w.sync_actors();
+    let log = drive_into(&mut w, 25.0, 300);
+    assert!(speed_at_first_contact(&log) > 20.0);
+    let e = EventCounts::of(&log);
+    assert_eq!((e.collision_vehicles, e.collision_pedestrians, e.collision_other), (1, 0, 0), "{e:?}");
+    assert!(log.last().unwrap().collision_vehicles > 400.0);
+}
+
+#[test]
+fn driving_into_a_building_is_a_collision_with_other_and_a_sidewalk_event() {
+    let mut w = track(TrafficCounts::NONE);
+    // A building south of the southern road, and the car north of it, facing it.
+    let b = w.town.props.buildings.iter().find(|b| b.centre.y < -8.0 && b.centre.y > -30.0 && b.centre.x > 200.0 && b.centre.x < 1400.0).expect("a building by the south road").clone();
+    // From the far lane, so the car has a run-up to the kerb.
+    w.reset(Pose2 { x: b.centre.x, y: 1.75, yaw: -std::f64::consts::FRAC_PI_2 });
+    let log = drive_into(&mut w, 20.0, 300);
+    let e = EventCounts::of(&log);
+    assert_eq!((e.collision_other, e.collision_vehicles, e.collision_pedestrians), (1, 0, 0), "{e:?}");
+    assert_eq!(e.sidewalk, 1, "{e:?}");
+    assert!(!kind_events(&log, EventKind::CollisionOther).is_empty());
+}
+
+#[test]
+fn the_expert_meets_its_bar_on_seeded_routes_with_full_traffic() {
+    for (name, routes) in [("town2", 0..8u64), ("town1", 0..5u64)] {
+        let t = Arc::new(Town::resolve(name).unwrap());
+        let traffic = TrafficCounts { vehicles: if name == "town2" { 15 } else { 20 }, pedestrians: 50 };
+        let ids: Vec<u64> = routes.collect();
+        let eps = mjdrive::bench::bar::run(t.clone(), Weather::by_id(1).unwrap(), traffic, &ids, 2, &|_| {}).unwrap();
+        for e in &eps {
+            assert!(e.clean(), "{name} route {}: {:?}, events {:?}, caused collisions {}", e.route, e.result.ending, e.events, e.caused_collisions);
+            assert_eq!(e.result.placed, traffic);
+        }
+        // One worker gives the same episodes as two.
+        let one = mjdrive::bench::bar::run(t, Weather::by_id(1).unwrap(), traffic, &ids[..2], 1, &|_| {}).unwrap();
+        for (a, b) in one.iter().zip(&eps) {
+            assert_eq!(a.result.log, b.result.log, "{name} route {}", a.route);
+        }
+    }
+}
+
+/// Returns NaN steering from frame 10 on.
+struct Broken(u32);
+impl Agent for Broken {
+    fn name(&self) -> String {
+        "broken".into()
+    }
+    fn act(&mut self, _obs: &Observation) -> Control {
+        self.0 += 1;
+        Control { steer: if self.0 > 10 { f32::NAN } else { 0.0 }, throttle: 0.5, brake: 0.0 }
+    }
+}
+
+#[test]
+fn a_nan_control_fails_the_episode_with_a_reason() {
+    let t = Arc::new(Town::resolve("town2").unwrap());
+    let mut w = World::new(t.clone(), Weather::by_id(1).unwrap(), vec![]).unwrap();
+    let r = mjdrive::plan::random_route(&t, 2, 100.0);
+    let spec = EpisodeSpec { start: r.start, goal: r.goal, traffic: TrafficCounts::NONE, seed: 2 };
+    let res = episode::run(&mut w, &mut Broken(0), &spec, None, None).unwrap();
+    match &res.ending {
+        Ending::Failed { reason } => assert!(reason.contains("non-finite") && reason.contains("frame 10"), "{reason}"),
+        e => panic!("expected a failure, got {e:?}"),
+    }
+}
