@@ -166,6 +166,10 @@ enum TownCmd {
         /// Pixels per metre.
         #[arg(long, default_value_t = 3.0)]
         scale: f64,
+        /// Overlay a driven episode: a frames.csv from `bench drive --record`, drawn with
+        /// its sidewalk, opposite-lane and collision events.
+        #[arg(long)]
+        trajectory: Option<PathBuf>,
     },
     /// Write the town's MJCF model (checked by compiling it in MuJoCo first).
     Mjcf {
@@ -248,10 +252,15 @@ fn town(cmd: TownCmd) -> Result<()> {
                 println!("geoms           {}", s.geoms);
             }
         }
-        TownCmd::Map { town, out, scale } => {
+        TownCmd::Map { town, out, scale, trajectory } => {
             anyhow::ensure!(scale.is_finite() && scale > 0.0 && scale <= 20.0, "--scale must be in (0, 20], got {scale}");
             let t = Town::resolve(&town)?;
-            let cv = t.map_canvas(scale);
+            let mut cv = t.map_canvas(scale);
+            if let Some(p) = trajectory {
+                let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+                let log = mjdrive::bench::episode::parse_frames_csv(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+                draw_trajectory(&mut cv, &log);
+            }
             cv.img.save(&out).with_context(|| format!("writing {}", out.display()))?;
             println!("wrote {} ({}x{})", out.display(), cv.img.width(), cv.img.height());
         }
@@ -394,23 +403,22 @@ fn expert_bar(at: &WorldArgs, routes: u64, jobs: usize, json: bool) -> Result<()
     Ok(())
 }
 
-/// The driven path in blue, with dots where the footprint went onto the opposite lane
-/// (orange) or the sidewalk (purple) and where a collision impulse rose (red).
+/// The driven path in blue from green (start) to black (end), with a dot at every
+/// event by the protocol's rules: sidewalk (purple), opposite lane (orange), collision
+/// (red).
 fn draw_trajectory(cv: &mut mjdrive::town::map::MapCanvas, log: &[mjdrive::bench::episode::FrameRecord]) {
     use image::Rgb;
+    use mjdrive::bench::metrics::{EventKind, kind_events};
     let pts: Vec<mjdrive::town::geom::V2> = log.iter().map(|f| mjdrive::town::geom::v2(f.x, f.y)).collect();
     cv.polyline(&pts, 0.8, Rgb([30, 90, 220]));
-    for w in log.windows(2) {
-        let p = mjdrive::town::geom::v2(w[1].x, w[1].y);
-        if w[1].opposite_lane > 0.4 {
-            cv.disc(p, 1.0, Rgb([255, 140, 0]));
-        }
-        if w[1].sidewalk > 0.3 {
-            cv.disc(p, 1.0, Rgb([150, 40, 200]));
-        }
-        let c = |f: &mjdrive::bench::episode::FrameRecord| f.collision_vehicles + f.collision_pedestrians + f.collision_other;
-        if c(&w[1]) > c(&w[0]) {
-            cv.disc(p, 1.8, Rgb([230, 20, 20]));
+    for k in EventKind::ALL {
+        let c = match k {
+            EventKind::Sidewalk => Rgb([150, 40, 200]),
+            EventKind::OppositeLane => Rgb([255, 140, 0]),
+            _ => Rgb([230, 20, 20]),
+        };
+        for i in kind_events(log, k) {
+            cv.disc(pts[i], 2.0, c);
         }
     }
     if let (Some(a), Some(b)) = (pts.first(), pts.last()) {

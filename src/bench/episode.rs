@@ -79,6 +79,47 @@ impl FrameRecord {
     }
 }
 
+/// Reads a `frames.csv` written by `FrameRecord::csv`; errors name the line.
+pub fn parse_frames_csv(text: &str) -> Result<Vec<FrameRecord>, String> {
+    let mut lines = text.lines();
+    match lines.next() {
+        Some(h) if h.trim() == FrameRecord::CSV_HEADER => {}
+        Some(h) => return Err(format!("line 1: expected the header '{}', found '{h}'", FrameRecord::CSV_HEADER)),
+        None => return Err("the file is empty".into()),
+    }
+    let mut out = Vec::new();
+    for (i, l) in lines.enumerate() {
+        let n = i + 2;
+        let v: Vec<&str> = l.split(',').collect();
+        if v.len() != 18 {
+            return Err(format!("line {n}: {} fields, expected 18", v.len()));
+        }
+        let f = |k: usize| v[k].parse::<f64>().map_err(|_| format!("line {n}: field {} '{}' is not a number", k + 1, v[k]));
+        let g = |k: usize| v[k].parse::<f32>().map_err(|_| format!("line {n}: field {} '{}' is not a number", k + 1, v[k]));
+        out.push(FrameRecord {
+            frame: v[0].parse().map_err(|_| format!("line {n}: frame '{}' is not a count", v[0]))?,
+            time: f(1)?,
+            x: f(2)?,
+            y: f(3)?,
+            yaw: f(4)?,
+            speed: f(5)?,
+            steer: g(6)?,
+            throttle: g(7)?,
+            brake: g(8)?,
+            command: v[9].parse().map_err(|_| format!("line {n}: command '{}' is not a code", v[9]))?,
+            opposite_lane: f(10)?,
+            off_road: f(11)?,
+            sidewalk: f(12)?,
+            collision_vehicles: f(13)?,
+            collision_pedestrians: f(14)?,
+            collision_other: f(15)?,
+            remaining: f(16)?,
+            goal_distance: f(17)?,
+        });
+    }
+    Ok(out)
+}
+
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Ending {
