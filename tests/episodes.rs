@@ -7,6 +7,7 @@ use mjdrive::actors::TrafficCounts;
 use mjdrive::agents::{Agent, Observation};
 use mjdrive::bench::episode::{self, Ending, EpisodeSpec, FrameRecord};
 use mjdrive::bench::metrics::{EventCounts, EventKind, kind_events};
+use mjdrive::plan::Command;
 use mjdrive::town::Town;
 use mjdrive::town::geom::v2;
 use mjdrive::world::{Control, Pose2, Weather, World};
@@ -23,26 +24,7 @@ fn drive_into(w: &mut World, kmh: f64, frames: usize) -> Vec<FrameRecord> {
     let mut log = vec![];
     for i in 0..frames {
         let m = w.measurements();
-        log.push(FrameRecord {
-            frame: m.frame,
-            time: m.time,
-            x: m.pos[0],
-            y: m.pos[1],
-            yaw: m.yaw,
-            speed: m.forward_speed,
-            steer: 0.0,
-            throttle: 0.0,
-            brake: 0.0,
-            command: 2,
-            opposite_lane: m.fractions.opposite_lane,
-            off_road: m.fractions.off_road,
-            sidewalk: m.fractions.sidewalk,
-            collision_vehicles: m.collision.vehicles,
-            collision_pedestrians: m.collision.pedestrians,
-            collision_other: m.collision.other,
-            remaining: 0.0,
-            goal_distance: 0.0,
-        });
+        log.push(FrameRecord::new(&m, Command::FollowLane, 0.0, 0.0));
         let hit = m.collision.vehicles + m.collision.pedestrians + m.collision.other > 0.0;
         if hit && i > 0 && log.len() > 40 && m.forward_speed.abs() < 0.2 {
             break;

@@ -6,7 +6,7 @@ use crate::actors::TrafficCounts;
 use crate::agents::{Agent, Observation};
 use crate::plan::{self, Command, LanePos, Route, RouteTracker};
 use crate::sensors::render::{Images, Renderer, View, Want};
-use crate::world::World;
+use crate::world::{Measurements, World};
 
 /// Success: within this distance (m, 2D) of the goal (protocol section 5).
 pub const SUCCESS_RADIUS: f64 = 2.0;
@@ -51,6 +51,30 @@ pub struct FrameRecord {
 }
 
 impl FrameRecord {
+    /// The record of measurements `m` under `command`, with the route's distances.
+    pub fn new(m: &Measurements, command: Command, remaining: f64, goal_distance: f64) -> FrameRecord {
+        FrameRecord {
+            frame: m.frame,
+            time: m.time,
+            x: m.pos[0],
+            y: m.pos[1],
+            yaw: m.yaw,
+            speed: m.forward_speed,
+            steer: m.control.steer,
+            throttle: m.control.throttle,
+            brake: m.control.brake,
+            command: command.code(),
+            opposite_lane: m.fractions.opposite_lane,
+            off_road: m.fractions.off_road,
+            sidewalk: m.fractions.sidewalk,
+            collision_vehicles: m.collision.vehicles,
+            collision_pedestrians: m.collision.pedestrians,
+            collision_other: m.collision.other,
+            remaining,
+            goal_distance,
+        }
+    }
+
     pub const CSV_HEADER: &'static str = "frame,time,x,y,yaw,speed,steer,throttle,brake,command,opposite_lane,off_road,sidewalk,collision_vehicles,collision_pedestrians,collision_other,remaining,goal_distance";
 
     /// A CSV line; floats in Rust's shortest round-trip form, so logs compare bitwise.
@@ -155,26 +179,8 @@ fn record(world: &World, tracker: &RouteTracker, command: Command) -> FrameRecor
     let m = world.measurements();
     let net = &world.town.network;
     let (g, _) = tracker.route.goal.point(net);
-    FrameRecord {
-        frame: m.frame,
-        time: m.time,
-        x: m.pos[0],
-        y: m.pos[1],
-        yaw: m.yaw,
-        speed: m.forward_speed,
-        steer: m.control.steer,
-        throttle: m.control.throttle,
-        brake: m.control.brake,
-        command: command.code(),
-        opposite_lane: m.fractions.opposite_lane,
-        off_road: m.fractions.off_road,
-        sidewalk: m.fractions.sidewalk,
-        collision_vehicles: m.collision.vehicles,
-        collision_pedestrians: m.collision.pedestrians,
-        collision_other: m.collision.other,
-        remaining: tracker.remaining(net),
-        goal_distance: g.dist(crate::town::geom::v2(m.pos[0], m.pos[1])),
-    }
+    let goal_distance = g.dist(crate::town::geom::v2(m.pos[0], m.pos[1]));
+    FrameRecord::new(&m, command, tracker.remaining(net), goal_distance)
 }
 
 /// Optional per-frame output: the record and, when rendering, the images.

@@ -322,21 +322,24 @@ pub struct Projection {
     pub dir: V2,
 }
 
+/// The non-degenerate segments of a polyline: (start, unit direction, length).
+fn segments(pts: &[V2]) -> impl Iterator<Item = (V2, V2, f64)> + '_ {
+    pts.windows(2).filter_map(|w| {
+        let ab = w[1] - w[0];
+        let l = ab.len();
+        (l >= 1e-12).then(|| (w[0], ab * (1.0 / l), l))
+    })
+}
+
 pub fn project(pts: &[V2], p: V2) -> Projection {
     let mut best = Projection { s: 0.0, dist: f64::INFINITY, lateral: 0.0, dir: v2(1.0, 0.0) };
     let mut s0 = 0.0;
-    for w in pts.windows(2) {
-        let ab = w[1] - w[0];
-        let l = ab.len();
-        if l < 1e-12 {
-            continue;
-        }
-        let d = ab * (1.0 / l);
-        let t = (p - w[0]).dot(d).clamp(0.0, l);
-        let q = w[0] + d * t;
+    for (a, d, l) in segments(pts) {
+        let t = (p - a).dot(d).clamp(0.0, l);
+        let q = a + d * t;
         let dist = q.dist(p);
         if dist < best.dist - 1e-12 {
-            best = Projection { s: s0 + t, dist, lateral: d.cross(p - w[0]), dir: d };
+            best = Projection { s: s0 + t, dist, lateral: d.cross(p - a), dir: d };
         }
         s0 += l;
     }
@@ -347,18 +350,12 @@ pub fn project(pts: &[V2], p: V2) -> Projection {
 pub fn point_at(pts: &[V2], s: f64) -> (V2, V2) {
     let mut left = s.max(0.0);
     let mut last = (pts[0], v2(1.0, 0.0));
-    for w in pts.windows(2) {
-        let ab = w[1] - w[0];
-        let l = ab.len();
-        if l < 1e-12 {
-            continue;
-        }
-        let d = ab * (1.0 / l);
+    for (a, d, l) in segments(pts) {
         if left <= l {
-            return (w[0] + d * left, d);
+            return (a + d * left, d);
         }
         left -= l;
-        last = (w[1], d);
+        last = (a + d * l, d);
     }
     last
 }
