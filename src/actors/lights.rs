@@ -96,13 +96,4 @@ impl Lights {
     pub fn approach_state(&self, junction: usize, road: usize, t: f64) -> LightState {
         self.for_approach(junction, road).map_or(LightState::Green, |k| self.state(k, t))
     }
-
-    /// Seconds until light `k` next turns green (0 when green).
-    pub fn time_to_green(&self, k: usize, t: f64) -> f64 {
-        let mut dt = 0.0;
-        while self.state(k, t + dt) != LightState::Green && dt < self.period() {
-            dt += 0.1;
-        }
-        dt
-    }
 }

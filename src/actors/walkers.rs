@@ -106,10 +106,6 @@ impl WalkGraph {
         }
         g
     }
-
-    fn other(&self, e: usize, n: usize) -> usize {
-        if self.edges[e].a == n { self.edges[e].b } else { self.edges[e].a }
-    }
 }
 
 #[derive(Debug, Clone)]
@@ -262,7 +258,6 @@ impl Walker {
         self.s = if self.forward { 0.0 } else { edge.length };
         let pr = project(&edge.pts, pos);
         self.lateral = pr.lateral.clamp(-1.2, 1.2);
-        let _ = g.other(e, n);
     }
 
     /// On a crossing?

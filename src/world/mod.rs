@@ -244,6 +244,8 @@ pub struct World {
     impulses: Impulses,
     /// Junction connectors the ego driver has claimed (see `actors::vehicles`).
     ego_claims: Vec<usize>,
+    /// Where the actor bodies were last placed (x, y, z, yaw), NPCs then walkers.
+    placed: Vec<[f64; 4]>,
 }
 
 fn id(model: &MjModel, kind: MjtObjBase, kind_name: &'static str, name: &str) -> Result<usize, WorldError> {
@@ -277,11 +279,11 @@ impl World {
             id(m, MjtObjBase::mjOBJ_CAMERA, "camera", &format!("cam_{}", c.name))?;
         }
         let rain = m.name_to_id(MjtObjBase::mjOBJ_BODY, "rain").map(|b| m.body_mocapid()[b] as usize);
-        let mocap = |name: String| -> Result<usize, WorldError> { Ok(m.body_mocapid()[id(m, MjtObjBase::mjOBJ_BODY, "body", &name)?] as usize) };
-        let npc_mocap = (0..capacity.vehicles).map(|i| mocap(actors::npc_body(i))).collect::<Result<Vec<_>, _>>()?;
-        let ped_mocap = (0..capacity.pedestrians).map(|i| mocap(actors::ped_body(i))).collect::<Result<Vec<_>, _>>()?;
-        let npc_bodies: Vec<usize> = (0..capacity.vehicles).map(|i| m.name_to_id(MjtObjBase::mjOBJ_BODY, &actors::npc_body(i)).unwrap_or(usize::MAX)).collect();
-        let ped_bodies: Vec<usize> = (0..capacity.pedestrians).map(|i| m.name_to_id(MjtObjBase::mjOBJ_BODY, &actors::ped_body(i)).unwrap_or(usize::MAX)).collect();
+        let body_ids = |names: Vec<String>| names.iter().map(|n| id(m, MjtObjBase::mjOBJ_BODY, "body", n)).collect::<Result<Vec<_>, _>>();
+        let npc_bodies = body_ids((0..capacity.vehicles).map(actors::npc_body).collect())?;
+        let ped_bodies = body_ids((0..capacity.pedestrians).map(actors::ped_body).collect())?;
+        let npc_mocap: Vec<usize> = npc_bodies.iter().map(|&b| m.body_mocapid()[b] as usize).collect();
+        let ped_mocap: Vec<usize> = ped_bodies.iter().map(|&b| m.body_mocapid()[b] as usize).collect();
         let owner = (0..m.ffi().ngeom as usize)
             .map(|g| {
                 let b = m.geom_bodyid()[g] as usize;
@@ -327,6 +329,7 @@ impl World {
             fractions: Fractions::default(),
             impulses: Impulses::default(),
             ego_claims: vec![],
+            placed: vec![],
         };
         let p = start_poses(&w.town)[0];
         w.reset(p);
@@ -345,8 +348,7 @@ impl World {
     pub fn reset_episode(&mut self, pose: Pose2, seed: u64, traffic: TrafficCounts) -> TrafficCounts {
         self.reset(pose);
         let placed = self.actors.spawn(&self.town, seed, traffic, pose);
-        self.place_actors(1.0, &self.actor_poses(), &self.actor_poses());
-        self.data.forward();
+        self.sync_actors();
         placed
     }
 
@@ -354,6 +356,7 @@ impl World {
     pub fn sync_actors(&mut self) {
         let poses = self.actor_poses();
         self.place_actors(1.0, &poses, &poses);
+        self.placed = poses;
         self.data.forward();
     }
 
@@ -375,6 +378,7 @@ impl World {
         self.move_rain();
         let poses = self.actor_poses();
         self.place_actors(1.0, &poses, &poses);
+        self.placed = poses;
         self.data.forward();
         self.control = Control::default();
         self.prev_vel = [0.0; 3];
@@ -530,7 +534,7 @@ impl World {
         self.control = c;
         let (l, r) = self.params.steer_angles(c.steer as f64);
         // Actors decide on the state at the start of the step, then glide there.
-        let from = self.actor_poses();
+        let from = std::mem::take(&mut self.placed);
         if !self.actors.npcs.is_empty() || !self.actors.walkers.is_empty() {
             let ego = self.ego_body();
             let t = self.time();
@@ -565,6 +569,7 @@ impl World {
             self.data.step();
             self.account_contacts();
         }
+        self.placed = to;
         self.frame += 1;
         self.fractions = self.town.network.footprint_fractions(&self.footprint());
         self.move_rain();
