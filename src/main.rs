@@ -109,6 +109,69 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Run the CoRL 2017 benchmark (or a slice of it) with a driver; resumable: run the
+    /// same command again after a kill and it goes on where it stopped.
+    Run {
+        /// Condition: training, new-town, new-weather, new-town-weather, or all.
+        #[arg(long)]
+        condition: String,
+        /// Suite name (configs/NAME.toml) or path.
+        #[arg(long, default_value = "corl2017")]
+        suite: String,
+        /// Driver: expert (the privileged autopilot).
+        #[arg(long, default_value = "expert")]
+        agent: String,
+        /// Benchmark repeats (the paper ran 3).
+        #[arg(long, default_value_t = 1)]
+        repeats: u32,
+        /// Worker threads (default: all cores). Results do not depend on it.
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Output folder (default runs/CONDITION-AGENT, with -shardI-N for a shard).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Tasks (comma-separated): straight, one-turn, navigation, navigation-dynamic.
+        #[arg(long, value_delimiter = ',')]
+        tasks: Option<Vec<String>>,
+        /// At most K episodes per condition and task (pairs first, then weathers): a slice
+        /// for smoke tests; the results are marked partial.
+        #[arg(long)]
+        episodes_limit: Option<usize>,
+        /// Run only shard I of N (episodes whose plan index is I mod N); `bench merge`
+        /// combines the shard folders. On Slurm: --shard $SLURM_ARRAY_TASK_ID/N; as a
+        /// Kubernetes Indexed Job: --shard $JOB_COMPLETION_INDEX/N.
+        #[arg(long)]
+        shard: Option<String>,
+        /// Compare the results with a golden results.json and fail on any change.
+        #[arg(long)]
+        check: Option<PathBuf>,
+    },
+    /// Combine shard folders of one run into one folder, identical to a single run.
+    Merge {
+        /// Shard folders.
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(short, long)]
+        out: PathBuf,
+    },
+    /// Print runs' success rates side by side, optionally with the paper's.
+    Report {
+        /// Run folders (each with a results.json).
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Also show the paper's numbers from this CSV (configs/paper/success_rates.csv).
+        #[arg(long)]
+        paper: Option<PathBuf>,
+        /// Paper models to show (SS, RGB, D, EF, MF, LF, estD, estEF ...).
+        #[arg(long, value_delimiter = ',', default_value = "RGB,D,EF")]
+        models: Vec<String>,
+    },
+    /// The benchmark suite file: generate pairs, check a suite.
+    Suite {
+        #[command(subcommand)]
+        cmd: SuiteCmd,
+    },
     /// Inspect a town: figures, bird-view map, MJCF model.
     Town {
         #[command(subcommand)]
@@ -141,6 +204,29 @@ impl WorldArgs {
         world.reset(p);
         Ok(world)
     }
+}
+
+#[derive(Subcommand)]
+enum SuiteCmd {
+    /// Print a town's `[towns.NAME]` block of start/goal pairs, drawn by the documented
+    /// seeded procedure (see `bench::suite::generate_pairs`).
+    Pairs {
+        /// Town name or path to a town .toml file.
+        #[arg(long)]
+        town: String,
+        /// Seed of the draw.
+        #[arg(long)]
+        seed: u64,
+        /// Pairs per task.
+        #[arg(long, default_value_t = 25)]
+        count: usize,
+    },
+    /// Load a suite and check that every pair meets its task's definition.
+    Check {
+        /// Suite name (configs/NAME.toml) or path.
+        #[arg(long, default_value = "corl2017")]
+        suite: String,
+    },
 }
 
 #[derive(Subcommand)]
@@ -194,6 +280,10 @@ fn main() {
 fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Town { cmd } => town(cmd),
+        Cmd::Suite { cmd } => suite(cmd),
+        Cmd::Run { condition, suite, agent, repeats, jobs, out, tasks, episodes_limit, shard, check } => bench_run(&condition, &suite, &agent, repeats, jobs, out, tasks, episodes_limit, shard, check),
+        Cmd::Merge { shards, out } => bench_merge(&shards, &out),
+        Cmd::Report { runs, paper, models } => bench_report(&runs, paper.as_deref(), &models),
         Cmd::Perf { town, steps, json } => {
             anyhow::ensure!(steps > 0, "--steps must be at least 1");
             let p = mjdrive::perf::run(std::sync::Arc::new(Town::resolve(&town)?), steps)?;
@@ -232,6 +322,191 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn bench_run(condition: &str, suite: &str, agent: &str, repeats: u32, jobs: Option<usize>, out: Option<PathBuf>, tasks: Option<Vec<String>>, episodes_limit: Option<usize>, shard: Option<String>, check: Option<PathBuf>) -> Result<()> {
+    use mjdrive::bench::{report, runner, suite::{Suite, SuiteError, Task}};
+    let s = Suite::resolve(suite)?;
+    let conditions: Vec<String> = if condition == "all" { s.conditions.iter().map(|c| c.name.clone()).collect() } else { vec![s.condition(condition)?.name.clone()] };
+    let tasks: Vec<Task> = match tasks {
+        Some(v) => v.iter().map(|t| Task::parse(t).ok_or(SuiteError::UnknownTask { name: t.clone() })).collect::<Result<_, _>>()?,
+        None => s.tasks.clone(),
+    };
+    anyhow::ensure!(repeats > 0, "--repeats must be at least 1");
+    anyhow::ensure!(episodes_limit != Some(0), "--episodes-limit must be at least 1");
+    let shard = shard.as_deref().map(runner::parse_shard).transpose()?;
+    runner::make_agent(agent)?;
+    let text = std::fs::read_to_string(&s.source).with_context(|| format!("reading {}", s.source.display()))?;
+    let cfg = runner::RunConfig { suite: suite.to_string(), suite_version: s.version.clone(), suite_hash: format!("{:016x}", runner::fnv(&text)), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard };
+    let out = out.unwrap_or_else(|| {
+        let mut name = format!("{condition}-{}", agent.replace([':', '/'], "_"));
+        if let Some((i, n)) = shard {
+            name.push_str(&format!("-shard{i}-{n}"));
+        }
+        PathBuf::from("runs").join(name)
+    });
+    let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
+    let dir = runner::RunDir::open(&out, &cfg)?;
+    let planned = runner::plan(&s, &cfg)?.len();
+    let bar = indicatif::ProgressBar::new(planned as u64);
+    bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} episodes, {msg}, ETA {eta}").expect("a valid template"));
+    let t0 = std::time::Instant::now();
+    let before = dir.records()?.len();
+    let recs = runner::run(&s, &cfg, &dir, jobs, &|done, _total, ok| {
+        bar.set_position(done as u64);
+        bar.set_message(format!("{ok} succeeded"));
+    })?;
+    bar.finish_and_clear();
+    let wall = t0.elapsed().as_secs_f64();
+    let res = report::make_results(&s, &cfg, planned, &recs);
+    report::write_reports(&out, &res)?;
+    mjdrive::bench::plot::write_report_png(&out, &s, &cfg, &recs)?;
+    print!("{}", report::summary_md(&res).split("\n## Notes").next().unwrap_or(""));
+    let frames: usize = recs.iter().skip(0).map(|r| r.frames).sum();
+    println!("\n{} episodes ({} run now) in {wall:.1} s wall with {jobs} jobs; {frames} simulated frames in all; wrote {}", recs.len(), recs.len() - before, out.display());
+    if let Some(g) = check {
+        let text = std::fs::read_to_string(&g).with_context(|| format!("reading {}", g.display()))?;
+        let golden: report::Results = serde_json::from_str(&text).with_context(|| format!("parsing {}", g.display()))?;
+        let d = report::diff(&golden.results, &res.results);
+        if !d.is_empty() {
+            for l in &d {
+                eprintln!("  {l}");
+            }
+            anyhow::bail!("{} metric(s) differ from {}; if the change is intended, copy {}/results.json there in the same commit", d.len(), g.display(), out.display());
+        }
+        println!("check: every metric matches {}", g.display());
+    }
+    Ok(())
+}
+
+fn bench_merge(shards: &[PathBuf], out: &std::path::Path) -> Result<()> {
+    use mjdrive::bench::{report, runner, suite::Suite};
+    let mut cfgs = Vec::new();
+    let mut recs: std::collections::BTreeMap<usize, runner::EpisodeRecord> = std::collections::BTreeMap::new();
+    for d in shards {
+        let p = d.join("run.json");
+        let cfg: runner::RunConfig = serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?).with_context(|| format!("parsing {}", p.display()))?;
+        for r in runner::read_records(&d.join("episodes.jsonl"))? {
+            if let Some(old) = recs.get(&r.index) {
+                anyhow::ensure!(old == &r, "{}: episode {} differs from the same episode in another shard", d.display(), r.id.key());
+            }
+            recs.insert(r.index, r);
+        }
+        cfgs.push((d.clone(), cfg));
+    }
+    let (_, first) = &cfgs[0];
+    let mut whole = first.clone();
+    whole.shard = None;
+    for (d, c) in &cfgs {
+        let mut c2 = c.clone();
+        c2.shard = None;
+        anyhow::ensure!(c2 == whole, "{} is a shard of another run than {}", d.display(), cfgs[0].0.display());
+    }
+    let s = Suite::resolve(&whole.suite)?;
+    anyhow::ensure!(s.version == whole.suite_version, "the suite file is now version {}, the shards were run with {}", s.version, whole.suite_version);
+    let planned = runner::plan(&s, &whole)?;
+    let missing: Vec<String> = planned.iter().filter(|(k, _)| !recs.contains_key(k)).map(|(_, id)| id.key()).collect();
+    let dir = runner::RunDir::open(out, &whole)?;
+    let mut lines = String::new();
+    for (d, _) in &cfgs {
+        for r in recs.values() {
+            let src = d.join("frames").join(format!("{}.csv", r.id.key()));
+            if src.exists() {
+                std::fs::copy(&src, dir.frames_path(&r.id)).with_context(|| format!("copying {}", src.display()))?;
+            }
+        }
+    }
+    for r in recs.values() {
+        lines.push_str(&serde_json::to_string(r)?);
+        lines.push('\n');
+    }
+    runner::write_atomic(&out.join("episodes.jsonl"), lines.as_bytes())?;
+    let all: Vec<runner::EpisodeRecord> = recs.into_values().collect();
+    let res = report::make_results(&s, &whole, planned.len(), &all);
+    report::write_reports(out, &res)?;
+    mjdrive::bench::plot::write_report_png(out, &s, &whole, &all)?;
+    if !missing.is_empty() {
+        println!("merged {} episodes into {}; {} still missing (first: {}), so the result is partial", all.len(), out.display(), missing.len(), missing[0]);
+    } else {
+        println!("merged {} episodes from {} shards into {}", all.len(), shards.len(), out.display());
+    }
+    Ok(())
+}
+
+fn bench_report(runs: &[PathBuf], paper: Option<&std::path::Path>, models: &[String]) -> Result<()> {
+    use mjdrive::bench::report;
+    let mut all = Vec::new();
+    for d in runs {
+        let p = d.join("results.json");
+        let r: report::Results = serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?).with_context(|| format!("parsing {}", p.display()))?;
+        all.push((d.display().to_string(), r));
+    }
+    let paper = paper.map(report::paper_success).transpose().map_err(|e| anyhow::anyhow!(e))?;
+    let mut keys: Vec<(String, mjdrive::bench::suite::Task)> = Vec::new();
+    for (_, r) in &all {
+        for x in &r.results {
+            if !keys.contains(&(x.condition.clone(), x.task)) {
+                keys.push((x.condition.clone(), x.task));
+            }
+        }
+    }
+    let mut head = format!("{:18} {:19}", "condition", "task");
+    for (n, r) in &all {
+        head.push_str(&format!(" {:>22}", format!("{}{}", n.rsplit('/').next().unwrap_or(n), if r.complete { "" } else { " (partial)" })));
+    }
+    if paper.is_some() {
+        for m in models {
+            head.push_str(&format!(" {:>14}", format!("paper {m}")));
+        }
+    }
+    println!("success rate, %:\n{head}");
+    for (c, t) in &keys {
+        let mut line = format!("{:18} {:19}", c, t.name());
+        for (_, r) in &all {
+            let cell = r.results.iter().find(|x| &x.condition == c && x.task == *t).map_or("-".to_string(), |x| format!("{:.1} +- {:.1}", x.success_rate, x.success_std));
+            line.push_str(&format!(" {cell:>22}"));
+        }
+        if let Some(p) = &paper {
+            for m in models {
+                let cell = p.get(&(c.clone(), t.name().to_string(), m.clone())).map_or("-".to_string(), |(a, b)| format!("{a:.1} +- {b:.1}"));
+                line.push_str(&format!(" {cell:>14}"));
+            }
+        }
+        println!("{line}");
+    }
+    Ok(())
+}
+
+fn suite(cmd: SuiteCmd) -> Result<()> {
+    use mjdrive::bench::suite;
+    match cmd {
+        SuiteCmd::Pairs { town, seed, count } => {
+            anyhow::ensure!(count > 0, "--count must be at least 1");
+            let t = Town::resolve(&town)?;
+            let p = suite::generate_pairs(&t, seed, count);
+            for (k, l) in [("straight", &p.straight), ("one_turn", &p.one_turn), ("navigation", &p.navigation)] {
+                anyhow::ensure!(l.len() == count, "only {} {k} pairs fit the task definition in {}", l.len(), t.name);
+            }
+            print!("# bench suite pairs --town {town} --seed {seed} --count {count}\n{}", suite::pairs_toml(&t.name, &p));
+        }
+        SuiteCmd::Check { suite: name } => {
+            let s = suite::Suite::resolve(&name)?;
+            for (town, pairs) in &s.towns {
+                let t = Town::resolve(town)?;
+                for task in [suite::Task::Straight, suite::Task::OneTurn, suite::Task::Navigation] {
+                    for (i, p) in pairs.for_task(task).iter().enumerate() {
+                        let r = suite::pair_route(&t.network, p).map_err(|e| anyhow::anyhow!("{}: towns.{town}.{} pair {i}: {e}", s.source.display(), task.name()))?;
+                        anyhow::ensure!(suite::fits(&t.network, task, &r), "{}: towns.{town} {} pair {i} does not fit its task ({:.0} m, turns {:?})", s.source.display(), task.name(), r.length, suite::turns(&t.network, &r));
+                    }
+                }
+                println!("{town}: {} straight, {} one-turn, {} navigation pairs fit their tasks", pairs.straight.len(), pairs.one_turn.len(), pairs.navigation.len());
+            }
+            println!("suite {} ({}) is valid", s.version, s.source.display());
+        }
+    }
+    Ok(())
 }
 
 fn town(cmd: TownCmd) -> Result<()> {
@@ -298,7 +573,7 @@ fn drive_expert(at: &WorldArgs, route: u64, traffic: &str, vehicles: Option<usiz
     let mut world = at.world(cams, counts)?;
     let town = world.town.clone();
     let r = mjdrive::plan::random_route(&town, route, 100.0);
-    let spec = EpisodeSpec { start: r.start, goal: r.goal, traffic: counts, seed: seed.unwrap_or(route) };
+    let spec = EpisodeSpec::new(r.start, r.goal, counts, seed.unwrap_or(route));
     let mut agent = mjdrive::agents::expert::Expert::new();
     let mut renderer = match frames_every {
         Some(_) => Some(mjdrive::sensors::render::Renderer::new(&world.model, world.weather.fog_end > 0.0)?),

@@ -138,7 +138,7 @@ fn a_nan_control_fails_the_episode_with_a_reason() {
     let t = Arc::new(Town::resolve("town2").unwrap());
     let mut w = World::new(t.clone(), Weather::by_id(1).unwrap(), vec![]).unwrap();
     let r = mjdrive::plan::random_route(&t, 2, 100.0);
-    let spec = EpisodeSpec { start: r.start, goal: r.goal, traffic: TrafficCounts::NONE, seed: 2 };
+    let spec = EpisodeSpec::new(r.start, r.goal, TrafficCounts::NONE, 2);
     let res = episode::run(&mut w, &mut Broken(0), &spec, None, None).unwrap();
     match &res.ending {
         Ending::Failed { reason } => assert!(reason.contains("non-finite") && reason.contains("frame 10"), "{reason}"),

@@ -55,7 +55,7 @@ pub fn run(town: Arc<Town>, weather: Weather, traffic: TrafficCounts, routes: &[
                     }
                     let route = routes[k];
                     let r = crate::plan::random_route(&town, route, MIN_ROUTE);
-                    let spec = EpisodeSpec { start: r.start, goal: r.goal, traffic, seed: route };
+                    let spec = EpisodeSpec::new(r.start, r.goal, traffic, route);
                     let mut agent = Expert::new();
                     let result = episode::run(&mut world, &mut agent, &spec, None, None).expect("random routes are routable");
                     let ep = BarEpisode { route, km: km_driven(&result.log), events: EventCounts::of(&result.log), caused_collisions: moving_collisions(&result.log, 0.5), result };

@@ -24,6 +24,17 @@ pub struct EpisodeSpec {
     pub traffic: TrafficCounts,
     /// Seeds the traffic, the light phases and anything random in the agent's world.
     pub seed: u64,
+    /// Success: within this distance of the goal (m).
+    pub success_radius: f64,
+    /// Seconds allowed; `None`: the protocol's rule on the route length (`time_budget`).
+    pub time_budget: Option<f64>,
+}
+
+impl EpisodeSpec {
+    /// An episode under the protocol's success radius and time budget.
+    pub fn new(start: LanePos, goal: LanePos, traffic: TrafficCounts, seed: u64) -> EpisodeSpec {
+        EpisodeSpec { start, goal, traffic, seed, success_radius: SUCCESS_RADIUS, time_budget: None }
+    }
 }
 
 /// One line of the per-frame log.
@@ -191,7 +202,7 @@ pub type FrameSink<'a> = dyn FnMut(&FrameRecord, Option<&[Images]>) + 'a;
 pub fn run(world: &mut World, agent: &mut dyn Agent, spec: &EpisodeSpec, mut renderer: Option<&mut Renderer>, sink: Option<&mut FrameSink>) -> Result<EpisodeResult, plan::PlanError> {
     let net = world.town.network.clone();
     let route: Route = plan::route(&net, spec.start, spec.goal)?;
-    let budget = time_budget(route.length);
+    let budget = spec.time_budget.unwrap_or_else(|| time_budget(route.length));
     let placed = world.reset_episode(spec.start.pose(&net), spec.seed, spec.traffic);
     agent.reset();
     let mut tracker = RouteTracker::new(route.clone());
@@ -203,7 +214,7 @@ pub fn run(world: &mut World, agent: &mut dyn Agent, spec: &EpisodeSpec, mut ren
         let m = world.measurements();
         let pos = crate::town::geom::v2(m.pos[0], m.pos[1]);
         tracker.update(&net, pos, m.yaw);
-        let command = tracker.command(&net, SUCCESS_RADIUS);
+        let command = tracker.command(&net, spec.success_radius);
         let rec = record(world, &tracker, command);
         let want_images = agent.needs_images() || sink.is_some() && renderer.is_some();
         let images: Option<Vec<Images>> = match (&mut renderer, want_images) {
@@ -221,7 +232,7 @@ pub fn run(world: &mut World, agent: &mut dyn Agent, spec: &EpisodeSpec, mut ren
             s(&rec, images.as_deref());
         }
         log.push(rec);
-        if pos.dist(goal) <= SUCCESS_RADIUS {
+        if pos.dist(goal) <= spec.success_radius {
             break Ending::Success;
         }
         if m.time >= budget {

@@ -4,3 +4,7 @@
 pub mod episode;
 pub mod bar;
 pub mod metrics;
+pub mod suite;
+pub mod runner;
+pub mod report;
+pub mod plot;

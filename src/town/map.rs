@@ -79,7 +79,7 @@ impl MapCanvas {
         }
     }
 
-    /// Text in a 3x5 pixel font (digits, a few capitals), `px` screen pixels per font
+    /// Text in a 3x5 pixel font (digits, capitals, - . % /), `px` screen pixels per font
     /// pixel, centred on `centre`, on a dark box so it reads on any background.
     pub fn label(&mut self, centre: V2, text: &str, px: u32, c: Rgb<u8>) {
         let glyphs: Vec<[u8; 5]> = text.chars().map(glyph).collect();
@@ -113,8 +113,9 @@ impl MapCanvas {
     }
 }
 
+/// A 3x5 pixel font: digits, capitals (lower case drawn as capitals) and a few signs.
 fn glyph(ch: char) -> [u8; 5] {
-    match ch {
+    match ch.to_ascii_uppercase() {
         '0' => [7, 5, 5, 5, 7],
         '1' => [2, 6, 2, 2, 7],
         '2' => [7, 1, 7, 4, 7],
@@ -125,10 +126,37 @@ fn glyph(ch: char) -> [u8; 5] {
         '7' => [7, 1, 1, 1, 1],
         '8' => [7, 5, 7, 5, 7],
         '9' => [7, 5, 7, 1, 7],
-        'J' => [1, 1, 1, 5, 7],
-        'S' => [7, 4, 7, 1, 7],
+        'A' => [2, 5, 7, 5, 5],
+        'B' => [6, 5, 6, 5, 6],
+        'C' => [7, 4, 4, 4, 7],
+        'D' => [6, 5, 5, 5, 6],
+        'E' => [7, 4, 6, 4, 7],
+        'F' => [7, 4, 6, 4, 4],
         'G' => [7, 4, 5, 5, 7],
+        'H' => [5, 5, 7, 5, 5],
+        'I' => [7, 2, 2, 2, 7],
+        'J' => [1, 1, 1, 5, 7],
+        'K' => [5, 5, 6, 5, 5],
+        'L' => [4, 4, 4, 4, 7],
+        'M' => [5, 7, 7, 5, 5],
+        'N' => [6, 5, 5, 5, 5],
+        'O' => [7, 5, 5, 5, 7],
+        'P' => [7, 5, 7, 4, 4],
+        'Q' => [7, 5, 5, 7, 1],
+        'R' => [6, 5, 6, 5, 5],
+        'S' => [7, 4, 7, 1, 7],
+        'T' => [7, 2, 2, 2, 2],
+        'U' => [5, 5, 5, 5, 7],
+        'V' => [5, 5, 5, 5, 2],
+        'W' => [5, 5, 7, 7, 5],
         'X' => [5, 5, 2, 5, 5],
+        'Y' => [5, 5, 2, 2, 2],
+        'Z' => [7, 1, 2, 4, 7],
+        '-' => [0, 0, 7, 0, 0],
+        '.' => [0, 0, 0, 0, 2],
+        '%' => [5, 1, 2, 4, 5],
+        '/' => [1, 1, 2, 4, 4],
+        ' ' => [0, 0, 0, 0, 0],
         _ => [0, 0, 2, 0, 0],
     }
 }

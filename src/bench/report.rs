@@ -1,0 +1,274 @@
+//! Results of a run: metrics per condition and task (pure functions over the episode
+//! records), `results.json` with provenance, `summary.md` laid out like the paper's
+//! Tables III and IV, `report.png`, comparisons between runs and with the paper, and
+//! the regression check against a golden file.
+
+use super::metrics::{EventCounts, EventKind, km_per};
+use super::runner::{EpisodeRecord, RunConfig, RunError, write_atomic};
+use super::suite::{Suite, Task};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TaskResult {
+    pub condition: String,
+    pub task: Task,
+    pub episodes: usize,
+    pub successes: usize,
+    /// Percent, mean and sample standard deviation over repeats (0 with one repeat).
+    pub success_rate: f64,
+    pub success_std: f64,
+    pub km_driven: f64,
+    pub events: EventCounts,
+    /// Km per event of each kind; absent when there was none ("more than km_driven").
+    pub km_per: BTreeMap<String, Option<f64>>,
+    /// Mean share of the route covered.
+    pub avg_completion: f64,
+    /// Episodes that failed (divergence, bad control) rather than timing out.
+    pub failed: usize,
+    pub clamped_controls: u32,
+}
+
+/// Metrics for one condition and task from its episode records.
+pub fn task_result(condition: &str, task: Task, recs: &[&EpisodeRecord]) -> TaskResult {
+    let mut by_repeat: BTreeMap<u32, (usize, usize)> = BTreeMap::new();
+    let mut events = EventCounts::default();
+    let (mut km, mut completion, mut failed, mut clamped) = (0.0, 0.0, 0, 0);
+    for r in recs {
+        let e = by_repeat.entry(r.id.repeat).or_default();
+        e.0 += 1;
+        e.1 += r.success as usize;
+        events.add(&r.events);
+        km += r.km;
+        completion += r.completion;
+        failed += r.ending.starts_with("failed") as usize;
+        clamped += r.clamped_controls;
+    }
+    let rates: Vec<f64> = by_repeat.values().map(|(n, s)| 100.0 * *s as f64 / *n as f64).collect();
+    let mean = if rates.is_empty() { 0.0 } else { rates.iter().sum::<f64>() / rates.len() as f64 };
+    let std = if rates.len() < 2 { 0.0 } else { (rates.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / (rates.len() - 1) as f64).sqrt() };
+    let km_per = EventKind::ALL.iter().map(|&k| (k.name().to_string(), km_per(km, events.get(k)))).collect();
+    TaskResult {
+        condition: condition.to_string(),
+        task,
+        episodes: recs.len(),
+        successes: recs.iter().filter(|r| r.success).count(),
+        success_rate: mean,
+        success_std: std,
+        km_driven: km,
+        events,
+        km_per,
+        avg_completion: if recs.is_empty() { 0.0 } else { completion / recs.len() as f64 },
+        failed,
+        clamped_controls: clamped,
+    }
+}
+
+/// Per condition and task, in the run's order.
+pub fn results(cfg: &RunConfig, recs: &[EpisodeRecord]) -> Vec<TaskResult> {
+    let mut out = Vec::new();
+    for c in &cfg.conditions {
+        for &t in &cfg.tasks {
+            let mine: Vec<&EpisodeRecord> = recs.iter().filter(|r| &r.id.condition == c && r.id.task == t).collect();
+            if !mine.is_empty() {
+                out.push(task_result(c, t, &mine));
+            }
+        }
+    }
+    out
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Provenance {
+    pub git_revision: String,
+    pub suite_file: String,
+    pub suite_hash: String,
+    pub seed_rule: String,
+    pub mujoco: String,
+    pub libtorch: String,
+    pub machine: String,
+    pub written_unix_s: u64,
+}
+
+impl Provenance {
+    pub fn now(suite: &Suite, cfg: &RunConfig) -> Provenance {
+        Provenance {
+            git_revision: env!("MJDRIVE_GIT_REV").to_string(),
+            suite_file: suite.source.display().to_string(),
+            suite_hash: cfg.suite_hash.clone(),
+            seed_rule: "fnv1a(\"{version}/{town}/{task}/w{weather}/p{pair}/r{repeat}\")".into(),
+            mujoco: crate::sim::MUJOCO_VERSION.into(),
+            libtorch: "not linked (no learned drivers in this build)".into(),
+            machine: crate::perf::machine(),
+            written_unix_s: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Results {
+    pub suite_version: String,
+    pub config: RunConfig,
+    /// True only when every episode of the whole suite plan (no shard, no limit) is in.
+    pub complete: bool,
+    pub episodes_planned: usize,
+    pub episodes_done: usize,
+    pub results: Vec<TaskResult>,
+    pub provenance: Provenance,
+}
+
+pub fn make_results(suite: &Suite, cfg: &RunConfig, planned: usize, recs: &[EpisodeRecord]) -> Results {
+    Results {
+        suite_version: suite.version.clone(),
+        config: cfg.clone(),
+        complete: recs.len() == planned && cfg.shard.is_none() && cfg.episodes_limit.is_none(),
+        episodes_planned: planned,
+        episodes_done: recs.len(),
+        results: results(cfg, recs),
+        provenance: Provenance::now(suite, cfg),
+    }
+}
+
+fn km_text(km: f64, per: Option<f64>) -> String {
+    match per {
+        Some(x) => format!("{x:.2}"),
+        None => format!("> {km:.2}"),
+    }
+}
+
+/// `summary.md`: success rates like the paper's Table III (tasks by condition), and
+/// infractions of the dynamic task like Table IV.
+pub fn summary_md(r: &Results) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# Benchmark results: {} ({})\n", r.suite_version, r.config.agent);
+    if !r.complete {
+        let why = match (r.config.shard, r.config.episodes_limit) {
+            (Some((i, n)), _) => format!("shard {i}/{n}; merge the shards with `bench merge`"),
+            (_, Some(k)) => format!("at most {k} episodes per condition and task (--episodes-limit)"),
+            _ => "the run was interrupted".into(),
+        };
+        let _ = writeln!(s, "**PARTIAL: {} of {} planned episodes; {why}. These are not suite results.**\n", r.episodes_done, r.episodes_planned);
+    }
+    let conds: Vec<&String> = r.config.conditions.iter().collect();
+    let _ = writeln!(s, "## Success rate (%), mean +- std over {} repeat(s)\n", r.config.repeats);
+    let _ = writeln!(s, "| task | {} |", conds.iter().map(|c| c.as_str()).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(s, "|---|{}", "---|".repeat(conds.len()));
+    for t in &r.config.tasks {
+        let cells: Vec<String> = conds
+            .iter()
+            .map(|c| r.results.iter().find(|x| &&x.condition == c && x.task == *t).map_or("-".into(), |x| format!("{:.1} +- {:.1} ({}/{})", x.success_rate, x.success_std, x.successes, x.episodes)))
+            .collect();
+        let _ = writeln!(s, "| {} | {} |", t.name(), cells.join(" | "));
+    }
+    let _ = writeln!(s, "\n## Infractions: km per event ({})\n", "\"> X\" when none happened in X km");
+    let _ = writeln!(s, "| condition | task | km driven | sidewalk | opposite lane | vehicles | pedestrians | other | avg completion |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    for x in &r.results {
+        let k = |n: &str| km_text(x.km_driven, x.km_per.get(n).copied().flatten());
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.2} | {} | {} | {} | {} | {} | {:.2} |",
+            x.condition,
+            x.task.name(),
+            x.km_driven,
+            k("sidewalk"),
+            k("opposite_lane"),
+            k("collision_vehicles"),
+            k("collision_pedestrians"),
+            k("collision_other"),
+            x.avg_completion
+        );
+    }
+    let _ = writeln!(s, "\n## Notes\n");
+    s.push_str(
+        "- Events follow protocol section 6 (skip / recount / threshold per kind). On purpose we differ from\n  \
+         CARLA 0.8's metric code: for frames i < skip the rise is measured from frame 0 (CARLA's negative index\n  \
+         wrapped to the episode's end), and every kind has its own recount jump (CARLA's off-road and\n  \
+         opposite-lane counters shared one).\n\
+         - Collisions are measured and counted in every task; CARLA counted them only in the dynamic task (compare\n  \
+         the navigation-dynamic rows with the paper).\n\
+         - Km driven is the sum of frame-to-frame 2D distances. Success: within the suite's radius of the goal before\n  \
+         the budget (route at the suite's speed plus its extra seconds). Collisions do not end an episode.\n",
+    );
+    let p = &r.provenance;
+    let _ = writeln!(s, "\n## Provenance\n\n- git revision: {}\n- suite: {} (hash {})\n- seeds: {}\n- MuJoCo {}; libtorch: {}\n- machine: {}", p.git_revision, p.suite_file, p.suite_hash, p.seed_rule, p.mujoco, p.libtorch, p.machine);
+    s
+}
+
+/// Writes results.json, summary.md and README.md into the run folder.
+pub fn write_reports(dir: &Path, r: &Results) -> Result<(), RunError> {
+    let json = serde_json::to_string_pretty(r).map_err(|e| RunError::Io { path: dir.display().to_string(), msg: e.to_string() })?;
+    write_atomic(&dir.join("results.json"), json.as_bytes())?;
+    write_atomic(&dir.join("summary.md"), summary_md(r).as_bytes())?;
+    let readme = format!(
+        "# mjdrive run\n\nMade by `bench run` ({} on {}, agent {}).\n\n- `run.json`: what the run covers (compared when it resumes).\n- `episodes.jsonl`: one JSON record per finished episode, appended as they finish.\n- `frames/<episode>.csv`: each episode's per-frame log (columns in the mjdrive README).\n- `results.json`: metrics per condition and task, with provenance.\n- `summary.md`: the tables.\n- `report.png`: success per task and condition; every trajectory on its town map with its events.\n",
+        r.suite_version, r.provenance.machine, r.config.agent
+    );
+    write_atomic(&dir.join("README.md"), readme.as_bytes())
+}
+
+/// Differences between two result sets, metric by metric ("condition/task/metric: a -> b").
+/// Counts must match exactly, real numbers to 1e-9 relative.
+pub fn diff(golden: &[TaskResult], now: &[TaskResult]) -> Vec<String> {
+    let mut out = Vec::new();
+    let key = |t: &TaskResult| format!("{}/{}", t.condition, t.task.name());
+    for g in golden {
+        let Some(n) = now.iter().find(|n| key(n) == key(g)) else {
+            out.push(format!("{}: missing now", key(g)));
+            continue;
+        };
+        let gv = serde_json::to_value(g).unwrap_or_default();
+        let nv = serde_json::to_value(n).unwrap_or_default();
+        let mut flat_g = BTreeMap::new();
+        let mut flat_n = BTreeMap::new();
+        flatten("", &gv, &mut flat_g);
+        flatten("", &nv, &mut flat_n);
+        for (k, a) in &flat_g {
+            let b = flat_n.get(k).cloned().unwrap_or(serde_json::Value::Null);
+            let same = match (a.as_f64(), b.as_f64()) {
+                (Some(x), Some(y)) if a.is_f64() || b.is_f64() => (x - y).abs() <= 1e-9 * x.abs().max(y.abs()).max(1.0),
+                _ => *a == b,
+            };
+            if !same {
+                out.push(format!("{}/{k}: {a} -> {b}", key(g)));
+            }
+        }
+    }
+    for n in now {
+        if !golden.iter().any(|g| key(g) == key(n)) {
+            out.push(format!("{}: new, not in the golden file", key(n)));
+        }
+    }
+    out
+}
+
+fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, serde_json::Value>) {
+    match v {
+        serde_json::Value::Object(m) => {
+            for (k, x) in m {
+                flatten(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, x, out);
+            }
+        }
+        x => {
+            out.insert(prefix.to_string(), x.clone());
+        }
+    }
+}
+
+/// The paper's success rates (configs/paper/success_rates.csv): (condition, task, model)
+/// -> (mean, std). Task names are mapped to ours.
+pub fn paper_success(path: &Path) -> Result<BTreeMap<(String, String, String), (f64, f64)>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut out = BTreeMap::new();
+    for (i, l) in text.lines().enumerate().skip(1) {
+        let v: Vec<&str> = l.split(',').collect();
+        if v.len() != 5 {
+            return Err(format!("{}: line {}: expected condition,task,model,mean,std", path.display(), i + 1));
+        }
+        let num = |s: &str| s.trim().parse::<f64>().map_err(|_| format!("{}: line {}: '{s}' is not a number", path.display(), i + 1));
+        let task = v[1].replace('_', "-");
+        out.insert((v[0].replace('_', "-"), task, v[2].to_string()), (num(v[3])?, num(v[4])?));
+    }
+    Ok(out)
+}
