@@ -190,6 +190,73 @@ mod tests {
         assert_eq!(events(&v, 20, 100, 400.0), vec![14]);
     }
 
+    fn log(n: usize, f: impl Fn(usize, &mut FrameRecord)) -> Vec<FrameRecord> {
+        (0..n)
+            .map(|i| {
+                let mut r = FrameRecord {
+                    frame: i as u64,
+                    time: i as f64 * 0.1,
+                    x: i as f64,
+                    y: 0.0,
+                    yaw: 0.0,
+                    speed: 10.0,
+                    steer: 0.0,
+                    throttle: 0.0,
+                    brake: 0.0,
+                    command: 2,
+                    opposite_lane: 0.0,
+                    off_road: 0.0,
+                    sidewalk: 0.0,
+                    collision_vehicles: 0.0,
+                    collision_pedestrians: 0.0,
+                    collision_other: 0.0,
+                    remaining: 0.0,
+                    goal_distance: 0.0,
+                };
+                f(i, &mut r);
+                r
+            })
+            .collect()
+    }
+
+    #[test]
+    fn each_kind_reads_its_own_value_with_its_own_rule() {
+        // Two pedestrian hits 60 frames apart: recount 100 merges them into one.
+        let l = log(300, |i, r| r.collision_pedestrians = if i >= 200 { 1000.0 } else if i >= 140 { 500.0 } else { 0.0 });
+        assert_eq!(kind_events(&l, EventKind::CollisionPedestrians), vec![140]);
+        // The same series as vehicle impulse: recount 30 keeps them apart.
+        let l = log(300, |i, r| r.collision_vehicles = if i >= 200 { 1000.0 } else if i >= 140 { 500.0 } else { 0.0 });
+        assert_eq!(kind_events(&l, EventKind::CollisionVehicles), vec![140, 200]);
+        // 350 kg m/s: over the pedestrian threshold (300), under the others (400).
+        let l = log(50, |i, r| {
+            let v = if i >= 20 { 350.0 } else { 0.0 };
+            r.collision_pedestrians = v;
+            r.collision_other = v;
+        });
+        let e = EventCounts::of(&l);
+        assert_eq!((e.collision_pedestrians, e.collision_other), (1, 0));
+        // Opposite lane needs more than 0.4; off-road more than 0.3.
+        let l = log(50, |i, r| {
+            if i >= 10 {
+                r.opposite_lane = 0.35;
+                r.off_road = 0.35;
+            }
+        });
+        let e = EventCounts::of(&l);
+        assert_eq!((e.opposite_lane, e.sidewalk), (0, 1));
+        assert_eq!(e.collisions(), 0);
+    }
+
+    #[test]
+    fn km_driven_sums_frame_to_frame_distances() {
+        // 1 m per frame along x, 1000 frames: 0.999 km.
+        let l = log(1000, |_, _| {});
+        assert!((km_driven(&l) - 0.999).abs() < 1e-12);
+        let l = log(3, |i, r| r.y = if i == 1 { 3.0 } else { 0.0 });
+        // (0,0) -> (1,3) -> (2,0): 2 sqrt(10) m.
+        assert!((km_driven(&l) - 2.0 * 10f64.sqrt() / 1000.0).abs() < 1e-15);
+    }
+
     #[test]
     fn km_per_infraction() {
         assert_eq!(km_per(12.0, 4), Some(3.0));

@@ -1,0 +1,195 @@
+//! The benchmark harness as a user runs it: the suite file, `bench run` (small slices),
+//! resume after a kill, worker-count independence, shards and merge, the golden check,
+//! and bad input.
+
+use mjdrive::bench::report::Results;
+use mjdrive::bench::runner::read_records;
+use mjdrive::bench::suite::{Suite, Task, fits, pair_route};
+use mjdrive::town::Town;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bench(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_bench")).args(args).output().expect("run bench")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mjdrive-bench-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn ok(out: &std::process::Output) {
+    assert!(out.status.success(), "stdout: {}\nstderr: {}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+}
+
+fn results(dir: &Path) -> Results {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn every_committed_pair_meets_its_task_definition() {
+    let s = Suite::resolve("corl2017").unwrap();
+    assert_eq!(s.conditions.len(), 4);
+    for (name, pairs) in &s.towns {
+        let t = Town::resolve(name).unwrap();
+        for task in [Task::Straight, Task::OneTurn, Task::Navigation] {
+            let list = pairs.for_task(task);
+            assert_eq!(list.len(), 25, "{name} {}", task.name());
+            for (i, p) in list.iter().enumerate() {
+                let r = pair_route(&t.network, p).unwrap();
+                assert!(fits(&t.network, task, &r), "{name} {} pair {i}: {:.0} m", task.name(), r.length);
+            }
+        }
+        // The dynamic task drives the navigation pairs.
+        assert_eq!(pairs.for_task(Task::NavigationDynamic), pairs.for_task(Task::Navigation));
+    }
+}
+
+#[test]
+fn an_edited_pair_without_a_new_hash_is_refused() {
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/corl2017.toml")).unwrap();
+    let d = tmp("edited");
+    std::fs::create_dir_all(&d).unwrap();
+    let first = text.find("{ start = [").unwrap();
+    let edited = format!("{}{{ start = [0.5, {}", &text[..first], &text[first + "{ start = [".len()..]);
+    let p = d.join("suite.toml");
+    std::fs::write(&p, edited).unwrap();
+    let err = Suite::resolve(p.to_str().unwrap()).unwrap_err().to_string();
+    assert!(err.contains("pairs_hash") && err.contains("new suite version"), "{err}");
+}
+
+#[test]
+fn jobs_1_and_2_give_identical_results_and_the_golden_check_passes() {
+    let (a, b) = (tmp("jobs1"), tmp("jobs2"));
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/regression.json");
+    ok(&bench(&["run", "--condition", "all", "--episodes-limit", "1", "--jobs", "1", "--out", a.to_str().unwrap()]));
+    let out = bench(&["run", "--condition", "all", "--episodes-limit", "1", "--jobs", "2", "--out", b.to_str().unwrap(), "--check", golden.to_str().unwrap()]);
+    ok(&out);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("every metric matches"));
+    let (ra, rb) = (results(&a), results(&b));
+    assert_eq!(ra.results, rb.results);
+    assert_eq!(ra.results.len(), 16, "4 conditions x 4 tasks");
+    assert!(!ra.complete, "a limited run is not the suite");
+    let (mut ea, mut eb) = (read_records(&a.join("episodes.jsonl")).unwrap(), read_records(&b.join("episodes.jsonl")).unwrap());
+    ea.sort_by_key(|r| r.index);
+    eb.sort_by_key(|r| r.index);
+    assert_eq!(ea, eb);
+    for r in &ea {
+        let fa = std::fs::read(a.join("frames").join(format!("{}.csv", r.id.key()))).unwrap();
+        let fb = std::fs::read(b.join("frames").join(format!("{}.csv", r.id.key()))).unwrap();
+        assert!(fa == fb, "frame logs of {} differ", r.id.key());
+    }
+    for f in ["summary.md", "README.md", "report.png", "run.json"] {
+        assert!(a.join(f).exists(), "{f}");
+    }
+    let summary = std::fs::read_to_string(a.join("summary.md")).unwrap();
+    assert!(summary.contains("PARTIAL") && summary.contains("| navigation-dynamic |"), "{summary}");
+}
+
+#[test]
+fn the_golden_check_fails_and_names_what_moved() {
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/regression.json");
+    let mut g: Results = serde_json::from_str(&std::fs::read_to_string(&golden).unwrap()).unwrap();
+    g.results[0].km_driven += 0.001;
+    g.results[3].successes += 1;
+    let d = tmp("golden");
+    std::fs::create_dir_all(&d).unwrap();
+    let moved = d.join("golden.json");
+    std::fs::write(&moved, serde_json::to_string(&g).unwrap()).unwrap();
+    let out = bench(&["run", "--condition", "training", "--episodes-limit", "1", "--out", d.join("run").to_str().unwrap(), "--check", moved.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("training/straight/km_driven") && err.contains("successes") && err.contains("metric(s) differ"), "{err}");
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_same_results() {
+    let (full, killed) = (tmp("full"), tmp("killed"));
+    let args = |d: &Path| vec!["run".to_string(), "--condition".into(), "new-town-weather".into(), "--episodes-limit".into(), "6".into(), "--jobs".into(), "2".into(), "--out".into(), d.to_str().unwrap().into()];
+    ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&full)).output().unwrap());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&killed)).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let log = killed.join("episodes.jsonl");
+    let t0 = std::time::Instant::now();
+    while std::fs::read_to_string(&log).map_or(0, |t| t.lines().count()) < 5 && t0.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let done = std::fs::read_to_string(&log).unwrap().lines().count();
+    assert!((5..24).contains(&done), "killed after {done} of 24 episodes");
+    // A kill mid-write leaves half a line: the resumed run must cope.
+    let mut f = std::fs::OpenOptions::new().append(true).open(&log).unwrap();
+    std::io::Write::write_all(&mut f, b"{\"index\": 3, \"id\": {\"cond").unwrap();
+    drop(f);
+    let out = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&killed)).output().unwrap();
+    ok(&out);
+    assert_eq!(results(&full).results, results(&killed).results);
+    let n = read_records(&log).unwrap().len();
+    assert_eq!(n, 24, "every episode exactly once");
+}
+
+#[test]
+fn merged_shards_equal_one_run() {
+    let (one, merged) = (tmp("one"), tmp("merged"));
+    let base = ["run", "--condition", "new-town", "--episodes-limit", "2", "--tasks", "straight,navigation-dynamic"];
+    let with = |extra: &[&str]| -> Vec<String> { base.iter().chain(extra.iter()).map(|s| s.to_string()).collect() };
+    ok(&bench(&with(&["--out", one.to_str().unwrap()]).iter().map(|s| s.as_str()).collect::<Vec<_>>()));
+    let mut shards = vec![];
+    for i in 0..3 {
+        let d = tmp(&format!("shard{i}"));
+        let shard = format!("{i}/3");
+        ok(&bench(&with(&["--shard", &shard, "--out", d.to_str().unwrap()]).iter().map(|s| s.as_str()).collect::<Vec<_>>()));
+        assert!(!results(&d).complete);
+        shards.push(d);
+    }
+    let mut args: Vec<&str> = vec!["merge"];
+    args.extend(shards.iter().map(|d| d.to_str().unwrap()));
+    args.extend(["-o", merged.to_str().unwrap()]);
+    ok(&bench(&args));
+    assert_eq!(results(&one).results, results(&merged).results);
+    assert_eq!(read_records(&one.join("episodes.jsonl")).unwrap().len(), read_records(&merged.join("episodes.jsonl")).unwrap().len());
+}
+
+#[test]
+fn bad_run_input_is_one_clear_line() {
+    let d = tmp("bad");
+    let ds = d.to_str().unwrap();
+    for (args, needle) in [
+        (vec!["run", "--condition", "night-town", "--out", ds], "unknown condition 'night-town'"),
+        (vec!["run", "--condition", "training", "--tasks", "parking", "--out", ds], "unknown task 'parking'"),
+        (vec!["run", "--condition", "training", "--agent", "cil:/no/model.pt", "--out", ds], "unknown agent 'cil:/no/model.pt'"),
+        (vec!["run", "--condition", "training", "--shard", "3/3", "--out", ds], "--shard 3/3"),
+        (vec!["run", "--condition", "training", "--suite", "/no/suite.toml", "--out", ds], "/no/suite.toml"),
+    ] {
+        let out = bench(&args);
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle) && err.trim().lines().count() == 1, "{args:?}: {err}");
+    }
+    // A folder made by another suite version is refused, and nothing in it is touched.
+    ok(&bench(&["run", "--condition", "training", "--episodes-limit", "1", "--tasks", "straight", "--out", ds]));
+    let manifest = d.join("run.json");
+    let text = std::fs::read_to_string(&manifest).unwrap().replace("corl2017-mjdrive-1", "corl2017-mjdrive-0");
+    std::fs::write(&manifest, &text).unwrap();
+    let before = std::fs::read(d.join("episodes.jsonl")).unwrap();
+    let out = bench(&["run", "--condition", "training", "--episodes-limit", "1", "--tasks", "straight", "--out", ds]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("holds a different run") && err.contains("suite version corl2017-mjdrive-0"), "{err}");
+    assert_eq!(std::fs::read(d.join("episodes.jsonl")).unwrap(), before);
+}
+
+#[test]
+fn report_compares_runs_with_the_paper() {
+    let d = tmp("report");
+    ok(&bench(&["run", "--condition", "new-town-weather", "--episodes-limit", "1", "--out", d.to_str().unwrap()]));
+    let paper = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper/success_rates.csv");
+    let out = bench(&["report", d.to_str().unwrap(), d.to_str().unwrap(), "--paper", paper.to_str().unwrap(), "--models", "RGB,EF"]);
+    ok(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("paper RGB") && text.contains("(partial)"), "{text}");
+    // Paper: new town and weather, navigation-dynamic, RGB 46.67 +- 6.43 (as published).
+    let line = text.lines().find(|l| l.starts_with("new-town-weather") && l.contains("navigation-dynamic")).unwrap();
+    assert!(line.contains("100.0 +- 0.0") && line.contains("46.7 +- 6.4"), "{line}");
+}
