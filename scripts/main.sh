@@ -18,6 +18,8 @@ done
 "$BENCH" render --town town1 --weather 1 --pose 3 -o out/render-town1-w1
 "$BENCH" render --town town2 --weather 14 --pose 3 -o out/render-town2-w14
 "$BENCH" perf | tee out/perf.txt
+# The benchmark with the built-in expert: the new-town-weather condition, 200 episodes.
+"$BENCH" run --condition new-town-weather --out out/run-new-town-weather-expert | tee out/run-new-town-weather-expert.txt
 "$BENCH" drive --town town2 --weather 1 --route 3 --agent expert --traffic dynamic --record out/drive-town2-route3 --frames-every 50 | tee out/drive-town2-route3.txt
 for t in town1 town2; do
     "$BENCH" expert-bar --town "$t" --routes 50 --jobs 2 2>/dev/null | tee "out/expert-bar-$t.txt"

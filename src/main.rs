@@ -353,7 +353,7 @@ fn bench_run(condition: &str, suite: &str, agent: &str, repeats: u32, jobs: Opti
     let bar = indicatif::ProgressBar::new(planned as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} episodes, {msg}, ETA {eta}").expect("a valid template"));
     let t0 = std::time::Instant::now();
-    let before = dir.records()?.len();
+    let before = dir.records()?;
     let recs = runner::run(&s, &cfg, &dir, jobs, &|done, _total, ok| {
         bar.set_position(done as u64);
         bar.set_message(format!("{ok} succeeded"));
@@ -364,8 +364,16 @@ fn bench_run(condition: &str, suite: &str, agent: &str, repeats: u32, jobs: Opti
     report::write_reports(&out, &res)?;
     mjdrive::bench::plot::write_report_png(&out, &s, &cfg, &recs)?;
     print!("{}", report::summary_md(&res).split("\n## Notes").next().unwrap_or(""));
-    let frames: usize = recs.iter().skip(0).map(|r| r.frames).sum();
-    println!("\n{} episodes ({} run now) in {wall:.1} s wall with {jobs} jobs; {frames} simulated frames in all; wrote {}", recs.len(), recs.len() - before, out.display());
+    let done_before: std::collections::BTreeSet<usize> = before.iter().map(|r| r.index).collect();
+    let frames: usize = recs.iter().filter(|r| !done_before.contains(&r.index)).map(|r| r.frames).sum();
+    println!(
+        "\n{} episodes ({} run now) in {wall:.1} s wall with {jobs} jobs: {frames} simulated frames, {:.0} frames/s, on {}; wrote {}",
+        recs.len(),
+        recs.len() - before.len(),
+        frames as f64 / wall.max(1e-9),
+        mjdrive::perf::machine(),
+        out.display()
+    );
     if let Some(g) = check {
         let text = std::fs::read_to_string(&g).with_context(|| format!("reading {}", g.display()))?;
         let golden: report::Results = serde_json::from_str(&text).with_context(|| format!("parsing {}", g.display()))?;
