@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One-time (idempotent) setup of everything mjdrive needs that cargo does not fetch:
-#   - Debian packages: OSMesa (headless GL for MuJoCo's offscreen renderer), pkg-config.
+#   - Debian packages: OSMesa (headless GL for MuJoCo's offscreen renderer), pkg-config,
+#     libhdf5-dev (the HDF5 C library behind the datasets).
 #   - MuJoCo 3.17.0's C library, taken from the PyPI wheel `mujoco==3.17.0`.
 # Everything downloaded lands in .deps/ (git-ignored). A re-run with everything in
 # place touches no network.
@@ -21,7 +22,7 @@ mkdir -p "$CACHE"
 log() { echo "[setup] $*" >&2; }
 
 # --- Debian packages -------------------------------------------------------
-APT_PACKAGES=(libosmesa6-dev pkg-config unzip)
+APT_PACKAGES=(libosmesa6-dev pkg-config unzip libhdf5-dev)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
     dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")

@@ -6,6 +6,7 @@
 pub mod actors;
 pub mod agents;
 pub mod bench;
+pub mod dataset;
 pub mod perf;
 pub mod plan;
 pub mod rng;
@@ -13,3 +14,4 @@ pub mod sim;
 pub mod sensors;
 pub mod town;
 pub mod world;
+

@@ -37,9 +37,12 @@ enum Cmd {
         vehicles: Option<usize>,
         #[arg(long)]
         pedestrians: Option<usize>,
-        /// Episode seed (traffic placement, light phases); default: the route number.
+        /// Episode seed (traffic placement, light phases, noise); default: the route number.
         #[arg(long)]
         seed: Option<u64>,
+        /// Noise injected into the expert's controls: none, lateral, longitudinal.
+        #[arg(long, default_value = "none")]
+        noise: String,
         /// Folder for the episode: frames.csv (per-frame log), episode.json (summary),
         /// map.png (trajectory on the town map).
         #[arg(long)]
@@ -167,6 +170,39 @@ enum Cmd {
         #[arg(long, value_delimiter = ',', default_value = "RGB,D,EF")]
         models: Vec<String>,
     },
+    /// Record an imitation-learning dataset: the expert with noise injection drives
+    /// seeded random routes with traffic; three cameras at 10 frames per second, in the
+    /// CIL HDF5 layout (see the README). Resumable: rerun the same command after a kill.
+    Collect {
+        /// Town name or path to a town .toml file.
+        #[arg(long, default_value = "town1")]
+        town: String,
+        /// Weathers (comma-separated), balanced round-robin over episodes.
+        #[arg(long, value_delimiter = ',', default_value = "1,3,6,8")]
+        weathers: Vec<u32>,
+        /// Hours of driving to keep (36,000 frames an hour).
+        #[arg(long)]
+        hours: f64,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Worker threads (default: all cores). The data does not depend on it.
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Collection seed: routes, noise, traffic.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// NPC cars and pedestrians in every episode (CARLA's data: 30-60 and 50-100).
+        #[arg(long, default_value_t = 30)]
+        vehicles: usize,
+        #[arg(long, default_value_t = 50)]
+        pedestrians: usize,
+    },
+    /// Inspect a dataset: statistics and file checks, contact sheets.
+    Dataset {
+        #[command(subcommand)]
+        cmd: DatasetCmd,
+    },
     /// The benchmark suite file: generate pairs, check a suite.
     Suite {
         #[command(subcommand)]
@@ -204,6 +240,33 @@ impl WorldArgs {
         world.reset(p);
         Ok(world)
     }
+}
+
+#[derive(Subcommand)]
+enum DatasetCmd {
+    /// Hours, frames, frames per command and weather, noise share, and a check of every
+    /// file (bad files are listed by name). --json: one object with frames, files, rows,
+    /// hours, bytes, frames_per_command, frames_per_weather, noise_share, bad_files.
+    Stats {
+        /// Dataset folder.
+        path: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// A contact sheet PNG: rows N.. (RGB, active depth, segmentation) with their labels.
+    View {
+        /// Dataset folder.
+        path: PathBuf,
+        /// First row (over all files in name order).
+        #[arg(long, default_value_t = 0)]
+        index: usize,
+        /// Rows to show.
+        #[arg(long, default_value_t = 6)]
+        count: usize,
+        /// Output PNG.
+        #[arg(short, long)]
+        out: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -281,6 +344,8 @@ fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Town { cmd } => town(cmd),
         Cmd::Suite { cmd } => suite(cmd),
+        Cmd::Collect { town, weathers, hours, out, jobs, seed, vehicles, pedestrians } => collect(&town, weathers, hours, &out, jobs, seed, vehicles, pedestrians),
+        Cmd::Dataset { cmd } => dataset(cmd),
         Cmd::Run { condition, suite, agent, repeats, jobs, out, tasks, episodes_limit, shard, check } => bench_run(&condition, &suite, &agent, repeats, jobs, out, tasks, episodes_limit, shard, check),
         Cmd::Merge { shards, out } => bench_merge(&shards, &out),
         Cmd::Report { runs, paper, models } => bench_report(&runs, paper.as_deref(), &models),
@@ -302,9 +367,9 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::ExpertBar { at, routes, jobs, json } => expert_bar(&at, routes, jobs, json),
         Cmd::Render { at, pose, cameras, out } => render(&at, pose, &cameras, &out),
-        Cmd::Drive { at, agent, route, traffic, vehicles, pedestrians, seed, record, frames_every, steps, steer, throttle, brake, pose } => {
+        Cmd::Drive { at, agent, route, traffic, vehicles, pedestrians, seed, noise, record, frames_every, steps, steer, throttle, brake, pose } => {
             if agent == "expert" {
-                return drive_expert(&at, route, &traffic, vehicles, pedestrians, seed, record.as_deref(), frames_every);
+                return drive_expert(&at, route, &traffic, vehicles, pedestrians, seed, &noise, record.as_deref(), frames_every);
             }
             anyhow::ensure!(agent == "constant", "--agent: unknown agent '{agent}' (expert, constant)");
             let mut world = at.world_at(vec![], pose)?;
@@ -487,6 +552,120 @@ fn bench_report(runs: &[PathBuf], paper: Option<&std::path::Path>, models: &[Str
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
+fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &std::path::Path, jobs: Option<usize>, seed: u64, vehicles: usize, pedestrians: usize) -> Result<()> {
+    use mjdrive::dataset::collect::{CollectConfig, collect};
+    anyhow::ensure!(hours.is_finite() && hours > 0.0, "--hours must be > 0, got {hours}");
+    anyhow::ensure!(!weathers.is_empty(), "--weathers is empty");
+    for w in &weathers {
+        mjdrive::world::Weather::by_id(*w)?;
+    }
+    let t = Town::resolve(town)?;
+    let cfg = CollectConfig { town: t.source.clone(), weathers, hours, seed, traffic: mjdrive::actors::TrafficCounts { vehicles, pedestrians } };
+    let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
+    let bar = indicatif::ProgressBar::new((hours * 36_000.0).ceil() as u64);
+    bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames, ETA {eta}").expect("a valid template"));
+    let t0 = std::time::Instant::now();
+    let entries = collect(&cfg, out, jobs, &|done, _| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
+    let wall = t0.elapsed().as_secs_f64();
+    let kept: Vec<_> = entries.iter().filter(|e| e.status == "kept").collect();
+    let frames: usize = kept.iter().map(|e| e.frames).sum();
+    let s = mjdrive::dataset::stats(out)?;
+    let driven: usize = entries.iter().map(|e| e.driven).sum();
+    println!(
+        "{}: {} episodes ({} kept, {} dropped), {frames} frames = {:.3} h in {} files ({:.0} bytes/frame); {wall:.1} s wall with {jobs} jobs",
+        out.display(),
+        entries.len(),
+        kept.len(),
+        entries.len() - kept.len(),
+        frames as f64 / 36_000.0,
+        s.files,
+        s.bytes as f64 / s.frames.max(1) as f64,
+    );
+    println!("recorded {:.1} kept frames/s ({driven} frames driven by this dataset's episodes) on {}", frames as f64 / wall.max(1e-9), mjdrive::perf::machine());
+    Ok(())
+}
+
+fn dataset(cmd: DatasetCmd) -> Result<()> {
+    use mjdrive::dataset::{self, Chunk, H, W, col};
+    match cmd {
+        DatasetCmd::Stats { path, json } => {
+            let s = dataset::stats(&path)?;
+            if json {
+                println!("{}", serde_json::to_string(&s)?);
+            } else {
+                println!("{}: {} files, {} rows, {} frames = {:.3} h, {:.1} MB", path.display(), s.files, s.rows, s.frames, s.hours, s.bytes as f64 / 1e6);
+                println!("frames per command: {}", s.frames_per_command.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", "));
+                println!("frames per weather: {}", s.frames_per_weather.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", "));
+                println!("noise on in {:.1}% of frames", 100.0 * s.noise_share);
+                for b in &s.bad_files {
+                    println!("BAD FILE {b}");
+                }
+            }
+        }
+        DatasetCmd::View { path, index, count, out } => {
+            anyhow::ensure!(count > 0 && count <= 60, "--count must be in 1..=60");
+            let files = dataset::files(&path)?;
+            let mut rows: Vec<(Chunk, usize)> = Vec::new();
+            let mut skip = index;
+            for f in &files {
+                if rows.len() >= count {
+                    break;
+                }
+                let c = Chunk::read(f)?;
+                let n = c.rows();
+                if skip >= n {
+                    skip -= n;
+                    continue;
+                }
+                for r in skip..n.min(skip + count - rows.len()) {
+                    rows.push((c.clone(), r));
+                }
+                skip = 0;
+            }
+            anyhow::ensure!(!rows.is_empty(), "{}: no row {index} (the dataset has fewer rows)", path.display());
+            let (tw, th) = (W as u32, H as u32);
+            let strip = 16u32;
+            let bounds = mjdrive::town::geom::Aabb { min: mjdrive::town::geom::v2(0.0, 0.0), max: mjdrive::town::geom::v2((3 * tw + 20) as f64, (rows.len() as u32 * (th + strip)) as f64) };
+            let mut cv = mjdrive::town::map::MapCanvas::new(bounds, 1.0, image::Rgb([255, 255, 255]));
+            for (k, (c, r)) in rows.iter().enumerate() {
+                let y0 = k as u32 * (th + strip);
+                let px = H * W;
+                let rgb = image::RgbImage::from_raw(tw, th, c.rgb[r * px * 3..(r + 1) * px * 3].to_vec()).expect("a full image");
+                let dep = image::RgbImage::from_fn(tw, th, |x, y| {
+                    let v = c.depth[r * px + (y * tw + x) as usize];
+                    image::Rgb([v, v, v])
+                });
+                let seg = image::RgbImage::from_fn(tw, th, |x, y| {
+                    let v = c.seg[r * px + (y * tw + x) as usize] as usize;
+                    image::Rgb(mjdrive::sensors::seg::PALETTE[v.min(mjdrive::sensors::seg::PALETTE.len() - 1)])
+                });
+                for (i, img) in [rgb, dep, seg].iter().enumerate() {
+                    image::imageops::overlay(&mut cv.img, img, (i as u32 * (tw + 10)) as i64, y0 as i64);
+                }
+                let text = format!(
+                    "ROW {} CAM {} STEER {:.3} GAS {:.2} BRAKE {:.2} CMD {} V {:.1} NOISE {}",
+                    index + k,
+                    c.camera[*r],
+                    c.target(*r, col::STEER),
+                    c.target(*r, col::GAS),
+                    c.target(*r, col::BRAKE),
+                    c.target(*r, col::COMMAND),
+                    c.target(*r, col::SPEED),
+                    c.target(*r, col::NOISE)
+                );
+                let yc = bounds.max.y - (y0 + th + strip / 2) as f64;
+                cv.label(mjdrive::town::geom::v2(bounds.max.x / 2.0, yc), &text, 2, image::Rgb([255, 255, 255]));
+            }
+            cv.img.save(&out).with_context(|| format!("writing {}", out.display()))?;
+            println!("wrote {} ({} rows from {})", out.display(), rows.len(), index);
+        }
+    }
+    Ok(())
+}
+
 fn suite(cmd: SuiteCmd) -> Result<()> {
     use mjdrive::bench::suite;
     match cmd {
@@ -565,7 +744,14 @@ fn dynamic_traffic(town: &str) -> mjdrive::actors::TrafficCounts {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn drive_expert(at: &WorldArgs, route: u64, traffic: &str, vehicles: Option<usize>, pedestrians: Option<usize>, seed: Option<u64>, record: Option<&std::path::Path>, frames_every: Option<u64>) -> Result<()> {
+fn drive_expert(at: &WorldArgs, route: u64, traffic: &str, vehicles: Option<usize>, pedestrians: Option<usize>, seed: Option<u64>, noise: &str, record: Option<&std::path::Path>, frames_every: Option<u64>) -> Result<()> {
+    use mjdrive::agents::noise::{NoiseKind, Noiser, Noisy};
+    let noise = match noise {
+        "none" => NoiseKind::None,
+        "lateral" => NoiseKind::Lateral,
+        "longitudinal" => NoiseKind::Longitudinal,
+        n => anyhow::bail!("--noise: unknown noise '{n}' (none, lateral, longitudinal)"),
+    };
     use mjdrive::bench::episode::{self, EpisodeSpec, FrameRecord};
     let base = match traffic {
         "none" => mjdrive::actors::TrafficCounts::NONE,
@@ -582,7 +768,7 @@ fn drive_expert(at: &WorldArgs, route: u64, traffic: &str, vehicles: Option<usiz
     let town = world.town.clone();
     let r = mjdrive::plan::random_route(&town, route, 100.0);
     let spec = EpisodeSpec::new(r.start, r.goal, counts, seed.unwrap_or(route));
-    let mut agent = mjdrive::agents::expert::Expert::new();
+    let mut agent = Noisy::new(mjdrive::agents::expert::Expert::new(), Noiser::new(noise, spec.seed));
     let mut renderer = match frames_every {
         Some(_) => Some(mjdrive::sensors::render::Renderer::new(&world.model, world.weather.fog_end > 0.0)?),
         None => None,
@@ -591,13 +777,14 @@ fn drive_expert(at: &WorldArgs, route: u64, traffic: &str, vehicles: Option<usiz
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let mut frame_err: Option<anyhow::Error> = None;
-    let mut save = |rec: &FrameRecord, imgs: Option<&[mjdrive::sensors::render::Images]>| {
-        if let (Some(dir), Some(k), Some(imgs)) = (record, frames_every, imgs)
-            && rec.frame % k == 0
-            && let Err(e) = mjdrive::sensors::png::save_rgb(&imgs[0], &dir.join(format!("frame_{:05}.png", rec.frame)))
+    let mut save = |f: &episode::FrameSample| -> std::ops::ControlFlow<String> {
+        if let (Some(dir), Some(k), Some(imgs)) = (record, frames_every, f.images)
+            && f.record.frame % k == 0
+            && let Err(e) = mjdrive::sensors::png::save_rgb(&imgs[0], &dir.join(format!("frame_{:05}.png", f.record.frame)))
         {
             frame_err.get_or_insert(e.into());
         }
+        std::ops::ControlFlow::Continue(())
     };
     let sink: Option<&mut episode::FrameSink> = if frames_every.is_some() { Some(&mut save) } else { None };
     let res = episode::run(&mut world, &mut agent, &spec, renderer.as_mut(), sink)?;

@@ -9,7 +9,7 @@ pub mod walkers;
 
 use crate::rng::Rng;
 use crate::town::Town;
-use crate::town::geom::V2;
+use crate::town::geom::{V2, v2};
 use crate::town::network::{LaneKind, Network};
 use crate::world::Pose2;
 pub use lights::{LightState, Lights};
@@ -190,9 +190,34 @@ pub fn ped_body(i: usize) -> String {
 /// Where unused actor bodies wait: under the ground, out of every camera's view.
 pub const PARKED_Z: f64 = -30.0;
 
-/// Mocap bodies for `capacity` actors. Colours come from the slot index, so a model is
-/// the same for every episode; geom names carry the segmentation class.
-pub fn actors_mjcf(capacity: TrafficCounts) -> String {
+/// Shapes of the actors, in their body frame (x forward, z up): one mesh per look, so a
+/// car or a walker is one or two draw calls (llvmpipe pays per draw call).
+fn actor_meshes() -> String {
+    use crate::town::geom::{ConvexPoly, V2};
+    use crate::town::mjcf::Mesh;
+    let rect = |x: f64, y: f64, hx: f64, hy: f64| ConvexPoly::rect(v2(x, y), V2::from_angle(0.0), hx, hy);
+    let mut shell = Mesh::default();
+    shell.prism(&rect(0.0, 0.0, 2.2, 0.9), 0.32, 0.92);
+    shell.prism(&rect(-0.25, 0.0, 1.2, 0.8), 0.92, 1.44);
+    let mut wheels = Mesh::default();
+    for (x, y) in [(1.4, 0.82), (1.4, -0.82), (-1.4, 0.82), (-1.4, -0.82)] {
+        wheels.prism(&rect(x, y, 0.33, 0.1), 0.01, 0.67);
+    }
+    let mut figure = Mesh::default();
+    figure.prism(&rect(0.0, 0.0, 0.12, 0.18), 0.0, 0.88);
+    figure.prism(&rect(0.0, 0.0, 0.14, 0.24), 0.88, 1.48);
+    figure.prism(&rect(0.0, 0.0, 0.1, 0.1), 1.5, 1.74);
+    let mut s = String::new();
+    shell.write_asset(&mut s, "npc_shell");
+    wheels.write_asset(&mut s, "npc_wheels");
+    figure.write_asset(&mut s, "ped_figure");
+    s
+}
+
+/// Mesh assets and mocap bodies for `capacity` actors (assets, worldbody). Colours come
+/// from the slot index, so a model is the same for every episode; geom names carry the
+/// segmentation class. Collision shapes are hidden (group 3); meshes are drawn.
+pub fn actors_mjcf(capacity: TrafficCounts) -> (String, String) {
     const PAINT: [[f64; 3]; 8] = [
         [0.7, 0.1, 0.1],
         [0.85, 0.85, 0.85],
@@ -212,19 +237,19 @@ pub fn actors_mjcf(capacity: TrafficCounts) -> String {
     for i in 0..capacity.vehicles {
         let n = npc_body(i);
         let _ = writeln!(s, "    <body name=\"{n}\" mocap=\"true\" pos=\"{} 0 {PARKED_Z}\">", 6.0 * i as f64);
-        let _ = writeln!(s, "      <geom name=\"{n}_body\" type=\"box\" pos=\"0 0 0.62\" size=\"2.2 0.9 0.3\" rgba=\"{}\" {col}/>", rgb(PAINT[i % PAINT.len()]));
-        let _ = writeln!(s, "      <geom name=\"{n}_cabin\" type=\"box\" pos=\"-0.25 0 1.17\" size=\"1.2 0.8 0.27\" rgba=\"0.08 0.1 0.12 1\" {col}/>");
-        for (k, (x, y)) in [(1.4, 0.82), (1.4, -0.82), (-1.4, 0.82), (-1.4, -0.82)].into_iter().enumerate() {
-            let _ = writeln!(s, "      <geom name=\"{n}_wheel{k}\" type=\"cylinder\" pos=\"{x} {y} 0.34\" size=\"0.34 0.1\" euler=\"1.5708 0 0\" rgba=\"0.05 0.05 0.05 1\" {vis}/>");
-        }
+        let _ = writeln!(s, "      <geom name=\"{n}_body\" type=\"box\" pos=\"0 0 0.62\" size=\"2.2 0.9 0.3\" group=\"3\" {col}/>");
+        let _ = writeln!(s, "      <geom name=\"{n}_cabin\" type=\"box\" pos=\"-0.25 0 1.17\" size=\"1.2 0.8 0.27\" group=\"3\" {col}/>");
+        let _ = writeln!(s, "      <geom name=\"{n}_shell\" type=\"mesh\" mesh=\"npc_shell\" rgba=\"{}\" {vis}/>", rgb(PAINT[i % PAINT.len()]));
+        let _ = writeln!(s, "      <geom name=\"{n}_wheels\" type=\"mesh\" mesh=\"npc_wheels\" rgba=\"0.05 0.05 0.05 1\" {vis}/>");
         s.push_str("    </body>\n");
     }
     for i in 0..capacity.pedestrians {
         let n = ped_body(i);
         let _ = writeln!(s, "    <body name=\"{n}\" mocap=\"true\" pos=\"{} 10 {PARKED_Z}\">", 2.0 * i as f64);
-        let _ = writeln!(s, "      <geom name=\"{n}_body\" type=\"capsule\" fromto=\"0 0 0.45 0 0 1.3\" size=\"0.22\" rgba=\"{}\" {col}/>", rgb(CLOTHES[i % CLOTHES.len()]));
-        let _ = writeln!(s, "      <geom name=\"{n}_head\" type=\"sphere\" pos=\"0 0 1.62\" size=\"0.12\" rgba=\"0.8 0.65 0.5 1\" {vis}/>");
+        let _ = writeln!(s, "      <geom name=\"{n}_body\" type=\"capsule\" fromto=\"0 0 0.45 0 0 1.3\" size=\"0.22\" group=\"3\" {col}/>");
+        let _ = writeln!(s, "      <geom name=\"{n}_figure\" type=\"mesh\" mesh=\"ped_figure\" rgba=\"{}\" {vis}/>", rgb(CLOTHES[i % CLOTHES.len()]));
         s.push_str("    </body>\n");
     }
-    s
+    let assets = if capacity.vehicles + capacity.pedestrians > 0 { actor_meshes() } else { String::new() };
+    (assets, s)
 }

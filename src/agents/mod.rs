@@ -2,6 +2,7 @@
 //! `Control`; the same episode loop runs any of them.
 
 pub mod expert;
+pub mod noise;
 
 use crate::plan::{Command, RouteTracker};
 use crate::sensors::render::Images;
@@ -33,4 +34,16 @@ pub trait Agent {
     fn claims(&self) -> Vec<usize> {
         vec![]
     }
+    /// For drivers that perturb another's control (noise injection): the unperturbed
+    /// control of the last `act` and whether a perturbation was on. Datasets store the
+    /// clean control as the label while the perturbed one drives.
+    fn label(&self) -> Option<Label> {
+        None
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Label {
+    pub clean: Control,
+    pub noise: bool,
 }

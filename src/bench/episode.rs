@@ -3,10 +3,10 @@
 //! metrics need; nothing outside the episode's spec and the agent affects it.
 
 use crate::actors::TrafficCounts;
-use crate::agents::{Agent, Observation};
+use crate::agents::{Agent, Label, Observation};
 use crate::plan::{self, Command, LanePos, Route, RouteTracker};
 use crate::sensors::render::{Images, Renderer, View, Want};
-use crate::world::{Measurements, World};
+use crate::world::{Control, Measurements, World};
 
 /// Success: within this distance (m, 2D) of the goal (protocol section 5).
 pub const SUCCESS_RADIUS: f64 = 2.0;
@@ -162,6 +162,8 @@ pub enum Ending {
     Timeout,
     /// The simulation diverged or the agent returned an invalid control.
     Failed { reason: String },
+    /// The caller's frame sink ended the episode.
+    Stopped { reason: String },
 }
 
 #[derive(Debug, Clone, serde::Serialize)]
@@ -194,8 +196,20 @@ fn record(world: &World, tracker: &RouteTracker, command: Command) -> FrameRecor
     FrameRecord::new(&m, command, tracker.remaining(net), goal_distance)
 }
 
-/// Optional per-frame output: the record and, when rendering, the images.
-pub type FrameSink<'a> = dyn FnMut(&FrameRecord, Option<&[Images]>) + 'a;
+/// What a sink sees of each frame the agent acted on: the measurements and record at
+/// the frame, the images (when rendering), the control applied for the next 100 ms, and
+/// the agent's label for it (see `Agent::label`).
+pub struct FrameSample<'a> {
+    pub record: &'a FrameRecord,
+    pub measurements: &'a Measurements,
+    pub images: Option<&'a [Images]>,
+    pub applied: Control,
+    pub label: Option<Label>,
+}
+
+/// Optional per-frame output, called after the agent acted; `Break(reason)` ends the
+/// episode there (`Ending::Stopped`), e.g. a recorder that drops crashed episodes.
+pub type FrameSink<'a> = dyn FnMut(&FrameSample) -> std::ops::ControlFlow<String> + 'a;
 
 /// Runs one episode. `renderer` is needed when the agent wants images or `sink` wants
 /// them; every camera of the world is rendered at the network view.
@@ -228,9 +242,6 @@ pub fn run(world: &mut World, agent: &mut dyn Agent, spec: &EpisodeSpec, mut ren
             }
             _ => None,
         };
-        if let Some(s) = sink.as_deref_mut() {
-            s(&rec, images.as_deref());
-        }
         log.push(rec);
         if pos.dist(goal) <= spec.success_radius {
             break Ending::Success;
@@ -247,6 +258,11 @@ pub fn run(world: &mut World, agent: &mut dyn Agent, spec: &EpisodeSpec, mut ren
         };
         if c != control {
             clamped += 1;
+        }
+        if let Some(s) = sink.as_deref_mut()
+            && let std::ops::ControlFlow::Break(reason) = s(&FrameSample { record: &rec, measurements: &m, images: images.as_deref(), applied: c, label: agent.label() })
+        {
+            break Ending::Stopped { reason };
         }
         world.set_ego_claims(agent.claims());
         if let Err(d) = world.step(c) {

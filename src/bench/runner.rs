@@ -160,6 +160,7 @@ impl EpisodeRecord {
             episode::Ending::Success => "success".to_string(),
             episode::Ending::Timeout => "timeout".to_string(),
             episode::Ending::Failed { reason } => format!("failed: {reason}"),
+            episode::Ending::Stopped { reason } => format!("stopped: {reason}"),
         };
         let remaining = r.log.last().map_or(r.route_length, |f| f.remaining);
         let completion = if r.success() { 1.0 } else { (1.0 - remaining / r.route_length.max(1e-9)).clamp(0.0, 1.0) };

@@ -30,37 +30,37 @@ pub fn inpaint(d: &mut [f32], w: usize, h: usize) {
         d.fill(MAX_M);
         return;
     }
-    loop {
-        let prev = d.to_vec();
-        let mut holes = 0;
-        for y in 0..h {
-            for x in 0..w {
-                if !prev[y * w + x].is_nan() {
-                    continue;
-                }
-                let (mut s, mut n) = (0.0f32, 0);
-                for dy in -1i32..=1 {
-                    for dx in -1i32..=1 {
-                        let (xx, yy) = (x as i32 + dx, y as i32 + dy);
-                        if (dx, dy) == (0, 0) || xx < 0 || yy < 0 || xx >= w as i32 || yy >= h as i32 {
-                            continue;
-                        }
-                        let v = prev[yy as usize * w + xx as usize];
-                        if !v.is_nan() {
-                            s += v;
-                            n += 1;
-                        }
+    // Only the holes are visited, pass after pass; each pass fills from the values of
+    // the previous one (new values are written after the pass).
+    let mut holes: Vec<usize> = (0..w * h).filter(|&i| d[i].is_nan()).collect();
+    let mut filled: Vec<(usize, f32)> = Vec::with_capacity(holes.len());
+    while !holes.is_empty() {
+        filled.clear();
+        holes.retain(|&i| {
+            let (x, y) = ((i % w) as i32, (i / w) as i32);
+            let (mut s, mut n) = (0.0f32, 0);
+            for dy in -1i32..=1 {
+                for dx in -1i32..=1 {
+                    let (xx, yy) = (x + dx, y + dy);
+                    if (dx, dy) == (0, 0) || xx < 0 || yy < 0 || xx >= w as i32 || yy >= h as i32 {
+                        continue;
+                    }
+                    let v = d[yy as usize * w + xx as usize];
+                    if !v.is_nan() {
+                        s += v;
+                        n += 1;
                     }
                 }
-                if n > 0 {
-                    d[y * w + x] = s / n as f32;
-                } else {
-                    holes += 1;
-                }
             }
-        }
-        if holes == 0 {
-            break;
+            if n > 0 {
+                filled.push((i, s / n as f32));
+                false
+            } else {
+                true
+            }
+        });
+        for &(i, v) in &filled {
+            d[i] = v;
         }
     }
 }
@@ -68,21 +68,28 @@ pub fn inpaint(d: &mut [f32], w: usize, h: usize) {
 /// Square median filter of side `k` (odd), clamping at the borders.
 pub fn median(d: &[f32], w: usize, h: usize, k: usize) -> Vec<f32> {
     let r = (k / 2) as i32;
-    let mut win = Vec::with_capacity(k * k);
+    // A fixed window on the stack and clamped indices precomputed per row and column: this
+    // runs on every pixel of every depth image of a dataset. Depths are positive, so their
+    // bit patterns order like the values and the selection compares integers.
+    debug_assert!(d.iter().all(|v| *v >= 0.0));
+    let mut win = [0u32; 49];
+    let n = k * k;
+    assert!(n <= win.len(), "median window {k} x {k} is larger than 7 x 7");
+    let cols: Vec<Vec<usize>> = (0..w as i32).map(|x| (-r..=r).map(|dx| (x + dx).clamp(0, w as i32 - 1) as usize).collect()).collect();
     let mut out = vec![0.0; w * h];
     for y in 0..h as i32 {
-        for x in 0..w as i32 {
-            win.clear();
-            for dy in -r..=r {
-                for dx in -r..=r {
-                    let xx = (x + dx).clamp(0, w as i32 - 1) as usize;
-                    let yy = (y + dy).clamp(0, h as i32 - 1) as usize;
-                    win.push(d[yy * w + xx]);
+        let rows: Vec<usize> = (-r..=r).map(|dy| (y + dy).clamp(0, h as i32 - 1) as usize * w).collect();
+        for x in 0..w {
+            let mut i = 0;
+            for &ry in &rows {
+                for &cx in &cols[x] {
+                    win[i] = d[ry + cx].to_bits();
+                    i += 1;
                 }
             }
-            let mid = win.len() / 2;
-            win.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
-            out[(y as usize) * w + x as usize] = win[mid];
+            let mid = n / 2;
+            let (_, m, _) = win[..n].select_nth_unstable(mid);
+            out[y as usize * w + x] = f32::from_bits(*m);
         }
     }
     out

@@ -37,8 +37,9 @@ pub struct MjcfParts {
     pub geoms: usize,
 }
 
+/// A triangle mesh written as an MJCF `<mesh>` asset (also used for the actors' bodies).
 #[derive(Default)]
-struct Mesh {
+pub(crate) struct Mesh {
     verts: Vec<[f64; 3]>,
     /// Texture coordinates, one per vertex, or empty.
     uv: Vec<[f64; 2]>,
@@ -47,7 +48,7 @@ struct Mesh {
 
 impl Mesh {
     /// Adds the closed prism over convex polygon `p` from z0 to z1, outward faces.
-    fn prism(&mut self, p: &ConvexPoly, z0: f64, z1: f64) {
+    pub(crate) fn prism(&mut self, p: &ConvexPoly, z0: f64, z1: f64) {
         let n = p.pts.len();
         let base = self.verts.len();
         for z in [z0, z1] {
@@ -130,7 +131,7 @@ impl Mesh {
         self.faces.is_empty()
     }
 
-    fn write_asset(&self, out: &mut String, name: &str) {
+    pub(crate) fn write_asset(&self, out: &mut String, name: &str) {
         let _ = write!(out, "    <mesh name=\"{name}\" vertex=\"");
         for (k, v) in self.verts.iter().enumerate() {
             let sep = if k == 0 { "" } else { " " };

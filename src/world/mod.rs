@@ -116,6 +116,7 @@ pub fn start_poses(town: &Town) -> Vec<Pose2> {
 /// sky and fog. Returns the main document; the vehicle goes in as an included file.
 pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], capacity: TrafficCounts) -> (String, String) {
     let parts = town.mjcf_parts_wet(weather.wet);
+    let (actor_assets, actor_bodies) = actors::actors_mjcf(capacity);
     let mut cams = String::new();
     for c in cameras {
         let _ = writeln!(cams, "      {}", c.mjcf());
@@ -152,6 +153,7 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], cap
         rgb(w.sky_horizon)
     );
     s.push_str(&parts.assets);
+    s.push_str(&actor_assets);
     s.push_str("  </asset>\n  <worldbody>\n");
     let _ = writeln!(
         s,
@@ -163,7 +165,7 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], cap
         s = w.sun_specular
     );
     s.push_str(&parts.worldbody);
-    s.push_str(&actors::actors_mjcf(capacity));
+    s.push_str(&actor_bodies);
     s.push_str(&rain_mjcf(w));
     s.push_str("  </worldbody>\n</mujoco>\n");
     (s, vehicle)

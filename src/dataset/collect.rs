@@ -1,0 +1,404 @@
+//! `bench collect`: the expert drives seeded random routes with traffic, balanced over
+//! the weathers, with noise injected in 20% (lateral) and 20% (longitudinal) of the
+//! episodes; three cameras are recorded at 10 frames per simulated second.
+//!
+//! The dataset is the shortest prefix of episodes 0, 1, 2, ... whose kept frames reach
+//! the requested hours, so it does not depend on the number of workers. Each episode
+//! writes its own files (`data_EEEEE_KKK.h5`, 200 rows each; the last rows that do not
+//! fill a file are dropped) under temporary names, renamed when the episode is kept, then
+//! recorded in `episodes.jsonl`. A killed collection resumes: kept episodes are skipped,
+//! temporary files removed, an episode whose record is missing is driven again.
+
+use super::{Chunk, DatasetError, H, ROWS_PER_FILE, TARGETS, W, col, side_correction};
+use crate::actors::TrafficCounts;
+use crate::agents::expert::Expert;
+use crate::agents::noise::{NoiseKind, Noiser, Noisy};
+use crate::bench::episode::{self, EpisodeSpec, FrameSample};
+use crate::bench::metrics::EventCounts;
+use crate::bench::runner::{fnv, write_atomic};
+use crate::rng::Rng;
+use crate::sensors::camera::CameraMount;
+use crate::sensors::depth;
+use crate::sensors::render::Renderer;
+use crate::town::Town;
+use crate::world::{Weather, World};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::ops::ControlFlow;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+
+/// A collection gives up after this many episodes (each a few hundred frames).
+const MAX_EPISODES: u64 = 100_000;
+
+/// An episode stops (and is dropped) once its collision impulse passes this (kg m/s, the
+/// smallest event threshold), or once the car has not moved for `STUCK_S` seconds.
+const COLLISION_STOP: f64 = 300.0;
+const STUCK_S: f64 = 60.0;
+
+/// Frames dropped after spawn while the car settles (1 s).
+pub const SETTLE_FRAMES: u64 = 10;
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CollectConfig {
+    pub town: String,
+    pub weathers: Vec<u32>,
+    pub hours: f64,
+    pub seed: u64,
+    pub traffic: TrafficCounts,
+}
+
+/// One line of `episodes.jsonl`: what an episode was and what it kept.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EpisodeEntry {
+    pub episode: u64,
+    pub town: String,
+    pub weather: u32,
+    pub route_seed: u64,
+    pub start: [f64; 3],
+    pub goal: [f64; 3],
+    pub seed: u64,
+    pub noise: NoiseKind,
+    /// "kept", or why the episode was dropped.
+    pub status: String,
+    pub frames: usize,
+    /// Frames driven and rendered, kept or not.
+    pub driven: usize,
+    pub files: Vec<String>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CollectError {
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    #[error("{0}")]
+    World(#[from] crate::world::WorldError),
+    #[error("{0}")]
+    Sensor(#[from] crate::sensors::render::SensorError),
+    #[error("{path}: {msg}")]
+    Io { path: String, msg: String },
+    #[error("{path} holds another collection ({what}); use another --out or the same options")]
+    Mismatch { path: String, what: String },
+}
+
+fn io(p: &Path, e: impl std::fmt::Display) -> CollectError {
+    CollectError::Io { path: p.display().to_string(), msg: e.to_string() }
+}
+
+/// What episode `e` of a collection is: weather (round-robin), route, noise, seed.
+pub fn episode_plan(cfg: &CollectConfig, town: &Town, e: u64) -> (u32, crate::plan::Route, u64, NoiseKind, u64) {
+    let weather = cfg.weathers[(e % cfg.weathers.len() as u64) as usize];
+    let mut rng = Rng::new(cfg.seed, fnv(&format!("collect/{e}")));
+    let route_seed = rng.below(1 << 30) as u64;
+    let route = crate::plan::random_route(town, route_seed, 100.0);
+    let u = rng.unit();
+    let noise = if u < 0.2 { NoiseKind::Lateral } else if u < 0.4 { NoiseKind::Longitudinal } else { NoiseKind::None };
+    let seed = rng.below(1 << 30) as u64;
+    (weather, route, route_seed, noise, seed)
+}
+
+fn read_entries(path: &Path) -> Result<Vec<EpisodeEntry>, CollectError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(vec![]),
+        Err(e) => return Err(io(path, e)),
+    };
+    let lines: Vec<&str> = text.lines().collect();
+    let mut out = vec![];
+    for (i, l) in lines.iter().enumerate() {
+        match serde_json::from_str(l) {
+            Ok(x) => out.push(x),
+            // A line cut short by a kill: that episode is driven again.
+            Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => {
+                let keep: String = lines[..i].iter().map(|l| format!("{l}\n")).collect();
+                write_atomic(path, keep.as_bytes()).map_err(|e| io(path, e))?;
+            }
+            Err(e) => return Err(io(path, format!("line {}: {e}", i + 1))),
+        }
+    }
+    Ok(out)
+}
+
+/// The rows of one frame: three cameras, labels with the side correction.
+fn frame_rows(chunk: &mut Chunk, f: &FrameSample, episode: u64, weather: u32, cams: &[CameraMount]) {
+    let Some(imgs) = f.images else { return };
+    let m = f.measurements;
+    let clean = f.label.map_or(f.applied, |l| l.clean);
+    let noise = f.label.is_some_and(|l| l.noise);
+    let delta = side_correction(m.forward_speed) as f32;
+    for (ci, (img, cam)) in imgs.iter().zip(cams).enumerate() {
+        let n = (img.width * img.height) as usize;
+        debug_assert_eq!((img.width as usize, img.height as usize), (W, H));
+        chunk.rgb.extend_from_slice(&img.rgb);
+        let active = depth::active_depth(&img.depth, W, H);
+        chunk.depth.extend(depth::to_channel(&active));
+        chunk.depth_m.extend(img.depth.iter().map(|d| (d * 1000.0).round().clamp(0.0, 65535.0) as u16));
+        chunk.seg.extend_from_slice(&img.seg);
+        debug_assert_eq!(img.seg.len(), n);
+        // Left camera (yawed left) steers back right: + delta; right camera: - delta.
+        let steer = match ci {
+            1 => (clean.steer + delta).clamp(-1.0, 1.0),
+            2 => (clean.steer - delta).clamp(-1.0, 1.0),
+            _ => clean.steer,
+        };
+        let mut t = [0f32; TARGETS];
+        t[col::STEER] = steer;
+        t[col::GAS] = clean.throttle;
+        t[col::BRAKE] = clean.brake;
+        t[col::HAND_BRAKE] = 0.0;
+        t[col::REVERSE] = 0.0;
+        t[col::STEER_NOISE] = f.applied.steer;
+        t[col::GAS_NOISE] = f.applied.throttle;
+        t[col::BRAKE_NOISE] = f.applied.brake;
+        t[col::POS_X] = m.pos[0] as f32;
+        t[col::POS_Y] = m.pos[1] as f32;
+        t[col::SPEED] = m.forward_speed as f32;
+        t[col::COLLISION_OTHER] = m.collision.other as f32;
+        t[col::COLLISION_PEDESTRIANS] = m.collision.pedestrians as f32;
+        t[col::COLLISION_CARS] = m.collision.vehicles as f32;
+        t[col::OPPOSITE_LANE] = m.fractions.opposite_lane as f32;
+        t[col::SIDEWALK] = m.fractions.off_road as f32;
+        for k in 0..3 {
+            t[col::ACCEL_X + k] = m.accel[k] as f32;
+        }
+        // Both clocks are simulated milliseconds, so data replays bitwise.
+        t[col::PLATFORM_TIME] = (m.time * 1000.0) as f32;
+        t[col::GAME_TIME] = (m.time * 1000.0) as f32;
+        t[col::ORIENT_X] = m.yaw.cos() as f32;
+        t[col::ORIENT_X + 1] = m.yaw.sin() as f32;
+        t[col::ORIENT_X + 2] = 0.0;
+        t[col::COMMAND] = f.record.command as f32;
+        t[col::NOISE] = noise as u8 as f32;
+        t[col::CAMERA] = ci as f32;
+        t[col::ANGLE] = cam.yaw_deg as f32;
+        chunk.targets.extend_from_slice(&t);
+        chunk.camera.push(ci as u8);
+        chunk.trace.extend_from_slice(&[episode as u32, m.frame as u32, weather]);
+    }
+}
+
+struct Worker {
+    world: Option<(u32, World, Renderer)>,
+}
+
+/// Drives episode `e`, writes its files under temporary names, and returns its entry.
+fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Worker, e: u64) -> Result<EpisodeEntry, CollectError> {
+    let (weather, route, route_seed, noise, seed) = episode_plan(cfg, town, e);
+    let cams = CameraMount::protocol_set();
+    if w.world.as_ref().is_none_or(|x| x.0 != weather) {
+        // One GL context per worker: drop the old renderer before making a new one.
+        w.world = None;
+        let world = World::with_traffic(town.clone(), Weather::by_id(weather).map_err(|x| io(out, x))?, cams.clone(), cfg.traffic)?;
+        let r = Renderer::new(&world.model, world.weather.fog_end > 0.0)?;
+        w.world = Some((weather, world, r));
+    }
+    let (_, world, renderer) = w.world.as_mut().expect("just made");
+    let spec = EpisodeSpec::new(route.start, route.goal, cfg.traffic, seed);
+    let mut agent = Noisy::new(Expert::new(), Noiser::new(noise, seed));
+    let meta = serde_json::json!({"town": town.name, "collection_seed": cfg.seed, "episode": e, "format": "mjdrive-cil-1"}).to_string();
+    let mut chunk = Chunk::default();
+    let mut files: Vec<String> = vec![];
+    let mut frames = 0usize;
+    let mut err: Option<CollectError> = None;
+    let mut still_since = 0.0;
+    let mut sink = |f: &FrameSample| -> ControlFlow<String> {
+        let r = f.record;
+        // Crashed or stuck episodes are dropped: stop driving them at once.
+        if r.collision_vehicles + r.collision_pedestrians + r.collision_other > COLLISION_STOP {
+            return ControlFlow::Break("collision".into());
+        }
+        if r.speed.abs() > 0.2 {
+            still_since = r.time;
+        } else if r.time - still_since > STUCK_S {
+            return ControlFlow::Break(format!("stuck for {STUCK_S} s"));
+        }
+        if err.is_some() {
+            return ControlFlow::Break("write error".into());
+        }
+        if r.frame < SETTLE_FRAMES {
+            return ControlFlow::Continue(());
+        }
+        frame_rows(&mut chunk, f, e, weather, &cams);
+        while chunk.rows() >= ROWS_PER_FILE {
+            let rest = split_off(&mut chunk, ROWS_PER_FILE);
+            let name = format!("data_{e:05}_{:03}.h5", files.len());
+            let tmp = out.join(format!("{name}.partial"));
+            if let Err(x) = chunk.write(&tmp, &meta) {
+                err = Some(x.into());
+            }
+            frames += chunk.camera.iter().filter(|&&c| c == 0).count();
+            files.push(name);
+            chunk = rest;
+        }
+        ControlFlow::Continue(())
+    };
+    let net = town.network.clone();
+    let res = episode::run(world, &mut agent, &spec, Some(renderer), Some(&mut sink)).map_err(|x| io(out, x))?;
+    if let Some(x) = err {
+        return Err(x);
+    }
+    let ev = EventCounts::of(&res.log);
+    let status = if let episode::Ending::Stopped { reason } = &res.ending {
+        format!("dropped: {reason}")
+    } else if !res.success() {
+        format!("dropped: {:?}", res.ending).to_lowercase()
+    } else if ev.collisions() > 0 {
+        "dropped: collision".to_string()
+    } else {
+        "kept".to_string()
+    };
+    let kept = status == "kept";
+    for name in &files {
+        let tmp = out.join(format!("{name}.partial"));
+        if kept {
+            std::fs::rename(&tmp, out.join(name)).map_err(|x| io(&tmp, x))?;
+        } else {
+            let _ = std::fs::remove_file(&tmp);
+        }
+    }
+    let pose = |p: crate::plan::LanePos| {
+        let q = p.pose(&net);
+        [q.x, q.y, q.yaw.to_degrees()]
+    };
+    Ok(EpisodeEntry {
+        episode: e,
+        town: town.name.clone(),
+        weather,
+        route_seed,
+        start: pose(route.start),
+        goal: pose(route.goal),
+        seed,
+        noise,
+        frames: if kept { frames } else { 0 },
+        driven: res.frames,
+        files: if kept { files } else { vec![] },
+        status,
+    })
+}
+
+/// Moves rows `at..` of `c` into a new chunk.
+fn split_off(c: &mut Chunk, at: usize) -> Chunk {
+    let img = H * W;
+    Chunk {
+        rgb: c.rgb.split_off(at * img * 3),
+        targets: c.targets.split_off(at * TARGETS),
+        depth: c.depth.split_off(at * img),
+        depth_m: c.depth_m.split_off(at * img),
+        seg: c.seg.split_off(at * img),
+        camera: c.camera.split_off(at),
+        trace: c.trace.split_off(at * 3),
+    }
+}
+
+/// Collects into `out` until the kept frames reach `cfg.hours`; `progress(frames, target)`.
+pub fn collect(cfg: &CollectConfig, out: &Path, jobs: usize, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<Vec<EpisodeEntry>, CollectError> {
+    std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
+    let manifest = out.join("collect.json");
+    match std::fs::read_to_string(&manifest) {
+        Ok(t) => {
+            let old: CollectConfig = serde_json::from_str(&t).map_err(|e| io(&manifest, e))?;
+            if &old != cfg {
+                return Err(CollectError::Mismatch { path: out.display().to_string(), what: format!("{old:?}") });
+            }
+        }
+        Err(_) => write_atomic(&manifest, serde_json::to_string_pretty(cfg).map_err(|e| io(&manifest, e))?.as_bytes()).map_err(|e| io(&manifest, e))?,
+    }
+    // Leftovers of a killed run: temporary files and files of unrecorded episodes.
+    let index = out.join("episodes.jsonl");
+    let have = read_entries(&index)?;
+    let recorded: std::collections::BTreeSet<String> = have.iter().flat_map(|e| e.files.iter().cloned()).collect();
+    for p in std::fs::read_dir(out).map_err(|e| io(out, e))?.filter_map(|e| e.ok().map(|e| e.path())) {
+        let name = p.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+        if name.ends_with(".partial") || (name.ends_with(".h5") && !recorded.contains(&name)) {
+            std::fs::remove_file(&p).map_err(|e| io(&p, e))?;
+        }
+    }
+    let town = Arc::new(Town::resolve(&cfg.town).map_err(|e| io(Path::new(&cfg.town), e))?);
+    let target = (cfg.hours * 36_000.0).ceil() as usize;
+    let entries: Mutex<BTreeMap<u64, EpisodeEntry>> = Mutex::new(have.into_iter().map(|e| (e.episode, e)).collect());
+    let next = Mutex::new(0u64);
+    let failure: Mutex<Option<CollectError>> = Mutex::new(None);
+    // Kept frames of the prefix of finished episodes 0..k, and whether it reaches the target.
+    let prefix = |m: &BTreeMap<u64, EpisodeEntry>| -> (usize, Option<u64>) {
+        let mut total = 0;
+        let mut e = 0;
+        while let Some(x) = m.get(&e) {
+            total += x.frames;
+            if total >= target {
+                return (total, Some(e));
+            }
+            e += 1;
+        }
+        (total, None)
+    };
+    std::thread::scope(|sc| {
+        for _ in 0..jobs.max(1) {
+            sc.spawn(|| {
+                let mut w = Worker { world: None };
+                loop {
+                    if failure.lock().expect("no worker panicked").is_some() {
+                        return;
+                    }
+                    let e = {
+                        let m = entries.lock().expect("no worker panicked");
+                        if prefix(&m).1.is_some() {
+                            return;
+                        }
+                        let mut n = next.lock().expect("no worker panicked");
+                        while m.contains_key(&*n) {
+                            *n += 1;
+                        }
+                        if *n >= MAX_EPISODES {
+                            failure.lock().expect("no worker panicked").get_or_insert(CollectError::Io { path: out.display().to_string(), msg: format!("{MAX_EPISODES} episodes did not reach {target} frames (are most episodes dropped?)") });
+                            return;
+                        }
+                        *n += 1;
+                        *n - 1
+                    };
+                    match drive_episode(cfg, &town, out, &mut w, e) {
+                        Ok(entry) => {
+                            let line = match serde_json::to_string(&entry) {
+                                Ok(l) => l + "\n",
+                                Err(x) => {
+                                    failure.lock().expect("no worker panicked").get_or_insert(io(&index, x));
+                                    return;
+                                }
+                            };
+                            let mut m = entries.lock().expect("no worker panicked");
+                            let appended = std::fs::OpenOptions::new().create(true).append(true).open(&index).and_then(|mut f| f.write_all(line.as_bytes()).and_then(|_| f.sync_data()));
+                            if let Err(x) = appended {
+                                failure.lock().expect("no worker panicked").get_or_insert(io(&index, x));
+                                return;
+                            }
+                            m.insert(e, entry);
+                            progress(prefix(&m).0.min(target), target);
+                        }
+                        Err(x) => {
+                            failure.lock().expect("no worker panicked").get_or_insert(x);
+                            return;
+                        }
+                    }
+                }
+            });
+        }
+    });
+    if let Some(e) = failure.into_inner().expect("no worker panicked") {
+        return Err(e);
+    }
+    let mut m = entries.into_inner().expect("no worker panicked");
+    let (_, last) = prefix(&m);
+    let last = last.unwrap_or(u64::MAX);
+    // Episodes past the prefix were driven by idle workers: not part of this dataset.
+    let extra: Vec<u64> = m.keys().copied().filter(|&e| e > last).collect();
+    if !extra.is_empty() {
+        for e in &extra {
+            for f in &m[e].files {
+                let _ = std::fs::remove_file(out.join(f));
+            }
+            m.remove(e);
+        }
+        let text: String = m.values().map(|x| serde_json::to_string(x).map(|l| l + "\n").unwrap_or_default()).collect();
+        write_atomic(&index, text.as_bytes()).map_err(|e| io(&index, e))?;
+    }
+    Ok(m.into_values().collect())
+}

@@ -1,0 +1,201 @@
+//! Imitation-learning datasets in the layout of the original CIL dataset: HDF5 files of
+//! 200 rows, `rgb` (200 x 88 x 200 x 3, uint8) and `targets` (200 x 28, float32, the
+//! protocol's column order), plus mjdrive's own datasets in the same files: `depth`
+//! (active depth as the 0..255 network channel), `depth_m` (raw depth, uint16 mm),
+//! `seg` (class ids), `camera` (0 centre, 1 left, 2 right) and `trace` (episode, frame,
+//! weather) so any row leads back to its episode in `episodes.jsonl`.
+//!
+//! A row is one camera image of one frame; each frame gives three rows (centre, left,
+//! right) whose steering labels carry the protocol's side-camera correction.
+
+pub mod collect;
+
+use hdf5_metno as hdf5;
+use std::path::{Path, PathBuf};
+
+pub const ROWS_PER_FILE: usize = 200;
+pub const H: usize = 88;
+pub const W: usize = 200;
+pub const TARGETS: usize = 28;
+
+/// Column indices of `targets`.
+pub mod col {
+    pub const STEER: usize = 0;
+    pub const GAS: usize = 1;
+    pub const BRAKE: usize = 2;
+    pub const HAND_BRAKE: usize = 3;
+    pub const REVERSE: usize = 4;
+    pub const STEER_NOISE: usize = 5;
+    pub const GAS_NOISE: usize = 6;
+    pub const BRAKE_NOISE: usize = 7;
+    pub const POS_X: usize = 8;
+    pub const POS_Y: usize = 9;
+    pub const SPEED: usize = 10;
+    pub const COLLISION_OTHER: usize = 11;
+    pub const COLLISION_PEDESTRIANS: usize = 12;
+    pub const COLLISION_CARS: usize = 13;
+    pub const OPPOSITE_LANE: usize = 14;
+    pub const SIDEWALK: usize = 15;
+    pub const ACCEL_X: usize = 16;
+    pub const PLATFORM_TIME: usize = 19;
+    pub const GAME_TIME: usize = 20;
+    pub const ORIENT_X: usize = 21;
+    pub const COMMAND: usize = 24;
+    pub const NOISE: usize = 25;
+    pub const CAMERA: usize = 26;
+    pub const ANGLE: usize = 27;
+}
+
+/// The side-camera steering correction of the protocol: with theta = 30 degrees (rad)
+/// and v in km/h, min(6 atan(6 theta / (v + 0.05)) / pi, 0.3). The left camera's label
+/// is steer + delta, the right camera's steer - delta (positive steer is right).
+pub fn side_correction(speed_ms: f64) -> f64 {
+    let theta = 30f64.to_radians();
+    let v = speed_ms.abs() * 3.6;
+    (6.0 * (6.0 * theta / (v + 0.05)).atan() / std::f64::consts::PI).min(0.3)
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    #[error("{path}: {msg}")]
+    File { path: String, msg: String },
+    #[error("{path}: dataset '{name}' has shape {found:?}, expected {expected:?}")]
+    Shape { path: String, name: String, found: Vec<usize>, expected: Vec<usize> },
+    #[error("{path}: dataset '{name}' is {found}, expected {expected}")]
+    Dtype { path: String, name: String, found: String, expected: &'static str },
+}
+
+fn fe(path: &Path, e: impl std::fmt::Display) -> DatasetError {
+    DatasetError::File { path: path.display().to_string(), msg: e.to_string() }
+}
+
+/// Rows of one file, kept as flat arrays in row-major order.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Chunk {
+    pub rgb: Vec<u8>,
+    pub targets: Vec<f32>,
+    pub depth: Vec<u8>,
+    pub depth_m: Vec<u16>,
+    pub seg: Vec<u8>,
+    pub camera: Vec<u8>,
+    pub trace: Vec<u32>,
+}
+
+impl Chunk {
+    pub fn rows(&self) -> usize {
+        self.camera.len()
+    }
+
+    /// Writes the chunk to `path` (created anew). Object timestamps are off, so the same
+    /// data gives the same bytes.
+    pub fn write(&self, path: &Path, meta: &str) -> Result<(), DatasetError> {
+        let n = self.rows();
+        let f = hdf5::File::create(path).map_err(|e| fe(path, e))?;
+        let put = |name: &str, r: Result<hdf5::Dataset, hdf5::Error>| r.map(|_| ()).map_err(|e| fe(path, format!("writing {name}: {e}")));
+        macro_rules! ds {
+            ($name:expr, $data:expr, $shape:expr) => {{
+                let a = ndarray::ArrayView::from_shape($shape, &$data[..]).map_err(|e| fe(path, e))?;
+                put($name, f.new_dataset_builder().obj_track_times(false).with_data(&a).create($name))?;
+            }};
+        }
+        ds!("rgb", self.rgb, (n, H, W, 3));
+        ds!("targets", self.targets, (n, TARGETS));
+        ds!("depth", self.depth, (n, H, W));
+        ds!("depth_m", self.depth_m, (n, H, W));
+        ds!("seg", self.seg, (n, H, W));
+        ds!("camera", self.camera, (n,));
+        ds!("trace", self.trace, (n, 3));
+        let m = meta.as_bytes();
+        ds!("meta", m, (m.len(),));
+        Ok(())
+    }
+
+    /// Reads and checks a file: every dataset present, with the right dtype and shape.
+    pub fn read(path: &Path) -> Result<Chunk, DatasetError> {
+        let f = hdf5::File::open(path).map_err(|e| fe(path, e))?;
+        let n = f.dataset("targets").map_err(|e| fe(path, e))?.shape().first().copied().unwrap_or(0);
+        macro_rules! get {
+            ($name:expr, $t:ty, $tn:expr, $shape:expr) => {{
+                let d = f.dataset($name).map_err(|e| fe(path, format!("dataset '{}': {e}", $name)))?;
+                let shape: Vec<usize> = $shape;
+                if d.shape() != shape {
+                    return Err(DatasetError::Shape { path: path.display().to_string(), name: $name.into(), found: d.shape(), expected: shape });
+                }
+                let dt = d.dtype().map_err(|e| fe(path, e))?;
+                if !dt.is::<$t>() {
+                    return Err(DatasetError::Dtype { path: path.display().to_string(), name: $name.into(), found: format!("{:?}", dt.to_descriptor().ok()), expected: $tn });
+                }
+                d.read_raw::<$t>().map_err(|e| fe(path, format!("reading '{}': {e}", $name)))?
+            }};
+        }
+        Ok(Chunk {
+            rgb: get!("rgb", u8, "uint8", vec![n, H, W, 3]),
+            targets: get!("targets", f32, "float32", vec![n, TARGETS]),
+            depth: get!("depth", u8, "uint8", vec![n, H, W]),
+            depth_m: get!("depth_m", u16, "uint16", vec![n, H, W]),
+            seg: get!("seg", u8, "uint8", vec![n, H, W]),
+            camera: get!("camera", u8, "uint8", vec![n]),
+            trace: get!("trace", u32, "uint32", vec![n, 3]),
+        })
+    }
+
+    pub fn target(&self, row: usize, c: usize) -> f32 {
+        self.targets[row * TARGETS + c]
+    }
+}
+
+/// The data files of a dataset folder, in name order.
+pub fn files(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| fe(dir, e))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "h5"))
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Stats {
+    pub files: usize,
+    /// Rows (camera images) and frames (centre-camera rows).
+    pub rows: usize,
+    pub frames: usize,
+    pub hours: f64,
+    pub bytes: u64,
+    pub frames_per_command: std::collections::BTreeMap<String, usize>,
+    pub frames_per_weather: std::collections::BTreeMap<String, usize>,
+    /// Share of frames recorded while noise was on.
+    pub noise_share: f64,
+    /// Files that could not be read or failed a check, with why.
+    pub bad_files: Vec<String>,
+}
+
+/// Reads every file of a dataset; a bad file is listed, never fatal.
+pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
+    let mut s = Stats::default();
+    let mut noisy = 0;
+    for p in files(dir)? {
+        s.bytes += std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
+        match Chunk::read(&p) {
+            Ok(c) => {
+                s.files += 1;
+                s.rows += c.rows();
+                for r in 0..c.rows() {
+                    if c.camera[r] != 0 {
+                        continue;
+                    }
+                    s.frames += 1;
+                    let cmd = c.target(r, col::COMMAND) as u8;
+                    *s.frames_per_command.entry(format!("{cmd}")).or_default() += 1;
+                    *s.frames_per_weather.entry(format!("{}", c.trace[r * 3 + 2])).or_default() += 1;
+                    noisy += (c.target(r, col::NOISE) > 0.5) as usize;
+                }
+            }
+            Err(e) => s.bad_files.push(e.to_string()),
+        }
+    }
+    s.hours = s.frames as f64 / 36_000.0;
+    s.noise_share = if s.frames > 0 { noisy as f64 / s.frames as f64 } else { 0.0 };
+    Ok(s)
+}
