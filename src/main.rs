@@ -186,9 +186,11 @@ enum Cmd {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
-        /// Worker threads (default: all cores). The data does not depend on it.
-        #[arg(long)]
-        jobs: Option<usize>,
+        /// Worker threads. The data does not depend on it. Default 1: one job already
+        /// keeps two cores busy (llvmpipe rasterises on all cores), and measured on this
+        /// 2-core machine two jobs were no faster.
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
         /// Collection seed: routes, noise, traffic.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -553,7 +555,7 @@ fn bench_report(runs: &[PathBuf], paper: Option<&std::path::Path>, models: &[Str
 }
 
 #[allow(clippy::too_many_arguments)]
-fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &std::path::Path, jobs: Option<usize>, seed: u64, vehicles: usize, pedestrians: usize) -> Result<()> {
+fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &std::path::Path, jobs: usize, seed: u64, vehicles: usize, pedestrians: usize) -> Result<()> {
     use mjdrive::dataset::collect::{CollectConfig, collect};
     anyhow::ensure!(hours.is_finite() && hours > 0.0, "--hours must be > 0, got {hours}");
     anyhow::ensure!(!weathers.is_empty(), "--weathers is empty");
@@ -562,7 +564,6 @@ fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &std::path::Path, jo
     }
     let t = Town::resolve(town)?;
     let cfg = CollectConfig { town: t.source.clone(), weathers, hours, seed, traffic: mjdrive::actors::TrafficCounts { vehicles, pedestrians } };
-    let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
     let bar = indicatif::ProgressBar::new((hours * 36_000.0).ceil() as u64);
     bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames, ETA {eta}").expect("a valid template"));

@@ -170,7 +170,8 @@ fn frame_rows(chunk: &mut Chunk, f: &FrameSample, episode: u64, weather: u32, ca
         t[col::COMMAND] = f.record.command as f32;
         t[col::NOISE] = noise as u8 as f32;
         t[col::CAMERA] = ci as f32;
-        t[col::ANGLE] = cam.yaw_deg as f32;
+        // CARLA's convention, like steer: positive to the right (left camera -30).
+        t[col::ANGLE] = -cam.yaw_deg as f32;
         chunk.targets.extend_from_slice(&t);
         chunk.camera.push(ci as u8);
         chunk.trace.extend_from_slice(&[episode as u32, m.frame as u32, weather]);

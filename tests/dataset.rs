@@ -1,0 +1,123 @@
+//! A tiny dataset collected as a user would (`bench collect`), read back and checked:
+//! shapes, dtypes, label ranges, side-camera steering correction, noise flags; a killed
+//! and resumed collection gives the same bytes; bad files are reported by name.
+
+use mjdrive::dataset::{self, Chunk, H, W, col, side_correction};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+const ARGS: [&str; 10] = ["collect", "--town", "town2", "--hours", "0.0167", "--seed", "14", "--vehicles", "15", "--pedestrians"];
+
+fn collect_cmd(out: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_bench"));
+    c.args(ARGS).arg("30").arg("--out").arg(out);
+    c
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mjdrive-data-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn h5_files(d: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().to_string()).filter(|n| n.ends_with(".h5")).collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_same_bytes() {
+    let a = tmp("a");
+    let out = collect_cmd(&a).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    // --- what a reader finds ----------------------------------------------------------
+    let s = dataset::stats(&a).unwrap();
+    assert!(s.bad_files.is_empty(), "{:?}", s.bad_files);
+    assert!(s.frames >= 600 && s.files >= 9, "{s:?}");
+    assert_eq!(s.rows, s.files * dataset::ROWS_PER_FILE);
+    let entries: Vec<serde_json::Value> = std::fs::read_to_string(a.join("episodes.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let noise_of = |ep: u32| entries.iter().find(|e| e["episode"] == ep).unwrap()["noise"].as_str().unwrap().to_string();
+    let (mut side_checked, mut noisy_rows) = (0, 0);
+    for f in dataset::files(&a).unwrap() {
+        let c = Chunk::read(&f).unwrap();
+        assert_eq!(c.rows(), 200);
+        assert_eq!((c.rgb.len(), c.depth.len(), c.depth_m.len(), c.seg.len()), (200 * H * W * 3, 200 * H * W, 200 * H * W, 200 * H * W));
+        assert!(c.seg.iter().all(|&k| k < 5), "5 classes");
+        assert!(c.seg.contains(&0) && c.rgb.iter().any(|&v| v > 0), "images are not empty");
+        for r in 0..c.rows() {
+            let t = |k| c.target(r, k);
+            assert!((-1.0..=1.0).contains(&t(col::STEER)) && (0.0..=1.0).contains(&t(col::GAS)) && (0.0..=1.0).contains(&t(col::BRAKE)));
+            assert!([0.0, 2.0, 3.0, 4.0, 5.0].contains(&t(col::COMMAND)), "command {}", t(col::COMMAND));
+            assert_eq!(t(col::CAMERA), c.camera[r] as f32);
+            assert_eq!(t(col::ANGLE), [0.0, -30.0, 30.0][c.camera[r] as usize]);
+            assert!(t(col::SPEED).abs() < 15.0);
+            let ep = c.trace[r * 3];
+            if t(col::NOISE) > 0.5 {
+                noisy_rows += 1;
+                assert_ne!(noise_of(ep), "none", "a noise flag in an episode without noise");
+            } else if c.camera[r] == 0 {
+                // No noise on: the control that drove is the label.
+                assert_eq!((t(col::STEER_NOISE), t(col::GAS_NOISE), t(col::BRAKE_NOISE)), (t(col::STEER), t(col::GAS), t(col::BRAKE)));
+            }
+            // Left and right rows of the same frame carry the corrected steering.
+            if c.camera[r] == 0 && r + 2 < c.rows() && c.trace[(r + 2) * 3 + 1] == c.trace[r * 3 + 1] {
+                let delta = side_correction(t(col::SPEED) as f64) as f32;
+                let (left, right) = (c.target(r + 1, col::STEER), c.target(r + 2, col::STEER));
+                assert!((left - (t(col::STEER) + delta).clamp(-1.0, 1.0)).abs() < 1e-6, "left {left} vs {} + {delta}", t(col::STEER));
+                assert!((right - (t(col::STEER) - delta).clamp(-1.0, 1.0)).abs() < 1e-6);
+                side_checked += 1;
+            }
+        }
+    }
+    assert!(side_checked > 500, "{side_checked} frames with both side cameras checked");
+    assert!(noisy_rows > 0 && s.noise_share > 0.0, "the seed's first episode has lateral noise");
+    // About 0.17 at 35 km/h, capped at 0.3 when slow.
+    assert!((side_correction(35.0 / 3.6) - 0.17).abs() < 0.01 && side_correction(0.0) == 0.3);
+
+    // --- kill, resume: the same files, byte for byte -----------------------------------
+    let b = tmp("b");
+    let mut child = collect_cmd(&b).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let t0 = std::time::Instant::now();
+    while std::fs::read_dir(&b).map_or(0, |d| d.filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with(".partial")).count()) < 3 && t0.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(h5_files(&b).len() < h5_files(&a).len(), "killed before the end");
+    let out = collect_cmd(&b).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(h5_files(&a), h5_files(&b));
+    for f in h5_files(&a) {
+        assert!(std::fs::read(a.join(&f)).unwrap() == std::fs::read(b.join(&f)).unwrap(), "{f} differs after resume");
+    }
+    assert_eq!(std::fs::read_to_string(a.join("episodes.jsonl")).unwrap(), std::fs::read_to_string(b.join("episodes.jsonl")).unwrap());
+    std::fs::remove_dir_all(&b).ok();
+
+    // --- the command line: stats, view, other options refused --------------------------
+    let st = Command::new(env!("CARGO_BIN_EXE_bench")).args(["dataset", "stats", a.to_str().unwrap(), "--json"]).output().unwrap();
+    let j: serde_json::Value = serde_json::from_slice(&st.stdout).unwrap();
+    assert_eq!(j["frames"], s.frames);
+    assert_eq!(j["files"], s.files);
+    assert!(j["hours"].as_f64().unwrap() > 0.0 && j["bad_files"].as_array().unwrap().is_empty());
+    let sheet = a.join("sheet.png");
+    let v = Command::new(env!("CARGO_BIN_EXE_bench")).args(["dataset", "view", a.to_str().unwrap(), "--index", "300", "-o", sheet.to_str().unwrap()]).output().unwrap();
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
+    assert!(image::open(&sheet).unwrap().width() >= 600);
+    let other = Command::new(env!("CARGO_BIN_EXE_bench")).args(["collect", "--town", "town2", "--hours", "0.1", "--seed", "3", "--out", a.to_str().unwrap()]).output().unwrap();
+    assert_eq!(other.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&other.stderr).contains("holds another collection"));
+
+    // --- damaged files are reported by name, the rest still counted --------------------
+    let first = dataset::files(&a).unwrap()[0].clone();
+    let bytes = std::fs::read(&first).unwrap();
+    std::fs::write(&first, &bytes[..bytes.len() / 3]).unwrap();
+    std::fs::write(a.join("data_99999_000.h5"), b"not an hdf5 file").unwrap();
+    let s2 = dataset::stats(&a).unwrap();
+    assert_eq!(s2.bad_files.len(), 2, "{:?}", s2.bad_files);
+    assert!(s2.bad_files.iter().any(|b| b.contains(first.file_name().unwrap().to_str().unwrap())));
+    assert!(s2.bad_files.iter().any(|b| b.contains("data_99999_000.h5")));
+    assert_eq!(s2.files, s.files - 1);
+    std::fs::remove_dir_all(&a).ok();
+}
