@@ -24,3 +24,6 @@ done
 for t in town1 town2; do
     "$BENCH" expert-bar --town "$t" --routes 50 --jobs 2 2>/dev/null | tee "out/expert-bar-$t.txt"
 done
+# A small imitation-learning dataset (3 minutes of driving) and its statistics.
+"$BENCH" collect --town town1 --weathers 1,3,6,8 --hours 0.05 --out out/dataset-town1 | tee out/dataset-town1.txt
+"$BENCH" dataset stats out/dataset-town1 | tee -a out/dataset-town1.txt
