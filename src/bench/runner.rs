@@ -200,9 +200,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
     std::fs::rename(&tmp, path).map_err(|e| io(path, e))
 }
 
-/// Reads `episodes.jsonl`, dropping a last line cut short by a kill (and rewriting the
-/// file without it). Any other bad line is an error naming it.
-pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>, RunError> {
+/// Reads an append-only JSON-lines log, dropping a last line cut short by a kill (and
+/// rewriting the file without it): that entry's work is simply done again. Any other
+/// bad line is an error naming it. A missing file is an empty log.
+pub fn read_jsonl<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>, RunError> {
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(vec![]),
@@ -211,22 +212,28 @@ pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>, RunError> {
     let lines: Vec<&str> = text.lines().collect();
     let mut out = Vec::new();
     for (i, l) in lines.iter().enumerate() {
-        match serde_json::from_str::<EpisodeRecord>(l) {
+        match serde_json::from_str::<T>(l) {
             Ok(r) => out.push(r),
-            Err(e) if i + 1 == lines.len() && !text.ends_with('\n') => {
-                // A half-written last line: the episode will be run again.
-                let _ = e;
-                let mut keep = String::new();
-                for l in &lines[..i] {
-                    keep.push_str(l);
-                    keep.push('\n');
-                }
+            Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => {
+                let keep: String = lines[..i].iter().map(|l| format!("{l}\n")).collect();
                 write_atomic(path, keep.as_bytes())?;
             }
             Err(e) => return Err(io(path, format!("line {}: {e}", i + 1))),
         }
     }
     Ok(out)
+}
+
+/// Appends one JSON line and flushes it to disk.
+pub fn append_jsonl<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), RunError> {
+    let line = serde_json::to_string(value).map_err(|e| io(path, e))? + "\n";
+    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(|e| io(path, e))?;
+    f.write_all(line.as_bytes()).and_then(|_| f.sync_data()).map_err(|e| io(path, e))
+}
+
+/// The episode records of a run's `episodes.jsonl`.
+pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>, RunError> {
+    read_jsonl(path)
 }
 
 /// A run folder: `run.json`, `episodes.jsonl`, `frames/`, and the reports.
@@ -279,10 +286,7 @@ impl RunDir {
             csv.push('\n');
         }
         write_atomic(&self.frames_path(&rec.id), csv.as_bytes())?;
-        let path = self.dir.join("episodes.jsonl");
-        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(&path).map_err(|e| io(&path, e))?;
-        let line = serde_json::to_string(rec).map_err(|e| io(&path, e))? + "\n";
-        f.write_all(line.as_bytes()).and_then(|_| f.sync_data()).map_err(|e| io(&path, e))
+        append_jsonl(&self.dir.join("episodes.jsonl"), rec)
     }
 }
 

@@ -15,7 +15,7 @@ use crate::agents::expert::Expert;
 use crate::agents::noise::{NoiseKind, Noiser, Noisy};
 use crate::bench::episode::{self, EpisodeSpec, FrameSample};
 use crate::bench::metrics::EventCounts;
-use crate::bench::runner::{fnv, write_atomic};
+use crate::bench::runner::{append_jsonl, fnv, read_jsonl, write_atomic};
 use crate::rng::Rng;
 use crate::sensors::camera::CameraMount;
 use crate::sensors::depth;
@@ -23,7 +23,6 @@ use crate::sensors::render::Renderer;
 use crate::town::Town;
 use crate::world::{Weather, World};
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
@@ -95,28 +94,6 @@ pub fn episode_plan(cfg: &CollectConfig, town: &Town, e: u64) -> (u32, crate::pl
     let noise = if u < 0.2 { NoiseKind::Lateral } else if u < 0.4 { NoiseKind::Longitudinal } else { NoiseKind::None };
     let seed = rng.below(1 << 30) as u64;
     (weather, route, route_seed, noise, seed)
-}
-
-fn read_entries(path: &Path) -> Result<Vec<EpisodeEntry>, CollectError> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(vec![]),
-        Err(e) => return Err(io(path, e)),
-    };
-    let lines: Vec<&str> = text.lines().collect();
-    let mut out = vec![];
-    for (i, l) in lines.iter().enumerate() {
-        match serde_json::from_str(l) {
-            Ok(x) => out.push(x),
-            // A line cut short by a kill: that episode is driven again.
-            Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => {
-                let keep: String = lines[..i].iter().map(|l| format!("{l}\n")).collect();
-                write_atomic(path, keep.as_bytes()).map_err(|e| io(path, e))?;
-            }
-            Err(e) => return Err(io(path, format!("line {}: {e}", i + 1))),
-        }
-    }
-    Ok(out)
 }
 
 /// The rows of one frame: three cameras, labels with the side correction.
@@ -306,7 +283,7 @@ pub fn collect(cfg: &CollectConfig, out: &Path, jobs: usize, progress: &(dyn Fn(
     }
     // Leftovers of a killed run: temporary files and files of unrecorded episodes.
     let index = out.join("episodes.jsonl");
-    let have = read_entries(&index)?;
+    let have: Vec<EpisodeEntry> = read_jsonl(&index).map_err(|e| io(&index, e))?;
     let recorded: std::collections::BTreeSet<String> = have.iter().flat_map(|e| e.files.iter().cloned()).collect();
     for p in std::fs::read_dir(out).map_err(|e| io(out, e))?.filter_map(|e| e.ok().map(|e| e.path())) {
         let name = p.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
@@ -358,16 +335,8 @@ pub fn collect(cfg: &CollectConfig, out: &Path, jobs: usize, progress: &(dyn Fn(
                     };
                     match drive_episode(cfg, &town, out, &mut w, e) {
                         Ok(entry) => {
-                            let line = match serde_json::to_string(&entry) {
-                                Ok(l) => l + "\n",
-                                Err(x) => {
-                                    failure.lock().expect("no worker panicked").get_or_insert(io(&index, x));
-                                    return;
-                                }
-                            };
                             let mut m = entries.lock().expect("no worker panicked");
-                            let appended = std::fs::OpenOptions::new().create(true).append(true).open(&index).and_then(|mut f| f.write_all(line.as_bytes()).and_then(|_| f.sync_data()));
-                            if let Err(x) = appended {
+                            if let Err(x) = append_jsonl(&index, &entry) {
                                 failure.lock().expect("no worker panicked").get_or_insert(io(&index, x));
                                 return;
                             }
