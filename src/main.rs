@@ -780,7 +780,7 @@ fn drive_expert(at: &WorldArgs, route: u64, traffic: &str, vehicles: Option<usiz
     let mut frame_err: Option<anyhow::Error> = None;
     let mut save = |f: &episode::FrameSample| -> std::ops::ControlFlow<String> {
         if let (Some(dir), Some(k), Some(imgs)) = (record, frames_every, f.images)
-            && f.record.frame % k == 0
+            && f.record.frame.is_multiple_of(k)
             && let Err(e) = mjdrive::sensors::png::save_rgb(&imgs[0], &dir.join(format!("frame_{:05}.png", f.record.frame)))
         {
             frame_err.get_or_insert(e.into());

@@ -31,7 +31,7 @@ fn light_cycles_follow_the_configured_durations() {
             }
         }
         // 10 s green, 3 s yellow, 17 s red in every 30 s (to the 10 ms sample).
-        assert!((g as i32 - 1000).abs() <= 1 && (y as i32 - 300).abs() <= 1 && (r as i32 - 1700).abs() <= 2, "light {k}: {g} {y} {r}");
+        assert!((g - 1000i32).abs() <= 1 && (y - 300i32).abs() <= 1 && (r - 1700i32).abs() <= 2, "light {k}: {g} {y} {r}");
     }
     // At one junction the through road and the stem never may go at the same time, and
     // the two through approaches always show the same.

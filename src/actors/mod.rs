@@ -90,7 +90,7 @@ impl Actors {
         self.npcs.clear();
         self.walkers.clear();
         let ego = crate::town::geom::v2(ego.x, ego.y);
-        let mut rng = Rng::new(seed, 0x7370_6177_6e);
+        let mut rng = Rng::new(seed, 0x73_7061_776e);
         let lanes: Vec<usize> = (0..net.lanes.len()).filter(|&l| matches!(net.lanes[l].kind, LaneKind::Road { .. }) && net.lanes[l].length > 10.0).collect();
         let want = counts.vehicles.min(self.capacity.vehicles);
         let mut tries = 0;

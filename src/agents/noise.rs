@@ -40,7 +40,7 @@ pub struct Noiser {
 
 impl Noiser {
     pub fn new(kind: NoiseKind, seed: u64) -> Noiser {
-        Noiser { kind, rng: Rng::new(seed, 0x6e6f_6973_65), next_draw: 1.0, spike: None }
+        Noiser { kind, rng: Rng::new(seed, 0x6e_6f69_7365), next_draw: 1.0, spike: None }
     }
 
     /// (chances in 61, base intensity, minimum duration, cap)

@@ -41,7 +41,7 @@ pub fn run(town: Arc<Town>, weather: Weather, traffic: TrafficCounts, routes: &[
     std::thread::scope(|sc| {
         for _ in 0..jobs.max(1).min(routes.len().max(1)) {
             sc.spawn(|| {
-                let mut world = match World::with_traffic(town.clone(), weather.clone(), vec![], traffic) {
+                let mut world = match World::with_traffic(town.clone(), weather, vec![], traffic) {
                     Ok(w) => w,
                     Err(e) => {
                         err.lock().expect("no worker panics").get_or_insert(e);

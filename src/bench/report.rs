@@ -161,7 +161,7 @@ pub fn summary_md(r: &Results) -> String {
             .collect();
         let _ = writeln!(s, "| {} | {} |", t.name(), cells.join(" | "));
     }
-    let _ = writeln!(s, "\n## Infractions: km per event ({})\n", "\"> X\" when none happened in X km");
+    let _ = writeln!(s, "\n## Infractions: km per event (\"> X\" when none happened in X km)\n");
     let _ = writeln!(s, "| condition | task | km driven | sidewalk | opposite lane | vehicles | pedestrians | other | avg completion |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
     for x in &r.results {
@@ -258,7 +258,9 @@ fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, serde
 
 /// The paper's success rates (configs/paper/success_rates.csv): (condition, task, model)
 /// -> (mean, std). Task names are mapped to ours.
-pub fn paper_success(path: &Path) -> Result<BTreeMap<(String, String, String), (f64, f64)>, String> {
+pub type PaperTable = BTreeMap<(String, String, String), (f64, f64)>;
+
+pub fn paper_success(path: &Path) -> Result<PaperTable, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut out = BTreeMap::new();
     for (i, l) in text.lines().enumerate().skip(1) {

@@ -225,13 +225,13 @@ impl RouteTracker {
             }
             return;
         }
-        if let Some((lp, _)) = locate(net, p, yaw) {
-            if let Ok(r) = route(net, lp, self.route.goal) {
-                self.route = r;
-                self.idx = 0;
-                self.s = lp.s;
-                self.replans += 1;
-            }
+        if let Some((lp, _)) = locate(net, p, yaw)
+            && let Ok(r) = route(net, lp, self.route.goal)
+        {
+            self.route = r;
+            self.idx = 0;
+            self.s = lp.s;
+            self.replans += 1;
         }
     }
 

@@ -5,6 +5,7 @@
 //! - collided only (the sidewalk blocks the wheels climb): boxes or convex prisms in
 //!   group 3, which the renderer hides;
 //! - both (ground plane, buildings, trunks, poles).
+//!
 //! Static geoms only accept contacts (`contype = 0`, `conaffinity = STATIC_AFFINITY`),
 //! so the broad phase never pairs two of them; moving bodies set `contype` to match.
 //!
