@@ -8,3 +8,4 @@ pub mod suite;
 pub mod runner;
 pub mod report;
 pub mod plot;
+pub mod pool;

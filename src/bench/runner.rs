@@ -15,7 +15,7 @@ use crate::world::{Weather, World};
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 /// The whole identity of an episode within a suite version.
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
@@ -307,53 +307,26 @@ pub fn run(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, progress: 
         }
     }
     let total = planned.len();
-    let records: Mutex<Vec<EpisodeRecord>> = Mutex::new(have);
-    let next = Mutex::new(0usize);
-    let failure: Mutex<Option<RunError>> = Mutex::new(None);
-    {
-        let r = records.lock().expect("no worker panicked");
-        progress(r.len(), total, r.iter().filter(|x| x.success).count());
-    }
-    std::thread::scope(|sc| {
-        for _ in 0..jobs.max(1).min(todo.len().max(1)) {
-            sc.spawn(|| {
-                let mut worlds: BTreeMap<(String, u32), World> = BTreeMap::new();
-                let Ok(mut agent) = make_agent(&cfg.agent) else { return };
-                loop {
-                    if failure.lock().expect("no worker panicked").is_some() {
-                        return;
-                    }
-                    let k = {
-                        let mut n = next.lock().expect("no worker panicked");
-                        *n += 1;
-                        *n - 1
-                    };
-                    let Some((index, id)) = todo.get(k).cloned() else { return };
-                    match run_one(suite, &towns, &mut worlds, agent.as_mut(), index, &id) {
-                        Ok((rec, log)) => {
-                            if let Err(e) = run.finish(&rec, &log) {
-                                failure.lock().expect("no worker panicked").get_or_insert(e);
-                                return;
-                            }
-                            let mut r = records.lock().expect("no worker panicked");
-                            r.push(rec);
-                            progress(r.len(), total, r.iter().filter(|x| x.success).count());
-                        }
-                        Err(e) => {
-                            failure.lock().expect("no worker panicked").get_or_insert(e);
-                            return;
-                        }
-                    }
-                }
-            });
-        }
-    });
-    if let Some(e) = failure.into_inner().expect("no worker panicked") {
-        return Err(e);
-    }
-    let mut all = records.into_inner().expect("no worker panicked");
-    all.sort_by_key(|r| r.index);
-    Ok(all)
+    let mut records = have;
+    let successes = |r: &[EpisodeRecord]| r.iter().filter(|x| x.success).count();
+    progress(records.len(), total, successes(&records));
+    super::pool::for_each(
+        &todo,
+        jobs,
+        || -> Result<_, RunError> { Ok((BTreeMap::<(String, u32), World>::new(), make_agent(&cfg.agent)?)) },
+        |(worlds, agent), _, (index, id)| {
+            let (rec, log) = run_one(suite, &towns, worlds, agent.as_mut(), *index, id)?;
+            run.finish(&rec, &log)?;
+            Ok(rec)
+        },
+        |_, rec| {
+            records.push(rec);
+            progress(records.len(), total, successes(&records));
+            Ok(())
+        },
+    )?;
+    records.sort_by_key(|r| r.index);
+    Ok(records)
 }
 
 fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut BTreeMap<(String, u32), World>, agent: &mut dyn Agent, index: usize, id: &EpisodeId) -> Result<(EpisodeRecord, Vec<FrameRecord>), RunError> {
