@@ -3,6 +3,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use mjdrive::bench::runner::write_atomic;
 use mjdrive::town::Town;
 use std::path::PathBuf;
 
@@ -497,7 +498,7 @@ fn bench_merge(shards: &[PathBuf], out: &std::path::Path) -> Result<()> {
         lines.push_str(&serde_json::to_string(r)?);
         lines.push('\n');
     }
-    runner::write_atomic(&out.join("episodes.jsonl"), lines.as_bytes())?;
+    write_atomic(&out.join("episodes.jsonl"), lines.as_bytes())?;
     let all: Vec<runner::EpisodeRecord> = recs.into_values().collect();
     let res = report::make_results(&s, &whole, planned.len(), &all);
     report::write_reports(out, &res)?;
@@ -738,10 +739,11 @@ fn town(cmd: TownCmd) -> Result<()> {
     Ok(())
 }
 
-/// The protocol's dynamic-task traffic for a town (protocol section 5).
-fn dynamic_traffic(town: &str) -> mjdrive::actors::TrafficCounts {
-    let vehicles = if town == "town2" { 15 } else { 20 };
-    mjdrive::actors::TrafficCounts { vehicles, pedestrians: 50 }
+/// The dynamic-task traffic of a town: the suite's `[traffic]` table (protocol section 5:
+/// Town 1 20 cars and 50 pedestrians, Town 2 15 and 50); towns not in it get Town 1's.
+fn dynamic_traffic(town: &str) -> Result<mjdrive::actors::TrafficCounts> {
+    let s = mjdrive::bench::suite::Suite::resolve("corl2017")?;
+    Ok(s.traffic.get(town).or_else(|| s.traffic.get("town1")).copied().unwrap_or(mjdrive::actors::TrafficCounts { vehicles: 20, pedestrians: 50 }))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -753,10 +755,10 @@ fn drive_expert(at: &WorldArgs, route: u64, traffic: &str, vehicles: Option<usiz
         "longitudinal" => NoiseKind::Longitudinal,
         n => anyhow::bail!("--noise: unknown noise '{n}' (none, lateral, longitudinal)"),
     };
-    use mjdrive::bench::episode::{self, EpisodeSpec, FrameRecord};
+    use mjdrive::bench::episode::{self, EpisodeSpec};
     let base = match traffic {
         "none" => mjdrive::actors::TrafficCounts::NONE,
-        "dynamic" => dynamic_traffic(&Town::resolve(&at.town)?.name),
+        "dynamic" => dynamic_traffic(&Town::resolve(&at.town)?.name)?,
         t => anyhow::bail!("--traffic: unknown traffic '{t}' (none, dynamic)"),
     };
     let counts = mjdrive::actors::TrafficCounts { vehicles: vehicles.unwrap_or(base.vehicles), pedestrians: pedestrians.unwrap_or(base.pedestrians) };
@@ -792,7 +794,7 @@ fn drive_expert(at: &WorldArgs, route: u64, traffic: &str, vehicles: Option<usiz
     if let Some(e) = frame_err {
         return Err(e.context("saving camera frames"));
     }
-    let km: f64 = res.log.windows(2).map(|w| ((w[1].x - w[0].x).powi(2) + (w[1].y - w[0].y).powi(2)).sqrt()).sum::<f64>() / 1000.0;
+    let km = mjdrive::bench::metrics::km_driven(&res.log);
     let last = res.log.last().copied();
     println!("town {} weather {} route {route} seed {}: {:?}", town.name, at.weather, spec.seed, res.ending);
     println!("route {:.0} m, budget {:.0} s, driven {:.3} km in {:.1} s, {} frames, {} re-plans", res.route_length, res.time_budget, km, res.duration, res.frames, res.replans);
@@ -801,13 +803,7 @@ fn drive_expert(at: &WorldArgs, route: u64, traffic: &str, vehicles: Option<usiz
         println!("collision impulse (kg m/s): vehicles {:.0}, pedestrians {:.0}, other {:.0}", l.collision_vehicles, l.collision_pedestrians, l.collision_other);
     }
     if let Some(dir) = record {
-        let mut csv = String::from(FrameRecord::CSV_HEADER);
-        csv.push('\n');
-        for f in &res.log {
-            csv.push_str(&f.csv());
-            csv.push('\n');
-        }
-        write_atomic(&dir.join("frames.csv"), csv.as_bytes())?;
+        write_atomic(&dir.join("frames.csv"), episode::frames_csv(&res.log).as_bytes())?;
         let summary = serde_json::json!({"town": town.name, "weather": at.weather, "route": route, "spec": spec, "result": res, "km": km});
         write_atomic(&dir.join("episode.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
         let mut cv = town.map_canvas(2.0);
@@ -823,7 +819,7 @@ fn expert_bar(at: &WorldArgs, routes: u64, jobs: usize, json: bool) -> Result<()
     anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
     let town = std::sync::Arc::new(Town::resolve(&at.town)?);
     let weather = mjdrive::world::Weather::by_id(at.weather)?;
-    let traffic = dynamic_traffic(&town.name);
+    let traffic = dynamic_traffic(&town.name)?;
     let ids: Vec<u64> = (0..routes).collect();
     let t0 = std::time::Instant::now();
     let eps = mjdrive::bench::bar::run(town.clone(), weather, traffic, &ids, jobs, &|n| eprint!("\r{n}/{routes} episodes"))?;
@@ -879,22 +875,10 @@ fn expert_bar(at: &WorldArgs, routes: u64, jobs: usize, json: bool) -> Result<()
 /// (red).
 fn draw_trajectory(cv: &mut mjdrive::town::map::MapCanvas, log: &[mjdrive::bench::episode::FrameRecord]) {
     use image::Rgb;
-    use mjdrive::bench::metrics::{EventKind, kind_events};
-    let pts: Vec<mjdrive::town::geom::V2> = log.iter().map(|f| mjdrive::town::geom::v2(f.x, f.y)).collect();
-    cv.polyline(&pts, 0.8, Rgb([30, 90, 220]));
-    for k in EventKind::ALL {
-        let c = match k {
-            EventKind::Sidewalk => Rgb([150, 40, 200]),
-            EventKind::OppositeLane => Rgb([255, 140, 0]),
-            _ => Rgb([230, 20, 20]),
-        };
-        for i in kind_events(log, k) {
-            cv.disc(pts[i], 2.0, c);
-        }
-    }
-    if let (Some(a), Some(b)) = (pts.first(), pts.last()) {
-        cv.disc(*a, 2.0, Rgb([20, 160, 40]));
-        cv.disc(*b, 2.0, Rgb([20, 20, 20]));
+    mjdrive::bench::plot::draw_episode(cv, log, Rgb([30, 90, 220]), 0.8, 2.0);
+    if let (Some(a), Some(b)) = (log.first(), log.last()) {
+        cv.disc(mjdrive::town::geom::v2(a.x, a.y), 2.0, Rgb([20, 160, 40]));
+        cv.disc(mjdrive::town::geom::v2(b.x, b.y), 2.0, Rgb([20, 20, 20]));
     }
 }
 
@@ -928,13 +912,5 @@ fn render(at: &WorldArgs, pose: usize, cameras: &[String], out: &std::path::Path
         png::save_seg(&net.seg, net.width, net.height, &out.join(format!("{n}_net_seg.png")))?;
     }
     println!("wrote {} cameras to {}", mounts.len(), out.display());
-    Ok(())
-}
-
-/// Writes via a temporary file and rename, so a killed run never leaves half a file.
-fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("partial");
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }

@@ -114,6 +114,17 @@ impl FrameRecord {
     }
 }
 
+/// A whole `frames.csv`: the header and one line per frame.
+pub fn frames_csv(log: &[FrameRecord]) -> String {
+    let mut csv = String::from(FrameRecord::CSV_HEADER);
+    csv.push('\n');
+    for f in log {
+        csv.push_str(&f.csv());
+        csv.push('\n');
+    }
+    csv
+}
+
 /// Reads a `frames.csv` written by `FrameRecord::csv`; errors name the line.
 pub fn parse_frames_csv(text: &str) -> Result<Vec<FrameRecord>, String> {
     let mut lines = text.lines();
@@ -188,12 +199,10 @@ impl EpisodeResult {
     }
 }
 
-fn record(world: &World, tracker: &RouteTracker, command: Command) -> FrameRecord {
-    let m = world.measurements();
-    let net = &world.town.network;
+fn record(m: &Measurements, net: &crate::town::network::Network, tracker: &RouteTracker, command: Command) -> FrameRecord {
     let (g, _) = tracker.route.goal.point(net);
     let goal_distance = g.dist(crate::town::geom::v2(m.pos[0], m.pos[1]));
-    FrameRecord::new(&m, command, tracker.remaining(net), goal_distance)
+    FrameRecord::new(m, command, tracker.remaining(net), goal_distance)
 }
 
 /// What a sink sees of each frame the agent acted on: the measurements and record at
@@ -229,7 +238,7 @@ pub fn run(world: &mut World, agent: &mut dyn Agent, spec: &EpisodeSpec, mut ren
         let pos = crate::town::geom::v2(m.pos[0], m.pos[1]);
         tracker.update(&net, pos, m.yaw);
         let command = tracker.command(&net, spec.success_radius);
-        let rec = record(world, &tracker, command);
+        let rec = record(&m, &net, &tracker, command);
         let want_images = agent.needs_images() || sink.is_some() && renderer.is_some();
         let images: Option<Vec<Images>> = match (&mut renderer, want_images) {
             (Some(r), true) => {

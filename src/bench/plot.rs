@@ -1,7 +1,7 @@
 //! `report.png`: success per task and condition as bars, and under it each town of the
 //! run with every episode's trajectory and the places its infraction events happened.
 
-use super::episode::parse_frames_csv;
+use super::episode::{FrameRecord, parse_frames_csv};
 use super::metrics::{EventKind, kind_events};
 use super::runner::{EpisodeRecord, RunConfig, RunError};
 use super::suite::Suite;
@@ -54,6 +54,23 @@ fn bars(cfg: &RunConfig, recs: &[EpisodeRecord], width: u32) -> RgbImage {
     cv.img
 }
 
+/// An episode's path in `colour`, with a dot of radius `dot` (m) at every event by the
+/// protocol's rules: sidewalk purple, opposite lane orange, collisions red.
+pub fn draw_episode(cv: &mut MapCanvas, log: &[FrameRecord], colour: Rgb<u8>, width: f64, dot: f64) {
+    let pts: Vec<_> = log.iter().map(|f| v2(f.x, f.y)).collect();
+    cv.polyline(&pts, width, colour);
+    for k in EventKind::ALL {
+        let c = match k {
+            EventKind::Sidewalk => Rgb([150, 40, 200]),
+            EventKind::OppositeLane => Rgb([255, 140, 0]),
+            _ => Rgb([230, 20, 20]),
+        };
+        for i in kind_events(log, k) {
+            cv.disc(pts[i], dot, c);
+        }
+    }
+}
+
 /// Writes `report.png` in the run folder from the records and their frame logs.
 pub fn write_report_png(dir: &Path, suite: &Suite, cfg: &RunConfig, recs: &[EpisodeRecord]) -> Result<(), RunError> {
     let mut maps: Vec<RgbImage> = Vec::new();
@@ -71,19 +88,8 @@ pub fn write_report_png(dir: &Path, suite: &Suite, cfg: &RunConfig, recs: &[Epis
             let path = dir.join("frames").join(format!("{}.csv", r.id.key()));
             let Ok(text) = std::fs::read_to_string(&path) else { continue };
             let log = parse_frames_csv(&text).map_err(|e| RunError::Io { path: path.display().to_string(), msg: e })?;
-            let pts: Vec<_> = log.iter().map(|f| v2(f.x, f.y)).collect();
             let col = if r.success { Rgb([30, 90, 220]) } else { Rgb([120, 120, 120]) };
-            cv.polyline(&pts, 0.7, col);
-            for k in EventKind::ALL {
-                let c = match k {
-                    EventKind::Sidewalk => Rgb([150, 40, 200]),
-                    EventKind::OppositeLane => Rgb([255, 140, 0]),
-                    _ => Rgb([230, 20, 20]),
-                };
-                for i in kind_events(&log, k) {
-                    cv.disc(pts[i], 3.0, c);
-                }
-            }
+            draw_episode(&mut cv, &log, col, 0.7, 3.0);
         }
         cv.label(v2(town.bounds().min.x + 30.0, town.bounds().max.y - 8.0), name, 3, Rgb([255, 255, 255]));
         maps.push(cv.img);

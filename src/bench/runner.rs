@@ -279,13 +279,7 @@ impl RunDir {
     /// Saves the per-frame log, then appends the record (flushed to disk): a kill
     /// between the two re-runs the episode, never loses it.
     fn finish(&self, rec: &EpisodeRecord, log: &[FrameRecord]) -> Result<(), RunError> {
-        let mut csv = String::from(FrameRecord::CSV_HEADER);
-        csv.push('\n');
-        for f in log {
-            csv.push_str(&f.csv());
-            csv.push('\n');
-        }
-        write_atomic(&self.frames_path(&rec.id), csv.as_bytes())?;
+        write_atomic(&self.frames_path(&rec.id), episode::frames_csv(log).as_bytes())?;
         append_jsonl(&self.dir.join("episodes.jsonl"), rec)
     }
 }
