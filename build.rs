@@ -14,6 +14,12 @@ fn main() {
         );
     }
     println!("cargo:rustc-link-arg=-Wl,-rpath,{}", mujoco_lib.display());
+    // libtorch for tch (scripts/setup.sh), or a user's own LIBTORCH (a CUDA build, say).
+    let libtorch = std::env::var("LIBTORCH").map(PathBuf::from).unwrap_or_else(|_| root.join(".deps/libtorch"));
+    if !libtorch.join("lib").exists() {
+        panic!("libtorch not found in {}: run scripts/setup.sh first, or point LIBTORCH at a libtorch 2.15.0", libtorch.display());
+    }
+    println!("cargo:rustc-link-arg=-Wl,-rpath,{}", libtorch.join("lib").display());
     // Provenance: the git revision the binary was built from ("-dirty" with local edits).
     let git = |args: &[&str]| std::process::Command::new("git").args(args).current_dir(&root).output().ok().filter(|o| o.status.success()).map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
     let rev = git(&["rev-parse", "HEAD"]).unwrap_or_else(|| "unknown".into());
@@ -26,4 +32,5 @@ fn main() {
     }
     println!("cargo:rerun-if-changed=build.rs");
     println!("cargo:rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
+    println!("cargo:rerun-if-env-changed=LIBTORCH");
 }

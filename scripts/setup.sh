@@ -3,12 +3,14 @@
 #   - Debian packages: OSMesa (headless GL for MuJoCo's offscreen renderer), pkg-config,
 #     libhdf5-dev (the HDF5 C library behind the datasets).
 #   - MuJoCo 3.17.0's C library, taken from the PyPI wheel `mujoco==3.17.0`.
+#   - libtorch 2.15.0 (for the learned drivers), taken from the PyPI wheel `torch==2.15.0`.
 # Everything downloaded lands in .deps/ (git-ignored). A re-run with everything in
 # place touches no network.
 #
 # Layout produced:
 #   .deps/cache/                     downloaded wheels (kept, so a re-extract needs no network)
 #   .deps/mujoco/lib/libmujoco.so.3.17.0 and the libmujoco.so symlink
+#   .deps/libtorch/{include,lib,build-version}   libtorch 2.15.0 for tch (CPU set)
 # .cargo/config.toml points MUJOCO_DYNAMIC_LINK_DIR at .deps/mujoco/lib and build.rs
 # bakes that folder into the binaries' rpath, so `bench` runs with no environment.
 set -euo pipefail
@@ -59,8 +61,41 @@ if [ ! -f "$MJ_SO" ]; then
 fi
 ln -sfn "libmujoco.so.$MUJOCO_VERSION" "$MJ_LIB_DIR/libmujoco.so"
 
-# --- libtorch (for the CIL drivers) ----------------------------------------
-# Reserved: the CIL issue adds libtorch 2.15.0 from the PyPI torch wheel here, into
-# .deps/libtorch, with the same download-once-into-.deps/cache pattern.
+# --- libtorch 2.15.0 (tch 0.27) from the PyPI wheels -------------------------
+# Only registries are reachable, so libtorch comes out of the `torch==2.15.0` wheel:
+# headers and the slim CPU set of libraries (libtorch_cpu, libtorch, libc10, libgomp),
+# plus libcudart/libcupti from the CUDA 13.2.86 wheels, which libtorch_cpu loads (not
+# uses) on CPU. `build-version` tells torch-sys which version it links. To use a CUDA
+# libtorch instead, point LIBTORCH at it (README, "GPU").
+TORCH_VERSION="2.15.0"
+CUDA_WHEELS_VERSION="13.2.86"
+LT="$DEPS/libtorch"
+if [ ! -f "$LT/build-version" ] || [ "$(cat "$LT/build-version")" != "$TORCH_VERSION" ]; then
+    TC="$CACHE/torch"
+    mkdir -p "$TC"
+    # Platform tags pinned so the download does not depend on the local interpreter.
+    PLAT=(--platform manylinux_2_28_x86_64 --platform manylinux_2_25_x86_64 --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64)
+    fetch() {  # fetch NAME VERSION GLOB
+        if ! ls "$TC"/$3 >/dev/null 2>&1; then
+            log "downloading $1==$2 wheel from PyPI"
+            python3 -m pip download -q --no-deps --only-binary=:all: "${PLAT[@]}" --python-version 3.11 "$1==$2" -d "$TC" >&2
+        fi
+    }
+    fetch torch "$TORCH_VERSION" "torch-$TORCH_VERSION-*.whl"
+    fetch nvidia-cuda-runtime "$CUDA_WHEELS_VERSION" "nvidia_cuda_runtime-$CUDA_WHEELS_VERSION-*.whl"
+    fetch nvidia-cuda-cupti "$CUDA_WHEELS_VERSION" "nvidia_cuda_cupti-$CUDA_WHEELS_VERSION-*.whl"
+    log "extracting libtorch $TORCH_VERSION (headers and CPU libraries)"
+    tmp=$(mktemp -d)
+    unzip -q -o "$TC"/torch-"$TORCH_VERSION"-*.whl 'torch/include/*' torch/lib/libtorch_cpu.so torch/lib/libtorch.so \
+        torch/lib/libc10.so torch/lib/libgomp.so.1 -d "$tmp"
+    unzip -q -o "$TC"/nvidia_cuda_runtime-"$CUDA_WHEELS_VERSION"-*.whl 'nvidia/cu13/lib/libcudart.so.13' -d "$tmp"
+    unzip -q -o "$TC"/nvidia_cuda_cupti-"$CUDA_WHEELS_VERSION"-*.whl 'nvidia/cu13/lib/libcupti.so.13' -d "$tmp"
+    mv "$tmp"/nvidia/cu13/lib/*.so.13 "$tmp/torch/lib/"
+    echo "$TORCH_VERSION" > "$tmp/torch/build-version"
+    rm -rf "$LT.partial" "$LT"
+    mv "$tmp/torch" "$LT.partial"
+    mv "$LT.partial" "$LT"
+    rm -rf "$tmp"
+fi
 
-log "ok: MuJoCo $MUJOCO_VERSION in $MJ_LIB_DIR"
+log "ok: MuJoCo $MUJOCO_VERSION in $MJ_LIB_DIR, libtorch $(cat "$LT/build-version") in $LT"

@@ -11,6 +11,7 @@ pub mod perf;
 pub mod plan;
 pub mod rng;
 pub mod sim;
+pub mod store;
 pub mod sensors;
 pub mod town;
 pub mod world;

@@ -3,7 +3,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use mjdrive::bench::runner::write_atomic;
+use mjdrive::store::write_atomic;
 use mjdrive::town::Town;
 use std::path::PathBuf;
 
@@ -112,6 +112,16 @@ enum Cmd {
         /// Print one JSON object per episode instead of the table.
         #[arg(long)]
         json: bool,
+        /// Inject noise (lateral, longitudinal) as `bench collect` does; the bar is then
+        /// that collect keeps at least 80% of the episodes.
+        #[arg(long, value_enum, default_value = "none")]
+        noise: NoiseArg,
+        /// Override the suite's dynamic-traffic counts (collect drives 30 cars, 50
+        /// pedestrians by default).
+        #[arg(long)]
+        vehicles: Option<usize>,
+        #[arg(long)]
+        pedestrians: Option<usize>,
     },
     /// Run the CoRL 2017 benchmark (or a slice of it) with a driver; resumable: run the
     /// same command again after a kill and it goes on where it stopped.
@@ -170,6 +180,14 @@ enum Cmd {
         /// Paper models to show (SS, RGB, D, EF, MF, LF, estD, estEF ...).
         #[arg(long, value_delimiter = ',', default_value = "RGB,D,EF")]
         models: Vec<String>,
+        /// Recompute every metric of each run from its frames/ logs and fail on any
+        /// difference with episodes.jsonl or results.json.
+        #[arg(long)]
+        verify: bool,
+        /// Put runs of different suite fingerprints side by side anyway (their numbers
+        /// were scored under different rules, pairs or conditions).
+        #[arg(long)]
+        allow_mixed_suites: bool,
     },
     /// Record an imitation-learning dataset: the expert with noise injection drives
     /// seeded random routes with traffic; three cameras at 10 frames per second, in the
@@ -247,14 +265,20 @@ impl WorldArgs {
 
 #[derive(Subcommand)]
 enum DatasetCmd {
-    /// Hours, frames, frames per command and weather, noise share, and a check of every
-    /// file (bad files are listed by name). --json: one object with frames, files, rows,
-    /// hours, bytes, frames_per_command, frames_per_weather, noise_share, bad_files.
+    /// Hours, frames, frames per command and weather, noise share, the share of episodes
+    /// kept per noise kind, and a check of every file (bad files are listed by name).
+    /// --json: one object with frames, files, rows, hours, bytes, frames_per_command,
+    /// frames_per_weather, noise_share, bad_files, episodes_per_noise. Exits non-zero when
+    /// the folder has no readable data file.
     Stats {
         /// Dataset folder.
         path: PathBuf,
         #[arg(long)]
         json: bool,
+        /// Also exit non-zero when any file is damaged (for scripts and CI); without it,
+        /// damaged files are listed and the rest counted.
+        #[arg(long)]
+        strict: bool,
     },
     /// A contact sheet PNG: rows N.. (RGB, active depth, segmentation) with their labels.
     View {
@@ -351,7 +375,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Dataset { cmd } => dataset(cmd),
         Cmd::Run { condition, suite, agent, repeats, jobs, out, tasks, episodes_limit, shard, check } => bench_run(&condition, &suite, &agent, repeats, jobs, out, tasks, episodes_limit, shard, check),
         Cmd::Merge { shards, out } => bench_merge(&shards, &out),
-        Cmd::Report { runs, paper, models } => bench_report(&runs, paper.as_deref(), &models),
+        Cmd::Report { runs, paper, models, verify, allow_mixed_suites } => bench_report(&runs, paper.as_deref(), &models, verify, allow_mixed_suites),
         Cmd::Perf { town, steps, json } => {
             anyhow::ensure!(steps > 0, "--steps must be at least 1");
             let p = mjdrive::perf::run(std::sync::Arc::new(Town::resolve(&town)?), steps)?;
@@ -368,7 +392,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::ExpertBar { at, routes, jobs, json } => expert_bar(&at, routes, jobs, json),
+        Cmd::ExpertBar { at, routes, jobs, json, noise, vehicles, pedestrians } => expert_bar(&at, routes, jobs, json, noise.into(), vehicles, pedestrians),
         Cmd::Render { at, pose, cameras, out } => render(&at, pose, &cameras, &out),
         Cmd::Drive { at, agent, route, traffic, vehicles, pedestrians, seed, noise, record, frames_every, steps, steer, throttle, brake, pose } => {
             if agent == "expert" {
@@ -405,8 +429,7 @@ fn bench_run(condition: &str, suite: &str, agent: &str, repeats: u32, jobs: Opti
     anyhow::ensure!(episodes_limit != Some(0), "--episodes-limit must be at least 1");
     let shard = shard.as_deref().map(runner::parse_shard).transpose()?;
     runner::make_agent(agent)?;
-    let text = std::fs::read_to_string(&s.source).with_context(|| format!("reading {}", s.source.display()))?;
-    let cfg = runner::RunConfig { suite: suite.to_string(), suite_version: s.version.clone(), suite_hash: format!("{:016x}", runner::fnv(&text)), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard };
+    let cfg = runner::RunConfig { suite: suite.to_string(), suite_version: s.version.clone(), suite_hash: s.fingerprint(), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard };
     let out = out.unwrap_or_else(|| {
         let mut name = format!("{condition}-{}", agent.replace([':', '/'], "_"));
         if let Some((i, n)) = shard {
@@ -511,12 +534,37 @@ fn bench_merge(shards: &[PathBuf], out: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
-fn bench_report(runs: &[PathBuf], paper: Option<&std::path::Path>, models: &[String]) -> Result<()> {
+fn bench_report(runs: &[PathBuf], paper: Option<&std::path::Path>, models: &[String], verify: bool, allow_mixed_suites: bool) -> Result<()> {
     use mjdrive::bench::report;
-    let mut all = Vec::new();
+    let mut all: Vec<(String, report::Results)> = Vec::new();
     for d in runs {
         let p = d.join("results.json");
         let r: report::Results = serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?).with_context(|| format!("parsing {}", p.display()))?;
+        if let Some((n0, r0)) = all.first()
+            && r0.config.suite_hash != r.config.suite_hash
+            && !allow_mixed_suites
+        {
+            anyhow::bail!(
+                "{} was scored under suite {} (fingerprint {}), {n0} under {} ({}): not comparable; pass --allow-mixed-suites to show them anyway",
+                d.display(),
+                r.suite_version,
+                r.config.suite_hash,
+                r0.suite_version,
+                r0.config.suite_hash
+            );
+        }
+        if verify {
+            let s = mjdrive::bench::suite::Suite::resolve(&r.config.suite)?;
+            anyhow::ensure!(s.fingerprint() == r.config.suite_hash, "{}: run under suite fingerprint {}, but {} is now {}; cannot verify against another suite", d.display(), r.config.suite_hash, r.config.suite, s.fingerprint());
+            let diffs = report::verify(d, &s)?;
+            if !diffs.is_empty() {
+                for l in diffs.iter().take(50) {
+                    eprintln!("  {l}");
+                }
+                anyhow::bail!("{}: {} difference(s) between the stored results and its frames/ logs", d.display(), diffs.len());
+            }
+            println!("verified {}: every metric recomputed from frames/ matches ({} episodes)", d.display(), r.episodes_done);
+        }
         all.push((d.display().to_string(), r));
     }
     let paper = paper.map(report::paper_success).transpose().map_err(|e| anyhow::anyhow!(e))?;
@@ -586,6 +634,9 @@ fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &std::path::Path, jo
         s.files,
         s.bytes as f64 / s.frames.max(1) as f64,
     );
+    if !s.episodes_per_noise.is_empty() {
+        println!("episodes kept per noise kind: {}", s.episodes_per_noise.iter().map(|(k, v)| format!("{k}: {}/{} ({:.0}%)", v.kept, v.episodes, 100.0 * v.share)).collect::<Vec<_>>().join(", "));
+    }
     println!("recorded {:.1} kept frames/s ({driven} frames driven by this dataset's episodes) on {}", frames as f64 / wall.max(1e-9), mjdrive::perf::machine());
     Ok(())
 }
@@ -593,8 +644,9 @@ fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &std::path::Path, jo
 fn dataset(cmd: DatasetCmd) -> Result<()> {
     use mjdrive::dataset::{self, Chunk, H, W, col};
     match cmd {
-        DatasetCmd::Stats { path, json } => {
+        DatasetCmd::Stats { path, json, strict } => {
             let s = dataset::stats(&path)?;
+            let verdict = s.check(&path, strict);
             if json {
                 println!("{}", serde_json::to_string(&s)?);
             } else {
@@ -602,10 +654,14 @@ fn dataset(cmd: DatasetCmd) -> Result<()> {
                 println!("frames per command: {}", s.frames_per_command.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", "));
                 println!("frames per weather: {}", s.frames_per_weather.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", "));
                 println!("noise on in {:.1}% of frames", 100.0 * s.noise_share);
+                if !s.episodes_per_noise.is_empty() {
+                    println!("episodes kept per noise kind: {}", s.episodes_per_noise.iter().map(|(k, v)| format!("{k}: {}/{} ({:.0}%)", v.kept, v.episodes, 100.0 * v.share)).collect::<Vec<_>>().join(", "));
+                }
                 for b in &s.bad_files {
                     println!("BAD FILE {b}");
                 }
             }
+            verdict?;
         }
         DatasetCmd::View { path, index, count, out } => {
             anyhow::ensure!(count > 0 && count <= 60, "--count must be in 1..=60");
@@ -814,24 +870,45 @@ fn drive_expert(at: &WorldArgs, route: u64, traffic: &str, vehicles: Option<usiz
     Ok(())
 }
 
-fn expert_bar(at: &WorldArgs, routes: u64, jobs: usize, json: bool) -> Result<()> {
+/// Noise injected into the expert's controls (`agents::noise`).
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum NoiseArg {
+    None,
+    Lateral,
+    Longitudinal,
+}
+
+impl From<NoiseArg> for mjdrive::agents::noise::NoiseKind {
+    fn from(n: NoiseArg) -> Self {
+        use mjdrive::agents::noise::NoiseKind;
+        match n {
+            NoiseArg::None => NoiseKind::None,
+            NoiseArg::Lateral => NoiseKind::Lateral,
+            NoiseArg::Longitudinal => NoiseKind::Longitudinal,
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn expert_bar(at: &WorldArgs, routes: u64, jobs: usize, json: bool, noise: mjdrive::agents::noise::NoiseKind, vehicles: Option<usize>, pedestrians: Option<usize>) -> Result<()> {
     anyhow::ensure!(routes > 0, "--routes must be at least 1");
     anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
     let town = std::sync::Arc::new(Town::resolve(&at.town)?);
     let weather = mjdrive::world::Weather::by_id(at.weather)?;
-    let traffic = dynamic_traffic(&town.name)?;
+    let base = dynamic_traffic(&town.name)?;
+    let traffic = mjdrive::actors::TrafficCounts { vehicles: vehicles.unwrap_or(base.vehicles), pedestrians: pedestrians.unwrap_or(base.pedestrians) };
     let ids: Vec<u64> = (0..routes).collect();
     let t0 = std::time::Instant::now();
-    let eps = mjdrive::bench::bar::run(town.clone(), weather, traffic, &ids, jobs, &|n| eprint!("\r{n}/{routes} episodes"))?;
+    let eps = mjdrive::bench::bar::run(town.clone(), weather, traffic, noise, &ids, jobs, &|n| eprint!("\r{n}/{routes} episodes"))?;
     eprintln!();
     let wall = t0.elapsed().as_secs_f64();
     let frames: usize = eps.iter().map(|e| e.result.frames).sum();
     if json {
         for e in &eps {
-            println!("{}", serde_json::json!({"route": e.route, "ending": e.result.ending, "km": e.km, "events": e.events, "caused_collisions": e.caused_collisions, "route_length": e.result.route_length, "duration": e.result.duration}));
+            println!("{}", serde_json::json!({"route": e.route, "ending": e.result.ending, "km": e.km, "events": e.events, "caused_collisions": e.caused_collisions, "route_length": e.result.route_length, "duration": e.result.duration, "dropped_by_collect": e.dropped}));
         }
     } else {
-        println!("route  ending      length_m  time_s  budget_s  sidewalk  opposite  coll(v/p/o)  caused");
+        println!("route  ending      length_m  time_s  budget_s  sidewalk  opposite  coll(v/p/o)  caused  collect");
         for e in &eps {
             let ending = match &e.result.ending {
                 mjdrive::bench::episode::Ending::Failed { reason } => format!("failed: {reason}"),
@@ -839,7 +916,7 @@ fn expert_bar(at: &WorldArgs, routes: u64, jobs: usize, json: bool) -> Result<()
             };
             let ev = &e.events;
             println!(
-                "{:5}  {:10}  {:8.0}  {:6.1}  {:8.0}  {:8}  {:8}  {:>11}  {:6}",
+                "{:5}  {:10}  {:8.0}  {:6.1}  {:8.0}  {:8}  {:8}  {:>11}  {:6}  {}",
                 e.route,
                 ending,
                 e.result.route_length,
@@ -848,25 +925,29 @@ fn expert_bar(at: &WorldArgs, routes: u64, jobs: usize, json: bool) -> Result<()
                 ev.sidewalk,
                 ev.opposite_lane,
                 format!("{}/{}/{}", ev.collision_vehicles, ev.collision_pedestrians, ev.collision_other),
-                e.caused_collisions
+                e.caused_collisions,
+                e.dropped.as_deref().map_or("kept".to_string(), |r| format!("dropped: {r}"))
             );
         }
     }
     let clean = eps.iter().filter(|e| e.clean()).count();
     let success = eps.iter().filter(|e| e.result.success()).count();
     let km: f64 = eps.iter().map(|e| e.km).sum();
+    let kept = eps.iter().filter(|e| e.dropped.is_none()).count();
     println!(
-        "{}: {success}/{} reached the goal, {clean} clean ({:.1}%), {:.2} km; {} cars, {} pedestrians; {frames} frames in {wall:.1} s wall = {:.0} frames/s ({jobs} jobs) on {}",
+        "{}: noise {}: {success}/{} reached the goal, {clean} clean ({:.1}%), {kept} kept by collect's rule ({:.1}%), {:.2} km; {} cars, {} pedestrians; {frames} frames in {wall:.1} s wall = {:.0} frames/s ({jobs} jobs) on {}",
         town.name,
+        noise.name(),
         eps.len(),
         100.0 * clean as f64 / eps.len() as f64,
+        100.0 * kept as f64 / eps.len() as f64,
         km,
         traffic.vehicles,
         traffic.pedestrians,
         frames as f64 / wall,
         mjdrive::perf::machine()
     );
-    anyhow::ensure!(clean as f64 >= 0.98 * eps.len() as f64, "the expert met the bar in {clean} of {} episodes; 98% needed", eps.len());
+    mjdrive::bench::bar::verdict(&eps, noise).map_err(|e| anyhow::anyhow!(e))?;
     Ok(())
 }
 

@@ -170,14 +170,113 @@ fn bad_run_input_is_one_clear_line() {
     // A folder made by another suite version is refused, and nothing in it is touched.
     ok(&bench(&["run", "--condition", "training", "--episodes-limit", "1", "--tasks", "straight", "--out", ds]));
     let manifest = d.join("run.json");
-    let text = std::fs::read_to_string(&manifest).unwrap().replace("corl2017-mjdrive-1", "corl2017-mjdrive-0");
+    let text = std::fs::read_to_string(&manifest).unwrap().replace("corl2017-mjdrive-2", "corl2017-mjdrive-0");
     std::fs::write(&manifest, &text).unwrap();
     let before = std::fs::read(d.join("episodes.jsonl")).unwrap();
     let out = bench(&["run", "--condition", "training", "--episodes-limit", "1", "--tasks", "straight", "--out", ds]);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("holds a different run") && err.contains("suite version corl2017-mjdrive-0"), "{err}");
+    assert!(err.contains("holds a different run") && err.contains(r#"suite_version: "corl2017-mjdrive-0" here, "corl2017-mjdrive-2" asked"#), "{err}");
     assert_eq!(std::fs::read(d.join("episodes.jsonl")).unwrap(), before);
+    // Other options: each differing field is named with both values, nothing else.
+    std::fs::write(&manifest, text.replace("corl2017-mjdrive-0", "corl2017-mjdrive-2")).unwrap();
+    let out = bench(&["run", "--condition", "training", "--episodes-limit", "2", "--tasks", "straight", "--repeats", "2", "--out", ds]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(err.contains("repeats: 1 here, 2 asked") && err.contains("episodes_limit: 1 here, 2 asked") && !err.contains("RunConfig") && err.trim().lines().count() == 1, "{err}");
+}
+
+/// The suite file with one edit applied to its text.
+fn edited_suite(name: &str, from: &str, to: &str) -> PathBuf {
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/corl2017.toml")).unwrap();
+    assert!(text.contains(from), "{from}");
+    let d = tmp(name);
+    std::fs::create_dir_all(&d).unwrap();
+    let p = d.join("suite.toml");
+    std::fs::write(&p, text.replacen(from, to, 1)).unwrap();
+    p
+}
+
+#[test]
+fn every_scoring_value_is_fingerprinted() {
+    for (name, from, to) in [
+        ("radius", "success_radius = 2.0", "success_radius = 5.0"),
+        ("budget", "budget_extra_s = 10.0", "budget_extra_s = 20.0"),
+        ("tasks", r#"tasks = ["straight", "one-turn", "navigation", "navigation-dynamic"]"#, r#"tasks = ["straight", "one-turn", "navigation"]"#),
+        ("weathers", "weathers = [4, 14]", "weathers = [4]"),
+        ("traffic", "vehicles = 15", "vehicles = 10"),
+    ] {
+        let p = edited_suite(name, from, to);
+        let err = Suite::resolve(p.to_str().unwrap()).unwrap_err().to_string();
+        assert!(err.contains("scoring_hash") && err.contains("new suite version"), "{name}: {err}");
+        let out = bench(&["run", "--condition", "training", "--suite", p.to_str().unwrap(), "--out", tmp(&format!("{name}-run")).to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(1), "{name}");
+    }
+    // A comment is not a score.
+    let p = edited_suite("comment", "# Success: within", "# (edited) Success: within");
+    assert_eq!(Suite::resolve(p.to_str().unwrap()).unwrap().fingerprint(), Suite::resolve("corl2017").unwrap().fingerprint());
+}
+
+#[test]
+fn a_suite_syntax_error_names_the_line_and_the_reason() {
+    let p = edited_suite("syntax", "budget_extra_s = 10.0", "budget_extra_s = 10.0.5");
+    let out = bench(&["suite", "check", "--suite", p.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("suite.toml") && err.contains("line ") && err.contains("`budget_extra_s = 10.0.5`") && err.trim().lines().count() == 1, "{err}");
+    assert!(!err.contains("TOML parse error"), "the parser's reason, not its heading: {err}");
+}
+
+#[test]
+fn a_missing_town_file_says_its_cause_once() {
+    let out = bench(&["town", "stats", "--town", "/no/such/town.toml"]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.matches("No such file").count(), 1, "{err}");
+}
+
+#[test]
+fn verify_recomputes_every_metric_from_the_frame_logs() {
+    let d = tmp("verify");
+    let ds = d.to_str().unwrap();
+    ok(&bench(&["run", "--condition", "new-town", "--episodes-limit", "2", "--tasks", "straight,navigation-dynamic", "--out", ds]));
+    let out = bench(&["report", "--verify", ds]);
+    ok(&out);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("verified"));
+    let r = results(&d);
+    assert_eq!(r.provenance.suite_file, "configs/corl2017.toml", "named relative to the repository");
+    assert!(std::fs::read_to_string(d.join("README.md")).unwrap().contains("aggregated from the records in `episodes.jsonl`"));
+    // A tampered frame log: a collision that the records do not count.
+    let recs = read_records(&d.join("episodes.jsonl")).unwrap();
+    let f = d.join("frames").join(format!("{}.csv", recs[0].id.key()));
+    let text = std::fs::read_to_string(&f).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    for l in lines.iter_mut().skip(30) {
+        let mut v: Vec<&str> = l.split(',').collect();
+        v[15] = "5000";
+        *l = v.join(",");
+    }
+    std::fs::write(&f, lines.join("\n") + "\n").unwrap();
+    let out = bench(&["report", "--verify", ds]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("events.collision_other: 0 in episodes.jsonl, 1 from frames/") && err.contains("results.json"), "{err}");
+}
+
+#[test]
+fn report_refuses_runs_of_different_suites_unless_asked() {
+    let a = tmp("mixed-a");
+    ok(&bench(&["run", "--condition", "new-town-weather", "--episodes-limit", "1", "--tasks", "straight", "--out", a.to_str().unwrap()]));
+    let b = tmp("mixed-b");
+    std::fs::create_dir_all(&b).unwrap();
+    let mut r = results(&a);
+    r.config.suite_hash = "0123456789abcdef".into();
+    std::fs::write(b.join("results.json"), serde_json::to_string(&r).unwrap()).unwrap();
+    let out = bench(&["report", a.to_str().unwrap(), b.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("not comparable") && err.contains("--allow-mixed-suites"), "{err}");
+    ok(&bench(&["report", a.to_str().unwrap(), b.to_str().unwrap(), "--allow-mixed-suites"]));
 }
 
 #[test]

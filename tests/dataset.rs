@@ -57,8 +57,9 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
             if t(col::NOISE) > 0.5 {
                 noisy_rows += 1;
                 assert_ne!(noise_of(ep), "none", "a noise flag in an episode without noise");
-            } else if c.camera[r] == 0 {
-                // No noise on: the control that drove is the label.
+            } else if c.camera[r] == 0 && noise_of(ep) == "none" {
+                // No noise (the flag is off while noise ramps down, too): the control that
+                // drove is the label.
                 assert_eq!((t(col::STEER_NOISE), t(col::GAS_NOISE), t(col::BRAKE_NOISE)), (t(col::STEER), t(col::GAS), t(col::BRAKE)));
             }
             // Left and right rows of the same frame carry the corrected steering.
@@ -101,6 +102,15 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
     assert_eq!(j["frames"], s.frames);
     assert_eq!(j["files"], s.files);
     assert!(j["hours"].as_f64().unwrap() > 0.0 && j["bad_files"].as_array().unwrap().is_empty());
+    // The share of episodes kept, per noise kind, from episodes.jsonl.
+    let per = &j["episodes_per_noise"];
+    let driven: u64 = ["none", "lateral", "longitudinal"].iter().map(|k| per[k]["episodes"].as_u64().unwrap_or(0)).sum();
+    assert_eq!(driven as usize, entries.len(), "{per}");
+    for (k, v) in per.as_object().unwrap() {
+        let (n, kept) = (v["episodes"].as_u64().unwrap(), v["kept"].as_u64().unwrap());
+        assert!(kept <= n && (v["share"].as_f64().unwrap() - kept as f64 / n as f64).abs() < 1e-12, "{k}: {v}");
+        assert_eq!(kept as usize, entries.iter().filter(|e| e["noise"] == k.as_str() && e["status"] == "kept").count());
+    }
     let sheet = a.join("sheet.png");
     let v = Command::new(env!("CARGO_BIN_EXE_bench")).args(["dataset", "view", a.to_str().unwrap(), "--index", "300", "-o", sheet.to_str().unwrap()]).output().unwrap();
     assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
@@ -119,5 +129,22 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
     assert!(s2.bad_files.iter().any(|b| b.contains(first.file_name().unwrap().to_str().unwrap())));
     assert!(s2.bad_files.iter().any(|b| b.contains("data_99999_000.h5")));
     assert_eq!(s2.files, s.files - 1);
+    let stats = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_bench")).arg("dataset").arg("stats").args(args).output().unwrap();
+    let lenient = stats(&[a.to_str().unwrap()]);
+    assert!(lenient.status.success() && String::from_utf8_lossy(&lenient.stdout).contains("BAD FILE"), "damaged files are listed, the rest counted");
+    let strict = stats(&[a.to_str().unwrap(), "--strict"]);
+    assert_eq!(strict.status.code(), Some(1), "--strict fails on a damaged file");
+    assert!(String::from_utf8_lossy(&strict.stderr).contains("2 damaged data file(s)"), "{}", String::from_utf8_lossy(&strict.stderr));
+    // An empty folder, or one with only damaged files, is not a dataset.
+    let empty = tmp("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let e = stats(&[empty.to_str().unwrap()]);
+    assert_eq!(e.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&e.stderr).contains("no data files"));
+    std::fs::write(empty.join("data_00000_000.h5"), b"garbage").unwrap();
+    let e = stats(&[empty.to_str().unwrap()]);
+    assert_eq!(e.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&e.stderr).contains("no readable data file"), "{}", String::from_utf8_lossy(&e.stderr));
+    std::fs::remove_dir_all(&empty).ok();
     std::fs::remove_dir_all(&a).ok();
 }

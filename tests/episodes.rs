@@ -108,13 +108,13 @@ fn the_expert_meets_its_bar_on_seeded_routes_with_full_traffic() {
         let t = Arc::new(Town::resolve(name).unwrap());
         let traffic = TrafficCounts { vehicles: if name == "town2" { 15 } else { 20 }, pedestrians: 50 };
         let ids: Vec<u64> = routes.collect();
-        let eps = mjdrive::bench::bar::run(t.clone(), Weather::by_id(1).unwrap(), traffic, &ids, 2, &|_| {}).unwrap();
+        let eps = mjdrive::bench::bar::run(t.clone(), Weather::by_id(1).unwrap(), traffic, mjdrive::agents::noise::NoiseKind::None, &ids, 2, &|_| {}).unwrap();
         for e in &eps {
             assert!(e.clean(), "{name} route {}: {:?}, events {:?}, caused collisions {}", e.route, e.result.ending, e.events, e.caused_collisions);
             assert_eq!(e.result.placed, traffic);
         }
         // One worker gives the same episodes as two.
-        let one = mjdrive::bench::bar::run(t, Weather::by_id(1).unwrap(), traffic, &ids[..2], 1, &|_| {}).unwrap();
+        let one = mjdrive::bench::bar::run(t, Weather::by_id(1).unwrap(), traffic, mjdrive::agents::noise::NoiseKind::None, &ids[..2], 1, &|_| {}).unwrap();
         for (a, b) in one.iter().zip(&eps) {
             assert_eq!(a.result.log, b.result.log, "{name} route {}", a.route);
         }

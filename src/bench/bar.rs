@@ -7,6 +7,7 @@ use super::episode::{self, EpisodeResult, EpisodeSpec};
 use super::metrics::{EventCounts, km_driven, moving_collisions};
 use crate::actors::TrafficCounts;
 use crate::agents::expert::Expert;
+use crate::agents::noise::{NoiseKind, Noiser, Noisy};
 use crate::town::Town;
 use crate::world::{Weather, World, WorldError};
 use std::sync::Arc;
@@ -22,6 +23,8 @@ pub struct BarEpisode {
     pub events: EventCounts,
     /// Collision events while the ego was moving.
     pub caused_collisions: u32,
+    /// Why `bench collect` would drop this episode (None: it would keep it).
+    pub dropped: Option<String>,
 }
 
 impl BarEpisode {
@@ -31,8 +34,28 @@ impl BarEpisode {
     }
 }
 
-/// Drives the expert on routes `routes` (each seeded by its number) of `town`.
-pub fn run(town: Arc<Town>, weather: Weather, traffic: TrafficCounts, routes: &[u64], jobs: usize, progress: &(dyn Fn(usize) + Sync)) -> Result<Vec<BarEpisode>, WorldError> {
+/// The bar: without noise, at least 98% of the episodes clean; with noise injected, at
+/// least 80% of them kept by `bench collect`'s rule (so the noisy share of a dataset is
+/// mostly kept and teaches recovery). Err says by how much it was missed.
+pub fn verdict(eps: &[BarEpisode], noise: NoiseKind) -> Result<(), String> {
+    let n = eps.len().max(1) as f64;
+    if noise == NoiseKind::None {
+        let clean = eps.iter().filter(|e| e.clean()).count();
+        if (clean as f64) < 0.98 * n {
+            return Err(format!("the expert met the bar in {clean} of {} episodes; 98% needed", eps.len()));
+        }
+    } else {
+        let kept = eps.iter().filter(|e| e.dropped.is_none()).count();
+        if (kept as f64) < 0.80 * n {
+            return Err(format!("collect would keep {kept} of {} episodes with {} noise; 80% needed", eps.len(), noise.name()));
+        }
+    }
+    Ok(())
+}
+
+/// Drives the expert on routes `routes` (each seeded by its number) of `town`, with
+/// `noise` injected (seeded by the route number too).
+pub fn run(town: Arc<Town>, weather: Weather, traffic: TrafficCounts, noise: NoiseKind, routes: &[u64], jobs: usize, progress: &(dyn Fn(usize) + Sync)) -> Result<Vec<BarEpisode>, WorldError> {
     let mut out: Vec<Option<BarEpisode>> = vec![None; routes.len()];
     let mut finished = 0;
     super::pool::for_each(
@@ -42,8 +65,10 @@ pub fn run(town: Arc<Town>, weather: Weather, traffic: TrafficCounts, routes: &[
         |world, _, &route| {
             let r = crate::plan::random_route(&town, route, MIN_ROUTE);
             let spec = EpisodeSpec::new(r.start, r.goal, traffic, route);
-            let result = episode::run(world, &mut Expert::new(), &spec, None, None).expect("random routes are routable");
-            Ok(BarEpisode { route, km: km_driven(&result.log), events: EventCounts::of(&result.log), caused_collisions: moving_collisions(&result.log, 0.5), result })
+            let mut agent = Noisy::new(Expert::new(), Noiser::new(noise, spec.seed));
+            let result = episode::run(world, &mut agent, &spec, None, None).expect("random routes are routable");
+            let dropped = crate::dataset::collect::drop_reason(&result.log, &result.ending);
+            Ok(BarEpisode { route, km: km_driven(&result.log), events: EventCounts::of(&result.log), caused_collisions: moving_collisions(&result.log, 0.5), dropped, result })
         },
         |k, ep| {
             out[k] = Some(ep);

@@ -1,8 +1,9 @@
 //! Infraction metrics (protocol section 6): pure functions over per-frame logs.
 //!
 //! An event of a kind is counted at frame i when its per-frame value has risen by more
-//! than the threshold since frame i - skip; the count then jumps ahead `recount` frames,
-//! so one long incursion is one event. Two deliberate differences from CARLA 0.8's code:
+//! than the threshold since frame i - skip; testing then resumes at frame i + recount + 1
+//! (CARLA 0.8's `metrics.py` adds `recount`, then its loop adds 1), so one long incursion
+//! is one event. Two deliberate differences from CARLA 0.8's code:
 //! for i < skip we compare with frame 0 (CARLA's negative index wrapped to the episode's
 //! end), and every kind has its own recount jump (CARLA's off-road and opposite-lane
 //! counters shared one).
@@ -60,17 +61,28 @@ impl EventKind {
     }
 }
 
-/// Frame indices at which events happen in a series, by the skip / recount rule.
+/// The event rules as canonical text, for the suite's scoring fingerprint: any change to
+/// a threshold, skip, recount or to how they are applied must change it.
+pub fn rules_text() -> String {
+    let mut t = String::from("rise-vs-frame(i-skip),i<skip-vs-frame0,resume-at-i+recount+1,own-recount-per-kind,km-2d:");
+    for k in EventKind::ALL {
+        let (skip, recount, threshold) = k.rule();
+        t.push_str(&format!("{}={skip}/{recount}/{threshold:?},", k.name()));
+    }
+    t
+}
+
+/// Frame indices at which events happen in a series, by the skip / recount rule: after
+/// an event at i the next frame tested is i + recount + 1, as in CARLA 0.8.
 pub fn events(values: &[f64], skip: usize, recount: usize, threshold: f64) -> Vec<usize> {
     let mut out = Vec::new();
     let mut i = 1;
     while i < values.len() {
         if values[i] - values[i.saturating_sub(skip)] > threshold {
             out.push(i);
-            i += recount.max(1);
-        } else {
-            i += 1;
+            i += recount;
         }
+        i += 1;
     }
     out
 }
@@ -169,6 +181,21 @@ mod tests {
         assert_eq!(events(&v, 10, 20, 0.3), vec![10, 50]);
         // Within the recount window the second rise is skipped.
         assert_eq!(events(&v, 10, 60, 0.3), vec![10]);
+    }
+
+    #[test]
+    fn testing_resumes_one_frame_after_the_recount_as_in_carla() {
+        // A hit at frame 120 (0 -> 500) and a second rise at frame 131 (500 -> 3510), inside
+        // the first event's recount window. CARLA resumes at 120 + 20 + 1 = 141, where the
+        // rise against frame 131 is 0: one event. Resuming at 140 would compare 3510 with
+        // frame 130's 500 and count a second one.
+        let v: Vec<f64> = (0..200).map(|i| if i >= 131 { 3510.0 } else if i >= 120 { 500.0 } else { 0.0 }).collect();
+        assert_eq!(events(&v, 10, 20, 400.0), vec![120]);
+        // A rise that is still there at the resume frame is counted there.
+        let w: Vec<f64> = (0..200).map(|i| if i >= 141 { 3510.0 } else if i >= 120 { 500.0 } else { 0.0 }).collect();
+        assert_eq!(events(&w, 10, 20, 400.0), vec![120, 141]);
+        // recount 0: the next frame is tested.
+        assert_eq!(events(&[0.0, 1.0, 2.0, 3.0], 1, 0, 0.5), vec![1, 2, 3]);
     }
 
     #[test]

@@ -4,7 +4,8 @@
 //! the regression check against a golden file.
 
 use super::metrics::{EventCounts, EventKind, km_per};
-use super::runner::{EpisodeRecord, RunConfig, RunError, write_atomic};
+use super::runner::{EpisodeRecord, RunConfig, RunError};
+use crate::store::write_atomic;
 use super::suite::{Suite, Task};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -95,7 +96,7 @@ impl Provenance {
     pub fn now(suite: &Suite, cfg: &RunConfig) -> Provenance {
         Provenance {
             git_revision: env!("MJDRIVE_GIT_REV").to_string(),
-            suite_file: suite.source.display().to_string(),
+            suite_file: crate::store::repo_relative(&suite.source),
             suite_hash: cfg.suite_hash.clone(),
             seed_rule: "fnv1a(\"{version}/{town}/{task}/w{weather}/p{pair}/r{repeat}\")".into(),
             mujoco: crate::sim::MUJOCO_VERSION.into(),
@@ -182,7 +183,8 @@ pub fn summary_md(r: &Results) -> String {
     }
     let _ = writeln!(s, "\n## Notes\n");
     s.push_str(
-        "- Events follow protocol section 6 (skip / recount / threshold per kind). On purpose we differ from\n  \
+        "- Events follow protocol section 6 (skip / recount / threshold per kind); after an event at frame i\n  \
+         testing resumes at i + recount + 1, as CARLA 0.8's metrics.py does. On purpose we differ from\n  \
          CARLA 0.8's metric code: for frames i < skip the rise is measured from frame 0 (CARLA's negative index\n  \
          wrapped to the episode's end), and every kind has its own recount jump (CARLA's off-road and\n  \
          opposite-lane counters shared one).\n\
@@ -202,10 +204,49 @@ pub fn write_reports(dir: &Path, r: &Results) -> Result<(), RunError> {
     write_atomic(&dir.join("results.json"), json.as_bytes())?;
     write_atomic(&dir.join("summary.md"), summary_md(r).as_bytes())?;
     let readme = format!(
-        "# mjdrive run\n\nMade by `bench run` ({} on {}, agent {}).\n\n- `run.json`: what the run covers (compared when it resumes).\n- `episodes.jsonl`: one JSON record per finished episode, appended as they finish.\n- `frames/<episode>.csv`: each episode's per-frame log (columns in the mjdrive README).\n- `results.json`: metrics per condition and task, with provenance.\n- `summary.md`: the tables.\n- `report.png`: success per task and condition; every trajectory on its town map with its events.\n",
+        "# mjdrive run\n\nMade by `bench run` ({} on {}, agent {}).\n\n- `run.json`: what the run covers (compared when it resumes).\n- `episodes.jsonl`: one JSON record per finished episode, appended as they finish.\n- `frames/<episode>.csv`: each episode's per-frame log (columns in the mjdrive README).\n- `results.json`: metrics per condition and task, with provenance, aggregated from the records in `episodes.jsonl`; `bench report --verify DIR` recomputes every metric from `frames/` and fails on any difference.\n- `summary.md`: the tables.\n- `report.png`: success per task and condition; every trajectory on its town map with its events.\n",
         r.suite_version, r.provenance.machine, r.config.agent
     );
-    write_atomic(&dir.join("README.md"), readme.as_bytes())
+    Ok(write_atomic(&dir.join("README.md"), readme.as_bytes())?)
+}
+
+/// Recomputes a run folder from its per-frame logs: each episode's km, events, frames,
+/// duration, success and completion from `frames/<key>.csv` against its record in
+/// `episodes.jsonl`, then every metric of `results.json` from the recomputed records.
+/// Returns the differences (empty: the folder is consistent).
+pub fn verify(dir: &Path, suite: &Suite) -> Result<Vec<String>, RunError> {
+    use super::episode::parse_frames_csv;
+    use super::metrics::km_driven;
+    let rd = |p: &Path| std::fs::read_to_string(p).map_err(|e| RunError::Io { path: p.display().to_string(), msg: e.to_string() });
+    let results_path = dir.join("results.json");
+    let stored: Results = serde_json::from_str(&rd(&results_path)?).map_err(|e| RunError::Io { path: results_path.display().to_string(), msg: e.to_string() })?;
+    let mut recs = super::runner::read_records(&dir.join("episodes.jsonl"))?;
+    recs.sort_by_key(|r| r.index);
+    let mut out = Vec::new();
+    let mut again = Vec::new();
+    for r in &recs {
+        let p = dir.join("frames").join(format!("{}.csv", r.id.key()));
+        let log = parse_frames_csv(&rd(&p)?).map_err(|msg| RunError::Io { path: p.display().to_string(), msg })?;
+        let mut x = r.clone();
+        x.km = km_driven(&log);
+        x.events = EventCounts::of(&log);
+        x.frames = log.len();
+        x.duration = log.last().map_or(0.0, |f| f.time);
+        x.success = log.last().is_some_and(|f| f.goal_distance <= suite.success_radius);
+        let remaining = log.last().map_or(r.route_length, |f| f.remaining);
+        x.completion = if x.success { 1.0 } else { (1.0 - remaining / r.route_length.max(1e-9)).clamp(0.0, 1.0) };
+        for d in crate::store::field_differences(r, &x) {
+            out.push(format!("{}: {}", r.id.key(), d.replace(" here, ", " in episodes.jsonl, ").replace(" asked", " from frames/")));
+        }
+        again.push(x);
+    }
+    let planned = stored.episodes_planned;
+    let fresh = make_results(suite, &stored.config, planned, &again);
+    out.extend(diff(&stored.results, &fresh.results).into_iter().map(|d| format!("results.json {d}")));
+    if stored.episodes_done != again.len() {
+        out.push(format!("results.json episodes_done: {} -> {} records", stored.episodes_done, again.len()));
+    }
+    Ok(out)
 }
 
 /// Differences between two result sets, metric by metric ("condition/task/metric: a -> b").
@@ -222,8 +263,8 @@ pub fn diff(golden: &[TaskResult], now: &[TaskResult]) -> Vec<String> {
         let nv = serde_json::to_value(n).unwrap_or_default();
         let mut flat_g = BTreeMap::new();
         let mut flat_n = BTreeMap::new();
-        flatten("", &gv, &mut flat_g);
-        flatten("", &nv, &mut flat_n);
+        crate::store::flatten("", &gv, &mut flat_g);
+        crate::store::flatten("", &nv, &mut flat_n);
         for (k, a) in &flat_g {
             let b = flat_n.get(k).cloned().unwrap_or(serde_json::Value::Null);
             let same = match (a.as_f64(), b.as_f64()) {
@@ -241,19 +282,6 @@ pub fn diff(golden: &[TaskResult], now: &[TaskResult]) -> Vec<String> {
         }
     }
     out
-}
-
-fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, serde_json::Value>) {
-    match v {
-        serde_json::Value::Object(m) => {
-            for (k, x) in m {
-                flatten(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, x, out);
-            }
-        }
-        x => {
-            out.insert(prefix.to_string(), x.clone());
-        }
-    }
 }
 
 /// The paper's success rates (configs/paper/success_rates.csv): (condition, task, model)

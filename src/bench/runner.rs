@@ -13,7 +13,7 @@ use crate::agents::expert::Expert;
 use crate::town::Town;
 use crate::world::{Weather, World};
 use std::collections::{BTreeMap, BTreeSet};
-use std::io::Write;
+use crate::store::{append_jsonl, fnv, read_jsonl, write_atomic};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -32,16 +32,6 @@ impl EpisodeId {
     pub fn key(&self) -> String {
         format!("{}.{}.w{}.p{:02}.r{}", self.condition, self.task.name(), self.weather, self.pair, self.repeat)
     }
-}
-
-/// FNV-1a, for seeds and fingerprints that must not change across platforms.
-pub fn fnv(text: &str) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in text.bytes() {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
 }
 
 /// The seed of an episode: from the suite version, town, task, weather, pair and repeat
@@ -80,6 +70,8 @@ pub enum RunError {
     UnknownAgent(String),
     #[error("{path}: {msg}")]
     Io { path: String, msg: String },
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
     #[error("{path} holds a different run ({what}); use another --out or the same options")]
     Mismatch { path: String, what: String },
     #[error("episode {key}: {msg}")]
@@ -193,47 +185,9 @@ pub fn make_agent(name: &str) -> Result<Box<dyn Agent>, RunError> {
     }
 }
 
-/// Writes via a temporary file and rename, so a killed run never leaves half a file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunError> {
-    let tmp = path.with_extension("partial");
-    std::fs::write(&tmp, bytes).map_err(|e| io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| io(path, e))
-}
-
-/// Reads an append-only JSON-lines log, dropping a last line cut short by a kill (and
-/// rewriting the file without it): that entry's work is simply done again. Any other
-/// bad line is an error naming it. A missing file is an empty log.
-pub fn read_jsonl<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>, RunError> {
-    let text = match std::fs::read_to_string(path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(vec![]),
-        Err(e) => return Err(io(path, e)),
-    };
-    let lines: Vec<&str> = text.lines().collect();
-    let mut out = Vec::new();
-    for (i, l) in lines.iter().enumerate() {
-        match serde_json::from_str::<T>(l) {
-            Ok(r) => out.push(r),
-            Err(_) if i + 1 == lines.len() && !text.ends_with('\n') => {
-                let keep: String = lines[..i].iter().map(|l| format!("{l}\n")).collect();
-                write_atomic(path, keep.as_bytes())?;
-            }
-            Err(e) => return Err(io(path, format!("line {}: {e}", i + 1))),
-        }
-    }
-    Ok(out)
-}
-
-/// Appends one JSON line and flushes it to disk.
-pub fn append_jsonl<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), RunError> {
-    let line = serde_json::to_string(value).map_err(|e| io(path, e))? + "\n";
-    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(|e| io(path, e))?;
-    f.write_all(line.as_bytes()).and_then(|_| f.sync_data()).map_err(|e| io(path, e))
-}
-
 /// The episode records of a run's `episodes.jsonl`.
 pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>, RunError> {
-    read_jsonl(path)
+    Ok(read_jsonl(path)?)
 }
 
 /// A run folder: `run.json`, `episodes.jsonl`, `frames/`, and the reports.
@@ -250,13 +204,10 @@ impl RunDir {
             Ok(text) => {
                 let old: RunConfig = serde_json::from_str(&text).map_err(|e| io(&manifest, e))?;
                 if &old != cfg {
-                    let what = if old.suite_version != cfg.suite_version {
-                        format!("suite version {} here, {} asked", old.suite_version, cfg.suite_version)
-                    } else if old.suite_hash != cfg.suite_hash {
-                        "another suite file with the same version".to_string()
-                    } else {
-                        format!("{old:?}")
-                    };
+                    let mut what = crate::store::field_differences(&old, cfg).join("; ");
+                    if old.suite_version == cfg.suite_version && old.suite_hash != cfg.suite_hash {
+                        what.push_str(" (another suite with the same version)");
+                    }
                     return Err(RunError::Mismatch { path: dir.display().to_string(), what });
                 }
             }
@@ -280,7 +231,7 @@ impl RunDir {
     /// between the two re-runs the episode, never loses it.
     fn finish(&self, rec: &EpisodeRecord, log: &[FrameRecord]) -> Result<(), RunError> {
         write_atomic(&self.frames_path(&rec.id), episode::frames_csv(log).as_bytes())?;
-        append_jsonl(&self.dir.join("episodes.jsonl"), rec)
+        Ok(append_jsonl(&self.dir.join("episodes.jsonl"), rec)?)
     }
 }
 

@@ -2,8 +2,11 @@
 //! the time-budget rule, and for each town 25 fixed start/goal pairs per task.
 //!
 //! Pairs are generated once by `generate_pairs` (seeded, documented in the file) and
-//! committed. Each town's pair list carries a fingerprint: loading a file whose pairs
-//! do not match it fails, so pairs can only change together with a new suite version.
+//! committed. Everything that decides a score is fingerprinted: each town's pair list
+//! (`pairs_hash`), and the rest (`scoring_hash`: success radius, budget rule, tasks,
+//! conditions with their towns and weathers, traffic per town, and the metric rules of
+//! this build). Loading a file whose values do not match its fingerprints fails, so a
+//! score can only change together with a new suite version.
 
 use crate::actors::TrafficCounts;
 use crate::plan::{self, LanePos, Route};
@@ -93,6 +96,8 @@ pub struct ConditionSpec {
 pub struct Suite {
     /// Changes whenever anything that affects results changes (pairs, rules).
     pub version: String,
+    /// Fingerprint of every scoring value outside the pairs (see `scoring_fingerprint`).
+    pub scoring_hash: String,
     pub success_radius: f64,
     /// Time budget: the route driven at this speed (km/h), plus this many seconds.
     pub budget_speed_kmh: f64,
@@ -136,6 +141,44 @@ pub fn pairs_fingerprint(p: &TownPairs) -> String {
     format!("{h:016x}")
 }
 
+/// The values a score depends on, besides the pairs, as canonical text: the success
+/// radius, the budget rule, the tasks, each condition's town and weathers, the traffic per
+/// town, and the event rules of `bench::metrics` (thresholds and recount semantics).
+pub fn scoring_text(s: &Suite) -> String {
+    let mut t = format!("success_radius={:?};budget={:?}kmh+{:?}s;tasks=", s.success_radius, s.budget_speed_kmh, s.budget_extra_s);
+    for task in &s.tasks {
+        t.push_str(task.name());
+        t.push(',');
+    }
+    t.push_str(";conditions=");
+    for c in &s.conditions {
+        t.push_str(&format!("{}@{}{:?},", c.name, c.town, c.weathers));
+    }
+    t.push_str(";traffic=");
+    for (town, tc) in &s.traffic {
+        t.push_str(&format!("{town}:{}v{}p,", tc.vehicles, tc.pedestrians));
+    }
+    t.push_str(";metrics=");
+    t.push_str(&super::metrics::rules_text());
+    t
+}
+
+pub fn scoring_fingerprint(s: &Suite) -> String {
+    format!("{:016x}", crate::store::fnv(&scoring_text(s)))
+}
+
+impl Suite {
+    /// One fingerprint over everything that scores: the scoring values and every town's
+    /// pairs. Runs record it (`run.json`'s `suite_hash`); reports compare it.
+    pub fn fingerprint(&self) -> String {
+        let mut t = scoring_text(self);
+        for (name, p) in &self.towns {
+            t.push_str(&format!(";{name}:{}", pairs_fingerprint(p)));
+        }
+        format!("{:016x}", crate::store::fnv(&t))
+    }
+}
+
 pub fn suites_dir() -> PathBuf {
     std::env::var_os("MJDRIVE_CONFIGS").map(PathBuf::from).unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("configs"))
 }
@@ -147,7 +190,7 @@ impl Suite {
         let path = if p.extension().is_some() || p.components().count() > 1 { p.to_path_buf() } else { suites_dir().join(format!("{name_or_path}.toml")) };
         let file = path.display().to_string();
         let text = std::fs::read_to_string(&path).map_err(|e| SuiteError::Io { file: file.clone(), msg: e.to_string() })?;
-        let mut s: Suite = toml::from_str(&text).map_err(|e| SuiteError::Parse { file: file.clone(), msg: e.to_string().lines().next().unwrap_or("").to_string() + &e.span().map(|r| format!(" (byte {})", r.start)).unwrap_or_default() })?;
+        let mut s: Suite = toml::from_str(&text).map_err(|e| SuiteError::Parse { file: file.clone(), msg: crate::store::toml_error(&text, &e) })?;
         s.source = path;
         s.validate()?;
         Ok(s)
@@ -180,6 +223,16 @@ impl Suite {
             if !self.traffic.contains_key(&c.town) {
                 return Err(self.invalid(format!("conditions[{i}].town"), format!("no traffic for town '{}' in [traffic]", c.town)));
             }
+        }
+        let h = scoring_fingerprint(self);
+        if h != self.scoring_hash {
+            return Err(self.invalid(
+                "scoring_hash",
+                format!(
+                    "the scoring values changed (fingerprint {h}, file says {}): one of success_radius, budget_speed_kmh, budget_extra_s, tasks, conditions (towns, weathers), traffic, or this build's metric rules; a changed score needs a new suite version and scoring_hash = \"{h}\"",
+                    self.scoring_hash
+                ),
+            ));
         }
         for (name, p) in &self.towns {
             let h = pairs_fingerprint(p);

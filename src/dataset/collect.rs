@@ -15,7 +15,7 @@ use crate::agents::expert::Expert;
 use crate::agents::noise::{NoiseKind, Noiser, Noisy};
 use crate::bench::episode::{self, EpisodeSpec, FrameSample};
 use crate::bench::metrics::EventCounts;
-use crate::bench::runner::{append_jsonl, fnv, read_jsonl, write_atomic};
+use crate::store::{append_jsonl, fnv, read_jsonl, write_atomic};
 use crate::rng::Rng;
 use crate::sensors::camera::CameraMount;
 use crate::sensors::depth;
@@ -34,6 +34,30 @@ const MAX_EPISODES: u64 = 100_000;
 /// smallest event threshold), or once the car has not moved for `STUCK_S` seconds.
 const COLLISION_STOP: f64 = 300.0;
 const STUCK_S: f64 = 60.0;
+
+/// Why `bench collect` would drop an episode with this log and ending (None: kept): a
+/// collision impulse past `COLLISION_STOP`, standing still for `STUCK_S`, not reaching the
+/// goal, or any collision event. The collector applies the first two while it drives, to
+/// stop such episodes early; this is the same rule over a whole log.
+pub fn drop_reason(log: &[crate::bench::episode::FrameRecord], ending: &episode::Ending) -> Option<String> {
+    let mut still_since = 0.0;
+    for r in log {
+        if r.collision_vehicles + r.collision_pedestrians + r.collision_other > COLLISION_STOP {
+            return Some("collision".into());
+        }
+        if r.speed.abs() > 0.2 {
+            still_since = r.time;
+        } else if r.time - still_since > STUCK_S {
+            return Some(format!("stuck for {STUCK_S} s"));
+        }
+    }
+    match ending {
+        episode::Ending::Success if EventCounts::of(log).collisions() > 0 => Some("collision".into()),
+        episode::Ending::Success => None,
+        episode::Ending::Stopped { reason } => Some(reason.clone()),
+        e => Some(format!("{e:?}").to_lowercase()),
+    }
+}
 
 /// Frames dropped after spawn while the car settles (1 s).
 pub const SETTLE_FRAMES: u64 = 10;
@@ -215,15 +239,9 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
     if let Some(x) = err {
         return Err(x);
     }
-    let ev = EventCounts::of(&res.log);
-    let status = if let episode::Ending::Stopped { reason } = &res.ending {
-        format!("dropped: {reason}")
-    } else if !res.success() {
-        format!("dropped: {:?}", res.ending).to_lowercase()
-    } else if ev.collisions() > 0 {
-        "dropped: collision".to_string()
-    } else {
-        "kept".to_string()
+    let status = match &res.ending {
+        episode::Ending::Stopped { reason } => format!("dropped: {reason}"),
+        e => drop_reason(&res.log, e).map_or("kept".to_string(), |r| format!("dropped: {r}")),
     };
     let kept = status == "kept";
     for name in &files {
@@ -276,7 +294,7 @@ pub fn collect(cfg: &CollectConfig, out: &Path, jobs: usize, progress: &(dyn Fn(
         Ok(t) => {
             let old: CollectConfig = serde_json::from_str(&t).map_err(|e| io(&manifest, e))?;
             if &old != cfg {
-                return Err(CollectError::Mismatch { path: out.display().to_string(), what: format!("{old:?}") });
+                return Err(CollectError::Mismatch { path: out.display().to_string(), what: crate::store::field_differences(&old, cfg).join("; ") });
             }
         }
         Err(_) => write_atomic(&manifest, serde_json::to_string_pretty(cfg).map_err(|e| io(&manifest, e))?.as_bytes()).map_err(|e| io(&manifest, e))?,

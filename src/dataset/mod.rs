@@ -169,11 +169,56 @@ pub struct Stats {
     pub noise_share: f64,
     /// Files that could not be read or failed a check, with why.
     pub bad_files: Vec<String>,
+    /// From `episodes.jsonl`: per noise kind, the episodes driven and how many were kept
+    /// (the rest were dropped for a collision, a timeout or standing still).
+    pub episodes_per_noise: std::collections::BTreeMap<String, KeptShare>,
 }
 
-/// Reads every file of a dataset; a bad file is listed, never fatal.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct KeptShare {
+    pub episodes: usize,
+    pub kept: usize,
+    /// kept / episodes.
+    pub share: f64,
+}
+
+impl Stats {
+    /// A dataset is usable when it has at least one readable file; with `strict`, every
+    /// file must be readable too. The error names the folder and the first bad file.
+    pub fn check(&self, dir: &Path, strict: bool) -> Result<(), DatasetError> {
+        let first = || self.bad_files.first().cloned().unwrap_or_default();
+        if self.files == 0 {
+            let msg = if self.bad_files.is_empty() { "no data files (*.h5)".to_string() } else { format!("no readable data file; {} damaged, first: {}", self.bad_files.len(), first()) };
+            return Err(fe(dir, msg));
+        }
+        if strict && !self.bad_files.is_empty() {
+            return Err(fe(dir, format!("{} damaged data file(s) (--strict), first: {}", self.bad_files.len(), first())));
+        }
+        Ok(())
+    }
+}
+
+/// Reads every file of a dataset; a bad file is listed, never fatal here (see
+/// `Stats::check`).
 pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
     let mut s = Stats::default();
+    let index = dir.join("episodes.jsonl");
+    if index.exists() {
+        // Read without the resume repair: stats never rewrite a dataset.
+        let text = std::fs::read_to_string(&index).map_err(|e| fe(&index, e))?;
+        for (i, l) in text.lines().enumerate() {
+            let Ok(e) = serde_json::from_str::<collect::EpisodeEntry>(l) else {
+                s.bad_files.push(format!("{}: line {} is not an episode record", index.display(), i + 1));
+                continue;
+            };
+            let k = s.episodes_per_noise.entry(e.noise.name().to_string()).or_default();
+            k.episodes += 1;
+            k.kept += (e.status == "kept") as usize;
+        }
+        for k in s.episodes_per_noise.values_mut() {
+            k.share = k.kept as f64 / k.episodes.max(1) as f64;
+        }
+    }
     let mut noisy = 0;
     for p in files(dir)? {
         s.bytes += std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);

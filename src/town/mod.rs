@@ -20,8 +20,10 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum TownError {
-    #[error("{file}: cannot read: {source}")]
-    Io { file: String, source: std::io::Error },
+    /// The cause is kept as text, not as an error source: callers print the source chain,
+    /// and a source here would print it twice.
+    #[error("{file}: cannot read: {msg}")]
+    Io { file: String, msg: String },
     #[error("{file}:{line}:{col}: {msg}")]
     Parse { file: String, line: usize, col: usize, msg: String },
     #[error("{file}: {field}: {msg}")]
@@ -96,7 +98,7 @@ impl Town {
 
     pub fn load(path: &Path) -> Result<Town, TownError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| TownError::Io { file: file.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|e| TownError::Io { file: file.clone(), msg: e.to_string() })?;
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("town").to_string();
         Town::from_toml(&text, &name, &file)
     }
@@ -104,7 +106,7 @@ impl Town {
     /// Parses and builds a town from TOML text; `file` names it in errors.
     pub fn from_toml(text: &str, name: &str, file: &str) -> Result<Town, TownError> {
         let spec: TownSpec = toml::from_str(text).map_err(|e| {
-            let (line, col) = e.span().map(|s| line_col(text, s.start)).unwrap_or((0, 0));
+            let (line, col) = e.span().map(|s| crate::store::line_col(text, s.start)).unwrap_or((0, 0));
             TownError::Parse { file: file.to_string(), line, col, msg: e.message().replace('\n', " ") }
         })?;
         let invalid = |fe: spec::FieldError| TownError::Invalid { file: file.to_string(), field: fe.field, msg: fe.msg };
@@ -142,9 +144,3 @@ impl Town {
     }
 }
 
-fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let before = &text[..offset.min(text.len())];
-    let line = before.matches('\n').count() + 1;
-    let col = before.rfind('\n').map(|i| offset - i).unwrap_or(offset + 1);
-    (line, col)
-}
