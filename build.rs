@@ -20,6 +20,9 @@ fn main() {
         panic!("libtorch not found in {}: run scripts/setup.sh first, or point LIBTORCH at a libtorch 2.15.0", libtorch.display());
     }
     println!("cargo:rustc-link-arg=-Wl,-rpath,{}", libtorch.join("lib").display());
+    let torch_version = std::fs::read_to_string(libtorch.join("build-version")).map(|v| v.trim().to_string()).unwrap_or_else(|_| "unknown (no build-version file)".into());
+    println!("cargo:rustc-env=MJDRIVE_LIBTORCH_VERSION={torch_version}");
+    println!("cargo:rerun-if-changed={}", libtorch.join("build-version").display());
     // Provenance: the git revision the binary was built from ("-dirty" with local edits).
     let git = |args: &[&str]| std::process::Command::new("git").args(args).current_dir(&root).output().ok().filter(|o| o.status.success()).map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
     let rev = git(&["rev-parse", "HEAD"]).unwrap_or_else(|| "unknown".into());

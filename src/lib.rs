@@ -7,6 +7,8 @@ pub mod actors;
 pub mod agents;
 pub mod bench;
 pub mod dataset;
+pub mod draw;
+pub mod episode;
 pub mod perf;
 pub mod plan;
 pub mod rng;

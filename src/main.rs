@@ -1,11 +1,15 @@
 //! `bench`: the command line over the mjdrive library. Flags are documented here, once;
-//! `bench --help` shows them.
+//! `bench --help` shows them. Each command parses its flags, calls the library module
+//! whose data it touches, and prints; no logic lives here.
 
 use anyhow::{Context, Result};
-use clap::{Parser, Subcommand};
-use mjdrive::store::write_atomic;
+use clap::{Parser, Subcommand, ValueEnum};
+use mjdrive::actors::TrafficCounts;
+use mjdrive::agents::noise::NoiseKind;
+use mjdrive::agents::spec::{AgentOptions, AgentSpec, Device};
+use mjdrive::bench::{bar, drive, report, runner, suite};
 use mjdrive::town::Town;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Parser)]
 #[command(name = "bench", version, about = "mjdrive: a headless closed-loop driving benchmark on MuJoCo")]
@@ -14,25 +18,49 @@ struct Cli {
     cmd: Cmd,
 }
 
+/// Where learned drivers run (ignored by the expert).
+#[derive(clap::Args, Clone, Copy)]
+struct LearnedArgs {
+    /// Device for learned drivers: cpu, cuda (needs a CUDA libtorch in LIBTORCH; see the
+    /// README, GPU), or auto (cuda when available).
+    #[arg(long, value_enum, default_value = "cpu")]
+    device: DeviceArg,
+    /// Torch intra-op threads per worker. 1 (the default) keeps inference from fighting
+    /// the worker's rendering for the cores; `bench perf` measures the choice.
+    #[arg(long, default_value_t = 1)]
+    torch_threads: usize,
+}
+
+impl LearnedArgs {
+    fn options(&self) -> Result<AgentOptions> {
+        anyhow::ensure!(self.torch_threads > 0, "--torch-threads must be at least 1");
+        Ok(AgentOptions { device: self.device.into(), torch_threads: self.torch_threads })
+    }
+}
+
 #[derive(Subcommand)]
 enum Cmd {
-    /// Drive one episode. With `--agent expert` (the default): random route N of the
-    /// town, with or without traffic, until the goal or the time budget; prints a summary
-    /// and with --record writes the per-frame log. With `--agent constant`: fixed
-    /// controls from start pose --pose, printing the trajectory (one line per 100 ms).
+    /// Drive one episode on random route N of a town (a seeded start and goal on road
+    /// lanes, at least 100 m apart) until the goal or the time budget; prints a summary
+    /// and with --record writes the per-frame log. `--agent constant` instead applies
+    /// fixed controls from start pose --pose and prints the trajectory.
     Drive {
         #[command(flatten)]
         at: WorldArgs,
-        /// Who drives: expert (privileged autopilot) or constant (the fixed controls below).
+        /// Who drives: expert (privileged autopilot), reference (the imperfect reference
+        /// driver), torchscript:FILE (a TorchScript module, see the README), or constant
+        /// (the fixed controls below).
         #[arg(long, default_value = "expert")]
         agent: String,
+        #[command(flatten)]
+        learned: LearnedArgs,
         /// Route number: a seeded random start and goal on the town's road lanes.
         #[arg(long, default_value_t = 0)]
         route: u64,
-        /// Traffic: none, or dynamic (the protocol's counts: Town 1 20 cars and 50
-        /// pedestrians, Town 2 15 and 50; other towns 20 and 50).
-        #[arg(long, default_value = "none")]
-        traffic: String,
+        /// Traffic: none, or dynamic (the suite's counts: Town 1 20 cars and 50
+        /// pedestrians, Town 2 15 and 50; other towns Town 1's).
+        #[arg(long, value_enum, default_value = "none")]
+        traffic: TrafficArg,
         /// Override the number of NPC cars / pedestrians.
         #[arg(long)]
         vehicles: Option<usize>,
@@ -41,9 +69,9 @@ enum Cmd {
         /// Episode seed (traffic placement, light phases, noise); default: the route number.
         #[arg(long)]
         seed: Option<u64>,
-        /// Noise injected into the expert's controls: none, lateral, longitudinal.
-        #[arg(long, default_value = "none")]
-        noise: String,
+        /// Noise injected into the driver's controls (protocol section 7).
+        #[arg(long, value_enum, default_value = "none")]
+        noise: NoiseArg,
         /// Folder for the episode: frames.csv (per-frame log), episode.json (summary),
         /// map.png (trajectory on the town map).
         #[arg(long)]
@@ -75,15 +103,15 @@ enum Cmd {
         /// Start pose index: the midpoint of road lane N, heading along it.
         #[arg(long, default_value_t = 0)]
         pose: usize,
-        /// Cameras to render (comma-separated): center, left, right.
-        #[arg(long, default_value = "center,left,right", value_delimiter = ',')]
-        cameras: Vec<String>,
+        /// Cameras to render (comma-separated).
+        #[arg(long, value_enum, default_value = "center,left,right", value_delimiter = ',')]
+        cameras: Vec<CameraArg>,
         /// Output folder.
         #[arg(short, long)]
         out: PathBuf,
     },
-    /// Throughput on this machine: physics-only control steps/s and camera frames/s
-    /// (a benchmark; tests never time anything).
+    /// Throughput on this machine: physics-only control steps/s, camera frames/s, and a
+    /// learned driver in the closed loop (a benchmark; tests never time anything).
     Perf {
         /// Town name or path to a town .toml file.
         #[arg(long, default_value = "town1")]
@@ -91,15 +119,20 @@ enum Cmd {
         /// Control steps timed per figure.
         #[arg(long, default_value_t = 300)]
         steps: usize,
+        /// Episodes of the learned closed-loop figure (new-town-weather, straight task).
+        #[arg(long, default_value_t = 4)]
+        learned_episodes: usize,
         /// Print one JSON object (keys: physics_steps_per_s, center_rgbd_200x88_fps,
         /// three_cams_rgbd_200x88_fps, center_rgbd_800x600_fps, three_cams_all_200x88_fps,
-        /// machine, town, steps).
+        /// learned_closed_loop_fps_1_job, learned_closed_loop_fps_2_jobs,
+        /// learned_split_ms, cil_sized_parameters, torch_threads_fps, machine, town, steps).
         #[arg(long)]
         json: bool,
     },
-    /// The expert's quality bar: N seeded random routes with the protocol's dynamic
+    /// The expert's quality bar: N seeded random routes with the suite's dynamic
     /// traffic; prints success, events, collisions and speed (a benchmark, not a test).
-    /// Exits non-zero when fewer than 98% of the episodes are clean.
+    /// Exits non-zero when fewer than 98% of the episodes are clean (with --noise: when
+    /// collect would keep fewer than 80%).
     ExpertBar {
         #[command(flatten)]
         at: WorldArgs,
@@ -112,8 +145,8 @@ enum Cmd {
         /// Print one JSON object per episode instead of the table.
         #[arg(long)]
         json: bool,
-        /// Inject noise (lateral, longitudinal) as `bench collect` does; the bar is then
-        /// that collect keeps at least 80% of the episodes.
+        /// Inject noise as `bench collect` does; the bar is then that collect keeps at
+        /// least 80% of the episodes.
         #[arg(long, value_enum, default_value = "none")]
         noise: NoiseArg,
         /// Override the suite's dynamic-traffic counts (collect drives 30 cars, 50
@@ -132,9 +165,11 @@ enum Cmd {
         /// Suite name (configs/NAME.toml) or path.
         #[arg(long, default_value = "corl2017")]
         suite: String,
-        /// Driver: expert (the privileged autopilot).
+        /// Driver: expert, reference, or torchscript:FILE.
         #[arg(long, default_value = "expert")]
         agent: String,
+        #[command(flatten)]
+        learned: LearnedArgs,
         /// Benchmark repeats (the paper ran 3).
         #[arg(long, default_value_t = 1)]
         repeats: u32,
@@ -189,9 +224,10 @@ enum Cmd {
         #[arg(long)]
         allow_mixed_suites: bool,
     },
-    /// Record an imitation-learning dataset: the expert with noise injection drives
-    /// seeded random routes with traffic; three cameras at 10 frames per second, in the
-    /// CIL HDF5 layout (see the README). Resumable: rerun the same command after a kill.
+    /// Record an imitation-learning dataset: a driver (the expert by default) with noise
+    /// injection drives seeded random routes with traffic; three cameras at 10 frames
+    /// per second, in the CIL HDF5 layout (see the README). Resumable: rerun the same
+    /// command after a kill.
     Collect {
         /// Town name or path to a town .toml file.
         #[arg(long, default_value = "town1")]
@@ -205,6 +241,10 @@ enum Cmd {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+        /// Who drives: expert, reference, or torchscript:FILE; its clean control is the
+        /// label.
+        #[arg(long, default_value = "expert")]
+        agent: String,
         /// Worker threads. The data does not depend on it. Default 1: one job already
         /// keeps two cores busy (llvmpipe rasterises on all cores), and measured on this
         /// 2-core machine two jobs were no faster.
@@ -236,7 +276,7 @@ enum Cmd {
     },
 }
 
-/// Where a world command runs: town, weather and start pose.
+/// Where a world command runs: town and weather.
 #[derive(clap::Args)]
 struct WorldArgs {
     /// Town name or path to a town .toml file.
@@ -248,18 +288,71 @@ struct WorldArgs {
 }
 
 impl WorldArgs {
-    fn world(&self, cameras: Vec<mjdrive::sensors::camera::CameraMount>, capacity: mjdrive::actors::TrafficCounts) -> Result<mjdrive::world::World> {
-        let t = std::sync::Arc::new(Town::resolve(&self.town)?);
-        let w = mjdrive::world::Weather::by_id(self.weather)?;
-        Ok(mjdrive::world::World::with_traffic(t, w, cameras, capacity)?)
-    }
-
     /// The world without traffic, the car at rest at start pose `pose`.
     fn world_at(&self, cameras: Vec<mjdrive::sensors::camera::CameraMount>, pose: usize) -> Result<mjdrive::world::World> {
-        let mut world = self.world(cameras, mjdrive::actors::TrafficCounts::NONE)?;
+        let t = std::sync::Arc::new(Town::resolve(&self.town)?);
+        let w = mjdrive::world::Weather::by_id(self.weather)?;
+        let mut world = mjdrive::world::World::with_traffic(t, w, cameras, TrafficCounts::NONE)?;
         let p = world.pose(pose)?;
         world.reset(p);
         Ok(world)
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum TrafficArg {
+    None,
+    Dynamic,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum NoiseArg {
+    None,
+    Lateral,
+    Longitudinal,
+}
+
+impl From<NoiseArg> for NoiseKind {
+    fn from(n: NoiseArg) -> Self {
+        match n {
+            NoiseArg::None => NoiseKind::None,
+            NoiseArg::Lateral => NoiseKind::Lateral,
+            NoiseArg::Longitudinal => NoiseKind::Longitudinal,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum DeviceArg {
+    Cpu,
+    Cuda,
+    Auto,
+}
+
+impl From<DeviceArg> for Device {
+    fn from(d: DeviceArg) -> Self {
+        match d {
+            DeviceArg::Cpu => Device::Cpu,
+            DeviceArg::Cuda => Device::Cuda,
+            DeviceArg::Auto => Device::Auto,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum CameraArg {
+    Center,
+    Left,
+    Right,
+}
+
+impl CameraArg {
+    fn name(self) -> &'static str {
+        match self {
+            CameraArg::Center => "center",
+            CameraArg::Left => "left",
+            CameraArg::Right => "right",
+        }
     }
 }
 
@@ -287,7 +380,7 @@ enum DatasetCmd {
         /// First row (over all files in name order).
         #[arg(long, default_value_t = 0)]
         index: usize,
-        /// Rows to show.
+        /// Rows to show (1 to 60).
         #[arg(long, default_value_t = 6)]
         count: usize,
         /// Output PNG.
@@ -311,7 +404,8 @@ enum SuiteCmd {
         #[arg(long, default_value_t = 25)]
         count: usize,
     },
-    /// Load a suite and check that every pair meets its task's definition.
+    /// Load a suite (its fingerprints checked) and check that every pair meets its
+    /// task's definition.
     Check {
         /// Suite name (configs/NAME.toml) or path.
         #[arg(long, default_value = "corl2017")]
@@ -367,93 +461,133 @@ fn main() {
     }
 }
 
+fn agent_spec(flag: &str, s: &str) -> Result<AgentSpec> {
+    s.parse::<AgentSpec>().with_context(|| format!("--{flag}"))
+}
+
+fn progress_bar(len: u64, template: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(indicatif::ProgressStyle::with_template(template).expect("a valid template"));
+    bar
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Town { cmd } => town(cmd),
-        Cmd::Suite { cmd } => suite(cmd),
-        Cmd::Collect { town, weathers, hours, out, jobs, seed, vehicles, pedestrians } => collect(&town, weathers, hours, &out, jobs, seed, vehicles, pedestrians),
+        Cmd::Suite { cmd } => suite_cmd(cmd),
+        Cmd::Collect { town, weathers, hours, out, agent, jobs, seed, vehicles, pedestrians } => collect(&town, weathers, hours, &out, &agent, jobs, seed, TrafficCounts { vehicles, pedestrians }),
         Cmd::Dataset { cmd } => dataset(cmd),
-        Cmd::Run { condition, suite, agent, repeats, jobs, out, tasks, episodes_limit, shard, check } => bench_run(&condition, &suite, &agent, repeats, jobs, out, tasks, episodes_limit, shard, check),
-        Cmd::Merge { shards, out } => bench_merge(&shards, &out),
+        Cmd::Run { condition, suite, agent, learned, repeats, jobs, out, tasks, episodes_limit, shard, check } => {
+            let spec = agent_spec("agent", &agent)?;
+            bench_run(&condition, &suite, &spec, learned.options()?, repeats, jobs, out, tasks, episodes_limit, shard, check)
+        }
+        Cmd::Merge { shards, out } => {
+            let (all, missing) = runner::merge(&shards, &out)?;
+            match missing.first() {
+                Some(first) => println!("merged {} episodes into {}; {} still missing (first: {first}), so the result is partial", all.len(), out.display(), missing.len()),
+                None => println!("merged {} episodes from {} shards into {}", all.len(), shards.len(), out.display()),
+            }
+            Ok(())
+        }
         Cmd::Report { runs, paper, models, verify, allow_mixed_suites } => bench_report(&runs, paper.as_deref(), &models, verify, allow_mixed_suites),
-        Cmd::Perf { town, steps, json } => {
+        Cmd::Perf { town, steps, learned_episodes, json } => {
             anyhow::ensure!(steps > 0, "--steps must be at least 1");
-            let p = mjdrive::perf::run(std::sync::Arc::new(Town::resolve(&town)?), steps)?;
+            let p = mjdrive::perf::run(std::sync::Arc::new(Town::resolve(&town)?), steps, learned_episodes)?;
             if json {
                 println!("{}", serde_json::to_string(&p)?);
             } else {
-                println!("machine                          {}", p.machine);
-                println!("town / steps                     {} / {}", p.town, p.steps);
-                println!("physics only                     {:8.0} control steps/s (10 physics steps each)", p.physics_steps_per_s);
-                println!("centre RGB+depth 200x88          {:8.1} frames/s (physics included)", p.center_rgbd_200x88_fps);
-                println!("3 cameras RGB+depth 200x88       {:8.1} frames/s", p.three_cams_rgbd_200x88_fps);
-                println!("3 cameras RGB+depth+seg 200x88   {:8.1} frames/s", p.three_cams_all_200x88_fps);
-                println!("centre RGB+depth 800x600         {:8.1} frames/s", p.center_rgbd_800x600_fps);
+                print!("{}", p.text());
             }
             Ok(())
         }
         Cmd::ExpertBar { at, routes, jobs, json, noise, vehicles, pedestrians } => expert_bar(&at, routes, jobs, json, noise.into(), vehicles, pedestrians),
-        Cmd::Render { at, pose, cameras, out } => render(&at, pose, &cameras, &out),
-        Cmd::Drive { at, agent, route, traffic, vehicles, pedestrians, seed, noise, record, frames_every, steps, steer, throttle, brake, pose } => {
-            if agent == "expert" {
-                return drive_expert(&at, route, &traffic, vehicles, pedestrians, seed, &noise, record.as_deref(), frames_every);
+        Cmd::Render { at, pose, cameras, out } => {
+            let all = mjdrive::sensors::camera::CameraMount::protocol_set();
+            let mounts: Vec<_> = cameras.iter().filter_map(|c| all.iter().find(|m| m.name == c.name()).cloned()).collect();
+            let mut world = at.world_at(mounts.clone(), pose)?;
+            // Let the car settle on its springs before taking pictures.
+            for _ in 0..5 {
+                world.step(mjdrive::world::Control::default())?;
             }
-            anyhow::ensure!(agent == "constant", "--agent: unknown agent '{agent}' (expert, constant)");
-            let mut world = at.world_at(vec![], pose)?;
-            let c = mjdrive::world::Control { steer, throttle, brake };
-            anyhow::ensure!(c.sanitised() == Some(c), "controls out of range: steer {steer} must be in [-1, 1], throttle {throttle} and brake {brake} in [0, 1]");
-            println!("frame\ttime_s\tx_m\ty_m\tyaw_deg\tspeed_kmh");
-            for _ in 0..steps {
-                let r = world.step(c);
-                let m = world.measurements();
-                println!("{}\t{:.1}\t{:.3}\t{:.3}\t{:.2}\t{:.2}", m.frame, m.time, m.pos[0], m.pos[1], m.yaw.to_degrees(), m.forward_speed * 3.6);
-                if let Err(e) = r {
-                    anyhow::bail!("episode failed: {e}");
-                }
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let mut r = world.renderer()?;
+            let files = world.save_views(&mut r, &out)?;
+            println!("wrote {} cameras ({} files) to {}", mounts.len(), files.len(), out.display());
+            Ok(())
+        }
+        Cmd::Drive { at, agent, learned, route, traffic, vehicles, pedestrians, seed, noise, record, frames_every, steps, steer, throttle, brake, pose } => {
+            if agent == "constant" {
+                return drive_constant(&at, pose, steps, mjdrive::world::Control { steer, throttle, brake });
+            }
+            let base = match traffic {
+                TrafficArg::None => TrafficCounts::NONE,
+                TrafficArg::Dynamic => suite::Suite::resolve("corl2017")?.dynamic_traffic(&Town::resolve(&at.town)?.name),
+            };
+            let req = drive::DriveRequest {
+                town: at.town.clone(),
+                weather: at.weather,
+                route,
+                traffic: TrafficCounts { vehicles: vehicles.unwrap_or(base.vehicles), pedestrians: pedestrians.unwrap_or(base.pedestrians) },
+                seed: seed.unwrap_or(route),
+                noise: noise.into(),
+                agent: agent_spec("agent", &agent).context("(or constant)")?,
+                options: learned.options()?,
+                record,
+                frames_every,
+            };
+            let o = drive::drive(&req)?;
+            let r = &o.result;
+            println!("town {} weather {} route {route} seed {} agent {}: {:?}", o.town, at.weather, o.spec.seed, req.agent, r.ending);
+            println!("route {:.0} m, budget {:.0} s, driven {:.3} km in {:.1} s, {} frames, {} re-plans", r.route_length, r.time_budget, o.km, r.duration, r.frames, r.replans);
+            println!("traffic placed: {} cars, {} pedestrians", r.placed.vehicles, r.placed.pedestrians);
+            if let Some(l) = r.log.last() {
+                println!("collision impulse (kg m/s): vehicles {:.0}, pedestrians {:.0}, other {:.0}", l.collision_vehicles, l.collision_pedestrians, l.collision_other);
+            }
+            if let Some(dir) = &req.record {
+                println!("wrote {}", dir.display());
             }
             Ok(())
         }
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn bench_run(condition: &str, suite: &str, agent: &str, repeats: u32, jobs: Option<usize>, out: Option<PathBuf>, tasks: Option<Vec<String>>, episodes_limit: Option<usize>, shard: Option<String>, check: Option<PathBuf>) -> Result<()> {
-    use mjdrive::bench::{report, runner, suite::{Suite, SuiteError, Task}};
-    let s = Suite::resolve(suite)?;
-    let conditions: Vec<String> = if condition == "all" { s.conditions.iter().map(|c| c.name.clone()).collect() } else { vec![s.condition(condition)?.name.clone()] };
-    let tasks: Vec<Task> = match tasks {
-        Some(v) => v.iter().map(|t| Task::parse(t).ok_or(SuiteError::UnknownTask { name: t.clone() })).collect::<Result<_, _>>()?,
-        None => s.tasks.clone(),
-    };
-    anyhow::ensure!(repeats > 0, "--repeats must be at least 1");
-    anyhow::ensure!(episodes_limit != Some(0), "--episodes-limit must be at least 1");
-    let shard = shard.as_deref().map(runner::parse_shard).transpose()?;
-    runner::make_agent(agent)?;
-    let cfg = runner::RunConfig { suite: suite.to_string(), suite_version: s.version.clone(), suite_hash: s.fingerprint(), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard };
-    let out = out.unwrap_or_else(|| {
-        let mut name = format!("{condition}-{}", agent.replace([':', '/'], "_"));
-        if let Some((i, n)) = shard {
-            name.push_str(&format!("-shard{i}-{n}"));
+fn drive_constant(at: &WorldArgs, pose: usize, steps: u64, c: mjdrive::world::Control) -> Result<()> {
+    anyhow::ensure!(c.sanitised() == Some(c), "controls out of range: steer {} must be in [-1, 1], throttle {} and brake {} in [0, 1]", c.steer, c.throttle, c.brake);
+    let mut world = at.world_at(vec![], pose)?;
+    println!("frame\ttime_s\tx_m\ty_m\tyaw_deg\tspeed_kmh");
+    for _ in 0..steps {
+        let r = world.step(c);
+        let m = world.measurements();
+        println!("{}\t{:.1}\t{:.3}\t{:.3}\t{:.2}\t{:.2}", m.frame, m.time, m.pos[0], m.pos[1], m.yaw.to_degrees(), m.forward_speed * 3.6);
+        if let Err(e) = r {
+            anyhow::bail!("episode failed: {e}");
         }
-        PathBuf::from("runs").join(name)
-    });
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn bench_run(condition: &str, suite_name: &str, agent: &AgentSpec, opts: AgentOptions, repeats: u32, jobs: Option<usize>, out: Option<PathBuf>, tasks: Option<Vec<String>>, episodes_limit: Option<usize>, shard: Option<String>, check: Option<PathBuf>) -> Result<()> {
+    let s = suite::Suite::resolve(suite_name)?;
+    let cfg = runner::RunConfig::new(&s, suite_name, condition, tasks.as_deref(), repeats, agent, episodes_limit, shard.as_deref())?;
+    let probe = runner::make_agent(agent, &opts)?;
+    let info = runner::AgentInfo::of(probe.as_ref(), &opts);
+    drop(probe);
+    let out = out.unwrap_or_else(|| cfg.default_out(condition));
     let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
     let dir = runner::RunDir::open(&out, &cfg)?;
     let planned = runner::plan(&s, &cfg)?.len();
-    let bar = indicatif::ProgressBar::new(planned as u64);
-    bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} episodes, {msg}, ETA {eta}").expect("a valid template"));
+    let bar = progress_bar(planned as u64, "{bar:40} {pos}/{len} episodes, {msg}, ETA {eta}");
     let t0 = std::time::Instant::now();
     let before = dir.records()?;
-    let recs = runner::run(&s, &cfg, &dir, jobs, &|done, _total, ok| {
+    let recs = runner::run(&s, &cfg, &dir, jobs, &opts, &|done, _total, ok| {
         bar.set_position(done as u64);
         bar.set_message(format!("{ok} succeeded"));
     })?;
     bar.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
-    let res = report::make_results(&s, &cfg, planned, &recs);
-    report::write_reports(&out, &res)?;
-    mjdrive::bench::plot::write_report_png(&out, &s, &cfg, &recs)?;
+    let res = report::finish(&out, &s, &cfg, planned, &recs, &info)?;
     print!("{}", report::summary_md(&res).split("\n## Notes").next().unwrap_or(""));
     let done_before: std::collections::BTreeSet<usize> = before.iter().map(|r| r.index).collect();
     let frames: usize = recs.iter().filter(|r| !done_before.contains(&r.index)).map(|r| r.frames).sum();
@@ -466,9 +600,7 @@ fn bench_run(condition: &str, suite: &str, agent: &str, repeats: u32, jobs: Opti
         out.display()
     );
     if let Some(g) = check {
-        let text = std::fs::read_to_string(&g).with_context(|| format!("reading {}", g.display()))?;
-        let golden: report::Results = serde_json::from_str(&text).with_context(|| format!("parsing {}", g.display()))?;
-        let d = report::diff(&golden.results, &res.results);
+        let d = report::check_golden(&g, &res)?;
         if !d.is_empty() {
             for l in &d {
                 eprintln!("  {l}");
@@ -480,142 +612,70 @@ fn bench_run(condition: &str, suite: &str, agent: &str, repeats: u32, jobs: Opti
     Ok(())
 }
 
-fn bench_merge(shards: &[PathBuf], out: &std::path::Path) -> Result<()> {
-    use mjdrive::bench::{report, runner, suite::Suite};
-    let mut cfgs = Vec::new();
-    let mut recs: std::collections::BTreeMap<usize, runner::EpisodeRecord> = std::collections::BTreeMap::new();
-    for d in shards {
-        let p = d.join("run.json");
-        let cfg: runner::RunConfig = serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?).with_context(|| format!("parsing {}", p.display()))?;
-        for r in runner::read_records(&d.join("episodes.jsonl"))? {
-            if let Some(old) = recs.get(&r.index) {
-                anyhow::ensure!(old == &r, "{}: episode {} differs from the same episode in another shard", d.display(), r.id.key());
-            }
-            recs.insert(r.index, r);
-        }
-        cfgs.push((d.clone(), cfg));
-    }
-    let (_, first) = &cfgs[0];
-    let mut whole = first.clone();
-    whole.shard = None;
-    for (d, c) in &cfgs {
-        let mut c2 = c.clone();
-        c2.shard = None;
-        anyhow::ensure!(c2 == whole, "{} is a shard of another run than {}", d.display(), cfgs[0].0.display());
-    }
-    let s = Suite::resolve(&whole.suite)?;
-    anyhow::ensure!(s.version == whole.suite_version, "the suite file is now version {}, the shards were run with {}", s.version, whole.suite_version);
-    let planned = runner::plan(&s, &whole)?;
-    let missing: Vec<String> = planned.iter().filter(|(k, _)| !recs.contains_key(k)).map(|(_, id)| id.key()).collect();
-    let dir = runner::RunDir::open(out, &whole)?;
-    let mut lines = String::new();
-    for (d, _) in &cfgs {
-        for r in recs.values() {
-            let src = d.join("frames").join(format!("{}.csv", r.id.key()));
-            if src.exists() {
-                std::fs::copy(&src, dir.frames_path(&r.id)).with_context(|| format!("copying {}", src.display()))?;
-            }
-        }
-    }
-    for r in recs.values() {
-        lines.push_str(&serde_json::to_string(r)?);
-        lines.push('\n');
-    }
-    write_atomic(&out.join("episodes.jsonl"), lines.as_bytes())?;
-    let all: Vec<runner::EpisodeRecord> = recs.into_values().collect();
-    let res = report::make_results(&s, &whole, planned.len(), &all);
-    report::write_reports(out, &res)?;
-    mjdrive::bench::plot::write_report_png(out, &s, &whole, &all)?;
-    if !missing.is_empty() {
-        println!("merged {} episodes into {}; {} still missing (first: {}), so the result is partial", all.len(), out.display(), missing.len(), missing[0]);
-    } else {
-        println!("merged {} episodes from {} shards into {}", all.len(), shards.len(), out.display());
-    }
-    Ok(())
-}
-
-fn bench_report(runs: &[PathBuf], paper: Option<&std::path::Path>, models: &[String], verify: bool, allow_mixed_suites: bool) -> Result<()> {
-    use mjdrive::bench::report;
-    let mut all: Vec<(String, report::Results)> = Vec::new();
+fn bench_report(runs: &[PathBuf], paper: Option<&Path>, models: &[String], verify: bool, allow_mixed_suites: bool) -> Result<()> {
+    let mut all = Vec::new();
     for d in runs {
-        let p = d.join("results.json");
-        let r: report::Results = serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?).with_context(|| format!("parsing {}", p.display()))?;
-        if let Some((n0, r0)) = all.first()
-            && r0.config.suite_hash != r.config.suite_hash
-            && !allow_mixed_suites
-        {
-            anyhow::bail!(
-                "{} was scored under suite {} (fingerprint {}), {n0} under {} ({}): not comparable; pass --allow-mixed-suites to show them anyway",
-                d.display(),
-                r.suite_version,
-                r.config.suite_hash,
-                r0.suite_version,
-                r0.config.suite_hash
-            );
-        }
-        if verify {
-            let s = mjdrive::bench::suite::Suite::resolve(&r.config.suite)?;
-            anyhow::ensure!(s.fingerprint() == r.config.suite_hash, "{}: run under suite fingerprint {}, but {} is now {}; cannot verify against another suite", d.display(), r.config.suite_hash, r.config.suite, s.fingerprint());
-            let diffs = report::verify(d, &s)?;
+        all.push((d.display().to_string(), report::load(d)?));
+    }
+    report::check_comparable(&all, allow_mixed_suites)?;
+    if verify {
+        for (d, r) in &all {
+            let s = suite::Suite::resolve(&r.config.suite)?;
+            anyhow::ensure!(s.fingerprint() == r.config.suite_hash, "{d}: run under suite fingerprint {}, but {} is now {}; cannot verify against another suite", r.config.suite_hash, r.config.suite, s.fingerprint());
+            let diffs = report::verify(Path::new(d), &s)?;
             if !diffs.is_empty() {
                 for l in diffs.iter().take(50) {
                     eprintln!("  {l}");
                 }
-                anyhow::bail!("{}: {} difference(s) between the stored results and its frames/ logs", d.display(), diffs.len());
+                anyhow::bail!("{d}: {} difference(s) between the stored results and its frames/ logs", diffs.len());
             }
-            println!("verified {}: every metric recomputed from frames/ matches ({} episodes)", d.display(), r.episodes_done);
+            println!("verified {d}: every metric recomputed from frames/ matches ({} episodes)", r.episodes_done);
         }
-        all.push((d.display().to_string(), r));
     }
     let paper = paper.map(report::paper_success).transpose().map_err(|e| anyhow::anyhow!(e))?;
-    let mut keys: Vec<(String, mjdrive::bench::suite::Task)> = Vec::new();
-    for (_, r) in &all {
-        for x in &r.results {
-            if !keys.contains(&(x.condition.clone(), x.task)) {
-                keys.push((x.condition.clone(), x.task));
-            }
-        }
-    }
-    let mut head = format!("{:18} {:19}", "condition", "task");
-    for (n, r) in &all {
-        head.push_str(&format!(" {:>22}", format!("{}{}", n.rsplit('/').next().unwrap_or(n), if r.complete { "" } else { " (partial)" })));
-    }
-    if paper.is_some() {
-        for m in models {
-            head.push_str(&format!(" {:>14}", format!("paper {m}")));
-        }
-    }
-    println!("success rate, %:\n{head}");
-    for (c, t) in &keys {
-        let mut line = format!("{:18} {:19}", c, t.name());
-        for (_, r) in &all {
-            let cell = r.results.iter().find(|x| &x.condition == c && x.task == *t).map_or("-".to_string(), |x| format!("{:.1} +- {:.1}", x.success_rate, x.success_std));
-            line.push_str(&format!(" {cell:>22}"));
-        }
-        if let Some(p) = &paper {
-            for m in models {
-                let cell = p.get(&(c.clone(), t.name().to_string(), m.clone())).map_or("-".to_string(), |(a, b)| format!("{a:.1} +- {b:.1}"));
-                line.push_str(&format!(" {cell:>14}"));
-            }
-        }
-        println!("{line}");
-    }
+    print!("{}", report::compare_table(&all, paper.as_ref(), models));
     Ok(())
 }
 
 #[allow(clippy::too_many_arguments)]
-fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &std::path::Path, jobs: usize, seed: u64, vehicles: usize, pedestrians: usize) -> Result<()> {
+fn expert_bar(at: &WorldArgs, routes: u64, jobs: usize, json: bool, noise: NoiseKind, vehicles: Option<usize>, pedestrians: Option<usize>) -> Result<()> {
+    anyhow::ensure!(routes > 0, "--routes must be at least 1");
+    anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
+    let town = std::sync::Arc::new(Town::resolve(&at.town)?);
+    let weather = mjdrive::world::Weather::by_id(at.weather)?;
+    let base = suite::Suite::resolve("corl2017")?.dynamic_traffic(&town.name);
+    let traffic = TrafficCounts { vehicles: vehicles.unwrap_or(base.vehicles), pedestrians: pedestrians.unwrap_or(base.pedestrians) };
+    let ids: Vec<u64> = (0..routes).collect();
+    let t0 = std::time::Instant::now();
+    let eps = bar::run(town.clone(), weather, traffic, noise, &ids, jobs, &|n| eprint!("\r{n}/{routes} episodes"))?;
+    eprintln!();
+    let wall = t0.elapsed().as_secs_f64();
+    let frames: usize = eps.iter().map(|e| e.result.frames).sum();
+    if json {
+        for e in &eps {
+            println!("{}", serde_json::json!({"route": e.route, "ending": e.result.ending, "km": e.km, "events": e.events, "caused_collisions": e.caused_collisions, "route_length": e.result.route_length, "duration": e.result.duration, "dropped_by_collect": e.dropped}));
+        }
+    } else {
+        print!("{}", bar::table(&eps));
+    }
+    println!("{}; {frames} frames in {wall:.1} s wall = {:.0} frames/s ({jobs} jobs) on {}", bar::summary(&town.name, noise, traffic, &eps), frames as f64 / wall, mjdrive::perf::machine());
+    bar::verdict(&eps, noise).map_err(|e| anyhow::anyhow!(e))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &Path, agent: &str, jobs: usize, seed: u64, traffic: TrafficCounts) -> Result<()> {
     use mjdrive::dataset::collect::{CollectConfig, collect};
     anyhow::ensure!(hours.is_finite() && hours > 0.0, "--hours must be > 0, got {hours}");
     anyhow::ensure!(!weathers.is_empty(), "--weathers is empty");
+    anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
     for w in &weathers {
         mjdrive::world::Weather::by_id(*w)?;
     }
+    let agent = agent_spec("agent", agent)?;
+    runner::make_agent(&agent, &AgentOptions::default())?;
     let t = Town::resolve(town)?;
-    let cfg = CollectConfig { town: t.source.clone(), weathers, hours, seed, traffic: mjdrive::actors::TrafficCounts { vehicles, pedestrians } };
-    anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
-    let bar = indicatif::ProgressBar::new((hours * 36_000.0).ceil() as u64);
-    bar.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames, ETA {eta}").expect("a valid template"));
+    let cfg = CollectConfig { town: t.source.clone(), weathers, hours, seed, traffic, agent: agent.to_string() };
+    let bar = progress_bar((hours * 36_000.0).ceil() as u64, "{bar:40} {pos}/{len} frames, ETA {eta}");
     let t0 = std::time::Instant::now();
     let entries = collect(&cfg, out, jobs, &|done, _| bar.set_position(done as u64))?;
     bar.finish_and_clear();
@@ -635,17 +695,20 @@ fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &std::path::Path, jo
         s.bytes as f64 / s.frames.max(1) as f64,
     );
     if !s.episodes_per_noise.is_empty() {
-        println!("episodes kept per noise kind: {}", s.episodes_per_noise.iter().map(|(k, v)| format!("{k}: {}/{} ({:.0}%)", v.kept, v.episodes, 100.0 * v.share)).collect::<Vec<_>>().join(", "));
+        println!("episodes kept per noise kind: {}", kept_per_noise(&s));
     }
     println!("recorded {:.1} kept frames/s ({driven} frames driven by this dataset's episodes) on {}", frames as f64 / wall.max(1e-9), mjdrive::perf::machine());
     Ok(())
 }
 
+fn kept_per_noise(s: &mjdrive::dataset::Stats) -> String {
+    s.episodes_per_noise.iter().map(|(k, v)| format!("{k}: {}/{} ({:.0}%)", v.kept, v.episodes, 100.0 * v.share)).collect::<Vec<_>>().join(", ")
+}
+
 fn dataset(cmd: DatasetCmd) -> Result<()> {
-    use mjdrive::dataset::{self, Chunk, H, W, col};
     match cmd {
         DatasetCmd::Stats { path, json, strict } => {
-            let s = dataset::stats(&path)?;
+            let s = mjdrive::dataset::stats(&path)?;
             let verdict = s.check(&path, strict);
             if json {
                 println!("{}", serde_json::to_string(&s)?);
@@ -655,77 +718,24 @@ fn dataset(cmd: DatasetCmd) -> Result<()> {
                 println!("frames per weather: {}", s.frames_per_weather.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", "));
                 println!("noise on in {:.1}% of frames", 100.0 * s.noise_share);
                 if !s.episodes_per_noise.is_empty() {
-                    println!("episodes kept per noise kind: {}", s.episodes_per_noise.iter().map(|(k, v)| format!("{k}: {}/{} ({:.0}%)", v.kept, v.episodes, 100.0 * v.share)).collect::<Vec<_>>().join(", "));
+                    println!("episodes kept per noise kind: {}", kept_per_noise(&s));
                 }
                 for b in &s.bad_files {
                     println!("BAD FILE {b}");
                 }
             }
-            verdict?;
+            Ok(verdict?)
         }
         DatasetCmd::View { path, index, count, out } => {
-            anyhow::ensure!(count > 0 && count <= 60, "--count must be in 1..=60");
-            let files = dataset::files(&path)?;
-            let mut rows: Vec<(Chunk, usize)> = Vec::new();
-            let mut skip = index;
-            for f in &files {
-                if rows.len() >= count {
-                    break;
-                }
-                let c = Chunk::read(f)?;
-                let n = c.rows();
-                if skip >= n {
-                    skip -= n;
-                    continue;
-                }
-                for r in skip..n.min(skip + count - rows.len()) {
-                    rows.push((c.clone(), r));
-                }
-                skip = 0;
-            }
-            anyhow::ensure!(!rows.is_empty(), "{}: no row {index} (the dataset has fewer rows)", path.display());
-            let (tw, th) = (W as u32, H as u32);
-            let strip = 16u32;
-            let bounds = mjdrive::town::geom::Aabb { min: mjdrive::town::geom::v2(0.0, 0.0), max: mjdrive::town::geom::v2((3 * tw + 20) as f64, (rows.len() as u32 * (th + strip)) as f64) };
-            let mut cv = mjdrive::town::map::MapCanvas::new(bounds, 1.0, image::Rgb([255, 255, 255]));
-            for (k, (c, r)) in rows.iter().enumerate() {
-                let y0 = k as u32 * (th + strip);
-                let px = H * W;
-                let rgb = image::RgbImage::from_raw(tw, th, c.rgb[r * px * 3..(r + 1) * px * 3].to_vec()).expect("a full image");
-                let dep = image::RgbImage::from_fn(tw, th, |x, y| {
-                    let v = c.depth[r * px + (y * tw + x) as usize];
-                    image::Rgb([v, v, v])
-                });
-                let seg = image::RgbImage::from_fn(tw, th, |x, y| {
-                    let v = c.seg[r * px + (y * tw + x) as usize] as usize;
-                    image::Rgb(mjdrive::sensors::seg::PALETTE[v.min(mjdrive::sensors::seg::PALETTE.len() - 1)])
-                });
-                for (i, img) in [rgb, dep, seg].iter().enumerate() {
-                    image::imageops::overlay(&mut cv.img, img, (i as u32 * (tw + 10)) as i64, y0 as i64);
-                }
-                let text = format!(
-                    "ROW {} CAM {} STEER {:.3} GAS {:.2} BRAKE {:.2} CMD {} V {:.1} NOISE {}",
-                    index + k,
-                    c.camera[*r],
-                    c.target(*r, col::STEER),
-                    c.target(*r, col::GAS),
-                    c.target(*r, col::BRAKE),
-                    c.target(*r, col::COMMAND),
-                    c.target(*r, col::SPEED),
-                    c.target(*r, col::NOISE)
-                );
-                let yc = bounds.max.y - (y0 + th + strip / 2) as f64;
-                cv.label(mjdrive::town::geom::v2(bounds.max.x / 2.0, yc), &text, 2, image::Rgb([255, 255, 255]));
-            }
-            cv.img.save(&out).with_context(|| format!("writing {}", out.display()))?;
-            println!("wrote {} ({} rows from {})", out.display(), rows.len(), index);
+            let img = mjdrive::dataset::contact_sheet(&path, index, count)?;
+            img.save(&out).with_context(|| format!("writing {}", out.display()))?;
+            println!("wrote {} ({count} rows from {index})", out.display());
+            Ok(())
         }
     }
-    Ok(())
 }
 
-fn suite(cmd: SuiteCmd) -> Result<()> {
-    use mjdrive::bench::suite;
+fn suite_cmd(cmd: SuiteCmd) -> Result<()> {
     match cmd {
         SuiteCmd::Pairs { town, seed, count } => {
             anyhow::ensure!(count > 0, "--count must be at least 1");
@@ -738,17 +748,10 @@ fn suite(cmd: SuiteCmd) -> Result<()> {
         }
         SuiteCmd::Check { suite: name } => {
             let s = suite::Suite::resolve(&name)?;
-            for (town, pairs) in &s.towns {
-                let t = Town::resolve(town)?;
-                for task in [suite::Task::Straight, suite::Task::OneTurn, suite::Task::Navigation] {
-                    for (i, p) in pairs.for_task(task).iter().enumerate() {
-                        let r = suite::pair_route(&t.network, p).map_err(|e| anyhow::anyhow!("{}: towns.{town}.{} pair {i}: {e}", s.source.display(), task.name()))?;
-                        anyhow::ensure!(suite::fits(&t.network, task, &r), "{}: towns.{town} {} pair {i} does not fit its task ({:.0} m, turns {:?})", s.source.display(), task.name(), r.length, suite::turns(&t.network, &r));
-                    }
-                }
-                println!("{town}: {} straight, {} one-turn, {} navigation pairs fit their tasks", pairs.straight.len(), pairs.one_turn.len(), pairs.navigation.len());
+            for l in suite::check_pairs(&s)? {
+                println!("{l}");
             }
-            println!("suite {} ({}) is valid", s.version, s.source.display());
+            println!("suite {} ({}) is valid; fingerprint {}", s.version, mjdrive::store::repo_relative(&s.source), s.fingerprint());
         }
     }
     Ok(())
@@ -778,8 +781,8 @@ fn town(cmd: TownCmd) -> Result<()> {
             let mut cv = t.map_canvas(scale);
             if let Some(p) = trajectory {
                 let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-                let log = mjdrive::bench::episode::parse_frames_csv(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-                draw_trajectory(&mut cv, &log);
+                let log = mjdrive::episode::parse_frames_csv(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+                mjdrive::bench::plot::draw_trajectory(&mut cv, &log);
             }
             cv.img.save(&out).with_context(|| format!("writing {}", out.display()))?;
             println!("wrote {} ({}x{})", out.display(), cv.img.width(), cv.img.height());
@@ -788,210 +791,9 @@ fn town(cmd: TownCmd) -> Result<()> {
             let t = Town::resolve(&town)?;
             let (xml, geoms) = t.to_mjcf();
             let model = mjdrive::sim::compile(&xml, &t.source)?;
-            write_atomic(&out, xml.as_bytes())?;
+            mjdrive::store::write_atomic(&out, xml.as_bytes())?;
             println!("wrote {} ({} geoms, compiled: ngeom = {})", out.display(), geoms, model.ffi().ngeom);
         }
     }
-    Ok(())
-}
-
-/// The dynamic-task traffic of a town: the suite's `[traffic]` table (protocol section 5:
-/// Town 1 20 cars and 50 pedestrians, Town 2 15 and 50); towns not in it get Town 1's.
-fn dynamic_traffic(town: &str) -> Result<mjdrive::actors::TrafficCounts> {
-    let s = mjdrive::bench::suite::Suite::resolve("corl2017")?;
-    Ok(s.traffic.get(town).or_else(|| s.traffic.get("town1")).copied().unwrap_or(mjdrive::actors::TrafficCounts { vehicles: 20, pedestrians: 50 }))
-}
-
-#[allow(clippy::too_many_arguments)]
-fn drive_expert(at: &WorldArgs, route: u64, traffic: &str, vehicles: Option<usize>, pedestrians: Option<usize>, seed: Option<u64>, noise: &str, record: Option<&std::path::Path>, frames_every: Option<u64>) -> Result<()> {
-    use mjdrive::agents::noise::{NoiseKind, Noiser, Noisy};
-    let noise = match noise {
-        "none" => NoiseKind::None,
-        "lateral" => NoiseKind::Lateral,
-        "longitudinal" => NoiseKind::Longitudinal,
-        n => anyhow::bail!("--noise: unknown noise '{n}' (none, lateral, longitudinal)"),
-    };
-    use mjdrive::bench::episode::{self, EpisodeSpec};
-    let base = match traffic {
-        "none" => mjdrive::actors::TrafficCounts::NONE,
-        "dynamic" => dynamic_traffic(&Town::resolve(&at.town)?.name)?,
-        t => anyhow::bail!("--traffic: unknown traffic '{t}' (none, dynamic)"),
-    };
-    let counts = mjdrive::actors::TrafficCounts { vehicles: vehicles.unwrap_or(base.vehicles), pedestrians: pedestrians.unwrap_or(base.pedestrians) };
-    if let Some(k) = frames_every {
-        anyhow::ensure!(k > 0, "--frames-every must be at least 1");
-        anyhow::ensure!(record.is_some(), "--frames-every needs --record DIR");
-    }
-    let cams = if frames_every.is_some() { vec![mjdrive::sensors::camera::CameraMount::protocol_set()[0].clone()] } else { vec![] };
-    let mut world = at.world(cams, counts)?;
-    let town = world.town.clone();
-    let r = mjdrive::plan::random_route(&town, route, 100.0);
-    let spec = EpisodeSpec::new(r.start, r.goal, counts, seed.unwrap_or(route));
-    let mut agent = Noisy::new(mjdrive::agents::expert::Expert::new(), Noiser::new(noise, spec.seed));
-    let mut renderer = match frames_every {
-        Some(_) => Some(mjdrive::sensors::render::Renderer::new(&world.model, world.weather.fog_end > 0.0)?),
-        None => None,
-    };
-    if let Some(dir) = record {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let mut frame_err: Option<anyhow::Error> = None;
-    let mut save = |f: &episode::FrameSample| -> std::ops::ControlFlow<String> {
-        if let (Some(dir), Some(k), Some(imgs)) = (record, frames_every, f.images)
-            && f.record.frame.is_multiple_of(k)
-            && let Err(e) = mjdrive::sensors::png::save_rgb(&imgs[0], &dir.join(format!("frame_{:05}.png", f.record.frame)))
-        {
-            frame_err.get_or_insert(e.into());
-        }
-        std::ops::ControlFlow::Continue(())
-    };
-    let sink: Option<&mut episode::FrameSink> = if frames_every.is_some() { Some(&mut save) } else { None };
-    let res = episode::run(&mut world, &mut agent, &spec, renderer.as_mut(), sink)?;
-    if let Some(e) = frame_err {
-        return Err(e.context("saving camera frames"));
-    }
-    let km = mjdrive::bench::metrics::km_driven(&res.log);
-    let last = res.log.last().copied();
-    println!("town {} weather {} route {route} seed {}: {:?}", town.name, at.weather, spec.seed, res.ending);
-    println!("route {:.0} m, budget {:.0} s, driven {:.3} km in {:.1} s, {} frames, {} re-plans", res.route_length, res.time_budget, km, res.duration, res.frames, res.replans);
-    println!("traffic placed: {} cars, {} pedestrians", res.placed.vehicles, res.placed.pedestrians);
-    if let Some(l) = last {
-        println!("collision impulse (kg m/s): vehicles {:.0}, pedestrians {:.0}, other {:.0}", l.collision_vehicles, l.collision_pedestrians, l.collision_other);
-    }
-    if let Some(dir) = record {
-        write_atomic(&dir.join("frames.csv"), episode::frames_csv(&res.log).as_bytes())?;
-        let summary = serde_json::json!({"town": town.name, "weather": at.weather, "route": route, "spec": spec, "result": res, "km": km});
-        write_atomic(&dir.join("episode.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
-        let mut cv = town.map_canvas(2.0);
-        draw_trajectory(&mut cv, &res.log);
-        cv.img.save(dir.join("map.png")).with_context(|| format!("writing {}", dir.join("map.png").display()))?;
-        println!("wrote {}", dir.display());
-    }
-    Ok(())
-}
-
-/// Noise injected into the expert's controls (`agents::noise`).
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum NoiseArg {
-    None,
-    Lateral,
-    Longitudinal,
-}
-
-impl From<NoiseArg> for mjdrive::agents::noise::NoiseKind {
-    fn from(n: NoiseArg) -> Self {
-        use mjdrive::agents::noise::NoiseKind;
-        match n {
-            NoiseArg::None => NoiseKind::None,
-            NoiseArg::Lateral => NoiseKind::Lateral,
-            NoiseArg::Longitudinal => NoiseKind::Longitudinal,
-        }
-    }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn expert_bar(at: &WorldArgs, routes: u64, jobs: usize, json: bool, noise: mjdrive::agents::noise::NoiseKind, vehicles: Option<usize>, pedestrians: Option<usize>) -> Result<()> {
-    anyhow::ensure!(routes > 0, "--routes must be at least 1");
-    anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
-    let town = std::sync::Arc::new(Town::resolve(&at.town)?);
-    let weather = mjdrive::world::Weather::by_id(at.weather)?;
-    let base = dynamic_traffic(&town.name)?;
-    let traffic = mjdrive::actors::TrafficCounts { vehicles: vehicles.unwrap_or(base.vehicles), pedestrians: pedestrians.unwrap_or(base.pedestrians) };
-    let ids: Vec<u64> = (0..routes).collect();
-    let t0 = std::time::Instant::now();
-    let eps = mjdrive::bench::bar::run(town.clone(), weather, traffic, noise, &ids, jobs, &|n| eprint!("\r{n}/{routes} episodes"))?;
-    eprintln!();
-    let wall = t0.elapsed().as_secs_f64();
-    let frames: usize = eps.iter().map(|e| e.result.frames).sum();
-    if json {
-        for e in &eps {
-            println!("{}", serde_json::json!({"route": e.route, "ending": e.result.ending, "km": e.km, "events": e.events, "caused_collisions": e.caused_collisions, "route_length": e.result.route_length, "duration": e.result.duration, "dropped_by_collect": e.dropped}));
-        }
-    } else {
-        println!("route  ending      length_m  time_s  budget_s  sidewalk  opposite  coll(v/p/o)  caused  collect");
-        for e in &eps {
-            let ending = match &e.result.ending {
-                mjdrive::bench::episode::Ending::Failed { reason } => format!("failed: {reason}"),
-                x => format!("{x:?}").to_lowercase(),
-            };
-            let ev = &e.events;
-            println!(
-                "{:5}  {:10}  {:8.0}  {:6.1}  {:8.0}  {:8}  {:8}  {:>11}  {:6}  {}",
-                e.route,
-                ending,
-                e.result.route_length,
-                e.result.duration,
-                e.result.time_budget,
-                ev.sidewalk,
-                ev.opposite_lane,
-                format!("{}/{}/{}", ev.collision_vehicles, ev.collision_pedestrians, ev.collision_other),
-                e.caused_collisions,
-                e.dropped.as_deref().map_or("kept".to_string(), |r| format!("dropped: {r}"))
-            );
-        }
-    }
-    let clean = eps.iter().filter(|e| e.clean()).count();
-    let success = eps.iter().filter(|e| e.result.success()).count();
-    let km: f64 = eps.iter().map(|e| e.km).sum();
-    let kept = eps.iter().filter(|e| e.dropped.is_none()).count();
-    println!(
-        "{}: noise {}: {success}/{} reached the goal, {clean} clean ({:.1}%), {kept} kept by collect's rule ({:.1}%), {:.2} km; {} cars, {} pedestrians; {frames} frames in {wall:.1} s wall = {:.0} frames/s ({jobs} jobs) on {}",
-        town.name,
-        noise.name(),
-        eps.len(),
-        100.0 * clean as f64 / eps.len() as f64,
-        100.0 * kept as f64 / eps.len() as f64,
-        km,
-        traffic.vehicles,
-        traffic.pedestrians,
-        frames as f64 / wall,
-        mjdrive::perf::machine()
-    );
-    mjdrive::bench::bar::verdict(&eps, noise).map_err(|e| anyhow::anyhow!(e))?;
-    Ok(())
-}
-
-/// The driven path in blue from green (start) to black (end), with a dot at every
-/// event by the protocol's rules: sidewalk (purple), opposite lane (orange), collision
-/// (red).
-fn draw_trajectory(cv: &mut mjdrive::town::map::MapCanvas, log: &[mjdrive::bench::episode::FrameRecord]) {
-    use image::Rgb;
-    mjdrive::bench::plot::draw_episode(cv, log, Rgb([30, 90, 220]), 0.8, 2.0);
-    if let (Some(a), Some(b)) = (log.first(), log.last()) {
-        cv.disc(mjdrive::town::geom::v2(a.x, a.y), 2.0, Rgb([20, 160, 40]));
-        cv.disc(mjdrive::town::geom::v2(b.x, b.y), 2.0, Rgb([20, 20, 20]));
-    }
-}
-
-fn render(at: &WorldArgs, pose: usize, cameras: &[String], out: &std::path::Path) -> Result<()> {
-    use mjdrive::sensors::{camera::CameraMount, depth, png, render::*};
-    let all = CameraMount::protocol_set();
-    let mounts: Vec<CameraMount> = cameras
-        .iter()
-        .map(|n| all.iter().find(|m| &m.name == n).cloned().ok_or_else(|| anyhow::anyhow!("--cameras: unknown camera '{n}' (center, left, right)")))
-        .collect::<Result<_>>()?;
-    let mut world = at.world_at(mounts.clone(), pose)?;
-    // Let the car settle on its springs before taking pictures.
-    for _ in 0..5 {
-        world.step(mjdrive::world::Control::default())?;
-    }
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let mut r = Renderer::new(&world.model, world.weather.fog_end > 0.0)?;
-    r.set_geom_colours(&world.lamp_colours());
-    for (i, m) in mounts.iter().enumerate() {
-        let n = &m.name;
-        let full = r.render(&mut world.data, i, View::Full { width: 800, height: 600 }, Want::ALL, m)?;
-        png::save_rgb(&full, &out.join(format!("{n}_rgb.png")))?;
-        png::save_depth_mm(&full.depth, 800, 600, &out.join(format!("{n}_depth_mm.png")))?;
-        png::save_depth_preview(&full.depth, 800, 600, &out.join(format!("{n}_depth_preview.png")))?;
-        png::save_seg(&full.seg, 800, 600, &out.join(format!("{n}_seg.png")))?;
-        let net = r.render(&mut world.data, i, View::Network, Want::ALL, m)?;
-        png::save_rgb(&net, &out.join(format!("{n}_net_rgb.png")))?;
-        png::save_depth_mm(&net.depth, net.width, net.height, &out.join(format!("{n}_net_depth_mm.png")))?;
-        let active = depth::active_depth(&net.depth, net.width as usize, net.height as usize);
-        png::save_gray(&depth::to_channel(&active), net.width, net.height, &out.join(format!("{n}_net_active_depth.png")))?;
-        png::save_seg(&net.seg, net.width, net.height, &out.join(format!("{n}_net_seg.png")))?;
-    }
-    println!("wrote {} cameras to {}", mounts.len(), out.display());
     Ok(())
 }

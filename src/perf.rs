@@ -23,6 +23,17 @@ pub struct PerfReport {
     pub center_rgbd_800x600_fps: f64,
     /// Frames per second with all three cameras' 200x88 RGB, depth and segmentation.
     pub three_cams_all_200x88_fps: f64,
+    /// `bench run` frames/s (new-town-weather, straight task) with a TorchScript
+    /// CIL-sized network on the centre camera's RGB + active depth (early fusion), torch
+    /// threads 1 per worker.
+    pub learned_closed_loop_fps_1_job: f64,
+    pub learned_closed_loop_fps_2_jobs: f64,
+    /// Per frame, one worker (ms): physics, rendering (RGB + depth), active depth,
+    /// inference (batch 1).
+    pub learned_split_ms: std::collections::BTreeMap<String, f64>,
+    pub cil_sized_parameters: usize,
+    /// Closed-loop frames/s for jobs x torch threads ("jobs1_threads2", ...).
+    pub torch_threads_fps: std::collections::BTreeMap<String, f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -31,6 +42,12 @@ pub enum PerfError {
     World(#[from] WorldError),
     #[error(transparent)]
     Sensor(#[from] SensorError),
+    #[error(transparent)]
+    Run(#[from] crate::bench::runner::RunError),
+    #[error(transparent)]
+    Model(#[from] crate::agents::torchscript::LoadError),
+    #[error(transparent)]
+    Suite(#[from] crate::bench::suite::SuiteError),
 }
 
 /// A gentle weave along the road, so the car moves and the views change.
@@ -47,7 +64,7 @@ pub fn machine() -> String {
     format!("{cpu}, {cores} cores available, {}", std::env::consts::ARCH)
 }
 
-pub fn run(town: Arc<Town>, steps: usize) -> Result<PerfReport, PerfError> {
+pub fn run(town: Arc<Town>, steps: usize, learned_episodes: usize) -> Result<PerfReport, PerfError> {
     let cams = CameraMount::protocol_set();
     let mut w = World::new(town.clone(), Weather::by_id(1).expect("preset 1 exists"), cams.clone())?;
     let start = w.pose(3)?;
@@ -84,7 +101,13 @@ pub fn run(town: Arc<Town>, steps: usize) -> Result<PerfReport, PerfError> {
         r.render(&mut w.data, 0, View::Full { width: 800, height: 600 }, Want::RGBD, &cams[0])?;
         Ok(())
     })?;
+    let learned = learned_loop(&town, &cams, steps, learned_episodes.max(1))?;
     Ok(PerfReport {
+        learned_closed_loop_fps_1_job: learned.fps["jobs1_threads1"],
+        learned_closed_loop_fps_2_jobs: learned.fps["jobs2_threads1"],
+        learned_split_ms: learned.split,
+        cil_sized_parameters: learned.parameters,
+        torch_threads_fps: learned.fps,
         town: town.name.clone(),
         machine: machine(),
         steps,
@@ -94,4 +117,91 @@ pub fn run(town: Arc<Town>, steps: usize) -> Result<PerfReport, PerfError> {
         center_rgbd_800x600_fps: full,
         three_cams_all_200x88_fps: three_all,
     })
+}
+
+struct Learned {
+    fps: std::collections::BTreeMap<String, f64>,
+    split: std::collections::BTreeMap<String, f64>,
+    parameters: usize,
+}
+
+/// The learned driver in the loop: a CIL-sized TorchScript network on RGB + active
+/// depth, timed inside `bench run` (1 and 2 jobs, 1 and 2 torch threads per worker),
+/// and the per-frame split of one worker's time.
+fn learned_loop(town: &Arc<Town>, cams: &[CameraMount], steps: usize, episodes: usize) -> Result<Learned, PerfError> {
+    use crate::agents::Agent;
+    use crate::agents::spec::{AgentOptions, AgentSpec};
+    use crate::agents::torchscript::{ExampleNet, TorchScriptAgent, TsConfig, example_module};
+    use crate::bench::{runner, suite::Suite};
+    let dir = std::env::temp_dir().join(format!("mjdrive-perf-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| crate::store::StoreError { path: dir.display().to_string(), msg: e.to_string() }).map_err(runner::RunError::from)?;
+    let model = dir.join("cil_sized_ef.pt");
+    let cfg = TsConfig { images: vec!["rgb".into(), "active_depth".into()], dtype: "uint8".into() };
+    let parameters = example_module(ExampleNet::CilSized, &cfg, 0, &model)?;
+    let spec = AgentSpec::TorchScript(model.clone());
+    let suite = Suite::resolve("corl2017")?;
+    let mut fps = std::collections::BTreeMap::new();
+    for (jobs, threads) in [(1, 1), (2, 1), (1, 2), (2, 2)] {
+        let opts = AgentOptions { torch_threads: threads, ..Default::default() };
+        let rc = runner::RunConfig::new(&suite, "corl2017", "new-town-weather", Some(&["straight".to_string()]), 1, &spec, Some(episodes), None)?;
+        let out = dir.join(format!("run-j{jobs}-t{threads}"));
+        let _ = std::fs::remove_dir_all(&out);
+        let rd = runner::RunDir::open(&out, &rc)?;
+        let t0 = Instant::now();
+        let recs = runner::run(&suite, &rc, &rd, jobs, &opts, &|_, _, _| {})?;
+        let frames: usize = recs.iter().map(|r| r.frames).sum();
+        fps.insert(format!("jobs{jobs}_threads{threads}"), frames as f64 / t0.elapsed().as_secs_f64());
+    }
+    // The split, on one thread: the same work the loop does per frame, timed apart.
+    let mut agent = TorchScriptAgent::load(&model, &AgentOptions::default())?;
+    let mut w = World::new(town.clone(), Weather::by_id(14).expect("preset 14 exists"), vec![cams[0].clone()])?;
+    let start = w.pose(3)?;
+    w.reset(start);
+    let mut r = w.renderer()?;
+    let (mut physics, mut render, mut active, mut infer) = (0.0, 0.0, 0.0, 0.0);
+    let n = steps.clamp(20, 300);
+    for i in 0..n {
+        let t = Instant::now();
+        let _ = w.step(control(i));
+        physics += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let images = w.render(&mut r, 0, View::Network, Want::RGBD)?;
+        render += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let ad = crate::sensors::depth::to_channel(&crate::sensors::depth::active_depth(&images.depth, images.width as usize, images.height as usize));
+        active += t.elapsed().as_secs_f64();
+        let cam = crate::sensors::rig::CameraImages { camera: "center".into(), images, active_depth: ad };
+        let m = w.measurements();
+        let obs = crate::agents::Observation { measurements: &m, command: crate::plan::Command::FollowLane, cameras: std::slice::from_ref(&cam), privileged: None };
+        let t = Instant::now();
+        let _ = agent.act(&obs);
+        infer += t.elapsed().as_secs_f64();
+    }
+    let ms = |x: f64| 1000.0 * x / n as f64;
+    let split = [("physics", ms(physics)), ("render_rgbd", ms(render)), ("active_depth", ms(active)), ("inference", ms(infer))].into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(Learned { fps, split, parameters })
+}
+
+impl PerfReport {
+    /// The figures as a table.
+    pub fn text(&self) -> String {
+        let mut s = String::new();
+        s.push_str(&format!("machine                          {}\n", self.machine));
+        s.push_str(&format!("town / steps                     {} / {}\n", self.town, self.steps));
+        s.push_str(&format!("physics only                     {:8.0} control steps/s (10 physics steps each)\n", self.physics_steps_per_s));
+        s.push_str(&format!("centre RGB+depth 200x88          {:8.1} frames/s (physics included)\n", self.center_rgbd_200x88_fps));
+        s.push_str(&format!("3 cameras RGB+depth 200x88       {:8.1} frames/s\n", self.three_cams_rgbd_200x88_fps));
+        s.push_str(&format!("3 cameras RGB+depth+seg 200x88   {:8.1} frames/s\n", self.three_cams_all_200x88_fps));
+        s.push_str(&format!("centre RGB+depth 800x600         {:8.1} frames/s\n", self.center_rgbd_800x600_fps));
+        s.push_str(&format!("learned closed loop, 1 job       {:8.1} frames/s (bench run, CIL-sized EF TorchScript, {} parameters)\n", self.learned_closed_loop_fps_1_job, self.cil_sized_parameters));
+        s.push_str(&format!("learned closed loop, 2 jobs      {:8.1} frames/s\n", self.learned_closed_loop_fps_2_jobs));
+        for (k, v) in &self.torch_threads_fps {
+            s.push_str(&format!("  {k:30} {v:8.1} frames/s\n"));
+        }
+        s.push_str("per frame, one worker:           ");
+        s.push_str(&self.learned_split_ms.iter().map(|(k, v)| format!("{k} {v:.2} ms")).collect::<Vec<_>>().join(", "));
+        s.push('\n');
+        s
+    }
 }

@@ -39,3 +39,8 @@ pub fn compile_with_files(xml: &str, files: &[(&str, &str)], what: &str) -> Resu
     }
     MjModel::from_xml_vfs("main.xml", &vfs).map_err(|e| err(&e))
 }
+
+/// The libtorch this build links (its `build-version`, read by build.rs).
+pub fn libtorch_version() -> String {
+    env!("MJDRIVE_LIBTORCH_VERSION").to_string()
+}

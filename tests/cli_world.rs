@@ -27,12 +27,18 @@ fn drive_rejects_bad_input_in_one_line() {
         (vec!["drive", "--agent", "constant", "--town", "town1", "--pose", "9999"], "start pose 9999 is out of range"),
         (vec!["drive", "--agent", "constant", "--town", "town1", "--throttle", "1.5"], "controls out of range"),
         (vec!["drive", "--agent", "pilot", "--town", "town1"], "unknown agent 'pilot'"),
-        (vec!["drive", "--town", "town1", "--traffic", "heavy"], "unknown traffic 'heavy'"),
     ] {
         let out = bench(&args);
         assert_eq!(out.status.code(), Some(1), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(needle) && err.trim().lines().count() == 1, "{args:?}: {err}");
+    }
+    // Enumerated flags are checked by the parser, which names the value and the choices.
+    for (args, needle) in [(vec!["drive", "--town", "town1", "--traffic", "heavy"], "[possible values: none, dynamic]"), (vec!["drive", "--town", "town1", "--noise", "spiky"], "[possible values: none, lateral, longitudinal]")] {
+        let out = bench(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("invalid value") && err.contains(needle), "{args:?}: {err}");
     }
 }
 
@@ -45,7 +51,7 @@ fn drive_expert_records_an_episode_log_and_map() {
     assert!(text.contains("Success") && text.contains("15 cars, 50 pedestrians"), "{text}");
     let csv = std::fs::read_to_string(dir.join("frames.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next().unwrap(), mjdrive::bench::episode::FrameRecord::CSV_HEADER);
+    assert_eq!(lines.next().unwrap(), mjdrive::episode::FrameRecord::CSV_HEADER);
     let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
     assert!(rows.len() > 100);
     // The last frame is within 2 m of the goal; commands are protocol codes.

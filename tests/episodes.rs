@@ -4,8 +4,9 @@
 mod common;
 
 use mjdrive::actors::TrafficCounts;
-use mjdrive::agents::{Agent, Observation};
-use mjdrive::bench::episode::{self, Ending, EpisodeSpec, FrameRecord};
+use mjdrive::agents::{Agent, AgentError, Observation};
+use mjdrive::sensors::rig::Rig;
+use mjdrive::episode::{self, Ending, EpisodeSpec, FrameRecord};
 use mjdrive::bench::metrics::{EventCounts, EventKind, kind_events};
 use mjdrive::plan::Command;
 use mjdrive::town::Town;
@@ -127,9 +128,9 @@ impl Agent for Broken {
     fn name(&self) -> String {
         "broken".into()
     }
-    fn act(&mut self, _obs: &Observation) -> Control {
+    fn act(&mut self, _obs: &Observation) -> Result<Control, AgentError> {
         self.0 += 1;
-        Control { steer: if self.0 > 10 { f32::NAN } else { 0.0 }, throttle: 0.5, brake: 0.0 }
+        Ok(Control { steer: if self.0 > 10 { f32::NAN } else { 0.0 }, throttle: 0.5, brake: 0.0 })
     }
 }
 
@@ -139,7 +140,7 @@ fn a_nan_control_fails_the_episode_with_a_reason() {
     let mut w = World::new(t.clone(), Weather::by_id(1).unwrap(), vec![]).unwrap();
     let r = mjdrive::plan::random_route(&t, 2, 100.0);
     let spec = EpisodeSpec::new(r.start, r.goal, TrafficCounts::NONE, 2);
-    let res = episode::run(&mut w, &mut Broken(0), &spec, None, None).unwrap();
+    let res = episode::run(&mut w, &mut Broken(0), &spec, None, &Rig::none(), None).unwrap();
     match &res.ending {
         Ending::Failed { reason } => assert!(reason.contains("non-finite") && reason.contains("frame 10"), "{reason}"),
         e => panic!("expected a failure, got {e:?}"),

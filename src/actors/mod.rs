@@ -11,7 +11,7 @@ use crate::rng::Rng;
 use crate::town::Town;
 use crate::town::geom::{V2, v2};
 use crate::town::network::{LaneKind, Network};
-use crate::world::Pose2;
+use crate::town::geom::Pose2;
 pub use lights::{LightState, Lights};
 use std::fmt::Write;
 pub use vehicles::Npc;

@@ -10,7 +10,8 @@
 //! Junction rule: a car may enter a T-junction connector only if no other car is on, or
 //! has claimed, a connector that conflicts with it (paths within `CONFLICT_GAP`). A car
 //! claims its connector when it is the first in line and close to the stop line; a claim
-//! is kept until it has left the junction. The ego car takes part through its own claim.
+//! is kept until it has left the junction. The ego car takes part through what anyone
+//! could observe of it, whichever driver it has (`World::ego_occupancy`).
 
 use super::Body2;
 use super::lights::{LightState, Lights};

@@ -3,7 +3,7 @@
 //! from the protocol's speeds (about 35 km/h on straights, 15 km/h in turns), lowered to
 //! stop before red lights, cars and walkers ahead; a PI controller to reach it.
 
-use super::{Agent, Observation};
+use super::{Agent, AgentError, Observation};
 use crate::actors::vehicles::{is_turn, junction_entry};
 use crate::actors::{Body2, LightState};
 use crate::town::geom::{V2, point_at, seg_point_dist};
@@ -27,7 +27,6 @@ const LINE_GAP: f64 = 0.8;
 pub struct Expert {
     params: VehicleParams,
     integral: f64,
-    claims: Vec<usize>,
     /// The speed it aimed at in the last step (m/s), for logs.
     pub target_speed: f64,
 }
@@ -45,7 +44,7 @@ struct Sample {
 
 impl Expert {
     pub fn new() -> Expert {
-        Expert { params: VehicleParams::default(), integral: 0.0, claims: vec![], target_speed: 0.0 }
+        Expert { params: VehicleParams::default(), integral: 0.0, target_speed: 0.0 }
     }
 
     fn samples(net: &Network, slices: &[(usize, f64, f64)]) -> Vec<Sample> {
@@ -88,25 +87,31 @@ impl Agent for Expert {
         "expert".into()
     }
 
+    fn privileged(&self) -> bool {
+        true
+    }
+
     fn reset(&mut self) {
         self.integral = 0.0;
-        self.claims.clear();
         self.target_speed = 0.0;
     }
 
-    fn claims(&self) -> Vec<usize> {
-        self.claims.clone()
+    fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
+        let p = obs.privileged.as_ref().ok_or_else(|| AgentError("the expert is privileged: the episode gave it no world".into()))?;
+        Ok(self.drive(obs, p.world, p.route))
     }
+}
 
-    fn act(&mut self, obs: &Observation) -> Control {
-        let world = obs.world;
+impl Expert {
+    /// The controller on any route (the reference driver gives it its own).
+    pub fn drive(&mut self, obs: &Observation, world: &crate::world::World, route: &crate::plan::RouteTracker) -> Control {
         let net = &world.town.network;
         let ego = world.ego_body();
         let v: f64 = obs.measurements.forward_speed;
         let t = world.time();
-        let slices = obs.route.ahead(net, HORIZON);
+        let slices = route.ahead(net, HORIZON);
         let samples = Expert::samples(net, &slices);
-        let remaining = obs.route.remaining(net);
+        let remaining = route.remaining(net);
 
         // --- steering -------------------------------------------------------------------
         let lookahead = (2.5 + 0.4 * v.max(0.0)).clamp(3.5, 8.0);
@@ -118,8 +123,8 @@ impl Agent for Expert {
 
         // --- speed target ---------------------------------------------------------------
         let mut vt: f64 = CRUISE;
-        let mut d = -obs.route.s;
-        for &l in obs.route.route.lanes.iter().skip(obs.route.idx) {
+        let mut d = -route.s;
+        for &l in route.route.lanes.iter().skip(route.idx) {
             if d > HORIZON {
                 break;
             }
@@ -163,13 +168,11 @@ impl Agent for Expert {
         }
 
         // Lights and the junction rule at the next T-junction on the route.
-        self.claims.clear();
         let mut to_end = 0.0;
         for (i, &(lane, from, to)) in slices.iter().enumerate() {
             if junction_entry(net, lane).is_some() {
                 if i == 0 {
-                    // Inside the junction: keep its connector.
-                    self.claims.push(lane);
+                    // Inside the junction: go on through.
                     break;
                 }
                 let (j, road) = junction_entry(net, lane).expect("checked above");
@@ -184,8 +187,6 @@ impl Agent for Expert {
                 let blocked = taken.iter().any(|&(_, c)| actors.conflicts[lane].contains(&c));
                 if must_stop || blocked {
                     vt = vt.min(stop_at(gap, LINE_GAP));
-                } else if gap < v * v / (2.0 * STOP_DECEL) + 5.0 {
-                    self.claims.push(lane);
                 }
                 break;
             }

@@ -1,44 +1,87 @@
 //! Drivers. Every driver, privileged or learned, sees an `Observation` and returns a
-//! `Control`; the same episode loop runs any of them.
+//! `Control`; the same episode loop (`crate::episode`) runs any of them.
+//!
+//! A driver declares what it sees: its sensor rig (cameras and images, rendered by the
+//! episode exactly as asked) and whether it is privileged. Only privileged drivers (the
+//! expert, noise around it) get the world and the route; the traffic treats every ego
+//! the same way, from what can be observed of it (`World::ego_occupancy`).
 
 pub mod expert;
 pub mod noise;
+pub mod reference;
+pub mod spec;
+pub mod torchscript;
 
 use crate::plan::{Command, RouteTracker};
-use crate::sensors::render::Images;
+use crate::sensors::rig::{CameraImages, Rig};
 use crate::world::{Control, Measurements, World};
 
-/// What a driver sees each frame. `world` and `route` are privileged: only the expert
-/// may read them.
-pub struct Observation<'a> {
-    pub measurements: &'a Measurements,
-    pub command: Command,
-    /// One image set per camera of the world, when the agent asked for images.
-    pub images: Option<&'a [Images]>,
+/// What a privileged driver may read besides its observation.
+pub struct Privileged<'a> {
     pub world: &'a World,
     pub route: &'a RouteTracker,
 }
 
+/// What a driver sees each frame.
+pub struct Observation<'a> {
+    pub measurements: &'a Measurements,
+    pub command: Command,
+    /// The rendered cameras (the driver's rig, perhaps with more a recorder asked for),
+    /// in protocol order; look a camera up with `camera`.
+    pub cameras: &'a [CameraImages],
+    /// Some only for drivers that declare `privileged()`.
+    pub privileged: Option<Privileged<'a>>,
+}
+
+impl Observation<'_> {
+    pub fn camera(&self, name: &str) -> Option<&CameraImages> {
+        self.cameras.iter().find(|c| c.camera == name)
+    }
+}
+
+/// A driver that could not act: the episode fails with this message.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct AgentError(pub String);
+
+/// A model file a driver loaded, for provenance.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ModelFile {
+    pub path: String,
+    /// FNV-1a 64 of the file's bytes.
+    pub fnv1a64: String,
+    pub bytes: u64,
+}
+
+impl ModelFile {
+    pub fn of(path: &std::path::Path, bytes: &[u8]) -> ModelFile {
+        ModelFile { path: crate::store::repo_relative(path), fnv1a64: format!("{:016x}", crate::store::fnv_bytes(bytes)), bytes: bytes.len() as u64 }
+    }
+}
+
 pub trait Agent {
-    /// A short name for logs and results ("expert", "cil:PATH").
+    /// A short name for logs and results ("expert", "torchscript:PATH").
     fn name(&self) -> String;
-    /// Called before each episode.
-    fn reset(&mut self) {}
-    fn act(&mut self, obs: &Observation) -> Control;
-    /// Whether `act` needs camera images (the episode loop renders only then).
-    fn needs_images(&self) -> bool {
+    /// What the episode must render for `act`; nothing by default.
+    fn rig(&self) -> Rig {
+        Rig::none()
+    }
+    /// Whether `act` reads the world and route (`Observation::privileged`).
+    fn privileged(&self) -> bool {
         false
     }
-    /// Junction connectors this driver has claimed for the next step (the expert takes
-    /// part in the traffic's junction rule; see `actors::vehicles`).
-    fn claims(&self) -> Vec<usize> {
-        vec![]
-    }
+    /// Called before each episode.
+    fn reset(&mut self) {}
+    fn act(&mut self, obs: &Observation) -> Result<Control, AgentError>;
     /// For drivers that perturb another's control (noise injection): the unperturbed
     /// control of the last `act` and whether a perturbation was on. Datasets store the
     /// clean control as the label while the perturbed one drives.
     fn label(&self) -> Option<Label> {
         None
+    }
+    /// Model files this driver loaded (hashed into the results' provenance).
+    fn models(&self) -> Vec<ModelFile> {
+        vec![]
     }
 }
 
@@ -46,4 +89,52 @@ pub trait Agent {
 pub struct Label {
     pub clean: Control,
     pub noise: bool,
+}
+
+impl<A: Agent + ?Sized> Agent for Box<A> {
+    fn name(&self) -> String {
+        (**self).name()
+    }
+    fn rig(&self) -> Rig {
+        (**self).rig()
+    }
+    fn privileged(&self) -> bool {
+        (**self).privileged()
+    }
+    fn reset(&mut self) {
+        (**self).reset()
+    }
+    fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
+        (**self).act(obs)
+    }
+    fn label(&self) -> Option<Label> {
+        (**self).label()
+    }
+    fn models(&self) -> Vec<ModelFile> {
+        (**self).models()
+    }
+}
+
+impl<A: Agent + ?Sized> Agent for &mut A {
+    fn name(&self) -> String {
+        (**self).name()
+    }
+    fn rig(&self) -> Rig {
+        (**self).rig()
+    }
+    fn privileged(&self) -> bool {
+        (**self).privileged()
+    }
+    fn reset(&mut self) {
+        (**self).reset()
+    }
+    fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
+        (**self).act(obs)
+    }
+    fn label(&self) -> Option<Label> {
+        (**self).label()
+    }
+    fn models(&self) -> Vec<ModelFile> {
+        (**self).models()
+    }
 }

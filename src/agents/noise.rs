@@ -17,7 +17,8 @@
 //!   brake (as -value), each clamped to [0, 1]; the expert's other pedal stays as it is.
 //! - The noise flag (the dataset's `noise` column) is on only while the noise grows.
 
-use super::{Agent, Label, Observation};
+use super::{Agent, AgentError, Label, Observation};
+use crate::sensors::rig::Rig;
 use crate::rng::Rng;
 use crate::world::Control;
 
@@ -177,23 +178,29 @@ impl<A: Agent> Noisy<A> {
 
 impl<A: Agent> Agent for Noisy<A> {
     fn name(&self) -> String {
-        format!("{}+noise", self.inner.name())
+        match self.noiser.kind {
+            NoiseKind::None => self.inner.name(),
+            k => format!("{}+{}-noise", self.inner.name(), k.name()),
+        }
     }
     fn reset(&mut self) {
         self.inner.reset();
         self.last = None;
     }
-    fn act(&mut self, obs: &Observation) -> Control {
-        let clean = self.inner.act(obs);
+    fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
+        let clean = self.inner.act(obs)?;
         let (noisy, on) = self.noiser.apply(clean, obs.measurements.time, obs.measurements.forward_speed);
         self.last = Some(Label { clean, noise: on });
-        noisy
+        Ok(noisy)
     }
-    fn needs_images(&self) -> bool {
-        self.inner.needs_images()
+    fn rig(&self) -> Rig {
+        self.inner.rig()
     }
-    fn claims(&self) -> Vec<usize> {
-        self.inner.claims()
+    fn privileged(&self) -> bool {
+        self.inner.privileged()
+    }
+    fn models(&self) -> Vec<super::ModelFile> {
+        self.inner.models()
     }
     fn label(&self) -> Option<Label> {
         self.last

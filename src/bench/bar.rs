@@ -3,7 +3,7 @@
 //! collision it caused. Episodes are independent, so they run on worker threads (one
 //! world each); results come back in route order whatever the number of workers.
 
-use super::episode::{self, EpisodeResult, EpisodeSpec};
+use crate::episode::{self, EpisodeResult, EpisodeSpec};
 use super::metrics::{EventCounts, km_driven, moving_collisions};
 use crate::actors::TrafficCounts;
 use crate::agents::expert::Expert;
@@ -66,7 +66,7 @@ pub fn run(town: Arc<Town>, weather: Weather, traffic: TrafficCounts, noise: Noi
             let r = crate::plan::random_route(&town, route, MIN_ROUTE);
             let spec = EpisodeSpec::new(r.start, r.goal, traffic, route);
             let mut agent = Noisy::new(Expert::new(), Noiser::new(noise, spec.seed));
-            let result = episode::run(world, &mut agent, &spec, None, None).expect("random routes are routable");
+            let result = episode::run(world, &mut agent, &spec, None, &crate::sensors::rig::Rig::none(), None).expect("random routes are routable");
             let dropped = crate::dataset::collect::drop_reason(&result.log, &result.ending);
             Ok(BarEpisode { route, km: km_driven(&result.log), events: EventCounts::of(&result.log), caused_collisions: moving_collisions(&result.log, 0.5), dropped, result })
         },
@@ -78,4 +78,48 @@ pub fn run(town: Arc<Town>, weather: Weather, traffic: TrafficCounts, noise: Noi
         },
     )?;
     Ok(out.into_iter().map(|e| e.expect("every route ran")).collect())
+}
+
+/// The bar's table: one line per episode.
+pub fn table(eps: &[BarEpisode]) -> String {
+    let mut s = String::from("route  ending      length_m  time_s  budget_s  sidewalk  opposite  coll(v/p/o)  caused  collect\n");
+    for e in eps {
+        let ending = match &e.result.ending {
+            episode::Ending::Failed { reason } => format!("failed: {reason}"),
+            x => format!("{x:?}").to_lowercase(),
+        };
+        let ev = &e.events;
+        s.push_str(&format!(
+            "{:5}  {:10}  {:8.0}  {:6.1}  {:8.0}  {:8}  {:8}  {:>11}  {:6}  {}\n",
+            e.route,
+            ending,
+            e.result.route_length,
+            e.result.duration,
+            e.result.time_budget,
+            ev.sidewalk,
+            ev.opposite_lane,
+            format!("{}/{}/{}", ev.collision_vehicles, ev.collision_pedestrians, ev.collision_other),
+            e.caused_collisions,
+            e.dropped.as_deref().map_or("kept".to_string(), |r| format!("dropped: {r}"))
+        ));
+    }
+    s
+}
+
+/// The bar's summary: goals reached, clean and kept shares, km.
+pub fn summary(town: &str, noise: NoiseKind, traffic: TrafficCounts, eps: &[BarEpisode]) -> String {
+    let n = eps.len().max(1) as f64;
+    let clean = eps.iter().filter(|e| e.clean()).count();
+    let success = eps.iter().filter(|e| e.result.success()).count();
+    let kept = eps.iter().filter(|e| e.dropped.is_none()).count();
+    let km: f64 = eps.iter().map(|e| e.km).sum();
+    format!(
+        "{town}: noise {}: {success}/{} reached the goal, {clean} clean ({:.1}%), {kept} kept by collect's rule ({:.1}%), {km:.2} km; {} cars, {} pedestrians",
+        noise.name(),
+        eps.len(),
+        100.0 * clean as f64 / n,
+        100.0 * kept as f64 / n,
+        traffic.vehicles,
+        traffic.pedestrians
+    )
 }

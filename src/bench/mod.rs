@@ -1,8 +1,8 @@
 //! The benchmark: episodes (one start, one goal, one agent) and, built on them, the
 //! CoRL 2017 suite runner, metrics and reports.
 
-pub mod episode;
 pub mod bar;
+pub mod drive;
 pub mod metrics;
 pub mod suite;
 pub mod runner;

@@ -1,13 +1,13 @@
 //! `report.png`: success per task and condition as bars, and under it each town of the
 //! run with every episode's trajectory and the places its infraction events happened.
 
-use super::episode::{FrameRecord, parse_frames_csv};
+use crate::episode::{FrameRecord, parse_frames_csv};
 use super::metrics::{EventKind, kind_events};
 use super::runner::{EpisodeRecord, RunConfig, RunError};
 use super::suite::Suite;
 use crate::town::Town;
 use crate::town::geom::{Aabb, ConvexPoly, v2};
-use crate::town::map::MapCanvas;
+use crate::draw::MapCanvas;
 use image::{Rgb, RgbImage};
 use std::path::Path;
 
@@ -56,6 +56,16 @@ fn bars(cfg: &RunConfig, recs: &[EpisodeRecord], width: u32) -> RgbImage {
 
 /// An episode's path in `colour`, with a dot of radius `dot` (m) at every event by the
 /// protocol's rules: sidewalk purple, opposite lane orange, collisions red.
+/// One recorded episode on a map: the driven path in blue from green (start) to black
+/// (end), with a dot at every event by the protocol's rules.
+pub fn draw_trajectory(cv: &mut MapCanvas, log: &[FrameRecord]) {
+    draw_episode(cv, log, Rgb([30, 90, 220]), 0.8, 2.0);
+    if let (Some(a), Some(b)) = (log.first(), log.last()) {
+        cv.disc(v2(a.x, a.y), 2.0, Rgb([20, 160, 40]));
+        cv.disc(v2(b.x, b.y), 2.0, Rgb([20, 20, 20]));
+    }
+}
+
 pub fn draw_episode(cv: &mut MapCanvas, log: &[FrameRecord], colour: Rgb<u8>, width: f64, dot: f64) {
     let pts: Vec<_> = log.iter().map(|f| v2(f.x, f.y)).collect();
     cv.polyline(&pts, width, colour);

@@ -4,7 +4,7 @@
 //! the regression check against a golden file.
 
 use super::metrics::{EventCounts, EventKind, km_per};
-use super::runner::{EpisodeRecord, RunConfig, RunError};
+use super::runner::{AgentInfo, EpisodeRecord, RunConfig, RunError};
 use crate::store::write_atomic;
 use super::suite::{Suite, Task};
 use std::collections::BTreeMap;
@@ -100,7 +100,7 @@ impl Provenance {
             suite_hash: cfg.suite_hash.clone(),
             seed_rule: "fnv1a(\"{version}/{town}/{task}/w{weather}/p{pair}/r{repeat}\")".into(),
             mujoco: crate::sim::MUJOCO_VERSION.into(),
-            libtorch: "not linked (no learned drivers in this build)".into(),
+            libtorch: crate::sim::libtorch_version(),
             machine: crate::perf::machine(),
             written_unix_s: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
         }
@@ -116,11 +116,14 @@ pub struct Results {
     pub episodes_planned: usize,
     pub episodes_done: usize,
     pub results: Vec<TaskResult>,
+    /// The driver: privileged or not, its rig, the hashes of its model files, device.
+    pub agent: AgentInfo,
     pub provenance: Provenance,
 }
 
-pub fn make_results(suite: &Suite, cfg: &RunConfig, planned: usize, recs: &[EpisodeRecord]) -> Results {
+pub fn make_results(suite: &Suite, cfg: &RunConfig, planned: usize, recs: &[EpisodeRecord], agent: &AgentInfo) -> Results {
     Results {
+        agent: agent.clone(),
         suite_version: suite.version.clone(),
         config: cfg.clone(),
         complete: recs.len() == planned && cfg.shard.is_none() && cfg.episodes_limit.is_none(),
@@ -194,7 +197,25 @@ pub fn summary_md(r: &Results) -> String {
          the budget (route at the suite's speed plus its extra seconds). Collisions do not end an episode.\n",
     );
     let p = &r.provenance;
-    let _ = writeln!(s, "\n## Provenance\n\n- git revision: {}\n- suite: {} (hash {})\n- seeds: {}\n- MuJoCo {}; libtorch: {}\n- machine: {}", p.git_revision, p.suite_file, p.suite_hash, p.seed_rule, p.mujoco, p.libtorch, p.machine);
+    let a = &r.agent;
+    let models: Vec<String> = a.models.iter().map(|m| format!("{} (fnv1a64 {}, {} bytes)", m.path, m.fnv1a64, m.bytes)).collect();
+    let _ = writeln!(
+        s,
+        "\n## Provenance\n\n- agent: {} ({}); sees: {}\n- models: {}\n- git revision: {}\n- suite: {} (hash {})\n- seeds: {}\n- MuJoCo {}; libtorch {} on {:?} with {} torch thread(s) per worker\n- machine: {}",
+        a.name,
+        if a.privileged { "privileged: reads the world and route" } else { "not privileged: sees only its sensors, speed and command" },
+        if a.rig.is_empty() { "no cameras".to_string() } else { format!("{} ({:?})", a.rig.cameras.join(", "), a.rig.images) },
+        if models.is_empty() { "none".to_string() } else { models.join("; ") },
+        p.git_revision,
+        p.suite_file,
+        p.suite_hash,
+        p.seed_rule,
+        p.mujoco,
+        p.libtorch,
+        a.device,
+        a.torch_threads,
+        p.machine
+    );
     s
 }
 
@@ -215,7 +236,7 @@ pub fn write_reports(dir: &Path, r: &Results) -> Result<(), RunError> {
 /// `episodes.jsonl`, then every metric of `results.json` from the recomputed records.
 /// Returns the differences (empty: the folder is consistent).
 pub fn verify(dir: &Path, suite: &Suite) -> Result<Vec<String>, RunError> {
-    use super::episode::parse_frames_csv;
+    use crate::episode::parse_frames_csv;
     use super::metrics::km_driven;
     let rd = |p: &Path| std::fs::read_to_string(p).map_err(|e| RunError::Io { path: p.display().to_string(), msg: e.to_string() });
     let results_path = dir.join("results.json");
@@ -241,12 +262,94 @@ pub fn verify(dir: &Path, suite: &Suite) -> Result<Vec<String>, RunError> {
         again.push(x);
     }
     let planned = stored.episodes_planned;
-    let fresh = make_results(suite, &stored.config, planned, &again);
+    let fresh = make_results(suite, &stored.config, planned, &again, &stored.agent);
     out.extend(diff(&stored.results, &fresh.results).into_iter().map(|d| format!("results.json {d}")));
     if stored.episodes_done != again.len() {
         out.push(format!("results.json episodes_done: {} -> {} records", stored.episodes_done, again.len()));
     }
     Ok(out)
+}
+
+/// Writes a run's reports (results.json, summary.md, README.md, report.png) from its
+/// records, and returns the results.
+pub fn finish(dir: &Path, suite: &Suite, cfg: &RunConfig, planned: usize, recs: &[EpisodeRecord], agent: &AgentInfo) -> Result<Results, RunError> {
+    let res = make_results(suite, cfg, planned, recs, agent);
+    write_reports(dir, &res)?;
+    super::plot::write_report_png(dir, suite, cfg, recs)?;
+    Ok(res)
+}
+
+/// A run folder's results.json.
+pub fn load(dir: &Path) -> Result<Results, RunError> {
+    let p = dir.join("results.json");
+    let text = std::fs::read_to_string(&p).map_err(|e| RunError::Io { path: p.display().to_string(), msg: e.to_string() })?;
+    serde_json::from_str(&text).map_err(|e| RunError::Io { path: p.display().to_string(), msg: format!("not a results file: {e}") })
+}
+
+/// The metrics of `res` that differ from a golden results.json (empty: all match).
+pub fn check_golden(golden: &Path, res: &Results) -> Result<Vec<String>, RunError> {
+    let g = load_file(golden)?;
+    Ok(diff(&g.results, &res.results))
+}
+
+fn load_file(p: &Path) -> Result<Results, RunError> {
+    let text = std::fs::read_to_string(p).map_err(|e| RunError::Io { path: p.display().to_string(), msg: e.to_string() })?;
+    serde_json::from_str(&text).map_err(|e| RunError::Io { path: p.display().to_string(), msg: format!("not a results file: {e}") })
+}
+
+/// Refuses runs scored under different suite fingerprints side by side, unless `allow`.
+pub fn check_comparable(runs: &[(String, Results)], allow: bool) -> Result<(), RunError> {
+    if let Some((n0, r0)) = runs.first() {
+        for (n, r) in &runs[1..] {
+            if r.config.suite_hash != r0.config.suite_hash && !allow {
+                return Err(RunError::Invalid(format!(
+                    "{n} was scored under suite {} (fingerprint {}), {n0} under {} ({}): not comparable; pass --allow-mixed-suites to show them anyway",
+                    r.suite_version, r.config.suite_hash, r0.suite_version, r0.config.suite_hash
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Success rates of runs side by side, with the paper's numbers for `models` if given.
+pub fn compare_table(runs: &[(String, Results)], paper: Option<&PaperTable>, models: &[String]) -> String {
+    let mut keys: Vec<(String, Task)> = Vec::new();
+    for (_, r) in runs {
+        for x in &r.results {
+            if !keys.contains(&(x.condition.clone(), x.task)) {
+                keys.push((x.condition.clone(), x.task));
+            }
+        }
+    }
+    let mut out = String::from("success rate, %:\n");
+    let mut head = format!("{:18} {:19}", "condition", "task");
+    for (n, r) in runs {
+        head.push_str(&format!(" {:>22}", format!("{}{}", n.rsplit('/').next().unwrap_or(n), if r.complete { "" } else { " (partial)" })));
+    }
+    if paper.is_some() {
+        for m in models {
+            head.push_str(&format!(" {:>14}", format!("paper {m}")));
+        }
+    }
+    out.push_str(&head);
+    out.push('\n');
+    for (c, t) in &keys {
+        let mut line = format!("{:18} {:19}", c, t.name());
+        for (_, r) in runs {
+            let cell = r.results.iter().find(|x| &x.condition == c && x.task == *t).map_or("-".to_string(), |x| format!("{:.1} +- {:.1}", x.success_rate, x.success_std));
+            line.push_str(&format!(" {cell:>22}"));
+        }
+        if let Some(p) = paper {
+            for m in models {
+                let cell = p.get(&(c.clone(), t.name().to_string(), m.clone())).map_or("-".to_string(), |(a, b)| format!("{a:.1} +- {b:.1}"));
+                line.push_str(&format!(" {cell:>14}"));
+            }
+        }
+        out.push_str(&line);
+        out.push('\n');
+    }
+    out
 }
 
 /// Differences between two result sets, metric by metric ("condition/task/metric: a -> b").

@@ -4,12 +4,14 @@
 //! stopped. Results never depend on the number of workers or on interruptions: every
 //! episode is a pure function of its id, and reports sort episodes by their plan index.
 
-use super::episode::{self, EpisodeResult, EpisodeSpec, FrameRecord};
+use crate::episode::{self, EpisodeResult, EpisodeSpec, FrameRecord};
 use super::metrics::{EventCounts, km_driven};
 use super::suite::{Suite, SuiteError, Task, pair_route};
 use crate::actors::TrafficCounts;
 use crate::agents::Agent;
-use crate::agents::expert::Expert;
+use crate::agents::spec::{AgentOptions, AgentSpec};
+use crate::sensors::render::Renderer;
+use crate::sensors::rig::Rig;
 use crate::town::Town;
 use crate::world::{Weather, World};
 use std::collections::{BTreeMap, BTreeSet};
@@ -58,16 +60,118 @@ pub struct RunConfig {
     pub shard: Option<(usize, usize)>,
 }
 
+impl RunConfig {
+    /// The run a command line asks for: `condition` (a name or `all`), tasks (default:
+    /// the suite's), repeats, the driver, an episode limit and a shard ("I/N").
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(suite: &Suite, suite_name: &str, condition: &str, tasks: Option<&[String]>, repeats: u32, agent: &AgentSpec, episodes_limit: Option<usize>, shard: Option<&str>) -> Result<RunConfig, RunError> {
+        let conditions: Vec<String> = if condition == "all" { suite.conditions.iter().map(|c| c.name.clone()).collect() } else { vec![suite.condition(condition)?.name.clone()] };
+        let tasks: Vec<Task> = match tasks {
+            Some(v) => v.iter().map(|t| Task::parse(t).ok_or(SuiteError::UnknownTask { name: t.clone() })).collect::<Result<_, _>>()?,
+            None => suite.tasks.clone(),
+        };
+        if repeats == 0 {
+            return Err(RunError::Invalid("--repeats must be at least 1".into()));
+        }
+        if episodes_limit == Some(0) {
+            return Err(RunError::Invalid("--episodes-limit must be at least 1".into()));
+        }
+        let shard = shard.map(parse_shard).transpose()?;
+        Ok(RunConfig { suite: suite_name.to_string(), suite_version: suite.version.clone(), suite_hash: suite.fingerprint(), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard })
+    }
+
+    /// `runs/CONDITION-AGENT` (with `-shardI-N` for a shard).
+    pub fn default_out(&self, condition: &str) -> PathBuf {
+        let mut name = format!("{condition}-{}", self.agent.replace([':', '/'], "_"));
+        if let Some((i, n)) = self.shard {
+            name.push_str(&format!("-shard{i}-{n}"));
+        }
+        PathBuf::from("runs").join(name)
+    }
+}
+
+/// Combines shard folders of one run into `out`, identical to a single run. Returns the
+/// merged records and the episode keys still missing (a partial merge).
+pub fn merge(shards: &[PathBuf], out: &Path) -> Result<(Vec<EpisodeRecord>, Vec<String>), RunError> {
+    let rd = |p: &Path| std::fs::read_to_string(p).map_err(|e| io(p, e));
+    let mut cfgs: Vec<(PathBuf, RunConfig)> = Vec::new();
+    let mut recs: BTreeMap<usize, EpisodeRecord> = BTreeMap::new();
+    let mut agent: Option<AgentInfo> = None;
+    for d in shards {
+        let p = d.join("run.json");
+        let cfg: RunConfig = serde_json::from_str(&rd(&p)?).map_err(|e| io(&p, e))?;
+        for r in read_records(&d.join("episodes.jsonl"))? {
+            if let Some(old) = recs.get(&r.index)
+                && old != &r
+            {
+                return Err(RunError::Invalid(format!("{}: episode {} differs from the same episode in another shard", d.display(), r.id.key())));
+            }
+            recs.insert(r.index, r);
+        }
+        let rp = d.join("results.json");
+        if agent.is_none()
+            && let Ok(text) = std::fs::read_to_string(&rp)
+        {
+            agent = serde_json::from_str::<super::report::Results>(&text).ok().map(|r| r.agent);
+        }
+        cfgs.push((d.clone(), cfg));
+    }
+    let Some((first_dir, first)) = cfgs.first() else { return Err(RunError::Invalid("no shard folders given".into())) };
+    let mut whole = first.clone();
+    whole.shard = None;
+    for (d, c) in &cfgs {
+        let mut c2 = c.clone();
+        c2.shard = None;
+        if c2 != whole {
+            return Err(RunError::Invalid(format!("{} is a shard of another run than {}: {}", d.display(), first_dir.display(), crate::store::field_differences(&whole, &c2).join("; "))));
+        }
+    }
+    let suite = Suite::resolve(&whole.suite)?;
+    if suite.fingerprint() != whole.suite_hash {
+        return Err(RunError::Invalid(format!("the suite {} is now fingerprint {} ({}), the shards were run with {} ({})", whole.suite, suite.fingerprint(), suite.version, whole.suite_hash, whole.suite_version)));
+    }
+    let planned = plan(&suite, &whole)?;
+    let missing: Vec<String> = planned.iter().filter(|(k, _)| !recs.contains_key(k)).map(|(_, id)| id.key()).collect();
+    let dir = RunDir::open(out, &whole)?;
+    for (d, _) in &cfgs {
+        for r in recs.values() {
+            let src = d.join("frames").join(format!("{}.csv", r.id.key()));
+            if src.exists() {
+                std::fs::copy(&src, dir.frames_path(&r.id)).map_err(|e| io(&src, e))?;
+            }
+        }
+    }
+    let mut lines = String::new();
+    for r in recs.values() {
+        lines.push_str(&serde_json::to_string(r).map_err(|e| io(out, e))?);
+        lines.push('\n');
+    }
+    write_atomic(&out.join("episodes.jsonl"), lines.as_bytes())?;
+    let all: Vec<EpisodeRecord> = recs.into_values().collect();
+    let agent = match agent {
+        Some(a) => a,
+        None => AgentInfo::of(make_agent(&whole.agent.parse()?, &AgentOptions::default())?.as_ref(), &AgentOptions::default()),
+    };
+    super::report::finish(out, &suite, &whole, planned.len(), &all, &agent)?;
+    Ok((all, missing))
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
+    #[error("{0}")]
+    Invalid(String),
     #[error(transparent)]
     Suite(#[from] SuiteError),
     #[error("{0}")]
     Town(#[from] crate::town::TownError),
     #[error("{0}")]
     World(#[from] crate::world::WorldError),
-    #[error("unknown agent '{0}' (known: expert; learned drivers `cil:PATH` are not part of this build yet)")]
-    UnknownAgent(String),
+    #[error(transparent)]
+    Agent(#[from] crate::agents::spec::AgentSpecError),
+    #[error("agent '{agent}': {msg}")]
+    Rig { agent: String, msg: String },
+    #[error("{0}")]
+    Sensor(#[from] crate::sensors::render::SensorError),
     #[error("{path}: {msg}")]
     Io { path: String, msg: String },
     #[error(transparent)]
@@ -177,12 +281,29 @@ impl EpisodeRecord {
     }
 }
 
-/// Builds the driver named on the command line, once per worker.
-pub fn make_agent(name: &str) -> Result<Box<dyn Agent>, RunError> {
-    match name {
-        "expert" => Ok(Box::new(Expert::new())),
-        _ => Err(RunError::UnknownAgent(name.to_string())),
+/// What drove a run, for its provenance: the driver, whether it was privileged, the
+/// model files it loaded (hashed), and where learned drivers ran.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AgentInfo {
+    pub name: String,
+    pub privileged: bool,
+    pub rig: crate::sensors::rig::Rig,
+    pub models: Vec<crate::agents::ModelFile>,
+    pub device: crate::agents::spec::Device,
+    pub torch_threads: usize,
+}
+
+impl AgentInfo {
+    pub fn of(agent: &dyn Agent, opts: &AgentOptions) -> AgentInfo {
+        AgentInfo { name: agent.name(), privileged: agent.privileged(), rig: agent.rig(), models: agent.models(), device: opts.device, torch_threads: opts.torch_threads }
     }
+}
+
+/// Builds the driver and checks that its rig can be served (before the first episode).
+pub fn make_agent(spec: &AgentSpec, opts: &AgentOptions) -> Result<Box<dyn Agent>, RunError> {
+    let a = spec.build(opts)?;
+    a.rig().mounts().map_err(|e| RunError::Rig { agent: spec.to_string(), msg: e.to_string() })?;
+    Ok(a)
 }
 
 /// The episode records of a run's `episodes.jsonl`.
@@ -237,8 +358,9 @@ impl RunDir {
 
 /// Runs what is left of the plan into `run`; `progress(done, total, successes)` after
 /// each episode. Returns every record of the run, in plan order.
-pub fn run(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, progress: &(dyn Fn(usize, usize, usize) + Sync)) -> Result<Vec<EpisodeRecord>, RunError> {
-    make_agent(&cfg.agent)?;
+pub fn run(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, opts: &AgentOptions, progress: &(dyn Fn(usize, usize, usize) + Sync)) -> Result<Vec<EpisodeRecord>, RunError> {
+    let spec: AgentSpec = cfg.agent.parse()?;
+    make_agent(&spec, opts)?;
     let planned = plan(suite, cfg)?;
     let have = run.records()?;
     let done: BTreeSet<usize> = have.iter().map(|r| r.index).collect();
@@ -258,7 +380,7 @@ pub fn run(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, progress: 
     super::pool::for_each(
         &todo,
         jobs,
-        || -> Result<_, RunError> { Ok((BTreeMap::<(String, u32), World>::new(), make_agent(&cfg.agent)?)) },
+        || -> Result<_, RunError> { Ok((BTreeMap::<(String, u32), (World, Option<Renderer>)>::new(), make_agent(&spec, opts)?)) },
         |(worlds, agent), _, (index, id)| {
             let (rec, log) = run_one(suite, &towns, worlds, agent.as_mut(), *index, id)?;
             run.finish(&rec, &log)?;
@@ -274,7 +396,11 @@ pub fn run(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, progress: 
     Ok(records)
 }
 
-fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut BTreeMap<(String, u32), World>, agent: &mut dyn Agent, index: usize, id: &EpisodeId) -> Result<(EpisodeRecord, Vec<FrameRecord>), RunError> {
+/// A worker's worlds, one per (town, weather), each with its renderer when the driver
+/// sees: made on the worker's thread, rendering through their own GL contexts.
+type Worlds = BTreeMap<(String, u32), (World, Option<Renderer>)>;
+
+fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut Worlds, agent: &mut dyn Agent, index: usize, id: &EpisodeId) -> Result<(EpisodeRecord, Vec<FrameRecord>), RunError> {
     let cond = suite.condition(&id.condition)?;
     let town = towns[&cond.town].clone();
     let capacity = suite.traffic[&cond.town];
@@ -282,17 +408,20 @@ fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut BTre
     if !worlds.contains_key(&key) {
         // Every world of a town has room for the dynamic task's traffic, so all its
         // episodes run on the same model whichever worker takes them.
-        let w = World::with_traffic(town.clone(), Weather::by_id(id.weather).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?, vec![], capacity)?;
-        worlds.insert(key.clone(), w);
+        let rig = agent.rig();
+        let mounts = rig.mounts().map_err(|e| RunError::Rig { agent: agent.name(), msg: e.to_string() })?;
+        let w = World::with_traffic(town.clone(), Weather::by_id(id.weather).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?, mounts, capacity)?;
+        let r = if rig.is_empty() { None } else { Some(w.renderer()?) };
+        worlds.insert(key.clone(), (w, r));
     }
-    let world = worlds.get_mut(&key).expect("just inserted");
+    let (world, renderer) = worlds.get_mut(&key).expect("just inserted");
     let pairs = suite.towns[&cond.town].for_task(id.task);
     let pair = pairs.get(id.pair).ok_or_else(|| RunError::Episode { key: id.key(), msg: format!("pair {} is out of range: {} has {} {} pairs", id.pair, cond.town, pairs.len(), id.task.name()) })?;
     let route = pair_route(&town.network, pair).map_err(|msg| RunError::Episode { key: id.key(), msg })?;
     let seed = episode_seed(&suite.version, &cond.town, id);
     let traffic = if id.task.has_traffic() { capacity } else { TrafficCounts::NONE };
     let spec = EpisodeSpec { start: route.start, goal: route.goal, traffic, seed, success_radius: suite.success_radius, time_budget: Some(suite.time_budget(route.length)) };
-    let res = episode::run(world, agent, &spec, None, None).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?;
+    let res = episode::run(world, agent, &spec, renderer.as_mut(), &Rig::none(), None).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?;
     let rec = EpisodeRecord::new(index, id.clone(), &cond.town, seed, &res);
     Ok((rec, res.log))
 }

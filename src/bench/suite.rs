@@ -260,6 +260,25 @@ impl Suite {
     }
 }
 
+/// Checks that every pair of every town routes and fits its task; one line per town.
+pub fn check_pairs(s: &Suite) -> Result<Vec<String>, SuiteError> {
+    let mut out = Vec::new();
+    for (town, pairs) in &s.towns {
+        let t = Town::resolve(town).map_err(|e| s.invalid(format!("towns.{town}"), e.to_string()))?;
+        for task in [Task::Straight, Task::OneTurn, Task::Navigation] {
+            for (i, p) in pairs.for_task(task).iter().enumerate() {
+                let field = format!("towns.{town}.{} pair {i}", task.name().replace('-', "_"));
+                let r = pair_route(&t.network, p).map_err(|e| s.invalid(field.clone(), e))?;
+                if !fits(&t.network, task, &r) {
+                    return Err(s.invalid(field, format!("does not fit its task ({:.0} m, turns {:?})", r.length, turns(&t.network, &r))));
+                }
+            }
+        }
+        out.push(format!("{town}: {} straight, {} one-turn, {} navigation pairs fit their tasks", pairs.straight.len(), pairs.one_turn.len(), pairs.navigation.len()));
+    }
+    Ok(out)
+}
+
 /// What a route does: its turn connectors, and how many of them are at T-junctions.
 pub fn turns(net: &Network, r: &Route) -> (usize, usize) {
     let mut all = 0;

@@ -11,14 +11,13 @@
 
 use super::{Chunk, DatasetError, H, ROWS_PER_FILE, TARGETS, W, col, side_correction};
 use crate::actors::TrafficCounts;
-use crate::agents::expert::Expert;
 use crate::agents::noise::{NoiseKind, Noiser, Noisy};
-use crate::bench::episode::{self, EpisodeSpec, FrameSample};
+use crate::episode::{self, EpisodeSpec, FrameSample};
 use crate::bench::metrics::EventCounts;
 use crate::store::{append_jsonl, fnv, read_jsonl, write_atomic};
 use crate::rng::Rng;
 use crate::sensors::camera::CameraMount;
-use crate::sensors::depth;
+use crate::sensors::rig::{ImageKinds, Rig};
 use crate::sensors::render::Renderer;
 use crate::town::Town;
 use crate::world::{Weather, World};
@@ -39,7 +38,7 @@ const STUCK_S: f64 = 60.0;
 /// collision impulse past `COLLISION_STOP`, standing still for `STUCK_S`, not reaching the
 /// goal, or any collision event. The collector applies the first two while it drives, to
 /// stop such episodes early; this is the same rule over a whole log.
-pub fn drop_reason(log: &[crate::bench::episode::FrameRecord], ending: &episode::Ending) -> Option<String> {
+pub fn drop_reason(log: &[crate::episode::FrameRecord], ending: &episode::Ending) -> Option<String> {
     let mut still_since = 0.0;
     for r in log {
         if r.collision_vehicles + r.collision_pedestrians + r.collision_other > COLLISION_STOP {
@@ -69,6 +68,14 @@ pub struct CollectConfig {
     pub hours: f64,
     pub seed: u64,
     pub traffic: TrafficCounts,
+    /// The driver (`agents::spec`); noise is injected around it and its clean control
+    /// is the label.
+    #[serde(default = "expert_name")]
+    pub agent: String,
+}
+
+fn expert_name() -> String {
+    "expert".into()
 }
 
 /// One line of `episodes.jsonl`: what an episode was and what it kept.
@@ -122,17 +129,16 @@ pub fn episode_plan(cfg: &CollectConfig, town: &Town, e: u64) -> (u32, crate::pl
 
 /// The rows of one frame: three cameras, labels with the side correction.
 fn frame_rows(chunk: &mut Chunk, f: &FrameSample, episode: u64, weather: u32, cams: &[CameraMount]) {
-    let Some(imgs) = f.images else { return };
     let m = f.measurements;
     let clean = f.label.map_or(f.applied, |l| l.clean);
     let noise = f.label.is_some_and(|l| l.noise);
     let delta = side_correction(m.forward_speed) as f32;
-    for (ci, (img, cam)) in imgs.iter().zip(cams).enumerate() {
+    for (ci, (c, cam)) in f.cameras.iter().zip(cams).enumerate() {
+        let img = &c.images;
         let n = (img.width * img.height) as usize;
         debug_assert_eq!((img.width as usize, img.height as usize), (W, H));
         chunk.rgb.extend_from_slice(&img.rgb);
-        let active = depth::active_depth(&img.depth, W, H);
-        chunk.depth.extend(depth::to_channel(&active));
+        chunk.depth.extend_from_slice(&c.active_depth);
         chunk.depth_m.extend(img.depth.iter().map(|d| (d * 1000.0).round().clamp(0.0, 65535.0) as u16));
         chunk.seg.extend_from_slice(&img.seg);
         debug_assert_eq!(img.seg.len(), n);
@@ -181,6 +187,7 @@ fn frame_rows(chunk: &mut Chunk, f: &FrameSample, episode: u64, weather: u32, ca
 
 struct Worker {
     world: Option<(u32, World, Renderer)>,
+    agent: Box<dyn crate::agents::Agent>,
 }
 
 /// Drives episode `e`, writes its files under temporary names, and returns its entry.
@@ -191,12 +198,12 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
         // One GL context per worker: drop the old renderer before making a new one.
         w.world = None;
         let world = World::with_traffic(town.clone(), Weather::by_id(weather).map_err(|x| io(out, x))?, cams.clone(), cfg.traffic)?;
-        let r = Renderer::new(&world.model, world.weather.fog_end > 0.0)?;
+        let r = world.renderer()?;
         w.world = Some((weather, world, r));
     }
     let (_, world, renderer) = w.world.as_mut().expect("just made");
     let spec = EpisodeSpec::new(route.start, route.goal, cfg.traffic, seed);
-    let mut agent = Noisy::new(Expert::new(), Noiser::new(noise, seed));
+    let mut agent = Noisy::new(&mut *w.agent, Noiser::new(noise, seed));
     let meta = serde_json::json!({"town": town.name, "collection_seed": cfg.seed, "episode": e, "format": "mjdrive-cil-1"}).to_string();
     let mut chunk = Chunk::default();
     let mut files: Vec<String> = vec![];
@@ -235,7 +242,7 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
         ControlFlow::Continue(())
     };
     let net = town.network.clone();
-    let res = episode::run(world, &mut agent, &spec, Some(renderer), Some(&mut sink)).map_err(|x| io(out, x))?;
+    let res = episode::run(world, &mut agent, &spec, Some(renderer), &Rig::protocol(ImageKinds::ALL), Some(&mut sink)).map_err(|x| io(out, x))?;
     if let Some(x) = err {
         return Err(x);
     }
@@ -330,7 +337,14 @@ pub fn collect(cfg: &CollectConfig, out: &Path, jobs: usize, progress: &(dyn Fn(
     std::thread::scope(|sc| {
         for _ in 0..jobs.max(1) {
             sc.spawn(|| {
-                let mut w = Worker { world: None };
+                let agent = match cfg.agent.parse::<crate::agents::spec::AgentSpec>().map_err(|e| e.to_string()).and_then(|a| a.build(&Default::default()).map_err(|e| e.to_string())) {
+                    Ok(a) => a,
+                    Err(msg) => {
+                        failure.lock().expect("no worker panicked").get_or_insert(CollectError::Io { path: out.display().to_string(), msg });
+                        return;
+                    }
+                };
+                let mut w = Worker { world: None, agent };
                 loop {
                     if failure.lock().expect("no worker panicked").is_some() {
                         return;

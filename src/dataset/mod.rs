@@ -244,3 +244,68 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
     s.noise_share = if s.frames > 0 { noisy as f64 / s.frames as f64 } else { 0.0 };
     Ok(s)
 }
+
+/// A contact sheet: rows `index..index+count` (over all files in name order), each as
+/// RGB, active depth and segmentation with its labels.
+pub fn contact_sheet(dir: &Path, index: usize, count: usize) -> Result<image::RgbImage, DatasetError> {
+    if count == 0 || count > 60 {
+        return Err(fe(dir, "--count must be in 1..=60"));
+    }
+    let mut rows: Vec<(std::sync::Arc<Chunk>, usize)> = Vec::new();
+    let mut skip = index;
+    for f in files(dir)? {
+        if rows.len() >= count {
+            break;
+        }
+        let c = std::sync::Arc::new(Chunk::read(&f)?);
+        let n = c.rows();
+        if skip >= n {
+            skip -= n;
+            continue;
+        }
+        for r in skip..n.min(skip + count - rows.len()) {
+            rows.push((c.clone(), r));
+        }
+        skip = 0;
+    }
+    if rows.is_empty() {
+        return Err(fe(dir, format!("no row {index} (the dataset has fewer rows)")));
+    }
+    use crate::town::geom::{Aabb, v2};
+    use image::{Rgb, RgbImage};
+    let (tw, th) = (W as u32, H as u32);
+    let strip = 16u32;
+    let bounds = Aabb { min: v2(0.0, 0.0), max: v2((3 * tw + 20) as f64, (rows.len() as u32 * (th + strip)) as f64) };
+    let mut cv = crate::draw::MapCanvas::new(bounds, 1.0, Rgb([255, 255, 255]));
+    let px = H * W;
+    let palette = crate::sensors::seg::PALETTE;
+    for (k, (c, r)) in rows.iter().enumerate() {
+        let y0 = k as u32 * (th + strip);
+        let rgb = RgbImage::from_fn(tw, th, |x, y| {
+            let o = (r * px + (y * tw + x) as usize) * 3;
+            Rgb([c.rgb[o], c.rgb[o + 1], c.rgb[o + 2]])
+        });
+        let dep = RgbImage::from_fn(tw, th, |x, y| {
+            let v = c.depth[r * px + (y * tw + x) as usize];
+            Rgb([v, v, v])
+        });
+        let seg = RgbImage::from_fn(tw, th, |x, y| Rgb(palette[(c.seg[r * px + (y * tw + x) as usize] as usize).min(palette.len() - 1)]));
+        for (i, img) in [rgb, dep, seg].iter().enumerate() {
+            image::imageops::overlay(&mut cv.img, img, (i as u32 * (tw + 10)) as i64, y0 as i64);
+        }
+        let text = format!(
+            "ROW {} CAM {} STEER {:.3} GAS {:.2} BRAKE {:.2} CMD {} V {:.1} NOISE {}",
+            index + k,
+            c.camera[*r],
+            c.target(*r, col::STEER),
+            c.target(*r, col::GAS),
+            c.target(*r, col::BRAKE),
+            c.target(*r, col::COMMAND),
+            c.target(*r, col::SPEED),
+            c.target(*r, col::NOISE)
+        );
+        let yc = bounds.max.y - (y0 + th + strip / 2) as f64;
+        cv.label(v2(bounds.max.x / 2.0, yc), &text, 2, Rgb([255, 255, 255]));
+    }
+    Ok(cv.img)
+}

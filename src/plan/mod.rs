@@ -10,7 +10,7 @@ use crate::rng::Rng;
 use crate::town::Town;
 use crate::town::geom::{V2, point_at, project, wrap_angle};
 use crate::town::network::{LaneKind, Network, NodeKind, Turn};
-use crate::world::Pose2;
+use crate::town::geom::Pose2;
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 

@@ -28,13 +28,16 @@ pub enum GlError {
 pub struct GlContext {
     ctx: *mut c_void,
     // The default framebuffer OSMesa draws into; MuJoCo uses its own FBO, so it stays small.
-    _buffer: Vec<u8>,
+    buffer: Vec<u8>,
     _not_send: PhantomData<*const ()>,
 }
 
+const BUF_W: usize = 64;
+const BUF_H: usize = 64;
+
 impl GlContext {
     pub fn new() -> Result<GlContext, GlError> {
-        let (w, h) = (64, 64);
+        let (w, h) = (BUF_W, BUF_H);
         let mut buffer = vec![0u8; 4 * w * h];
         // SAFETY: plain C calls; the buffer outlives the context (both owned by self).
         unsafe {
@@ -46,8 +49,17 @@ impl GlContext {
                 OSMesaDestroyContext(ctx);
                 return Err(GlError::MakeCurrent);
             }
-            Ok(GlContext { ctx, _buffer: buffer, _not_send: PhantomData })
+            Ok(GlContext { ctx, buffer, _not_send: PhantomData })
         }
+    }
+
+    /// Makes this context current on the calling thread. A thread may own several
+    /// contexts (a worker with worlds for several weathers); each render makes its own
+    /// current first, so it never draws through another's.
+    pub fn make_current(&mut self) -> Result<(), GlError> {
+        // SAFETY: ctx and buffer are alive and owned by self; same thread (not Send).
+        let ok = unsafe { OSMesaMakeCurrent(self.ctx, self.buffer.as_mut_ptr().cast(), GL_UNSIGNED_BYTE, BUF_W as i32, BUF_H as i32) };
+        if ok == 0 { Err(GlError::MakeCurrent) } else { Ok(()) }
     }
 }
 

@@ -24,6 +24,8 @@ pub enum SensorError {
     NoCamera(usize),
     #[error("reading pixels failed: {0}")]
     Read(String),
+    #[error(transparent)]
+    Png(#[from] super::png::PngError),
 }
 
 /// Which images to produce.
@@ -74,7 +76,22 @@ pub struct Renderer {
     /// Per geom: an rgba and emission that replace the model's in RGB (traffic lamps).
     colours: Vec<Option<([f32; 4], f32)>>,
     // Dropped last: the GL context must outlive everything MuJoCo made in it.
-    _gl: GlContext,
+    gl: GlContext,
+}
+
+impl Drop for Renderer {
+    fn drop(&mut self) {
+        // MuJoCo frees its GL objects in whatever context is current: make it ours.
+        let _ = self.gl.make_current();
+    }
+}
+
+/// What the world tells the renderer each frame: whether its weather has fog, and the
+/// geoms whose colours change (traffic lamps: geom id, rgba, emission).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SceneState {
+    pub fog: bool,
+    pub colours: Vec<(usize, [f32; 4], f32)>,
 }
 
 impl Renderer {
@@ -97,7 +114,7 @@ impl Renderer {
             rgb_buf: vec![0; 3 * n],
             depth_buf: vec![0.0; n],
             colours: vec![None; model.ffi().ngeom as usize],
-            _gl: gl,
+            gl,
         })
     }
 
@@ -111,7 +128,14 @@ impl Renderer {
         }
     }
 
+    /// Fog and lamp colours from the world's state (`World::scene_state`).
+    pub fn set_state(&mut self, s: &SceneState) {
+        self.fog = s.fog;
+        self.set_geom_colours(&s.colours);
+    }
+
     pub fn render<M: ModelType>(&mut self, data: &mut MjData<M>, camera: usize, view: View, want: Want, mount: &CameraMount) -> Result<Images, SensorError> {
+        self.gl.make_current()?;
         if camera >= data.model().ffi().ncam as usize {
             return Err(SensorError::NoCamera(camera));
         }
@@ -161,7 +185,7 @@ impl Renderer {
         if want.seg {
             // Weather effects are not objects: redo the scene without them.
             let mut opt = self.opt.clone();
-            opt.geomgroup[crate::world::WEATHER_GROUP as usize] = 0;
+            opt.geomgroup[super::WEATHER_GROUP as usize] = 0;
             self.scene.update(data, &opt, &self.pert, &mut cam);
             if view == View::Network {
                 self.network_frustum(near, mount);

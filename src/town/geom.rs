@@ -376,6 +376,14 @@ pub fn offset_polyline(pts: &[V2], off: f64) -> Vec<V2> {
         .collect()
 }
 
+/// A 2D pose on the map (x, y in m, yaw in rad, counter-clockwise).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Pose2 {
+    pub x: f64,
+    pub y: f64,
+    pub yaw: f64,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

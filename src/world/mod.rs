@@ -51,13 +51,7 @@ pub enum Divergence {
     Runaway { speed: f64, time: f64 },
 }
 
-/// A 2D pose on the map (x, y in m, yaw in rad).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct Pose2 {
-    pub x: f64,
-    pub y: f64,
-    pub yaw: f64,
-}
+pub use crate::town::geom::Pose2;
 
 /// What the car reports each control step.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -171,8 +165,12 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], cap
     (s, vehicle)
 }
 
-/// Geom group of weather effects (rain streaks): drawn in RGB, left out of segmentation.
-pub const WEATHER_GROUP: u32 = 2;
+pub use crate::sensors::WEATHER_GROUP;
+
+/// The ego counts as committed to a junction (see `World::ego_occupancy`) within its
+/// braking distance at this deceleration (m/s^2) plus this margin (m) of the line.
+const COMMIT_DECEL: f64 = 3.0;
+const COMMIT_MARGIN: f64 = 5.0;
 /// Rain streaks fill a box around the car this big (m: ahead/behind, sideways, up).
 const RAIN_BOX: [f64; 3] = [30.0, 16.0, 6.0];
 /// Fall speed of the streak field (m per control step).
@@ -244,8 +242,6 @@ pub struct World {
     accel: [f64; 3],
     fractions: Fractions,
     impulses: Impulses,
-    /// Junction connectors the ego driver has claimed (see `actors::vehicles`).
-    ego_claims: Vec<usize>,
     /// Where the actor bodies were last placed (x, y, z, yaw), NPCs then walkers.
     placed: Vec<[f64; 4]>,
 }
@@ -330,7 +326,6 @@ impl World {
             accel: [0.0; 3],
             fractions: Fractions::default(),
             impulses: Impulses::default(),
-            ego_claims: vec![],
             placed: vec![],
         };
         let p = start_poses(&w.town)[0];
@@ -386,7 +381,6 @@ impl World {
         self.prev_vel = [0.0; 3];
         self.accel = [0.0; 3];
         self.impulses = Impulses::default();
-        self.ego_claims.clear();
         self.fractions = self.town.network.footprint_fractions(&self.footprint());
     }
 
@@ -404,14 +398,33 @@ impl World {
         Body2 { pos: fp.centre, yaw: fp.yaw, speed: v2(v[0], v[1]).dot(V2::from_angle(fp.yaw)), half_len: EGO_LENGTH / 2.0, half_wid: EGO_WIDTH / 2.0 }
     }
 
-    /// Sets the junction connectors the ego's driver claims for the next step (the
-    /// expert takes part in the junction rule of `actors::vehicles`; other drivers don't).
-    pub fn set_ego_claims(&mut self, claims: Vec<usize>) {
-        self.ego_claims = claims;
+    /// The T-junction connectors the traffic treats as taken by the ego car, from what
+    /// anyone could observe of it (pose and speed), whichever driver it has: the
+    /// connectors its body is on, and, when it approaches a T-junction too fast to stop
+    /// before the line (its braking distance at 3 m/s^2 plus 5 m), every connector it
+    /// could take from its lane (a turn it means to make cannot be seen).
+    pub fn ego_occupancy(&self) -> Vec<usize> {
+        let ego = self.ego_body();
+        let mut out = self.connectors_under_ego(&ego);
+        let net = &self.town.network;
+        if ego.speed > 0.5
+            && let Some((lp, _)) = crate::plan::locate(net, ego.pos, ego.yaw)
+            && !matches!(net.lanes[lp.lane].kind, LaneKind::Connector { .. })
+        {
+            let lane = &net.lanes[lp.lane];
+            let gap = lane.length - lp.s - ego.half_len;
+            if gap < ego.speed * ego.speed / (2.0 * COMMIT_DECEL) + COMMIT_MARGIN {
+                for &c in &lane.next {
+                    if crate::actors::vehicles::junction_entry(net, c).is_some() && !out.contains(&c) {
+                        out.push(c);
+                    }
+                }
+            }
+        }
+        out
     }
 
-    /// The T-junction connectors the car's body is on, whichever driver it has: NPCs
-    /// treat them as taken.
+    /// The T-junction connectors the car's body is on.
     fn connectors_under_ego(&self, ego: &Body2) -> Vec<usize> {
         let net = &self.town.network;
         let Some(j) = net.junctions.iter().position(|j| (ego.pos - j.pos).x.abs() < j.extent + 2.0 && (ego.pos - j.pos).y.abs() < j.extent + 2.0) else {
@@ -451,6 +464,52 @@ impl World {
             }
         }
         out
+    }
+
+    /// What the renderer needs of the world's state this frame: fog, lamp colours.
+    pub fn scene_state(&self) -> crate::sensors::render::SceneState {
+        crate::sensors::render::SceneState { fog: self.weather.fog_end > 0.0, colours: self.lamp_colours() }
+    }
+
+    /// A renderer for this world's model, on the calling thread.
+    pub fn renderer(&self) -> Result<crate::sensors::render::Renderer, crate::sensors::render::SensorError> {
+        crate::sensors::render::Renderer::new(&self.model, self.weather.fog_end > 0.0)
+    }
+
+    /// Renders world camera `camera` with the world's current fog and lamp state.
+    pub fn render(&mut self, r: &mut crate::sensors::render::Renderer, camera: usize, view: crate::sensors::render::View, want: crate::sensors::render::Want) -> Result<crate::sensors::render::Images, crate::sensors::render::SensorError> {
+        r.set_state(&self.scene_state());
+        let mount = self.cameras.get(camera).cloned().ok_or(crate::sensors::render::SensorError::NoCamera(camera))?;
+        r.render(&mut self.data, camera, view, want, &mount)
+    }
+
+    /// Every camera of the world as PNGs in `out` (`bench render`): the full 800x600
+    /// RGB, depth (16-bit mm and an 8-bit preview) and segmentation, and the 200x88
+    /// network views with active depth. Returns the files written.
+    pub fn save_views(&mut self, r: &mut crate::sensors::render::Renderer, out: &std::path::Path) -> Result<Vec<std::path::PathBuf>, crate::sensors::render::SensorError> {
+        use crate::sensors::render::{View, Want};
+        use crate::sensors::{depth, png};
+        let mut files = vec![];
+        for i in 0..self.cameras.len() {
+            let n = self.cameras[i].name.clone();
+            let mut put = |name: String| {
+                let p = out.join(name);
+                files.push(p.clone());
+                p
+            };
+            let full = self.render(r, i, View::Full { width: 800, height: 600 }, Want::ALL)?;
+            png::save_rgb(&full, &put(format!("{n}_rgb.png")))?;
+            png::save_depth_mm(&full.depth, 800, 600, &put(format!("{n}_depth_mm.png")))?;
+            png::save_depth_preview(&full.depth, 800, 600, &put(format!("{n}_depth_preview.png")))?;
+            png::save_seg(&full.seg, 800, 600, &put(format!("{n}_seg.png")))?;
+            let net = self.render(r, i, View::Network, Want::ALL)?;
+            png::save_rgb(&net, &put(format!("{n}_net_rgb.png")))?;
+            png::save_depth_mm(&net.depth, net.width, net.height, &put(format!("{n}_net_depth_mm.png")))?;
+            let active = depth::active_depth(&net.depth, net.width as usize, net.height as usize);
+            png::save_gray(&depth::to_channel(&active), net.width, net.height, &put(format!("{n}_net_active_depth.png")))?;
+            png::save_seg(&net.seg, net.width, net.height, &put(format!("{n}_net_seg.png")))?;
+        }
+        Ok(files)
     }
 
     /// Where each actor body goes: (x, y, z, yaw), NPCs then walkers.
@@ -540,8 +599,7 @@ impl World {
         if !self.actors.npcs.is_empty() || !self.actors.walkers.is_empty() {
             let ego = self.ego_body();
             let t = self.time();
-            let mut taken = std::mem::take(&mut self.ego_claims);
-            taken.extend(self.connectors_under_ego(&ego));
+            let taken = self.ego_occupancy();
             self.actors.step(&self.town.network, t, ego, &taken, CONTROL_DT);
         }
         let to = self.actor_poses();

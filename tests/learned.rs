@@ -1,0 +1,297 @@
+//! Learned drivers in the loop: the steppable episode and its sensor rigs, privileged
+//! data only for privileged drivers, one GL context per renderer made current on every
+//! render, TorchScript drivers in `bench run` (built and traced here from Rust, no
+//! Python), their errors, determinism and provenance, and the traffic's fairness rule.
+
+use mjdrive::actors::TrafficCounts;
+use mjdrive::agents::spec::AgentOptions;
+use mjdrive::agents::torchscript::{ExampleNet, TorchScriptAgent, TsConfig, example_module};
+use mjdrive::agents::{Agent, AgentError, Observation};
+use mjdrive::episode::{self, Episode, EpisodeSpec};
+use mjdrive::sensors::camera::CameraMount;
+use mjdrive::sensors::render::{View, Want};
+use mjdrive::sensors::rig::{ImageKinds, Rig};
+use mjdrive::town::Town;
+use mjdrive::world::{Control, Weather, World};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+
+fn bench(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_bench")).args(args).output().expect("run bench")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mjdrive-learned-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn ok(out: &std::process::Output) {
+    assert!(out.status.success(), "stdout: {}\nstderr: {}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+}
+
+/// The CoRL 2017 suite with budgets four to six times shorter (an untrained network uses
+/// its whole budget), re-fingerprinted as a new suite version must be.
+fn short_suite(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/corl2017.toml")).unwrap();
+    let text = text.replace("version = \"corl2017-mjdrive-2\"", "version = \"short-budget-test\"").replace("budget_speed_kmh = 10.0", "budget_speed_kmh = 60.0").replace("budget_extra_s = 10.0", "budget_extra_s = 2.0");
+    let s: mjdrive::bench::suite::Suite = toml::from_str(&text).unwrap();
+    let old = format!("scoring_hash = \"{}\"", s.scoring_hash);
+    let text = text.replace(&old, &format!("scoring_hash = \"{}\"", mjdrive::bench::suite::scoring_fingerprint(&s)));
+    let p = dir.join("short.toml");
+    std::fs::write(&p, text).unwrap();
+    mjdrive::bench::suite::Suite::resolve(p.to_str().unwrap()).unwrap();
+    p
+}
+
+fn ef_config() -> TsConfig {
+    TsConfig { images: vec!["rgb".into(), "active_depth".into()], dtype: "uint8".into() }
+}
+
+fn tiny_model(dir: &Path) -> PathBuf {
+    let p = dir.join("tiny.pt");
+    example_module(ExampleNet::Tiny, &ef_config(), 7, &p).unwrap();
+    p
+}
+
+/// Drives straight at a fixed throttle and records what it was shown.
+struct Probe {
+    rig: Rig,
+    seen: Vec<(usize, bool)>,
+}
+
+impl Agent for Probe {
+    fn name(&self) -> String {
+        "probe".into()
+    }
+    fn rig(&self) -> Rig {
+        self.rig.clone()
+    }
+    fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
+        self.seen.push((obs.cameras.len(), obs.privileged.is_some()));
+        for c in obs.cameras {
+            assert_eq!(c.images.rgb.len(), 200 * 88 * 3);
+            assert_eq!(c.active_depth.len(), if self.rig.images.active_depth { 200 * 88 } else { 0 });
+            assert!(c.images.seg.is_empty(), "only what the rig asks for is rendered");
+        }
+        Ok(Control { steer: 0.0, throttle: 0.4, brake: 0.0 })
+    }
+}
+
+fn world(cams: Vec<CameraMount>) -> (Arc<Town>, World) {
+    let t = Arc::new(Town::resolve("town2").unwrap());
+    let w = World::with_traffic(t.clone(), Weather::by_id(14).unwrap(), cams, TrafficCounts { vehicles: 5, pedestrians: 5 }).unwrap();
+    (t, w)
+}
+
+#[test]
+fn the_episode_renders_the_agents_rig_and_hides_the_world_from_unprivileged_drivers() {
+    let (t, mut w) = world(CameraMount::protocol_set());
+    let r = mjdrive::plan::random_route(&t, 1, 100.0);
+    let spec = EpisodeSpec::new(r.start, r.goal, TrafficCounts { vehicles: 5, pedestrians: 5 }, 3);
+    let mut renderer = w.renderer().unwrap();
+    let mut probe = Probe { rig: Rig::centre(ImageKinds { rgb: true, active_depth: true, ..ImageKinds::NONE }), seen: vec![] };
+    let mut short = spec.clone();
+    short.time_budget = Some(2.0);
+    let res = episode::run(&mut w, &mut probe, &short, Some(&mut renderer), &Rig::none(), None).unwrap();
+    assert_eq!(res.frames, 21);
+    assert!(probe.seen.iter().all(|&(cams, privileged)| cams == 1 && !privileged), "{:?}", probe.seen);
+    // Without a renderer a seeing rig is refused before anything is driven.
+    let err = Episode::reset(&mut w, None, &short, &probe.rig, false).err().expect("refused").to_string();
+    assert!(err.contains("no renderer"), "{err}");
+    // A world without the rig's camera: the error names it.
+    let (_, mut bare) = world(vec![]);
+    let err = Episode::reset(&mut bare, None, &short, &probe.rig, false).err().expect("refused").to_string();
+    assert!(err.contains("'center'") && err.contains("none"), "{err}");
+}
+
+#[test]
+fn stepping_an_episode_by_hand_gives_the_same_log_as_the_loop() {
+    let (t, mut w) = world(vec![]);
+    let r = mjdrive::plan::random_route(&t, 4, 100.0);
+    let mut spec = EpisodeSpec::new(r.start, r.goal, TrafficCounts { vehicles: 5, pedestrians: 5 }, 9);
+    spec.time_budget = Some(15.0);
+    let looped = episode::run(&mut w, &mut mjdrive::agents::expert::Expert::new(), &spec, None, &Rig::none(), None).unwrap();
+    let mut expert = mjdrive::agents::expert::Expert::new();
+    expert.reset();
+    let mut ep = Episode::reset(&mut w, None, &spec, &Rig::none(), true).unwrap();
+    while ep.done().is_none() {
+        let c = expert.act(&ep.obs()).unwrap();
+        let step = ep.step(c);
+        assert!(step.obs.privileged.is_some());
+        assert_eq!(step.info.frame as usize + 1, step.obs.measurements.frame as usize + 1);
+    }
+    let by_hand = ep.finish();
+    assert_eq!(by_hand.ending, looped.ending);
+    assert!(by_hand.log == looped.log, "the logs differ");
+}
+
+#[test]
+fn renderers_of_two_worlds_on_one_thread_each_draw_through_their_own_context() {
+    // A worker caches worlds for several weathers; their renders must not interfere.
+    let t = Arc::new(Town::resolve("town1").unwrap());
+    let cam = vec![CameraMount::protocol_set()[0].clone()];
+    let mut a = World::new(t.clone(), Weather::by_id(1).unwrap(), cam.clone()).unwrap();
+    let mut b = World::new(t.clone(), Weather::by_id(6).unwrap(), cam.clone()).unwrap();
+    for w in [&mut a, &mut b] {
+        let p = w.pose(3).unwrap();
+        w.reset(p);
+    }
+    let alone = {
+        let mut r = a.renderer().unwrap();
+        a.render(&mut r, 0, View::Network, Want::ALL).unwrap()
+    };
+    let mut ra = a.renderer().unwrap();
+    let mut rb = b.renderer().unwrap();
+    let b1 = b.render(&mut rb, 0, View::Network, Want::ALL).unwrap();
+    let a1 = a.render(&mut ra, 0, View::Network, Want::ALL).unwrap();
+    let b2 = b.render(&mut rb, 0, View::Network, Want::ALL).unwrap();
+    assert!(a1 == alone, "world A rendered through another context");
+    assert!(b1 == b2);
+    assert!(a1.rgb != b1.rgb, "two weathers look different");
+}
+
+#[test]
+fn a_torchscript_driver_runs_the_benchmark_with_images_deterministically() {
+    let d = tmp("run");
+    let model = tiny_model(&d);
+    let suite = short_suite(&d);
+    let agent = format!("torchscript:{}", model.display());
+    let args = |out: &Path, jobs: &str| -> Vec<String> {
+        ["run", "--suite", suite.to_str().unwrap(), "--condition", "new-town-weather", "--tasks", "straight,navigation-dynamic", "--episodes-limit", "2", "--jobs", jobs, "--agent", &agent, "--out", out.to_str().unwrap()].iter().map(|s| s.to_string()).collect()
+    };
+    let (a, b) = (d.join("a"), d.join("b"));
+    ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&a, "1")).output().unwrap());
+    ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&b, "2")).output().unwrap());
+    let recs = mjdrive::bench::runner::read_records(&a.join("episodes.jsonl")).unwrap();
+    assert_eq!(recs.len(), 4);
+    for r in &recs {
+        assert!(!r.ending.starts_with("failed"), "{}: {}", r.id.key(), r.ending);
+        let fa = std::fs::read(a.join("frames").join(format!("{}.csv", r.id.key()))).unwrap();
+        let fb = std::fs::read(b.join("frames").join(format!("{}.csv", r.id.key()))).unwrap();
+        assert!(fa == fb, "frame logs of {} differ between runs", r.id.key());
+        // The network drives: its controls are not constant.
+        let log = episode::parse_frames_csv(&String::from_utf8(fa).unwrap()).unwrap();
+        assert!(log.windows(2).any(|w| w[0].steer != w[1].steer), "{}", r.id.key());
+    }
+    let res = mjdrive::bench::report::load(&a).unwrap();
+    assert!(!res.agent.privileged);
+    assert_eq!(res.agent.rig.cameras, vec!["center".to_string()]);
+    assert_eq!(res.agent.models.len(), 1);
+    let bytes = std::fs::read(&model).unwrap();
+    assert_eq!(res.agent.models[0].fnv1a64, format!("{:016x}", mjdrive::store::fnv_bytes(&bytes)));
+    assert_eq!(res.provenance.libtorch, "2.15.0");
+    let summary = std::fs::read_to_string(a.join("summary.md")).unwrap();
+    assert!(summary.contains("not privileged") && summary.contains("fnv1a64"), "{summary}");
+}
+
+#[test]
+fn the_rust_module_and_its_torchscript_file_agree() {
+    // The file loaded back gives finite controls from a rendered frame, and the same
+    // ones each time (batch 1 on CPU is deterministic).
+    let d = tmp("agree");
+    let model = tiny_model(&d);
+    let mut agent = TorchScriptAgent::load(&model, &AgentOptions::default()).unwrap();
+    assert_eq!(agent.rig(), Rig::centre(ImageKinds { rgb: true, active_depth: true, ..ImageKinds::NONE }));
+    let (t, mut w) = world(vec![CameraMount::protocol_set()[0].clone()]);
+    let p = w.pose(2).unwrap();
+    w.reset(p);
+    let mut r = w.renderer().unwrap();
+    let images = w.render(&mut r, 0, View::Network, Want::RGBD).unwrap();
+    let ad = mjdrive::sensors::depth::to_channel(&mjdrive::sensors::depth::active_depth(&images.depth, 200, 88));
+    let cam = mjdrive::sensors::rig::CameraImages { camera: "center".into(), images, active_depth: ad };
+    let m = w.measurements();
+    let mut controls = vec![];
+    for command in [mjdrive::plan::Command::FollowLane, mjdrive::plan::Command::Left, mjdrive::plan::Command::FollowLane] {
+        let obs = Observation { measurements: &m, command, cameras: std::slice::from_ref(&cam), privileged: None };
+        controls.push(agent.act(&obs).unwrap());
+    }
+    assert!(controls.iter().all(|c| c.steer.is_finite() && c.throttle.is_finite() && c.brake.is_finite()));
+    assert_eq!(controls[0], controls[2], "same input, same output");
+    assert_ne!(controls[0], controls[1], "the command selects another branch");
+    drop(t);
+}
+
+#[test]
+fn bad_torchscript_files_are_one_line_errors_naming_the_file() {
+    let d = tmp("bad");
+    let run = |agent: &str| {
+        let out = bench(&["run", "--condition", "new-town", "--episodes-limit", "1", "--tasks", "straight", "--agent", agent, "--out", d.join("run").to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(1), "{agent}");
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        err
+    };
+    // Not a TorchScript file at all.
+    let junk = d.join("junk.pt");
+    std::fs::write(&junk, b"this is not a zip archive").unwrap();
+    let e = run(&format!("torchscript:{}", junk.display()));
+    assert!(e.contains("junk.pt") && e.contains("not a TorchScript module"), "{e}");
+    // A truncated model.
+    let model = tiny_model(&d);
+    let bytes = std::fs::read(&model).unwrap();
+    let cut = d.join("cut.pt");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let e = run(&format!("torchscript:{}", cut.display()));
+    assert!(e.contains("cut.pt") && e.contains("not a TorchScript module"), "{e}");
+    // The right format, the wrong signature: forward takes one tensor.
+    let one = d.join("one_input.pt");
+    let mut f = |x: &[tch::Tensor]| vec![x[0].to_kind(tch::Kind::Float).mean(tch::Kind::Float).view([1, 1]).repeat([1, 3])];
+    tch::CModule::create_by_tracing("OneInput", "forward", &[tch::Tensor::zeros([1, 3, 88, 200], (tch::Kind::Uint8, tch::Device::Cpu))], &mut f).unwrap().save(&one).unwrap();
+    let e = run(&format!("torchscript:{}", one.display()));
+    assert!(e.contains("one_input.pt") && e.contains("wrong signature"), "{e}");
+    // A config asking for what no rig serves.
+    let lidar = d.join("lidar.pt");
+    std::fs::copy(&model, &lidar).unwrap();
+    std::fs::write(d.join("lidar.json"), r#"{"images": ["rgb", "lidar"]}"#).unwrap();
+    let e = run(&format!("torchscript:{}", lidar.display()));
+    assert!(e.contains("lidar.pt") && e.contains("'lidar'"), "{e}");
+    // A missing file and an unknown agent kind.
+    let e = run("torchscript:/no/such/model.pt");
+    assert!(e.contains("/no/such/model.pt") && e.contains("cannot read"), "{e}");
+    let e = run("cil:/no/model");
+    assert!(e.contains("unknown agent 'cil:/no/model'"), "{e}");
+}
+
+#[test]
+fn the_traffic_sees_every_ego_by_its_pose_and_speed_not_its_driver() {
+    // A car running at a T-junction counts as committed, whoever drives it: the traffic
+    // treats every connector from its lane as taken once it could no longer stop.
+    let t = Arc::new(Town::resolve("town1").unwrap());
+    let net = &t.network;
+    let lane = (0..net.lanes.len())
+        .find(|&l| !matches!(net.lanes[l].kind, mjdrive::town::network::LaneKind::Connector { .. }) && net.lanes[l].length > 60.0 && net.lanes[l].next.iter().any(|&c| mjdrive::actors::vehicles::junction_entry(net, c).is_some()))
+        .expect("a road lane into a T-junction");
+    let mut w = World::new(t.clone(), Weather::by_id(1).unwrap(), vec![]).unwrap();
+    let start = mjdrive::plan::LanePos { lane, s: net.lanes[lane].length - 45.0 };
+    w.reset(start.pose(net));
+    assert!(w.ego_occupancy().is_empty(), "at rest, far from the junction");
+    let mut committed = None;
+    for k in 0..60 {
+        w.step(Control { steer: 0.0, throttle: 0.7, brake: 0.0 }).unwrap();
+        if !w.ego_occupancy().is_empty() {
+            committed = Some(k);
+            break;
+        }
+    }
+    let k = committed.expect("the approaching car was seen as committed");
+    let occ = w.ego_occupancy();
+    for c in &net.lanes[lane].next {
+        assert!(occ.contains(c), "connector {c} of the lane is taken: {occ:?}");
+    }
+    assert!(k > 5, "not before it is close and fast");
+}
+
+#[test]
+fn the_reference_driver_regression_slice_matches_its_golden_results() {
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/reference.json");
+    let text = std::fs::read_to_string(&golden).unwrap();
+    let g: mjdrive::bench::report::Results = serde_json::from_str(&text).unwrap();
+    assert!(g.results.iter().all(|r| r.success_rate > 0.0 && r.success_rate < 100.0), "the slice must be able to catch a change of success either way");
+    let d = tmp("reference");
+    let out = bench(&["run", "--condition", "new-town-weather", "--tasks", "one-turn,navigation,navigation-dynamic", "--episodes-limit", "4", "--agent", "reference", "--out", d.to_str().unwrap(), "--check", golden.to_str().unwrap()]);
+    ok(&out);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("every metric matches"));
+}
