@@ -2,7 +2,9 @@
 # The project's main job (README "Quick start"). Installs what is missing, builds
 # `bench`, and runs the pipeline that exists so far: both towns generated, checked in
 # MuJoCo and written to out/ (MJCF, bird-view maps, figures); every camera rendered in
-# each town under a training and a test weather; and the throughput benchmark.
+# each town under a training and a test weather; the throughput benchmark (learned
+# driver in the loop included); the expert's benchmark, bar and a small dataset; and a
+# TorchScript driver on a benchmark slice.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh
@@ -27,3 +29,7 @@ done
 # A small imitation-learning dataset (3 minutes of driving) and its statistics.
 "$BENCH" collect --town town1 --weathers 1,3,6,8 --hours 0.05 --out out/dataset-town1 | tee out/dataset-town1.txt
 "$BENCH" dataset stats out/dataset-town1 | tee -a out/dataset-town1.txt
+# A learned driver in the loop: a CIL-sized TorchScript network (untrained, traced from
+# Rust) on RGB + active depth, on a slice of the new-town-weather condition.
+"$BENCH" torchscript-example --net cil-sized --images rgb,active_depth -o out/cil_sized_ef.pt
+"$BENCH" run --condition new-town-weather --agent torchscript:out/cil_sized_ef.pt --episodes-limit 5 --out out/run-new-town-weather-cil-sized | tee out/run-new-town-weather-cil-sized.txt

@@ -259,6 +259,27 @@ enum Cmd {
         #[arg(long, default_value_t = 50)]
         pedestrians: usize,
     },
+    /// Write an example TorchScript driver (seeded random weights, traced from Rust) and
+    /// its config sidecar, to try `--agent torchscript:FILE` or time the loop without
+    /// PyTorch. examples/export_torchscript.py does the same from PyTorch.
+    TorchscriptExample {
+        /// tiny (one convolution; loads and runs in milliseconds) or cil-sized (the CIL
+        /// network's shape, about 7 M parameters).
+        #[arg(long, value_enum, default_value = "tiny")]
+        net: NetArg,
+        /// Input channels, in order (comma-separated): rgb, active_depth, depth, seg.
+        #[arg(long, default_value = "rgb")]
+        images: String,
+        /// Input dtype: uint8 or float32.
+        #[arg(long, default_value = "uint8")]
+        dtype: String,
+        /// Weight seed.
+        #[arg(long, default_value_t = 0)]
+        seed: i64,
+        /// Output file (the config goes next to it, same name with .json).
+        #[arg(short, long, default_value = "model.pt")]
+        out: PathBuf,
+    },
     /// Inspect a dataset: statistics and file checks, contact sheets.
     Dataset {
         #[command(subcommand)]
@@ -337,6 +358,12 @@ impl From<DeviceArg> for Device {
             DeviceArg::Auto => Device::Auto,
         }
     }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum NetArg {
+    Tiny,
+    CilSized,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -477,6 +504,17 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Suite { cmd } => suite_cmd(cmd),
         Cmd::Collect { town, weathers, hours, out, agent, jobs, seed, vehicles, pedestrians } => collect(&town, weathers, hours, &out, &agent, jobs, seed, TrafficCounts { vehicles, pedestrians }),
         Cmd::Dataset { cmd } => dataset(cmd),
+        Cmd::TorchscriptExample { net, images, dtype, seed, out } => {
+            use mjdrive::agents::torchscript::{ExampleNet, TsConfig, example_module};
+            let cfg = TsConfig { images: images.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect(), dtype };
+            let net = match net {
+                NetArg::Tiny => ExampleNet::Tiny,
+                NetArg::CilSized => ExampleNet::CilSized,
+            };
+            let n = example_module(net, &cfg, seed, &out)?;
+            println!("wrote {} and {} ({n} parameters, {} input channels, {})", out.display(), out.with_extension("json").display(), cfg.channels(), cfg.dtype);
+            Ok(())
+        }
         Cmd::Run { condition, suite, agent, learned, repeats, jobs, out, tasks, episodes_limit, shard, check } => {
             let spec = agent_spec("agent", &agent)?;
             bench_run(&condition, &suite, &spec, learned.options()?, repeats, jobs, out, tasks, episodes_limit, shard, check)
