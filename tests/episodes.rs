@@ -7,7 +7,7 @@ use mjdrive::actors::TrafficCounts;
 use mjdrive::agents::{Agent, AgentError, Observation};
 use mjdrive::sensors::rig::Rig;
 use mjdrive::episode::{self, Ending, EpisodeSpec, FrameRecord};
-use mjdrive::bench::metrics::{EventCounts, EventKind, kind_events};
+use mjdrive::episode::metrics::{EventCounts, EventKind, kind_events};
 use mjdrive::plan::Command;
 use mjdrive::town::Town;
 use mjdrive::town::geom::v2;

@@ -83,6 +83,12 @@ pub trait Agent {
     fn models(&self) -> Vec<ModelFile> {
         vec![]
     }
+    /// An error that must stop a whole run rather than fail one episode (a Python
+    /// policy that raised): the runner checks it after each episode and keeps no record
+    /// of that episode, so a resumed run drives it again.
+    fn fatal(&self) -> Option<String> {
+        None
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -113,6 +119,9 @@ impl<A: Agent + ?Sized> Agent for Box<A> {
     fn models(&self) -> Vec<ModelFile> {
         (**self).models()
     }
+    fn fatal(&self) -> Option<String> {
+        (**self).fatal()
+    }
 }
 
 impl<A: Agent + ?Sized> Agent for &mut A {
@@ -136,5 +145,8 @@ impl<A: Agent + ?Sized> Agent for &mut A {
     }
     fn models(&self) -> Vec<ModelFile> {
         (**self).models()
+    }
+    fn fatal(&self) -> Option<String> {
+        (**self).fatal()
     }
 }

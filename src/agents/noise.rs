@@ -202,6 +202,9 @@ impl<A: Agent> Agent for Noisy<A> {
     fn models(&self) -> Vec<super::ModelFile> {
         self.inner.models()
     }
+    fn fatal(&self) -> Option<String> {
+        self.inner.fatal()
+    }
     fn label(&self) -> Option<Label> {
         self.last
     }

@@ -4,7 +4,7 @@
 //! world each); results come back in route order whatever the number of workers.
 
 use crate::episode::{self, EpisodeResult, EpisodeSpec};
-use super::metrics::{EventCounts, km_driven, moving_collisions};
+use crate::episode::metrics::{EventCounts, km_driven, moving_collisions};
 use crate::actors::TrafficCounts;
 use crate::agents::expert::Expert;
 use crate::agents::noise::{NoiseKind, Noiser, Noisy};

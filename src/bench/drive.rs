@@ -103,7 +103,7 @@ pub fn drive(req: &DriveRequest) -> Result<DriveOutcome, DriveError> {
     if let Some(e) = frame_err {
         return Err(DriveError::Msg(format!("saving camera frames: {e}")));
     }
-    let km = super::metrics::km_driven(&result.log);
+    let km = crate::episode::metrics::km_driven(&result.log);
     if let Some(dir) = &req.record {
         write_atomic(&dir.join("frames.csv"), episode::frames_csv(&result.log).as_bytes())?;
         let summary = serde_json::json!({"town": town.name, "weather": req.weather, "route": req.route, "agent": req.agent.to_string(), "noise": req.noise, "spec": spec, "result": result, "km": km});

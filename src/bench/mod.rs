@@ -3,7 +3,6 @@
 
 pub mod bar;
 pub mod drive;
-pub mod metrics;
 pub mod suite;
 pub mod runner;
 pub mod report;

@@ -2,7 +2,7 @@
 //! run with every episode's trajectory and the places its infraction events happened.
 
 use crate::episode::{FrameRecord, parse_frames_csv};
-use super::metrics::{EventKind, kind_events};
+use crate::episode::metrics::{EventKind, kind_events};
 use super::runner::{EpisodeRecord, RunConfig, RunError};
 use super::suite::Suite;
 use crate::town::Town;

@@ -3,7 +3,7 @@
 //! Tables III and IV, `report.png`, comparisons between runs and with the paper, and
 //! the regression check against a golden file.
 
-use super::metrics::{EventCounts, EventKind, km_per};
+use crate::episode::metrics::{EventCounts, EventKind, km_per};
 use super::runner::{AgentInfo, EpisodeRecord, RunConfig, RunError};
 use crate::store::write_atomic;
 use super::suite::{Suite, Task};
@@ -237,7 +237,7 @@ pub fn write_reports(dir: &Path, r: &Results) -> Result<(), RunError> {
 /// Returns the differences (empty: the folder is consistent).
 pub fn verify(dir: &Path, suite: &Suite) -> Result<Vec<String>, RunError> {
     use crate::episode::parse_frames_csv;
-    use super::metrics::km_driven;
+    use crate::episode::metrics::km_driven;
     let rd = |p: &Path| std::fs::read_to_string(p).map_err(|e| RunError::Io { path: p.display().to_string(), msg: e.to_string() });
     let results_path = dir.join("results.json");
     let stored: Results = serde_json::from_str(&rd(&results_path)?).map_err(|e| RunError::Io { path: results_path.display().to_string(), msg: e.to_string() })?;

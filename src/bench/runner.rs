@@ -5,7 +5,7 @@
 //! episode is a pure function of its id, and reports sort episodes by their plan index.
 
 use crate::episode::{self, EpisodeResult, EpisodeSpec, FrameRecord};
-use super::metrics::{EventCounts, km_driven};
+use crate::episode::metrics::{EventCounts, km_driven};
 use super::suite::{Suite, SuiteError, Task, pair_route};
 use crate::actors::TrafficCounts;
 use crate::agents::Agent;
@@ -61,6 +61,14 @@ pub struct RunConfig {
 }
 
 impl RunConfig {
+    /// `new` for a driver named by `agent_name` (a driver outside the registry).
+    #[allow(clippy::too_many_arguments)]
+    pub fn named(suite: &Suite, suite_name: &str, condition: &str, tasks: Option<&[String]>, repeats: u32, agent_name: &str, episodes_limit: Option<usize>, shard: Option<&str>) -> Result<RunConfig, RunError> {
+        let mut c = RunConfig::new(suite, suite_name, condition, tasks, repeats, &AgentSpec::Expert, episodes_limit, shard)?;
+        c.agent = agent_name.to_string();
+        Ok(c)
+    }
+
     /// The run a command line asks for: `condition` (a name or `all`), tasks (default:
     /// the suite's), repeats, the driver, an episode limit and a shard ("I/N").
     #[allow(clippy::too_many_arguments)]
@@ -361,6 +369,13 @@ impl RunDir {
 pub fn run(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, opts: &AgentOptions, progress: &(dyn Fn(usize, usize, usize) + Sync)) -> Result<Vec<EpisodeRecord>, RunError> {
     let spec: AgentSpec = cfg.agent.parse()?;
     make_agent(&spec, opts)?;
+    run_with(suite, cfg, run, jobs, &|| make_agent(&spec, opts), progress)
+}
+
+/// `run` with drivers from `factory` (called once per worker, on the worker's thread):
+/// for drivers that are not in the registry, such as a Python policy. `cfg.agent` names
+/// the driver in the run folder.
+pub fn run_with(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, factory: &(dyn Fn() -> Result<Box<dyn Agent>, RunError> + Sync), progress: &(dyn Fn(usize, usize, usize) + Sync)) -> Result<Vec<EpisodeRecord>, RunError> {
     let planned = plan(suite, cfg)?;
     let have = run.records()?;
     let done: BTreeSet<usize> = have.iter().map(|r| r.index).collect();
@@ -380,9 +395,12 @@ pub fn run(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, opts: &Age
     super::pool::for_each(
         &todo,
         jobs,
-        || -> Result<_, RunError> { Ok((BTreeMap::<(String, u32), (World, Option<Renderer>)>::new(), make_agent(&spec, opts)?)) },
+        || -> Result<_, RunError> { Ok((BTreeMap::<(String, u32), (World, Option<Renderer>)>::new(), factory()?)) },
         |(worlds, agent), _, (index, id)| {
             let (rec, log) = run_one(suite, &towns, worlds, agent.as_mut(), *index, id)?;
+            if let Some(e) = agent.fatal() {
+                return Err(RunError::Invalid(format!("agent '{}' stopped the run at episode {}: {e}", agent.name(), id.key())));
+            }
             run.finish(&rec, &log)?;
             Ok(rec)
         },

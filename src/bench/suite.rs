@@ -159,7 +159,7 @@ pub fn scoring_text(s: &Suite) -> String {
         t.push_str(&format!("{town}:{}v{}p,", tc.vehicles, tc.pedestrians));
     }
     t.push_str(";metrics=");
-    t.push_str(&super::metrics::rules_text());
+    t.push_str(&crate::episode::metrics::rules_text());
     t
 }
 

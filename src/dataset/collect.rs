@@ -13,7 +13,7 @@ use super::{Chunk, DatasetError, H, ROWS_PER_FILE, TARGETS, W, col, side_correct
 use crate::actors::TrafficCounts;
 use crate::agents::noise::{NoiseKind, Noiser, Noisy};
 use crate::episode::{self, EpisodeSpec, FrameSample};
-use crate::bench::metrics::EventCounts;
+use crate::episode::metrics::EventCounts;
 use crate::store::{append_jsonl, fnv, read_jsonl, write_atomic};
 use crate::rng::Rng;
 use crate::sensors::camera::CameraMount;

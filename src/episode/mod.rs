@@ -9,6 +9,8 @@
 //! everything the metrics need; nothing outside the episode's spec and the controls
 //! affects it.
 
+pub mod metrics;
+
 use crate::actors::TrafficCounts;
 use crate::agents::{Agent, Label, Observation, Privileged};
 use crate::plan::{self, Command, LanePos, Route, RouteTracker};
@@ -229,17 +231,16 @@ pub struct Step<'a> {
     pub info: &'a FrameRecord,
 }
 
-/// A running episode over a world (and, when the rig sees anything, a renderer made for
-/// that world on this thread).
-pub struct Episode<'a> {
-    world: &'a mut World,
-    renderer: Option<&'a mut Renderer>,
+/// The state of a running episode, apart from the world and renderer it runs on: a
+/// caller that owns those (the Python environment) keeps this beside them and passes
+/// them to each call; `Episode` pairs it with borrowed ones.
+pub struct EpisodeState {
     rig: Rig,
     /// World camera index of each rig camera.
     cams: Vec<usize>,
     privileged: bool,
     spec: EpisodeSpec,
-    net: std::sync::Arc<crate::town::network::Network>,
+    town: std::sync::Arc<crate::town::Town>,
     route: Route,
     budget: f64,
     tracker: RouteTracker,
@@ -252,29 +253,28 @@ pub struct Episode<'a> {
     ending: Option<Ending>,
 }
 
-impl<'a> Episode<'a> {
+impl EpisodeState {
     /// Resets `world` to the spec's start and takes the first frame. `rig` is what to
     /// render each frame; `privileged` whether observations carry the world and route.
     /// A rig the world or renderer cannot serve is an error before anything is driven.
-    pub fn reset(world: &'a mut World, renderer: Option<&'a mut Renderer>, spec: &EpisodeSpec, rig: &Rig, privileged: bool) -> Result<Episode<'a>, EpisodeError> {
+    pub fn reset(world: &mut World, renderer: Option<&mut Renderer>, spec: &EpisodeSpec, rig: &Rig, privileged: bool) -> Result<EpisodeState, EpisodeError> {
         let cams = rig.indices(&world.cameras)?;
         if !cams.is_empty() && renderer.is_none() {
             return Err(RigError::NoRenderer.into());
         }
-        let net = std::sync::Arc::new(world.town.network.clone());
-        let route: Route = plan::route(&net, spec.start, spec.goal)?;
+        let town = world.town.clone();
+        let net = &town.network;
+        let route: Route = plan::route(net, spec.start, spec.goal)?;
         let budget = spec.time_budget.unwrap_or_else(|| time_budget(route.length));
-        let placed = world.reset_episode(spec.start.pose(&net), spec.seed, spec.traffic);
+        let placed = world.reset_episode(spec.start.pose(net), spec.seed, spec.traffic);
         let tracker = RouteTracker::new(route.clone());
         let m = world.measurements();
-        let mut ep = Episode {
-            world,
-            renderer,
+        let mut ep = EpisodeState {
             rig: rig.clone(),
             cams,
             privileged,
             spec: spec.clone(),
-            net,
+            town: town.clone(),
             route,
             budget,
             tracker,
@@ -286,25 +286,30 @@ impl<'a> Episode<'a> {
             images: vec![],
             ending: None,
         };
-        ep.observe();
+        ep.observe(world, renderer);
         Ok(ep)
     }
 
     /// Measures, tracks the route, renders the rig, logs the frame, and ends the episode
     /// on arrival or when the budget is spent.
-    fn observe(&mut self) {
-        self.m = self.world.measurements();
+    fn observe(&mut self, world: &mut World, renderer: Option<&mut Renderer>) {
+        let net = &self.town.network;
+        self.m = world.measurements();
         let pos = crate::town::geom::v2(self.m.pos[0], self.m.pos[1]);
-        self.tracker.update(&self.net, pos, self.m.yaw);
-        self.command = self.tracker.command(&self.net, self.spec.success_radius);
-        let rec = record(&self.m, &self.net, &self.tracker, self.command);
+        self.tracker.update(net, pos, self.m.yaw);
+        self.command = self.tracker.command(net, self.spec.success_radius);
+        let rec = record(&self.m, net, &self.tracker, self.command);
         self.images.clear();
-        if let Some(r) = self.renderer.as_deref_mut() {
+        if let Some(r) = renderer {
             let want = self.rig.images.want();
             for (k, &ci) in self.cams.iter().enumerate() {
-                match self.world.render(r, ci, View::Network, want) {
-                    Ok(images) => {
+                match world.render(r, ci, View::Network, want) {
+                    Ok(mut images) => {
                         let active_depth = if self.rig.images.active_depth { crate::sensors::depth::to_channel(&crate::sensors::depth::active_depth(&images.depth, images.width as usize, images.height as usize)) } else { vec![] };
+                        // Raw depth was rendered for active depth only: hand out what was asked.
+                        if !self.rig.images.depth {
+                            images.depth = vec![];
+                        }
                         self.images.push(CameraImages { camera: self.rig.cameras[k].clone(), images, active_depth });
                     }
                     Err(e) => {
@@ -326,14 +331,9 @@ impl<'a> Episode<'a> {
         }
     }
 
-    /// What a driver sees now.
-    pub fn obs(&self) -> Observation<'_> {
-        Observation {
-            measurements: &self.m,
-            command: self.command,
-            cameras: &self.images,
-            privileged: self.privileged.then_some(Privileged { world: &*self.world, route: &self.tracker }),
-        }
+    /// What a driver sees now (`world` must be the one the episode runs on).
+    pub fn obs<'s>(&'s self, world: &'s World) -> Observation<'s> {
+        Observation { measurements: &self.m, command: self.command, cameras: &self.images, privileged: self.privileged.then_some(Privileged { world, route: &self.tracker }) }
     }
 
     pub fn done(&self) -> Option<&Ending> {
@@ -343,6 +343,19 @@ impl<'a> Episode<'a> {
     /// The last frame's log line.
     pub fn info(&self) -> &FrameRecord {
         self.log.last().expect("reset logs the first frame")
+    }
+
+    /// The log so far.
+    pub fn log(&self) -> &[FrameRecord] {
+        &self.log
+    }
+
+    pub fn route(&self) -> &RouteTracker {
+        &self.tracker
+    }
+
+    pub fn time_budget(&self) -> f64 {
+        self.budget
     }
 
     /// Ends the episode here (a recorder's or caller's decision).
@@ -362,27 +375,22 @@ impl<'a> Episode<'a> {
     /// Applies `control` for 100 ms and observes the next frame. A non-finite control
     /// fails the episode; an out-of-range one is clamped and counted. Stepping an ended
     /// episode changes nothing.
-    pub fn step(&mut self, control: Control) -> Step<'_> {
-        if self.ending.is_none() {
-            match control.sanitised() {
-                None => self.ending = Some(Ending::Failed { reason: format!("non-finite control {control:?} at frame {}", self.m.frame) }),
-                Some(c) => {
-                    if c != control {
-                        self.clamped += 1;
-                    }
-                    match self.world.step(c) {
-                        Ok(()) => self.observe(),
-                        Err(d) => self.ending = Some(Ending::Failed { reason: format!("simulation diverged: {d}") }),
-                    }
+    pub fn step(&mut self, world: &mut World, renderer: Option<&mut Renderer>, control: Control) {
+        if self.ending.is_some() {
+            return;
+        }
+        match control.sanitised() {
+            None => self.ending = Some(Ending::Failed { reason: format!("non-finite control {control:?} at frame {}", self.m.frame) }),
+            Some(c) => {
+                if c != control {
+                    self.clamped += 1;
+                }
+                match world.step(c) {
+                    Ok(()) => self.observe(world, renderer),
+                    Err(d) => self.ending = Some(Ending::Failed { reason: format!("simulation diverged: {d}") }),
                 }
             }
         }
-        Step { obs: self.obs(), done: self.ending.as_ref(), info: self.log.last().expect("reset logs the first frame") }
-    }
-
-    /// The control `c` as it would be applied (None: non-finite).
-    pub fn applied(c: Control) -> Option<Control> {
-        c.sanitised()
     }
 
     pub fn finish(self) -> EpisodeResult {
@@ -398,6 +406,53 @@ impl<'a> Episode<'a> {
             placed: self.placed,
             log: self.log,
         }
+    }
+}
+
+/// A running episode over a borrowed world (and, when the rig sees anything, a renderer
+/// made for that world on this thread).
+pub struct Episode<'a> {
+    world: &'a mut World,
+    renderer: Option<&'a mut Renderer>,
+    state: EpisodeState,
+}
+
+impl<'a> Episode<'a> {
+    /// See `EpisodeState::reset`.
+    pub fn reset(world: &'a mut World, mut renderer: Option<&'a mut Renderer>, spec: &EpisodeSpec, rig: &Rig, privileged: bool) -> Result<Episode<'a>, EpisodeError> {
+        let state = EpisodeState::reset(world, renderer.as_deref_mut(), spec, rig, privileged)?;
+        Ok(Episode { world, renderer, state })
+    }
+
+    /// What a driver sees now.
+    pub fn obs(&self) -> Observation<'_> {
+        self.state.obs(self.world)
+    }
+
+    pub fn done(&self) -> Option<&Ending> {
+        self.state.done()
+    }
+
+    pub fn info(&self) -> &FrameRecord {
+        self.state.info()
+    }
+
+    pub fn stop(&mut self, reason: String) {
+        self.state.stop(reason)
+    }
+
+    pub fn fail(&mut self, reason: String) {
+        self.state.fail(reason)
+    }
+
+    /// Applies `control` for 100 ms; the next observation, the ending if any, the log line.
+    pub fn step(&mut self, control: Control) -> Step<'_> {
+        self.state.step(self.world, self.renderer.as_deref_mut(), control);
+        Step { obs: self.state.obs(self.world), done: self.state.done(), info: self.state.info() }
+    }
+
+    pub fn finish(self) -> EpisodeResult {
+        self.state.finish()
     }
 }
 

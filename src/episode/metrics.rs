@@ -8,7 +8,7 @@
 //! end), and every kind has its own recount jump (CARLA's off-road and opposite-lane
 //! counters shared one).
 
-use crate::episode::FrameRecord;
+use super::FrameRecord;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
