@@ -97,56 +97,37 @@ pub struct Label {
     pub noise: bool,
 }
 
-impl<A: Agent + ?Sized> Agent for Box<A> {
-    fn name(&self) -> String {
-        (**self).name()
-    }
-    fn rig(&self) -> Rig {
-        (**self).rig()
-    }
-    fn privileged(&self) -> bool {
-        (**self).privileged()
-    }
-    fn reset(&mut self) {
-        (**self).reset()
-    }
-    fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
-        (**self).act(obs)
-    }
-    fn label(&self) -> Option<Label> {
-        (**self).label()
-    }
-    fn models(&self) -> Vec<ModelFile> {
-        (**self).models()
-    }
-    fn fatal(&self) -> Option<String> {
-        (**self).fatal()
-    }
+/// A boxed or borrowed driver is a driver (the runner keeps `Box<dyn Agent>`, the
+/// collector wraps a borrowed one in noise).
+macro_rules! forward_agent {
+    ($($t:ty),*) => {$(
+        impl<A: Agent + ?Sized> Agent for $t {
+            fn name(&self) -> String {
+                (**self).name()
+            }
+            fn rig(&self) -> Rig {
+                (**self).rig()
+            }
+            fn privileged(&self) -> bool {
+                (**self).privileged()
+            }
+            fn reset(&mut self) {
+                (**self).reset()
+            }
+            fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
+                (**self).act(obs)
+            }
+            fn label(&self) -> Option<Label> {
+                (**self).label()
+            }
+            fn models(&self) -> Vec<ModelFile> {
+                (**self).models()
+            }
+            fn fatal(&self) -> Option<String> {
+                (**self).fatal()
+            }
+        }
+    )*};
 }
 
-impl<A: Agent + ?Sized> Agent for &mut A {
-    fn name(&self) -> String {
-        (**self).name()
-    }
-    fn rig(&self) -> Rig {
-        (**self).rig()
-    }
-    fn privileged(&self) -> bool {
-        (**self).privileged()
-    }
-    fn reset(&mut self) {
-        (**self).reset()
-    }
-    fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
-        (**self).act(obs)
-    }
-    fn label(&self) -> Option<Label> {
-        (**self).label()
-    }
-    fn models(&self) -> Vec<ModelFile> {
-        (**self).models()
-    }
-    fn fatal(&self) -> Option<String> {
-        (**self).fatal()
-    }
-}
+forward_agent!(Box<A>, &mut A);
