@@ -12,6 +12,9 @@
        angles from the steer command. Drive and brake torques are computed each physics
        step in Rust (engine curve, brake saturation) and applied through the wheel motors,
        which keeps the control model explicit and testable.
+     - The visible geoms are in group 4, which the cameras never draw: the car must not
+       see itself (the side cameras would show its bodywork, a cue the centre camera
+       never has at test time). Groups do not affect collisions.
      - Tyre friction 1.0 sliding, with small torsional/rolling terms (condim 3 keeps it
        cheap); chassis contacts are softer than the MuJoCo default. -->
 <mujoco>
@@ -20,7 +23,7 @@
       <geom type="sphere" size="0.34" condim="3" friction="1.0 0.005 0.0001" contype="1" conaffinity="0" group="3" mass="25" solref="0.02 1"/>
     </default>
     <default class="ego_wheel_vis">
-      <geom type="cylinder" size="0.34 0.11" euler="1.5708 0 0" contype="0" conaffinity="0" mass="0" material="ego_tyre"/>
+      <geom type="cylinder" size="0.34 0.11" euler="1.5708 0 0" contype="0" conaffinity="0" mass="0" material="ego_tyre" group="4"/>
     </default>
     <default class="ego_susp">
       <joint type="slide" axis="0 0 1" range="-0.12 0.12" stiffness="60000" damping="5000" armature="1"/>
@@ -43,8 +46,8 @@
     <body name="ego" pos="0 0 0">
       <freejoint name="ego_root"/>
       <!-- Chassis mass 1300 kg low in the body plus the cabin: CoM about 0.55 m high. -->
-      <geom name="ego_chassis" type="box" pos="0 0 0.62" size="2.25 0.95 0.3" mass="1300" material="ego_paint" contype="3" conaffinity="2" solref="0.03 1"/>
-      <geom name="ego_cabin" type="box" pos="-0.25 0 1.2" size="1.2 0.85 0.3" mass="100" material="ego_glass" contype="3" conaffinity="2" solref="0.03 1"/>
+      <geom name="ego_chassis" type="box" pos="0 0 0.62" size="2.25 0.95 0.3" mass="1300" material="ego_paint" contype="3" conaffinity="2" solref="0.03 1" group="4"/>
+      <geom name="ego_cabin" type="box" pos="-0.25 0 1.2" size="1.2 0.85 0.3" mass="100" material="ego_glass" contype="3" conaffinity="2" solref="0.03 1" group="4"/>
       <!-- mjdrive inserts the cameras here -->
       <!-- @CAMERAS@ -->
       <body name="ego_susp_fl" pos="1.4 0.8 0.28">

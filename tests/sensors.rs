@@ -163,3 +163,19 @@ fn rain_is_drawn_but_segmentation_ignores_the_weather() {
     let w = world(1, vec![mount]);
     assert!(w.model.name_to_id(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, "rain").is_none());
 }
+
+#[test]
+fn the_ego_car_never_appears_in_its_own_cameras() {
+    // No traffic: any vehicle pixel would be the ego's own bodywork, which the side
+    // cameras showed in their bottom corners before its geoms were hidden.
+    let mut w = world(1, CameraMount::protocol_set());
+    let mut r = Renderer::new(&w.model, false).unwrap();
+    for (i, m) in CameraMount::protocol_set().iter().enumerate() {
+        for view in [View::Full { width: 800, height: 600 }, View::Network] {
+            let im = r.render(&mut w.data, i, view, Want::ALL, m).unwrap();
+            assert!(!im.seg.contains(&(SegClass::Vehicle as u8)), "camera {} sees a vehicle in an empty town", m.name);
+        }
+    }
+    // It still collides: the staged collisions in tests/episodes.rs drive it into cars,
+    // walkers and buildings.
+}

@@ -17,6 +17,8 @@ pub const ROWS_PER_FILE: usize = 200;
 pub const H: usize = 88;
 pub const W: usize = 200;
 pub const TARGETS: usize = 28;
+/// Deflate level of the image datasets: measured fastest for its size (README, Datasets).
+pub const DEFLATE_LEVEL: u8 = 3;
 
 /// Column indices of `targets`.
 pub mod col {
@@ -97,12 +99,18 @@ impl Chunk {
                 let a = ndarray::ArrayView::from_shape($shape, &$data[..]).map_err(|e| fe(path, e))?;
                 put($name, f.new_dataset_builder().obj_track_times(false).with_data(&a).create($name))?;
             }};
+            // Images: one chunk per row, byte-shuffled and deflated (h5py reads deflate
+            // with no plugin); a reader of one row decompresses one image.
+            ($name:expr, $data:expr, $shape:expr, $chunk:expr) => {{
+                let a = ndarray::ArrayView::from_shape($shape, &$data[..]).map_err(|e| fe(path, e))?;
+                put($name, f.new_dataset_builder().obj_track_times(false).chunk($chunk).shuffle().deflate(DEFLATE_LEVEL).with_data(&a).create($name))?;
+            }};
         }
-        ds!("rgb", self.rgb, (n, H, W, 3));
+        ds!("rgb", self.rgb, (n, H, W, 3), (1, H, W, 3));
         ds!("targets", self.targets, (n, TARGETS));
-        ds!("depth", self.depth, (n, H, W));
-        ds!("depth_m", self.depth_m, (n, H, W));
-        ds!("seg", self.seg, (n, H, W));
+        ds!("depth", self.depth, (n, H, W), (1, H, W));
+        ds!("depth_m", self.depth_m, (n, H, W), (1, H, W));
+        ds!("seg", self.seg, (n, H, W), (1, H, W));
         ds!("camera", self.camera, (n,));
         ds!("trace", self.trace, (n, 3));
         let m = meta.as_bytes();
@@ -308,4 +316,75 @@ pub fn contact_sheet(dir: &Path, index: usize, count: usize) -> Result<image::Rg
         cv.label(v2(bounds.max.x / 2.0, yc), &text, 2, Rgb([255, 255, 255]));
     }
     Ok(cv.img)
+}
+
+/// The documented validation split: whole episodes are held out, never single rows, so
+/// validation frames are not near-copies of training ones. Episode `e` of a collection
+/// is a validation episode when `e % VALIDATION_EVERY == VALIDATION_EVERY - 1` (every
+/// tenth, spread over weathers and noise kinds by the round-robin plan).
+pub const VALIDATION_EVERY: u64 = 10;
+
+pub fn is_validation_episode(e: u64) -> bool {
+    e % VALIDATION_EVERY == VALIDATION_EVERY - 1
+}
+
+/// A dataset's data files split by that rule: (training files, validation files), each
+/// in name order. Files are `data_EEEEE_KKK.h5`; a name without an episode is an error.
+pub fn split(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), DatasetError> {
+    let (mut train, mut val) = (vec![], vec![]);
+    for f in files(dir)? {
+        let name = f.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        let e: u64 = name.strip_prefix("data_").and_then(|r| r.split('_').next()).and_then(|e| e.parse().ok()).ok_or_else(|| fe(&f, "not a data_EEEEE_KKK.h5 file: cannot tell its episode"))?;
+        if is_validation_episode(e) { val.push(f) } else { train.push(f) }
+    }
+    Ok((train, val))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn images_are_stored_one_deflated_chunk_per_row_and_read_back_exactly() {
+        let n = 3;
+        let px = H * W;
+        let c = Chunk {
+            rgb: (0..n * px * 3).map(|i| (i % 251) as u8).collect(),
+            targets: (0..n * TARGETS).map(|i| i as f32 * 0.5).collect(),
+            depth: (0..n * px).map(|i| (i % 256) as u8).collect(),
+            depth_m: (0..n * px).map(|i| (i % 60_000) as u16).collect(),
+            seg: (0..n * px).map(|i| (i % 5) as u8).collect(),
+            camera: vec![0, 1, 2],
+            trace: (0..n * 3).map(|i| i as u32).collect(),
+        };
+        let p = std::env::temp_dir().join(format!("mjdrive-chunk-{}.h5", std::process::id()));
+        c.write(&p, "{}").unwrap();
+        assert_eq!(Chunk::read(&p).unwrap(), c);
+        let f = hdf5::File::open(&p).unwrap();
+        for (name, chunk) in [("rgb", vec![1, H, W, 3]), ("depth", vec![1, H, W]), ("depth_m", vec![1, H, W]), ("seg", vec![1, H, W])] {
+            let d = f.dataset(name).unwrap();
+            assert_eq!(d.chunk(), Some(chunk), "{name}");
+            assert!(d.filters().iter().any(|x| matches!(x, hdf5::filters::Filter::Deflate(_))), "{name}: {:?}", d.filters());
+        }
+        std::fs::remove_file(&p).ok();
+    }
+
+    #[test]
+    fn the_split_holds_out_whole_episodes_one_in_ten() {
+        let d = std::env::temp_dir().join(format!("mjdrive-split-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        for e in 0..25u64 {
+            for k in 0..2 {
+                std::fs::write(d.join(format!("data_{e:05}_{k:03}.h5")), b"").unwrap();
+            }
+        }
+        let (train, val) = split(&d).unwrap();
+        let names = |v: &[PathBuf]| v.iter().map(|p| p.file_name().unwrap().to_string_lossy().to_string()).collect::<Vec<_>>();
+        assert_eq!(names(&val), vec!["data_00009_000.h5", "data_00009_001.h5", "data_00019_000.h5", "data_00019_001.h5"]);
+        assert_eq!(train.len(), 46);
+        std::fs::write(d.join("extra.h5"), b"").unwrap();
+        assert!(split(&d).unwrap_err().to_string().contains("extra.h5"));
+        std::fs::remove_dir_all(&d).ok();
+    }
 }

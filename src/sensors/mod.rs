@@ -12,3 +12,7 @@ pub mod png;
 /// The MJCF geom group of weather effects (rain streaks): drawn in RGB, left out of
 /// segmentation, since they are not objects.
 pub const WEATHER_GROUP: u32 = 2;
+
+/// The MJCF geom group of the ego car's visible geoms (`mjcf/vehicle.xml`): never drawn
+/// by the cameras, in any view or in segmentation; the car still collides.
+pub const EGO_GROUP: u32 = 4;

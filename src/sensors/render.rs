@@ -107,7 +107,11 @@ impl Renderer {
         Ok(Renderer {
             ctx,
             scene,
-            opt: MjvOption::default(),
+            opt: {
+                let mut o = MjvOption::default();
+                o.geomgroup[super::EGO_GROUP as usize] = 0;
+                o
+            },
             pert: MjvPerturb::default(),
             classes: class_table(model),
             fog,
