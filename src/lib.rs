@@ -8,6 +8,7 @@ pub mod agents;
 pub mod bench;
 pub mod dataset;
 pub mod draw;
+pub mod learn;
 pub mod episode;
 pub mod perf;
 pub mod plan;

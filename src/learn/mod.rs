@@ -1,0 +1,5 @@
+//! Learning: the CIL networks of the paper (protocol sections 8 and 9) in tch. The
+//! variants are data (`Variant`: which inputs feed which perception tower, and where the
+//! towers are fused), built by one network definition (`net`).
+
+pub mod net;

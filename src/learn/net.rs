@@ -1,0 +1,330 @@
+//! The conditional imitation learning network and its fusion variants.
+//!
+//! One perception tower P: 8 convolutions (kernel/stride/channels 5/2/32, 3/1/32,
+//! 3/2/64, 3/1/64, 3/2/128, 3/1/128, 3/1/256, 3/1/256; no padding; batch norm and ReLU
+//! each), flattened (2 x 16 x 256 = 8192 for 88 x 200), then FC 512, 512. Measurements
+//! M: speed / 25 through FC 128, 128. Joint J: [P..., M] through FC 512. Four command
+//! branches (follow, left, right, straight): FC 256, 256, 3; a speed branch from P:
+//! FC 256, 256, 1. Dropout as the protocol's keep probabilities: image FCs 0.7, speed FCs
+//! 0.5, joint 0.5, branches 0.5 after their first layer.
+//!
+//! Variants: `rgb`, `d`, `ss` and `ef` have one tower (3, 1, 5 and 4 input channels:
+//! only the first convolution differs); `mf` has an RGB and a depth tower whose features
+//! meet at J; `lf` is two whole CILs (RGB, depth) sharing the speed input, whose branch
+//! outputs are mapped, per branch, by FC 32, 3 to the action.
+
+use tch::nn::{self, Module, ModuleT};
+use tch::{Kind, Tensor};
+
+/// What a tower reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Input {
+    /// RGB, 3 channels scaled to [0, 1].
+    Rgb,
+    /// Active depth, 1 channel: the 0..255 network channel scaled to [0, 1].
+    Depth,
+    /// The 5 segmentation classes, one-hot.
+    Seg,
+}
+
+impl Input {
+    pub fn channels(self) -> i64 {
+        match self {
+            Input::Rgb => 3,
+            Input::Depth => 1,
+            Input::Seg => 5,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Fusion {
+    /// One tower (single modality, or early fusion: the inputs stacked as channels).
+    Single,
+    /// Several towers whose features meet at the joint layer.
+    Mid,
+    /// Several whole networks whose branch outputs are mixed.
+    Late,
+}
+
+/// A variant: the inputs of each tower and how the towers are fused.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Variant {
+    pub name: String,
+    pub towers: Vec<Vec<Input>>,
+    pub fusion: Fusion,
+}
+
+impl Variant {
+    pub const NAMES: [&'static str; 6] = ["rgb", "d", "ss", "ef", "mf", "lf"];
+
+    pub fn parse(name: &str) -> Result<Variant, String> {
+        use Input::*;
+        let (towers, fusion) = match name {
+            "rgb" => (vec![vec![Rgb]], Fusion::Single),
+            "d" => (vec![vec![Depth]], Fusion::Single),
+            "ss" => (vec![vec![Seg]], Fusion::Single),
+            "ef" => (vec![vec![Rgb, Depth]], Fusion::Single),
+            "mf" => (vec![vec![Rgb], vec![Depth]], Fusion::Mid),
+            "lf" => (vec![vec![Rgb], vec![Depth]], Fusion::Late),
+            _ => return Err(format!("unknown model '{name}' ({})", Variant::NAMES.join(", "))),
+        };
+        Ok(Variant { name: name.to_string(), towers, fusion })
+    }
+
+    /// Input channels of each tower.
+    pub fn channels(&self) -> Vec<i64> {
+        self.towers.iter().map(|t| t.iter().map(|i| i.channels()).sum()).collect()
+    }
+}
+
+/// The protocol's convolutions: (kernel, stride, channels).
+pub const CONVS: [(i64, i64, i64); 8] = [(5, 2, 32), (3, 1, 32), (3, 2, 64), (3, 1, 64), (3, 2, 128), (3, 1, 128), (3, 1, 256), (3, 1, 256)];
+/// The flattened feature map of an 88 x 200 input (2 x 16 x 256).
+pub const FEATURES: i64 = 8192;
+/// The speed normaliser of the released model (m/s).
+pub const SPEED_NORM: f64 = 25.0;
+pub const BRANCHES: i64 = 4;
+
+/// The perception tower.
+#[derive(Debug)]
+pub struct Perception {
+    convs: Vec<(nn::Conv2D, nn::BatchNorm)>,
+    fc1: nn::Linear,
+    fc2: nn::Linear,
+}
+
+impl Perception {
+    pub fn new(p: &nn::Path, c_in: i64) -> Perception {
+        let mut convs = vec![];
+        let mut c = c_in;
+        for (k, &(ks, st, co)) in CONVS.iter().enumerate() {
+            convs.push((nn::conv2d(p / format!("conv{k}"), c, co, ks, nn::ConvConfig { stride: st, ..Default::default() }), nn::batch_norm2d(p / format!("bn{k}"), co, Default::default())));
+            c = co;
+        }
+        Perception { convs, fc1: nn::linear(p / "fc1", FEATURES, 512, Default::default()), fc2: nn::linear(p / "fc2", 512, 512, Default::default()) }
+    }
+
+    /// The feature map before flattening, [N, 256, 2, 16] for 88 x 200.
+    pub fn features(&self, x: &Tensor, train: bool) -> Tensor {
+        let mut x = x.shallow_clone();
+        for (cv, bn) in &self.convs {
+            x = bn.forward_t(&cv.forward(&x), train).relu();
+        }
+        x
+    }
+
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> Tensor {
+        let f = self.features(x, train).flatten(1, -1);
+        let h = self.fc1.forward(&f).relu().dropout(0.3, train);
+        self.fc2.forward(&h).relu().dropout(0.3, train)
+    }
+}
+
+fn mlp(p: &nn::Path, dims: &[i64]) -> Vec<nn::Linear> {
+    dims.windows(2).enumerate().map(|(k, w)| nn::linear(p / format!("fc{k}"), w[0], w[1], Default::default())).collect()
+}
+
+/// Linear layers with ReLU between them (none after the last), dropout `drop[k]` after
+/// layer k's activation.
+fn run_mlp(layers: &[nn::Linear], x: &Tensor, drop: &[f64], train: bool) -> Tensor {
+    let mut h = x.shallow_clone();
+    for (k, l) in layers.iter().enumerate() {
+        h = l.forward(&h);
+        if k + 1 < layers.len() {
+            h = h.relu().dropout(drop.get(k).copied().unwrap_or(0.0), train);
+        }
+    }
+    h
+}
+
+/// One CIL network with one or more perception towers fused at the joint layer.
+#[derive(Debug)]
+pub struct Cil {
+    towers: Vec<Perception>,
+    meas: Vec<nn::Linear>,
+    joint: nn::Linear,
+    branches: Vec<Vec<nn::Linear>>,
+    speed: Vec<nn::Linear>,
+}
+
+impl Cil {
+    pub fn new(p: &nn::Path, channels: &[i64]) -> Cil {
+        let towers: Vec<Perception> = channels.iter().enumerate().map(|(k, &c)| Perception::new(&(p / format!("perception{k}")), c)).collect();
+        let pdim = 512 * towers.len() as i64;
+        Cil {
+            meas: mlp(&(p / "measurements"), &[1, 128, 128]),
+            joint: nn::linear(p / "joint", pdim + 128, 512, Default::default()),
+            branches: (0..BRANCHES).map(|b| mlp(&(p / format!("branch{b}")), &[512, 256, 256, 3])).collect(),
+            speed: mlp(&(p / "speed_branch"), &[pdim, 256, 256, 1]),
+            towers,
+        }
+    }
+
+    /// (actions of every branch [N, 4, 3], predicted speed [N, 1] in m/s / 25).
+    pub fn forward_t(&self, images: &[Tensor], speed: &Tensor, train: bool) -> (Tensor, Tensor) {
+        let p = Tensor::cat(&self.towers.iter().zip(images).map(|(t, x)| t.forward_t(x, train)).collect::<Vec<_>>(), 1);
+        let m = run_mlp(&self.meas, &(speed / SPEED_NORM), &[0.5], train).relu().dropout(0.5, train);
+        let j = self.joint.forward(&Tensor::cat(&[&p, &m], 1)).relu().dropout(0.5, train);
+        let actions = Tensor::stack(&self.branches.iter().map(|b| run_mlp(b, &j, &[0.5, 0.0], train)).collect::<Vec<_>>(), 1);
+        let sp = run_mlp(&self.speed, &p, &[0.5, 0.0], train);
+        (actions, sp)
+    }
+}
+
+/// A network of any variant.
+#[derive(Debug)]
+pub enum Net {
+    Cil(Cil),
+    /// Late fusion: whole networks, and per branch FC 32, 3 over their stacked outputs.
+    Late { nets: Vec<Cil>, mix: Vec<Vec<nn::Linear>> },
+}
+
+impl Net {
+    pub fn new(p: &nn::Path, v: &Variant) -> Net {
+        let ch = v.channels();
+        match v.fusion {
+            Fusion::Single | Fusion::Mid => Net::Cil(Cil::new(p, &ch)),
+            Fusion::Late => {
+                let nets: Vec<Cil> = ch.iter().enumerate().map(|(k, &c)| Cil::new(&(p / format!("cil{k}")), &[c])).collect();
+                let mix = (0..BRANCHES).map(|b| mlp(&(p / format!("mix{b}")), &[3 * nets.len() as i64, 32, 3])).collect();
+                Net::Late { nets, mix }
+            }
+        }
+    }
+
+    /// `images`: one [N, C, 88, 200] float tensor per tower, as `Variant::towers` lists
+    /// them (see `to_input`); `speed` [N, 1] m/s. Returns (actions of every branch
+    /// [N, 4, 3], speed prediction [N, 1] normalised by 25).
+    pub fn forward_t(&self, images: &[Tensor], speed: &Tensor, train: bool) -> (Tensor, Tensor) {
+        match self {
+            Net::Cil(c) => c.forward_t(images, speed, train),
+            Net::Late { nets, mix } => {
+                let outs: Vec<(Tensor, Tensor)> = nets.iter().zip(images).map(|(n, x)| n.forward_t(std::slice::from_ref(x), speed, train)).collect();
+                let stacked = Tensor::cat(&outs.iter().map(|o| o.0.shallow_clone()).collect::<Vec<_>>(), 2);
+                let actions = Tensor::stack(&mix.iter().enumerate().map(|(b, m)| run_mlp(m, &stacked.select(1, b as i64), &[0.0], train)).collect::<Vec<_>>(), 1);
+                let sp = Tensor::stack(&outs.iter().map(|o| o.1.shallow_clone()).collect::<Vec<_>>(), 0).mean_dim([0i64].as_slice(), false, Kind::Float);
+                (actions, sp)
+            }
+        }
+    }
+}
+
+/// The branch of each command: 2 follow lane -> 0, 3 left -> 1, 4 right -> 2,
+/// 5 straight -> 3; 0 (reach goal) drives the follow-lane branch.
+pub fn branch_of(command: u8) -> i64 {
+    match command {
+        3 => 1,
+        4 => 2,
+        5 => 3,
+        _ => 0,
+    }
+}
+
+/// The active branch's action per row: `actions` [N, 4, 3], `branches` [N] int64.
+pub fn select(actions: &Tensor, branches: &Tensor) -> Tensor {
+    let n = actions.size()[0];
+    actions.gather(1, &branches.view([n, 1, 1]).expand([n, 1, 3], false), false).view([n, 3])
+}
+
+/// A tower's input from raw images: rgb (HWC uint8), active depth (uint8), seg (class
+/// ids) of N frames, stacked in the tower's order as [N, C, 88, 200] float.
+pub fn to_input(tower: &[Input], n: i64, rgb: Option<&Tensor>, depth: Option<&Tensor>, seg: Option<&Tensor>) -> Result<Tensor, String> {
+    let (h, w) = (88, 200);
+    let mut parts = vec![];
+    for i in tower {
+        parts.push(match i {
+            Input::Rgb => rgb.ok_or("the tower needs rgb")?.view([n, h, w, 3]).permute([0, 3, 1, 2]).to_kind(Kind::Float) / 255.0,
+            Input::Depth => depth.ok_or("the tower needs active depth")?.view([n, 1, h, w]).to_kind(Kind::Float) / 255.0,
+            Input::Seg => seg.ok_or("the tower needs segmentation")?.view([n, h, w]).to_kind(Kind::Int64).one_hot(5).permute([0, 3, 1, 2]).to_kind(Kind::Float),
+        });
+    }
+    Ok(Tensor::cat(&parts, 1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trainable(vs: &nn::VarStore) -> i64 {
+        vs.trainable_variables().iter().map(|t| t.numel() as i64).sum()
+    }
+
+    /// Parameters by the protocol's layer sizes, counted by hand.
+    fn expected(v: &Variant) -> i64 {
+        let fc = |i: i64, o: i64| i * o + o;
+        let tower = |c_in: i64| {
+            let mut c = c_in;
+            let mut n = 0;
+            for (k, _, co) in CONVS {
+                n += k * k * c * co + co + 2 * co;
+                c = co;
+            }
+            n + fc(FEATURES, 512) + fc(512, 512)
+        };
+        let cil = |chs: &[i64]| {
+            let p: i64 = chs.iter().map(|&c| tower(c)).sum();
+            let pdim = 512 * chs.len() as i64;
+            p + fc(1, 128) + fc(128, 128) + fc(pdim + 128, 512) + 4 * (fc(512, 256) + fc(256, 256) + fc(256, 3)) + fc(pdim, 256) + fc(256, 256) + fc(256, 1)
+        };
+        let ch = v.channels();
+        match v.fusion {
+            Fusion::Late => ch.iter().map(|&c| cil(&[c])).sum::<i64>() + 4 * (fc(6, 32) + fc(32, 3)),
+            _ => cil(&ch),
+        }
+    }
+
+    #[test]
+    fn every_variant_has_the_protocols_layers_and_parameter_count() {
+        for name in Variant::NAMES {
+            let v = Variant::parse(name).unwrap();
+            let vs = nn::VarStore::new(tch::Device::Cpu);
+            let net = Net::new(&vs.root(), &v);
+            assert_eq!(trainable(&vs), expected(&v), "{name}");
+            // A forward pass of two frames: every branch's action and a speed.
+            let images: Vec<Tensor> = v.channels().iter().map(|&c| Tensor::rand([2, c, 88, 200], (Kind::Float, tch::Device::Cpu))).collect();
+            let (a, s) = net.forward_t(&images, &Tensor::from_slice(&[3.0f32, 8.0]).view([2, 1]), false);
+            assert_eq!(a.size(), vec![2, 4, 3], "{name}");
+            assert_eq!(s.size(), vec![2, 1], "{name}");
+        }
+        // The CIL network's size: about 7 M parameters.
+        let n = expected(&Variant::parse("rgb").unwrap());
+        assert!((6_500_000..7_500_000).contains(&n), "{n}");
+        assert!(Variant::parse("rgbd").unwrap_err().contains("unknown model 'rgbd'"));
+    }
+
+    #[test]
+    fn the_feature_map_of_an_88_by_200_input_is_8192_values() {
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let p = Perception::new(&vs.root(), 3);
+        let f = p.features(&Tensor::zeros([1, 3, 88, 200], (Kind::Float, tch::Device::Cpu)), false);
+        assert_eq!(f.size(), vec![1, 256, 2, 16]);
+        assert_eq!(f.flatten(1, -1).size()[1], FEATURES);
+    }
+
+    #[test]
+    fn the_command_selects_its_branch() {
+        let actions = Tensor::arange(24, (Kind::Float, tch::Device::Cpu)).view([2, 4, 3]);
+        let b = Tensor::from_slice(&[branch_of(4), branch_of(0)]);
+        let s = select(&actions, &b);
+        assert_eq!(Vec::<f32>::try_from(s.flatten(0, -1)).unwrap(), vec![6.0, 7.0, 8.0, 12.0, 13.0, 14.0]);
+        assert_eq!([2, 3, 4, 5, 0].map(branch_of), [0, 1, 2, 3, 0]);
+    }
+
+    #[test]
+    fn inputs_are_scaled_and_one_hot_as_the_towers_expect() {
+        let n = 1;
+        let rgb = Tensor::full([1, 88, 200, 3], 255, (Kind::Uint8, tch::Device::Cpu));
+        let depth = Tensor::full([1, 88, 200], 51, (Kind::Uint8, tch::Device::Cpu));
+        let seg = Tensor::full([1, 88, 200], 2, (Kind::Uint8, tch::Device::Cpu));
+        let x = to_input(&[Input::Rgb, Input::Depth, Input::Seg], n, Some(&rgb), Some(&depth), Some(&seg)).unwrap();
+        assert_eq!(x.size(), vec![1, 9, 88, 200]);
+        let px = |c: i64| x.double_value(&[0, c, 40, 100]);
+        assert_eq!(px(0), 1.0);
+        assert!((px(3) - 0.2).abs() < 1e-6);
+        assert_eq!((px(4), px(5), px(6), px(7), px(8)), (0.0, 0.0, 1.0, 0.0, 0.0));
+        assert!(to_input(&[Input::Seg], n, Some(&rgb), None, None).unwrap_err().contains("segmentation"));
+    }
+}
