@@ -414,8 +414,11 @@ pub fn run_with(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, facto
     Ok(records)
 }
 
-/// A worker's worlds, one per (town, weather), each with its renderer when the driver
-/// sees: made on the worker's thread, rendering through their own GL contexts.
+/// A worker's worlds, one per (town, weather), and for a driver that sees, the renderer
+/// of the one in use: made on the worker's thread. A worker keeps one GL context alive
+/// at a time: an OSMesa process crashed once (a segfault inside libOSMesa, after 106
+/// episodes) with two contexts per thread in two threads; one per thread is what the
+/// collector has always done.
 type Worlds = BTreeMap<(String, u32), (World, Option<Renderer>)>;
 
 fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut Worlds, agent: &mut dyn Agent, index: usize, id: &EpisodeId) -> Result<(EpisodeRecord, Vec<FrameRecord>), RunError> {
@@ -423,14 +426,24 @@ fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut Worl
     let town = towns[&cond.town].clone();
     let capacity = suite.traffic[&cond.town];
     let key = (cond.town.clone(), id.weather);
+    let rig = agent.rig();
     if !worlds.contains_key(&key) {
         // Every world of a town has room for the dynamic task's traffic, so all its
         // episodes run on the same model whichever worker takes them.
-        let rig = agent.rig();
         let mounts = rig.mounts().map_err(|e| RunError::Rig { agent: agent.name(), msg: e.to_string() })?;
         let w = World::with_traffic(town.clone(), Weather::by_id(id.weather).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?, mounts, capacity)?;
-        let r = if rig.is_empty() { None } else { Some(w.renderer()?) };
-        worlds.insert(key.clone(), (w, r));
+        worlds.insert(key.clone(), (w, None));
+    }
+    if !rig.is_empty() && worlds[&key].1.is_none() {
+        // One live renderer (GL context) per worker: the others' are freed before this
+        // world's is made. Worlds stay cached; a renderer is rebuilt on a weather switch.
+        for (k, (_, r)) in worlds.iter_mut() {
+            if k != &key {
+                *r = None;
+            }
+        }
+        let e = worlds.get_mut(&key).expect("just inserted");
+        e.1 = Some(e.0.renderer()?);
     }
     let (world, renderer) = worlds.get_mut(&key).expect("just inserted");
     let pairs = suite.towns[&cond.town].for_task(id.task);
