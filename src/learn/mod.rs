@@ -2,4 +2,5 @@
 //! variants are data (`Variant`: which inputs feed which perception tower, and where the
 //! towers are fused), built by one network definition (`net`).
 
+pub mod data;
 pub mod net;

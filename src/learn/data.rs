@@ -1,0 +1,228 @@
+//! Batches for CIL training from `bench collect` datasets: rows (camera images with
+//! their labels; side cameras carry their corrected steering already) sampled with
+//! replacement, balanced across the four command branches. A branch with no rows in the
+//! data (a tiny set without left turns) is reported and left out of the balance.
+
+use super::net::{BRANCHES, branch_of};
+use crate::dataset::{DatasetError, H, TARGETS, W, col};
+use crate::rng::Rng;
+use hdf5_metno as hdf5;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use tch::{Kind, Tensor};
+
+/// Which images a batch carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Needs {
+    pub rgb: bool,
+    pub depth: bool,
+    pub seg: bool,
+}
+
+/// One batch: images as stored (uint8: rgb [N, 88, 200, 3], active depth and classes
+/// [N, 88, 200]), speed [N, 1] m/s, targets [N, 3] (steer, throttle, brake), branch [N].
+pub struct Batch {
+    pub rgb: Option<Tensor>,
+    pub depth: Option<Tensor>,
+    pub seg: Option<Tensor>,
+    pub speed: Tensor,
+    pub targets: Tensor,
+    pub branch: Tensor,
+}
+
+/// Labels of one row, kept in memory: (steer, throttle, brake, speed).
+type Label = [f32; 4];
+
+pub struct Loader {
+    files: Vec<PathBuf>,
+    /// Per branch: (file, row).
+    index: Vec<Vec<(u32, u32)>>,
+    labels: Vec<Vec<Label>>,
+    needs: Needs,
+    rng: Rng,
+    open: BTreeMap<u32, hdf5::File>,
+}
+
+/// Open files kept at once (each holds an HDF5 handle and its chunk cache).
+const OPEN_FILES: usize = 64;
+
+fn fe(p: &Path, e: impl std::fmt::Display) -> DatasetError {
+    DatasetError::File { path: p.display().to_string(), msg: e.to_string() }
+}
+
+impl Loader {
+    /// Indexes `files` (their labels only; images are read per batch). Every file must
+    /// read and check; an empty list or one with no rows is an error.
+    pub fn open(files: &[PathBuf], needs: Needs, seed: u64) -> Result<Loader, DatasetError> {
+        let mut index = vec![vec![]; BRANCHES as usize];
+        let mut labels = vec![];
+        for (fi, p) in files.iter().enumerate() {
+            let f = hdf5::File::open(p).map_err(|e| fe(p, e))?;
+            let t = f.dataset("targets").map_err(|e| fe(p, format!("dataset 'targets': {e}")))?;
+            if t.shape().len() != 2 || t.shape()[1] != TARGETS {
+                return Err(DatasetError::Shape { path: p.display().to_string(), name: "targets".into(), found: t.shape(), expected: vec![t.shape().first().copied().unwrap_or(0), TARGETS] });
+            }
+            let v: Vec<f32> = t.read_raw().map_err(|e| fe(p, format!("reading 'targets': {e}")))?;
+            let mut ls = vec![];
+            for (r, row) in v.chunks_exact(TARGETS).enumerate() {
+                let b = branch_of(row[col::COMMAND] as u8) as usize;
+                index[b].push((fi as u32, r as u32));
+                ls.push([row[col::STEER], row[col::GAS], row[col::BRAKE], row[col::SPEED]]);
+            }
+            labels.push(ls);
+        }
+        if index.iter().all(|b| b.is_empty()) {
+            return Err(DatasetError::File { path: files.first().map_or("(no files)".into(), |p| p.display().to_string()), msg: "no rows to train on".into() });
+        }
+        Ok(Loader { files: files.to_vec(), index, labels, needs, rng: Rng::new(seed, 0x6c6f_6164), open: BTreeMap::new() })
+    }
+
+    /// Rows per branch (follow, left, right, straight).
+    pub fn rows_per_branch(&self) -> [usize; 4] {
+        [0, 1, 2, 3].map(|b| self.index[b].len())
+    }
+
+    /// Branches with no rows: left out of the balance.
+    pub fn missing_branches(&self) -> Vec<&'static str> {
+        const NAMES: [&str; 4] = ["follow", "left", "right", "straight"];
+        (0..4).filter(|&b| self.index[b].is_empty()).map(|b| NAMES[b]).collect()
+    }
+
+    fn file(&mut self, fi: u32) -> Result<&hdf5::File, DatasetError> {
+        if !self.open.contains_key(&fi) {
+            if self.open.len() >= OPEN_FILES {
+                let k = *self.open.keys().next().expect("not empty");
+                self.open.remove(&k);
+            }
+            let p = &self.files[fi as usize];
+            self.open.insert(fi, hdf5::File::open(p).map_err(|e| fe(p, e))?);
+        }
+        Ok(&self.open[&fi])
+    }
+
+    fn read_row(&mut self, fi: u32, r: u32, name: &str, px: usize) -> Result<Vec<u8>, DatasetError> {
+        let p = self.files[fi as usize].clone();
+        let f = self.file(fi)?;
+        let d = f.dataset(name).map_err(|e| fe(&p, format!("dataset '{name}': {e}")))?;
+        let r = r as usize;
+        let v: Vec<u8> = if px == 3 {
+            d.read_slice::<u8, _, ndarray::Ix4>(ndarray::s![r..r + 1, .., .., ..]).map_err(|e| fe(&p, format!("reading '{name}' row {r}: {e}")))?.into_raw_vec_and_offset().0
+        } else {
+            d.read_slice::<u8, _, ndarray::Ix3>(ndarray::s![r..r + 1, .., ..]).map_err(|e| fe(&p, format!("reading '{name}' row {r}: {e}")))?.into_raw_vec_and_offset().0
+        };
+        if v.len() != H * W * px {
+            return Err(DatasetError::Shape { path: p.display().to_string(), name: name.into(), found: vec![v.len()], expected: vec![H * W * px] });
+        }
+        Ok(v)
+    }
+
+    /// A batch of `n` rows, balanced over the branches that have rows.
+    pub fn batch(&mut self, n: usize) -> Result<Batch, DatasetError> {
+        let present: Vec<usize> = (0..4).filter(|&b| !self.index[b].is_empty()).collect();
+        let mut picks: Vec<(usize, u32, u32)> = Vec::with_capacity(n);
+        for k in 0..n {
+            let b = present[k % present.len()];
+            let (fi, r) = self.index[b][self.rng.below(self.index[b].len())];
+            picks.push((b, fi, r));
+        }
+        let (mut rgb, mut depth, mut seg) = (vec![], vec![], vec![]);
+        let (mut speed, mut targets, mut branch) = (vec![], vec![], vec![]);
+        for &(b, fi, r) in &picks {
+            if self.needs.rgb {
+                rgb.extend(self.read_row(fi, r, "rgb", 3)?);
+            }
+            if self.needs.depth {
+                depth.extend(self.read_row(fi, r, "depth", 1)?);
+            }
+            if self.needs.seg {
+                seg.extend(self.read_row(fi, r, "seg", 1)?);
+            }
+            let l = self.labels[fi as usize][r as usize];
+            targets.extend_from_slice(&l[..3]);
+            speed.push(l[3]);
+            branch.push(b as i64);
+        }
+        let n = n as i64;
+        let img = |v: Vec<u8>, c: i64| if c == 3 { Tensor::from_slice(&v).view([n, H as i64, W as i64, 3]) } else { Tensor::from_slice(&v).view([n, H as i64, W as i64]) };
+        Ok(Batch {
+            rgb: self.needs.rgb.then(|| img(rgb, 3)),
+            depth: self.needs.depth.then(|| img(depth, 1)),
+            seg: self.needs.seg.then(|| img(seg, 1)),
+            speed: Tensor::from_slice(&speed).view([n, 1]),
+            targets: Tensor::from_slice(&targets).view([n, 3]).to_kind(Kind::Float),
+            branch: Tensor::from_slice(&branch),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Chunk;
+
+    /// A file of `n` rows: row r's image bytes are all r, its command `cmds[r % len]`.
+    fn file(dir: &Path, name: &str, n: usize, cmds: &[f32]) -> PathBuf {
+        let px = H * W;
+        let mut c = Chunk::default();
+        for r in 0..n {
+            c.rgb.extend(std::iter::repeat_n(r as u8, px * 3));
+            c.depth.extend(std::iter::repeat_n(r as u8, px));
+            c.depth_m.extend(std::iter::repeat_n(0u16, px));
+            c.seg.extend(std::iter::repeat_n((r % 5) as u8, px));
+            let mut t = [0f32; TARGETS];
+            t[col::STEER] = r as f32 / 100.0;
+            t[col::SPEED] = 5.0;
+            t[col::COMMAND] = cmds[r % cmds.len()];
+            c.targets.extend_from_slice(&t);
+            c.camera.push(0);
+            c.trace.extend_from_slice(&[0, r as u32, 1]);
+        }
+        let p = dir.join(name);
+        c.write(&p, "{}").unwrap();
+        p
+    }
+
+    #[test]
+    fn batches_are_balanced_over_the_branches_present_and_images_match_labels() {
+        let d = std::env::temp_dir().join(format!("mjdrive-loader-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        // Follow lane, right and straight; no left turns at all.
+        let f = vec![file(&d, "data_00000_000.h5", 40, &[2.0, 2.0, 2.0, 4.0, 5.0]), file(&d, "data_00001_000.h5", 10, &[0.0, 5.0])];
+        let mut l = Loader::open(&f, Needs { rgb: true, depth: true, seg: false }, 3).unwrap();
+        assert_eq!(l.rows_per_branch(), [29, 0, 8, 13]);
+        assert_eq!(l.missing_branches(), vec!["left"]);
+        let b = l.batch(120).unwrap();
+        let branches: Vec<i64> = Vec::try_from(&b.branch).unwrap();
+        for k in [0, 2, 3] {
+            assert_eq!(branches.iter().filter(|&&x| x == k).count(), 40, "branch {k}");
+        }
+        assert!(!branches.contains(&1));
+        assert!(b.seg.is_none());
+        let rgb = b.rgb.unwrap();
+        assert_eq!(rgb.size(), vec![120, 88, 200, 3]);
+        // Each row's image is the one its label came from: pixel value = row = 100 * steer.
+        let steer: Vec<f32> = Vec::try_from(b.targets.select(1, 0)).unwrap();
+        for (k, s) in steer.iter().enumerate() {
+            let px = rgb.int64_value(&[k as i64, 10, 10, 1]);
+            let dp = b.depth.as_ref().unwrap().int64_value(&[k as i64, 50, 150]);
+            assert_eq!((px, dp), ((s * 100.0).round() as i64, (s * 100.0).round() as i64), "row {k}");
+        }
+        // Seeded: the same seed gives the same batch.
+        let mut a = Loader::open(&f, Needs { rgb: false, depth: false, seg: true }, 9).unwrap();
+        let mut c = Loader::open(&f, Needs { rgb: false, depth: false, seg: true }, 9).unwrap();
+        assert!(a.batch(16).unwrap().targets.equal(&c.batch(16).unwrap().targets));
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn an_unreadable_file_is_an_error_naming_it() {
+        let d = std::env::temp_dir().join(format!("mjdrive-loader-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let p = d.join("data_00000_000.h5");
+        std::fs::write(&p, b"garbage").unwrap();
+        let e = Loader::open(&[p], Needs::default(), 0).err().expect("refused").to_string();
+        assert!(e.contains("data_00000_000.h5"), "{e}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+}
