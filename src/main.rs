@@ -280,6 +280,33 @@ enum Cmd {
         #[arg(short, long, default_value = "model.pt")]
         out: PathBuf,
     },
+    /// Train a CIL model on a dataset (resumable: the same command continues from the
+    /// last checkpoint). Writes model.json, last.ot, adam.ot, state.json and log.csv
+    /// into --out.
+    Train {
+        /// Variant: rgb, d, ss, ef, mf, lf.
+        #[arg(long)]
+        model: String,
+        /// Dataset folder (`bench collect`); every tenth episode is held out.
+        #[arg(long)]
+        data: PathBuf,
+        /// Training config (configs/train/cil-cpu.toml or cil-paper.toml).
+        #[arg(long, default_value = "configs/train/cil-cpu.toml")]
+        config: PathBuf,
+        /// Model folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Override the config's iterations, batch size and seed.
+        #[arg(long)]
+        iters: Option<u64>,
+        #[arg(long)]
+        batch: Option<usize>,
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Torch threads (1 makes training bitwise reproducible).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// Inspect a dataset: statistics and file checks, contact sheets.
     Dataset {
         #[command(subcommand)]
@@ -504,6 +531,29 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Suite { cmd } => suite_cmd(cmd),
         Cmd::Collect { town, weathers, hours, out, agent, jobs, seed, vehicles, pedestrians } => collect(&town, weathers, hours, &out, &agent, jobs, seed, TrafficCounts { vehicles, pedestrians }),
         Cmd::Dataset { cmd } => dataset(cmd),
+        Cmd::Train { model, data, config, out, iters, batch, seed, threads } => {
+            use mjdrive::learn::{net::Variant, train};
+            let v = Variant::parse(&model).map_err(|e| anyhow::anyhow!("--model: {e}"))?;
+            let mut cfg = train::TrainConfig::load(&config)?;
+            cfg.iters = iters.unwrap_or(cfg.iters);
+            cfg.batch = batch.unwrap_or(cfg.batch);
+            cfg.seed = seed.unwrap_or(cfg.seed);
+            if let Some(t) = threads {
+                anyhow::ensure!(t > 0, "--threads must be at least 1");
+                tch::set_num_threads(t as i32);
+            }
+            let bar = progress_bar(cfg.iters, "{bar:40} {pos}/{len} iterations, {msg}, ETA {eta}");
+            let rows = train::train(&v, &data, &cfg, &out, &mut |r| {
+                bar.set_position(r.iter);
+                bar.set_message(format!("loss {:.4}, {:.0} samples/s", r.loss, r.samples_per_s));
+            })?;
+            bar.finish_and_clear();
+            match rows.last() {
+                Some(r) => println!("{}: {} iterations now ({} this run), loss {:.4}{}; {}", out.display(), r.iter, rows.len(), r.loss, rows.iter().rev().find_map(|x| x.val_loss).map_or(String::new(), |v| format!(", validation loss {v:.4}")), mjdrive::perf::machine()),
+                None => println!("{}: already trained to {} iterations", out.display(), cfg.iters),
+            }
+            Ok(())
+        }
         Cmd::TorchscriptExample { net, images, dtype, seed, out } => {
             use mjdrive::agents::torchscript::{ExampleNet, TsConfig, example_module};
             let cfg = TsConfig { images: images.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect(), dtype };

@@ -416,9 +416,9 @@ pub fn run_with(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, facto
 
 /// A worker's worlds, one per (town, weather), and for a driver that sees, the renderer
 /// of the one in use: made on the worker's thread. A worker keeps one GL context alive
-/// at a time: an OSMesa process crashed once (a segfault inside libOSMesa, after 106
-/// episodes) with two contexts per thread in two threads; one per thread is what the
-/// collector has always done.
+/// at a time (its renderer is rebuilt on a weather switch), as the collector does: fewer
+/// contexts, and no context switches on the render path (see `sensors::gl` for the
+/// OSMesa crash this guards against).
 type Worlds = BTreeMap<(String, u32), (World, Option<Renderer>)>;
 
 fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut Worlds, agent: &mut dyn Agent, index: usize, id: &EpisodeId) -> Result<(EpisodeRecord, Vec<FrameRecord>), RunError> {

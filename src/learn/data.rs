@@ -77,6 +77,12 @@ impl Loader {
         Ok(Loader { files: files.to_vec(), index, labels, needs, rng: Rng::new(seed, 0x6c6f_6164), open: BTreeMap::new() })
     }
 
+    /// Restarts the sampling stream at (seed, iteration): a training run resumed at any
+    /// iteration draws the same batches as one that never stopped.
+    pub fn reseed(&mut self, seed: u64, iteration: u64) {
+        self.rng = Rng::new(seed, 0x6c6f_6164_0000_0000 ^ iteration);
+    }
+
     /// Rows per branch (follow, left, right, straight).
     pub fn rows_per_branch(&self) -> [usize; 4] {
         [0, 1, 2, 3].map(|b| self.index[b].len())

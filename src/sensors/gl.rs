@@ -15,6 +15,17 @@ unsafe extern "C" {
 }
 
 const OSMESA_RGBA: u32 = 0x1908;
+
+/// OSMesa's context creation, make-current and destruction touch state shared between
+/// threads; two workers doing them at once crashed inside libOSMesa (a segfault every
+/// 20 minutes or so of `bench run` with two rendering workers). They are serialised
+/// here; drawing itself stays parallel.
+static OSMESA: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+thread_local! {
+    /// The context current on this thread (made current only when another one is).
+    static CURRENT: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
 const GL_UNSIGNED_BYTE: u32 = 0x1401;
 
 #[derive(Debug, thiserror::Error)]
@@ -39,6 +50,7 @@ impl GlContext {
     pub fn new() -> Result<GlContext, GlError> {
         let (w, h) = (BUF_W, BUF_H);
         let mut buffer = vec![0u8; 4 * w * h];
+        let _g = OSMESA.lock().unwrap_or_else(|p| p.into_inner());
         // SAFETY: plain C calls; the buffer outlives the context (both owned by self).
         unsafe {
             let ctx = OSMesaCreateContextExt(OSMESA_RGBA, 24, 8, 0, std::ptr::null_mut());
@@ -49,6 +61,7 @@ impl GlContext {
                 OSMesaDestroyContext(ctx);
                 return Err(GlError::MakeCurrent);
             }
+            CURRENT.with(|c| c.set(ctx as usize));
             Ok(GlContext { ctx, buffer, _not_send: PhantomData })
         }
     }
@@ -57,14 +70,28 @@ impl GlContext {
     /// contexts (a worker with worlds for several weathers); each render makes its own
     /// current first, so it never draws through another's.
     pub fn make_current(&mut self) -> Result<(), GlError> {
+        if CURRENT.with(|c| c.get()) == self.ctx as usize {
+            return Ok(());
+        }
+        let _g = OSMESA.lock().unwrap_or_else(|p| p.into_inner());
         // SAFETY: ctx and buffer are alive and owned by self; same thread (not Send).
         let ok = unsafe { OSMesaMakeCurrent(self.ctx, self.buffer.as_mut_ptr().cast(), GL_UNSIGNED_BYTE, BUF_W as i32, BUF_H as i32) };
-        if ok == 0 { Err(GlError::MakeCurrent) } else { Ok(()) }
+        if ok == 0 {
+            return Err(GlError::MakeCurrent);
+        }
+        CURRENT.with(|c| c.set(self.ctx as usize));
+        Ok(())
     }
 }
 
 impl Drop for GlContext {
     fn drop(&mut self) {
+        let _g = OSMESA.lock().unwrap_or_else(|p| p.into_inner());
+        CURRENT.with(|c| {
+            if c.get() == self.ctx as usize {
+                c.set(0);
+            }
+        });
         // SAFETY: ctx came from OSMesaCreateContextExt and is destroyed once.
         unsafe { OSMesaDestroyContext(self.ctx) };
     }

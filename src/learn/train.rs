@@ -1,0 +1,348 @@
+//! Training a CIL variant (protocol section 8): Adam, the learning rate halved every
+//! `lr_halve_every` iterations, batches balanced over the branches, the loss
+//! beta x weighted L1 on the active branch's (steer, throttle, brake) plus (1 - beta) x
+//! L1 on speed. A model folder holds `model.json` (variant, config, data), `last.ot`
+//! (weights), `adam.ot` (the optimiser's moments), `state.json` (iteration) and
+//! `log.csv`; all are written atomically at each checkpoint, and the same command
+//! resumes from the last one. Every random draw is seeded by (seed, iteration), so a run
+//! resumed after a kill follows the same curve as one that never stopped.
+
+use super::data::{Loader, Needs};
+use super::net::{Input, Net, Variant, select, to_input};
+use crate::store::{StoreError, write_atomic};
+use std::path::{Path, PathBuf};
+use tch::{Kind, Tensor, nn};
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub lr: f64,
+    pub lr_halve_every: u64,
+    pub batch: usize,
+    pub iters: u64,
+    /// Weights of the steer, throttle and brake L1 terms.
+    pub loss_weights: [f64; 3],
+    pub beta: f64,
+    /// Validation loss (held-out episodes) and a checkpoint every this many iterations.
+    pub validate_every: u64,
+    pub checkpoint_every: u64,
+    /// Rows of the validation loss.
+    pub validation_rows: usize,
+    pub seed: u64,
+}
+
+impl TrainConfig {
+    /// A config file (`configs/train/*.toml`); errors name the file and the field.
+    pub fn load(path: &Path) -> Result<TrainConfig, TrainError> {
+        let text = std::fs::read_to_string(path).map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
+        let c: TrainConfig = toml::from_str(&text).map_err(|e| TrainError::Config(format!("{}: {}", path.display(), crate::store::toml_error(&text, &e))))?;
+        c.validate().map_err(|m| TrainError::Config(format!("{}: {m}", path.display())))?;
+        Ok(c)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |name: &str, ok: bool| if ok { Ok(()) } else { Err(format!("{name} must be > 0")) };
+        pos("lr", self.lr.is_finite() && self.lr > 0.0)?;
+        pos("lr_halve_every", self.lr_halve_every > 0)?;
+        pos("batch", self.batch > 0)?;
+        pos("iters", self.iters > 0)?;
+        pos("validate_every", self.validate_every > 0)?;
+        pos("checkpoint_every", self.checkpoint_every > 0)?;
+        pos("validation_rows", self.validation_rows > 0)?;
+        if !(0.0..=1.0).contains(&self.beta) {
+            return Err(format!("beta must be in [0, 1], got {}", self.beta));
+        }
+        if self.loss_weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
+            return Err("loss_weights must be finite and >= 0".into());
+        }
+        Ok(())
+    }
+
+    pub fn lr_at(&self, iter: u64) -> f64 {
+        self.lr * 0.5f64.powi((iter / self.lr_halve_every) as i32)
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("{0}")]
+    Config(String),
+    #[error(transparent)]
+    Data(#[from] crate::dataset::DatasetError),
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error("{path}: {msg}")]
+    Checkpoint { path: String, msg: String },
+    #[error("{0}")]
+    Torch(String),
+}
+
+fn torch(e: tch::TchError) -> TrainError {
+    TrainError::Torch(e.to_string().lines().next().unwrap_or("torch error").to_string())
+}
+
+/// What a model folder was made from; a resume with other settings is refused.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ModelSpec {
+    pub variant: Variant,
+    pub config: TrainConfig,
+    pub data: String,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+struct State {
+    iter: u64,
+}
+
+/// One line of `log.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LogRow {
+    pub iter: u64,
+    pub loss: f64,
+    pub steer: f64,
+    pub throttle: f64,
+    pub brake: f64,
+    pub speed: f64,
+    /// Validation loss (at validation iterations).
+    pub val_loss: Option<f64>,
+    pub lr: f64,
+    pub samples_per_s: f64,
+}
+
+pub const LOG_HEADER: &str = "iteration,loss,loss_steer,loss_throttle,loss_brake,loss_speed,val_loss,lr,samples_per_s";
+
+impl LogRow {
+    fn csv(&self) -> String {
+        format!("{},{},{},{},{},{},{},{},{:.1}", self.iter, self.loss, self.steer, self.throttle, self.brake, self.speed, self.val_loss.map_or(String::new(), |v| v.to_string()), self.lr, self.samples_per_s)
+    }
+}
+
+fn needs(v: &Variant) -> Needs {
+    let all: Vec<Input> = v.towers.iter().flatten().copied().collect();
+    Needs { rgb: all.contains(&Input::Rgb), depth: all.contains(&Input::Depth), seg: all.contains(&Input::Seg) }
+}
+
+/// Loss terms of a batch: (total, steer, throttle, brake, speed).
+fn loss(net: &Net, v: &Variant, cfg: &TrainConfig, b: &super::data::Batch, train: bool) -> Result<(Tensor, [f64; 4]), TrainError> {
+    let n = b.speed.size()[0];
+    let images: Vec<Tensor> = v.towers.iter().map(|t| to_input(t, n, b.rgb.as_ref(), b.depth.as_ref(), b.seg.as_ref())).collect::<Result<_, _>>().map_err(TrainError::Torch)?;
+    let (actions, speed) = net.forward_t(&images, &b.speed, train);
+    let a = select(&actions, &b.branch);
+    let err = (a - &b.targets).abs().mean_dim([0i64].as_slice(), false, Kind::Float);
+    let w = Tensor::from_slice(&cfg.loss_weights.map(|x| x as f32));
+    let act = (&err * w).sum(Kind::Float);
+    let sp = (speed - &b.speed / super::net::SPEED_NORM).abs().mean(Kind::Float);
+    let total = act * cfg.beta + &sp * (1.0 - cfg.beta);
+    let e: Vec<f32> = Vec::try_from(err.detach()).map_err(torch)?;
+    Ok((total, [e[0] as f64, e[1] as f64, e[2] as f64, sp.double_value(&[])]))
+}
+
+/// Adam over the trainable variables, its moments kept as tensors so a checkpoint can
+/// hold them (tch's optimiser does not expose its state).
+struct Adam {
+    m: Vec<Tensor>,
+    v: Vec<Tensor>,
+}
+
+const B1: f64 = 0.9;
+const B2: f64 = 0.999;
+const EPS: f64 = 1e-8;
+
+impl Adam {
+    fn new(vars: &[Tensor]) -> Adam {
+        Adam { m: vars.iter().map(|t| t.zeros_like()).collect(), v: vars.iter().map(|t| t.zeros_like()).collect() }
+    }
+
+    /// One step at iteration `t` (1-based) with learning rate `lr`.
+    fn step(&mut self, vars: &mut [Tensor], t: u64, lr: f64) {
+        tch::no_grad(|| {
+            let (c1, c2) = (1.0 - B1.powi(t as i32), 1.0 - B2.powi(t as i32));
+            for (k, p) in vars.iter_mut().enumerate() {
+                let g = p.grad();
+                if !g.defined() {
+                    continue;
+                }
+                let _ = self.m[k].g_mul_scalar_(B1).g_add_(&(&g * (1.0 - B1)));
+                let _ = self.v[k].g_mul_scalar_(B2).g_add_(&(&g * &g * (1.0 - B2)));
+                let upd = (&self.m[k] / c1) / ((&self.v[k] / c2).sqrt() + EPS) * lr;
+                let _ = p.g_sub_(&upd);
+                let _ = p.grad().zero_();
+            }
+        })
+    }
+
+    fn save(&self, path: &Path) -> Result<(), TrainError> {
+        let named: Vec<(String, &Tensor)> = self.m.iter().enumerate().map(|(k, t)| (format!("m{k}"), t)).chain(self.v.iter().enumerate().map(|(k, t)| (format!("v{k}"), t))).collect();
+        let tmp = path.with_extension("ot.partial");
+        Tensor::save_multi(&named, &tmp).map_err(torch)?;
+        std::fs::rename(&tmp, path).map_err(|e| TrainError::Checkpoint { path: path.display().to_string(), msg: e.to_string() })
+    }
+
+    fn load(&mut self, path: &Path) -> Result<(), TrainError> {
+        let ck = |msg: String| TrainError::Checkpoint { path: path.display().to_string(), msg };
+        let all = Tensor::load_multi(path).map_err(|e| ck(format!("not an optimiser checkpoint: {}", e.to_string().lines().next().unwrap_or(""))))?;
+        let map: std::collections::BTreeMap<String, Tensor> = all.into_iter().collect();
+        for (name, dst) in self.m.iter_mut().enumerate().map(|(k, t)| (format!("m{k}"), t)).chain(self.v.iter_mut().enumerate().map(|(k, t)| (format!("v{k}"), t))) {
+            let src = map.get(&name).ok_or_else(|| ck(format!("no tensor {name}: another model's checkpoint")))?;
+            if src.size() != dst.size() {
+                return Err(ck(format!("tensor {name} has shape {:?}, the model needs {:?}", src.size(), dst.size())));
+            }
+            tch::no_grad(|| dst.copy_(src));
+        }
+        Ok(())
+    }
+}
+
+/// Trains `variant` on the dataset `data` into `out` (resuming what is there), calling
+/// `progress` after each iteration. Returns the log rows written by this call.
+pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, progress: &mut dyn FnMut(&LogRow)) -> Result<Vec<LogRow>, TrainError> {
+    cfg.validate().map_err(TrainError::Config)?;
+    std::fs::create_dir_all(out).map_err(|e| TrainError::Checkpoint { path: out.display().to_string(), msg: e.to_string() })?;
+    let spec = ModelSpec { variant: variant.clone(), config: cfg.clone(), data: crate::store::repo_relative(data) };
+    let spec_path = out.join("model.json");
+    match std::fs::read_to_string(&spec_path) {
+        Ok(t) => {
+            let mut old: ModelSpec = serde_json::from_str(&t).map_err(|e| TrainError::Checkpoint { path: spec_path.display().to_string(), msg: e.to_string() })?;
+            // More (or fewer) iterations continue the same run; anything else is another model.
+            old.config.iters = cfg.iters;
+            if old != spec {
+                return Err(TrainError::Config(format!("{} holds another model ({}); use another --out", out.display(), crate::store::field_differences(&old, &spec).join("; "))));
+            }
+            write_atomic(&spec_path, serde_json::to_string_pretty(&spec).unwrap_or_default().as_bytes())?;
+        }
+        Err(_) => write_atomic(&spec_path, serde_json::to_string_pretty(&spec).unwrap_or_default().as_bytes())?,
+    }
+    let (train_files, val_files) = crate::dataset::split(data)?;
+    if train_files.is_empty() {
+        return Err(TrainError::Config(format!("{}: no training files (every episode is a validation episode)", data.display())));
+    }
+    let nd = needs(variant);
+    let mut loader = Loader::open(&train_files, nd, cfg.seed)?;
+    let mut val = if val_files.is_empty() { None } else { Some(Loader::open(&val_files, nd, cfg.seed ^ 0x76616c)?) };
+    tch::manual_seed(cfg.seed as i64);
+    let mut vs = nn::VarStore::new(tch::Device::Cpu);
+    let net = Net::new(&vs.root(), variant);
+    let mut vars = vs.trainable_variables();
+    let mut adam = Adam::new(&vars);
+    let state_path = out.join("state.json");
+    let mut iter = 0;
+    if let Ok(t) = std::fs::read_to_string(&state_path) {
+        let st: State = serde_json::from_str(&t).map_err(|e| TrainError::Checkpoint { path: state_path.display().to_string(), msg: e.to_string() })?;
+        let w = out.join("last.ot");
+        vs.load(&w).map_err(|e| TrainError::Checkpoint { path: w.display().to_string(), msg: format!("not a checkpoint of this model: {}", e.to_string().lines().next().unwrap_or("")) })?;
+        adam.load(&out.join("adam.ot"))?;
+        iter = st.iter;
+    }
+    let log_path = out.join("log.csv");
+    // Rows past the last checkpoint were not saved with it: drop them before going on.
+    let mut log_text = std::fs::read_to_string(&log_path).unwrap_or_else(|_| format!("{LOG_HEADER}\n"));
+    let kept: Vec<&str> = log_text.lines().filter(|l| l.starts_with("iteration") || l.split(',').next().and_then(|x| x.parse::<u64>().ok()).is_some_and(|i| i <= iter)).collect();
+    log_text = kept.join("\n") + "\n";
+    let mut rows = vec![];
+    while iter < cfg.iters {
+        let t0 = std::time::Instant::now();
+        // Seeded by the iteration: batches and dropout do not depend on where a run resumed.
+        tch::manual_seed((cfg.seed ^ iter.wrapping_mul(0x9e37_79b9)) as i64);
+        loader.reseed(cfg.seed, iter);
+        let b = loader.batch(cfg.batch)?;
+        let (l, parts) = loss(&net, variant, cfg, &b, true)?;
+        l.backward();
+        iter += 1;
+        let lr = cfg.lr_at(iter - 1);
+        adam.step(&mut vars, iter, lr);
+        let mut row = LogRow { iter, loss: l.double_value(&[]), steer: parts[0], throttle: parts[1], brake: parts[2], speed: parts[3], val_loss: None, lr, samples_per_s: cfg.batch as f64 / t0.elapsed().as_secs_f64() };
+        if iter.is_multiple_of(cfg.validate_every)
+            && let Some(v) = val.as_mut()
+        {
+            v.reseed(cfg.seed ^ 0x76616c, 0);
+            let vb = v.batch(cfg.validation_rows)?;
+            let (vl, _) = tch::no_grad(|| loss(&net, variant, cfg, &vb, false))?;
+            row.val_loss = Some(vl.double_value(&[]));
+        }
+        log_text.push_str(&row.csv());
+        log_text.push('\n');
+        progress(&row);
+        rows.push(row);
+        if iter.is_multiple_of(cfg.checkpoint_every) || iter == cfg.iters {
+            let w = out.join("last.ot");
+            let tmp = out.join("last.ot.partial");
+            vs.save(&tmp).map_err(torch)?;
+            std::fs::rename(&tmp, &w).map_err(|e| TrainError::Checkpoint { path: w.display().to_string(), msg: e.to_string() })?;
+            adam.save(&out.join("adam.ot"))?;
+            write_atomic(&log_path, log_text.as_bytes())?;
+            write_atomic(&state_path, serde_json::to_string(&State { iter }).unwrap_or_default().as_bytes())?;
+        }
+    }
+    Ok(rows)
+}
+
+/// The model folder's weights file.
+pub fn weights(out: &Path) -> PathBuf {
+    out.join("last.ot")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::{Chunk, H, TARGETS, W, col};
+
+    /// Episodes 0..n of learnable rows: the image brightness sets the steering label.
+    fn dataset(dir: &Path, episodes: u64) {
+        let px = H * W;
+        for e in 0..episodes {
+            let mut c = Chunk::default();
+            for r in 0..40usize {
+                let v = ((r * 37 + e as usize * 11) % 200) as u8 + 20;
+                c.rgb.extend(std::iter::repeat_n(v, px * 3));
+                c.depth.extend(std::iter::repeat_n(v, px));
+                c.depth_m.extend(std::iter::repeat_n(0u16, px));
+                c.seg.extend(std::iter::repeat_n(0u8, px));
+                let mut t = [0f32; TARGETS];
+                t[col::STEER] = (v as f32 - 120.0) / 100.0;
+                t[col::GAS] = 0.5;
+                t[col::SPEED] = 5.0;
+                t[col::COMMAND] = [2.0, 3.0, 4.0, 5.0][r % 4];
+                c.targets.extend_from_slice(&t);
+                c.camera.push(0);
+                c.trace.extend_from_slice(&[e as u32, r as u32, 1]);
+            }
+            c.write(&dir.join(format!("data_{e:05}_000.h5")), "{}").unwrap();
+        }
+    }
+
+    fn cfg(iters: u64) -> TrainConfig {
+        TrainConfig { lr: 2e-4, lr_halve_every: 1000, batch: 8, iters, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 5, checkpoint_every: 5, validation_rows: 8, seed: 3 }
+    }
+
+    #[test]
+    fn training_lowers_the_loss_and_a_resumed_run_follows_the_same_curve() {
+        tch::set_num_threads(1);
+        let d = std::env::temp_dir().join(format!("mjdrive-train-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        let data = d.join("data");
+        std::fs::create_dir_all(&data).unwrap();
+        dataset(&data, 11);
+        let v = Variant::parse("rgb").unwrap();
+        let whole = train(&v, &data, &cfg(30), &d.join("whole"), &mut |_| {}).unwrap();
+        assert_eq!(whole.len(), 30);
+        let first: f64 = whole[..5].iter().map(|r| r.loss).sum::<f64>() / 5.0;
+        let last: f64 = whole[25..].iter().map(|r| r.loss).sum::<f64>() / 5.0;
+        assert!(last < first, "loss {first:.4} -> {last:.4}");
+        assert!(whole.iter().any(|r| r.val_loss.is_some()), "episode 9 is held out for validation");
+        // Stopped after the checkpoint at 15, continued to 30: the same curve.
+        train(&v, &data, &cfg(15), &d.join("resumed"), &mut |_| {}).unwrap();
+        let rest = train(&v, &data, &cfg(30), &d.join("resumed"), &mut |_| {}).unwrap();
+        assert_eq!(rest.first().map(|r| r.iter), Some(16));
+        assert_eq!(rest.last().unwrap().loss, whole.last().unwrap().loss, "the resumed run follows the same curve");
+        let log = std::fs::read_to_string(d.join("resumed").join("log.csv")).unwrap();
+        assert_eq!(log.lines().count(), 31, "a header and one row per iteration");
+        // Another model in the same folder, a corrupt checkpoint: clear errors.
+        let e = train(&Variant::parse("d").unwrap(), &data, &cfg(30), &d.join("whole"), &mut |_| {}).unwrap_err().to_string();
+        assert!(e.contains("holds another model") && e.contains("variant"), "{e}");
+        let w = d.join("whole").join("last.ot");
+        std::fs::write(&w, b"not a checkpoint").unwrap();
+        let e = train(&v, &data, &cfg(31), &d.join("whole"), &mut |_| {}).unwrap_err().to_string();
+        assert!(e.contains("last.ot") && e.contains("not a checkpoint"), "{e}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+}
