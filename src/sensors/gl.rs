@@ -16,11 +16,20 @@ unsafe extern "C" {
 
 const OSMESA_RGBA: u32 = 0x1908;
 
-/// OSMesa's context creation, make-current and destruction touch state shared between
-/// threads; two workers doing them at once crashed inside libOSMesa (a segfault every
-/// 20 minutes or so of `bench run` with two rendering workers). They are serialised
-/// here; drawing itself stays parallel.
+/// All GL work of the process goes through this lock. OSMesa's llvmpipe keeps one screen
+/// for every context, and with two threads rendering at once a flush in one context
+/// walked another's freed scene list (`lp_scene_is_resource_referenced` in Debian 12's
+/// Mesa 22.3: a segfault every few to 20 minutes of a two-worker `bench run`). Renders are
+/// therefore serialised; llvmpipe still rasterises each on all cores, and workers still
+/// overlap physics, active depth and inference with each other's rendering.
 static OSMESA: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Holds the process's GL lock (see `OSMESA`).
+pub type GlGuard = std::sync::MutexGuard<'static, ()>;
+
+pub fn lock() -> GlGuard {
+    OSMESA.lock().unwrap_or_else(|p| p.into_inner())
+}
 
 thread_local! {
     /// The context current on this thread (made current only when another one is).
@@ -47,10 +56,10 @@ const BUF_W: usize = 64;
 const BUF_H: usize = 64;
 
 impl GlContext {
-    pub fn new() -> Result<GlContext, GlError> {
+    /// A new context, current on this thread; the caller holds the GL lock.
+    pub fn new(_lock: &GlGuard) -> Result<GlContext, GlError> {
         let (w, h) = (BUF_W, BUF_H);
         let mut buffer = vec![0u8; 4 * w * h];
-        let _g = OSMESA.lock().unwrap_or_else(|p| p.into_inner());
         // SAFETY: plain C calls; the buffer outlives the context (both owned by self).
         unsafe {
             let ctx = OSMesaCreateContextExt(OSMESA_RGBA, 24, 8, 0, std::ptr::null_mut());
@@ -69,11 +78,11 @@ impl GlContext {
     /// Makes this context current on the calling thread. A thread may own several
     /// contexts (a worker with worlds for several weathers); each render makes its own
     /// current first, so it never draws through another's.
-    pub fn make_current(&mut self) -> Result<(), GlError> {
+    /// The caller holds the GL lock.
+    pub fn make_current(&mut self, _lock: &GlGuard) -> Result<(), GlError> {
         if CURRENT.with(|c| c.get()) == self.ctx as usize {
             return Ok(());
         }
-        let _g = OSMESA.lock().unwrap_or_else(|p| p.into_inner());
         // SAFETY: ctx and buffer are alive and owned by self; same thread (not Send).
         let ok = unsafe { OSMesaMakeCurrent(self.ctx, self.buffer.as_mut_ptr().cast(), GL_UNSIGNED_BYTE, BUF_W as i32, BUF_H as i32) };
         if ok == 0 {
@@ -86,7 +95,7 @@ impl GlContext {
 
 impl Drop for GlContext {
     fn drop(&mut self) {
-        let _g = OSMESA.lock().unwrap_or_else(|p| p.into_inner());
+        let _g = lock();
         CURRENT.with(|c| {
             if c.get() == self.ctx as usize {
                 c.set(0);

@@ -65,7 +65,8 @@ pub struct Images {
 const NET_RENDER_H: u32 = 99;
 
 pub struct Renderer {
-    ctx: MjrContext,
+    // Freed in `drop`, under the GL lock with this renderer's context current.
+    ctx: std::mem::ManuallyDrop<MjrContext>,
     scene: MjvScene,
     opt: MjvOption,
     pert: MjvPerturb,
@@ -82,7 +83,10 @@ pub struct Renderer {
 impl Drop for Renderer {
     fn drop(&mut self) {
         // MuJoCo frees its GL objects in whatever context is current: make it ours.
-        let _ = self.gl.make_current();
+        let g = super::gl::lock();
+        let _ = self.gl.make_current(&g);
+        // SAFETY: dropped once, here; never used after.
+        unsafe { std::mem::ManuallyDrop::drop(&mut self.ctx) };
     }
 }
 
@@ -97,15 +101,17 @@ pub struct SceneState {
 impl Renderer {
     /// A renderer for `model` on this thread. `fog` enables the model's fog.
     pub fn new(model: &MjModel, fog: bool) -> Result<Renderer, SensorError> {
-        let gl = GlContext::new()?;
+        let g = super::gl::lock();
+        let gl = GlContext::new(&g)?;
         // SAFETY: the OSMesa context is current on this thread and lives in `self`,
         // dropped after the MuJoCo context.
         let mut ctx = unsafe { MjrContext::new(model) };
         ctx.offscreen();
         let scene = MjvScene::new(model, 20_000);
         let n = (FULL_W * FULL_H) as usize;
+        drop(g);
         Ok(Renderer {
-            ctx,
+            ctx: std::mem::ManuallyDrop::new(ctx),
             scene,
             opt: {
                 let mut o = MjvOption::default();
@@ -139,7 +145,9 @@ impl Renderer {
     }
 
     pub fn render<M: ModelType>(&mut self, data: &mut MjData<M>, camera: usize, view: View, want: Want, mount: &CameraMount) -> Result<Images, SensorError> {
-        self.gl.make_current()?;
+        // One render at a time in the process (see `sensors::gl::OSMESA`).
+        let g = super::gl::lock();
+        self.gl.make_current(&g)?;
         if camera >= data.model().ffi().ncam as usize {
             return Err(SensorError::NoCamera(camera));
         }
