@@ -165,6 +165,16 @@ mod tests {
     }
 
     #[test]
+    fn json_logs_read_back_every_float_exactly() {
+        // Without serde_json's float_roundtrip, these read back one ulp off, and
+        // `bench report --verify` saw differences between episodes.jsonl and frames/.
+        for x in [31.20000000000208f64, 0.018321148566542537, 0.1 + 0.2] {
+            let back: f64 = serde_json::from_str(&serde_json::to_string(&x).unwrap()).unwrap();
+            assert_eq!(back.to_bits(), x.to_bits(), "{x}");
+        }
+    }
+
+    #[test]
     fn repo_files_are_named_relative_to_the_repository() {
         assert_eq!(repo_relative(&repo_root().join("configs/corl2017.toml")), "configs/corl2017.toml");
         assert_eq!(repo_relative(Path::new("/nonexistent/x.toml")), "/nonexistent/x.toml");
