@@ -316,6 +316,7 @@ mod tests {
 
     #[test]
     fn training_lowers_the_loss_and_a_resumed_run_follows_the_same_curve() {
+        let _g = crate::learn::torch_rng();
         tch::set_num_threads(1);
         let d = std::env::temp_dir().join(format!("mjdrive-train-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
