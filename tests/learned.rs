@@ -295,3 +295,69 @@ fn the_reference_driver_regression_slice_matches_its_golden_results() {
     ok(&out);
     assert!(String::from_utf8_lossy(&out.stdout).contains("every metric matches"));
 }
+
+/// Rows whose brightness sets the steering label, in episodes 0..n (episode 9 is held out).
+fn learnable_dataset(dir: &Path, episodes: u64) {
+    use mjdrive::dataset::{Chunk, H, TARGETS, W, col};
+    let px = H * W;
+    for e in 0..episodes {
+        let mut c = Chunk::default();
+        for r in 0..40usize {
+            let v = ((r * 37 + e as usize * 11) % 200) as u8 + 20;
+            c.rgb.extend(std::iter::repeat_n(v, px * 3));
+            c.depth.extend(std::iter::repeat_n(v, px));
+            c.depth_m.extend(std::iter::repeat_n(0u16, px));
+            c.seg.extend(std::iter::repeat_n(0u8, px));
+            let mut t = [0f32; TARGETS];
+            t[col::STEER] = (v as f32 - 120.0) / 100.0;
+            t[col::GAS] = 0.5;
+            t[col::SPEED] = 5.0;
+            t[col::COMMAND] = [2.0, 3.0, 4.0, 5.0][r % 4];
+            c.targets.extend_from_slice(&t);
+            c.camera.push(0);
+            c.trace.extend_from_slice(&[e as u32, r as u32, 1]);
+        }
+        c.write(&dir.join(format!("data_{e:05}_000.h5")), "{}").unwrap();
+    }
+}
+
+#[test]
+fn bench_train_killed_and_resumed_writes_the_same_log_as_an_uninterrupted_run() {
+    let d = tmp("train-kill");
+    let data = d.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    learnable_dataset(&data, 11);
+    let cfg = d.join("tiny.toml");
+    std::fs::write(&cfg, "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 30\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 10\ncheckpoint_every = 5\nvalidation_rows = 8\nseed = 1\n").unwrap();
+    let args = |out: &Path| -> Vec<String> { ["train", "--model", "ef", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "1"].iter().map(|s| s.to_string()).collect() };
+    let (whole, killed) = (d.join("whole"), d.join("killed"));
+    ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&whole)).output().unwrap());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&killed)).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let state = killed.join("state.json");
+    let t0 = std::time::Instant::now();
+    while !std::fs::read_to_string(&state).is_ok_and(|s| s.contains("\"iter\":10")) && t0.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let at_kill: u64 = std::fs::read_to_string(&state).unwrap().trim_start_matches("{\"iter\":").trim_end_matches('}').parse().unwrap();
+    assert!(at_kill < 30, "killed before the end (checkpoint at {at_kill})");
+    ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&killed)).output().unwrap());
+    // Same rows but the samples/s column: the same curve, bit for bit.
+    let strip = |p: &Path| std::fs::read_to_string(p.join("log.csv")).unwrap().lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect::<Vec<_>>();
+    assert_eq!(strip(&whole), strip(&killed));
+    assert_eq!(strip(&whole).len(), 31);
+    // The same weights (the file's tensor order follows a hash map, so compare by name).
+    let load = |p: &Path| -> std::collections::BTreeMap<String, tch::Tensor> { tch::Tensor::load_multi(p.join("last.ot")).unwrap().into_iter().collect() };
+    let (a, b) = (load(&whole), load(&killed));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (k, t) in &a {
+        assert!(t.equal(&b[k]), "tensor {k} differs");
+    }
+    // A corrupt checkpoint is refused, naming the file.
+    std::fs::write(killed.join("last.ot"), b"junk").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&killed)).args(["--iters", "35"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("last.ot") && err.contains("not a checkpoint") && err.trim().lines().count() == 1, "{err}");
+}
