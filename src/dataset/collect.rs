@@ -34,21 +34,35 @@ const MAX_EPISODES: u64 = 100_000;
 const COLLISION_STOP: f64 = 300.0;
 const STUCK_S: f64 = 60.0;
 
-/// Why `bench collect` would drop an episode with this log and ending (None: kept): a
-/// collision impulse past `COLLISION_STOP`, standing still for `STUCK_S`, not reaching the
-/// goal, or any collision event. The collector applies the first two while it drives, to
-/// stop such episodes early; this is the same rule over a whole log.
-pub fn drop_reason(log: &[crate::episode::FrameRecord], ending: &episode::Ending) -> Option<String> {
-    let mut still_since = 0.0;
-    for r in log {
+/// The rules that stop an episode while it is driven, frame by frame: a collision
+/// impulse past `COLLISION_STOP`, or standing still for `STUCK_S`.
+#[derive(Debug, Clone, Default)]
+struct DropWatch {
+    still_since: f64,
+}
+
+impl DropWatch {
+    /// Why the episode must stop at this frame, if it must.
+    fn check(&mut self, r: &crate::episode::FrameRecord) -> Option<String> {
         if r.collision_vehicles + r.collision_pedestrians + r.collision_other > COLLISION_STOP {
             return Some("collision".into());
         }
         if r.speed.abs() > 0.2 {
-            still_since = r.time;
-        } else if r.time - still_since > STUCK_S {
+            self.still_since = r.time;
+        } else if r.time - self.still_since > STUCK_S {
             return Some(format!("stuck for {STUCK_S} s"));
         }
+        None
+    }
+}
+
+/// Why `bench collect` would drop an episode with this log and ending (None: kept): the
+/// `DropWatch` rules (which the collector applies while it drives, to stop such episodes
+/// early), not reaching the goal, or any collision event.
+pub fn drop_reason(log: &[crate::episode::FrameRecord], ending: &episode::Ending) -> Option<String> {
+    let mut watch = DropWatch::default();
+    if let Some(why) = log.iter().find_map(|r| watch.check(r)) {
+        return Some(why);
     }
     match ending {
         episode::Ending::Success if EventCounts::of(log).collisions() > 0 => Some("collision".into()),
@@ -209,17 +223,12 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
     let mut files: Vec<String> = vec![];
     let mut frames = 0usize;
     let mut err: Option<CollectError> = None;
-    let mut still_since = 0.0;
+    let mut watch = DropWatch::default();
     let mut sink = |f: &FrameSample| -> ControlFlow<String> {
         let r = f.record;
         // Crashed or stuck episodes are dropped: stop driving them at once.
-        if r.collision_vehicles + r.collision_pedestrians + r.collision_other > COLLISION_STOP {
-            return ControlFlow::Break("collision".into());
-        }
-        if r.speed.abs() > 0.2 {
-            still_since = r.time;
-        } else if r.time - still_since > STUCK_S {
-            return ControlFlow::Break(format!("stuck for {STUCK_S} s"));
+        if let Some(why) = watch.check(r) {
+            return ControlFlow::Break(why);
         }
         if err.is_some() {
             return ControlFlow::Break("write error".into());
