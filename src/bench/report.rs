@@ -239,8 +239,7 @@ pub fn verify(dir: &Path, suite: &Suite) -> Result<Vec<String>, RunError> {
     use crate::episode::parse_frames_csv;
     use crate::episode::metrics::km_driven;
     let rd = |p: &Path| std::fs::read_to_string(p).map_err(|e| RunError::Io { path: p.display().to_string(), msg: e.to_string() });
-    let results_path = dir.join("results.json");
-    let stored: Results = serde_json::from_str(&rd(&results_path)?).map_err(|e| RunError::Io { path: results_path.display().to_string(), msg: e.to_string() })?;
+    let stored = load(dir)?;
     let mut recs = super::runner::read_records(&dir.join("episodes.jsonl"))?;
     recs.sort_by_key(|r| r.index);
     let mut out = Vec::new();
@@ -281,9 +280,7 @@ pub fn finish(dir: &Path, suite: &Suite, cfg: &RunConfig, planned: usize, recs: 
 
 /// A run folder's results.json.
 pub fn load(dir: &Path) -> Result<Results, RunError> {
-    let p = dir.join("results.json");
-    let text = std::fs::read_to_string(&p).map_err(|e| RunError::Io { path: p.display().to_string(), msg: e.to_string() })?;
-    serde_json::from_str(&text).map_err(|e| RunError::Io { path: p.display().to_string(), msg: format!("not a results file: {e}") })
+    load_file(&dir.join("results.json"))
 }
 
 /// The metrics of `res` that differ from a golden results.json (empty: all match).

@@ -10,7 +10,7 @@
 use super::data::{Loader, Needs};
 use super::net::{Input, Net, Variant, select, to_input};
 use crate::store::{StoreError, write_atomic};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use tch::{Kind, Tensor, nn};
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -274,11 +274,6 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, prog
         }
     }
     Ok(rows)
-}
-
-/// The model folder's weights file.
-pub fn weights(out: &Path) -> PathBuf {
-    out.join("last.ot")
 }
 
 #[cfg(test)]
