@@ -657,7 +657,7 @@ fn drive_constant(at: &WorldArgs, pose: usize, steps: u64, c: mjdrive::world::Co
 #[allow(clippy::too_many_arguments)]
 fn bench_run(condition: &str, suite_name: &str, agent: &AgentSpec, opts: AgentOptions, repeats: u32, jobs: Option<usize>, out: Option<PathBuf>, tasks: Option<Vec<String>>, episodes_limit: Option<usize>, shard: Option<String>, check: Option<PathBuf>) -> Result<()> {
     let s = suite::Suite::resolve(suite_name)?;
-    let cfg = runner::RunConfig::new(&s, suite_name, condition, tasks.as_deref(), repeats, agent, episodes_limit, shard.as_deref())?;
+    let cfg = runner::RunConfig::new(&s, suite_name, condition, tasks.as_deref(), repeats, &agent.to_string(), episodes_limit, shard.as_deref())?;
     let probe = runner::make_agent(agent, &opts)?;
     let info = runner::AgentInfo::of(probe.as_ref(), &opts);
     drop(probe);

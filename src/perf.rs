@@ -143,7 +143,7 @@ fn learned_loop(town: &Arc<Town>, cams: &[CameraMount], steps: usize, episodes: 
     let mut fps = std::collections::BTreeMap::new();
     for (jobs, threads) in [(1, 1), (2, 1), (1, 2), (2, 2)] {
         let opts = AgentOptions { torch_threads: threads, ..Default::default() };
-        let rc = runner::RunConfig::new(&suite, "corl2017", "new-town-weather", Some(&["straight".to_string()]), 1, &spec, Some(episodes), None)?;
+        let rc = runner::RunConfig::new(&suite, "corl2017", "new-town-weather", Some(&["straight".to_string()]), 1, &spec.to_string(), Some(episodes), None)?;
         let out = dir.join(format!("run-j{jobs}-t{threads}"));
         let _ = std::fs::remove_dir_all(&out);
         let rd = runner::RunDir::open(&out, &rc)?;

@@ -377,7 +377,7 @@ fn run_benchmark(py: Python<'_>, policy: Py<PyAny>, condition: &str, out: &str, 
     let rig = rig_of(&cameras, &images)?;
     let s = Suite::resolve(suite).map_err(value_err)?;
     let agent_name = format!("python:{name}");
-    let cfg = RunConfig::named(&s, suite, condition, tasks.as_deref(), repeats, &agent_name, episodes_limit, None).map_err(value_err)?;
+    let cfg = RunConfig::new(&s, suite, condition, tasks.as_deref(), repeats, &agent_name, episodes_limit, None).map_err(value_err)?;
     let dir = std::path::Path::new(out);
     let rd = RunDir::open(dir, &cfg).map_err(value_err)?;
     let planned = runner::plan(&s, &cfg).map_err(value_err)?.len();

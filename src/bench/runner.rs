@@ -61,18 +61,11 @@ pub struct RunConfig {
 }
 
 impl RunConfig {
-    /// `new` for a driver named by `agent_name` (a driver outside the registry).
-    #[allow(clippy::too_many_arguments)]
-    pub fn named(suite: &Suite, suite_name: &str, condition: &str, tasks: Option<&[String]>, repeats: u32, agent_name: &str, episodes_limit: Option<usize>, shard: Option<&str>) -> Result<RunConfig, RunError> {
-        let mut c = RunConfig::new(suite, suite_name, condition, tasks, repeats, &AgentSpec::Expert, episodes_limit, shard)?;
-        c.agent = agent_name.to_string();
-        Ok(c)
-    }
-
     /// The run a command line asks for: `condition` (a name or `all`), tasks (default:
-    /// the suite's), repeats, the driver, an episode limit and a shard ("I/N").
+    /// the suite's), repeats, the driver's name (an `AgentSpec`, or `python:NAME` for a
+    /// driver outside the registry), an episode limit and a shard ("I/N").
     #[allow(clippy::too_many_arguments)]
-    pub fn new(suite: &Suite, suite_name: &str, condition: &str, tasks: Option<&[String]>, repeats: u32, agent: &AgentSpec, episodes_limit: Option<usize>, shard: Option<&str>) -> Result<RunConfig, RunError> {
+    pub fn new(suite: &Suite, suite_name: &str, condition: &str, tasks: Option<&[String]>, repeats: u32, agent: &str, episodes_limit: Option<usize>, shard: Option<&str>) -> Result<RunConfig, RunError> {
         let conditions: Vec<String> = if condition == "all" { suite.conditions.iter().map(|c| c.name.clone()).collect() } else { vec![suite.condition(condition)?.name.clone()] };
         let tasks: Vec<Task> = match tasks {
             Some(v) => v.iter().map(|t| Task::parse(t).ok_or(SuiteError::UnknownTask { name: t.clone() })).collect::<Result<_, _>>()?,
