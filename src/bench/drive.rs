@@ -2,7 +2,6 @@
 //! the suite's dynamic traffic and with optional noise, recorded to a folder
 //! (`frames.csv`, `episode.json`, `map.png`, and camera frames every K frames).
 
-use super::suite::Suite;
 use crate::actors::TrafficCounts;
 use crate::agents::noise::{NoiseKind, Noiser, Noisy};
 use crate::agents::spec::{AgentOptions, AgentSpec};
@@ -57,14 +56,6 @@ pub struct DriveOutcome {
     pub spec: EpisodeSpec,
     pub result: EpisodeResult,
     pub km: f64,
-}
-
-impl Suite {
-    /// The dynamic-task traffic of a town (protocol section 5: Town 1 20 cars and 50
-    /// pedestrians, Town 2 15 and 50); towns the suite does not list get Town 1's.
-    pub fn dynamic_traffic(&self, town: &str) -> TrafficCounts {
-        self.traffic.get(town).or_else(|| self.traffic.get("town1")).copied().unwrap_or(TrafficCounts { vehicles: 20, pedestrians: 50 })
-    }
 }
 
 pub fn drive(req: &DriveRequest) -> Result<DriveOutcome, DriveError> {

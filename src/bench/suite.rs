@@ -255,6 +255,12 @@ impl Suite {
         self.conditions.iter().find(|c| c.name == name).ok_or_else(|| SuiteError::UnknownCondition { name: name.into(), known: self.conditions.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ") })
     }
 
+    /// The dynamic-task traffic of a town (protocol section 5: Town 1 20 cars and 50
+    /// pedestrians, Town 2 15 and 50); towns the suite does not list get Town 1's.
+    pub fn dynamic_traffic(&self, town: &str) -> TrafficCounts {
+        self.traffic.get(town).or_else(|| self.traffic.get("town1")).copied().unwrap_or(TrafficCounts { vehicles: 20, pedestrians: 50 })
+    }
+
     pub fn time_budget(&self, route_length: f64) -> f64 {
         route_length / (self.budget_speed_kmh / 3.6) + self.budget_extra_s
     }
