@@ -270,18 +270,7 @@ impl Env {
         });
         let state = self.state.as_ref().expect("still there");
         let now = EventCounts::of(state.log());
-        let mut new = now;
-        let old = self.events;
-        for k in mjdrive::episode::metrics::EventKind::ALL {
-            let d = now.get(k) - old.get(k);
-            match k {
-                mjdrive::episode::metrics::EventKind::Sidewalk => new.sidewalk = d,
-                mjdrive::episode::metrics::EventKind::OppositeLane => new.opposite_lane = d,
-                mjdrive::episode::metrics::EventKind::CollisionOther => new.collision_other = d,
-                mjdrive::episode::metrics::EventKind::CollisionVehicles => new.collision_vehicles = d,
-                mjdrive::episode::metrics::EventKind::CollisionPedestrians => new.collision_pedestrians = d,
-            }
-        }
+        let new = now.since(&self.events);
         self.events = now;
         let progress = before - state.info().remaining;
         let reward = progress - LANE_PENALTY * (new.sidewalk + new.opposite_lane) as f64 - COLLISION_PENALTY * new.collisions() as f64;

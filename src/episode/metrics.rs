@@ -136,6 +136,17 @@ impl EventCounts {
         self.collision_vehicles += o.collision_vehicles;
         self.collision_pedestrians += o.collision_pedestrians;
     }
+    /// The events counted since `earlier`, the counts of a prefix of the same log (a
+    /// longer log never loses an event, so no count goes below zero).
+    pub fn since(&self, earlier: &EventCounts) -> EventCounts {
+        EventCounts {
+            sidewalk: self.sidewalk - earlier.sidewalk,
+            opposite_lane: self.opposite_lane - earlier.opposite_lane,
+            collision_other: self.collision_other - earlier.collision_other,
+            collision_vehicles: self.collision_vehicles - earlier.collision_vehicles,
+            collision_pedestrians: self.collision_pedestrians - earlier.collision_pedestrians,
+        }
+    }
     pub fn collisions(&self) -> u32 {
         self.collision_other + self.collision_vehicles + self.collision_pedestrians
     }
