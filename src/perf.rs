@@ -168,7 +168,7 @@ fn learned_loop(town: &Arc<Town>, cams: &[CameraMount], steps: usize, episodes: 
         let images = w.render(&mut r, 0, View::Network, Want::RGBD)?;
         render += t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let ad = crate::sensors::depth::to_channel(&crate::sensors::depth::active_depth(&images.depth, images.width as usize, images.height as usize));
+        let ad = crate::sensors::depth::active_channel(&images.depth, images.width as usize, images.height as usize);
         active += t.elapsed().as_secs_f64();
         let cam = crate::sensors::rig::CameraImages { camera: "center".into(), images, active_depth: ad };
         let m = w.measurements();

@@ -200,7 +200,7 @@ fn the_rust_module_and_its_torchscript_file_agree() {
     w.reset(p);
     let mut r = w.renderer().unwrap();
     let images = w.render(&mut r, 0, View::Network, Want::RGBD).unwrap();
-    let ad = mjdrive::sensors::depth::to_channel(&mjdrive::sensors::depth::active_depth(&images.depth, 200, 88));
+    let ad = mjdrive::sensors::depth::active_channel(&images.depth, 200, 88);
     let cam = mjdrive::sensors::rig::CameraImages { camera: "center".into(), images, active_depth: ad };
     let m = w.measurements();
     let mut controls = vec![];

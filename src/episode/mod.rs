@@ -305,7 +305,7 @@ impl EpisodeState {
             for (k, &ci) in self.cams.iter().enumerate() {
                 match world.render(r, ci, View::Network, want) {
                     Ok(mut images) => {
-                        let active_depth = if self.rig.images.active_depth { crate::sensors::depth::to_channel(&crate::sensors::depth::active_depth(&images.depth, images.width as usize, images.height as usize)) } else { vec![] };
+                        let active_depth = if self.rig.images.active_depth { crate::sensors::depth::active_channel(&images.depth, images.width as usize, images.height as usize) } else { vec![] };
                         // Raw depth was rendered for active depth only: hand out what was asked.
                         if !self.rig.images.depth {
                             images.depth = vec![];

@@ -95,6 +95,11 @@ pub fn median(d: &[f32], w: usize, h: usize, k: usize) -> Vec<f32> {
     out
 }
 
+/// Active depth as the network channel, from raw depth of a w x h image.
+pub fn active_channel(raw: &[f32], w: usize, h: usize) -> Vec<u8> {
+    to_channel(&active_depth(raw, w, h))
+}
+
 /// The network channel: 0 m -> 0, 100 m -> 255, linear, clamped.
 pub fn to_channel(d: &[f32]) -> Vec<u8> {
     d.iter().map(|&v| ((v / MAX_M).clamp(0.0, 1.0) * 255.0).round() as u8).collect()

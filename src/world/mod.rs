@@ -505,8 +505,7 @@ impl World {
             let net = self.render(r, i, View::Network, Want::ALL)?;
             png::save_rgb(&net, &put(format!("{n}_net_rgb.png")))?;
             png::save_depth_mm(&net.depth, net.width, net.height, &put(format!("{n}_net_depth_mm.png")))?;
-            let active = depth::active_depth(&net.depth, net.width as usize, net.height as usize);
-            png::save_gray(&depth::to_channel(&active), net.width, net.height, &put(format!("{n}_net_active_depth.png")))?;
+            png::save_gray(&depth::active_channel(&net.depth, net.width as usize, net.height as usize), net.width, net.height, &put(format!("{n}_net_active_depth.png")))?;
             png::save_seg(&net.seg, net.width, net.height, &put(format!("{n}_net_seg.png")))?;
         }
         Ok(files)
