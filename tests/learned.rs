@@ -8,6 +8,7 @@ use mjdrive::agents::spec::AgentOptions;
 use mjdrive::agents::torchscript::{ExampleNet, TorchScriptAgent, TsConfig, example_module};
 use mjdrive::agents::{Agent, AgentError, Observation};
 use mjdrive::episode::{self, Episode, EpisodeSpec};
+use mjdrive::learn::train::{TrainConfig, train};
 use mjdrive::sensors::camera::CameraMount;
 use mjdrive::sensors::render::{View, Want};
 use mjdrive::sensors::rig::{ImageKinds, Rig};
@@ -50,8 +51,17 @@ fn ef_config() -> TsConfig {
     TsConfig { images: vec!["rgb".into(), "active_depth".into()], dtype: "uint8".into() }
 }
 
+/// Tests run on parallel threads of this process, and torch's random generator (weight
+/// init, dropout) is global: tests that draw from it hold this lock, so a seeded run is
+/// not disturbed by another test's draws.
+fn torch_rng() -> std::sync::MutexGuard<'static, ()> {
+    static TORCH_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    TORCH_RNG.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 fn tiny_model(dir: &Path) -> PathBuf {
     let p = dir.join("tiny.pt");
+    let _g = torch_rng();
     example_module(ExampleNet::Tiny, &ef_config(), 7, &p).unwrap();
     p
 }
@@ -360,4 +370,41 @@ fn bench_train_killed_and_resumed_writes_the_same_log_as_an_uninterrupted_run() 
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("last.ot") && err.contains("not a checkpoint") && err.trim().lines().count() == 1, "{err}");
+}
+
+fn train_cfg(iters: u64) -> TrainConfig {
+    TrainConfig { lr: 2e-4, lr_halve_every: 1000, batch: 8, iters, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 5, checkpoint_every: 5, validation_rows: 8, seed: 3 }
+}
+
+#[test]
+fn training_lowers_the_loss_and_a_resumed_run_follows_the_same_curve() {
+    let _g = torch_rng();
+    tch::set_num_threads(1);
+    let d = std::env::temp_dir().join(format!("mjdrive-train-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    let data = d.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    learnable_dataset(&data, 11);
+    let v = mjdrive::learn::net::Variant::parse("rgb").unwrap();
+    let whole = train(&v, &data, &train_cfg(30), &d.join("whole"), &mut |_| {}).unwrap();
+    assert_eq!(whole.len(), 30);
+    let first: f64 = whole[..5].iter().map(|r| r.loss).sum::<f64>() / 5.0;
+    let last: f64 = whole[25..].iter().map(|r| r.loss).sum::<f64>() / 5.0;
+    assert!(last < first, "loss {first:.4} -> {last:.4}");
+    assert!(whole.iter().any(|r| r.val_loss.is_some()), "episode 9 is held out for validation");
+    // Stopped after the checkpoint at 15, continued to 30: the same curve.
+    train(&v, &data, &train_cfg(15), &d.join("resumed"), &mut |_| {}).unwrap();
+    let rest = train(&v, &data, &train_cfg(30), &d.join("resumed"), &mut |_| {}).unwrap();
+    assert_eq!(rest.first().map(|r| r.iter), Some(16));
+    assert_eq!(rest.last().unwrap().loss, whole.last().unwrap().loss, "the resumed run follows the same curve");
+    let log = std::fs::read_to_string(d.join("resumed").join("log.csv")).unwrap();
+    assert_eq!(log.lines().count(), 31, "a header and one row per iteration");
+    // Another model in the same folder, a corrupt checkpoint: clear errors.
+    let e = train(&mjdrive::learn::net::Variant::parse("d").unwrap(), &data, &train_cfg(30), &d.join("whole"), &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("holds another model") && e.contains("variant"), "{e}");
+    let w = d.join("whole").join("last.ot");
+    std::fs::write(&w, b"not a checkpoint").unwrap();
+    let e = train(&v, &data, &train_cfg(31), &d.join("whole"), &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("last.ot") && e.contains("not a checkpoint"), "{e}");
+    std::fs::remove_dir_all(&d).ok();
 }

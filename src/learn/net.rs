@@ -278,7 +278,6 @@ mod tests {
 
     #[test]
     fn every_variant_has_the_protocols_layers_and_parameter_count() {
-        let _g = crate::learn::torch_rng();
         for name in Variant::NAMES {
             let v = Variant::parse(name).unwrap();
             let vs = nn::VarStore::new(tch::Device::Cpu);
@@ -298,7 +297,6 @@ mod tests {
 
     #[test]
     fn the_feature_map_of_an_88_by_200_input_is_8192_values() {
-        let _g = crate::learn::torch_rng();
         let vs = nn::VarStore::new(tch::Device::Cpu);
         let p = Perception::new(&vs.root(), 3);
         let f = p.features(&Tensor::zeros([1, 3, 88, 200], (Kind::Float, tch::Device::Cpu)), false);
