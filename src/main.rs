@@ -165,11 +165,16 @@ enum Cmd {
         /// Suite name (configs/NAME.toml) or path.
         #[arg(long, default_value = "corl2017")]
         suite: String,
-        /// Driver: expert, reference, or torchscript:FILE.
+        /// Driver: expert, reference, torchscript:FILE, or cil:DIR (a `bench train` model
+        /// folder: its best checkpoint by V_P, else the last).
         #[arg(long, default_value = "expert")]
         agent: String,
         #[command(flatten)]
         learned: LearnedArgs,
+        /// Only these weather ids of the condition (comma-separated), as model selection
+        /// drives them (soft rainy sunset = 14).
+        #[arg(long, value_delimiter = ',')]
+        weathers: Option<Vec<u32>>,
         /// Benchmark repeats (the paper ran 3).
         #[arg(long, default_value_t = 1)]
         repeats: u32,
@@ -306,6 +311,20 @@ enum Cmd {
         /// Torch threads (1 makes training bitwise reproducible).
         #[arg(long)]
         threads: Option<usize>,
+    },
+    /// Export a trained CIL model folder to one TorchScript file with the signature of
+    /// `--agent torchscript:` (post-processing included, config sidecar next to it):
+    /// PyTorch loads it with torch.jit.load and it drives as `--agent cil:` does.
+    Export {
+        /// Model folder (`bench train --out`).
+        #[arg(long)]
+        model: PathBuf,
+        /// Checkpoint to export (default: the one `cil:` drives, best.ot else last.ot).
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Output file.
+        #[arg(short, long, default_value = "model.pt")]
+        out: PathBuf,
     },
     /// Inspect a dataset: statistics and file checks, contact sheets.
     Dataset {
@@ -543,15 +562,34 @@ fn run(cli: Cli) -> Result<()> {
                 tch::set_num_threads(t as i32);
             }
             let bar = progress_bar(cfg.iters, "{bar:40} {pos}/{len} iterations, {msg}, ETA {eta}");
+            let mut drive = |iter: u64, weights: &Path| -> std::result::Result<train::DrivingScore, String> {
+                let dv = cfg.driving.as_ref().expect("validate is passed only with a driving config");
+                let show = |set: &str, done: usize, total: usize| bar.set_message(format!("iteration {iter}: driving {set} {done}/{total}"));
+                let score = mjdrive::bench::select::drive_checkpoint(&out, weights, iter, dv, &AgentOptions::default(), &show).map_err(|e| e.to_string())?;
+                bar.println(format!("iteration {iter}: {} -> V_P {:.1}", score.sets.iter().map(|(n, r, k)| format!("{n} {r:.0}% of {k}")).collect::<Vec<_>>().join(", "), score.vp));
+                Ok(score)
+            };
+            let validate: Option<train::Validate> = if cfg.driving.is_some() { Some(&mut drive) } else { None };
             let rows = train::train(&v, &data, &cfg, &out, &mut |r| {
                 bar.set_position(r.iter);
                 bar.set_message(format!("loss {:.4}, {:.0} samples/s", r.loss, r.samples_per_s));
-            })?;
+            }, validate)?;
             bar.finish_and_clear();
             match rows.last() {
                 Some(r) => println!("{}: {} iterations now ({} this run), loss {:.4}{}; {}", out.display(), r.iter, rows.len(), r.loss, rows.iter().rev().find_map(|x| x.val_loss).map_or(String::new(), |v| format!(", validation loss {v:.4}")), mjdrive::perf::machine()),
                 None => println!("{}: already trained to {} iterations", out.display(), cfg.iters),
             }
+            Ok(())
+        }
+        Cmd::Export { model, checkpoint, out } => {
+            use mjdrive::agents::cil::{Trained, driving_checkpoint};
+            let w = match checkpoint {
+                Some(c) => c,
+                None => driving_checkpoint(&model)?,
+            };
+            let t = Trained::with_weights(&model, &w)?;
+            let cfg = t.export(&out)?;
+            println!("wrote {} and {} from {} ({} '{}', {} parameters, images {})", out.display(), out.with_extension("json").display(), w.display(), "variant", t.variant().name, t.parameters(), cfg.images.join(","));
             Ok(())
         }
         Cmd::TorchscriptExample { net, images, dtype, seed, out } => {
@@ -565,9 +603,9 @@ fn run(cli: Cli) -> Result<()> {
             println!("wrote {} and {} ({n} parameters, {} input channels, {})", out.display(), out.with_extension("json").display(), cfg.channels(), cfg.dtype);
             Ok(())
         }
-        Cmd::Run { condition, suite, agent, learned, repeats, jobs, out, tasks, episodes_limit, shard, check } => {
+        Cmd::Run { condition, suite, agent, learned, weathers, repeats, jobs, out, tasks, episodes_limit, shard, check } => {
             let spec = agent_spec("agent", &agent)?;
-            bench_run(&condition, &suite, &spec, learned.options()?, repeats, jobs, out, tasks, episodes_limit, shard, check)
+            bench_run(&condition, &suite, &spec, learned.options()?, weathers, repeats, jobs, out, tasks, episodes_limit, shard, check)
         }
         Cmd::Merge { shards, out } => {
             let (all, missing) = runner::merge(&shards, &out)?;
@@ -655,9 +693,12 @@ fn drive_constant(at: &WorldArgs, pose: usize, steps: u64, c: mjdrive::world::Co
 }
 
 #[allow(clippy::too_many_arguments)]
-fn bench_run(condition: &str, suite_name: &str, agent: &AgentSpec, opts: AgentOptions, repeats: u32, jobs: Option<usize>, out: Option<PathBuf>, tasks: Option<Vec<String>>, episodes_limit: Option<usize>, shard: Option<String>, check: Option<PathBuf>) -> Result<()> {
+fn bench_run(condition: &str, suite_name: &str, agent: &AgentSpec, opts: AgentOptions, weathers: Option<Vec<u32>>, repeats: u32, jobs: Option<usize>, out: Option<PathBuf>, tasks: Option<Vec<String>>, episodes_limit: Option<usize>, shard: Option<String>, check: Option<PathBuf>) -> Result<()> {
     let s = suite::Suite::resolve(suite_name)?;
-    let cfg = runner::RunConfig::new(&s, suite_name, condition, tasks.as_deref(), repeats, &agent.to_string(), episodes_limit, shard.as_deref())?;
+    let mut cfg = runner::RunConfig::new(&s, suite_name, condition, tasks.as_deref(), repeats, &agent.to_string(), episodes_limit, shard.as_deref())?;
+    if let Some(w) = weathers {
+        cfg = cfg.with_weathers(&s, &w)?;
+    }
     let probe = runner::make_agent(agent, &opts)?;
     let info = runner::AgentInfo::of(probe.as_ref(), &opts);
     drop(probe);

@@ -373,7 +373,7 @@ fn bench_train_killed_and_resumed_writes_the_same_log_as_an_uninterrupted_run() 
 }
 
 fn train_cfg(iters: u64) -> TrainConfig {
-    TrainConfig { lr: 2e-4, lr_halve_every: 1000, batch: 8, iters, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 5, checkpoint_every: 5, validation_rows: 8, seed: 3 }
+    TrainConfig { lr: 2e-4, lr_halve_every: 1000, batch: 8, iters, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 5, checkpoint_every: 5, validation_rows: 8, seed: 3, driving: None }
 }
 
 #[test]
@@ -386,25 +386,131 @@ fn training_lowers_the_loss_and_a_resumed_run_follows_the_same_curve() {
     std::fs::create_dir_all(&data).unwrap();
     learnable_dataset(&data, 11);
     let v = mjdrive::learn::net::Variant::parse("rgb").unwrap();
-    let whole = train(&v, &data, &train_cfg(30), &d.join("whole"), &mut |_| {}).unwrap();
+    let whole = train(&v, &data, &train_cfg(30), &d.join("whole"), &mut |_| {}, None).unwrap();
     assert_eq!(whole.len(), 30);
     let first: f64 = whole[..5].iter().map(|r| r.loss).sum::<f64>() / 5.0;
     let last: f64 = whole[25..].iter().map(|r| r.loss).sum::<f64>() / 5.0;
     assert!(last < first, "loss {first:.4} -> {last:.4}");
     assert!(whole.iter().any(|r| r.val_loss.is_some()), "episode 9 is held out for validation");
     // Stopped after the checkpoint at 15, continued to 30: the same curve.
-    train(&v, &data, &train_cfg(15), &d.join("resumed"), &mut |_| {}).unwrap();
-    let rest = train(&v, &data, &train_cfg(30), &d.join("resumed"), &mut |_| {}).unwrap();
+    train(&v, &data, &train_cfg(15), &d.join("resumed"), &mut |_| {}, None).unwrap();
+    let rest = train(&v, &data, &train_cfg(30), &d.join("resumed"), &mut |_| {}, None).unwrap();
     assert_eq!(rest.first().map(|r| r.iter), Some(16));
     assert_eq!(rest.last().unwrap().loss, whole.last().unwrap().loss, "the resumed run follows the same curve");
     let log = std::fs::read_to_string(d.join("resumed").join("log.csv")).unwrap();
     assert_eq!(log.lines().count(), 31, "a header and one row per iteration");
     // Another model in the same folder, a corrupt checkpoint: clear errors.
-    let e = train(&mjdrive::learn::net::Variant::parse("d").unwrap(), &data, &train_cfg(30), &d.join("whole"), &mut |_| {}).unwrap_err().to_string();
+    let e = train(&mjdrive::learn::net::Variant::parse("d").unwrap(), &data, &train_cfg(30), &d.join("whole"), &mut |_| {}, None).unwrap_err().to_string();
     assert!(e.contains("holds another model") && e.contains("variant"), "{e}");
     let w = d.join("whole").join("last.ot");
     std::fs::write(&w, b"not a checkpoint").unwrap();
-    let e = train(&v, &data, &train_cfg(31), &d.join("whole"), &mut |_| {}).unwrap_err().to_string();
+    let e = train(&v, &data, &train_cfg(31), &d.join("whole"), &mut |_| {}, None).unwrap_err().to_string();
     assert!(e.contains("last.ot") && e.contains("not a checkpoint"), "{e}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// The CIL pipeline end to end on real data: a tiny dataset collected by `bench collect`,
+/// `bench train` with model selection by driving (V_P), `bench export`, and the model
+/// in `bench run` as `--agent cil:` and as `--agent torchscript:`.
+#[test]
+fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_drives() {
+    let d = tmp("cil");
+    let data = d.join("data");
+    ok(&bench(&["collect", "--town", "town1", "--hours", "0.011", "--seed", "5", "--vehicles", "0", "--pedestrians", "0", "--out", data.to_str().unwrap()]));
+    let suite = short_suite(&d);
+    let cfg = d.join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        format!("lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 40\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 20\ncheckpoint_every = 10\nvalidation_rows = 8\nseed = 2\n\n[driving]\nsuite = \"{}\"\ntask = \"straight\"\nepisodes = 1\n", suite.display()),
+    )
+    .unwrap();
+    let model = d.join("ef");
+    let train = || bench(&["train", "--model", "ef", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap(), "--out", model.to_str().unwrap(), "--threads", "2"]);
+    ok(&train());
+    // The loss falls on real images.
+    let log = std::fs::read_to_string(model.join("log.csv")).unwrap();
+    let loss: Vec<f64> = log.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
+    assert_eq!(loss.len(), 40);
+    let (first, last) = (loss[..8].iter().sum::<f64>() / 8.0, loss[32..].iter().sum::<f64>() / 8.0);
+    assert!(last < first, "loss {first:.4} -> {last:.4}");
+    // Two validation points, each driven on the three sets, the best kept.
+    let rows = mjdrive::learn::train::validation_rows(&model).unwrap();
+    assert_eq!(rows.iter().map(|r| r.iter).collect::<Vec<_>>(), vec![20, 40]);
+    for r in &rows {
+        assert_eq!(r.score.sets.iter().map(|s| (s.0.as_str(), s.2)).collect::<Vec<_>>(), vec![("V_w", 1), ("V_t", 1), ("V_wt", 1)]);
+        let vp: f64 = r.score.sets.iter().zip([0.25, 0.25, 0.5]).map(|(s, w)| s.1 * w).sum();
+        assert!((vp - r.score.vp).abs() < 1e-9);
+        for set in ["V_w", "V_t", "V_wt"] {
+            let res = mjdrive::bench::report::load(&model.join("validation").join(format!("iter_{:07}", r.iter)).join(set)).unwrap();
+            assert_eq!(res.config.weathers.as_deref(), Some(&[if set == "V_t" { 1 } else { 14 }][..]), "{set}");
+        }
+    }
+    let best: mjdrive::learn::train::Best = serde_json::from_str(&std::fs::read_to_string(model.join("best.json")).unwrap()).unwrap();
+    let top = rows.iter().map(|r| r.score.vp).fold(f64::MIN, f64::max);
+    assert_eq!(best.vp, top);
+    assert_eq!(best.iteration, rows.iter().find(|r| r.score.vp == top).unwrap().iter, "the earliest of the best");
+    assert_eq!(std::fs::read(model.join("best.ot")).unwrap(), std::fs::read(model.join(&best.checkpoint)).unwrap());
+    // Running the command again trains and drives nothing more.
+    let again = train();
+    ok(&again);
+    assert!(String::from_utf8_lossy(&again.stdout).contains("already trained"));
+    assert_eq!(mjdrive::learn::train::validation_rows(&model).unwrap().len(), 2);
+
+    // Checkpoint round trip and export: the same outputs from the loaded model, a copy of
+    // its checkpoint, and its TorchScript file.
+    let t = mjdrive::agents::cil::Trained::open(&model).unwrap();
+    assert!(t.weights.ends_with("best.ot"));
+    let copy = d.join("copy.ot");
+    std::fs::copy(&t.weights, &copy).unwrap();
+    let t2 = mjdrive::agents::cil::Trained::with_weights(&model, &copy).unwrap();
+    let pt = d.join("ef.pt");
+    ok(&bench(&["export", "--model", model.to_str().unwrap(), "-o", pt.to_str().unwrap()]));
+    let module = tch::CModule::load(&pt).unwrap();
+    tch::manual_seed(11);
+    for (k, command) in [2i64, 3, 4, 5, 0].into_iter().enumerate() {
+        let x = (tch::Tensor::rand([1, 4, 88, 200], (tch::Kind::Float, tch::Device::Cpu)) * 255.0).to_kind(tch::Kind::Uint8);
+        let speed = tch::Tensor::from_slice(&[k as f32 * 3.0]).view([1, 1]);
+        let cmd = tch::Tensor::from_slice(&[command]);
+        let a = t.act(&x, &speed, &cmd);
+        assert!(a.equal(&t2.act(&x, &speed, &cmd)), "checkpoint round trip, command {command}");
+        let b = tch::no_grad(|| module.forward_ts(&[x.shallow_clone(), speed.shallow_clone(), cmd.shallow_clone()])).unwrap();
+        let diff = (&a - &b).abs().max().double_value(&[]);
+        assert!(diff < 1e-5, "the TorchScript export differs by {diff} (command {command})");
+    }
+    assert_eq!(std::fs::read_to_string(pt.with_extension("json")).unwrap().replace([' ', '\n'], ""), r#"{"images":["rgb","active_depth"],"dtype":"uint8"}"#);
+
+    // Both drive an episode in `bench run`; the results name the checkpoint they drove.
+    for agent in [format!("cil:{}", model.display()), format!("torchscript:{}", pt.display())] {
+        let out = d.join(agent.split(':').next().unwrap());
+        ok(&bench(&["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--agent", &agent, "--out", out.to_str().unwrap()]));
+        let recs = mjdrive::bench::runner::read_records(&out.join("episodes.jsonl")).unwrap();
+        assert_eq!(recs.len(), 1);
+        assert!(!recs[0].ending.starts_with("failed"), "{agent}: {}", recs[0].ending);
+        let res = mjdrive::bench::report::load(&out).unwrap();
+        assert!(!res.agent.privileged);
+        if agent.starts_with("cil") {
+            assert!(res.agent.models.iter().any(|m| m.path.ends_with("best.ot")), "{:?}", res.agent.models);
+        }
+    }
+
+    // A checkpoint of another variant, a truncated one: one-line errors naming the file.
+    let rgb = d.join("rgb");
+    std::fs::create_dir_all(&rgb).unwrap();
+    let spec = std::fs::read_to_string(model.join("model.json")).unwrap();
+    let mut spec: serde_json::Value = serde_json::from_str(&spec).unwrap();
+    spec["variant"] = serde_json::to_value(mjdrive::learn::net::Variant::parse("rgb").unwrap()).unwrap();
+    std::fs::write(rgb.join("model.json"), spec.to_string()).unwrap();
+    std::fs::copy(model.join("best.ot"), rgb.join("last.ot")).unwrap();
+    let bytes = std::fs::read(model.join("best.ot")).unwrap();
+    let cut = d.join("cut");
+    std::fs::create_dir_all(&cut).unwrap();
+    std::fs::copy(model.join("model.json"), cut.join("model.json")).unwrap();
+    std::fs::write(cut.join("last.ot"), &bytes[..bytes.len() / 2]).unwrap();
+    for (dir, what) in [(&rgb, "variant 'rgb' needs"), (&cut, "not a checkpoint")] {
+        let out = bench(&["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--agent", &format!("cil:{}", dir.display()), "--out", d.join("never").to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("last.ot") && err.contains(what) && err.trim().lines().count() == 1, "{err}");
+    }
     std::fs::remove_dir_all(&d).ok();
 }

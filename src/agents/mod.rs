@@ -6,6 +6,7 @@
 //! expert, noise around it) get the world and the route; the traffic treats every ego
 //! the same way, from what can be observed of it (`World::ego_occupancy`).
 
+pub mod cil;
 pub mod expert;
 pub mod noise;
 pub mod reference;

@@ -1,5 +1,5 @@
 //! The one registry of drivers: a typed spec parsed once from the command line
-//! (`expert`, `reference`, `torchscript:FILE`) and used by `drive`, `run` and
+//! (`expert`, `reference`, `torchscript:FILE`, `cil:DIR`) and used by `drive`, `run` and
 //! `collect`, and the options every learned driver takes.
 
 use super::Agent;
@@ -14,13 +14,15 @@ pub enum AgentSpec {
     Reference,
     /// Any TorchScript module with the documented signature (`agents::torchscript`).
     TorchScript(PathBuf),
+    /// A model folder of `bench train` (`agents::cil`).
+    Cil(PathBuf),
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum AgentSpecError {
-    #[error("unknown agent '{0}' (known: expert, reference, torchscript:FILE)")]
+    #[error("unknown agent '{0}' (known: expert, reference, torchscript:FILE, cil:DIR)")]
     Unknown(String),
-    #[error("agent '{0}': the file name is missing (torchscript:FILE)")]
+    #[error("agent '{0}': the path is missing (torchscript:FILE, cil:DIR)")]
     NoPath(String),
     #[error("{0}")]
     Load(String),
@@ -68,8 +70,9 @@ impl std::str::FromStr for AgentSpec {
             "expert" => Ok(AgentSpec::Expert),
             "reference" => Ok(AgentSpec::Reference),
             _ => match s.split_once(':') {
-                Some(("torchscript", "")) => Err(AgentSpecError::NoPath(s.into())),
+                Some(("torchscript" | "cil", "")) => Err(AgentSpecError::NoPath(s.into())),
                 Some(("torchscript", p)) => Ok(AgentSpec::TorchScript(PathBuf::from(p))),
+                Some(("cil", p)) => Ok(AgentSpec::Cil(PathBuf::from(p))),
                 _ => Err(AgentSpecError::Unknown(s.into())),
             },
         }
@@ -82,6 +85,7 @@ impl std::fmt::Display for AgentSpec {
             AgentSpec::Expert => write!(f, "expert"),
             AgentSpec::Reference => write!(f, "reference"),
             AgentSpec::TorchScript(p) => write!(f, "torchscript:{}", p.display()),
+            AgentSpec::Cil(p) => write!(f, "cil:{}", p.display()),
         }
     }
 }
@@ -93,11 +97,12 @@ impl AgentSpec {
             AgentSpec::Expert => Box::new(super::expert::Expert::new()),
             AgentSpec::Reference => Box::new(super::reference::Reference::new()),
             AgentSpec::TorchScript(p) => Box::new(super::torchscript::TorchScriptAgent::load(p, opts).map_err(|e| AgentSpecError::Load(e.to_string()))?),
+            AgentSpec::Cil(p) => Box::new(super::cil::CilAgent::load(p, opts).map_err(|e| AgentSpecError::Load(e.to_string()))?),
         })
     }
 
     pub fn is_learned(&self) -> bool {
-        matches!(self, AgentSpec::TorchScript(_))
+        matches!(self, AgentSpec::TorchScript(_) | AgentSpec::Cil(_))
     }
 }
 
@@ -107,10 +112,10 @@ mod tests {
 
     #[test]
     fn specs_parse_once_and_print_back() {
-        for s in ["expert", "reference", "torchscript:models/m.pt"] {
+        for s in ["expert", "reference", "torchscript:models/m.pt", "cil:models/ef"] {
             assert_eq!(s.parse::<AgentSpec>().unwrap().to_string(), s);
         }
         assert!("cil".parse::<AgentSpec>().unwrap_err().to_string().contains("unknown agent 'cil'"));
-        assert!("torchscript:".parse::<AgentSpec>().unwrap_err().to_string().contains("file name is missing"));
+        assert!("torchscript:".parse::<AgentSpec>().unwrap_err().to_string().contains("path is missing"));
     }
 }

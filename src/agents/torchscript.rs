@@ -115,17 +115,7 @@ impl TorchScriptAgent {
         let kinds = cfg.kinds().map_err(|m| err(format!("config: {m}")))?;
         let mut agent = TorchScriptAgent { path: path.to_path_buf(), module, cfg, kinds, device, model: ModelFile::of(path, &bytes) };
         // The signature check: zeros in, [1, 3] finite out.
-        let zeros = CameraImages {
-            camera: "center".into(),
-            images: crate::sensors::render::Images {
-                width: NET_W,
-                height: NET_H,
-                rgb: vec![0; (NET_W * NET_H * 3) as usize],
-                depth: vec![0.0; (NET_W * NET_H) as usize],
-                seg: vec![0; (NET_W * NET_H) as usize],
-            },
-            active_depth: vec![0; (NET_W * NET_H) as usize],
-        };
+        let zeros = blank_camera();
         agent.infer(&zeros, 0.0, 2).map_err(|m| err(format!("wrong signature: {m}")))?;
         Ok(agent)
     }
@@ -136,28 +126,7 @@ impl TorchScriptAgent {
 
     /// The image tensor [1, C, 88, 200] of one camera, as the config asks.
     pub fn image_tensor(&self, cam: &CameraImages) -> Result<Tensor, String> {
-        let (h, w) = (NET_H as i64, NET_W as i64);
-        let float = self.cfg.dtype == "float32";
-        let mut parts = Vec::new();
-        for k in &self.cfg.images {
-            let t = match k.as_str() {
-                "rgb" if cam.images.rgb.len() == (h * w * 3) as usize => Tensor::from_slice(&cam.images.rgb).view([h, w, 3]).permute([2, 0, 1]),
-                "active_depth" if cam.active_depth.len() == (h * w) as usize => Tensor::from_slice(&cam.active_depth).view([1, h, w]),
-                "depth" if cam.images.depth.len() == (h * w) as usize => Tensor::from_slice(&cam.images.depth).view([1, h, w]),
-                "seg" if cam.images.seg.len() == (h * w) as usize => Tensor::from_slice(&cam.images.seg).view([1, h, w]),
-                k => return Err(format!("camera '{}' has no {k} image at 200x88", cam.camera)),
-            };
-            let t = if float {
-                match k.as_str() {
-                    "rgb" | "active_depth" => t.to_kind(Kind::Float) / 255.0,
-                    _ => t.to_kind(Kind::Float),
-                }
-            } else {
-                t
-            };
-            parts.push(t);
-        }
-        Ok(Tensor::cat(&parts, 0).unsqueeze(0).contiguous().to_device(self.device))
+        Ok(stacked_images(cam, &self.cfg.images, self.cfg.dtype == "float32")?.to_device(self.device))
     }
 
     fn infer(&mut self, cam: &CameraImages, speed: f64, command: u8) -> Result<Control, String> {
@@ -172,6 +141,39 @@ impl TorchScriptAgent {
         let v: Vec<f32> = Vec::try_from(out.to_kind(Kind::Float).to_device(tch::Device::Cpu).flatten(0, -1)).map_err(|e| torch_msg(&e))?;
         Ok(Control { steer: v[0], throttle: v[1], brake: v[2] })
     }
+}
+
+/// A centre camera of zeros at the network view: the load-time signature check.
+pub fn blank_camera() -> CameraImages {
+    let px = (NET_W * NET_H) as usize;
+    CameraImages { camera: "center".into(), images: crate::sensors::render::Images { width: NET_W, height: NET_H, rgb: vec![0; px * 3], depth: vec![0.0; px], seg: vec![0; px] }, active_depth: vec![0; px] }
+}
+
+/// One camera's images stacked as channels [1, C, 88, 200] in the order `names` lists
+/// them (rgb 3, active_depth 1, depth 1 in metres, seg 1 class id): uint8 as rendered,
+/// or float32 with rgb and active_depth divided by 255. Shared by every learned driver.
+pub fn stacked_images(cam: &CameraImages, names: &[String], float: bool) -> Result<Tensor, String> {
+    let (h, w) = (NET_H as i64, NET_W as i64);
+    let mut parts = Vec::new();
+    for k in names {
+        let t = match k.as_str() {
+            "rgb" if cam.images.rgb.len() == (h * w * 3) as usize => Tensor::from_slice(&cam.images.rgb).view([h, w, 3]).permute([2, 0, 1]),
+            "active_depth" if cam.active_depth.len() == (h * w) as usize => Tensor::from_slice(&cam.active_depth).view([1, h, w]),
+            "depth" if cam.images.depth.len() == (h * w) as usize => Tensor::from_slice(&cam.images.depth).view([1, h, w]),
+            "seg" if cam.images.seg.len() == (h * w) as usize => Tensor::from_slice(&cam.images.seg).view([1, h, w]),
+            k => return Err(format!("camera '{}' has no {k} image at 200x88", cam.camera)),
+        };
+        let t = if float {
+            match k.as_str() {
+                "rgb" | "active_depth" => t.to_kind(Kind::Float) / 255.0,
+                _ => t.to_kind(Kind::Float),
+            }
+        } else {
+            t
+        };
+        parts.push(t);
+    }
+    Ok(Tensor::cat(&parts, 0).unsqueeze(0).contiguous())
 }
 
 impl Agent for TorchScriptAgent {

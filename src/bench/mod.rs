@@ -8,3 +8,4 @@ pub mod runner;
 pub mod report;
 pub mod plot;
 pub mod pool;
+pub mod select;

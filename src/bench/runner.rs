@@ -58,6 +58,10 @@ pub struct RunConfig {
     pub episodes_limit: Option<usize>,
     /// Shard (index, count) of the plan, or None for the whole plan.
     pub shard: Option<(usize, usize)>,
+    /// Only these of each condition's weathers (model selection drives one weather of a
+    /// condition); None: all of them. Absent from run.json when None.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weathers: Option<Vec<u32>>,
 }
 
 impl RunConfig {
@@ -78,7 +82,22 @@ impl RunConfig {
             return Err(RunError::Invalid("--episodes-limit must be at least 1".into()));
         }
         let shard = shard.map(parse_shard).transpose()?;
-        Ok(RunConfig { suite: suite_name.to_string(), suite_version: suite.version.clone(), suite_hash: suite.fingerprint(), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard })
+        Ok(RunConfig { suite: suite_name.to_string(), suite_version: suite.version.clone(), suite_hash: suite.fingerprint(), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard, weathers: None })
+    }
+
+    /// Restricts the run to `weathers`, each of which every condition of the run must have.
+    pub fn with_weathers(mut self, suite: &Suite, weathers: &[u32]) -> Result<RunConfig, RunError> {
+        if weathers.is_empty() {
+            return Err(RunError::Invalid("--weathers lists no weather".into()));
+        }
+        for c in &self.conditions {
+            let cond = suite.condition(c)?;
+            if let Some(w) = weathers.iter().find(|w| !cond.weathers.contains(w)) {
+                return Err(RunError::Invalid(format!("--weathers: condition '{c}' has no weather {w} (it has {:?})", cond.weathers)));
+            }
+        }
+        self.weathers = Some(weathers.to_vec());
+        Ok(self)
     }
 
     /// `runs/CONDITION-AGENT` (with `-shardI-N` for a shard).
@@ -208,7 +227,7 @@ pub fn plan(suite: &Suite, cfg: &RunConfig) -> Result<Vec<(usize, EpisodeId)>, R
         for &task in &cfg.tasks {
             let mut n = 0;
             'task: for pair in 0..pairs.for_task(task).len() {
-                for &weather in &cond.weathers {
+                for &weather in cond.weathers.iter().filter(|w| cfg.weathers.as_ref().is_none_or(|only| only.contains(w))) {
                     for repeat in 0..cfg.repeats {
                         if cfg.episodes_limit.is_some_and(|k| n >= k) {
                             break 'task;

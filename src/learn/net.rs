@@ -229,19 +229,97 @@ pub fn select(actions: &Tensor, branches: &Tensor) -> Tensor {
     actions.gather(1, &branches.view([n, 1, 1]).expand([n, 1, 3], false), false).view([n, 3])
 }
 
+/// One input as the network reads it, from its raw uint8 channels [N, C, 88, 200]
+/// (rgb 3, active depth 1, segmentation 1 class id): rgb and depth scaled to [0, 1],
+/// segmentation one-hot over the five classes.
+fn scale(i: Input, raw: &Tensor) -> Tensor {
+    match i {
+        Input::Rgb | Input::Depth => raw.to_kind(Kind::Float) / 255.0,
+        Input::Seg => raw.squeeze_dim(1).to_kind(Kind::Int64).one_hot(5).permute([0, 3, 1, 2]).to_kind(Kind::Float),
+    }
+}
+
+/// Raw channels per input: rgb 3, active depth 1, segmentation 1 (class id).
+fn raw_channels(i: Input) -> i64 {
+    match i {
+        Input::Rgb => 3,
+        Input::Depth | Input::Seg => 1,
+    }
+}
+
+impl Variant {
+    /// The distinct inputs, in the order they first appear in the towers: the channel
+    /// order of the stacked uint8 image a trained model reads (`towers_of_stacked`).
+    pub fn inputs(&self) -> Vec<Input> {
+        let mut v: Vec<Input> = vec![];
+        for i in self.towers.iter().flatten() {
+            if !v.contains(i) {
+                v.push(*i);
+            }
+        }
+        v
+    }
+
+    /// Channels of the stacked uint8 image.
+    pub fn raw_channels(&self) -> i64 {
+        self.inputs().into_iter().map(raw_channels).sum()
+    }
+
+    /// The towers' float inputs from the stacked uint8 image [N, raw_channels, 88, 200].
+    pub fn towers_of_stacked(&self, x: &Tensor) -> Vec<Tensor> {
+        let mut at = 0;
+        let mut parts = vec![];
+        for i in self.inputs() {
+            let c = raw_channels(i);
+            parts.push((i, scale(i, &x.narrow(1, at, c))));
+            at += c;
+        }
+        self.towers.iter().map(|t| Tensor::cat(&t.iter().map(|i| parts.iter().find(|p| p.0 == *i).expect("every input is stacked").1.shallow_clone()).collect::<Vec<_>>(), 1)).collect()
+    }
+}
+
 /// A tower's input from raw images: rgb (HWC uint8), active depth (uint8), seg (class
 /// ids) of N frames, stacked in the tower's order as [N, C, 88, 200] float.
 pub fn to_input(tower: &[Input], n: i64, rgb: Option<&Tensor>, depth: Option<&Tensor>, seg: Option<&Tensor>) -> Result<Tensor, String> {
     let (h, w) = (88, 200);
     let mut parts = vec![];
-    for i in tower {
-        parts.push(match i {
-            Input::Rgb => rgb.ok_or("the tower needs rgb")?.view([n, h, w, 3]).permute([0, 3, 1, 2]).to_kind(Kind::Float) / 255.0,
-            Input::Depth => depth.ok_or("the tower needs active depth")?.view([n, 1, h, w]).to_kind(Kind::Float) / 255.0,
-            Input::Seg => seg.ok_or("the tower needs segmentation")?.view([n, h, w]).to_kind(Kind::Int64).one_hot(5).permute([0, 3, 1, 2]).to_kind(Kind::Float),
-        });
+    for &i in tower {
+        let raw = match i {
+            Input::Rgb => rgb.ok_or("the tower needs rgb")?.view([n, h, w, 3]).permute([0, 3, 1, 2]),
+            Input::Depth => depth.ok_or("the tower needs active depth")?.view([n, 1, h, w]),
+            Input::Seg => seg.ok_or("the tower needs segmentation")?.view([n, 1, h, w]),
+        };
+        parts.push(scale(i, &raw));
     }
     Ok(Tensor::cat(&parts, 1))
+}
+
+/// The released CIL agent's test-time post-processing (protocol section 8), as tensor
+/// operations so a traced TorchScript export carries it: controls clamped to their
+/// ranges, a brake below 0.1 is zero, a throttle above the brake means no brake, and
+/// above 10 m/s with no brake there is no throttle. `a` [N, 3], `speed` [N, 1] m/s.
+pub fn postprocess(a: &Tensor, speed: &Tensor) -> Tensor {
+    let steer = a.narrow(1, 0, 1).clamp(-1.0, 1.0);
+    let throttle = a.narrow(1, 1, 1).clamp(0.0, 1.0);
+    let brake = a.narrow(1, 2, 1).clamp(0.0, 1.0);
+    let zero = brake.zeros_like();
+    let brake = zero.where_self(&brake.lt(0.1), &brake);
+    let brake = zero.where_self(&throttle.gt_tensor(&brake), &brake);
+    let throttle = zero.where_self(&speed.gt(10.0).logical_and(&brake.eq(0.0)), &throttle);
+    Tensor::cat(&[steer, throttle, brake], 1)
+}
+
+impl Net {
+    /// The driving output: the commanded branch's action, post-processed. `x` is the
+    /// stacked uint8 image [N, raw_channels, 88, 200], `speed` [N, 1] m/s, `command`
+    /// [N] int64 in the dataset's codes (2 follow, 3 left, 4 right, 5 straight, 0 goal).
+    /// In tensor operations throughout, so the same function is traced for export.
+    pub fn act(&self, v: &Variant, x: &Tensor, speed: &Tensor, command: &Tensor) -> Tensor {
+        let (actions, _) = self.forward_t(&v.towers_of_stacked(x), speed, false);
+        // branch_of in tensor form: 3, 4, 5 -> 1, 2, 3; 2 and 0 -> 0.
+        let b = (command - 2).clamp(0, 3);
+        postprocess(&select(&actions, &b), speed)
+    }
 }
 
 #[cfg(test)]

@@ -29,7 +29,43 @@ pub struct TrainConfig {
     /// Rows of the validation loss.
     pub validation_rows: usize,
     pub seed: u64,
+    /// Model selection by driving: at each validation point the checkpoint drives the
+    /// protocol's three validation sets and `best.ot` keeps the one of highest V_P.
+    /// Absent: no driving validation, and `cil:` drives `last.ot`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub driving: Option<DrivingValidation>,
 }
+
+/// How the validation drives run (protocol section 8: 25 episodes a set).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DrivingValidation {
+    /// The suite whose conditions and pairs are driven (name or path).
+    #[serde(default = "default_suite")]
+    pub suite: String,
+    /// The suite's task driven (straight, one-turn, navigation, navigation-dynamic).
+    pub task: String,
+    /// Episodes per validation set.
+    pub episodes: usize,
+    /// Worker threads of the drives; 0 is one per core.
+    #[serde(default)]
+    pub jobs: usize,
+}
+
+fn default_suite() -> String {
+    "corl2017".into()
+}
+
+/// A checkpoint's validation drive: the success rate (%) and episodes of each set,
+/// and V_P, their weighted sum.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DrivingScore {
+    pub sets: Vec<(String, f64, usize)>,
+    pub vp: f64,
+}
+
+/// Drives the checkpoint of an iteration (`iteration`, weights file) and scores it.
+pub type Validate<'a> = &'a mut dyn FnMut(u64, &Path) -> Result<DrivingScore, String>;
 
 impl TrainConfig {
     /// A config file (`configs/train/*.toml`); errors name the file and the field.
@@ -55,6 +91,12 @@ impl TrainConfig {
         if self.loss_weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
             return Err("loss_weights must be finite and >= 0".into());
         }
+        if let Some(d) = &self.driving {
+            if crate::bench::suite::Task::parse(&d.task).is_none() {
+                return Err(format!("driving.task: unknown task '{}' (straight, one-turn, navigation, navigation-dynamic)", d.task));
+            }
+            pos("driving.episodes", d.episodes > 0)?;
+        }
         Ok(())
     }
 
@@ -75,6 +117,8 @@ pub enum TrainError {
     Checkpoint { path: String, msg: String },
     #[error("{0}")]
     Torch(String),
+    #[error("driving validation of {path}: {msg}")]
+    Validation { path: String, msg: String },
 }
 
 fn torch(e: tch::TchError) -> TrainError {
@@ -137,6 +181,26 @@ fn loss(net: &Net, v: &Variant, cfg: &TrainConfig, b: &super::data::Batch, train
     Ok((total, [e[0] as f64, e[1] as f64, e[2] as f64, sp.double_value(&[])]))
 }
 
+/// Loads the weights file `path` into `vs`, checking every name and shape (tch's
+/// `VarStore::load` panics on a shape mismatch). Returns the file's bytes; errors are
+/// one line, for the caller to prefix with the path.
+pub fn load_weights(vs: &nn::VarStore, path: &Path, variant: &str) -> Result<Vec<u8>, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("cannot read: {e}"))?;
+    let saved: std::collections::BTreeMap<String, Tensor> = Tensor::load_multi_from_stream(std::io::Cursor::new(&bytes)).map_err(|e| format!("not a checkpoint: {}", e.to_string().lines().next().unwrap_or("")))?.into_iter().collect();
+    let mut vars = vs.variables();
+    for (name, dst) in vars.iter_mut() {
+        let src = saved.get(name).ok_or_else(|| format!("has no tensor '{name}': a checkpoint of another variant than '{variant}'"))?;
+        if src.size() != dst.size() {
+            return Err(format!("tensor '{name}' has shape {:?}, variant '{variant}' needs {:?}", src.size(), dst.size()));
+        }
+        tch::no_grad(|| dst.copy_(src));
+    }
+    if let Some(extra) = saved.keys().find(|k| !vars.contains_key(*k)) {
+        return Err(format!("has a tensor '{extra}' that variant '{variant}' does not: a checkpoint of another variant"));
+    }
+    Ok(bytes)
+}
+
 /// Adam over the trainable variables, its moments kept as tensors so a checkpoint can
 /// hold them (tch's optimiser does not expose its state).
 struct Adam {
@@ -194,8 +258,11 @@ impl Adam {
 }
 
 /// Trains `variant` on the dataset `data` into `out` (resuming what is there), calling
-/// `progress` after each iteration. Returns the log rows written by this call.
-pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, progress: &mut dyn FnMut(&LogRow)) -> Result<Vec<LogRow>, TrainError> {
+/// `progress` after each iteration. With a `driving` config and `validate`, every
+/// validation point's checkpoint is kept (`checkpoints/iter_N.ot`), driven, scored in
+/// `validation.csv`, and the best by V_P copied to `best.ot` (`best.json` says which).
+/// Returns the log rows written by this call.
+pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, progress: &mut dyn FnMut(&LogRow), mut validate: Option<Validate>) -> Result<Vec<LogRow>, TrainError> {
     cfg.validate().map_err(TrainError::Config)?;
     std::fs::create_dir_all(out).map_err(|e| TrainError::Checkpoint { path: out.display().to_string(), msg: e.to_string() })?;
     let spec = ModelSpec { variant: variant.clone(), config: cfg.clone(), data: crate::store::repo_relative(data) };
@@ -220,7 +287,7 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, prog
     let mut loader = Loader::open(&train_files, nd, cfg.seed)?;
     let mut val = if val_files.is_empty() { None } else { Some(Loader::open(&val_files, nd, cfg.seed ^ 0x76616c)?) };
     tch::manual_seed(cfg.seed as i64);
-    let mut vs = nn::VarStore::new(tch::Device::Cpu);
+    let vs = nn::VarStore::new(tch::Device::Cpu);
     let net = Net::new(&vs.root(), variant);
     let mut vars = vs.trainable_variables();
     let mut adam = Adam::new(&vars);
@@ -229,7 +296,7 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, prog
     if let Ok(t) = std::fs::read_to_string(&state_path) {
         let st: State = serde_json::from_str(&t).map_err(|e| TrainError::Checkpoint { path: state_path.display().to_string(), msg: e.to_string() })?;
         let w = out.join("last.ot");
-        vs.load(&w).map_err(|e| TrainError::Checkpoint { path: w.display().to_string(), msg: format!("not a checkpoint of this model: {}", e.to_string().lines().next().unwrap_or("")) })?;
+        load_weights(&vs, &w, &variant.name).map_err(|msg| TrainError::Checkpoint { path: w.display().to_string(), msg })?;
         adam.load(&out.join("adam.ot"))?;
         iter = st.iter;
     }
@@ -238,6 +305,15 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, prog
     let mut log_text = std::fs::read_to_string(&log_path).unwrap_or_else(|_| format!("{LOG_HEADER}\n"));
     let kept: Vec<&str> = log_text.lines().filter(|l| l.starts_with("iteration") || l.split(',').next().and_then(|x| x.parse::<u64>().ok()).is_some_and(|i| i <= iter)).collect();
     log_text = kept.join("\n") + "\n";
+    let select = cfg.driving.is_some() && validate.is_some();
+    if let Some(v) = validate.as_mut().filter(|_| select) {
+        // A run killed at a validation point keeps and drives that checkpoint first
+        // (last.ot is that iteration's: validation points always checkpoint).
+        if iter > 0 && iter.is_multiple_of(cfg.validate_every) && !checkpoint_of(out, iter).exists() {
+            copy_atomic(&out.join("last.ot"), &checkpoint_of(out, iter))?;
+        }
+        drive_pending(out, &mut **v)?;
+    }
     let mut rows = vec![];
     while iter < cfg.iters {
         let t0 = std::time::Instant::now();
@@ -263,7 +339,8 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, prog
         log_text.push('\n');
         progress(&row);
         rows.push(row);
-        if iter.is_multiple_of(cfg.checkpoint_every) || iter == cfg.iters {
+        let validation_point = iter.is_multiple_of(cfg.validate_every);
+        if iter.is_multiple_of(cfg.checkpoint_every) || iter == cfg.iters || validation_point {
             let w = out.join("last.ot");
             let tmp = out.join("last.ot.partial");
             vs.save(&tmp).map_err(torch)?;
@@ -272,6 +349,119 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, prog
             write_atomic(&log_path, log_text.as_bytes())?;
             write_atomic(&state_path, serde_json::to_string(&State { iter }).unwrap_or_default().as_bytes())?;
         }
+        if validation_point && let Some(v) = validate.as_mut().filter(|_| select) {
+            let keep = checkpoint_of(out, iter);
+            copy_atomic(&out.join("last.ot"), &keep)?;
+            drive_pending(out, &mut **v)?;
+        }
     }
     Ok(rows)
+}
+
+/// The kept checkpoint of a validation point.
+pub fn checkpoint_of(out: &Path, iter: u64) -> std::path::PathBuf {
+    out.join("checkpoints").join(format!("iter_{iter:07}.ot"))
+}
+
+fn copy_atomic(from: &Path, to: &Path) -> Result<(), TrainError> {
+    let ck = |e: std::io::Error| TrainError::Checkpoint { path: to.display().to_string(), msg: e.to_string() };
+    if let Some(d) = to.parent() {
+        std::fs::create_dir_all(d).map_err(ck)?;
+    }
+    let tmp = to.with_extension("ot.partial");
+    std::fs::copy(from, &tmp).map_err(ck)?;
+    std::fs::rename(&tmp, to).map_err(ck)
+}
+
+/// One row of `validation.csv`: iteration, then each set's success rate, then V_P.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidationRow {
+    pub iter: u64,
+    pub score: DrivingScore,
+}
+
+/// The rows of a model folder's `validation.csv` (none when it has none).
+pub fn validation_rows(out: &Path) -> Result<Vec<ValidationRow>, TrainError> {
+    let p = out.join("validation.csv");
+    let text = match std::fs::read_to_string(&p) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(vec![]),
+        Err(e) => return Err(TrainError::Checkpoint { path: p.display().to_string(), msg: e.to_string() }),
+    };
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let bad = |n: usize, why: &str| TrainError::Checkpoint { path: p.display().to_string(), msg: format!("line {n}: {why}") };
+    let mut rows = vec![];
+    for (k, l) in lines.enumerate() {
+        let f: Vec<&str> = l.split(',').collect();
+        // iteration, then (rate, episodes) per set, then V_P.
+        if f.len() != header.len() || f.len() < 4 || f.len() % 2 != 0 {
+            return Err(bad(k + 2, "wrong number of fields"));
+        }
+        let num = |s: &str| s.parse::<f64>().map_err(|_| bad(k + 2, &format!("'{s}' is not a number")));
+        let iter = f[0].parse::<u64>().map_err(|_| bad(k + 2, "bad iteration"))?;
+        let mut sets = vec![];
+        for j in (1..f.len() - 1).step_by(2) {
+            sets.push((header[j].to_string(), num(f[j])?, num(f[j + 1])? as usize));
+        }
+        rows.push(ValidationRow { iter, score: DrivingScore { sets, vp: num(f[f.len() - 1])? } });
+    }
+    Ok(rows)
+}
+
+/// What `best.json` records.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Best {
+    pub iteration: u64,
+    pub vp: f64,
+    pub checkpoint: String,
+}
+
+/// Drives every kept checkpoint not yet scored, appends its row and refreshes the best.
+fn drive_pending(out: &Path, validate: &mut dyn FnMut(u64, &Path) -> Result<DrivingScore, String>) -> Result<(), TrainError> {
+    let dir = out.join("checkpoints");
+    let mut kept: Vec<u64> = match std::fs::read_dir(&dir) {
+        Ok(rd) => rd.filter_map(|e| e.ok()?.file_name().to_str()?.strip_prefix("iter_")?.strip_suffix(".ot")?.parse().ok()).collect(),
+        Err(_) => vec![],
+    };
+    kept.sort();
+    let mut rows = validation_rows(out)?;
+    for it in kept {
+        if rows.iter().any(|r| r.iter == it) {
+            continue;
+        }
+        let ck = checkpoint_of(out, it);
+        let score = validate(it, &ck).map_err(|msg| TrainError::Validation { path: ck.display().to_string(), msg })?;
+        rows.push(ValidationRow { iter: it, score });
+        let mut text = String::from("iteration");
+        for (name, _, _) in &rows[0].score.sets {
+            text.push_str(&format!(",{name},{name}_episodes"));
+        }
+        text.push_str(",V_P\n");
+        for r in &rows {
+            text.push_str(&r.iter.to_string());
+            for (_, rate, n) in &r.score.sets {
+                text.push_str(&format!(",{rate},{n}"));
+            }
+            text.push_str(&format!(",{}\n", r.score.vp));
+        }
+        write_atomic(&out.join("validation.csv"), text.as_bytes())?;
+        refresh_best(out, &rows)?;
+    }
+    // Also after a kill between a row and its best.ot.
+    refresh_best(out, &rows)
+}
+
+/// `best.ot` and `best.json` for the highest V_P of `rows` (the earliest of equals).
+fn refresh_best(out: &Path, rows: &[ValidationRow]) -> Result<(), TrainError> {
+    let Some(best) = rows.iter().fold(None::<&ValidationRow>, |b, r| if b.is_none_or(|b| r.score.vp > b.score.vp) { Some(r) } else { b }) else {
+        return Ok(());
+    };
+    let bj = Best { iteration: best.iter, vp: best.score.vp, checkpoint: format!("checkpoints/iter_{:07}.ot", best.iter) };
+    let old: Option<Best> = std::fs::read_to_string(out.join("best.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
+    if old.as_ref() != Some(&bj) || !out.join("best.ot").exists() {
+        copy_atomic(&checkpoint_of(out, best.iter), &out.join("best.ot"))?;
+        write_atomic(&out.join("best.json"), serde_json::to_string_pretty(&bj).unwrap_or_default().as_bytes())?;
+    }
+    Ok(())
 }

@@ -1,0 +1,169 @@
+//! `--agent cil:models/NAME`: a CIL model trained by `bench train` drives. It loads the
+//! folder's `model.json` (variant and training config) and its best checkpoint by V_P
+//! (`best.ot`; `last.ot` when no driving validation ran), reads the centre camera's
+//! network view (the variant's inputs: rgb, active depth, segmentation), runs batch 1,
+//! and applies the released CIL agent's post-processing (`learn::net::postprocess`).
+//!
+//! `export` traces the same computation into a TorchScript file with the documented
+//! signature of `agents::torchscript`, so `--agent torchscript:` and PyTorch drive it
+//! exactly as `cil:` does.
+
+use super::spec::AgentOptions;
+use super::torchscript::{TsConfig, blank_camera, stacked_images};
+use super::{Agent, AgentError, ModelFile, Observation};
+use crate::learn::net::{Input, Net, Variant};
+use crate::learn::train::ModelSpec;
+use crate::sensors::rig::{CameraImages, ImageKinds, Rig};
+use crate::world::Control;
+use std::path::{Path, PathBuf};
+use tch::{Kind, Tensor, nn};
+
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {msg}")]
+pub struct ModelError {
+    pub path: String,
+    pub msg: String,
+}
+
+fn me(path: &Path, msg: impl Into<String>) -> ModelError {
+    ModelError { path: path.display().to_string(), msg: msg.into() }
+}
+
+fn first_line(e: &tch::TchError) -> String {
+    e.to_string().lines().map(str::trim).find(|l| !l.is_empty()).unwrap_or("unknown torch error").to_string()
+}
+
+/// The camera channel names of a variant's inputs, in its stacking order.
+pub fn image_names(v: &Variant) -> Vec<String> {
+    v.inputs()
+        .into_iter()
+        .map(|i| match i {
+            Input::Rgb => "rgb",
+            Input::Depth => "active_depth",
+            Input::Seg => "seg",
+        })
+        .map(String::from)
+        .collect()
+}
+
+/// The checkpoint `cil:DIR` drives: `best.ot` (best by V_P) when present, else `last.ot`.
+pub fn driving_checkpoint(dir: &Path) -> Result<PathBuf, ModelError> {
+    ["best.ot", "last.ot"].iter().map(|f| dir.join(f)).find(|p| p.exists()).ok_or_else(|| me(dir, "no checkpoint (best.ot or last.ot): not a trained model folder (bench train --out)"))
+}
+
+/// A trained CIL network in evaluation mode.
+pub struct Trained {
+    pub dir: PathBuf,
+    pub spec: ModelSpec,
+    pub weights: PathBuf,
+    vs: nn::VarStore,
+    net: Net,
+    files: Vec<ModelFile>,
+}
+
+impl Trained {
+    /// The model folder's driving checkpoint.
+    pub fn open(dir: &Path) -> Result<Trained, ModelError> {
+        Trained::with_weights(dir, &driving_checkpoint(dir)?)
+    }
+
+    /// The model folder's network with the weights of `weights` (a checkpoint of it).
+    pub fn with_weights(dir: &Path, weights: &Path) -> Result<Trained, ModelError> {
+        let spec_path = dir.join("model.json");
+        let text = std::fs::read(&spec_path).map_err(|e| me(&spec_path, format!("cannot read: {e} (not a trained model folder?)")))?;
+        let spec: ModelSpec = serde_json::from_slice(&text).map_err(|e| me(&spec_path, format!("not a model description: {e}")))?;
+        let mut vs = nn::VarStore::new(tch::Device::Cpu);
+        let net = Net::new(&vs.root(), &spec.variant);
+        let bytes = crate::learn::train::load_weights(&vs, weights, &spec.variant.name).map_err(|e| me(weights, e))?;
+        vs.freeze();
+        let files = vec![ModelFile::of(&spec_path, &text), ModelFile::of(weights, &bytes)];
+        Ok(Trained { dir: dir.to_path_buf(), spec, weights: weights.to_path_buf(), vs, net, files })
+    }
+
+    pub fn variant(&self) -> &Variant {
+        &self.spec.variant
+    }
+
+    /// Post-processed (steer, throttle, brake) [N, 3] from the stacked uint8 images
+    /// [N, C, 88, 200], speed [N, 1] m/s and command [N] int64.
+    pub fn act(&self, images: &Tensor, speed: &Tensor, command: &Tensor) -> Tensor {
+        tch::no_grad(|| self.net.act(&self.spec.variant, images, speed, command))
+    }
+
+    /// The driver's input tensor of one camera.
+    pub fn images(&self, cam: &CameraImages) -> Result<Tensor, String> {
+        stacked_images(cam, &image_names(&self.spec.variant), false)
+    }
+
+    pub fn files(&self) -> &[ModelFile] {
+        &self.files
+    }
+
+    /// Parameters of the network.
+    pub fn parameters(&self) -> usize {
+        self.vs.variables().values().map(|t| t.numel()).sum()
+    }
+
+    /// Writes a TorchScript file with `agents::torchscript`'s signature (uint8 images,
+    /// channels as `image_names`), the post-processing included, and its config sidecar.
+    pub fn export(&self, out: &Path) -> Result<TsConfig, ModelError> {
+        let cfg = TsConfig { images: image_names(&self.spec.variant), dtype: "uint8".into() };
+        let c = self.spec.variant.raw_channels();
+        let ins = [Tensor::zeros([1, c, 88, 200], (Kind::Uint8, tch::Device::Cpu)), Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)), Tensor::from_slice(&[2i64])];
+        let mut f = |inp: &[Tensor]| vec![self.net.act(&self.spec.variant, &inp[0], &inp[1].to_kind(Kind::Float), &inp[2])];
+        let m = tch::no_grad(|| tch::CModule::create_by_tracing("MjdriveCil", "forward", &ins, &mut f)).map_err(|e| me(out, first_line(&e)))?;
+        let tmp = out.with_extension("pt.partial");
+        m.save(&tmp).map_err(|e| me(out, first_line(&e)))?;
+        std::fs::rename(&tmp, out).map_err(|e| me(out, e.to_string()))?;
+        crate::store::write_atomic(&out.with_extension("json"), serde_json::to_string_pretty(&cfg).unwrap_or_default().as_bytes()).map_err(|e| me(out, e.to_string()))?;
+        Ok(cfg)
+    }
+}
+
+pub struct CilAgent {
+    name: String,
+    model: Trained,
+    kinds: ImageKinds,
+}
+
+impl CilAgent {
+    /// `cil:DIR`, the folder's driving checkpoint.
+    pub fn load(dir: &Path, opts: &AgentOptions) -> Result<CilAgent, ModelError> {
+        CilAgent::from_model(format!("cil:{}", dir.display()), Trained::open(dir)?, opts)
+    }
+
+    /// A given model (a checkpoint of the folder, for validation), named `name`.
+    pub fn from_model(name: String, model: Trained, opts: &AgentOptions) -> Result<CilAgent, ModelError> {
+        if opts.device.tch() != tch::Device::Cpu {
+            return Err(me(&model.dir, "cil: drivers run on the CPU; export to TorchScript (bench export) to drive on a GPU"));
+        }
+        tch::set_num_threads(opts.torch_threads.max(1) as i32);
+        let kinds = ImageKinds::parse(&image_names(model.variant()).join(",")).map_err(|e| me(&model.dir, e))?;
+        let mut a = CilAgent { name, model, kinds };
+        a.infer(&blank_camera(), 0.0, 2).map_err(|m| me(&a.model.weights, m))?;
+        Ok(a)
+    }
+
+    fn infer(&mut self, cam: &CameraImages, speed: f64, command: u8) -> Result<Control, String> {
+        let x = self.model.images(cam)?;
+        let out = self.model.act(&x, &Tensor::from_slice(&[speed as f32]).view([1, 1]), &Tensor::from_slice(&[command as i64]));
+        let v: Vec<f32> = Vec::try_from(out.flatten(0, -1)).map_err(|e| first_line(&e))?;
+        Ok(Control { steer: v[0], throttle: v[1], brake: v[2] })
+    }
+}
+
+impl Agent for CilAgent {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+    fn rig(&self) -> Rig {
+        Rig::centre(self.kinds)
+    }
+    fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
+        let cam = obs.camera("center").ok_or_else(|| AgentError("no centre camera image in the observation".into()))?;
+        self.infer(cam, obs.measurements.forward_speed, obs.command.code()).map_err(AgentError)
+    }
+    fn models(&self) -> Vec<ModelFile> {
+        self.model.files().to_vec()
+    }
+}

@@ -1,0 +1,67 @@
+//! Model selection by driving (protocol section 8): a checkpoint drives the three
+//! validation sets through the benchmark runner and is scored by
+//! V_P = 0.25 V_w + 0.25 V_t + 0.50 V_wt, the success rates (%) of
+//!   V_w   Town 1 in soft rainy sunset (a weather not in the training data),
+//!   V_t   Town 2 in clear noon (a town not in the training data),
+//!   V_wt  Town 2 in soft rainy sunset (neither).
+//! Each set is an ordinary run folder under `MODEL/validation/iter_N/SET/` (run.json,
+//! episodes.jsonl, results.json, README), so it resumes after a kill and can be read
+//! with `bench report`. The episodes are the suite's pairs of one task in that condition
+//! and weather, the first `episodes` of them.
+
+use super::report;
+use super::runner::{self, AgentInfo, RunConfig, RunDir, RunError};
+use super::suite::Suite;
+use crate::agents::Agent;
+use crate::agents::cil::{CilAgent, Trained};
+use crate::agents::spec::AgentOptions;
+use crate::learn::train::{DrivingScore, DrivingValidation};
+use std::path::Path;
+
+/// A validation set: its name, the suite condition (town and weathers) and the one
+/// weather driven, and its weight in V_P.
+pub struct ValidationSet {
+    pub name: &'static str,
+    pub condition: &'static str,
+    pub weather: u32,
+    pub weight: f64,
+}
+
+pub const SETS: [ValidationSet; 3] = [
+    ValidationSet { name: "V_w", condition: "new-weather", weather: 14, weight: 0.25 },
+    ValidationSet { name: "V_t", condition: "new-town", weather: 1, weight: 0.25 },
+    ValidationSet { name: "V_wt", condition: "new-town-weather", weather: 14, weight: 0.50 },
+];
+
+/// Drives the checkpoint `weights` of the model folder `model` (iteration `iter`) on
+/// every set and returns its score. `progress(set, done, total)` after each episode.
+pub fn drive_checkpoint(model: &Path, weights: &Path, iter: u64, dv: &DrivingValidation, opts: &AgentOptions, progress: &(dyn Fn(&str, usize, usize) + Sync)) -> Result<DrivingScore, RunError> {
+    let suite = Suite::resolve(&dv.suite)?;
+    let name = format!("cil:{}@iter_{iter:07}", model.display());
+    let make = || -> Result<Box<dyn Agent>, RunError> {
+        let t = Trained::with_weights(model, weights).map_err(|e| RunError::Invalid(e.to_string()))?;
+        Ok(Box::new(CilAgent::from_model(name.clone(), t, opts).map_err(|e| RunError::Invalid(e.to_string()))?))
+    };
+    let jobs = if dv.jobs == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { dv.jobs };
+    // The drivers set torch's (process-wide) thread count for inference; training's is
+    // put back afterwards.
+    let threads = tch::get_num_threads();
+    let mut sets = vec![];
+    let mut vp = 0.0;
+    for set in &SETS {
+        let cfg = RunConfig::new(&suite, &dv.suite, set.condition, Some(std::slice::from_ref(&dv.task)), 1, &name, Some(dv.episodes), None)?.with_weathers(&suite, &[set.weather])?;
+        let dir = model.join("validation").join(format!("iter_{iter:07}")).join(set.name);
+        let run = RunDir::open(&dir, &cfg)?;
+        let planned = runner::plan(&suite, &cfg)?.len();
+        let recs = runner::run_with(&suite, &cfg, &run, jobs, &make, &|done, total, _| progress(set.name, done, total));
+        tch::set_num_threads(threads);
+        let recs = recs?;
+        let info = AgentInfo::of(make()?.as_ref(), opts);
+        tch::set_num_threads(threads);
+        report::finish(&dir, &suite, &cfg, planned, &recs, &info)?;
+        let rate = 100.0 * recs.iter().filter(|r| r.success).count() as f64 / planned.max(1) as f64;
+        vp += set.weight * rate;
+        sets.push((set.name.to_string(), rate, planned));
+    }
+    Ok(DrivingScore { sets, vp })
+}
