@@ -416,7 +416,8 @@ fn training_lowers_the_loss_and_a_resumed_run_follows_the_same_curve() {
 fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_drives() {
     let d = tmp("cil");
     let data = d.join("data");
-    ok(&bench(&["collect", "--town", "town1", "--hours", "0.011", "--seed", "5", "--vehicles", "0", "--pedestrians", "0", "--out", data.to_str().unwrap()]));
+    // Seed 209's first route is one of town 1's shortest (117 m): 134 frames, 2 files.
+    ok(&bench(&["collect", "--town", "town1", "--hours", "0.003", "--seed", "209", "--vehicles", "0", "--pedestrians", "0", "--out", data.to_str().unwrap()]));
     let suite = short_suite(&d);
     let cfg = d.join("tiny.toml");
     std::fs::write(
