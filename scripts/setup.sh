@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One-time (idempotent) setup of everything mjdrive needs that cargo does not fetch:
 #   - Debian packages: OSMesa (headless GL for MuJoCo's offscreen renderer), pkg-config,
-#     libhdf5-dev (the HDF5 C library behind the datasets).
+#     libhdf5-dev (the HDF5 C library behind the datasets), fonts-dejavu-core (the font
+#     embedded in the charts at build time).
 #   - MuJoCo 3.17.0's C library, taken from the PyPI wheel `mujoco==3.17.0`.
 #   - libtorch 2.15.0 (for the learned drivers), taken from the PyPI wheel `torch==2.15.0`.
 # Everything downloaded lands in .deps/ (git-ignored). A re-run with everything in
@@ -24,7 +25,7 @@ mkdir -p "$CACHE"
 log() { echo "[setup] $*" >&2; }
 
 # --- Debian packages -------------------------------------------------------
-APT_PACKAGES=(libosmesa6-dev pkg-config unzip libhdf5-dev)
+APT_PACKAGES=(libosmesa6-dev pkg-config unzip libhdf5-dev fonts-dejavu-core)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
     dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p")

@@ -6,6 +6,7 @@
 pub mod actors;
 pub mod agents;
 pub mod bench;
+pub mod chart;
 pub mod dataset;
 pub mod draw;
 pub mod learn;

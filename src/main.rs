@@ -122,10 +122,18 @@ enum Cmd {
         /// Episodes of the learned closed-loop figure (new-town-weather, straight task).
         #[arg(long, default_value_t = 4)]
         learned_episodes: usize,
+        /// Dataset for the training figures (default: a small one collected first).
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// Timed training iterations per CIL variant (batch 120).
+        #[arg(long, default_value_t = 6)]
+        train_iters: usize,
         /// Print one JSON object (keys: physics_steps_per_s, center_rgbd_200x88_fps,
         /// three_cams_rgbd_200x88_fps, center_rgbd_800x600_fps, three_cams_all_200x88_fps,
         /// learned_closed_loop_fps_1_job, learned_closed_loop_fps_2_jobs,
-        /// learned_split_ms, cil_sized_parameters, torch_threads_fps, machine, town, steps).
+        /// learned_split_ms, cil_sized_parameters, torch_threads_fps,
+        /// train_ef_samples_per_s, infer_ef_ms, training, inference_ms, learn_threads,
+        /// train_data, machine, town, steps).
         #[arg(long)]
         json: bool,
     },
@@ -566,7 +574,7 @@ fn run(cli: Cli) -> Result<()> {
                 let dv = cfg.driving.as_ref().expect("validate is passed only with a driving config");
                 let show = |set: &str, done: usize, total: usize| bar.set_message(format!("iteration {iter}: driving {set} {done}/{total}"));
                 let score = mjdrive::bench::select::drive_checkpoint(&out, weights, iter, dv, &AgentOptions::default(), &show).map_err(|e| e.to_string())?;
-                bar.println(format!("iteration {iter}: {} -> V_P {:.1}", score.sets.iter().map(|(n, r, k)| format!("{n} {r:.0}% of {k}")).collect::<Vec<_>>().join(", "), score.vp));
+                bar.suspend(|| println!("iteration {iter}: {} -> V_P {:.1}", score.sets.iter().map(|(n, r, k)| format!("{n} {r:.0}% of {k}")).collect::<Vec<_>>().join(", "), score.vp));
                 Ok(score)
             };
             let validate: Option<train::Validate> = if cfg.driving.is_some() { Some(&mut drive) } else { None };
@@ -616,9 +624,9 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Cmd::Report { runs, paper, models, verify, allow_mixed_suites } => bench_report(&runs, paper.as_deref(), &models, verify, allow_mixed_suites),
-        Cmd::Perf { town, steps, learned_episodes, json } => {
+        Cmd::Perf { town, steps, learned_episodes, data, train_iters, json } => {
             anyhow::ensure!(steps > 0, "--steps must be at least 1");
-            let p = mjdrive::perf::run(std::sync::Arc::new(Town::resolve(&town)?), steps, learned_episodes)?;
+            let p = mjdrive::perf::run(std::sync::Arc::new(Town::resolve(&town)?), steps, learned_episodes, &mjdrive::perf::LearnPerf { data: data.as_deref(), train_iters, variants: vec![] })?;
             if json {
                 println!("{}", serde_json::to_string(&p)?);
             } else {

@@ -34,6 +34,20 @@ pub struct PerfReport {
     pub cil_sized_parameters: usize,
     /// Closed-loop frames/s for jobs x torch threads ("jobs1_threads2", ...).
     pub torch_threads_fps: std::collections::BTreeMap<String, f64>,
+    /// CIL training samples/s of the early-fusion network, batch 120, from real data
+    /// through the loader, with as many torch threads as cores (the goal: at least
+    /// PyTorch 2.15's on the same machine, `../shared/bench/pytorch_cil_reference.py`).
+    pub train_ef_samples_per_s: f64,
+    /// Batch-1 inference of the early-fusion network (ms, post-processing included).
+    pub infer_ef_ms: f64,
+    /// Per variant: training samples/s and the loader's alone.
+    pub training: std::collections::BTreeMap<String, crate::learn::train::TrainSpeed>,
+    /// Per variant: batch-1 inference ms.
+    pub inference_ms: std::collections::BTreeMap<String, f64>,
+    /// Torch threads of the training and inference figures.
+    pub learn_threads: usize,
+    /// Where the training figures' data came from.
+    pub train_data: String,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -48,6 +62,12 @@ pub enum PerfError {
     Model(#[from] crate::agents::torchscript::LoadError),
     #[error(transparent)]
     Suite(#[from] crate::bench::suite::SuiteError),
+    #[error(transparent)]
+    Train(#[from] crate::learn::train::TrainError),
+    #[error(transparent)]
+    Collect(#[from] crate::dataset::collect::CollectError),
+    #[error(transparent)]
+    Data(#[from] crate::dataset::DatasetError),
 }
 
 /// A gentle weave along the road, so the car moves and the views change.
@@ -64,7 +84,17 @@ pub fn machine() -> String {
     format!("{cpu}, {cores} cores available, {}", std::env::consts::ARCH)
 }
 
-pub fn run(town: Arc<Town>, steps: usize, learned_episodes: usize) -> Result<PerfReport, PerfError> {
+/// Options of the learning figures.
+pub struct LearnPerf<'a> {
+    /// A `bench collect` dataset; None collects a small one (one town 1 route).
+    pub data: Option<&'a std::path::Path>,
+    /// Timed training iterations per variant (after 2 untimed).
+    pub train_iters: usize,
+    /// The variants timed, in this order (empty: all).
+    pub variants: Vec<String>,
+}
+
+pub fn run(town: Arc<Town>, steps: usize, learned_episodes: usize, lp: &LearnPerf) -> Result<PerfReport, PerfError> {
     let cams = CameraMount::protocol_set();
     let mut w = World::new(town.clone(), Weather::by_id(1).expect("preset 1 exists"), cams.clone())?;
     let start = w.pose(3)?;
@@ -102,7 +132,14 @@ pub fn run(town: Arc<Town>, steps: usize, learned_episodes: usize) -> Result<Per
         Ok(())
     })?;
     let learned = learned_loop(&town, &cams, steps, learned_episodes.max(1))?;
+    let learn = learning(lp)?;
     Ok(PerfReport {
+        train_ef_samples_per_s: learn.training["ef"].samples_per_s,
+        infer_ef_ms: learn.inference_ms["ef"],
+        training: learn.training,
+        inference_ms: learn.inference_ms,
+        learn_threads: learn.threads,
+        train_data: learn.data,
         learned_closed_loop_fps_1_job: learned.fps["jobs1_threads1"],
         learned_closed_loop_fps_2_jobs: learned.fps["jobs2_threads1"],
         learned_split_ms: learned.split,
@@ -117,6 +154,59 @@ pub fn run(town: Arc<Town>, steps: usize, learned_episodes: usize) -> Result<Per
         center_rgbd_800x600_fps: full,
         three_cams_all_200x88_fps: three_all,
     })
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Learning {
+    pub training: std::collections::BTreeMap<String, crate::learn::train::TrainSpeed>,
+    pub inference_ms: std::collections::BTreeMap<String, f64>,
+    pub threads: usize,
+    pub data: String,
+}
+
+/// Training throughput (real data, the real loader and optimiser) and batch-1 inference
+/// of every CIL variant, with one torch thread per core.
+pub fn learning(lp: &LearnPerf) -> Result<Learning, PerfError> {
+    use crate::learn::net::{Net, Variant};
+    use tch::{Kind, Tensor};
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    tch::set_num_threads(threads as i32);
+    let tmp = std::env::temp_dir().join(format!("mjdrive-perf-data-{}", std::process::id()));
+    let (dir, label) = match lp.data {
+        Some(d) => (d.to_path_buf(), crate::store::repo_relative(d)),
+        None => {
+            // Town 1, seed 209: a 117 m route, 134 frames of three cameras (402 rows).
+            let cfg = crate::dataset::collect::CollectConfig { town: "town1".into(), weathers: vec![1, 3, 6, 8], hours: 0.003, seed: 209, traffic: crate::actors::TrafficCounts::NONE, agent: "expert".into() };
+            crate::dataset::collect::collect(&cfg, &tmp, 1, &|_, _| {})?;
+            (tmp.clone(), "bench collect --town town1 --hours 0.003 --seed 209 (no traffic)".to_string())
+        }
+    };
+    let files = crate::dataset::files(&dir)?;
+    let mut training = std::collections::BTreeMap::new();
+    let mut inference_ms = std::collections::BTreeMap::new();
+    let names: Vec<String> = if lp.variants.is_empty() { Variant::NAMES.iter().map(|s| s.to_string()).collect() } else { lp.variants.clone() };
+    for name in &names {
+        let v = Variant::parse(name).map_err(|e| PerfError::Train(crate::learn::train::TrainError::Config(e)))?;
+        training.insert(name.clone(), crate::learn::train::time_training(&v, &files, 120, 2, lp.train_iters.max(1))?);
+        let vs = tch::nn::VarStore::new(tch::Device::Cpu);
+        let net = Net::new(&vs.root(), &v);
+        let x = Tensor::zeros([1, v.raw_channels(), 88, 200], (Kind::Uint8, tch::Device::Cpu));
+        let (sp, cmd) = (Tensor::from_slice(&[5.0f32]).view([1, 1]), Tensor::from_slice(&[2i64]));
+        let n = 50;
+        let ms = tch::no_grad(|| {
+            for _ in 0..5 {
+                let _ = net.act(&v, &x, &sp, &cmd);
+            }
+            let t0 = Instant::now();
+            for _ in 0..n {
+                let _ = net.act(&v, &x, &sp, &cmd);
+            }
+            1000.0 * t0.elapsed().as_secs_f64() / n as f64
+        });
+        inference_ms.insert(name.clone(), ms);
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+    Ok(Learning { training, inference_ms, threads, data: label })
 }
 
 struct Learned {
@@ -202,6 +292,10 @@ impl PerfReport {
         s.push_str("per frame, one worker:           ");
         s.push_str(&self.learned_split_ms.iter().map(|(k, v)| format!("{k} {v:.2} ms")).collect::<Vec<_>>().join(", "));
         s.push('\n');
+        s.push_str(&format!("CIL training, batch 120, {} torch threads ({}):\n", self.learn_threads, self.train_data));
+        for (k, t) in &self.training {
+            s.push_str(&format!("  {k:4} {:8.1} samples/s (loader alone {:8.1} samples/s), batch-1 inference {:6.2} ms\n", t.samples_per_s, t.loader_samples_per_s, self.inference_ms[k]));
+        }
         s
     }
 }

@@ -6,52 +6,31 @@ use crate::episode::metrics::{EventKind, kind_events};
 use super::runner::{EpisodeRecord, RunConfig, RunError};
 use super::suite::Suite;
 use crate::town::Town;
-use crate::town::geom::{Aabb, ConvexPoly, v2};
+use crate::town::geom::v2;
 use crate::draw::MapCanvas;
 use image::{Rgb, RgbImage};
 use std::path::Path;
 
-const CONDITION_COLOURS: [[u8; 3]; 4] = [[40, 110, 200], [230, 140, 30], [60, 160, 70], [200, 50, 60]];
-
-fn bars(cfg: &RunConfig, recs: &[EpisodeRecord], width: u32) -> RgbImage {
-    let h = 260.0;
-    let w = width as f64;
-    let mut cv = MapCanvas::new(Aabb { min: v2(0.0, 0.0), max: v2(w, h) }, 1.0, Rgb([250, 250, 250]));
-    let (x0, y0, top) = (40.0, 40.0, 220.0);
-    let groups = cfg.tasks.len().max(1) as f64;
-    let gw = (w - x0 - 20.0) / groups;
-    let bw = (gw - 20.0) / cfg.conditions.len().max(1) as f64;
-    cv.polyline(&[v2(x0, y0), v2(w - 10.0, y0)], 1.0, Rgb([0, 0, 0]));
-    cv.polyline(&[v2(x0, y0), v2(x0, top)], 1.0, Rgb([0, 0, 0]));
-    for pct in [0, 50, 100] {
-        let y = y0 + (top - y0) * pct as f64 / 100.0;
-        cv.label(v2(x0 - 18.0, y), &format!("{pct}"), 1, Rgb([255, 255, 255]));
-    }
-    for (ti, t) in cfg.tasks.iter().enumerate() {
-        let gx = x0 + 10.0 + ti as f64 * gw;
-        cv.label(v2(gx + gw / 2.0 - 10.0, y0 - 14.0), t.name(), 2, Rgb([255, 255, 255]));
-        for (ci, c) in cfg.conditions.iter().enumerate() {
-            let mine: Vec<&EpisodeRecord> = recs.iter().filter(|r| &r.id.condition == c && r.id.task == *t).collect();
-            if mine.is_empty() {
-                continue;
-            }
-            let rate = mine.iter().filter(|r| r.success).count() as f64 / mine.len() as f64;
-            let bx = gx + ci as f64 * bw;
-            let hgt = (top - y0) * rate;
-            let col = Rgb(CONDITION_COLOURS[ci % CONDITION_COLOURS.len()]);
-            if hgt > 0.0 {
-                cv.fill_poly(&ConvexPoly::new(vec![v2(bx, y0), v2(bx + bw - 4.0, y0), v2(bx + bw - 4.0, y0 + hgt), v2(bx, y0 + hgt)]), col);
-            }
-            cv.label(v2(bx + bw / 2.0, y0 + hgt + 8.0), &format!("{:.0}", rate * 100.0), 1, Rgb([255, 255, 255]));
-        }
-    }
-    for (ci, c) in cfg.conditions.iter().enumerate() {
-        let lx = x0 + 20.0 + ci as f64 * 170.0;
-        let col = Rgb(CONDITION_COLOURS[ci % CONDITION_COLOURS.len()]);
-        cv.fill_poly(&ConvexPoly::rect(v2(lx, h - 15.0), v2(1.0, 0.0), 6.0, 6.0), col);
-        cv.label(v2(lx + 70.0, h - 15.0), c, 2, col);
-    }
-    cv.img
+/// Success rate (%) per task (groups) and condition (bars).
+fn bars(cfg: &RunConfig, recs: &[EpisodeRecord], width: u32) -> Result<RgbImage, RunError> {
+    let groups: Vec<String> = cfg.tasks.iter().map(|t| t.name().to_string()).collect();
+    let series: Vec<(String, crate::chart::Colour, Vec<Option<f64>>)> = cfg
+        .conditions
+        .iter()
+        .enumerate()
+        .map(|(ci, c)| {
+            let rates = cfg
+                .tasks
+                .iter()
+                .map(|t| {
+                    let mine: Vec<&EpisodeRecord> = recs.iter().filter(|r| &r.id.condition == c && r.id.task == *t).collect();
+                    (!mine.is_empty()).then(|| 100.0 * mine.iter().filter(|r| r.success).count() as f64 / mine.len() as f64)
+                })
+                .collect();
+            (c.clone(), crate::chart::PALETTE[ci % crate::chart::PALETTE.len()], rates)
+        })
+        .collect();
+    crate::chart::bars(&format!("Success rate by task and condition ({})", cfg.agent), &groups, &series, "success rate (%)", 100.0, (width, 300)).map_err(|e| RunError::Invalid(e.to_string()))
 }
 
 /// An episode's path in `colour`, with a dot of radius `dot` (m) at every event by the
@@ -101,12 +80,13 @@ pub fn write_report_png(dir: &Path, suite: &Suite, cfg: &RunConfig, recs: &[Epis
             let col = if r.success { Rgb([30, 90, 220]) } else { Rgb([120, 120, 120]) };
             draw_episode(&mut cv, &log, col, 0.7, 3.0);
         }
-        cv.label(v2(town.bounds().min.x + 30.0, town.bounds().max.y - 8.0), name, 3, Rgb([255, 255, 255]));
-        maps.push(cv.img);
+        let mut img = cv.img;
+        crate::chart::text(&mut img, 10, 8, name, 22.0).map_err(|e| RunError::Invalid(e.to_string()))?;
+        maps.push(img);
     }
     let maps_w: u32 = maps.iter().map(|m| m.width()).sum::<u32>() + 10 * maps.len() as u32;
     let width = maps_w.max(900);
-    let chart = bars(cfg, recs, width);
+    let chart = bars(cfg, recs, width)?;
     let maps_h = maps.iter().map(|m| m.height()).max().unwrap_or(0);
     let mut img = RgbImage::from_pixel(width, chart.height() + maps_h + 10, Rgb([250, 250, 250]));
     image::imageops::overlay(&mut img, &chart, 0, 0);
@@ -115,8 +95,5 @@ pub fn write_report_png(dir: &Path, suite: &Suite, cfg: &RunConfig, recs: &[Epis
         image::imageops::overlay(&mut img, m, x, chart.height() as i64 + 10);
         x += m.width() as i64 + 10;
     }
-    let path = dir.join("report.png");
-    let tmp = dir.join("report.partial.png");
-    img.save(&tmp).map_err(|e| RunError::Io { path: tmp.display().to_string(), msg: e.to_string() })?;
-    std::fs::rename(&tmp, &path).map_err(|e| RunError::Io { path: path.display().to_string(), msg: e.to_string() })
+    crate::chart::save(&img, &dir.join("report.png")).map_err(|e| RunError::Io { path: dir.join("report.png").display().to_string(), msg: e.to_string() })
 }

@@ -347,6 +347,7 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, prog
             std::fs::rename(&tmp, &w).map_err(|e| TrainError::Checkpoint { path: w.display().to_string(), msg: e.to_string() })?;
             adam.save(&out.join("adam.ot"))?;
             write_atomic(&log_path, log_text.as_bytes())?;
+            write_curves(out)?;
             write_atomic(&state_path, serde_json::to_string(&State { iter }).unwrap_or_default().as_bytes())?;
         }
         if validation_point && let Some(v) = validate.as_mut().filter(|_| select) {
@@ -355,7 +356,42 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, prog
             drive_pending(out, &mut **v)?;
         }
     }
+    write_curves(out)?;
     Ok(rows)
+}
+
+/// `loss.png` from `log.csv` and `validation.csv`: the training loss (a 20-iteration
+/// moving mean) and its terms, the validation loss, and V_P when the model was driven.
+pub fn write_curves(out: &Path) -> Result<(), TrainError> {
+    use crate::chart::{PALETTE, Series, YAxis, lines};
+    let log = std::fs::read_to_string(out.join("log.csv")).unwrap_or_default();
+    let rows: Vec<Vec<f64>> = log.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).filter(|r: &Vec<f64>| r.len() >= 9).collect();
+    let smooth = |col: usize| -> Vec<(f64, f64)> {
+        rows.iter().enumerate().map(|(k, _)| {
+            let w = &rows[k.saturating_sub(19)..=k];
+            (rows[k][0], w.iter().map(|r| r[col]).sum::<f64>() / w.len() as f64)
+        }).collect()
+    };
+    let names = ["loss", "steer", "throttle", "brake", "speed"];
+    let mut series: Vec<Series> = names.iter().enumerate().map(|(k, n)| Series { name: if k == 0 { "training loss".into() } else { format!("L1 {n}") }, colour: PALETTE[k % PALETTE.len()], points: smooth(k + 1), dots: false }).collect();
+    series.push(Series { name: "validation loss".into(), colour: [0, 0, 0], points: rows.iter().filter(|r| r[6].is_finite()).map(|r| (r[0], r[6])).collect(), dots: true });
+    let chart = |e: crate::chart::ChartError| TrainError::Checkpoint { path: out.join("loss.png").display().to_string(), msg: e.to_string() };
+    let top = lines(&format!("{}: loss (20-iteration mean)", out.file_name().and_then(|n| n.to_str()).unwrap_or("model")), "iteration", "loss", &series, YAxis::Log, (900, 420)).map_err(chart)?;
+    let vrows = validation_rows(out)?;
+    let img = if vrows.is_empty() {
+        top
+    } else {
+        let mut vs: Vec<Series> = vec![Series { name: "V_P".into(), colour: [0, 0, 0], points: vrows.iter().map(|r| (r.iter as f64, r.score.vp)).collect(), dots: false }];
+        for (k, (name, _, _)) in vrows[0].score.sets.iter().enumerate() {
+            vs.push(Series { name: name.clone(), colour: PALETTE[k % PALETTE.len()], points: vrows.iter().filter_map(|r| r.score.sets.get(k).map(|s| (r.iter as f64, s.1))).collect(), dots: true });
+        }
+        let bottom = lines("driving validation: success rate (%)", "iteration", "success (%)", &vs, YAxis::Fixed(-2.0, 102.0), (900, 300)).map_err(chart)?;
+        let mut img = image::RgbImage::from_pixel(900, top.height() + bottom.height(), image::Rgb([255, 255, 255]));
+        image::imageops::overlay(&mut img, &top, 0, 0);
+        image::imageops::overlay(&mut img, &bottom, 0, top.height() as i64);
+        img
+    };
+    crate::chart::save(&img, &out.join("loss.png")).map_err(chart)
 }
 
 /// The kept checkpoint of a validation point.
@@ -447,6 +483,7 @@ fn drive_pending(out: &Path, validate: &mut dyn FnMut(u64, &Path) -> Result<Driv
         }
         write_atomic(&out.join("validation.csv"), text.as_bytes())?;
         refresh_best(out, &rows)?;
+        write_curves(out)?;
     }
     // Also after a kill between a row and its best.ot.
     refresh_best(out, &rows)
@@ -464,4 +501,41 @@ fn refresh_best(out: &Path, rows: &[ValidationRow]) -> Result<(), TrainError> {
         write_atomic(&out.join("best.json"), serde_json::to_string_pretty(&bj).unwrap_or_default().as_bytes())?;
     }
     Ok(())
+}
+
+/// Training and loading throughput of one variant, for `bench perf`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct TrainSpeed {
+    /// Whole iterations (batch read through the loader, forward, backward, Adam step).
+    pub samples_per_s: f64,
+    /// The loader alone (HDF5 reads, decompression, tensors).
+    pub loader_samples_per_s: f64,
+}
+
+/// Times `iters` iterations of batch `batch` on `files` after `warmup` untimed ones, with
+/// the real loader, loss and optimiser of `train`, and the loader alone on as many
+/// batches. Uses torch's current thread count.
+pub fn time_training(variant: &Variant, files: &[std::path::PathBuf], batch: usize, warmup: usize, iters: usize) -> Result<TrainSpeed, TrainError> {
+    let cfg = TrainConfig { lr: 2e-4, lr_halve_every: 50_000, batch, iters: iters as u64, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 100_000, checkpoint_every: 100_000, validation_rows: batch, seed: 0, driving: None };
+    let mut loader = Loader::open(files, needs(variant), 0)?;
+    let vs = nn::VarStore::new(tch::Device::Cpu);
+    let net = Net::new(&vs.root(), variant);
+    let mut vars = vs.trainable_variables();
+    let mut adam = Adam::new(&vars);
+    let mut t0 = std::time::Instant::now();
+    for k in 0..warmup + iters {
+        if k == warmup {
+            t0 = std::time::Instant::now();
+        }
+        let b = loader.batch(batch)?;
+        let (l, _) = loss(&net, variant, &cfg, &b, true)?;
+        l.backward();
+        adam.step(&mut vars, k as u64 + 1, cfg.lr);
+    }
+    let train = (iters * batch) as f64 / t0.elapsed().as_secs_f64();
+    let t1 = std::time::Instant::now();
+    for _ in 0..iters {
+        loader.batch(batch)?;
+    }
+    Ok(TrainSpeed { samples_per_s: train, loader_samples_per_s: (iters * batch) as f64 / t1.elapsed().as_secs_f64() })
 }
