@@ -319,6 +319,9 @@ enum Cmd {
         /// Torch threads (1 makes training bitwise reproducible).
         #[arg(long)]
         threads: Option<usize>,
+        /// Where the network trains: cpu, cuda (needs a CUDA libtorch), auto.
+        #[arg(long, value_enum, default_value = "cpu")]
+        device: DeviceArg,
     },
     /// Export a trained CIL model folder to one TorchScript file with the signature of
     /// `--agent torchscript:` (post-processing included, config sidecar next to it):
@@ -558,7 +561,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Suite { cmd } => suite_cmd(cmd),
         Cmd::Collect { town, weathers, hours, out, agent, jobs, seed, vehicles, pedestrians } => collect(&town, weathers, hours, &out, &agent, jobs, seed, TrafficCounts { vehicles, pedestrians }),
         Cmd::Dataset { cmd } => dataset(cmd),
-        Cmd::Train { model, data, config, out, iters, batch, seed, threads } => {
+        Cmd::Train { model, data, config, out, iters, batch, seed, threads, device } => {
             use mjdrive::learn::{net::Variant, train};
             let v = Variant::parse(&model).map_err(|e| anyhow::anyhow!("--model: {e}"))?;
             let mut cfg = train::TrainConfig::load(&config)?;
@@ -578,7 +581,7 @@ fn run(cli: Cli) -> Result<()> {
                 Ok(score)
             };
             let validate: Option<train::Validate> = if cfg.driving.is_some() { Some(&mut drive) } else { None };
-            let rows = train::train(&v, &data, &cfg, &out, &mut |r| {
+            let rows = train::train(&v, &data, &cfg, &out, Device::from(device).tch(), &mut |r| {
                 bar.set_position(r.iter);
                 bar.set_message(format!("loss {:.4}, {:.0} samples/s", r.loss, r.samples_per_s));
             }, validate)?;

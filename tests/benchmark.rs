@@ -158,7 +158,8 @@ fn bad_run_input_is_one_clear_line() {
     for (args, needle) in [
         (vec!["run", "--condition", "night-town", "--out", ds], "unknown condition 'night-town'"),
         (vec!["run", "--condition", "training", "--tasks", "parking", "--out", ds], "unknown task 'parking'"),
-        (vec!["run", "--condition", "training", "--agent", "cil:/no/model.pt", "--out", ds], "unknown agent 'cil:/no/model.pt'"),
+        (vec!["run", "--condition", "training", "--agent", "policy:/no/model.pt", "--out", ds], "unknown agent 'policy:/no/model.pt'"),
+        (vec!["run", "--condition", "training", "--agent", "cil:/no/model", "--out", ds], "/no/model: no checkpoint (best.ot or last.ot)"),
         (vec!["run", "--condition", "training", "--shard", "3/3", "--out", ds], "--shard 3/3"),
         (vec!["run", "--condition", "training", "--suite", "/no/suite.toml", "--out", ds], "/no/suite.toml"),
     ] {

@@ -30,6 +30,17 @@ pub struct Batch {
     pub branch: Tensor,
 }
 
+impl Batch {
+    /// The batch on `device`.
+    pub fn to_device(self, device: tch::Device) -> Batch {
+        if device == tch::Device::Cpu {
+            return self;
+        }
+        let mv = |t: Option<Tensor>| t.map(|t| t.to_device(device));
+        Batch { rgb: mv(self.rgb), depth: mv(self.depth), seg: mv(self.seg), speed: self.speed.to_device(device), targets: self.targets.to_device(device), branch: self.branch.to_device(device) }
+    }
+}
+
 /// Labels of one row, kept in memory: (steer, throttle, brake, speed).
 type Label = [f32; 4];
 

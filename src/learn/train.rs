@@ -173,11 +173,11 @@ fn loss(net: &Net, v: &Variant, cfg: &TrainConfig, b: &super::data::Batch, train
     let (actions, speed) = net.forward_t(&images, &b.speed, train);
     let a = select(&actions, &b.branch);
     let err = (a - &b.targets).abs().mean_dim([0i64].as_slice(), false, Kind::Float);
-    let w = Tensor::from_slice(&cfg.loss_weights.map(|x| x as f32));
+    let w = Tensor::from_slice(&cfg.loss_weights.map(|x| x as f32)).to_device(b.speed.device());
     let act = (&err * w).sum(Kind::Float);
     let sp = (speed - &b.speed / super::net::SPEED_NORM).abs().mean(Kind::Float);
     let total = act * cfg.beta + &sp * (1.0 - cfg.beta);
-    let e: Vec<f32> = Vec::try_from(err.detach()).map_err(torch)?;
+    let e: Vec<f32> = Vec::try_from(err.detach().to_device(tch::Device::Cpu)).map_err(torch)?;
     Ok((total, [e[0] as f64, e[1] as f64, e[2] as f64, sp.double_value(&[])]))
 }
 
@@ -186,7 +186,7 @@ fn loss(net: &Net, v: &Variant, cfg: &TrainConfig, b: &super::data::Batch, train
 /// one line, for the caller to prefix with the path.
 pub fn load_weights(vs: &nn::VarStore, path: &Path, variant: &str) -> Result<Vec<u8>, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("cannot read: {e}"))?;
-    let saved: std::collections::BTreeMap<String, Tensor> = Tensor::load_multi_from_stream(std::io::Cursor::new(&bytes)).map_err(|e| format!("not a checkpoint: {}", e.to_string().lines().next().unwrap_or("")))?.into_iter().collect();
+    let saved: std::collections::BTreeMap<String, Tensor> = Tensor::load_multi_from_stream_with_device(std::io::Cursor::new(&bytes), tch::Device::Cpu).map_err(|e| format!("not a checkpoint: {}", e.to_string().lines().next().unwrap_or("")))?.into_iter().collect();
     let mut vars = vs.variables();
     for (name, dst) in vars.iter_mut() {
         let src = saved.get(name).ok_or_else(|| format!("has no tensor '{name}': a checkpoint of another variant than '{variant}'"))?;
@@ -262,7 +262,9 @@ impl Adam {
 /// validation point's checkpoint is kept (`checkpoints/iter_N.ot`), driven, scored in
 /// `validation.csv`, and the best by V_P copied to `best.ot` (`best.json` says which).
 /// Returns the log rows written by this call.
-pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, progress: &mut dyn FnMut(&LogRow), mut validate: Option<Validate>) -> Result<Vec<LogRow>, TrainError> {
+/// Runs on `device` (weights are saved and loaded device-independently; a CUDA device
+/// needs a CUDA libtorch, see the README).
+pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, device: tch::Device, progress: &mut dyn FnMut(&LogRow), mut validate: Option<Validate>) -> Result<Vec<LogRow>, TrainError> {
     cfg.validate().map_err(TrainError::Config)?;
     std::fs::create_dir_all(out).map_err(|e| TrainError::Checkpoint { path: out.display().to_string(), msg: e.to_string() })?;
     let spec = ModelSpec { variant: variant.clone(), config: cfg.clone(), data: crate::store::repo_relative(data) };
@@ -286,8 +288,11 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, prog
     let nd = needs(variant);
     let mut loader = Loader::open(&train_files, nd, cfg.seed)?;
     let mut val = if val_files.is_empty() { None } else { Some(Loader::open(&val_files, nd, cfg.seed ^ 0x76616c)?) };
+    if device != tch::Device::Cpu && !tch::Cuda::is_available() {
+        return Err(TrainError::Config("--device cuda: this libtorch sees no CUDA device (point LIBTORCH at a CUDA build; README, GPU)".into()));
+    }
     tch::manual_seed(cfg.seed as i64);
-    let vs = nn::VarStore::new(tch::Device::Cpu);
+    let vs = nn::VarStore::new(device);
     let net = Net::new(&vs.root(), variant);
     let mut vars = vs.trainable_variables();
     let mut adam = Adam::new(&vars);
@@ -320,7 +325,7 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, prog
         // Seeded by the iteration: batches and dropout do not depend on where a run resumed.
         tch::manual_seed((cfg.seed ^ iter.wrapping_mul(0x9e37_79b9)) as i64);
         loader.reseed(cfg.seed, iter);
-        let b = loader.batch(cfg.batch)?;
+        let b = loader.batch(cfg.batch)?.to_device(device);
         let (l, parts) = loss(&net, variant, cfg, &b, true)?;
         l.backward();
         iter += 1;
@@ -331,7 +336,7 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, prog
             && let Some(v) = val.as_mut()
         {
             v.reseed(cfg.seed ^ 0x76616c, 0);
-            let vb = v.batch(cfg.validation_rows)?;
+            let vb = v.batch(cfg.validation_rows)?.to_device(device);
             let (vl, _) = tch::no_grad(|| loss(&net, variant, cfg, &vb, false))?;
             row.val_loss = Some(vl.double_value(&[]));
         }
