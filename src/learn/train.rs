@@ -201,6 +201,60 @@ pub fn load_weights(vs: &nn::VarStore, path: &Path, variant: &str) -> Result<Vec
     Ok(bytes)
 }
 
+/// The training loader on its own thread, one batch ahead, so reading and decompressing
+/// overlap the network's work. A batch is a pure function of (seed, iteration), so
+/// reading ahead changes nothing but the time.
+struct Prefetch {
+    req: Option<std::sync::mpsc::Sender<u64>>,
+    got: std::sync::mpsc::Receiver<Result<super::data::Batch, crate::dataset::DatasetError>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    pending: Option<u64>,
+}
+
+impl Prefetch {
+    fn new(mut loader: Loader, seed: u64, batch: usize) -> Prefetch {
+        let (req, rx) = std::sync::mpsc::channel::<u64>();
+        let (tx, got) = std::sync::mpsc::channel();
+        let thread = std::thread::spawn(move || {
+            for it in rx {
+                loader.reseed(seed, it);
+                if tx.send(loader.batch(batch)).is_err() {
+                    break;
+                }
+            }
+        });
+        Prefetch { req: Some(req), got, thread: Some(thread), pending: None }
+    }
+
+    fn ask(&mut self, iter: u64) -> Result<(), TrainError> {
+        self.req.as_ref().and_then(|r| r.send(iter).ok()).ok_or_else(|| TrainError::Torch("the loader thread stopped".into()))?;
+        self.pending = Some(iter);
+        Ok(())
+    }
+
+    /// The batch of `iter`; starts reading `ahead`'s.
+    fn get(&mut self, iter: u64, ahead: Option<u64>) -> Result<super::data::Batch, TrainError> {
+        if self.pending != Some(iter) {
+            self.ask(iter)?;
+        }
+        let b = self.got.recv().map_err(|_| TrainError::Torch("the loader thread stopped".into()))?;
+        self.pending = None;
+        if let Some(a) = ahead {
+            self.ask(a)?;
+        }
+        Ok(b?)
+    }
+}
+
+impl Drop for Prefetch {
+    fn drop(&mut self) {
+        self.req = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 /// Adam over the trainable variables, its moments kept as tensors so a checkpoint can
 /// hold them (tch's optimiser does not expose its state).
 struct Adam {
@@ -217,20 +271,23 @@ impl Adam {
         Adam { m: vars.iter().map(|t| t.zeros_like()).collect(), v: vars.iter().map(|t| t.zeros_like()).collect() }
     }
 
-    /// One step at iteration `t` (1-based) with learning rate `lr`.
+    /// One step at iteration `t` (1-based) with learning rate `lr`, in place as PyTorch's
+    /// single-tensor Adam: m <- lerp(m, g, 1 - b1), v <- lerp(v, g^2, 1 - b2),
+    /// p <- p - lr / c1 * m / (sqrt(v) / sqrt(c2) + eps).
     fn step(&mut self, vars: &mut [Tensor], t: u64, lr: f64) {
         tch::no_grad(|| {
             let (c1, c2) = (1.0 - B1.powi(t as i32), 1.0 - B2.powi(t as i32));
             for (k, p) in vars.iter_mut().enumerate() {
-                let g = p.grad();
+                let mut g = p.grad();
                 if !g.defined() {
                     continue;
                 }
-                let _ = self.m[k].g_mul_scalar_(B1).g_add_(&(&g * (1.0 - B1)));
-                let _ = self.v[k].g_mul_scalar_(B2).g_add_(&(&g * &g * (1.0 - B2)));
-                let upd = (&self.m[k] / c1) / ((&self.v[k] / c2).sqrt() + EPS) * lr;
-                let _ = p.g_sub_(&upd);
-                let _ = p.grad().zero_();
+                let _ = self.m[k].lerp_(&g, 1.0 - B1);
+                let _ = self.v[k].lerp_(&g.square(), 1.0 - B2);
+                let mut denom = self.v[k].sqrt();
+                let _ = denom.g_mul_scalar_(1.0 / c2.sqrt()).g_add_scalar_(EPS).g_mul_scalar_(-c1 / lr);
+                let _ = p.addcdiv_(&self.m[k], &denom);
+                let _ = g.zero_();
             }
         })
     }
@@ -286,7 +343,7 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
         return Err(TrainError::Config(format!("{}: no training files (every episode is a validation episode)", data.display())));
     }
     let nd = needs(variant);
-    let mut loader = Loader::open(&train_files, nd, cfg.seed)?;
+    let mut loader = Prefetch::new(Loader::open(&train_files, nd, cfg.seed)?, cfg.seed, cfg.batch);
     let mut val = if val_files.is_empty() { None } else { Some(Loader::open(&val_files, nd, cfg.seed ^ 0x76616c)?) };
     if device != tch::Device::Cpu && !tch::Cuda::is_available() {
         return Err(TrainError::Config("--device cuda: this libtorch sees no CUDA device (point LIBTORCH at a CUDA build; README, GPU)".into()));
@@ -324,8 +381,7 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
         let t0 = std::time::Instant::now();
         // Seeded by the iteration: batches and dropout do not depend on where a run resumed.
         tch::manual_seed((cfg.seed ^ iter.wrapping_mul(0x9e37_79b9)) as i64);
-        loader.reseed(cfg.seed, iter);
-        let b = loader.batch(cfg.batch)?.to_device(device);
+        let b = loader.get(iter, (iter + 1 < cfg.iters).then_some(iter + 1))?.to_device(device);
         let (l, parts) = loss(&net, variant, cfg, &b, true)?;
         l.backward();
         iter += 1;
@@ -518,29 +574,31 @@ pub struct TrainSpeed {
 }
 
 /// Times `iters` iterations of batch `batch` on `files` after `warmup` untimed ones, with
-/// the real loader, loss and optimiser of `train`, and the loader alone on as many
+/// the real loader (on its thread), loss and optimiser of `train`, and the loader alone on as many
 /// batches. Uses torch's current thread count.
 pub fn time_training(variant: &Variant, files: &[std::path::PathBuf], batch: usize, warmup: usize, iters: usize) -> Result<TrainSpeed, TrainError> {
     let cfg = TrainConfig { lr: 2e-4, lr_halve_every: 50_000, batch, iters: iters as u64, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 100_000, checkpoint_every: 100_000, validation_rows: batch, seed: 0, driving: None };
-    let mut loader = Loader::open(files, needs(variant), 0)?;
+    let mut loader = Prefetch::new(Loader::open(files, needs(variant), 0)?, 0, batch);
     let vs = nn::VarStore::new(tch::Device::Cpu);
     let net = Net::new(&vs.root(), variant);
     let mut vars = vs.trainable_variables();
     let mut adam = Adam::new(&vars);
+    let total = (warmup + iters) as u64;
     let mut t0 = std::time::Instant::now();
-    for k in 0..warmup + iters {
-        if k == warmup {
+    for k in 0..total {
+        if k == warmup as u64 {
             t0 = std::time::Instant::now();
         }
-        let b = loader.batch(batch)?;
+        let b = loader.get(k, (k + 1 < total).then_some(k + 1))?;
         let (l, _) = loss(&net, variant, &cfg, &b, true)?;
         l.backward();
-        adam.step(&mut vars, k as u64 + 1, cfg.lr);
+        adam.step(&mut vars, k + 1, cfg.lr);
     }
     let train = (iters * batch) as f64 / t0.elapsed().as_secs_f64();
+    let mut alone = Loader::open(files, needs(variant), 1)?;
     let t1 = std::time::Instant::now();
     for _ in 0..iters {
-        loader.batch(batch)?;
+        alone.batch(batch)?;
     }
     Ok(TrainSpeed { samples_per_s: train, loader_samples_per_s: (iters * batch) as f64 / t1.elapsed().as_secs_f64() })
 }
