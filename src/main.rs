@@ -929,10 +929,16 @@ fn town(cmd: TownCmd) -> Result<()> {
         }
         TownCmd::Mjcf { town, out } => {
             let t = Town::resolve(&town)?;
-            let (xml, geoms) = t.to_mjcf();
-            let model = mjdrive::sim::compile(&xml, &t.source)?;
+            let (xml, geoms, files) = t.to_mjcf();
+            let named: Vec<(&str, &[u8])> = files.iter().map(|(n, b)| (n.as_str(), b.as_slice())).collect();
+            let model = mjdrive::sim::compile_with_files(&xml, &named, &t.source)?;
             mjdrive::store::write_atomic(&out, xml.as_bytes())?;
-            println!("wrote {} ({} geoms, compiled: ngeom = {})", out.display(), geoms, model.ffi().ngeom);
+            // The textures go next to the model, where MuJoCo looks for them.
+            let dir = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+            for (name, bytes) in &files {
+                mjdrive::store::write_atomic(&dir.join(name), bytes)?;
+            }
+            println!("wrote {} and {} textures beside it ({} geoms, compiled: ngeom = {})", out.display(), files.len(), geoms, model.ffi().ngeom);
         }
     }
     Ok(())

@@ -27,15 +27,15 @@ pub fn compile(xml: &str, what: &str) -> Result<MjModel, SimError> {
     MjModel::from_xml_string(xml).map_err(|e| SimError::Compile { model: what.to_string(), msg: e.to_string().replace('\n', " ") })
 }
 
-/// Compiles MJCF text that `<include>`s other files, given as (name, text) pairs served
-/// from a virtual file system.
-pub fn compile_with_files(xml: &str, files: &[(&str, &str)], what: &str) -> Result<MjModel, SimError> {
+/// Compiles MJCF text that `<include>`s or names other files (included MJCF, PNG
+/// textures), given as (name, bytes) pairs served from a virtual file system.
+pub fn compile_with_files(xml: &str, files: &[(&str, &[u8])], what: &str) -> Result<MjModel, SimError> {
     check_version()?;
     let err = |e: &dyn std::fmt::Display| SimError::Compile { model: what.to_string(), msg: e.to_string().replace('\n', " ") };
     let mut vfs = MjVfs::new();
     vfs.add_from_buffer("main.xml", xml.as_bytes()).map_err(|e| err(&e))?;
-    for (name, text) in files {
-        vfs.add_from_buffer(name, text.as_bytes()).map_err(|e| err(&e))?;
+    for (name, bytes) in files {
+        vfs.add_from_buffer(name, bytes).map_err(|e| err(&e))?;
     }
     MjModel::from_xml_vfs("main.xml", &vfs).map_err(|e| err(&e))
 }

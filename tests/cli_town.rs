@@ -44,8 +44,10 @@ fn mjcf_writes_a_model_mujoco_loads() {
     let p = tmp("town1.xml");
     let out = bench(&["town", "mjcf", "--town", "town1", "-o", p.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let xml = std::fs::read_to_string(&p).unwrap();
-    mjdrive::sim::compile(&xml, "town1.xml").unwrap();
+    // MuJoCo loads the file from disk, finding the textures written beside it.
+    mjdrive::sim::check_version().unwrap();
+    let m = mujoco_rs::wrappers::MjModel::from_xml(&p).unwrap_or_else(|e| panic!("{e}"));
+    assert!(m.ffi().ntex >= 5, "the town's textures load");
 }
 
 #[test]

@@ -179,3 +179,67 @@ fn the_ego_car_never_appears_in_its_own_cameras() {
     // It still collides: the staged collisions in tests/episodes.rs drive it into cars,
     // walkers and buildings.
 }
+
+/// A world at `pose` of town 1 in `weather` (as given: a preset or a variation of one).
+fn world_at(weather: Weather, pose: usize, cams: Vec<CameraMount>) -> World {
+    let mut w = World::new(town1(), weather, cams).unwrap();
+    let p = w.pose(pose).unwrap();
+    w.reset(p);
+    for _ in 0..5 {
+        w.step(Control::default()).unwrap();
+    }
+    w
+}
+
+fn lum(p: &[u8]) -> f64 {
+    0.299 * p[0] as f64 + 0.587 * p[1] as f64 + 0.114 * p[2] as f64
+}
+
+/// Luminance spread (standard deviation) of the pixels of one class.
+fn spread(im: &Images, class: SegClass) -> f64 {
+    let l: Vec<f64> = im.rgb.chunks_exact(3).zip(&im.seg).filter(|(_, s)| **s == class as u8).map(|(p, _)| lum(p)).collect();
+    let m = l.iter().sum::<f64>() / l.len().max(1) as f64;
+    (l.iter().map(|v| (v - m).powi(2)).sum::<f64>() / l.len().max(1) as f64).sqrt()
+}
+
+#[test]
+fn facades_show_rows_of_windows_and_the_asphalt_has_grain() {
+    let mount = CameraMount::protocol("center", 0.0);
+    let mut w = world(1, vec![mount.clone()]);
+    let mut r = w.renderer().unwrap();
+    let im = w.render(&mut r, 0, View::Full { width: 400, height: 300 }, Want::ALL).unwrap();
+    // The buildings beside the road (class "other" above the horizon): windows, frames
+    // and floor bands, not one flat colour per facade.
+    let mut upper = im.clone();
+    let half = (upper.width * upper.height / 2) as usize;
+    upper.seg[half..].fill(255);
+    let facade = spread(&upper, SegClass::Other);
+    assert!(facade > 25.0, "facade luminance spread {facade:.1}: windows expected");
+    // Asphalt: grain and patches, but far less contrast than the facades.
+    let road = spread(&im, SegClass::Road);
+    assert!(road > 2.0 && road < facade, "road spread {road:.1}");
+}
+
+#[test]
+fn the_sun_casts_shadows_in_the_sun_weathers_and_depth_and_classes_do_not_change() {
+    let sunny: Vec<u32> = mjdrive::world::weather::PRESETS.iter().filter(|w| w.shadows).map(|w| w.id).collect();
+    assert_eq!(sunny, vec![1, 3, 8], "clear noon, clear after rain and clear sunset have sun");
+    let mount = CameraMount::protocol("center", 0.0);
+    // Town 1, pose 4 at noon: the buildings' shadows fall across the road.
+    let grab = |weather: Weather| {
+        let mut w = world_at(weather, 4, vec![mount.clone()]);
+        let mut r = Renderer::new(&w.model, weather.fog_end > 0.0).unwrap();
+        r.render(&mut w.data, 0, View::Network, Want::ALL, &mount).unwrap()
+    };
+    let noon = Weather::by_id(1).unwrap();
+    let (lit, unlit) = (grab(noon), grab(Weather { shadows: false, ..noon }));
+    let ground: Vec<usize> = (0..lit.seg.len()).filter(|&i| lit.seg[i] == SegClass::Road as u8 || lit.seg[i] == SegClass::LaneLimit as u8).collect();
+    let darker = ground.iter().filter(|&&i| lum(&unlit.rgb[3 * i..3 * i + 3]) - lum(&lit.rgb[3 * i..3 * i + 3]) > 15.0).count();
+    assert!(darker * 10 > ground.len(), "{darker} of {} ground pixels in shadow", ground.len());
+    assert!(lit.seg == unlit.seg && lit.depth == unlit.depth, "shadows changed the classes or the depth");
+    // Textures, wetness, shadows and fog are looks only: wet cloudy noon (no sun) has the
+    // same depth and classes as clear noon at the same pose.
+    let cloudy = grab(Weather::by_id(4).unwrap());
+    assert!(cloudy.seg == lit.seg && cloudy.depth == lit.depth, "the weather changed the classes or the depth");
+    assert!(mean_abs(&cloudy.rgb, &lit.rgb) > 5.0);
+}

@@ -29,8 +29,9 @@ fn town_mjcf_compiles_with_the_geoms_it_reports() {
     sim::check_version().unwrap();
     for name in ["town1", "town2"] {
         let t = Town::resolve(name).unwrap();
-        let (xml, geoms) = t.to_mjcf();
-        let m = sim::compile(&xml, name).unwrap_or_else(|e| panic!("{e}"));
+        let (xml, geoms, files) = t.to_mjcf();
+        let files: Vec<(&str, &[u8])> = files.iter().map(|(n, b)| (n.as_str(), b.as_slice())).collect();
+        let m = sim::compile_with_files(&xml, &files, name).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(m.ffi().ngeom as usize, geoms, "{name}");
         assert_eq!(t.stats().geoms, geoms);
     }
@@ -47,7 +48,9 @@ fn dropped_boxes_rest_on_road_sidewalk_and_roof() {
         let on_walk = mid + r.dir.right() * (hw + t.spec.road.sidewalk_width / 2.0);
         let b = &t.props.buildings[0];
         let xml = with_probes(&t, &[(on_road, 1.0), (on_walk, 1.0), (b.centre, b.height + 1.0)]);
-        let model = sim::compile(&xml, name).unwrap_or_else(|e| panic!("{e}"));
+        let files: Vec<(String, Vec<u8>)> = t.mjcf_parts().files;
+        let files: Vec<(&str, &[u8])> = files.iter().map(|(n, b)| (n.as_str(), b.as_slice())).collect();
+        let model = sim::compile_with_files(&xml, &files, name).unwrap_or_else(|e| panic!("{e}"));
         let mut data = model.make_data();
         for _ in 0..400 {
             data.step();

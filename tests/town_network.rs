@@ -119,8 +119,9 @@ fn buildings_and_trees_stay_off_streets() {
 #[test]
 fn the_same_town_file_gives_a_byte_identical_mjcf() {
     for name in ["town1", "town2"] {
-        let (a, _) = town(name).to_mjcf();
-        let (b, _) = town(name).to_mjcf();
+        let (a, _, fa) = town(name).to_mjcf();
+        let (b, _, fb) = town(name).to_mjcf();
+        assert!(fa == fb, "{name}: the textures are the same every time");
         assert!(a == b, "{name}: MJCF differs between two builds");
     }
     // And the two towns really differ.

@@ -171,7 +171,8 @@ impl Renderer {
         {
             // SAFETY: flags are plain bytes indexed by mjtRndFlag.
             let f = &mut unsafe { self.scene.ffi_mut() }.flags;
-            f[MjtRndFlag::mjRND_SHADOW as usize] = 0;
+            // Shadows where the model has a shadow-casting light (the sun weathers).
+            f[MjtRndFlag::mjRND_SHADOW as usize] = 1;
             f[MjtRndFlag::mjRND_REFLECTION as usize] = 0;
             f[MjtRndFlag::mjRND_FOG as usize] = self.fog as u8;
             f[MjtRndFlag::mjRND_SEGMENT as usize] = 0;
@@ -207,6 +208,7 @@ impl Renderer {
                 f[MjtRndFlag::mjRND_SEGMENT as usize] = 1;
                 f[MjtRndFlag::mjRND_IDCOLOR as usize] = 1;
                 f[MjtRndFlag::mjRND_FOG as usize] = 0;
+                f[MjtRndFlag::mjRND_SHADOW as usize] = 0;
             }
             self.scene.render(&vp, &self.ctx);
             self.ctx.read_pixels(Some(&mut self.rgb_buf[..3 * n]), None, &vp).map_err(|e| SensorError::Read(e.to_string()))?;

@@ -17,7 +17,7 @@ use super::Town;
 use super::geom::{ConvexPoly, V2};
 use super::network::MarkingKind;
 use super::props::Props;
-use super::spec::{FacadePattern, Rgb, TreeKind};
+use super::spec::{Rgb, TreeKind};
 use std::fmt::Write;
 
 /// Contact bit that static geometry accepts; a moving geom collides with the town when
@@ -36,6 +36,9 @@ pub struct MjcfParts {
     pub assets: String,
     pub worldbody: String,
     pub geoms: usize,
+    /// Files the assets name (the PNG textures of `town::textures`): serve them from the
+    /// model's virtual file system (`sim::compile_with_files`) or write them next to it.
+    pub files: Vec<(String, Vec<u8>)>,
 }
 
 /// A triangle mesh written as an MJCF `<mesh>` asset (also used for the actors' bodies).
@@ -68,27 +71,46 @@ impl Mesh {
         }
     }
 
-    /// A textured box: walls and roof with texture coordinates in metres x `repeat`, so
-    /// the facade pattern keeps its scale on every building.
-    fn textured_box(&mut self, c: V2, dir: V2, half_len: f64, half_depth: f64, height: f64, repeat: f64) {
+    /// `prism` with texture coordinates from world x, y times `per_m` (textures that
+    /// tile the ground plane: asphalt, paving).
+    pub(crate) fn prism_uv(&mut self, p: &ConvexPoly, z0: f64, z1: f64, per_m: f64) {
+        let base = self.verts.len();
+        self.prism(p, z0, z1);
+        for v in &self.verts[base..] {
+            self.uv.push([v[0] * per_m, v[1] * per_m]);
+        }
+    }
+
+    /// A textured box: walls with texture coordinates in metres x `repeat`, so the
+    /// facade pattern keeps its scale on every building, the first storey (one tile,
+    /// 1 / `repeat` m) into `ground` and the rest into `self`; the roof takes one plain
+    /// wall texel of the tile.
+    fn textured_box(&mut self, ground: &mut Mesh, c: V2, dir: V2, half_len: f64, half_depth: f64, height: f64, repeat: f64) {
         let n = dir.left();
         let corners = [c - dir * half_len - n * half_depth, c + dir * half_len - n * half_depth, c + dir * half_len + n * half_depth, c - dir * half_len + n * half_depth];
+        let storey = (1.0 / repeat).min(height);
         for i in 0..4 {
             let (a, b) = (corners[i], corners[(i + 1) % 4]);
             let l = a.dist(b);
-            let base = self.verts.len();
-            for (p, s, z) in [(a, 0.0, 0.0), (b, l, 0.0), (b, l, height), (a, 0.0, height)] {
-                self.verts.push([p.x, p.y, z]);
-                self.uv.push([s * repeat, z * repeat]);
+            for (mesh, z0, z1) in [(&mut *ground, 0.0, storey), (&mut *self, storey, height)] {
+                if z1 <= z0 {
+                    continue;
+                }
+                let base = mesh.verts.len();
+                for (p, s, z) in [(a, 0.0, z0), (b, l, z0), (b, l, z1), (a, 0.0, z1)] {
+                    mesh.verts.push([p.x, p.y, z]);
+                    // v grows downwards in the tile images: storey tops at v = 0.
+                    mesh.uv.push([s * repeat, -z * repeat]);
+                }
+                mesh.faces.push([base, base + 1, base + 2]);
+                mesh.faces.push([base, base + 2, base + 3]);
             }
-            self.faces.push([base, base + 1, base + 2]);
-            self.faces.push([base, base + 2, base + 3]);
         }
         for (z, up) in [(height, true), (0.0, false)] {
             let base = self.verts.len();
             for p in &corners {
                 self.verts.push([p.x, p.y, z]);
-                self.uv.push([p.x * repeat, p.y * repeat]);
+                self.uv.push([0.03, 0.5]);
             }
             if up {
                 self.faces.push([base, base + 1, base + 2]);
@@ -222,6 +244,10 @@ impl Town {
             ("lamp_green", [0.05, 0.3, 0.08]),
         ];
         let wet = wet.clamp(0.0, 1.0);
+        let textures = super::textures::town_textures(st, self.spec.seed, wet);
+        for t in &textures {
+            let _ = writeln!(e.assets, "    <texture name=\"{}\" type=\"2d\" file=\"{}\"/>", t.name, t.file);
+        }
         for (name, c) in solid {
             let soaked = matches!(name, "road" | "sidewalk" | "curb" | "ground");
             let (c, spec, shine) = if soaked {
@@ -230,38 +256,28 @@ impl Town {
             } else {
                 (c, 0.1, 0.2)
             };
+            // Textured surfaces carry their colour in the texture; the material's rgba
+            // (which multiplies it) keeps only the darkening of wetness.
+            let (tex, c) = match name {
+                "road" => (" texture=\"tex_asphalt\"", [1.0 - 0.4 * wet; 3]),
+                "sidewalk" => (" texture=\"tex_paving\"", [1.0 - 0.4 * wet; 3]),
+                "ground" => (" texture=\"tex_grass\" texuniform=\"true\" texrepeat=\"0.25 0.25\"", [1.0 - 0.4 * wet; 3]),
+                _ => ("", c),
+            };
             let _ = writeln!(
                 e.assets,
-                "    <material name=\"{name}\" rgba=\"{} 1\" specular=\"{}\" shininess=\"{}\"/>",
+                "    <material name=\"{name}\"{tex} rgba=\"{} 1\" specular=\"{}\" shininess=\"{}\"/>",
                 rgb(c),
                 f(spec),
                 f(shine)
             );
         }
-        for (k, fa) in st.facades.iter().enumerate() {
-            match fa.pattern {
-                FacadePattern::Checker => {
-                    let _ = writeln!(
-                        e.assets,
-                        "    <texture name=\"facade{k}\" type=\"2d\" builtin=\"checker\" rgb1=\"{}\" rgb2=\"{}\" width=\"64\" height=\"64\"/>",
-                        rgb(fa.wall),
-                        rgb(fa.window)
-                    );
-                }
-                FacadePattern::Flat => {
-                    let _ = writeln!(
-                        e.assets,
-                        "    <texture name=\"facade{k}\" type=\"2d\" builtin=\"flat\" mark=\"edge\" rgb1=\"{}\" markrgb=\"{}\" width=\"64\" height=\"64\"/>",
-                        rgb(fa.wall),
-                        rgb(fa.window)
-                    );
-                }
+        for k in 0..st.facades.len() {
+            for part in ["", "_ground"] {
+                let _ = writeln!(e.assets, "    <material name=\"facade{k}{part}\" texture=\"tex_facade{k}{part}\" texrepeat=\"1 1\" specular=\"0.05\"/>");
             }
-            let _ = writeln!(
-                e.assets,
-                "    <material name=\"facade{k}\" texture=\"facade{k}\" texrepeat=\"1 1\" specular=\"0.05\"/>"
-            );
         }
+        let files: Vec<(String, Vec<u8>)> = textures.into_iter().map(|t| (t.file, t.png)).collect();
 
         // Ground: the only surface the wheels roll on.
         let b = self.bounds();
@@ -279,8 +295,8 @@ impl Town {
         let mut walk = Mesh::default();
         for p in &net.pieces {
             match p.kind {
-                super::network::PieceKind::Sidewalk => walk.prism(&p.poly, 0.0, ch),
-                _ => road.prism(&p.poly, 0.0, ROAD_TOP),
+                super::network::PieceKind::Sidewalk => walk.prism_uv(&p.poly, 0.0, ch, 1.0 / super::textures::PAVING_M),
+                _ => road.prism_uv(&p.poly, 0.0, ROAD_TOP, 1.0 / super::textures::ASPHALT_M),
             }
         }
         let mut centre = Mesh::default();
@@ -329,7 +345,7 @@ impl Town {
         }
 
         self.emit_props(&mut e, &self.props);
-        MjcfParts { assets: e.assets, worldbody: e.body, geoms: e.geoms }
+        MjcfParts { assets: e.assets, worldbody: e.body, geoms: e.geoms, files }
     }
 
     /// Furniture is drawn as a few merged meshes (one per facade material, one for all
@@ -342,8 +358,9 @@ impl Town {
         let drawn = "contype=\"0\" conaffinity=\"0\"";
         let st = &self.spec.style;
         let mut facades: Vec<Mesh> = st.facades.iter().map(|_| Mesh::default()).collect();
+        let mut grounds: Vec<Mesh> = st.facades.iter().map(|_| Mesh::default()).collect();
         for (i, bd) in props.buildings.iter().enumerate() {
-            facades[bd.facade].textured_box(bd.centre, bd.dir, bd.half_len, bd.half_depth, bd.height, st.facades[bd.facade].repeat);
+            facades[bd.facade].textured_box(&mut grounds[bd.facade], bd.centre, bd.dir, bd.half_len, bd.half_depth, bd.height, st.facades[bd.facade].repeat);
             e.geom(&format!(
                 "name=\"bldg_{i}\" type=\"box\" pos=\"{} {} {}\" size=\"{} {} {}\" quat=\"{}\" {hidden}",
                 f(bd.centre.x),
@@ -398,8 +415,12 @@ impl Town {
                 ));
             }
         }
-        let mut merged: Vec<(String, &Mesh, String)> =
-            facades.iter().enumerate().map(|(k, m)| (format!("bldg_facade{k}"), m, format!("facade{k}"))).collect();
+        let mut merged: Vec<(String, &Mesh, String)> = facades
+            .iter()
+            .enumerate()
+            .map(|(k, m)| (format!("bldg_facade{k}"), m, format!("facade{k}")))
+            .chain(grounds.iter().enumerate().map(|(k, m)| (format!("bldg_ground{k}"), m, format!("facade{k}_ground"))))
+            .collect();
         merged.push(("tree_crowns".into(), &crowns, "foliage".into()));
         merged.push(("tree_trunks".into(), &trunks, "trunk".into()));
         merged.push(("tl_poles".into(), &poles, "tl_pole".into()));
@@ -413,8 +434,9 @@ impl Town {
         }
     }
 
-    /// A complete standalone model of the town (what `bench town mjcf` writes).
-    pub fn to_mjcf(&self) -> (String, usize) {
+    /// A complete standalone model of the town (what `bench town mjcf` writes), its geom
+    /// count, and the texture files it names (to be written next to it).
+    pub fn to_mjcf(&self) -> (String, usize, Vec<(String, Vec<u8>)>) {
         let parts = self.mjcf_parts();
         let mut s = String::new();
         let _ = writeln!(s, "<mujoco model=\"{}\">", self.name);
@@ -426,6 +448,6 @@ impl Town {
         s.push_str("    <light name=\"sun\" directional=\"true\" pos=\"0 0 200\" dir=\"0.3 0.2 -1\" castshadow=\"false\"/>\n");
         s.push_str(&parts.worldbody);
         s.push_str("  </worldbody>\n</mujoco>\n");
-        (s, parts.geoms)
+        (s, parts.geoms, parts.files)
     }
 }

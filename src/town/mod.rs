@@ -11,6 +11,7 @@ pub mod network;
 pub mod props;
 pub mod query;
 pub mod spec;
+pub mod textures;
 
 use geom::Aabb;
 use network::Network;

@@ -107,14 +107,36 @@ pub fn start_poses(town: &Town) -> Vec<Pose2> {
 }
 
 /// Composes the world MJCF: town (with the weather's wet look), vehicle, cameras, light,
-/// sky and fog. Returns the main document; the vehicle goes in as an included file.
-pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], capacity: TrafficCounts) -> (String, String) {
+/// sky and fog. Returns the main document and the files it names: the vehicle (an
+/// included file) and the town's textures.
+pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], capacity: TrafficCounts) -> (String, Vec<(String, Vec<u8>)>) {
     let parts = town.mjcf_parts_wet(weather.wet);
     let (actor_assets, actor_bodies) = actors::actors_mjcf(capacity);
     let mut cams = String::new();
     for c in cameras {
         let _ = writeln!(cams, "      {}", c.mjcf());
     }
+    // The sun rides with the ego car (`mode="track"`: a fixed offset from it, a fixed
+    // direction in the world): a directional light's shadow map covers a box around the
+    // light's position, so it must follow the car to shade what the cameras see.
+    let w = weather;
+    let n = (w.sun_dir[0].powi(2) + w.sun_dir[1].powi(2) + w.sun_dir[2].powi(2)).sqrt().max(1e-9);
+    let back = w.sun_dir.map(|d| -d / n * SUN_DISTANCE);
+    let _ = writeln!(
+        cams,
+        "      <light name=\"sun\" mode=\"track\" directional=\"true\" pos=\"{:.2} {:.2} {:.2}\" dir=\"{:.3} {:.3} {:.3}\" diffuse=\"{:.3} {:.3} {:.3}\" specular=\"{s:.2} {s:.2} {s:.2}\" castshadow=\"{}\"/>",
+        back[0],
+        back[1],
+        back[2],
+        w.sun_dir[0],
+        w.sun_dir[1],
+        w.sun_dir[2],
+        w.sun_diffuse[0],
+        w.sun_diffuse[1],
+        w.sun_diffuse[2],
+        w.shadows,
+        s = w.sun_specular
+    );
     let vehicle = VEHICLE_XML.replace("<!-- @CAMERAS@ -->", cams.trim_end());
     let b = town.bounds();
     // Depth range: MuJoCo scales znear/zfar by the model extent; fix the extent at 100 m so
@@ -135,8 +157,11 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], cap
     s.push_str("  <visual>\n");
     let _ = writeln!(s, "    <global offwidth=\"{}\" offheight=\"{}\"/>", crate::sensors::camera::FULL_W, crate::sensors::camera::FULL_H);
     // Fewer slices on the few remaining primitives (wheels): llvmpipe pays per triangle.
-    s.push_str("    <quality shadowsize=\"0\" offsamples=\"0\" numslices=\"16\" numstacks=\"8\"/>\n");
-    let _ = writeln!(s, "    <map znear=\"0.001\" zfar=\"10\"{fog}/>");
+    // Shadows only in the weathers with sun (`Weather::shadows`): one directional light's
+    // shadow map, which follows the ego car (the sun is in its body, see the vehicle).
+    let _ = writeln!(s, "    <quality shadowsize=\"{}\" offsamples=\"0\" numslices=\"16\" numstacks=\"8\"/>", if w.shadows { SHADOW_SIZE } else { 0 });
+    // shadowclip: the sun's shadow map covers +-50 m around the car (extent 100 m x 0.5).
+    let _ = writeln!(s, "    <map znear=\"0.001\" zfar=\"10\" shadowclip=\"0.5\"{fog}/>");
     let _ = writeln!(s, "    <headlight ambient=\"{}\" diffuse=\"0 0 0\" specular=\"0 0 0\"/>", rgb(w.ambient));
     let _ = writeln!(s, "    <rgba fog=\"{} 1\" haze=\"{} 1\"/>", rgb(w.fog_rgb), rgb(w.sky_horizon));
     s.push_str("  </visual>\n  <include file=\"vehicle.xml\"/>\n  <asset>\n");
@@ -149,23 +174,21 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], cap
     s.push_str(&parts.assets);
     s.push_str(&actor_assets);
     s.push_str("  </asset>\n  <worldbody>\n");
-    let _ = writeln!(
-        s,
-        "    <light name=\"sun\" directional=\"true\" pos=\"0 0 300\" dir=\"{:.3} {:.3} {:.3}\" diffuse=\"{}\" specular=\"{s:.2} {s:.2} {s:.2}\" castshadow=\"false\"/>",
-        w.sun_dir[0],
-        w.sun_dir[1],
-        w.sun_dir[2],
-        rgb(w.sun_diffuse),
-        s = w.sun_specular
-    );
     s.push_str(&parts.worldbody);
     s.push_str(&actor_bodies);
     s.push_str(&rain_mjcf(w));
     s.push_str("  </worldbody>\n</mujoco>\n");
-    (s, vehicle)
+    let mut files = parts.files;
+    files.push(("vehicle.xml".into(), vehicle.into_bytes()));
+    (s, files)
 }
 
 pub use crate::sensors::WEATHER_GROUP;
+
+/// Shadow map size (texels) of the sun weathers.
+pub const SHADOW_SIZE: u32 = 512;
+/// The sun's distance from the car (m) along its direction: above the tallest building.
+const SUN_DISTANCE: f64 = 80.0;
 
 /// The ego counts as committed to a junction (see `World::ego_occupancy`) within its
 /// braking distance at this deceleration (m/s^2) plus this margin (m) of the line.
@@ -259,8 +282,9 @@ impl World {
     /// A world with room for `capacity` NPC cars and pedestrians; `reset_episode`
     /// places them.
     pub fn with_traffic(town: Arc<Town>, weather: Weather, cameras: Vec<CameraMount>, capacity: TrafficCounts) -> Result<World, WorldError> {
-        let (xml, vehicle) = compose_mjcf(&town, &weather, &cameras, capacity);
-        let model = Arc::new(sim::compile_with_files(&xml, &[("vehicle.xml", &vehicle)], &format!("world {} weather {}", town.name, weather.id))?);
+        let (xml, files) = compose_mjcf(&town, &weather, &cameras, capacity);
+        let files: Vec<(&str, &[u8])> = files.iter().map(|(n, b)| (n.as_str(), b.as_slice())).collect();
+        let model = Arc::new(sim::compile_with_files(&xml, &files, &format!("world {} weather {}", town.name, weather.id))?);
         let m = &model;
         let body = id(m, MjtObjBase::mjOBJ_BODY, "body", "ego")?;
         let root = id(m, MjtObjBase::mjOBJ_JOINT, "joint", "ego_root")?;

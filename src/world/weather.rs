@@ -24,6 +24,9 @@ pub struct Weather {
     pub wet: f64,
     /// 0 none .. 1 heavy: density of the rain streaks drawn near the car.
     pub rain: f64,
+    /// The sun casts shadows (the weathers with sun: clear noon, clear after rain,
+    /// clear sunset).
+    pub shadows: bool,
 }
 
 pub const TRAIN_WEATHERS: [u32; 4] = [1, 3, 6, 8];
@@ -47,6 +50,7 @@ pub const PRESETS: [Weather; 6] = [
         fog_rgb: [0.0, 0.0, 0.0],
         wet: 0.0,
         rain: 0.0,
+        shadows: true,
     },
     Weather {
         id: 3,
@@ -62,6 +66,7 @@ pub const PRESETS: [Weather; 6] = [
         fog_rgb: [0.0, 0.0, 0.0],
         wet: 0.8,
         rain: 0.0,
+        shadows: true,
     },
     Weather {
         id: 6,
@@ -77,6 +82,7 @@ pub const PRESETS: [Weather; 6] = [
         fog_rgb: [0.5, 0.52, 0.55],
         wet: 1.0,
         rain: 1.0,
+        shadows: false,
     },
     Weather {
         id: 8,
@@ -92,6 +98,7 @@ pub const PRESETS: [Weather; 6] = [
         fog_rgb: [0.0, 0.0, 0.0],
         wet: 0.0,
         rain: 0.0,
+        shadows: true,
     },
     Weather {
         id: 4,
@@ -107,6 +114,7 @@ pub const PRESETS: [Weather; 6] = [
         fog_rgb: [0.68, 0.69, 0.71],
         wet: 0.7,
         rain: 0.0,
+        shadows: false,
     },
     Weather {
         id: 14,
@@ -122,6 +130,7 @@ pub const PRESETS: [Weather; 6] = [
         fog_rgb: [0.55, 0.45, 0.42],
         wet: 0.8,
         rain: 0.4,
+        shadows: false,
     },
 ];
 
