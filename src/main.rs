@@ -95,6 +95,23 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         pose: usize,
     },
+    /// How the towns look: one sheet per town with the centre camera at 800x600 and the
+    /// 200x88 network view in all six weathers (docs/look/ holds the current sheets and
+    /// those of the build before the textures and shadows).
+    Look {
+        /// Towns (comma-separated).
+        #[arg(long, default_value = "town1,town2", value_delimiter = ',')]
+        towns: Vec<String>,
+        /// Start pose index.
+        #[arg(long, default_value_t = 3)]
+        pose: usize,
+        /// Compose from `bench render` folders FROM/TOWN/wID/ instead of rendering.
+        #[arg(long)]
+        from: Option<PathBuf>,
+        /// Output folder (TOWN.png in it).
+        #[arg(short, long, default_value = "docs/look")]
+        out: PathBuf,
+    },
     /// Render every camera at a start pose: full 800x600 RGB, depth (16-bit mm PNG and an
     /// 8-bit preview), segmentation, and the 200x88 network views (with active depth).
     Render {
@@ -129,6 +146,7 @@ enum Cmd {
         #[arg(long, default_value_t = 6)]
         train_iters: usize,
         /// Print one JSON object (keys: physics_steps_per_s, center_rgbd_200x88_fps,
+        /// center_rgbd_200x88_no_shadows_fps,
         /// three_cams_rgbd_200x88_fps, center_rgbd_800x600_fps, three_cams_all_200x88_fps,
         /// learned_closed_loop_fps_1_job, learned_closed_loop_fps_2_jobs,
         /// learned_split_ms, cil_sized_parameters, torch_threads_fps,
@@ -638,6 +656,13 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Cmd::ExpertBar { at, routes, jobs, json, noise, vehicles, pedestrians } => expert_bar(&at, routes, jobs, json, noise.into(), vehicles, pedestrians),
+        Cmd::Look { towns, pose, from, out } => {
+            let files = mjdrive::world::look::write_sheets(&towns, pose, from.as_deref(), &out)?;
+            for f in files {
+                println!("wrote {}", f.display());
+            }
+            Ok(())
+        }
         Cmd::Render { at, pose, cameras, out } => {
             let all = mjdrive::sensors::camera::CameraMount::protocol_set();
             let mounts: Vec<_> = cameras.iter().filter_map(|c| all.iter().find(|m| m.name == c.name()).cloned()).collect();

@@ -15,8 +15,11 @@ pub struct PerfReport {
     pub steps: usize,
     /// 10 Hz control steps per second, physics only (10 physics steps each).
     pub physics_steps_per_s: f64,
-    /// Control steps per second with the centre camera's 200x88 RGB + depth each step.
+    /// Control steps per second with the centre camera's 200x88 RGB + depth each step
+    /// (clear noon: textures and the sun's shadows).
     pub center_rgbd_200x88_fps: f64,
+    /// The same in clear noon with the shadows off: what the shadows cost.
+    pub center_rgbd_200x88_no_shadows_fps: f64,
     /// Frames (all three cameras' 200x88 RGB + depth) per second, physics included.
     pub three_cams_rgbd_200x88_fps: f64,
     /// Control steps per second with the centre camera's 800x600 RGB + depth.
@@ -131,6 +134,15 @@ pub fn run(town: Arc<Town>, steps: usize, learned_episodes: usize, lp: &LearnPer
         r.render(&mut w.data, 0, View::Full { width: 800, height: 600 }, Want::RGBD, &cams[0])?;
         Ok(())
     })?;
+    let no_shadows = {
+        let noon = Weather::by_id(1).expect("preset 1 exists");
+        let mut w = World::new(town.clone(), Weather { shadows: false, ..noon }, cams.clone())?;
+        let mut r = Renderer::new(&w.model, false)?;
+        timed(&mut w, &mut |w| {
+            r.render(&mut w.data, 0, net, Want::RGBD, &cams[0])?;
+            Ok(())
+        })?
+    };
     let learned = learned_loop(&town, &cams, steps, learned_episodes.max(1))?;
     let learn = learning(lp)?;
     Ok(PerfReport {
@@ -150,6 +162,7 @@ pub fn run(town: Arc<Town>, steps: usize, learned_episodes: usize, lp: &LearnPer
         steps,
         physics_steps_per_s: physics,
         center_rgbd_200x88_fps: centre,
+        center_rgbd_200x88_no_shadows_fps: no_shadows,
         three_cams_rgbd_200x88_fps: three,
         center_rgbd_800x600_fps: full,
         three_cams_all_200x88_fps: three_all,
@@ -280,7 +293,8 @@ impl PerfReport {
         s.push_str(&format!("machine                          {}\n", self.machine));
         s.push_str(&format!("town / steps                     {} / {}\n", self.town, self.steps));
         s.push_str(&format!("physics only                     {:8.0} control steps/s (10 physics steps each)\n", self.physics_steps_per_s));
-        s.push_str(&format!("centre RGB+depth 200x88          {:8.1} frames/s (physics included)\n", self.center_rgbd_200x88_fps));
+        s.push_str(&format!("centre RGB+depth 200x88          {:8.1} frames/s (physics included; clear noon, shadows on)\n", self.center_rgbd_200x88_fps));
+        s.push_str(&format!("  the same without shadows       {:8.1} frames/s\n", self.center_rgbd_200x88_no_shadows_fps));
         s.push_str(&format!("3 cameras RGB+depth 200x88       {:8.1} frames/s\n", self.three_cams_rgbd_200x88_fps));
         s.push_str(&format!("3 cameras RGB+depth+seg 200x88   {:8.1} frames/s\n", self.three_cams_all_200x88_fps));
         s.push_str(&format!("centre RGB+depth 800x600         {:8.1} frames/s\n", self.center_rgbd_800x600_fps));

@@ -5,6 +5,7 @@
 //! controls give bitwise-identical states.
 
 pub mod vehicle;
+pub mod look;
 pub mod weather;
 
 use crate::actors::{self, Actors, Body2, LightState, TrafficCounts};
