@@ -161,8 +161,8 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], cap
     // Shadows only in the weathers with sun (`Weather::shadows`): one directional light's
     // shadow map, which follows the ego car (the sun is in its body, see the vehicle).
     let _ = writeln!(s, "    <quality shadowsize=\"{}\" offsamples=\"0\" numslices=\"16\" numstacks=\"8\"/>", if w.shadows { SHADOW_SIZE } else { 0 });
-    // shadowclip: the sun's shadow map covers +-50 m around the car (extent 100 m x 0.5).
-    let _ = writeln!(s, "    <map znear=\"0.001\" zfar=\"10\" shadowclip=\"0.5\"{fog}/>");
+    // shadowclip: the sun's shadow map covers +-35 m around the car (extent 100 m x 0.35).
+    let _ = writeln!(s, "    <map znear=\"0.001\" zfar=\"10\" shadowclip=\"0.35\"{fog}/>");
     let _ = writeln!(s, "    <headlight ambient=\"{}\" diffuse=\"0 0 0\" specular=\"0 0 0\"/>", rgb(w.ambient));
     let _ = writeln!(s, "    <rgba fog=\"{} 1\" haze=\"{} 1\"/>", rgb(w.fog_rgb), rgb(w.sky_horizon));
     s.push_str("  </visual>\n  <include file=\"vehicle.xml\"/>\n  <asset>\n");
@@ -187,7 +187,7 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], cap
 pub use crate::sensors::WEATHER_GROUP;
 
 /// Shadow map size (texels) of the sun weathers.
-pub const SHADOW_SIZE: u32 = 512;
+pub const SHADOW_SIZE: u32 = 1024;
 /// The sun's distance from the car (m) along its direction: above the tallest building.
 const SUN_DISTANCE: f64 = 80.0;
 

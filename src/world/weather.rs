@@ -33,7 +33,7 @@ pub const TRAIN_WEATHERS: [u32; 4] = [1, 3, 6, 8];
 pub const TEST_WEATHERS: [u32; 2] = [4, 14];
 
 const NOON_SUN: [f64; 3] = [0.35, 0.25, -1.0];
-const SUNSET_SUN: [f64; 3] = [-1.0, 0.3, -0.22];
+const SUNSET_SUN: [f64; 3] = [-1.0, 0.3, -0.4];
 
 pub const PRESETS: [Weather; 6] = [
     Weather {
