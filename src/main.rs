@@ -201,6 +201,10 @@ enum Cmd {
         /// drives them (soft rainy sunset = 14).
         #[arg(long, value_delimiter = ',')]
         weathers: Option<Vec<u32>>,
+        /// No sun shadows in the sun weathers (faster; recorded in run.json, and a run
+        /// folder made with shadows refuses to resume without).
+        #[arg(long)]
+        no_shadows: bool,
         /// Benchmark repeats (the paper ran 3).
         #[arg(long, default_value_t = 1)]
         repeats: u32,
@@ -289,6 +293,10 @@ enum Cmd {
         vehicles: usize,
         #[arg(long, default_value_t = 50)]
         pedestrians: usize,
+        /// No sun shadows in the sun weathers (about 2.5 times faster rendering on
+        /// llvmpipe; recorded in collect.json).
+        #[arg(long)]
+        no_shadows: bool,
     },
     /// Write an example TorchScript driver (seeded random weights, traced from Rust) and
     /// its config sidecar, to try `--agent torchscript:FILE` or time the loop without
@@ -577,7 +585,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Town { cmd } => town(cmd),
         Cmd::Suite { cmd } => suite_cmd(cmd),
-        Cmd::Collect { town, weathers, hours, out, agent, jobs, seed, vehicles, pedestrians } => collect(&town, weathers, hours, &out, &agent, jobs, seed, TrafficCounts { vehicles, pedestrians }),
+        Cmd::Collect { town, weathers, hours, out, agent, jobs, seed, vehicles, pedestrians, no_shadows } => collect(&town, weathers, hours, &out, &agent, jobs, seed, TrafficCounts { vehicles, pedestrians }, !no_shadows),
         Cmd::Dataset { cmd } => dataset(cmd),
         Cmd::Train { model, data, config, out, iters, batch, seed, threads, device } => {
             use mjdrive::learn::{net::Variant, train};
@@ -632,9 +640,9 @@ fn run(cli: Cli) -> Result<()> {
             println!("wrote {} and {} ({n} parameters, {} input channels, {})", out.display(), out.with_extension("json").display(), cfg.channels(), cfg.dtype);
             Ok(())
         }
-        Cmd::Run { condition, suite, agent, learned, weathers, repeats, jobs, out, tasks, episodes_limit, shard, check } => {
+        Cmd::Run { condition, suite, agent, learned, weathers, no_shadows, repeats, jobs, out, tasks, episodes_limit, shard, check } => {
             let spec = agent_spec("agent", &agent)?;
-            bench_run(&condition, &suite, &spec, learned.options()?, weathers, repeats, jobs, out, tasks, episodes_limit, shard, check)
+            bench_run(&condition, &suite, &spec, learned.options()?, weathers, !no_shadows, repeats, jobs, out, tasks, episodes_limit, shard, check)
         }
         Cmd::Merge { shards, out } => {
             let (all, missing) = runner::merge(&shards, &out)?;
@@ -729,12 +737,13 @@ fn drive_constant(at: &WorldArgs, pose: usize, steps: u64, c: mjdrive::world::Co
 }
 
 #[allow(clippy::too_many_arguments)]
-fn bench_run(condition: &str, suite_name: &str, agent: &AgentSpec, opts: AgentOptions, weathers: Option<Vec<u32>>, repeats: u32, jobs: Option<usize>, out: Option<PathBuf>, tasks: Option<Vec<String>>, episodes_limit: Option<usize>, shard: Option<String>, check: Option<PathBuf>) -> Result<()> {
+fn bench_run(condition: &str, suite_name: &str, agent: &AgentSpec, opts: AgentOptions, weathers: Option<Vec<u32>>, shadows: bool, repeats: u32, jobs: Option<usize>, out: Option<PathBuf>, tasks: Option<Vec<String>>, episodes_limit: Option<usize>, shard: Option<String>, check: Option<PathBuf>) -> Result<()> {
     let s = suite::Suite::resolve(suite_name)?;
     let mut cfg = runner::RunConfig::new(&s, suite_name, condition, tasks.as_deref(), repeats, &agent.to_string(), episodes_limit, shard.as_deref())?;
     if let Some(w) = weathers {
         cfg = cfg.with_weathers(&s, &w)?;
     }
+    cfg.shadows = shadows;
     let probe = runner::make_agent(agent, &opts)?;
     let info = runner::AgentInfo::of(probe.as_ref(), &opts);
     drop(probe);
@@ -828,7 +837,7 @@ fn expert_bar(at: &WorldArgs, routes: u64, jobs: usize, json: bool, noise: Noise
 }
 
 #[allow(clippy::too_many_arguments)]
-fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &Path, agent: &str, jobs: usize, seed: u64, traffic: TrafficCounts) -> Result<()> {
+fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &Path, agent: &str, jobs: usize, seed: u64, traffic: TrafficCounts, shadows: bool) -> Result<()> {
     use mjdrive::dataset::collect::{CollectConfig, collect};
     anyhow::ensure!(hours.is_finite() && hours > 0.0, "--hours must be > 0, got {hours}");
     anyhow::ensure!(!weathers.is_empty(), "--weathers is empty");
@@ -839,7 +848,7 @@ fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &Path, agent: &str, 
     let agent = agent_spec("agent", agent)?;
     runner::make_agent(&agent, &AgentOptions::default())?;
     let t = Town::resolve(town)?;
-    let cfg = CollectConfig { town: t.source.clone(), weathers, hours, seed, traffic, agent: agent.to_string() };
+    let cfg = CollectConfig { town: t.source.clone(), weathers, hours, seed, traffic, agent: agent.to_string(), shadows };
     let bar = progress_bar((hours * 36_000.0).ceil() as u64, "{bar:40} {pos}/{len} frames, ETA {eta}");
     let t0 = std::time::Instant::now();
     let entries = collect(&cfg, out, jobs, &|done, _| bar.set_position(done as u64))?;

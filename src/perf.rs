@@ -189,7 +189,7 @@ pub fn learning(lp: &LearnPerf) -> Result<Learning, PerfError> {
         Some(d) => (d.to_path_buf(), crate::store::repo_relative(d)),
         None => {
             // Town 1, seed 209: a 117 m route, 134 frames of three cameras (402 rows).
-            let cfg = crate::dataset::collect::CollectConfig { town: "town1".into(), weathers: vec![1, 3, 6, 8], hours: 0.003, seed: 209, traffic: crate::actors::TrafficCounts::NONE, agent: "expert".into() };
+            let cfg = crate::dataset::collect::CollectConfig { town: "town1".into(), weathers: vec![1, 3, 6, 8], hours: 0.003, seed: 209, traffic: crate::actors::TrafficCounts::NONE, agent: "expert".into(), shadows: true };
             crate::dataset::collect::collect(&cfg, &tmp, 1, &|_, _| {})?;
             (tmp.clone(), "bench collect --town town1 --hours 0.003 --seed 209 (no traffic)".to_string())
         }

@@ -185,6 +185,11 @@ fn bad_run_input_is_one_clear_line() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1));
     assert!(err.contains("repeats: 1 here, 2 asked") && err.contains("episodes_limit: 1 here, 2 asked") && !err.contains("RunConfig") && err.trim().lines().count() == 1, "{err}");
+    // Shadows are on by default and recorded; a run with them off is another run.
+    assert!(std::fs::read_to_string(&manifest).unwrap().contains("\"shadows\": true"));
+    let out = bench(&["run", "--condition", "training", "--episodes-limit", "1", "--tasks", "straight", "--no-shadows", "--out", ds]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.code() == Some(1) && err.contains("shadows: true here, false asked"), "{err}");
 }
 
 /// The suite file with one edit applied to its text.

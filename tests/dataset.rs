@@ -148,3 +148,19 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
     std::fs::remove_dir_all(&empty).ok();
     std::fs::remove_dir_all(&a).ok();
 }
+
+#[test]
+fn a_collection_without_shadows_says_so_and_is_not_resumed_with_them() {
+    let d = tmp("no-shadows");
+    let args = |extra: &[&str]| -> Vec<String> {
+        ["collect", "--town", "town1", "--hours", "0.003", "--seed", "209", "--vehicles", "0", "--pedestrians", "0", "--out", d.to_str().unwrap()].iter().chain(extra).map(|s| s.to_string()).collect()
+    };
+    let out = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&["--no-shadows"])).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("collect.json")).unwrap()).unwrap();
+    assert_eq!(manifest["shadows"], false);
+    let out = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&[])).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("shadows: false here, true asked"), "{err}");
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -232,7 +232,7 @@ fn the_sun_casts_shadows_in_the_sun_weathers_and_depth_and_classes_do_not_change
         r.render(&mut w.data, 0, View::Network, Want::ALL, &mount).unwrap()
     };
     let noon = Weather::by_id(1).unwrap();
-    let (lit, unlit) = (grab(noon), grab(Weather { shadows: false, ..noon }));
+    let (lit, unlit) = (grab(noon), grab(noon.shadowed(false)));
     let ground: Vec<usize> = (0..lit.seg.len()).filter(|&i| lit.seg[i] == SegClass::Road as u8 || lit.seg[i] == SegClass::LaneLimit as u8).collect();
     let darker = ground.iter().filter(|&&i| lum(&unlit.rgb[3 * i..3 * i + 3]) - lum(&lit.rgb[3 * i..3 * i + 3]) > 15.0).count();
     assert!(darker * 10 > ground.len(), "{darker} of {} ground pixels in shadow", ground.len());

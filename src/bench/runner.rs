@@ -62,6 +62,14 @@ pub struct RunConfig {
     /// condition); None: all of them. Absent from run.json when None.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub weathers: Option<Vec<u32>>,
+    /// The sun weathers' shadows (`Weather::shadowed`); a run.json from before the
+    /// field had them on.
+    #[serde(default = "yes")]
+    pub shadows: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl RunConfig {
@@ -82,7 +90,7 @@ impl RunConfig {
             return Err(RunError::Invalid("--episodes-limit must be at least 1".into()));
         }
         let shard = shard.map(parse_shard).transpose()?;
-        Ok(RunConfig { suite: suite_name.to_string(), suite_version: suite.version.clone(), suite_hash: suite.fingerprint(), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard, weathers: None })
+        Ok(RunConfig { suite: suite_name.to_string(), suite_version: suite.version.clone(), suite_hash: suite.fingerprint(), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard, weathers: None, shadows: true })
     }
 
     /// Restricts the run to `weathers`, each of which every condition of the run must have.
@@ -409,7 +417,7 @@ pub fn run_with(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, facto
         jobs,
         || -> Result<_, RunError> { Ok((BTreeMap::<(String, u32), (World, Option<Renderer>)>::new(), factory()?)) },
         |(worlds, agent), _, (index, id)| {
-            let (rec, log) = run_one(suite, &towns, worlds, agent.as_mut(), *index, id)?;
+            let (rec, log) = run_one(suite, &towns, worlds, agent.as_mut(), *index, id, cfg.shadows)?;
             if let Some(e) = agent.fatal() {
                 return Err(RunError::Invalid(format!("agent '{}' stopped the run at episode {}: {e}", agent.name(), id.key())));
             }
@@ -433,7 +441,7 @@ pub fn run_with(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, facto
 /// OSMesa crash this guards against).
 type Worlds = BTreeMap<(String, u32), (World, Option<Renderer>)>;
 
-fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut Worlds, agent: &mut dyn Agent, index: usize, id: &EpisodeId) -> Result<(EpisodeRecord, Vec<FrameRecord>), RunError> {
+fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut Worlds, agent: &mut dyn Agent, index: usize, id: &EpisodeId, shadows: bool) -> Result<(EpisodeRecord, Vec<FrameRecord>), RunError> {
     let cond = suite.condition(&id.condition)?;
     let town = towns[&cond.town].clone();
     let capacity = suite.traffic[&cond.town];
@@ -443,7 +451,7 @@ fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut Worl
         // Every world of a town has room for the dynamic task's traffic, so all its
         // episodes run on the same model whichever worker takes them.
         let mounts = rig.mounts().map_err(|e| RunError::Rig { agent: agent.name(), msg: e.to_string() })?;
-        let w = World::with_traffic(town.clone(), Weather::by_id(id.weather).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?, mounts, capacity)?;
+        let w = World::with_traffic(town.clone(), Weather::by_id(id.weather).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?.shadowed(shadows), mounts, capacity)?;
         worlds.insert(key.clone(), (w, None));
     }
     if !rig.is_empty() && worlds[&key].1.is_none() {

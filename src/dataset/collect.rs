@@ -86,6 +86,13 @@ pub struct CollectConfig {
     /// is the label.
     #[serde(default = "expert_name")]
     pub agent: String,
+    /// The sun weathers' shadows (`Weather::shadowed`); `--no-shadows` turns them off.
+    #[serde(default = "yes")]
+    pub shadows: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn expert_name() -> String {
@@ -211,7 +218,7 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
     if w.world.as_ref().is_none_or(|x| x.0 != weather) {
         // One GL context per worker: drop the old renderer before making a new one.
         w.world = None;
-        let world = World::with_traffic(town.clone(), Weather::by_id(weather).map_err(|x| io(out, x))?, cams.clone(), cfg.traffic)?;
+        let world = World::with_traffic(town.clone(), Weather::by_id(weather).map_err(|x| io(out, x))?.shadowed(cfg.shadows), cams.clone(), cfg.traffic)?;
         let r = world.renderer()?;
         w.world = Some((weather, world, r));
     }

@@ -142,4 +142,12 @@ impl Weather {
     pub fn by_id(id: u32) -> Result<Weather, UnknownWeather> {
         PRESETS.iter().copied().find(|w| w.id == id).ok_or(UnknownWeather(id))
     }
+
+    /// This weather with its sun's shadows kept (`on`) or turned off: shadows cost
+    /// about 6 ms a render on llvmpipe (README, Throughput), so fast collections and
+    /// runs may leave them out (`--no-shadows`).
+    pub fn shadowed(mut self, on: bool) -> Weather {
+        self.shadows &= on;
+        self
+    }
 }
