@@ -38,6 +38,11 @@ impl Observation<'_> {
     pub fn camera(&self, name: &str) -> Option<&CameraImages> {
         self.cameras.iter().find(|c| c.camera == name)
     }
+
+    /// The centre camera, which the learned drivers read (protocol: only it drives).
+    pub fn centre(&self) -> Result<&CameraImages, AgentError> {
+        self.camera("center").ok_or_else(|| AgentError("no centre camera image in the observation".into()))
+    }
 }
 
 /// A driver that could not act: the episode fails with this message.

@@ -184,8 +184,7 @@ impl Agent for TorchScriptAgent {
         Rig::centre(self.kinds)
     }
     fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
-        let cam = obs.camera("center").ok_or_else(|| AgentError("no centre camera image in the observation".into()))?;
-        self.infer(cam, obs.measurements.forward_speed, obs.command.code()).map_err(AgentError)
+        self.infer(obs.centre()?, obs.measurements.forward_speed, obs.command.code()).map_err(AgentError)
     }
     fn models(&self) -> Vec<ModelFile> {
         vec![self.model.clone()]
