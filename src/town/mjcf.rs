@@ -137,6 +137,10 @@ impl Mesh {
         }
         let bottom = self.verts.len();
         self.verts.push([c[0], c[1], c[2] - r[2]]);
+        // Foliage texture coordinates from the world position (`textures::FOLIAGE_M` tiles).
+        for v in &self.verts[base..] {
+            self.uv.push([(v[0] + v[1]) / super::textures::FOLIAGE_M, v[2] / super::textures::FOLIAGE_M]);
+        }
         let ring = |i: usize, j: usize| base + 1 + (i - 1) * SLICES + j % SLICES;
         for j in 0..SLICES {
             self.faces.push([base, ring(1, j), ring(1, j + 1)]);
@@ -262,6 +266,8 @@ impl Town {
                 "road" => (" texture=\"tex_asphalt\"", [1.0 - 0.4 * wet; 3]),
                 "sidewalk" => (" texture=\"tex_paving\"", [1.0 - 0.4 * wet; 3]),
                 "ground" => (" texture=\"tex_grass\" texuniform=\"true\" texrepeat=\"0.25 0.25\"", [1.0 - 0.4 * wet; 3]),
+                "foliage" => (" texture=\"tex_foliage\"", [1.0; 3]),
+                "trunk" => (" texture=\"tex_bark\"", [1.0; 3]),
                 _ => ("", c),
             };
             let _ = writeln!(
@@ -383,7 +389,8 @@ impl Town {
                 e.geom(&format!("name=\"bush_{i}\" type=\"ellipsoid\" pos=\"{} {} {}\" size=\"1 1 {}\" {hidden}", f(x), f(y), f(h / 2.0), f(h / 2.0)));
                 continue;
             }
-            trunks.prism(&octagon(t.pos, 0.15), 0.0, h * 0.6);
+            // Texture coordinates from x, y only: the bark streaks run up the trunk.
+            trunks.prism_uv(&octagon(t.pos, 0.15), 0.0, h * 0.6, 1.0 / super::textures::BARK_M);
             e.geom(&format!("name=\"tree_{i}_trunk\" type=\"cylinder\" pos=\"{} {} {}\" size=\"0.15 {}\" {hidden}", f(x), f(y), f(h * 0.3), f(h * 0.3)));
             match kind {
                 TreeKind::Round => crowns.ellipsoid([x, y, h * 0.7], [h * 0.3; 3]),

@@ -15,6 +15,8 @@ use image::{Rgb as Px, RgbImage};
 pub const ASPHALT_M: f64 = 8.0;
 pub const PAVING_M: f64 = 2.0;
 pub const GRASS_M: f64 = 4.0;
+pub const FOLIAGE_M: f64 = 2.0;
+pub const BARK_M: f64 = 0.5;
 
 /// One texture: its MJCF name, file name and PNG bytes.
 pub struct TextureFile {
@@ -221,6 +223,36 @@ fn grass(base: Rgb, rng: &mut Rng) -> RgbImage {
     img
 }
 
+/// Foliage: clusters of leaves, lit and shaded.
+fn foliage(base: Rgb, rng: &mut Rng) -> RgbImage {
+    const N: u32 = 128;
+    let clusters = Noise::new(rng, 12);
+    let fine = Noise::new(rng, 40);
+    let mut img = RgbImage::new(N, N);
+    for y in 0..N {
+        for x in 0..N {
+            let (u, v) = (x as f64 / N as f64, y as f64 / N as f64);
+            let c = clusters.at(u, v);
+            let k = if c > 0.55 { 1.05 + 0.3 * (c - 0.55) } else { 0.6 + 0.6 * c } + 0.25 * (fine.at(u, v) - 0.5);
+            img.put_pixel(x, y, px(scale(base, k)));
+        }
+    }
+    img
+}
+
+/// Bark: streaks across the tile (they run up the trunk).
+fn bark(base: Rgb, rng: &mut Rng) -> RgbImage {
+    const N: u32 = 64;
+    let streaks: Vec<f64> = (0..N).map(|_| rng.uniform(0.7, 1.2)).collect();
+    let mut img = RgbImage::new(N, N);
+    for y in 0..N {
+        for x in 0..N {
+            img.put_pixel(x, y, px(scale(base, streaks[x as usize] * streaks[y as usize].sqrt())));
+        }
+    }
+    img
+}
+
 /// Every texture of a town with its surfaces `wet` (0 dry .. 1 soaked).
 pub fn town_textures(style: &StyleSpec, seed: u64, wet: f64) -> Vec<TextureFile> {
     let mut out = vec![];
@@ -234,5 +266,7 @@ pub fn town_textures(style: &StyleSpec, seed: u64, wet: f64) -> Vec<TextureFile>
     add("tex_asphalt".into(), asphalt(style.road, wet, &mut Rng::new(seed, 0x6173_7068)));
     add("tex_paving".into(), paving(style.sidewalk, &mut Rng::new(seed, 0x7061_7665)));
     add("tex_grass".into(), grass(style.ground, &mut Rng::new(seed, 0x6772_6173)));
+    add("tex_foliage".into(), foliage(style.vegetation.foliage, &mut Rng::new(seed, 0x666f_6c69)));
+    add("tex_bark".into(), bark(style.vegetation.trunk, &mut Rng::new(seed, 0x6261_726b)));
     out
 }
