@@ -9,7 +9,7 @@
 //! exactly as `cil:` does.
 
 use super::spec::AgentOptions;
-use super::torchscript::{TsConfig, blank_camera, stacked_images};
+use super::torchscript::{TsConfig, blank_camera, stacked_images, torch_msg};
 use super::{Agent, AgentError, ModelFile, Observation};
 use crate::learn::net::{Input, Net, Variant};
 use crate::learn::train::ModelSpec;
@@ -27,10 +27,6 @@ pub struct ModelError {
 
 fn me(path: &Path, msg: impl Into<String>) -> ModelError {
     ModelError { path: path.display().to_string(), msg: msg.into() }
-}
-
-fn first_line(e: &tch::TchError) -> String {
-    e.to_string().lines().map(str::trim).find(|l| !l.is_empty()).unwrap_or("unknown torch error").to_string()
 }
 
 /// The camera channel names of a variant's inputs, in its stacking order.
@@ -111,9 +107,9 @@ impl Trained {
         let c = self.spec.variant.raw_channels();
         let ins = [Tensor::zeros([1, c, 88, 200], (Kind::Uint8, tch::Device::Cpu)), Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)), Tensor::from_slice(&[2i64])];
         let mut f = |inp: &[Tensor]| vec![self.net.act(&self.spec.variant, &inp[0], &inp[1].to_kind(Kind::Float), &inp[2])];
-        let m = tch::no_grad(|| tch::CModule::create_by_tracing("MjdriveCil", "forward", &ins, &mut f)).map_err(|e| me(out, first_line(&e)))?;
+        let m = tch::no_grad(|| tch::CModule::create_by_tracing("MjdriveCil", "forward", &ins, &mut f)).map_err(|e| me(out, torch_msg(&e)))?;
         let tmp = out.with_extension("pt.partial");
-        m.save(&tmp).map_err(|e| me(out, first_line(&e)))?;
+        m.save(&tmp).map_err(|e| me(out, torch_msg(&e)))?;
         std::fs::rename(&tmp, out).map_err(|e| me(out, e.to_string()))?;
         crate::store::write_atomic(&out.with_extension("json"), serde_json::to_string_pretty(&cfg).unwrap_or_default().as_bytes()).map_err(|e| me(out, e.to_string()))?;
         Ok(cfg)
@@ -147,7 +143,7 @@ impl CilAgent {
     fn infer(&mut self, cam: &CameraImages, speed: f64, command: u8) -> Result<Control, String> {
         let x = self.model.images(cam)?;
         let out = self.model.act(&x, &Tensor::from_slice(&[speed as f32]).view([1, 1]), &Tensor::from_slice(&[command as i64]));
-        let v: Vec<f32> = Vec::try_from(out.flatten(0, -1)).map_err(|e| first_line(&e))?;
+        let v: Vec<f32> = Vec::try_from(out.flatten(0, -1)).map_err(|e| torch_msg(&e))?;
         Ok(Control { steer: v[0], throttle: v[1], brake: v[2] })
     }
 }

@@ -77,7 +77,7 @@ pub struct LoadError {
 }
 
 /// The first line of a torch error (the rest is a C++ backtrace).
-fn torch_msg(e: &tch::TchError) -> String {
+pub(crate) fn torch_msg(e: &tch::TchError) -> String {
     e.to_string().lines().map(str::trim).find(|l| !l.is_empty()).unwrap_or("unknown torch error").to_string()
 }
 

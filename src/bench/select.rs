@@ -46,6 +46,9 @@ pub fn drive_checkpoint(model: &Path, weights: &Path, iter: u64, dv: &DrivingVal
     // The drivers set torch's (process-wide) thread count for inference; training's is
     // put back afterwards.
     let threads = tch::get_num_threads();
+    // The same driver on every set: described once, for the run folders' provenance.
+    let info = AgentInfo::of(make()?.as_ref(), opts);
+    tch::set_num_threads(threads);
     let mut sets = vec![];
     let mut vp = 0.0;
     for set in &SETS {
@@ -56,8 +59,6 @@ pub fn drive_checkpoint(model: &Path, weights: &Path, iter: u64, dv: &DrivingVal
         let recs = runner::run_with(&suite, &cfg, &run, jobs, &make, &|done, total, _| progress(set.name, done, total));
         tch::set_num_threads(threads);
         let recs = recs?;
-        let info = AgentInfo::of(make()?.as_ref(), opts);
-        tch::set_num_threads(threads);
         report::finish(&dir, &suite, &cfg, planned, &recs, &info)?;
         let rate = 100.0 * recs.iter().filter(|r| r.success).count() as f64 / planned.max(1) as f64;
         vp += set.weight * rate;

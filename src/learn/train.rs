@@ -162,7 +162,7 @@ impl LogRow {
 }
 
 fn needs(v: &Variant) -> Needs {
-    let all: Vec<Input> = v.towers.iter().flatten().copied().collect();
+    let all = v.inputs();
     Needs { rgb: all.contains(&Input::Rgb), depth: all.contains(&Input::Depth), seg: all.contains(&Input::Seg) }
 }
 
@@ -188,13 +188,12 @@ pub fn load_weights(vs: &nn::VarStore, path: &Path, variant: &str) -> Result<Vec
     let bytes = std::fs::read(path).map_err(|e| format!("cannot read: {e}"))?;
     let saved: std::collections::BTreeMap<String, Tensor> = Tensor::load_multi_from_stream_with_device(std::io::Cursor::new(&bytes), tch::Device::Cpu).map_err(|e| format!("not a checkpoint: {}", e.to_string().lines().next().unwrap_or("")))?.into_iter().collect();
     let mut vars = vs.variables();
-    for (name, dst) in vars.iter_mut() {
-        let src = saved.get(name).ok_or_else(|| format!("has no tensor '{name}': a checkpoint of another variant than '{variant}'"))?;
-        if src.size() != dst.size() {
-            return Err(format!("tensor '{name}' has shape {:?}, variant '{variant}' needs {:?}", src.size(), dst.size()));
-        }
-        tch::no_grad(|| dst.copy_(src));
-    }
+    copy_named(
+        &saved,
+        vars.iter_mut().map(|(n, t)| (n.clone(), t)),
+        |name| format!("has no tensor '{name}': a checkpoint of another variant than '{variant}'"),
+        |name, found, need| format!("tensor '{name}' has shape {found:?}, variant '{variant}' needs {need:?}"),
+    )?;
     if let Some(extra) = saved.keys().find(|k| !vars.contains_key(*k)) {
         return Err(format!("has a tensor '{extra}' that variant '{variant}' does not: a checkpoint of another variant"));
     }
@@ -255,6 +254,26 @@ impl Drop for Prefetch {
     }
 }
 
+/// Copies the tensors of `saved` into `dst` by name, checking each name and shape;
+/// `missing` and `shape` word the errors (name; name, shape found, shape needed).
+fn copy_named<'a>(saved: &std::collections::BTreeMap<String, Tensor>, dst: impl IntoIterator<Item = (String, &'a mut Tensor)>, missing: impl Fn(&str) -> String, shape: impl Fn(&str, &[i64], &[i64]) -> String) -> Result<(), String> {
+    for (name, dst) in dst {
+        let src = saved.get(&name).ok_or_else(|| missing(&name))?;
+        if src.size() != dst.size() {
+            return Err(shape(&name, &src.size(), &dst.size()));
+        }
+        tch::no_grad(|| dst.copy_(src));
+    }
+    Ok(())
+}
+
+/// Writes named tensors (a `.ot` file, as `VarStore::save` does) atomically.
+fn save_tensors(named: &[(String, &Tensor)], path: &Path) -> Result<(), TrainError> {
+    let tmp = path.with_extension("ot.partial");
+    Tensor::save_multi(named, &tmp).map_err(torch)?;
+    std::fs::rename(&tmp, path).map_err(|e| TrainError::Checkpoint { path: path.display().to_string(), msg: e.to_string() })
+}
+
 /// Adam over the trainable variables, its moments kept as tensors so a checkpoint can
 /// hold them (tch's optimiser does not expose its state).
 struct Adam {
@@ -294,23 +313,20 @@ impl Adam {
 
     fn save(&self, path: &Path) -> Result<(), TrainError> {
         let named: Vec<(String, &Tensor)> = self.m.iter().enumerate().map(|(k, t)| (format!("m{k}"), t)).chain(self.v.iter().enumerate().map(|(k, t)| (format!("v{k}"), t))).collect();
-        let tmp = path.with_extension("ot.partial");
-        Tensor::save_multi(&named, &tmp).map_err(torch)?;
-        std::fs::rename(&tmp, path).map_err(|e| TrainError::Checkpoint { path: path.display().to_string(), msg: e.to_string() })
+        save_tensors(&named, path)
     }
 
     fn load(&mut self, path: &Path) -> Result<(), TrainError> {
         let ck = |msg: String| TrainError::Checkpoint { path: path.display().to_string(), msg };
         let all = Tensor::load_multi(path).map_err(|e| ck(format!("not an optimiser checkpoint: {}", e.to_string().lines().next().unwrap_or(""))))?;
         let map: std::collections::BTreeMap<String, Tensor> = all.into_iter().collect();
-        for (name, dst) in self.m.iter_mut().enumerate().map(|(k, t)| (format!("m{k}"), t)).chain(self.v.iter_mut().enumerate().map(|(k, t)| (format!("v{k}"), t))) {
-            let src = map.get(&name).ok_or_else(|| ck(format!("no tensor {name}: another model's checkpoint")))?;
-            if src.size() != dst.size() {
-                return Err(ck(format!("tensor {name} has shape {:?}, the model needs {:?}", src.size(), dst.size())));
-            }
-            tch::no_grad(|| dst.copy_(src));
-        }
-        Ok(())
+        copy_named(
+            &map,
+            self.m.iter_mut().enumerate().map(|(k, t)| (format!("m{k}"), t)).chain(self.v.iter_mut().enumerate().map(|(k, t)| (format!("v{k}"), t))),
+            |name| format!("no tensor {name}: another model's checkpoint"),
+            |name, found, need| format!("tensor {name} has shape {found:?}, the model needs {need:?}"),
+        )
+        .map_err(ck)
     }
 }
 
@@ -342,12 +358,12 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
     if train_files.is_empty() {
         return Err(TrainError::Config(format!("{}: no training files (every episode is a validation episode)", data.display())));
     }
-    let nd = needs(variant);
-    let mut loader = Prefetch::new(Loader::open(&train_files, nd, cfg.seed)?, cfg.seed, cfg.batch);
-    let mut val = if val_files.is_empty() { None } else { Some(Loader::open(&val_files, nd, cfg.seed ^ 0x76616c)?) };
     if device != tch::Device::Cpu && !tch::Cuda::is_available() {
         return Err(TrainError::Config("--device cuda: this libtorch sees no CUDA device (point LIBTORCH at a CUDA build; README, GPU)".into()));
     }
+    let nd = needs(variant);
+    let mut loader = Prefetch::new(Loader::open(&train_files, nd, cfg.seed)?, cfg.seed, cfg.batch);
+    let mut val = if val_files.is_empty() { None } else { Some(Loader::open(&val_files, nd, cfg.seed ^ 0x76616c)?) };
     tch::manual_seed(cfg.seed as i64);
     let vs = nn::VarStore::new(device);
     let net = Net::new(&vs.root(), variant);
@@ -367,8 +383,11 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
     let mut log_text = std::fs::read_to_string(&log_path).unwrap_or_else(|_| format!("{LOG_HEADER}\n"));
     let kept: Vec<&str> = log_text.lines().filter(|l| l.starts_with("iteration") || l.split(',').next().and_then(|x| x.parse::<u64>().ok()).is_some_and(|i| i <= iter)).collect();
     log_text = kept.join("\n") + "\n";
-    let select = cfg.driving.is_some() && validate.is_some();
-    if let Some(v) = validate.as_mut().filter(|_| select) {
+    if cfg.driving.is_none() {
+        // Without a driving config there is nothing to select by.
+        validate = None;
+    }
+    if let Some(v) = validate.as_mut() {
         // A run killed at a validation point keeps and drives that checkpoint first
         // (last.ot is that iteration's: validation points always checkpoint).
         if iter > 0 && iter.is_multiple_of(cfg.validate_every) && !checkpoint_of(out, iter).exists() {
@@ -388,7 +407,8 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
         let lr = cfg.lr_at(iter - 1);
         adam.step(&mut vars, iter, lr);
         let mut row = LogRow { iter, loss: l.double_value(&[]), steer: parts[0], throttle: parts[1], brake: parts[2], speed: parts[3], val_loss: None, lr, samples_per_s: cfg.batch as f64 / t0.elapsed().as_secs_f64() };
-        if iter.is_multiple_of(cfg.validate_every)
+        let validation_point = iter.is_multiple_of(cfg.validate_every);
+        if validation_point
             && let Some(v) = val.as_mut()
         {
             v.reseed(cfg.seed ^ 0x76616c, 0);
@@ -400,18 +420,15 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
         log_text.push('\n');
         progress(&row);
         rows.push(row);
-        let validation_point = iter.is_multiple_of(cfg.validate_every);
         if iter.is_multiple_of(cfg.checkpoint_every) || iter == cfg.iters || validation_point {
-            let w = out.join("last.ot");
-            let tmp = out.join("last.ot.partial");
-            vs.save(&tmp).map_err(torch)?;
-            std::fs::rename(&tmp, &w).map_err(|e| TrainError::Checkpoint { path: w.display().to_string(), msg: e.to_string() })?;
+            let weights = vs.variables();
+            save_tensors(&weights.iter().map(|(n, t)| (n.clone(), t)).collect::<Vec<_>>(), &out.join("last.ot"))?;
             adam.save(&out.join("adam.ot"))?;
             write_atomic(&log_path, log_text.as_bytes())?;
             write_curves(out)?;
             write_atomic(&state_path, serde_json::to_string(&State { iter }).unwrap_or_default().as_bytes())?;
         }
-        if validation_point && let Some(v) = validate.as_mut().filter(|_| select) {
+        if validation_point && let Some(v) = validate.as_mut() {
             let keep = checkpoint_of(out, iter);
             copy_atomic(&out.join("last.ot"), &keep)?;
             drive_pending(out, &mut **v)?;
@@ -555,10 +572,11 @@ fn refresh_best(out: &Path, rows: &[ValidationRow]) -> Result<(), TrainError> {
     let Some(best) = rows.iter().fold(None::<&ValidationRow>, |b, r| if b.is_none_or(|b| r.score.vp > b.score.vp) { Some(r) } else { b }) else {
         return Ok(());
     };
-    let bj = Best { iteration: best.iter, vp: best.score.vp, checkpoint: format!("checkpoints/iter_{:07}.ot", best.iter) };
+    let ck = checkpoint_of(out, best.iter);
+    let bj = Best { iteration: best.iter, vp: best.score.vp, checkpoint: ck.strip_prefix(out).unwrap_or(&ck).display().to_string() };
     let old: Option<Best> = std::fs::read_to_string(out.join("best.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
     if old.as_ref() != Some(&bj) || !out.join("best.ot").exists() {
-        copy_atomic(&checkpoint_of(out, best.iter), &out.join("best.ot"))?;
+        copy_atomic(&ck, &out.join("best.ot"))?;
         write_atomic(&out.join("best.json"), serde_json::to_string_pretty(&bj).unwrap_or_default().as_bytes())?;
     }
     Ok(())

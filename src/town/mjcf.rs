@@ -252,6 +252,8 @@ impl Town {
         for t in &textures {
             let _ = writeln!(e.assets, "    <texture name=\"{}\" type=\"2d\" file=\"{}\"/>", t.name, t.file);
         }
+        // The ground is a plane: texture repeats per metre (`texuniform`).
+        let grass = format!(" texture=\"tex_grass\" texuniform=\"true\" texrepeat=\"{0} {0}\"", f(1.0 / super::textures::GRASS_M));
         for (name, c) in solid {
             let soaked = matches!(name, "road" | "sidewalk" | "curb" | "ground");
             let (c, spec, shine) = if soaked {
@@ -265,7 +267,7 @@ impl Town {
             let (tex, c) = match name {
                 "road" => (" texture=\"tex_asphalt\"", [1.0 - 0.4 * wet; 3]),
                 "sidewalk" => (" texture=\"tex_paving\"", [1.0 - 0.4 * wet; 3]),
-                "ground" => (" texture=\"tex_grass\" texuniform=\"true\" texrepeat=\"0.25 0.25\"", [1.0 - 0.4 * wet; 3]),
+                "ground" => (&*grass, [1.0 - 0.4 * wet; 3]),
                 "foliage" => (" texture=\"tex_foliage\"", [1.0; 3]),
                 "trunk" => (" texture=\"tex_bark\"", [1.0; 3]),
                 _ => ("", c),

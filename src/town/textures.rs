@@ -69,12 +69,16 @@ impl Noise {
     }
 }
 
+/// An n x n tile: the colour of each pixel (x, y), given also as (u, v) = (x, y) / n.
+fn tile(n: u32, colour: impl Fn(u32, u32, f64, f64) -> Rgb) -> RgbImage {
+    RgbImage::from_fn(n, n, |x, y| px(colour(x, y, x as f64 / n as f64, y as f64 / n as f64)))
+}
+
 /// An upper-storey facade tile: wall with grain and a floor band, and a window whose
 /// layout depends on the pattern and the facade's index.
 fn facade_upper(fa: &FacadeSpec, k: usize, rng: &mut Rng) -> RgbImage {
     const N: u32 = 128;
     let grain = Noise::new(rng, 16);
-    let mut img = RgbImage::new(N, N);
     // Window boxes as fractions of the tile (x0, x1, y0, y1; y from the top).
     let windows: Vec<[f64; 4]> = match (fa.pattern, k % 3) {
         (FacadePattern::Checker, 0) => vec![[0.22, 0.78, 0.22, 0.72]],
@@ -85,34 +89,30 @@ fn facade_upper(fa: &FacadeSpec, k: usize, rng: &mut Rng) -> RgbImage {
         (FacadePattern::Flat, _) => vec![[0.30, 0.70, 0.24, 0.62]],
     };
     let frame = scale(fa.wall, 0.72);
-    for y in 0..N {
-        for x in 0..N {
-            let (u, v) = (x as f64 / N as f64, y as f64 / N as f64);
-            let mut c = scale(fa.wall, 0.9 + 0.2 * grain.at(u, v));
-            // The floor band at the bottom of each storey.
-            if v > 0.92 {
-                c = scale(fa.wall, 0.78);
-            }
-            for w in &windows {
-                let m = 0.025;
-                if u >= w[0] - m && u <= w[1] + m && v >= w[2] - m && v <= w[3] + m * 2.5 {
-                    c = frame;
-                    if u >= w[0] && u <= w[1] && v >= w[2] && v <= w[3] {
-                        // Glass: darker at the bottom, a pale reflection across the top.
-                        let t = (v - w[2]) / (w[3] - w[2]);
-                        c = mix(mix(fa.window, [0.75, 0.8, 0.85], 0.35 * (1.0 - t)), fa.window, t * 0.5);
-                        // Mullion and transom.
-                        let mid = 0.5 * (w[0] + w[1]);
-                        if (u - mid).abs() < 0.012 || (t - 0.3).abs() < 0.02 {
-                            c = frame;
-                        }
+    tile(N, |_, _, u, v| {
+        let mut c = scale(fa.wall, 0.9 + 0.2 * grain.at(u, v));
+        // The floor band at the bottom of each storey.
+        if v > 0.92 {
+            c = scale(fa.wall, 0.78);
+        }
+        for w in &windows {
+            let m = 0.025;
+            if u >= w[0] - m && u <= w[1] + m && v >= w[2] - m && v <= w[3] + m * 2.5 {
+                c = frame;
+                if u >= w[0] && u <= w[1] && v >= w[2] && v <= w[3] {
+                    // Glass: darker at the bottom, a pale reflection across the top.
+                    let t = (v - w[2]) / (w[3] - w[2]);
+                    c = mix(mix(fa.window, [0.75, 0.8, 0.85], 0.35 * (1.0 - t)), fa.window, t * 0.5);
+                    // Mullion and transom.
+                    let mid = 0.5 * (w[0] + w[1]);
+                    if (u - mid).abs() < 0.012 || (t - 0.3).abs() < 0.02 {
+                        c = frame;
                     }
                 }
             }
-            img.put_pixel(x, y, px(c));
         }
-    }
-    img
+        c
+    })
 }
 
 /// A ground-storey tile: a door (or, for every third facade, a shopfront) in a wall
@@ -120,28 +120,23 @@ fn facade_upper(fa: &FacadeSpec, k: usize, rng: &mut Rng) -> RgbImage {
 fn facade_ground(fa: &FacadeSpec, k: usize, rng: &mut Rng) -> RgbImage {
     const N: u32 = 128;
     let grain = Noise::new(rng, 16);
-    let mut img = RgbImage::new(N, N);
     let shop = k % 3 == 2;
     let door = [0.36, 0.64, 0.30, 1.0];
     let window = [0.12, 0.88, 0.22, 0.80];
-    for y in 0..N {
-        for x in 0..N {
-            let (u, v) = (x as f64 / N as f64, y as f64 / N as f64);
-            let mut c = scale(fa.wall, 0.85 + 0.2 * grain.at(u, v));
-            if v > 0.9 {
-                c = scale(fa.wall, 0.55);
-            }
-            let b = if shop { window } else { door };
-            if u >= b[0] - 0.03 && u <= b[1] + 0.03 && v >= b[2] - 0.03 && v <= b[3] {
-                c = scale(fa.wall, 0.6);
-                if u >= b[0] && u <= b[1] && v >= b[2] && v <= b[3] {
-                    c = if shop { mix(fa.window, [0.85, 0.85, 0.8], 0.25) } else { mix(scale(fa.wall, 0.35), [0.25, 0.17, 0.1], 0.6) };
-                }
-            }
-            img.put_pixel(x, y, px(c));
+    tile(N, |_, _, u, v| {
+        let mut c = scale(fa.wall, 0.85 + 0.2 * grain.at(u, v));
+        if v > 0.9 {
+            c = scale(fa.wall, 0.55);
         }
-    }
-    img
+        let b = if shop { window } else { door };
+        if u >= b[0] - 0.03 && u <= b[1] + 0.03 && v >= b[2] - 0.03 && v <= b[3] {
+            c = scale(fa.wall, 0.6);
+            if u >= b[0] && u <= b[1] && v >= b[2] && v <= b[3] {
+                c = if shop { mix(fa.window, [0.85, 0.85, 0.8], 0.25) } else { mix(scale(fa.wall, 0.35), [0.25, 0.17, 0.1], 0.6) };
+            }
+        }
+        c
+    })
 }
 
 /// Asphalt: grain, darker and lighter patches, cracks, wear along the tyre tracks, and
@@ -151,29 +146,19 @@ fn asphalt(base: Rgb, wet: f64, rng: &mut Rng) -> RgbImage {
     let coarse = Noise::new(rng, 6);
     let fine = Noise::new(rng, 64);
     let puddles = Noise::new(rng, 5);
-    let mut img = RgbImage::new(N, N);
     let patches: Vec<[f64; 5]> = (0..3).map(|_| [rng.unit(), rng.unit(), rng.uniform(0.08, 0.25), rng.uniform(0.06, 0.18), rng.uniform(0.85, 1.12)]).collect();
-    for y in 0..N {
-        for x in 0..N {
-            let (u, v) = (x as f64 / N as f64, y as f64 / N as f64);
-            let mut k = 0.9 + 0.16 * coarse.at(u, v) + 0.14 * (fine.at(u, v) - 0.5);
-            for p in &patches {
-                let (du, dv) = ((u - p[0]).rem_euclid(1.0), (v - p[1]).rem_euclid(1.0));
-                if du < p[2] && dv < p[3] {
-                    k *= p[4];
-                }
+    let mut img = tile(N, |_, _, u, v| {
+        let mut k = 0.9 + 0.16 * coarse.at(u, v) + 0.14 * (fine.at(u, v) - 0.5);
+        for p in &patches {
+            let (du, dv) = ((u - p[0]).rem_euclid(1.0), (v - p[1]).rem_euclid(1.0));
+            if du < p[2] && dv < p[3] {
+                k *= p[4];
             }
-            let mut c = scale(base, k);
-            if wet > 0.0 {
-                let h = puddles.at(u, v);
-                if h > 0.62 - 0.12 * wet {
-                    // Standing water: dark, with the grey of the sky it mirrors.
-                    c = mix(c, [0.16, 0.18, 0.21], 0.75 * wet);
-                }
-            }
-            img.put_pixel(x, y, px(c));
         }
-    }
+        let c = scale(base, k);
+        // Standing water: dark, with the grey of the sky it mirrors.
+        if wet > 0.0 && puddles.at(u, v) > 0.62 - 0.12 * wet { mix(c, [0.16, 0.18, 0.21], 0.75 * wet) } else { c }
+    });
     // Cracks: a few random walks, darker.
     for _ in 0..4 {
         let (mut x, mut y) = (rng.unit() * N as f64, rng.unit() * N as f64);
@@ -194,17 +179,12 @@ fn paving(base: Rgb, rng: &mut Rng) -> RgbImage {
     const SLABS: u32 = 4;
     let fine = Noise::new(rng, 32);
     let jitter: Vec<f64> = (0..SLABS * SLABS).map(|_| rng.uniform(0.9, 1.08)).collect();
-    let mut img = RgbImage::new(N, N);
     let cell = N / SLABS;
-    for y in 0..N {
-        for x in 0..N {
-            let (u, v) = (x as f64 / N as f64, y as f64 / N as f64);
-            let grout = x % cell < 2 || y % cell < 2;
-            let k = if grout { 0.7 } else { jitter[((y / cell) * SLABS + x / cell) as usize] * (0.95 + 0.1 * fine.at(u, v)) };
-            img.put_pixel(x, y, px(scale(base, k)));
-        }
-    }
-    img
+    tile(N, |x, y, u, v| {
+        let grout = x % cell < 2 || y % cell < 2;
+        let k = if grout { 0.7 } else { jitter[((y / cell) * SLABS + x / cell) as usize] * (0.95 + 0.1 * fine.at(u, v)) };
+        scale(base, k)
+    })
 }
 
 /// Grass: tufts at two scales.
@@ -212,15 +192,10 @@ fn grass(base: Rgb, rng: &mut Rng) -> RgbImage {
     const N: u32 = 128;
     let coarse = Noise::new(rng, 4);
     let fine = Noise::new(rng, 48);
-    let mut img = RgbImage::new(N, N);
-    for y in 0..N {
-        for x in 0..N {
-            let (u, v) = (x as f64 / N as f64, y as f64 / N as f64);
-            let k = 0.8 + 0.25 * coarse.at(u, v) + 0.3 * (fine.at(u, v) - 0.5);
-            img.put_pixel(x, y, px(scale(base, k)));
-        }
-    }
-    img
+    tile(N, |_, _, u, v| {
+        let k = 0.8 + 0.25 * coarse.at(u, v) + 0.3 * (fine.at(u, v) - 0.5);
+        scale(base, k)
+    })
 }
 
 /// Foliage: clusters of leaves, lit and shaded.
@@ -228,29 +203,20 @@ fn foliage(base: Rgb, rng: &mut Rng) -> RgbImage {
     const N: u32 = 128;
     let clusters = Noise::new(rng, 12);
     let fine = Noise::new(rng, 40);
-    let mut img = RgbImage::new(N, N);
-    for y in 0..N {
-        for x in 0..N {
-            let (u, v) = (x as f64 / N as f64, y as f64 / N as f64);
-            let c = clusters.at(u, v);
-            let k = if c > 0.55 { 1.05 + 0.3 * (c - 0.55) } else { 0.6 + 0.6 * c } + 0.25 * (fine.at(u, v) - 0.5);
-            img.put_pixel(x, y, px(scale(base, k)));
-        }
-    }
-    img
+    tile(N, |_, _, u, v| {
+        let c = clusters.at(u, v);
+        let k = if c > 0.55 { 1.05 + 0.3 * (c - 0.55) } else { 0.6 + 0.6 * c } + 0.25 * (fine.at(u, v) - 0.5);
+        scale(base, k)
+    })
 }
 
 /// Bark: streaks across the tile (they run up the trunk).
 fn bark(base: Rgb, rng: &mut Rng) -> RgbImage {
     const N: u32 = 64;
     let streaks: Vec<f64> = (0..N).map(|_| rng.uniform(0.7, 1.2)).collect();
-    let mut img = RgbImage::new(N, N);
-    for y in 0..N {
-        for x in 0..N {
-            img.put_pixel(x, y, px(scale(base, streaks[x as usize] * streaks[y as usize].sqrt())));
-        }
-    }
-    img
+    tile(N, |x, y, _, _| {
+        scale(base, streaks[x as usize] * streaks[y as usize].sqrt())
+    })
 }
 
 /// Every texture of a town with its surfaces `wet` (0 dry .. 1 soaked).

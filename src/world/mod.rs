@@ -144,7 +144,6 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], cap
     // the clip planes are 0.1 m and 1000 m whatever the town's size.
     const EXTENT: f64 = 100.0;
     let rgb = |c: [f64; 3]| format!("{:.3} {:.3} {:.3}", c[0], c[1], c[2]);
-    let w = weather;
     let fog = if w.fog_end > 0.0 {
         format!(" fogstart=\"{:.4}\" fogend=\"{:.4}\"", w.fog_start / EXTENT, w.fog_end / EXTENT)
     } else {
