@@ -626,7 +626,7 @@ fn run(cli: Cli) -> Result<()> {
             };
             let t = Trained::with_weights(&model, &w)?;
             let cfg = t.export(&out)?;
-            println!("wrote {} and {} from {} ({} '{}', {} parameters, images {})", out.display(), out.with_extension("json").display(), w.display(), "variant", t.variant().name, t.parameters(), cfg.images.join(","));
+            println!("wrote {} and {} from {} (variant '{}', {} parameters, images {})", out.display(), out.with_extension("json").display(), w.display(), t.variant().name, t.parameters(), cfg.images.join(","));
             Ok(())
         }
         Cmd::TorchscriptExample { net, images, dtype, seed, out } => {

@@ -14,19 +14,14 @@ use std::path::Path;
 /// Success rate (%) per task (groups) and condition (bars).
 fn bars(cfg: &RunConfig, recs: &[EpisodeRecord], width: u32) -> Result<RgbImage, RunError> {
     let groups: Vec<String> = cfg.tasks.iter().map(|t| t.name().to_string()).collect();
+    let results = super::report::results(cfg, recs);
     let series: Vec<(String, crate::chart::Colour, Vec<Option<f64>>)> = cfg
         .conditions
         .iter()
         .enumerate()
         .map(|(ci, c)| {
-            let rates = cfg
-                .tasks
-                .iter()
-                .map(|t| {
-                    let mine: Vec<&EpisodeRecord> = recs.iter().filter(|r| &r.id.condition == c && r.id.task == *t).collect();
-                    (!mine.is_empty()).then(|| 100.0 * mine.iter().filter(|r| r.success).count() as f64 / mine.len() as f64)
-                })
-                .collect();
+            // Successes over all the episodes of the cell (a cell without any: no bar).
+            let rates = cfg.tasks.iter().map(|t| results.iter().find(|r| &r.condition == c && r.task == *t).map(|r| 100.0 * r.successes as f64 / r.episodes as f64)).collect();
             (c.clone(), crate::chart::PALETTE[ci % crate::chart::PALETTE.len()], rates)
         })
         .collect();
