@@ -19,7 +19,7 @@ struct Cli {
 }
 
 /// Where learned drivers run (ignored by the expert).
-#[derive(clap::Args, Clone, Copy)]
+#[derive(clap::Args, Clone)]
 struct LearnedArgs {
     /// Device for learned drivers: cpu, cuda (needs a CUDA libtorch in LIBTORCH; see the
     /// README, GPU), or auto (cuda when available).
@@ -29,12 +29,25 @@ struct LearnedArgs {
     /// the worker's rendering for the cores; `bench perf` measures the choice.
     #[arg(long, default_value_t = 1)]
     torch_threads: usize,
+    /// For a cil: driver of an estimated-depth model (est-d, est-ef): the depth model
+    /// that estimates its depth channel instead of the one it was trained with, a
+    /// `bench train-depth` folder or torchscript:FILE (uint8 RGB [N, 3, 88, 200] in,
+    /// depth [N, 1, 88, 200] out, in metres unless FILE.json says
+    /// {"output": "active_depth"}; README, Monocular depth).
+    #[arg(long)]
+    depth_model: Option<String>,
 }
 
 impl LearnedArgs {
     fn options(&self) -> Result<AgentOptions> {
         anyhow::ensure!(self.torch_threads > 0, "--torch-threads must be at least 1");
         Ok(AgentOptions { device: self.device.into(), torch_threads: self.torch_threads })
+    }
+
+    /// The driver `agent` names, with --depth-model applied.
+    fn agent(&self, agent: &str) -> Result<AgentSpec> {
+        let depth = self.depth_model.as_deref().map(|d| d.parse::<mjdrive::learn::depth::DepthSource>().map_err(|e| anyhow::anyhow!("--depth-model: {e}"))).transpose()?;
+        Ok(agent_spec("agent", agent)?.with_depth_model(depth)?)
     }
 }
 
@@ -146,7 +159,7 @@ enum Cmd {
         #[arg(long, default_value_t = 6)]
         train_iters: usize,
         /// Print one JSON object (keys: physics_steps_per_s, center_rgbd_200x88_fps,
-        /// center_rgbd_200x88_no_shadows_fps,
+        /// center_rgbd_200x88_no_shadows_fps, center_rgbd_200x88_heavy_rain_fps,
         /// three_cams_rgbd_200x88_fps, center_rgbd_800x600_fps, three_cams_all_200x88_fps,
         /// learned_closed_loop_fps_1_job, learned_closed_loop_fps_2_jobs,
         /// learned_split_ms, cil_sized_parameters, torch_threads_fps,
@@ -323,9 +336,14 @@ enum Cmd {
     /// last checkpoint). Writes model.json, last.ot, adam.ot, state.json and log.csv
     /// into --out.
     Train {
-        /// Variant: rgb, d, ss, ef, mf, lf.
+        /// Variant: rgb, d, ss, ef, mf, lf, or est-d, est-ef (d and ef on the depth
+        /// --depth-model estimates from RGB).
         #[arg(long)]
         model: String,
+        /// The depth model of est-d and est-ef: a `bench train-depth` folder or
+        /// torchscript:FILE; recorded with its hashes in model.json.
+        #[arg(long)]
+        depth_model: Option<String>,
         /// Dataset folder (`bench collect`); every tenth episode is held out.
         #[arg(long)]
         data: PathBuf,
@@ -349,11 +367,61 @@ enum Cmd {
         #[arg(long, value_enum, default_value = "cpu")]
         device: DeviceArg,
     },
+    /// Train the monocular depth estimator (RGB network view in, active depth out) on a
+    /// dataset; resumable like `bench train`. Writes model.json, last.ot, adam.ot,
+    /// state.json, log.csv and loss.png into --out.
+    TrainDepth {
+        /// Dataset folder (`bench collect`); every tenth episode is held out.
+        #[arg(long)]
+        data: PathBuf,
+        /// Training config (configs/train/depth-cpu.toml or depth-paper.toml).
+        #[arg(long, default_value = "configs/train/depth-cpu.toml")]
+        config: PathBuf,
+        /// Model folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Override the config's iterations, batch size and seed.
+        #[arg(long)]
+        iters: Option<u64>,
+        #[arg(long)]
+        batch: Option<usize>,
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Torch threads.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Where the network trains: cpu, cuda (needs a CUDA libtorch), auto.
+        #[arg(long, value_enum, default_value = "cpu")]
+        device: DeviceArg,
+    },
+    /// Score a depth model on the held-out episodes of datasets: abs-rel, sq-rel, RMSE,
+    /// RMSE-log and delta < 1.25, 1.25^2, 1.25^3 in metres against the true depth within
+    /// 1-100 m; overall, per weather (train and test weathers pooled too) and per town.
+    /// Writes depth-eval.json and contact.png (RGB, true and estimated depth, error)
+    /// into --out.
+    DepthEval {
+        /// A `bench train-depth` folder or torchscript:FILE.
+        #[arg(long)]
+        model: String,
+        /// Dataset folders (one per town for per-town figures).
+        #[arg(long, required = true, value_delimiter = ',')]
+        data: Vec<PathBuf>,
+        /// Output folder (default: the model folder, or the TorchScript file's folder).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the evaluation as one JSON object (keys: model, data, overall, weathers,
+        /// towns, train_weathers, test_weathers, models; each metrics object: abs_rel,
+        /// sq_rel, rmse, rmse_log, delta1, delta2, delta3, pixels, frames).
+        #[arg(long)]
+        json: bool,
+    },
     /// Export a trained CIL model folder to one TorchScript file with the signature of
     /// `--agent torchscript:` (post-processing included, config sidecar next to it):
-    /// PyTorch loads it with torch.jit.load and it drives as `--agent cil:` does.
+    /// PyTorch loads it with torch.jit.load and it drives as `--agent cil:` does. An
+    /// estimated-depth model carries its estimator and reads rgb only. A `bench
+    /// train-depth` folder exports as a depth model for `--depth-model torchscript:`.
     Export {
-        /// Model folder (`bench train --out`).
+        /// Model folder (`bench train --out` or `bench train-depth --out`).
         #[arg(long)]
         model: PathBuf,
         /// Checkpoint to export (default: the one `cil:` drives, best.ot else last.ot).
@@ -531,7 +599,8 @@ enum TownCmd {
         #[arg(long)]
         town: String,
         /// Print one JSON object (keys: road_km, lane_km, junctions, t_junctions, corners,
-        /// roads, lanes, traffic_lights, buildings, trees, geoms).
+        /// roads, lanes, traffic_lights, buildings, trees, lamps, kerb_items,
+        /// boundaries, parked_cars, geoms).
         #[arg(long)]
         json: bool,
     },
@@ -581,15 +650,24 @@ fn progress_bar(len: u64, template: &str) -> indicatif::ProgressBar {
     bar
 }
 
+/// A `bench train-depth` folder (its model.json names an architecture, not a variant).
+fn is_depth_folder(dir: &Path) -> bool {
+    std::fs::read_to_string(dir.join("model.json")).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()).is_some_and(|v| v.get("arch").is_some())
+}
+
 fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Town { cmd } => town(cmd),
         Cmd::Suite { cmd } => suite_cmd(cmd),
         Cmd::Collect { town, weathers, hours, out, agent, jobs, seed, vehicles, pedestrians, no_shadows } => collect(&town, weathers, hours, &out, &agent, jobs, seed, TrafficCounts { vehicles, pedestrians }, !no_shadows),
         Cmd::Dataset { cmd } => dataset(cmd),
-        Cmd::Train { model, data, config, out, iters, batch, seed, threads, device } => {
+        Cmd::Train { model, depth_model, data, config, out, iters, batch, seed, threads, device } => {
             use mjdrive::learn::{net::Variant, train};
             let v = Variant::parse(&model).map_err(|e| anyhow::anyhow!("--model: {e}"))?;
+            let depth = match depth_model {
+                Some(d) => Some(mjdrive::learn::depth::DepthModel::load(&d.parse().map_err(|e| anyhow::anyhow!("--depth-model: {e}"))?)?),
+                None => None,
+            };
             let mut cfg = train::TrainConfig::load(&config)?;
             cfg.iters = iters.unwrap_or(cfg.iters);
             cfg.batch = batch.unwrap_or(cfg.batch);
@@ -607,7 +685,7 @@ fn run(cli: Cli) -> Result<()> {
                 Ok(score)
             };
             let validate: Option<train::Validate> = if cfg.driving.is_some() { Some(&mut drive) } else { None };
-            let rows = train::train(&v, &data, &cfg, &out, Device::from(device).tch(), &mut |r| {
+            let rows = train::train(&v, &data, &cfg, &out, Device::from(device).tch(), depth.as_ref(), &mut |r| {
                 bar.set_position(r.iter);
                 bar.set_message(format!("loss {:.4}, {:.0} samples/s", r.loss, r.samples_per_s));
             }, validate)?;
@@ -618,8 +696,77 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Cmd::TrainDepth { data, config, out, iters, batch, seed, threads, device } => {
+            use mjdrive::learn::depth;
+            let mut cfg = depth::DepthConfig::load(&config)?;
+            cfg.iters = iters.unwrap_or(cfg.iters);
+            cfg.batch = batch.unwrap_or(cfg.batch);
+            cfg.seed = seed.unwrap_or(cfg.seed);
+            if let Some(t) = threads {
+                anyhow::ensure!(t > 0, "--threads must be at least 1");
+                tch::set_num_threads(t as i32);
+            }
+            let bar = progress_bar(cfg.iters, "{bar:40} {pos}/{len} iterations, {msg}, ETA {eta}");
+            let rows = depth::train_depth(&data, &cfg, &out, Device::from(device).tch(), &mut |r| {
+                bar.set_position(r.iter);
+                bar.set_message(format!("L1 log-depth {:.4}, {:.0} samples/s", r.loss, r.samples_per_s));
+            })?;
+            bar.finish_and_clear();
+            match rows.last() {
+                Some(r) => println!("{}: {} iterations now ({} this run), L1 log-depth {:.4}{}; {}", out.display(), r.iter, rows.len(), r.loss, rows.iter().rev().find_map(|x| x.val_abs_rel).map_or(String::new(), |v| format!(", validation abs-rel {v:.3}")), mjdrive::perf::machine()),
+                None => println!("{}: already trained to {} iterations", out.display(), cfg.iters),
+            }
+            Ok(())
+        }
+        Cmd::DepthEval { model, data, out, json } => {
+            use mjdrive::learn::depth::{DepthModel, DepthSource, contact_sheet, evaluate};
+            let src: DepthSource = model.parse().map_err(|e| anyhow::anyhow!("--model: {e}"))?;
+            let m = DepthModel::load(&src)?;
+            let out = out.unwrap_or_else(|| match &src {
+                DepthSource::Folder(d) => d.clone(),
+                DepthSource::TorchScript(f) => f.parent().map(Path::to_path_buf).unwrap_or_default(),
+            });
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let bar = progress_bar(0, "{bar:40} {pos}/{len} held-out files, ETA {eta}");
+            let e = evaluate(&m, &data, &mut |done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            })
+            .map_err(|e| anyhow::anyhow!(e))?;
+            bar.finish_and_clear();
+            let path = out.join("depth-eval.json");
+            mjdrive::store::write_atomic(&path, serde_json::to_string_pretty(&e)?.as_bytes())?;
+            contact_sheet(&m, &data[0], 6, &out.join("contact.png")).map_err(|e| anyhow::anyhow!(e))?;
+            if json {
+                println!("{}", serde_json::to_string(&e)?);
+                return Ok(());
+            }
+            let line = |name: &str, x: &mjdrive::learn::depth::DepthMetrics| println!("{name:<16} {:7.3} {:7.3} {:7.2} {:8.3} {:6.3} {:6.3} {:6.3} {:7}", x.abs_rel, x.sq_rel, x.rmse, x.rmse_log, x.delta1, x.delta2, x.delta3, x.frames);
+            println!("{:<16} {:>7} {:>7} {:>7} {:>8} {:>6} {:>6} {:>6} {:>7}", "held-out rows", "abs-rel", "sq-rel", "RMSE", "RMSE-log", "d1", "d2", "d3", "frames");
+            line("all", &e.overall);
+            for (k, v) in [("train weathers", &e.train_weathers), ("test weathers", &e.test_weathers)] {
+                if let Some(v) = v {
+                    line(k, v);
+                }
+            }
+            for (w, v) in &e.weathers {
+                line(&format!("weather {}", &w[1..]), v);
+            }
+            for (t, v) in &e.towns {
+                line(&format!("town {t}"), v);
+            }
+            println!("wrote {} and {}", path.display(), out.join("contact.png").display());
+            Ok(())
+        }
         Cmd::Export { model, checkpoint, out } => {
             use mjdrive::agents::cil::{Trained, driving_checkpoint};
+            if is_depth_folder(&model) {
+                anyhow::ensure!(checkpoint.is_none(), "--checkpoint: a depth model exports its last.ot");
+                let m = mjdrive::learn::depth::DepthModel::load(&mjdrive::learn::depth::DepthSource::Folder(model.clone()))?;
+                m.export(&out)?;
+                println!("wrote {} and {} from {} (depth model, {} parameters, metres out)", out.display(), out.with_extension("json").display(), model.display(), m.parameters().unwrap_or(0));
+                return Ok(());
+            }
             let w = match checkpoint {
                 Some(c) => c,
                 None => driving_checkpoint(&model)?,
@@ -641,7 +788,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Cmd::Run { condition, suite, agent, learned, weathers, no_shadows, repeats, jobs, out, tasks, episodes_limit, shard, check } => {
-            let spec = agent_spec("agent", &agent)?;
+            let spec = learned.agent(&agent)?;
             bench_run(&condition, &suite, &spec, learned.options()?, weathers, !no_shadows, repeats, jobs, out, tasks, episodes_limit, shard, check)
         }
         Cmd::Merge { shards, out } => {
@@ -700,7 +847,7 @@ fn run(cli: Cli) -> Result<()> {
                 traffic: TrafficCounts { vehicles: vehicles.unwrap_or(base.vehicles), pedestrians: pedestrians.unwrap_or(base.pedestrians) },
                 seed: seed.unwrap_or(route),
                 noise: noise.into(),
-                agent: agent_spec("agent", &agent).context("(or constant)")?,
+                agent: learned.agent(&agent).context("(or constant)")?,
                 options: learned.options()?,
                 record,
                 frames_every,
@@ -946,6 +1093,7 @@ fn town(cmd: TownCmd) -> Result<()> {
                 println!("roads / lanes   {} / {}", s.roads, s.lanes);
                 println!("traffic lights  {}", s.traffic_lights);
                 println!("buildings       {}, vegetation {}", s.buildings, s.trees);
+                println!("furniture       {} lamps, {} bins and hydrants, {} walls or fences, {} parked cars", s.lamps, s.kerb_items, s.boundaries, s.parked_cars);
                 println!("geoms           {}", s.geoms);
             }
         }

@@ -20,6 +20,8 @@ pub struct PerfReport {
     pub center_rgbd_200x88_fps: f64,
     /// The same in clear noon with the shadows off: what the shadows cost.
     pub center_rgbd_200x88_no_shadows_fps: f64,
+    /// The centre camera in heavy rain noon (preset 6: wet road, rain streaks, fog).
+    pub center_rgbd_200x88_heavy_rain_fps: f64,
     /// Frames (all three cameras' 200x88 RGB + depth) per second, physics included.
     pub three_cams_rgbd_200x88_fps: f64,
     /// Control steps per second with the centre camera's 800x600 RGB + depth.
@@ -143,6 +145,15 @@ pub fn run(town: Arc<Town>, steps: usize, learned_episodes: usize, lp: &LearnPer
             Ok(())
         })?
     };
+    // Heavy rain: wet materials and the densest streak mesh, no sun.
+    let heavy_rain = {
+        let mut w = World::new(town.clone(), Weather::by_id(6).expect("preset 6 exists"), cams.clone())?;
+        let mut r = Renderer::new(&w.model, true)?;
+        timed(&mut w, &mut |w| {
+            r.render(&mut w.data, 0, net, Want::RGBD, &cams[0])?;
+            Ok(())
+        })?
+    };
     let learned = learned_loop(&town, &cams, steps, learned_episodes.max(1))?;
     let learn = learning(lp)?;
     Ok(PerfReport {
@@ -163,6 +174,7 @@ pub fn run(town: Arc<Town>, steps: usize, learned_episodes: usize, lp: &LearnPer
         physics_steps_per_s: physics,
         center_rgbd_200x88_fps: centre,
         center_rgbd_200x88_no_shadows_fps: no_shadows,
+        center_rgbd_200x88_heavy_rain_fps: heavy_rain,
         three_cams_rgbd_200x88_fps: three,
         center_rgbd_800x600_fps: full,
         three_cams_all_200x88_fps: three_all,
@@ -295,6 +307,7 @@ impl PerfReport {
         s.push_str(&format!("physics only                     {:8.0} control steps/s (10 physics steps each)\n", self.physics_steps_per_s));
         s.push_str(&format!("centre RGB+depth 200x88          {:8.1} frames/s (physics included; clear noon, shadows on)\n", self.center_rgbd_200x88_fps));
         s.push_str(&format!("  the same without shadows       {:8.1} frames/s\n", self.center_rgbd_200x88_no_shadows_fps));
+        s.push_str(&format!("  the same in heavy rain         {:8.1} frames/s\n", self.center_rgbd_200x88_heavy_rain_fps));
         s.push_str(&format!("3 cameras RGB+depth 200x88       {:8.1} frames/s\n", self.three_cams_rgbd_200x88_fps));
         s.push_str(&format!("3 cameras RGB+depth+seg 200x88   {:8.1} frames/s\n", self.three_cams_all_200x88_fps));
         s.push_str(&format!("centre RGB+depth 800x600         {:8.1} frames/s\n", self.center_rgbd_800x600_fps));

@@ -103,6 +103,54 @@ fn driving_into_a_building_is_a_collision_with_other_and_a_sidewalk_event() {
     assert!(!kind_events(&log, EventKind::CollisionOther).is_empty());
 }
 
+/// The track with a parked car standing in the eastbound lane at x = 300 (the towns
+/// park theirs off the lanes; a staged one in a lane shows who treats it as an obstacle).
+fn track_with_a_car_parked_at_300(capacity: TrafficCounts) -> World {
+    let mut t = Town::from_toml(&common::track_town(), "track", "track.toml").unwrap();
+    t.props.parked.push(mjdrive::town::props::ParkedCar { pos: v2(300.0, -1.75), yaw: 0.0, paint: 1 });
+    World::with_traffic(Arc::new(t), Weather::by_id(1).unwrap(), vec![], capacity).unwrap()
+}
+
+#[test]
+fn the_expert_and_the_npcs_stop_behind_a_parked_car() {
+    let mut w = track_with_a_car_parked_at_300(TrafficCounts { vehicles: 1, pedestrians: 0 });
+    let net = w.town.network.clone();
+    let at = |x: f64| mjdrive::plan::locate(&net, v2(x, -1.75), 0.0).unwrap().0;
+    let mut spec = EpisodeSpec::new(at(150.0), at(450.0), TrafficCounts::NONE, 0);
+    spec.time_budget = Some(40.0);
+    let res = episode::run(&mut w, &mut mjdrive::agents::expert::Expert::new(), &spec, None, &Rig::none(), None).unwrap();
+    assert_eq!(res.ending, Ending::Timeout);
+    let e = EventCounts::of(&res.log);
+    assert_eq!((e.collision_vehicles, e.collision_pedestrians, e.collision_other), (0, 0, 0), "{e:?}");
+    let last = res.log.last().unwrap();
+    // Its front bumper (2.4 m ahead of its centre) a few metres short of the car's rear.
+    let gap = (300.0 - 2.2) - (last.x + 2.4);
+    assert!((1.0..8.0).contains(&gap) && last.speed.abs() < 0.1, "stopped {gap:.1} m short at {:.2} m/s", last.speed);
+
+    // An NPC in the same lane, the ego far away: it too waits behind the parked car.
+    w.reset_episode(mjdrive::world::Pose2 { x: 1000.0, y: 1.75, yaw: std::f64::consts::PI }, 0, TrafficCounts::NONE);
+    let lp = at(200.0);
+    w.actors.npcs.push(mjdrive::actors::Npc::new(&net, lp.lane, lp.s, 0, 0));
+    w.sync_actors();
+    for _ in 0..300 {
+        w.step(Control { steer: 0.0, throttle: 0.0, brake: 1.0 }).unwrap();
+    }
+    let npc = w.actors.npcs[0].body;
+    let gap = (300.0 - 2.2) - (npc.pos.x + npc.half_len);
+    assert!((0.5..8.0).contains(&gap) && npc.speed < 0.1, "NPC {gap:.1} m short at {:.2} m/s", npc.speed);
+}
+
+#[test]
+fn running_into_a_parked_car_of_the_town_is_a_collision_with_other() {
+    let mut w = track_with_a_car_parked_at_300(TrafficCounts::NONE);
+    w.reset(mjdrive::world::Pose2 { x: 250.0, y: -1.75, yaw: 0.0 });
+    let log = drive_into(&mut w, 20.0, 300);
+    let e = EventCounts::of(&log);
+    // Scenery, not traffic: the protocol's "other" column.
+    assert_eq!((e.collision_other, e.collision_vehicles, e.collision_pedestrians), (1, 0, 0), "{e:?}");
+    assert!(log.last().unwrap().x < 300.0 - 2.2 - 2.0);
+}
+
 #[test]
 fn the_expert_meets_its_bar_on_seeded_routes_with_full_traffic() {
     for (name, routes) in [("town2", 0..8u64), ("town1", 0..5u64)] {

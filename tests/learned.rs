@@ -386,25 +386,25 @@ fn training_lowers_the_loss_and_a_resumed_run_follows_the_same_curve() {
     std::fs::create_dir_all(&data).unwrap();
     learnable_dataset(&data, 11);
     let v = mjdrive::learn::net::Variant::parse("rgb").unwrap();
-    let whole = train(&v, &data, &train_cfg(30), &d.join("whole"), tch::Device::Cpu, &mut |_| {}, None).unwrap();
+    let whole = train(&v, &data, &train_cfg(30), &d.join("whole"), tch::Device::Cpu, None, &mut |_| {}, None).unwrap();
     assert_eq!(whole.len(), 30);
     let first: f64 = whole[..5].iter().map(|r| r.loss).sum::<f64>() / 5.0;
     let last: f64 = whole[25..].iter().map(|r| r.loss).sum::<f64>() / 5.0;
     assert!(last < first, "loss {first:.4} -> {last:.4}");
     assert!(whole.iter().any(|r| r.val_loss.is_some()), "episode 9 is held out for validation");
     // Stopped after the checkpoint at 15, continued to 30: the same curve.
-    train(&v, &data, &train_cfg(15), &d.join("resumed"), tch::Device::Cpu, &mut |_| {}, None).unwrap();
-    let rest = train(&v, &data, &train_cfg(30), &d.join("resumed"), tch::Device::Cpu, &mut |_| {}, None).unwrap();
+    train(&v, &data, &train_cfg(15), &d.join("resumed"), tch::Device::Cpu, None, &mut |_| {}, None).unwrap();
+    let rest = train(&v, &data, &train_cfg(30), &d.join("resumed"), tch::Device::Cpu, None, &mut |_| {}, None).unwrap();
     assert_eq!(rest.first().map(|r| r.iter), Some(16));
     assert_eq!(rest.last().unwrap().loss, whole.last().unwrap().loss, "the resumed run follows the same curve");
     let log = std::fs::read_to_string(d.join("resumed").join("log.csv")).unwrap();
     assert_eq!(log.lines().count(), 31, "a header and one row per iteration");
     // Another model in the same folder, a corrupt checkpoint: clear errors.
-    let e = train(&mjdrive::learn::net::Variant::parse("d").unwrap(), &data, &train_cfg(30), &d.join("whole"), tch::Device::Cpu, &mut |_| {}, None).unwrap_err().to_string();
+    let e = train(&mjdrive::learn::net::Variant::parse("d").unwrap(), &data, &train_cfg(30), &d.join("whole"), tch::Device::Cpu, None, &mut |_| {}, None).unwrap_err().to_string();
     assert!(e.contains("holds another model") && e.contains("variant"), "{e}");
     let w = d.join("whole").join("last.ot");
     std::fs::write(&w, b"not a checkpoint").unwrap();
-    let e = train(&v, &data, &train_cfg(31), &d.join("whole"), tch::Device::Cpu, &mut |_| {}, None).unwrap_err().to_string();
+    let e = train(&v, &data, &train_cfg(31), &d.join("whole"), tch::Device::Cpu, None, &mut |_| {}, None).unwrap_err().to_string();
     assert!(e.contains("last.ot") && e.contains("not a checkpoint"), "{e}");
     std::fs::remove_dir_all(&d).ok();
 }

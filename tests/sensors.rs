@@ -157,11 +157,23 @@ fn rain_is_drawn_but_segmentation_ignores_the_weather() {
     let (clear, rain) = (grab(1), grab(6));
     assert!(rain.seg == clear.seg, "segmentation changed with the weather");
     assert!(mean_abs(&rain.rgb, &clear.rgb) > 5.0);
-    // Heavy rain has streaks: the world model carries them on its rain body.
-    let w = world(6, vec![mount.clone()]);
-    assert!(w.model.name_to_id(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, "rain").is_some());
-    let w = world(1, vec![mount]);
+    let w = world(1, vec![mount.clone()]);
     assert!(w.model.name_to_id(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, "rain").is_none());
+    // Streaks: the pixels rain changes against the same weather without it, at 800x600;
+    // heavy rain (6) draws well over twice as many as soft rain (14).
+    let streaked = |wid: u32| {
+        let render = |weather: Weather| {
+            let mut w = world_at(weather, 3, vec![mount.clone()]);
+            let mut r = Renderer::new(&w.model, weather.fog_end > 0.0).unwrap();
+            r.render(&mut w.data, 0, View::Full { width: 800, height: 600 }, Want::ALL, &mount).unwrap()
+        };
+        let weather = Weather::by_id(wid).unwrap();
+        let (wet, dry) = (render(weather), render(Weather { rain: 0.0, ..weather }));
+        assert!(wet.seg == dry.seg && wet.depth == dry.depth, "rain changed the classes or the depth");
+        wet.rgb.chunks_exact(3).zip(dry.rgb.chunks_exact(3)).filter(|(a, b)| (lum(a) - lum(b)).abs() > 4.0).count()
+    };
+    let (heavy, soft) = (streaked(6), streaked(14));
+    assert!(soft > 500 && heavy > 2 * soft, "streak pixels: heavy {heavy}, soft {soft}");
 }
 
 #[test]
@@ -242,4 +254,37 @@ fn the_sun_casts_shadows_in_the_sun_weathers_and_depth_and_classes_do_not_change
     let cloudy = grab(Weather::by_id(4).unwrap());
     assert!(cloudy.seg == lit.seg && cloudy.depth == lit.depth, "the weather changed the classes or the depth");
     assert!(mean_abs(&cloudy.rgb, &lit.rgb) > 5.0);
+}
+
+#[test]
+fn furniture_and_parked_cars_are_drawn_solid_and_count_as_other() {
+    let t = town1();
+    assert!(t.props.lamps.len() > 50 && t.props.kerb_items.len() > 20 && t.props.boundaries.len() > 20 && t.props.parked.len() > 10, "{:?}", t.stats());
+    // The same town with the furniture taken away: buildings and trees stay where they are.
+    let mut bare = (*t).clone();
+    bare.props.lamps.clear();
+    bare.props.kerb_items.clear();
+    bare.props.boundaries.clear();
+    bare.props.parked.clear();
+    bare.props.parking_strips.clear();
+    let mount = CameraMount::protocol("center", 0.0);
+    // Pose 22: eastbound on a street with parked cars on the right and lamps on both sides.
+    let grab = |town: Town| {
+        let mut w = World::new(Arc::new(town), Weather::by_id(1).unwrap(), vec![mount.clone()]).unwrap();
+        let p = w.pose(22).unwrap();
+        w.reset(p);
+        let mut r = w.renderer().unwrap();
+        w.render(&mut r, 0, View::Full { width: 400, height: 300 }, Want::ALL).unwrap()
+    };
+    let (with, without) = (grab((*t).clone()), grab(bare));
+    let changed: Vec<usize> = (0..with.seg.len()).filter(|&i| with.depth[i] < without.depth[i] - 0.05).collect();
+    assert!(changed.len() > 2000, "only {} pixels show furniture", changed.len());
+    let other = changed.iter().filter(|&&i| with.seg[i] == SegClass::Other as u8).count();
+    // Parking strips are flat paving: they change neither depth much nor the class.
+    assert_eq!(other, changed.len(), "furniture pixels of another class than 'other'");
+    // Every class the bare town shows elsewhere is unchanged.
+    let mut covered = vec![false; with.seg.len()];
+    changed.iter().for_each(|&i| covered[i] = true);
+    let same = (0..with.seg.len()).filter(|&i| !covered[i]).all(|i| with.seg[i] == without.seg[i] || with.seg[i] == SegClass::Other as u8);
+    assert!(same, "furniture changed the classes of pixels it does not cover");
 }

@@ -69,6 +69,8 @@ pub struct Actors {
     pub walkers: Vec<Walker>,
     pub walk: WalkGraph,
     pub conflicts: Vec<Vec<usize>>,
+    /// The town's parked cars, as bodies: obstacles for the NPCs and the expert alike.
+    pub parked: Vec<Body2>,
 }
 
 /// Spawned cars keep this far apart (m), and this far from the ego's start.
@@ -79,7 +81,8 @@ const SPAWN_WALKER_EGO_GAP: f64 = 10.0;
 impl Actors {
     pub fn new(town: &Town, capacity: TrafficCounts) -> Actors {
         let net = &town.network;
-        Actors { capacity, lights: Lights::new(town, 0), npcs: vec![], walkers: vec![], walk: WalkGraph::build(net), conflicts: vehicles::conflicts(net) }
+        let parked = town.props.parked.iter().map(|p| Body2::car(p.pos, p.yaw, 0.0)).collect();
+        Actors { capacity, lights: Lights::new(town, 0), npcs: vec![], walkers: vec![], walk: WalkGraph::build(net), conflicts: vehicles::conflicts(net), parked }
     }
 
     /// Places `counts` actors (at most the capacity) from `seed`, away from the ego
@@ -164,6 +167,7 @@ impl Actors {
     pub fn step(&mut self, net: &Network, time: f64, ego: Body2, ego_taken: &[usize], dt: f64) {
         let mut cars: Vec<Body2> = self.npcs.iter().map(|n| n.body).collect();
         cars.push(ego);
+        cars.extend_from_slice(&self.parked);
         let walkers: Vec<Body2> = self.walkers.iter().map(|w| w.body).collect();
         let crossings = self.crossings();
         let mut taken = self.taken(net, ego_taken);
@@ -194,15 +198,10 @@ pub const PARKED_Z: f64 = -30.0;
 /// car or a walker is one or two draw calls (llvmpipe pays per draw call).
 fn actor_meshes() -> String {
     use crate::town::geom::{ConvexPoly, V2};
-    use crate::town::mjcf::Mesh;
+    use crate::town::mjcf::{Mesh, car_mesh};
     let rect = |x: f64, y: f64, hx: f64, hy: f64| ConvexPoly::rect(v2(x, y), V2::from_angle(0.0), hx, hy);
-    let mut shell = Mesh::default();
-    shell.prism(&rect(0.0, 0.0, 2.2, 0.9), 0.32, 0.92);
-    shell.prism(&rect(-0.25, 0.0, 1.2, 0.8), 0.92, 1.44);
-    let mut wheels = Mesh::default();
-    for (x, y) in [(1.4, 0.82), (1.4, -0.82), (-1.4, 0.82), (-1.4, -0.82)] {
-        wheels.prism(&rect(x, y, 0.33, 0.1), 0.01, 0.67);
-    }
+    let (mut shell, mut wheels) = (Mesh::default(), Mesh::default());
+    car_mesh(&mut shell, &mut wheels, v2(0.0, 0.0), V2::from_angle(0.0));
     let mut figure = Mesh::default();
     figure.prism(&rect(0.0, 0.0, 0.12, 0.18), 0.0, 0.88);
     figure.prism(&rect(0.0, 0.0, 0.14, 0.24), 0.88, 1.48);
@@ -218,16 +217,7 @@ fn actor_meshes() -> String {
 /// from the slot index, so a model is the same for every episode; geom names carry the
 /// segmentation class. Collision shapes are hidden (group 3); meshes are drawn.
 pub fn actors_mjcf(capacity: TrafficCounts) -> (String, String) {
-    const PAINT: [[f64; 3]; 8] = [
-        [0.7, 0.1, 0.1],
-        [0.85, 0.85, 0.85],
-        [0.1, 0.1, 0.12],
-        [0.2, 0.35, 0.2],
-        [0.8, 0.6, 0.1],
-        [0.35, 0.35, 0.4],
-        [0.15, 0.2, 0.5],
-        [0.5, 0.3, 0.2],
-    ];
+    use crate::town::mjcf::{CAR_BOXES, CAR_PAINT};
     const CLOTHES: [[f64; 3]; 6] = [[0.2, 0.2, 0.5], [0.5, 0.1, 0.1], [0.15, 0.15, 0.15], [0.6, 0.55, 0.4], [0.1, 0.4, 0.3], [0.7, 0.7, 0.7]];
     let rgb = |c: [f64; 3]| format!("{:.2} {:.2} {:.2} 1", c[0], c[1], c[2]);
     // Collide with the ego chassis (contype 3 conaffinity 2), never with the town.
@@ -237,9 +227,10 @@ pub fn actors_mjcf(capacity: TrafficCounts) -> (String, String) {
     for i in 0..capacity.vehicles {
         let n = npc_body(i);
         let _ = writeln!(s, "    <body name=\"{n}\" mocap=\"true\" pos=\"{} 0 {PARKED_Z}\">", 6.0 * i as f64);
-        let _ = writeln!(s, "      <geom name=\"{n}_body\" type=\"box\" pos=\"0 0 0.62\" size=\"2.2 0.9 0.3\" group=\"3\" {col}/>");
-        let _ = writeln!(s, "      <geom name=\"{n}_cabin\" type=\"box\" pos=\"-0.25 0 1.17\" size=\"1.2 0.8 0.27\" group=\"3\" {col}/>");
-        let _ = writeln!(s, "      <geom name=\"{n}_shell\" type=\"mesh\" mesh=\"npc_shell\" rgba=\"{}\" {vis}/>", rgb(PAINT[i % PAINT.len()]));
+        for (part, (c, h)) in ["body", "cabin"].iter().zip(CAR_BOXES) {
+            let _ = writeln!(s, "      <geom name=\"{n}_{part}\" type=\"box\" pos=\"{} {} {}\" size=\"{} {} {}\" group=\"3\" {col}/>", c[0], c[1], c[2], h[0], h[1], h[2]);
+        }
+        let _ = writeln!(s, "      <geom name=\"{n}_shell\" type=\"mesh\" mesh=\"npc_shell\" rgba=\"{}\" {vis}/>", rgb(CAR_PAINT[i % CAR_PAINT.len()]));
         let _ = writeln!(s, "      <geom name=\"{n}_wheels\" type=\"mesh\" mesh=\"npc_wheels\" rgba=\"0.05 0.05 0.05 1\" {vis}/>");
         s.push_str("    </body>\n");
     }

@@ -93,7 +93,7 @@ pub struct Scene<'a> {
     pub net: &'a Network,
     pub lights: &'a Lights,
     pub time: f64,
-    /// Every car (NPCs by index, then the ego last) and every walker.
+    /// Every car (NPCs by index, then the ego, then the parked cars) and every walker.
     pub cars: &'a [Body2],
     pub walkers: &'a [Body2],
     /// The rest of each crossing a walker is on (see `Walker::crossing_rest`).

@@ -11,17 +11,15 @@
 use super::Body2;
 use crate::rng::Rng;
 use crate::town::geom::{V2, offset_polyline, point_at, polyline_length, project, v2};
-use crate::town::network::{LaneKind, Network, NodeKind, Turn};
+use crate::town::network::{LaneKind, MIDBLOCK_MIN, Network, NodeKind, Turn};
 use std::collections::BTreeMap;
 
-/// Roads at least this long (m, straight part) get a mid-block crossing.
-const MIDBLOCK_MIN: f64 = 30.0;
 /// Chance to take a crossing when one leaves the node a walker arrives at.
 const CROSS_CHANCE: f64 = 0.35;
 /// A walker gives up waiting to cross after this long (s) and walks on.
 const MAX_WAIT: f64 = 30.0;
 /// Lateral wander within the sidewalk (m either side of its centreline).
-const WANDER: f64 = 0.8;
+pub const WANDER: f64 = 0.8;
 pub const WALKER_RADIUS: f64 = 0.3;
 
 #[derive(Debug, Clone)]

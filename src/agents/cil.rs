@@ -4,6 +4,10 @@
 //! network view (the variant's inputs: rgb, active depth, segmentation), runs batch 1,
 //! and applies the released CIL agent's post-processing (`learn::net::postprocess`).
 //!
+//! An estimated-depth model (est-d, est-ef) reads only the camera's RGB: the depth model
+//! it was trained with (recorded with its hashes in `model.json`) estimates the depth
+//! channel, or any other one given (`--depth-model DIR|torchscript:FILE`).
+//!
 //! `export` traces the same computation into a TorchScript file with the documented
 //! signature of `agents::torchscript`, so `--agent torchscript:` and PyTorch drive it
 //! exactly as `cil:` does.
@@ -11,6 +15,7 @@
 use super::spec::AgentOptions;
 use super::torchscript::{TsConfig, blank_camera, stacked_images, torch_msg};
 use super::{Agent, AgentError, ModelFile, Observation};
+use crate::learn::depth::{DepthModel, DepthSource};
 use crate::learn::net::{Input, Net, Variant};
 use crate::learn::train::ModelSpec;
 use crate::sensors::rig::{CameraImages, ImageKinds, Rig};
@@ -29,8 +34,12 @@ fn me(path: &Path, msg: impl Into<String>) -> ModelError {
     ModelError { path: path.display().to_string(), msg: msg.into() }
 }
 
-/// The camera channel names of a variant's inputs, in its stacking order.
+/// The camera channel names of a variant's inputs, in its stacking order; an
+/// estimated-depth variant reads only rgb (its depth comes from the estimator).
 pub fn image_names(v: &Variant) -> Vec<String> {
+    if v.estimated {
+        return vec!["rgb".into()];
+    }
     v.inputs()
         .into_iter()
         .map(|i| match i {
@@ -54,6 +63,8 @@ pub struct Trained {
     pub weights: PathBuf,
     vs: nn::VarStore,
     net: Net,
+    /// The estimator of an estimated-depth variant.
+    depth: Option<DepthModel>,
     files: Vec<ModelFile>,
 }
 
@@ -65,6 +76,12 @@ impl Trained {
 
     /// The model folder's network with the weights of `weights` (a checkpoint of it).
     pub fn with_weights(dir: &Path, weights: &Path) -> Result<Trained, ModelError> {
+        Trained::with_depth(dir, weights, None)
+    }
+
+    /// As `with_weights`; an estimated-depth variant uses `depth` instead of the depth
+    /// model it was trained with, when given.
+    pub fn with_depth(dir: &Path, weights: &Path, depth: Option<&DepthSource>) -> Result<Trained, ModelError> {
         let spec_path = dir.join("model.json");
         let text = std::fs::read(&spec_path).map_err(|e| me(&spec_path, format!("cannot read: {e} (not a trained model folder?)")))?;
         let spec: ModelSpec = serde_json::from_slice(&text).map_err(|e| me(&spec_path, format!("not a model description: {e}")))?;
@@ -72,8 +89,25 @@ impl Trained {
         let net = Net::new(&vs.root(), &spec.variant);
         let bytes = crate::learn::train::load_weights(&vs, weights, &spec.variant.name).map_err(|e| me(weights, e))?;
         vs.freeze();
-        let files = vec![ModelFile::of(&spec_path, &text), ModelFile::of(weights, &bytes)];
-        Ok(Trained { dir: dir.to_path_buf(), spec, weights: weights.to_path_buf(), vs, net, files })
+        let mut files = vec![ModelFile::of(&spec_path, &text), ModelFile::of(weights, &bytes)];
+        let depth = match (spec.variant.estimated, depth, &spec.depth_model) {
+            (false, Some(_), _) => return Err(me(dir, format!("model '{}' reads the sensor's depth: a depth model is for est-d and est-ef", spec.variant.name))),
+            (false, None, _) => None,
+            (true, Some(src), _) => Some(DepthModel::load(src).map_err(|e| me(dir, e.to_string()))?),
+            (true, None, None) => return Err(me(&spec_path, "an estimated-depth model without the depth model it was trained with")),
+            (true, None, Some(r)) => {
+                let m = DepthModel::load(&r.source.resolved()).map_err(|e| me(dir, format!("its depth model: {e}")))?;
+                let hashes = |f: &[ModelFile]| f.iter().map(|f| f.fnv1a64.clone()).collect::<Vec<_>>();
+                if hashes(m.files()) != hashes(&r.files) {
+                    return Err(me(dir, format!("its depth model {} changed since training (files {:?}, trained with {:?}): retrain, or drive with --depth-model", r.source, hashes(m.files()), hashes(&r.files))));
+                }
+                Some(m)
+            }
+        };
+        if let Some(m) = &depth {
+            files.extend(m.files().iter().cloned());
+        }
+        Ok(Trained { dir: dir.to_path_buf(), spec, weights: weights.to_path_buf(), vs, net, depth, files })
     }
 
     pub fn variant(&self) -> &Variant {
@@ -86,9 +120,21 @@ impl Trained {
         tch::no_grad(|| self.net.act(&self.spec.variant, images, speed, command))
     }
 
-    /// The driver's input tensor of one camera.
+    /// The driver's input tensor of one camera: its images stacked, the estimated depth
+    /// channel in place of active depth for an estimated-depth variant.
     pub fn images(&self, cam: &CameraImages) -> Result<Tensor, String> {
-        stacked_images(cam, &image_names(&self.spec.variant), false)
+        let v = &self.spec.variant;
+        let Some(depth) = &self.depth else {
+            return stacked_images(cam, &image_names(v), false);
+        };
+        let rgb = stacked_images(cam, &["rgb".to_string()], false)?;
+        let est = depth.channel(&rgb)?;
+        Ok(Tensor::cat(&v.inputs().iter().map(|i| if *i == Input::Depth { est.shallow_clone() } else { rgb.shallow_clone() }).collect::<Vec<_>>(), 1))
+    }
+
+    /// The estimator of an estimated-depth variant.
+    pub fn depth_model(&self) -> Option<&DepthModel> {
+        self.depth.as_ref()
     }
 
     pub fn files(&self) -> &[ModelFile] {
@@ -103,10 +149,23 @@ impl Trained {
     /// Writes a TorchScript file with `agents::torchscript`'s signature (uint8 images,
     /// channels as `image_names`), the post-processing included, and its config sidecar.
     pub fn export(&self, out: &Path) -> Result<TsConfig, ModelError> {
-        let cfg = TsConfig { images: image_names(&self.spec.variant), dtype: "uint8".into() };
-        let c = self.spec.variant.raw_channels();
+        let v = &self.spec.variant;
+        let cfg = TsConfig { images: image_names(v), dtype: "uint8".into() };
+        if self.depth.as_ref().is_some_and(|d| matches!(d.source, DepthSource::TorchScript(_))) {
+            return Err(me(out, "an estimated-depth model exports with a bench train-depth estimator only (this one drives on a TorchScript depth model)"));
+        }
+        let c = if v.estimated { 3 } else { v.raw_channels() };
         let ins = [Tensor::zeros([1, c, 88, 200], (Kind::Uint8, tch::Device::Cpu)), Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)), Tensor::from_slice(&[2i64])];
-        let mut f = |inp: &[Tensor]| vec![self.net.act(&self.spec.variant, &inp[0], &inp[1].to_kind(Kind::Float), &inp[2])];
+        let mut f = |inp: &[Tensor]| {
+            let x = match &self.depth {
+                Some(d) => {
+                    let est = d.channel(&inp[0]).expect("our estimator traces");
+                    Tensor::cat(&v.inputs().iter().map(|i| if *i == Input::Depth { est.shallow_clone() } else { inp[0].shallow_clone() }).collect::<Vec<_>>(), 1)
+                }
+                None => inp[0].shallow_clone(),
+            };
+            vec![self.net.act(v, &x, &inp[1].to_kind(Kind::Float), &inp[2])]
+        };
         let m = tch::no_grad(|| tch::CModule::create_by_tracing("MjdriveCil", "forward", &ins, &mut f)).map_err(|e| me(out, torch_msg(&e)))?;
         let tmp = out.with_extension("pt.partial");
         m.save(&tmp).map_err(|e| me(out, torch_msg(&e)))?;
@@ -123,9 +182,11 @@ pub struct CilAgent {
 }
 
 impl CilAgent {
-    /// `cil:DIR`, the folder's driving checkpoint.
-    pub fn load(dir: &Path, opts: &AgentOptions) -> Result<CilAgent, ModelError> {
-        CilAgent::from_model(format!("cil:{}", dir.display()), Trained::open(dir)?, opts)
+    /// `cil:DIR`, the folder's driving checkpoint; `depth` replaces an estimated-depth
+    /// model's estimator.
+    pub fn load(dir: &Path, depth: Option<&DepthSource>, opts: &AgentOptions) -> Result<CilAgent, ModelError> {
+        let name = super::spec::AgentSpec::Cil(dir.to_path_buf(), depth.cloned()).to_string();
+        CilAgent::from_model(name, Trained::with_depth(dir, &driving_checkpoint(dir)?, depth)?, opts)
     }
 
     /// A given model (a checkpoint of the folder, for validation), named `name`.

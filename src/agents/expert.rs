@@ -1,7 +1,7 @@
 //! The privileged expert: it reads the route, the lane centrelines, every actor and the
 //! light states. Pure pursuit on the route's centreline for steering; a speed target
 //! from the protocol's speeds (about 35 km/h on straights, 15 km/h in turns), lowered to
-//! stop before red lights, cars and walkers ahead; a PI controller to reach it.
+//! stop before red lights, cars (moving or parked) and walkers ahead; a PI controller to reach it.
 
 use super::{Agent, AgentError, Observation};
 use crate::actors::vehicles::{is_turn, junction_entry};
@@ -138,7 +138,7 @@ impl Expert {
         // Cars and walkers on the path.
         let actors = &world.actors;
         let near = |b: &Body2| b.pos.dist(ego.pos) < HORIZON + 6.0;
-        let cars: Vec<&Body2> = actors.npcs.iter().map(|n| &n.body).filter(|b| near(b)).collect();
+        let cars: Vec<&Body2> = actors.npcs.iter().map(|n| &n.body).chain(&actors.parked).filter(|b| near(b)).collect();
         let walkers: Vec<&Body2> = actors.walkers.iter().map(|w| &w.body).filter(|b| near(b)).collect();
         let crossings = actors.crossings();
         'scan: for s in samples.iter().filter(|s| s.d > 0.0) {

@@ -14,9 +14,14 @@ pub enum AgentSpec {
     Reference,
     /// Any TorchScript module with the documented signature (`agents::torchscript`).
     TorchScript(PathBuf),
-    /// A model folder of `bench train` (`agents::cil`).
-    Cil(PathBuf),
+    /// A model folder of `bench train` (`agents::cil`), and for an estimated-depth
+    /// model the depth model to use instead of the one it was trained with.
+    Cil(PathBuf, Option<crate::learn::depth::DepthSource>),
 }
+
+/// Joins a `cil:` driver and its depth model in the spec's text form (results record
+/// the driver as this text).
+const DEPTH_SEP: &str = "+depth=";
 
 #[derive(Debug, thiserror::Error)]
 pub enum AgentSpecError {
@@ -72,7 +77,10 @@ impl std::str::FromStr for AgentSpec {
             _ => match s.split_once(':') {
                 Some(("torchscript" | "cil", "")) => Err(AgentSpecError::NoPath(s.into())),
                 Some(("torchscript", p)) => Ok(AgentSpec::TorchScript(PathBuf::from(p))),
-                Some(("cil", p)) => Ok(AgentSpec::Cil(PathBuf::from(p))),
+                Some(("cil", p)) => match p.split_once(DEPTH_SEP) {
+                    Some((dir, depth)) => Ok(AgentSpec::Cil(PathBuf::from(dir), Some(depth.parse().map_err(|e: String| AgentSpecError::Load(format!("agent '{s}': {e}")))?))),
+                    None => Ok(AgentSpec::Cil(PathBuf::from(p), None)),
+                },
                 _ => Err(AgentSpecError::Unknown(s.into())),
             },
         }
@@ -85,7 +93,8 @@ impl std::fmt::Display for AgentSpec {
             AgentSpec::Expert => write!(f, "expert"),
             AgentSpec::Reference => write!(f, "reference"),
             AgentSpec::TorchScript(p) => write!(f, "torchscript:{}", p.display()),
-            AgentSpec::Cil(p) => write!(f, "cil:{}", p.display()),
+            AgentSpec::Cil(p, None) => write!(f, "cil:{}", p.display()),
+            AgentSpec::Cil(p, Some(d)) => write!(f, "cil:{}{DEPTH_SEP}{d}", p.display()),
         }
     }
 }
@@ -97,12 +106,22 @@ impl AgentSpec {
             AgentSpec::Expert => Box::new(super::expert::Expert::new()),
             AgentSpec::Reference => Box::new(super::reference::Reference::new()),
             AgentSpec::TorchScript(p) => Box::new(super::torchscript::TorchScriptAgent::load(p, opts).map_err(|e| AgentSpecError::Load(e.to_string()))?),
-            AgentSpec::Cil(p) => Box::new(super::cil::CilAgent::load(p, opts).map_err(|e| AgentSpecError::Load(e.to_string()))?),
+            AgentSpec::Cil(p, d) => Box::new(super::cil::CilAgent::load(p, d.as_ref(), opts).map_err(|e| AgentSpecError::Load(e.to_string()))?),
         })
     }
 
     pub fn is_learned(&self) -> bool {
-        matches!(self, AgentSpec::TorchScript(_) | AgentSpec::Cil(_))
+        matches!(self, AgentSpec::TorchScript(_) | AgentSpec::Cil(..))
+    }
+
+    /// The spec with `--depth-model` applied: only a `cil:` driver takes one (whether
+    /// its model estimates depth is checked when it loads).
+    pub fn with_depth_model(self, depth: Option<crate::learn::depth::DepthSource>) -> Result<AgentSpec, AgentSpecError> {
+        match (self, depth) {
+            (s, None) => Ok(s),
+            (AgentSpec::Cil(p, _), Some(d)) => Ok(AgentSpec::Cil(p, Some(d))),
+            (s, Some(_)) => Err(AgentSpecError::Load(format!("--depth-model: agent '{s}' takes none (a cil: driver of an est-d or est-ef model does)"))),
+        }
     }
 }
 
@@ -112,7 +131,7 @@ mod tests {
 
     #[test]
     fn specs_parse_once_and_print_back() {
-        for s in ["expert", "reference", "torchscript:models/m.pt", "cil:models/ef"] {
+        for s in ["expert", "reference", "torchscript:models/m.pt", "cil:models/ef", "cil:models/est-ef+depth=torchscript:their.pt", "cil:models/est-d+depth=models/depth"] {
             assert_eq!(s.parse::<AgentSpec>().unwrap().to_string(), s);
         }
         assert!("cil".parse::<AgentSpec>().unwrap_err().to_string().contains("unknown agent 'cil'"));

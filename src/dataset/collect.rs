@@ -95,6 +95,15 @@ fn yes() -> bool {
     true
 }
 
+impl CollectConfig {
+    /// The `collect.json` of a dataset folder: what it was collected from (its town).
+    pub fn of_dataset(dir: &Path) -> Result<CollectConfig, CollectError> {
+        let manifest = dir.join("collect.json");
+        let t = std::fs::read_to_string(&manifest).map_err(|e| io(&manifest, format!("{e} (not a bench collect folder?)")))?;
+        serde_json::from_str(&t).map_err(|e| io(&manifest, e))
+    }
+}
+
 fn expert_name() -> String {
     "expert".into()
 }

@@ -52,6 +52,8 @@ pub struct Loader {
     needs: Needs,
     rng: Rng,
     open: BTreeMap<u32, hdf5::File>,
+    /// Rows drawn uniformly instead of balanced over the branches.
+    uniform: bool,
 }
 
 /// Open files kept at once (each holds an HDF5 handle and its chunk cache).
@@ -85,7 +87,14 @@ impl Loader {
         if index.iter().all(|b| b.is_empty()) {
             return Err(DatasetError::File { path: files.first().map_or("(no files)".into(), |p| p.display().to_string()), msg: "no rows to train on".into() });
         }
-        Ok(Loader { files: files.to_vec(), index, labels, needs, rng: Rng::new(seed, 0x6c6f_6164), open: BTreeMap::new() })
+        Ok(Loader { files: files.to_vec(), index, labels, needs, rng: Rng::new(seed, 0x6c6f_6164), open: BTreeMap::new(), uniform: false })
+    }
+
+    /// Draws rows uniformly over all of them (the depth estimator: depth does not depend
+    /// on the command).
+    pub fn uniform(mut self) -> Loader {
+        self.uniform = true;
+        self
     }
 
     /// Restarts the sampling stream at (seed, iteration): a training run resumed at any
@@ -137,9 +146,23 @@ impl Loader {
     pub fn batch(&mut self, n: usize) -> Result<Batch, DatasetError> {
         let present: Vec<usize> = (0..4).filter(|&b| !self.index[b].is_empty()).collect();
         let mut picks: Vec<(usize, u32, u32)> = Vec::with_capacity(n);
+        let total: usize = self.index.iter().map(Vec::len).sum();
         for k in 0..n {
-            let b = present[k % present.len()];
-            let (fi, r) = self.index[b][self.rng.below(self.index[b].len())];
+            let (b, i) = if self.uniform {
+                let mut i = self.rng.below(total);
+                let b = (0..4).find(|&b| {
+                    let here = i < self.index[b].len();
+                    if !here {
+                        i -= self.index[b].len();
+                    }
+                    here
+                });
+                (b.expect("i < total"), i)
+            } else {
+                let b = present[k % present.len()];
+                (b, self.rng.below(self.index[b].len()))
+            };
+            let (fi, r) = self.index[b][i];
             picks.push((b, fi, r));
         }
         let (mut rgb, mut depth, mut seg) = (vec![], vec![], vec![]);

@@ -11,7 +11,9 @@
 //! Variants: `rgb`, `d`, `ss` and `ef` have one tower (3, 1, 5 and 4 input channels:
 //! only the first convolution differs); `mf` has an RGB and a depth tower whose features
 //! meet at J; `lf` is two whole CILs (RGB, depth) sharing the speed input, whose branch
-//! outputs are mapped, per branch, by FC 32, 3 to the action.
+//! outputs are mapped, per branch, by FC 32, 3 to the action. `est-d` and `est-ef` are
+//! `d` and `ef` whose depth channel is a monocular estimate from the RGB image
+//! (`learn::depth`), at training and at test time.
 
 use tch::nn::{self, Module, ModuleT};
 use tch::{Kind, Tensor};
@@ -55,13 +57,24 @@ pub struct Variant {
     pub name: String,
     pub towers: Vec<Vec<Input>>,
     pub fusion: Fusion,
+    /// The depth input is estimated from RGB by a depth model (est-d, est-ef), not the
+    /// active depth of the sensor.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub estimated: bool,
 }
 
 impl Variant {
     pub const NAMES: [&'static str; 6] = ["rgb", "d", "ss", "ef", "mf", "lf"];
+    /// The single-sensor variants on estimated depth.
+    pub const ESTIMATED: [&'static str; 2] = ["est-d", "est-ef"];
 
     pub fn parse(name: &str) -> Result<Variant, String> {
         use Input::*;
+        if let Some(base) = name.strip_prefix("est-")
+            && Variant::ESTIMATED.contains(&name)
+        {
+            return Ok(Variant { name: name.to_string(), estimated: true, ..Variant::parse(base)? });
+        }
         let (towers, fusion) = match name {
             "rgb" => (vec![vec![Rgb]], Fusion::Single),
             "d" => (vec![vec![Depth]], Fusion::Single),
@@ -69,9 +82,9 @@ impl Variant {
             "ef" => (vec![vec![Rgb, Depth]], Fusion::Single),
             "mf" => (vec![vec![Rgb], vec![Depth]], Fusion::Mid),
             "lf" => (vec![vec![Rgb], vec![Depth]], Fusion::Late),
-            _ => return Err(format!("unknown model '{name}' ({})", Variant::NAMES.join(", "))),
+            _ => return Err(format!("unknown model '{name}' ({}, {})", Variant::NAMES.join(", "), Variant::ESTIMATED.join(", "))),
         };
-        Ok(Variant { name: name.to_string(), towers, fusion })
+        Ok(Variant { name: name.to_string(), towers, fusion, estimated: false })
     }
 
     /// Input channels of each tower.
@@ -371,6 +384,12 @@ mod tests {
         let n = expected(&Variant::parse("rgb").unwrap());
         assert!((6_500_000..7_500_000).contains(&n), "{n}");
         assert!(Variant::parse("rgbd").unwrap_err().contains("unknown model 'rgbd'"));
+        // The estimated-depth variants are d and ef in shape.
+        for (est, base) in [("est-d", "d"), ("est-ef", "ef")] {
+            let (e, b) = (Variant::parse(est).unwrap(), Variant::parse(base).unwrap());
+            assert!(e.estimated && !b.estimated && e.towers == b.towers && e.fusion == b.fusion);
+        }
+        assert!(Variant::parse("est-rgb").is_err());
     }
 
     #[test]

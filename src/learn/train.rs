@@ -8,6 +8,7 @@
 //! resumed after a kill follows the same curve as one that never stopped.
 
 use super::data::{Loader, Needs};
+use super::depth::DepthModel;
 use super::net::{Input, Net, Variant, select, to_input};
 use crate::store::{StoreError, write_atomic};
 use std::path::Path;
@@ -121,7 +122,7 @@ pub enum TrainError {
     Validation { path: String, msg: String },
 }
 
-fn torch(e: tch::TchError) -> TrainError {
+pub(crate) fn torch(e: tch::TchError) -> TrainError {
     TrainError::Torch(e.to_string().lines().next().unwrap_or("torch error").to_string())
 }
 
@@ -131,6 +132,16 @@ pub struct ModelSpec {
     pub variant: Variant,
     pub config: TrainConfig,
     pub data: String,
+    /// The depth model an estimated-depth variant was trained with, and its files'
+    /// hashes: `cil:` drives with the same one (or refuses if it changed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_model: Option<DepthRef>,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DepthRef {
+    pub source: super::depth::DepthSource,
+    pub files: Vec<crate::agents::ModelFile>,
 }
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -163,13 +174,22 @@ impl LogRow {
 
 fn needs(v: &Variant) -> Needs {
     let all = v.inputs();
-    Needs { rgb: all.contains(&Input::Rgb), depth: all.contains(&Input::Depth), seg: all.contains(&Input::Seg) }
+    // Estimated depth is computed from the RGB rows, never read from the sensor's.
+    Needs { rgb: all.contains(&Input::Rgb) || v.estimated, depth: all.contains(&Input::Depth) && !v.estimated, seg: all.contains(&Input::Seg) }
 }
 
 /// Loss terms of a batch: (total, steer, throttle, brake, speed).
-fn loss(net: &Net, v: &Variant, cfg: &TrainConfig, b: &super::data::Batch, train: bool) -> Result<(Tensor, [f64; 4]), TrainError> {
+fn loss(net: &Net, v: &Variant, cfg: &TrainConfig, b: &super::data::Batch, depth: Option<&DepthModel>, train: bool) -> Result<(Tensor, [f64; 4]), TrainError> {
     let n = b.speed.size()[0];
-    let images: Vec<Tensor> = v.towers.iter().map(|t| to_input(t, n, b.rgb.as_ref(), b.depth.as_ref(), b.seg.as_ref())).collect::<Result<_, _>>().map_err(TrainError::Torch)?;
+    let estimated = match depth {
+        Some(m) => {
+            let rgb = b.rgb.as_ref().ok_or_else(|| TrainError::Torch("estimated depth needs the rgb rows".into()))?.permute([0, 3, 1, 2]).to_device(tch::Device::Cpu);
+            Some(m.channel(&rgb).map_err(TrainError::Torch)?.to_device(b.speed.device()))
+        }
+        None => None,
+    };
+    let d = estimated.as_ref().or(b.depth.as_ref());
+    let images: Vec<Tensor> = v.towers.iter().map(|t| to_input(t, n, b.rgb.as_ref(), d, b.seg.as_ref())).collect::<Result<_, _>>().map_err(TrainError::Torch)?;
     let (actions, speed) = net.forward_t(&images, &b.speed, train);
     let a = select(&actions, &b.branch);
     let err = (a - &b.targets).abs().mean_dim([0i64].as_slice(), false, Kind::Float);
@@ -203,7 +223,7 @@ pub fn load_weights(vs: &nn::VarStore, path: &Path, variant: &str) -> Result<Vec
 /// The training loader on its own thread, one batch ahead, so reading and decompressing
 /// overlap the network's work. A batch is a pure function of (seed, iteration), so
 /// reading ahead changes nothing but the time.
-struct Prefetch {
+pub(crate) struct Prefetch {
     req: Option<std::sync::mpsc::Sender<u64>>,
     got: std::sync::mpsc::Receiver<Result<super::data::Batch, crate::dataset::DatasetError>>,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -211,7 +231,7 @@ struct Prefetch {
 }
 
 impl Prefetch {
-    fn new(mut loader: Loader, seed: u64, batch: usize) -> Prefetch {
+    pub(crate) fn new(mut loader: Loader, seed: u64, batch: usize) -> Prefetch {
         let (req, rx) = std::sync::mpsc::channel::<u64>();
         let (tx, got) = std::sync::mpsc::channel();
         let thread = std::thread::spawn(move || {
@@ -232,7 +252,7 @@ impl Prefetch {
     }
 
     /// The batch of `iter`; starts reading `ahead`'s.
-    fn get(&mut self, iter: u64, ahead: Option<u64>) -> Result<super::data::Batch, TrainError> {
+    pub(crate) fn get(&mut self, iter: u64, ahead: Option<u64>) -> Result<super::data::Batch, TrainError> {
         if self.pending != Some(iter) {
             self.ask(iter)?;
         }
@@ -256,7 +276,7 @@ impl Drop for Prefetch {
 
 /// Copies the tensors of `saved` into `dst` by name, checking each name and shape;
 /// `missing` and `shape` word the errors (name; name, shape found, shape needed).
-fn copy_named<'a>(saved: &std::collections::BTreeMap<String, Tensor>, dst: impl IntoIterator<Item = (String, &'a mut Tensor)>, missing: impl Fn(&str) -> String, shape: impl Fn(&str, &[i64], &[i64]) -> String) -> Result<(), String> {
+pub(crate) fn copy_named<'a>(saved: &std::collections::BTreeMap<String, Tensor>, dst: impl IntoIterator<Item = (String, &'a mut Tensor)>, missing: impl Fn(&str) -> String, shape: impl Fn(&str, &[i64], &[i64]) -> String) -> Result<(), String> {
     for (name, dst) in dst {
         let src = saved.get(&name).ok_or_else(|| missing(&name))?;
         if src.size() != dst.size() {
@@ -268,7 +288,7 @@ fn copy_named<'a>(saved: &std::collections::BTreeMap<String, Tensor>, dst: impl 
 }
 
 /// Writes named tensors (a `.ot` file, as `VarStore::save` does) atomically.
-fn save_tensors(named: &[(String, &Tensor)], path: &Path) -> Result<(), TrainError> {
+pub(crate) fn save_tensors(named: &[(String, &Tensor)], path: &Path) -> Result<(), TrainError> {
     let tmp = path.with_extension("ot.partial");
     Tensor::save_multi(named, &tmp).map_err(torch)?;
     std::fs::rename(&tmp, path).map_err(|e| TrainError::Checkpoint { path: path.display().to_string(), msg: e.to_string() })
@@ -276,7 +296,7 @@ fn save_tensors(named: &[(String, &Tensor)], path: &Path) -> Result<(), TrainErr
 
 /// Adam over the trainable variables, its moments kept as tensors so a checkpoint can
 /// hold them (tch's optimiser does not expose its state).
-struct Adam {
+pub(crate) struct Adam {
     m: Vec<Tensor>,
     v: Vec<Tensor>,
 }
@@ -286,14 +306,14 @@ const B2: f64 = 0.999;
 const EPS: f64 = 1e-8;
 
 impl Adam {
-    fn new(vars: &[Tensor]) -> Adam {
+    pub(crate) fn new(vars: &[Tensor]) -> Adam {
         Adam { m: vars.iter().map(|t| t.zeros_like()).collect(), v: vars.iter().map(|t| t.zeros_like()).collect() }
     }
 
     /// One step at iteration `t` (1-based) with learning rate `lr`, in place as PyTorch's
     /// single-tensor Adam: m <- lerp(m, g, 1 - b1), v <- lerp(v, g^2, 1 - b2),
     /// p <- p - lr / c1 * m / (sqrt(v) / sqrt(c2) + eps).
-    fn step(&mut self, vars: &mut [Tensor], t: u64, lr: f64) {
+    pub(crate) fn step(&mut self, vars: &mut [Tensor], t: u64, lr: f64) {
         tch::no_grad(|| {
             let (c1, c2) = (1.0 - B1.powi(t as i32), 1.0 - B2.powi(t as i32));
             for (k, p) in vars.iter_mut().enumerate() {
@@ -311,12 +331,12 @@ impl Adam {
         })
     }
 
-    fn save(&self, path: &Path) -> Result<(), TrainError> {
+    pub(crate) fn save(&self, path: &Path) -> Result<(), TrainError> {
         let named: Vec<(String, &Tensor)> = self.m.iter().enumerate().map(|(k, t)| (format!("m{k}"), t)).chain(self.v.iter().enumerate().map(|(k, t)| (format!("v{k}"), t))).collect();
         save_tensors(&named, path)
     }
 
-    fn load(&mut self, path: &Path) -> Result<(), TrainError> {
+    pub(crate) fn load(&mut self, path: &Path) -> Result<(), TrainError> {
         let ck = |msg: String| TrainError::Checkpoint { path: path.display().to_string(), msg };
         let all = Tensor::load_multi(path).map_err(|e| ck(format!("not an optimiser checkpoint: {}", e.to_string().lines().next().unwrap_or(""))))?;
         let map: std::collections::BTreeMap<String, Tensor> = all.into_iter().collect();
@@ -337,10 +357,18 @@ impl Adam {
 /// Returns the log rows written by this call.
 /// Runs on `device` (weights are saved and loaded device-independently; a CUDA device
 /// needs a CUDA libtorch, see the README).
-pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, device: tch::Device, progress: &mut dyn FnMut(&LogRow), mut validate: Option<Validate>) -> Result<Vec<LogRow>, TrainError> {
+/// An estimated-depth variant (est-d, est-ef) needs `depth`, the model whose estimate
+/// replaces the depth channel; the others refuse one.
+pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, device: tch::Device, depth: Option<&DepthModel>, progress: &mut dyn FnMut(&LogRow), mut validate: Option<Validate>) -> Result<Vec<LogRow>, TrainError> {
     cfg.validate().map_err(TrainError::Config)?;
+    match (variant.estimated, depth) {
+        (true, None) => return Err(TrainError::Config(format!("model '{}' estimates depth from RGB: name the depth model (--depth-model DIR or torchscript:FILE)", variant.name))),
+        (false, Some(_)) => return Err(TrainError::Config(format!("model '{}' reads the sensor's depth: --depth-model is for est-d and est-ef", variant.name))),
+        _ => {}
+    }
     std::fs::create_dir_all(out).map_err(|e| TrainError::Checkpoint { path: out.display().to_string(), msg: e.to_string() })?;
-    let spec = ModelSpec { variant: variant.clone(), config: cfg.clone(), data: crate::store::repo_relative(data) };
+    let depth_model = depth.map(|m| DepthRef { source: m.source.recorded(), files: m.files().to_vec() });
+    let spec = ModelSpec { variant: variant.clone(), config: cfg.clone(), data: crate::store::repo_relative(data), depth_model };
     let spec_path = out.join("model.json");
     match std::fs::read_to_string(&spec_path) {
         Ok(t) => {
@@ -401,7 +429,7 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
         // Seeded by the iteration: batches and dropout do not depend on where a run resumed.
         tch::manual_seed((cfg.seed ^ iter.wrapping_mul(0x9e37_79b9)) as i64);
         let b = loader.get(iter, (iter + 1 < cfg.iters).then_some(iter + 1))?.to_device(device);
-        let (l, parts) = loss(&net, variant, cfg, &b, true)?;
+        let (l, parts) = loss(&net, variant, cfg, &b, depth, true)?;
         l.backward();
         iter += 1;
         let lr = cfg.lr_at(iter - 1);
@@ -413,7 +441,7 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
         {
             v.reseed(cfg.seed ^ 0x76616c, 0);
             let vb = v.batch(cfg.validation_rows)?.to_device(device);
-            let (vl, _) = tch::no_grad(|| loss(&net, variant, cfg, &vb, false))?;
+            let (vl, _) = tch::no_grad(|| loss(&net, variant, cfg, &vb, depth, false))?;
             row.val_loss = Some(vl.double_value(&[]));
         }
         log_text.push_str(&row.csv());
@@ -608,7 +636,7 @@ pub fn time_training(variant: &Variant, files: &[std::path::PathBuf], batch: usi
             t0 = std::time::Instant::now();
         }
         let b = loader.get(k, (k + 1 < total).then_some(k + 1))?;
-        let (l, _) = loss(&net, variant, &cfg, &b, true)?;
+        let (l, _) = loss(&net, variant, &cfg, &b, None, true)?;
         l.backward();
         adam.step(&mut vars, k + 1, cfg.lr);
     }

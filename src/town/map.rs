@@ -50,6 +50,21 @@ impl Town {
         for tl in &self.props.lights {
             cv.disc(tl.pos, 0.8, Rgb([230, 40, 30]));
         }
+        for p in &self.props.parking_strips {
+            cv.fill_poly(p, c8([st.road[0] * 1.1, st.road[1] * 1.1, st.road[2] * 1.1]));
+        }
+        for c in &self.props.parked {
+            let paint = super::mjcf::CAR_PAINT[c.paint % super::mjcf::CAR_PAINT.len()];
+            cv.fill_poly(&super::geom::ConvexPoly::rect(c.pos, super::geom::V2::from_angle(c.yaw), 2.2, 0.9), c8(paint));
+        }
+        if let Some(fu) = &self.spec.furniture {
+            for b in &self.props.boundaries {
+                cv.fill_poly(&b.poly, c8(fu.boundary_colour));
+            }
+            for l in &self.props.lamps {
+                cv.disc(l.pos, 0.4, c8(fu.lamp));
+            }
+        }
         for (k, j) in net.junctions.iter().enumerate() {
             cv.label(j.pos, &format!("J{k}"), (scale.round() as u32).max(2), Rgb([255, 230, 90]));
         }

@@ -41,6 +41,33 @@ pub struct MjcfParts {
     pub files: Vec<(String, Vec<u8>)>,
 }
 
+/// Paint colours of cars: NPC slot `i` and parked car of paint `i` take `CAR_PAINT[i % 8]`.
+pub const CAR_PAINT: [[f64; 3]; super::props::PAINTS] = [
+    [0.7, 0.1, 0.1],
+    [0.85, 0.85, 0.85],
+    [0.1, 0.1, 0.12],
+    [0.2, 0.35, 0.2],
+    [0.8, 0.6, 0.1],
+    [0.35, 0.35, 0.4],
+    [0.15, 0.2, 0.5],
+    [0.5, 0.3, 0.2],
+];
+
+/// A car's collision boxes in its body frame (x forward, z up): centre, half sizes.
+pub const CAR_BOXES: [([f64; 3], [f64; 3]); 2] = [([0.0, 0.0, 0.62], [2.2, 0.9, 0.3]), ([-0.25, 0.0, 1.17], [1.2, 0.8, 0.27])];
+
+/// The drawn car (body shell and wheels) that NPCs and parked cars share, centred at
+/// `c` and facing `dir`.
+pub(crate) fn car_mesh(shell: &mut Mesh, wheels: &mut Mesh, c: V2, dir: V2) {
+    let n = dir.left();
+    let rect = |x: f64, y: f64, hx: f64, hy: f64| ConvexPoly::rect(c + dir * x + n * y, dir, hx, hy);
+    shell.prism(&rect(0.0, 0.0, 2.2, 0.9), 0.32, 0.92);
+    shell.prism(&rect(-0.25, 0.0, 1.2, 0.8), 0.92, 1.44);
+    for (x, y) in [(1.4, 0.82), (1.4, -0.82), (-1.4, 0.82), (-1.4, -0.82)] {
+        wheels.prism(&rect(x, y, 0.33, 0.1), 0.01, 0.67);
+    }
+}
+
 /// A triangle mesh written as an MJCF `<mesh>` asset (also used for the actors' bodies).
 #[derive(Default)]
 pub(crate) struct Mesh {
@@ -246,6 +273,7 @@ impl Town {
             ("lamp_red", [0.35, 0.05, 0.05]),
             ("lamp_yellow", [0.35, 0.3, 0.05]),
             ("lamp_green", [0.05, 0.3, 0.08]),
+            ("lot", st.road),
         ];
         let wet = wet.clamp(0.0, 1.0);
         let textures = super::textures::town_textures(st, self.spec.seed, wet);
@@ -255,7 +283,7 @@ impl Town {
         // The ground is a plane: texture repeats per metre (`texuniform`).
         let grass = format!(" texture=\"tex_grass\" texuniform=\"true\" texrepeat=\"{0} {0}\"", f(1.0 / super::textures::GRASS_M));
         for (name, c) in solid {
-            let soaked = matches!(name, "road" | "sidewalk" | "curb" | "ground");
+            let soaked = matches!(name, "road" | "sidewalk" | "curb" | "ground" | "lot");
             let (c, spec, shine) = if soaked {
                 let k = 1.0 - 0.4 * wet;
                 ([c[0] * k, c[1] * k, c[2] * k], 0.1 + 0.6 * wet, 0.2 + 0.7 * wet)
@@ -266,6 +294,8 @@ impl Town {
             // (which multiplies it) keeps only the darkening of wetness.
             let (tex, c) = match name {
                 "road" => (" texture=\"tex_asphalt\"", [1.0 - 0.4 * wet; 3]),
+                // Parking strips: the road's asphalt, a shade paler.
+                "lot" => (" texture=\"tex_asphalt\"", [1.0 - 0.4 * wet, 0.98 - 0.4 * wet, 0.95 - 0.4 * wet]),
                 "sidewalk" => (" texture=\"tex_paving\"", [1.0 - 0.4 * wet; 3]),
                 "ground" => (&*grass, [1.0 - 0.4 * wet; 3]),
                 "foliage" => (" texture=\"tex_foliage\"", [1.0; 3]),
@@ -353,6 +383,7 @@ impl Town {
         }
 
         self.emit_props(&mut e, &self.props);
+        self.emit_furniture(&mut e, &self.props);
         MjcfParts { assets: e.assets, worldbody: e.body, geoms: e.geoms, files }
     }
 
@@ -441,6 +472,125 @@ impl Town {
             mesh.write_asset(&mut e.assets, &name);
             e.geom(&format!("name=\"{name}\" type=\"mesh\" mesh=\"{name}\" material=\"{mat}\" {drawn}"));
         }
+    }
+
+    /// Lamps, kerb items, boundaries and parked cars: merged drawn meshes by material, and
+    /// a hidden collision primitive for each solid thing. Names carry the class: `furn_`
+    /// and `park_` are "other" (parked cars are scenery, not traffic).
+    fn emit_furniture(&self, e: &mut Emitter, props: &Props) {
+        let hidden = format!("contype=\"0\" conaffinity=\"{STATIC_AFFINITY}\" group=\"{COLLISION_GROUP}\"");
+        let mut merged: Vec<(String, Mesh, String)> = vec![];
+        if let Some(fu) = &self.spec.furniture {
+            let boundary_tex = if fu.boundary == super::spec::BoundaryKind::Hedge { " texture=\"tex_foliage\"" } else { "" };
+            let _ = writeln!(e.assets, "    <material name=\"furn_boundary\"{boundary_tex} rgba=\"{} 1\" specular=\"0.05\"/>", rgb(fu.boundary_colour));
+            let _ = writeln!(e.assets, "    <material name=\"furn_lamp\" rgba=\"{} 1\" specular=\"0.3\" shininess=\"0.5\"/>", rgb(fu.lamp));
+            e.assets.push_str("    <material name=\"furn_lamp_head\" rgba=\"0.92 0.9 0.8 1\" emission=\"0.4\"/>\n");
+            e.assets.push_str("    <material name=\"furn_bin\" rgba=\"0.12 0.3 0.16 1\" specular=\"0.2\"/>\n");
+            e.assets.push_str("    <material name=\"furn_hydrant\" rgba=\"0.72 0.1 0.08 1\" specular=\"0.3\"/>\n");
+            self.emit_sidewalk_furniture(e, props, fu, &hidden, &mut merged);
+        }
+        if !props.parked.is_empty() {
+            for (k, c) in CAR_PAINT.iter().enumerate() {
+                let _ = writeln!(e.assets, "    <material name=\"park_paint{k}\" rgba=\"{} 1\" specular=\"0.5\" shininess=\"0.6\"/>", rgb(*c));
+            }
+            e.assets.push_str("    <material name=\"park_tyre\" rgba=\"0.05 0.05 0.05 1\"/>\n");
+        }
+        let mut strips = Mesh::default();
+        for p in &props.parking_strips {
+            strips.prism_uv(p, 0.0, ROAD_TOP, 1.0 / super::textures::ASPHALT_M);
+        }
+        let mut shells: Vec<Mesh> = CAR_PAINT.iter().map(|_| Mesh::default()).collect();
+        let mut tyres = Mesh::default();
+        for (i, p) in props.parked.iter().enumerate() {
+            let dir = V2::from_angle(p.yaw);
+            car_mesh(&mut shells[p.paint % CAR_PAINT.len()], &mut tyres, p.pos, dir);
+            for (part, (c, size)) in ["body", "cabin"].iter().zip(CAR_BOXES) {
+                let at = p.pos + dir * c[0] + dir.left() * c[1];
+                e.geom(&format!(
+                    "name=\"park_{i}_{part}\" type=\"box\" pos=\"{} {} {}\" size=\"{} {} {}\" quat=\"{}\" {hidden}",
+                    f(at.x),
+                    f(at.y),
+                    f(c[2]),
+                    f(size[0]),
+                    f(size[1]),
+                    f(size[2]),
+                    yaw_quat(p.yaw)
+                ));
+            }
+        }
+        merged.push(("park_strips".into(), strips, "lot".into()));
+        merged.push(("park_tyres".into(), tyres, "park_tyre".into()));
+        merged.extend(shells.into_iter().enumerate().map(|(k, m)| (format!("park_shells{k}"), m, format!("park_paint{k}"))));
+        for (name, mesh, mat) in merged {
+            if mesh.is_empty() {
+                continue;
+            }
+            mesh.write_asset(&mut e.assets, &name);
+            e.geom(&format!("name=\"{name}\" type=\"mesh\" mesh=\"{name}\" material=\"{mat}\" contype=\"0\" conaffinity=\"0\""));
+        }
+    }
+
+    /// Lamps, bins, hydrants and boundaries: collision primitives now, drawn meshes into
+    /// `merged`.
+    fn emit_sidewalk_furniture(&self, e: &mut Emitter, props: &Props, fu: &super::spec::FurnitureSpec, hidden: &str, merged: &mut Vec<(String, Mesh, String)>) {
+        let octagon = |c: V2, r: f64| ConvexPoly::new((0..8).map(|k| c + V2::from_angle(k as f64 * std::f64::consts::FRAC_PI_4) * r).collect());
+        let h = fu.lamp_height;
+        let (mut lamps, mut heads) = (Mesh::default(), Mesh::default());
+        for (i, l) in props.lamps.iter().enumerate() {
+            lamps.prism(&octagon(l.pos, 0.08), 0.0, h);
+            lamps.prism(&ConvexPoly::rect(l.pos + l.arm * 0.8, l.arm, 0.8, 0.04), h - 0.12, h - 0.04);
+            heads.prism(&ConvexPoly::rect(l.pos + l.arm * 1.5, l.arm, 0.3, 0.14), h - 0.22, h - 0.08);
+            e.geom(&format!("name=\"furn_lamp{i}\" type=\"cylinder\" pos=\"{} {} {}\" size=\"0.08 {}\" {hidden}", f(l.pos.x), f(l.pos.y), f(h / 2.0), f(h / 2.0)));
+        }
+        let (mut bins, mut hydrants) = (Mesh::default(), Mesh::default());
+        for (i, k) in props.kerb_items.iter().enumerate() {
+            let (x, y) = (f(k.pos.x), f(k.pos.y));
+            match k.kind {
+                super::props::KerbKind::Bin => {
+                    let [hl, hw] = super::props::BIN_HALF;
+                    bins.prism(&ConvexPoly::rect(k.pos, k.dir, hl, hw), 0.0, 1.0);
+                    e.geom(&format!("name=\"furn_bin{i}\" type=\"box\" pos=\"{x} {y} 0.5\" size=\"{hl} {hw} 0.5\" quat=\"{}\" {hidden}", yaw_quat(k.dir.angle())));
+                }
+                super::props::KerbKind::Hydrant => {
+                    hydrants.prism(&octagon(k.pos, 0.13), 0.0, 0.6);
+                    hydrants.prism(&octagon(k.pos, 0.09), 0.6, 0.78);
+                    hydrants.prism(&ConvexPoly::rect(k.pos, k.dir, 0.22, 0.05), 0.38, 0.48);
+                    e.geom(&format!("name=\"furn_hydrant{i}\" type=\"cylinder\" pos=\"{x} {y} 0.39\" size=\"0.13 0.39\" {hidden}"));
+                }
+            }
+        }
+        let mut bounds = Mesh::default();
+        let bh = fu.boundary_height;
+        for (i, b) in props.boundaries.iter().enumerate() {
+            match fu.boundary {
+                super::spec::BoundaryKind::Fence => {
+                    // Posts about every 2 m and two rails: see-through, as a fence is.
+                    let posts = b.half_len.ceil() as usize;
+                    for k in 0..=posts {
+                        let c = b.centre + b.dir * (-b.half_len + 2.0 * b.half_len * k as f64 / posts as f64);
+                        bounds.prism(&ConvexPoly::rect(c, b.dir, 0.05, 0.05), 0.0, bh);
+                    }
+                    for z in [0.35 * bh, 0.85 * bh] {
+                        bounds.prism(&ConvexPoly::rect(b.centre, b.dir, b.half_len, 0.03), z - 0.05, z + 0.05);
+                    }
+                }
+                _ => bounds.prism_uv(&b.poly, 0.0, bh, 1.0 / super::textures::FOLIAGE_M),
+            }
+            e.geom(&format!(
+                "name=\"furn_boundary{i}\" type=\"box\" pos=\"{} {} {}\" size=\"{} 0.15 {}\" quat=\"{}\" {hidden}",
+                f(b.centre.x),
+                f(b.centre.y),
+                f(bh / 2.0),
+                f(b.half_len),
+                f(bh / 2.0),
+                yaw_quat(b.dir.angle())
+            ));
+        }
+        merged.push(("furn_lamps".into(), lamps, "furn_lamp".into()));
+        merged.push(("furn_lamp_heads".into(), heads, "furn_lamp_head".into()));
+        merged.push(("furn_bins".into(), bins, "furn_bin".into()));
+        merged.push(("furn_hydrants".into(), hydrants, "furn_hydrant".into()));
+        merged.push(("furn_boundaries".into(), bounds, "furn_boundary".into()));
     }
 
     /// A complete standalone model of the town (what `bench town mjcf` writes), its geom

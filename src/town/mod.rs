@@ -58,6 +58,12 @@ pub struct TownStats {
     pub traffic_lights: usize,
     pub buildings: usize,
     pub trees: usize,
+    pub lamps: usize,
+    /// Bins and hydrants.
+    pub kerb_items: usize,
+    /// Walls, fences or hedges between buildings.
+    pub boundaries: usize,
+    pub parked_cars: usize,
     pub geoms: usize,
 }
 
@@ -140,6 +146,10 @@ impl Town {
             traffic_lights: self.props.lights.len(),
             buildings: self.props.buildings.len(),
             trees: self.props.trees.len(),
+            lamps: self.props.lamps.len(),
+            kerb_items: self.props.kerb_items.len(),
+            boundaries: self.props.boundaries.len(),
+            parked_cars: self.props.parked.len(),
             geoms: self.mjcf_parts().geoms,
         }
     }

@@ -32,6 +32,10 @@ pub struct Node {
     pub junction: Option<usize>,
 }
 
+/// Roads whose straight part is at least this long (m) get a mid-block crossing for
+/// walkers (`actors::walkers`); furniture keeps clear of it.
+pub const MIDBLOCK_MIN: f64 = 30.0;
+
 #[derive(Debug, Clone)]
 pub struct Road {
     pub a: usize,

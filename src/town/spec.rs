@@ -17,6 +17,9 @@ pub struct TownSpec {
     pub style: StyleSpec,
     #[serde(default)]
     pub lights: LightsSpec,
+    /// Street lamps, kerbside bins and hydrants, boundary walls and parked cars; a town
+    /// without the table has none.
+    pub furniture: Option<FurnitureSpec>,
 }
 
 /// Cross-section of every road of the town.
@@ -147,6 +150,56 @@ impl Default for LightsSpec {
     }
 }
 
+/// Street furniture along the sidewalks, all placed from the town's seed.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FurnitureSpec {
+    /// Distance between street lamps along each side of a street (m); the two sides are
+    /// staggered by half of it.
+    pub lamp_spacing: f64,
+    pub lamp_height: f64,
+    pub lamp: Rgb,
+    /// Bins and fire hydrants at the kerb, per 100 m of sidewalk.
+    pub kerb_items: f64,
+    /// What closes some gaps between buildings, at their front line.
+    pub boundary: BoundaryKind,
+    pub boundary_height: f64,
+    pub boundary_colour: Rgb,
+    /// Share of the gaps between buildings that get a boundary (those without a tree).
+    pub boundary_share: f64,
+    /// Streets with a row of parked cars on a paved strip between the sidewalk and the
+    /// buildings of one side.
+    #[serde(default)]
+    pub parking: Vec<ParkingSpec>,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum BoundaryKind {
+    Wall,
+    Fence,
+    Hedge,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParkingSpec {
+    /// The road, by its two node ids, as in `roads`.
+    pub from: String,
+    pub to: String,
+    /// Which side, looking from `from` to `to`.
+    pub side: Side,
+    /// Share of the bays that hold a car.
+    pub occupancy: f64,
+}
+
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Side {
+    Left,
+    Right,
+}
+
 /// A value check that failed: the dotted path of the field and what is wrong with it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FieldError {
@@ -271,6 +324,24 @@ impl TownSpec {
             }
             if !(self.lights.setback.is_finite() && self.lights.setback >= 0.0) {
                 return Err(fe("lights.setback", format!("must be >= 0, got {}", self.lights.setback)));
+            }
+        }
+        if let Some(fu) = &self.furniture {
+            positive("furniture.lamp_spacing", fu.lamp_spacing)?;
+            positive("furniture.lamp_height", fu.lamp_height)?;
+            positive("furniture.boundary_height", fu.boundary_height)?;
+            rgb("furniture.lamp", fu.lamp)?;
+            rgb("furniture.boundary_colour", fu.boundary_colour)?;
+            unit("furniture.boundary_share", fu.boundary_share)?;
+            if !(fu.kerb_items.is_finite() && fu.kerb_items >= 0.0) {
+                return Err(fe("furniture.kerb_items", format!("must be >= 0, got {}", fu.kerb_items)));
+            }
+            for (i, p) in fu.parking.iter().enumerate() {
+                unit(&format!("furniture.parking[{i}].occupancy"), p.occupancy)?;
+                let joins = |r: &RoadEdgeSpec| (r.from == p.from && r.to == p.to) || (r.from == p.to && r.to == p.from);
+                if !self.roads.iter().any(joins) {
+                    return Err(fe(format!("furniture.parking[{i}]"), format!("no road joins '{}' and '{}'", p.from, p.to)));
+                }
             }
         }
         Ok(())

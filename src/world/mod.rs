@@ -171,12 +171,14 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], cap
         rgb(w.sky_top),
         rgb(w.sky_horizon)
     );
+    let (rain_asset, rain_body) = rain_mjcf(w);
     s.push_str(&parts.assets);
     s.push_str(&actor_assets);
+    s.push_str(&rain_asset);
     s.push_str("  </asset>\n  <worldbody>\n");
     s.push_str(&parts.worldbody);
     s.push_str(&actor_bodies);
-    s.push_str(&rain_mjcf(w));
+    s.push_str(&rain_body);
     s.push_str("  </worldbody>\n</mujoco>\n");
     let mut files = parts.files;
     files.push(("vehicle.xml".into(), vehicle.into_bytes()));
@@ -199,25 +201,38 @@ const RAIN_BOX: [f64; 3] = [30.0, 16.0, 6.0];
 /// Fall speed of the streak field (m per control step).
 const RAIN_FALL: f64 = 0.8;
 
-/// Rain as thin translucent streaks on a mocap body that the world keeps around the car.
+/// Streaks per unit of `Weather::rain` (heavy rain is 1, soft rain 0.4), and the radius
+/// around the car (m) kept free of them.
+const RAIN_STREAKS: f64 = 2500.0;
+const RAIN_CLEAR: f64 = 3.0;
+
+/// Rain as thin translucent streaks on a mocap body that the world keeps around the car:
+/// one merged mesh (one draw call, however dense the rain), returned as (asset, body).
 /// Streak positions are fixed by the weather id, so a weather always rains the same way.
-fn rain_mjcf(w: &Weather) -> String {
-    let n = (w.rain * 400.0).round() as usize;
+fn rain_mjcf(w: &Weather) -> (String, String) {
+    let n = (w.rain * RAIN_STREAKS).round() as usize;
     if n == 0 {
-        return String::new();
+        return (String::new(), String::new());
     }
     let mut rng = crate::rng::Rng::new(w.id as u64, 0x7261_696e);
-    let mut s = String::from("    <body name=\"rain\" mocap=\"true\">\n");
-    for i in 0..n {
+    let mut mesh = crate::town::mjcf::Mesh::default();
+    let thin = 0.006;
+    for _ in 0..n {
         let (x, y, z) = (rng.uniform(-RAIN_BOX[0] / 2.0, RAIN_BOX[0] / 2.0), rng.uniform(-RAIN_BOX[1] / 2.0, RAIN_BOX[1] / 2.0), rng.uniform(0.0, RAIN_BOX[2]));
-        let _ = writeln!(
-            s,
-            "      <geom name=\"rain_{i}\" type=\"capsule\" fromto=\"{x:.2} {y:.2} {z:.2} {x:.2} {y:.2} {:.2}\" size=\"0.008\" rgba=\"0.75 0.78 0.85 0.35\" contype=\"0\" conaffinity=\"0\" group=\"{WEATHER_GROUP}\"/>",
-            z + 0.5
-        );
+        // None right at the cameras, where one streak would be a bar across the image.
+        if x.hypot(y) < RAIN_CLEAR {
+            continue;
+        }
+        let streak = crate::town::geom::ConvexPoly::new(vec![v2(x - thin, y - thin), v2(x + thin, y - thin), v2(x + thin, y + thin), v2(x - thin, y + thin)]);
+        mesh.prism(&streak, z, z + rng.uniform(0.35, 0.6));
     }
-    s.push_str("    </body>\n");
-    s
+    let mut asset = String::new();
+    mesh.write_asset(&mut asset, "rain_streaks");
+    let _ = writeln!(asset, "    <material name=\"rain\" rgba=\"0.75 0.78 0.85 0.35\" specular=\"0.5\"/>");
+    let body = format!(
+        "    <body name=\"rain\" mocap=\"true\">\n      <geom name=\"rain_streaks\" type=\"mesh\" mesh=\"rain_streaks\" material=\"rain\" contype=\"0\" conaffinity=\"0\" group=\"{WEATHER_GROUP}\"/>\n    </body>\n"
+    );
+    (asset, body)
 }
 
 /// Model indices the world reads and writes each step.
