@@ -160,6 +160,7 @@ enum Cmd {
         train_iters: usize,
         /// Print one JSON object (keys: physics_steps_per_s, center_rgbd_200x88_fps,
         /// center_rgbd_200x88_no_shadows_fps, center_rgbd_200x88_heavy_rain_fps,
+        /// depth_train_samples_per_s, depth_infer_ms, depth_parameters,
         /// three_cams_rgbd_200x88_fps, center_rgbd_800x600_fps, three_cams_all_200x88_fps,
         /// learned_closed_loop_fps_1_job, learned_closed_loop_fps_2_jobs,
         /// learned_split_ms, cil_sized_parameters, torch_threads_fps,

@@ -43,6 +43,11 @@ pub struct PerfReport {
     /// through the loader, with as many torch threads as cores (the goal: at least
     /// PyTorch 2.15's on the same machine, `../shared/bench/pytorch_cil_reference.py`).
     pub train_ef_samples_per_s: f64,
+    /// The monocular depth estimator (`learn::depth`): training at batch 32, batch-1
+    /// inference, parameters.
+    pub depth_train_samples_per_s: f64,
+    pub depth_infer_ms: f64,
+    pub depth_parameters: usize,
     /// Batch-1 inference of the early-fusion network (ms, post-processing included).
     pub infer_ef_ms: f64,
     /// Per variant: training samples/s and the loader's alone.
@@ -159,6 +164,9 @@ pub fn run(town: Arc<Town>, steps: usize, learned_episodes: usize, lp: &LearnPer
     Ok(PerfReport {
         train_ef_samples_per_s: learn.training["ef"].samples_per_s,
         infer_ef_ms: learn.inference_ms["ef"],
+        depth_train_samples_per_s: learn.depth.train_samples_per_s,
+        depth_infer_ms: learn.depth.infer_ms,
+        depth_parameters: learn.depth.parameters,
         training: learn.training,
         inference_ms: learn.inference_ms,
         learn_threads: learn.threads,
@@ -187,6 +195,7 @@ pub struct Learning {
     pub inference_ms: std::collections::BTreeMap<String, f64>,
     pub threads: usize,
     pub data: String,
+    pub depth: crate::learn::depth::DepthSpeed,
 }
 
 /// Training throughput (real data, the real loader and optimiser) and batch-1 inference
@@ -230,8 +239,9 @@ pub fn learning(lp: &LearnPerf) -> Result<Learning, PerfError> {
         });
         inference_ms.insert(name.clone(), ms);
     }
+    let depth = crate::learn::depth::time_depth(&files, 32, 2, lp.train_iters.max(1) * 4)?;
     let _ = std::fs::remove_dir_all(&tmp);
-    Ok(Learning { training, inference_ms, threads, data: label })
+    Ok(Learning { training, inference_ms, threads, data: label, depth })
 }
 
 struct Learned {
@@ -323,6 +333,7 @@ impl PerfReport {
         for (k, t) in &self.training {
             s.push_str(&format!("  {k:4} {:8.1} samples/s (loader alone {:8.1} samples/s), batch-1 inference {:6.2} ms\n", t.samples_per_s, t.loader_samples_per_s, self.inference_ms[k]));
         }
+        s.push_str(&format!("depth estimator ({} parameters): training {:.1} samples/s at batch 32, batch-1 inference {:.2} ms\n", self.depth_parameters, self.depth_train_samples_per_s, self.depth_infer_ms));
         s
     }
 }

@@ -517,3 +517,112 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     }
     std::fs::remove_dir_all(&d).ok();
 }
+
+/// A one-line failure of `bench` whose message contains every one of `parts`.
+fn fails_with(out: &std::process::Output, parts: &[&str]) {
+    assert_eq!(out.status.code(), Some(1), "stdout: {}", String::from_utf8_lossy(&out.stdout));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(parts.iter().all(|p| err.contains(p)) && err.trim().lines().count() == 1, "{err}");
+}
+
+/// Monocular depth end to end on real images: `bench train-depth` lowers the loss,
+/// `bench depth-eval` scores the held-out rows, est-ef trains on the estimate and drives
+/// with it in the loop (its own estimator, the exported one, any TorchScript stand-in),
+/// and wrong models or a changed estimator are one-line errors.
+#[test]
+fn the_depth_estimator_trains_scores_and_drives_est_ef() {
+    let d = tmp("depth");
+    let data = d.join("data");
+    ok(&bench(&["collect", "--town", "town1", "--hours", "0.003", "--seed", "209", "--vehicles", "0", "--pedestrians", "0", "--out", data.to_str().unwrap()]));
+    // The split holds out episodes by file name: name the second file an episode-9
+    // file, so the one route gives training rows and held-out rows.
+    std::fs::rename(data.join("data_00000_001.h5"), data.join("data_00009_000.h5")).unwrap();
+    let cfg = d.join("depth.toml");
+    std::fs::write(&cfg, "lr = 1e-3\nlr_halve_every = 1000\nbatch = 8\niters = 40\nvalidate_every = 20\ncheckpoint_every = 10\nvalidation_rows = 16\nseed = 1\n").unwrap();
+    let depth = d.join("depth");
+    let train_depth = |iters: &str| bench(&["train-depth", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap(), "--out", depth.to_str().unwrap(), "--threads", "2", "--iters", iters]);
+    ok(&train_depth("40"));
+    let log = std::fs::read_to_string(depth.join("log.csv")).unwrap();
+    let rows: Vec<Vec<String>> = log.lines().skip(1).map(|l| l.split(',').map(String::from).collect()).collect();
+    assert_eq!(rows.len(), 40);
+    let mean = |r: &[Vec<String>]| r.iter().map(|x| x[1].parse::<f64>().unwrap()).sum::<f64>() / r.len() as f64;
+    assert!(mean(&rows[32..]) < 0.7 * mean(&rows[..8]), "L1 log-depth {:.3} -> {:.3}", mean(&rows[..8]), mean(&rows[32..]));
+    assert!(rows[39][3].parse::<f64>().is_ok(), "held-out abs-rel at the validation point");
+    assert!(depth.join("loss.png").exists());
+    assert!(String::from_utf8_lossy(&train_depth("40").stdout).contains("already trained"));
+
+    // depth-eval: the held-out rows, per weather and per town, and a contact sheet.
+    let out = bench(&["depth-eval", "--model", depth.to_str().unwrap(), "--data", data.to_str().unwrap(), "--json"]);
+    ok(&out);
+    let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let all = &e["overall"];
+    let held_out = mjdrive::dataset::Chunk::read(&data.join("data_00009_000.h5")).unwrap().camera.len();
+    assert_eq!(all["frames"].as_u64(), Some(held_out as u64));
+    let m = |k: &str| all[k].as_f64().unwrap();
+    assert!(m("abs_rel") > 0.0 && m("abs_rel") < 1.0 && m("rmse") > 0.0, "{all}");
+    assert!(m("delta1") <= m("delta2") && m("delta2") <= m("delta3") && m("delta3") <= 1.0, "{all}");
+    assert_eq!(e["weathers"]["w1"]["frames"], all["frames"]);
+    assert_eq!(e["towns"]["town1"]["frames"], all["frames"]);
+    assert!(e["test_weathers"].is_null() && !e["train_weathers"].is_null());
+    assert!(depth.join("contact.png").exists() && depth.join("depth-eval.json").exists());
+
+    // est-ef: trained on the estimate (no depth model: refused), recorded with it.
+    let tcfg = d.join("tiny.toml");
+    std::fs::write(&tcfg, "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 10\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 10\ncheckpoint_every = 10\nvalidation_rows = 8\nseed = 2\n").unwrap();
+    let est = d.join("est-ef");
+    let train = |extra: &[&str]| bench(&[&["train", "--model", "est-ef", "--data", data.to_str().unwrap(), "--config", tcfg.to_str().unwrap(), "--out", est.to_str().unwrap(), "--threads", "2"], extra].concat());
+    fails_with(&train(&[]), &["est-ef", "--depth-model"]);
+    ok(&train(&["--depth-model", depth.to_str().unwrap()]));
+    let spec: mjdrive::learn::train::ModelSpec = serde_json::from_str(&std::fs::read_to_string(est.join("model.json")).unwrap()).unwrap();
+    assert!(spec.variant.estimated && spec.depth_model.as_ref().is_some_and(|r| r.files.iter().any(|f| f.path.ends_with("last.ot"))));
+
+    // The export carries the estimator: it reads rgb only and matches the Rust model.
+    let pt = d.join("est-ef.pt");
+    ok(&bench(&["export", "--model", est.to_str().unwrap(), "-o", pt.to_str().unwrap()]));
+    assert_eq!(std::fs::read_to_string(pt.with_extension("json")).unwrap().replace([' ', '\n'], ""), r#"{"images":["rgb"],"dtype":"uint8"}"#);
+    {
+        let _g = torch_rng();
+        let t = mjdrive::agents::cil::Trained::open(&est).unwrap();
+        let module = tch::CModule::load(&pt).unwrap();
+        tch::manual_seed(5);
+        let rgb = (tch::Tensor::rand([1, 3, 88, 200], (tch::Kind::Float, tch::Device::Cpu)) * 255.0).to_kind(tch::Kind::Uint8);
+        let est_depth = t.depth_model().unwrap().channel(&rgb).unwrap();
+        let (speed, cmd) = (tch::Tensor::from_slice(&[4.0f32]).view([1, 1]), tch::Tensor::from_slice(&[2i64]));
+        let a = t.act(&tch::Tensor::cat(&[&rgb, &est_depth], 1), &speed, &cmd);
+        let b = tch::no_grad(|| module.forward_ts(&[rgb, speed, cmd])).unwrap();
+        assert!((&a - &b).abs().max().double_value(&[]) < 1e-5);
+    }
+
+    // It drives with its estimator, with the exported estimator, and never sees depth.
+    let depth_pt = d.join("depth.pt");
+    ok(&bench(&["export", "--model", depth.to_str().unwrap(), "-o", depth_pt.to_str().unwrap()]));
+    let suite = short_suite(&d);
+    let run = |out: &str, extra: &[&str]| {
+        let agent = format!("cil:{}", est.display());
+        bench(&[&["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--agent", &agent, "--out", d.join(out).to_str().unwrap()], extra].concat())
+    };
+    let ts_depth = format!("torchscript:{}", depth_pt.display());
+    for (out, extra) in [("own", vec![]), ("exported", vec!["--depth-model", ts_depth.as_str()])] {
+        ok(&run(out, &extra));
+        let res = mjdrive::bench::report::load(&d.join(out)).unwrap();
+        assert!(res.agent.rig.images.rgb && !res.agent.rig.images.active_depth && !res.agent.rig.images.depth, "{out}");
+        assert!(res.agent.models.iter().any(|m| m.path.ends_with(if out == "own" { "depth/last.ot" } else { "depth.pt" })), "{out}: {:?}", res.agent.models);
+        let recs = mjdrive::bench::runner::read_records(&d.join(out).join("episodes.jsonl")).unwrap();
+        assert!(recs.len() == 1 && !recs[0].ending.starts_with("failed"), "{out}");
+    }
+    assert!(mjdrive::bench::report::load(&d.join("exported")).unwrap().agent.name.ends_with(&format!("+depth={ts_depth}")));
+
+    // A depth model of the wrong shape, --depth-model for a driver that reads depth, and
+    // an estimator that changed since est-ef was trained: one-line errors.
+    let wrong = d.join("wrong.pt");
+    {
+        let mut f = |inp: &[tch::Tensor]| vec![inp[0].to_kind(tch::Kind::Float)];
+        let ins = [tch::Tensor::zeros([1, 3, 88, 200], (tch::Kind::Uint8, tch::Device::Cpu))];
+        tch::CModule::create_by_tracing("Wrong", "forward", &ins, &mut f).unwrap().save(&wrong).unwrap();
+    }
+    fails_with(&run("never", &["--depth-model", &format!("torchscript:{}", wrong.display())]), &["wrong.pt", "wrong signature", "[1, 3, 88, 200]"]);
+    fails_with(&bench(&["run", "--condition", "training", "--agent", "expert", "--depth-model", depth.to_str().unwrap(), "--out", d.join("never").to_str().unwrap()]), &["--depth-model", "expert"]);
+    ok(&train_depth("41"));
+    fails_with(&run("never", &[]), &["changed since training"]);
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -327,6 +327,52 @@ pub fn write_depth_curves(out: &Path) -> Result<(), TrainError> {
     crate::chart::save(&img, &path).map_err(|e| TrainError::Checkpoint { path: path.display().to_string(), msg: e.to_string() })
 }
 
+/// The depth estimator's speed, for `bench perf`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct DepthSpeed {
+    /// Training iterations of batch `batch` through the real loader and Adam.
+    pub train_samples_per_s: f64,
+    pub batch: usize,
+    /// Batch-1 inference, uint8 RGB in, metres out.
+    pub infer_ms: f64,
+    pub parameters: usize,
+}
+
+/// Times `iters` training iterations of batch `batch` on `files` after `warmup`, and
+/// batch-1 inference; uses torch's current thread count.
+pub fn time_depth(files: &[PathBuf], batch: usize, warmup: usize, iters: usize) -> Result<DepthSpeed, TrainError> {
+    let mut loader = Prefetch::new(Loader::open(files, Needs { rgb: true, depth: true, seg: false }, 0)?.uniform(), 0, batch);
+    let vs = nn::VarStore::new(tch::Device::Cpu);
+    let net = DepthNet::new(&vs.root());
+    let mut vars = vs.trainable_variables();
+    let mut adam = Adam::new(&vars);
+    let total = (warmup + iters) as u64;
+    let mut t0 = std::time::Instant::now();
+    for k in 0..total {
+        if k == warmup as u64 {
+            t0 = std::time::Instant::now();
+        }
+        let b = loader.get(k, (k + 1 < total).then_some(k + 1))?;
+        let (l, _) = depth_loss(&net, b.rgb.as_ref().expect("rgb"), b.depth.as_ref().expect("depth"), true);
+        l.backward();
+        adam.step(&mut vars, k + 1, 1e-3);
+    }
+    let train = (iters * batch) as f64 / t0.elapsed().as_secs_f64();
+    let x = Tensor::zeros([1, 3, H as i64, W as i64], (Kind::Uint8, tch::Device::Cpu));
+    let n = 50;
+    let infer_ms = tch::no_grad(|| {
+        for _ in 0..5 {
+            let _ = metres_of(&net, &x);
+        }
+        let t = std::time::Instant::now();
+        for _ in 0..n {
+            let _ = metres_of(&net, &x);
+        }
+        1000.0 * t.elapsed().as_secs_f64() / n as f64
+    });
+    Ok(DepthSpeed { train_samples_per_s: train, batch, infer_ms, parameters: vs.variables().values().map(|t| t.numel()).sum() })
+}
+
 /// What a TorchScript depth model returns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
