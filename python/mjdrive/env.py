@@ -60,15 +60,17 @@ class DrivingEnv(gym.Env):
         traffic: "none" or "dynamic" (the suite's counts); vehicles/pedestrians override.
         privileged: add the expert's action and the route ahead to `info`.
         render_mode: None or "rgb_array" (the centre camera at 400x300).
+        shadows: the sun's shadows in the sun weathers (False: as `--no-shadows`,
+            about 2.5 times faster rendering there).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, town="town1", weather=1, cameras=("center",), images=("rgb",), traffic="none", vehicles=None, pedestrians=None, privileged=False, render_mode=None):
+    def __init__(self, town="town1", weather=1, cameras=("center",), images=("rgb",), traffic="none", vehicles=None, pedestrians=None, privileged=False, render_mode=None, shadows=True):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r} (None, 'rgb_array')")
         self.render_mode = render_mode
-        self._core = _core.Env(town, weather, list(cameras), list(images), traffic, vehicles, pedestrians, privileged)
+        self._core = _core.Env(town, weather, list(cameras), list(images), traffic, vehicles, pedestrians, privileged, bool(shadows))
         self._closed = False
         obs = {}
         for cam in cameras:

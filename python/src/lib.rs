@@ -104,6 +104,8 @@ fn ending_name(e: &Ending) -> String {
 struct Env {
     town: Arc<Town>,
     weather: u32,
+    /// The sun weathers' shadows (`Weather::shadowed`).
+    shadows: bool,
     rig: Rig,
     traffic: TrafficCounts,
     privileged: bool,
@@ -129,7 +131,7 @@ impl Env {
         if self.world.is_some() && self.weather == weather {
             return Ok(());
         }
-        let w = Weather::by_id(weather).map_err(value_err)?;
+        let w = Weather::by_id(weather).map_err(value_err)?.shadowed(self.shadows);
         let mut mounts = self.rig.mounts().map_err(value_err)?;
         if !mounts.iter().any(|m| m.name == "center") {
             mounts.insert(0, CameraMount::protocol_set()[0].clone());
@@ -194,9 +196,10 @@ impl Env {
 #[pymethods]
 impl Env {
     #[new]
-    #[pyo3(signature = (town, weather = 1, cameras = vec!["center".to_string()], images = vec!["rgb".to_string()], traffic = "none", vehicles = None, pedestrians = None, privileged = false))]
+    #[pyo3(signature = (town, weather = 1, cameras = vec!["center".to_string()], images = vec!["rgb".to_string()], traffic = "none", vehicles = None, pedestrians = None, privileged = false, shadows = true))]
     #[allow(clippy::too_many_arguments)]
-    fn new(town: &str, weather: u32, cameras: Vec<String>, images: Vec<String>, traffic: &str, vehicles: Option<usize>, pedestrians: Option<usize>, privileged: bool) -> PyResult<Env> {
+    #[allow(clippy::too_many_arguments)]
+    fn new(town: &str, weather: u32, cameras: Vec<String>, images: Vec<String>, traffic: &str, vehicles: Option<usize>, pedestrians: Option<usize>, privileged: bool, shadows: bool) -> PyResult<Env> {
         let town = Arc::new(Town::resolve(town).map_err(value_err)?);
         let rig = rig_of(&cameras, &images)?;
         let base = match traffic {
@@ -206,7 +209,7 @@ impl Env {
         };
         let traffic = TrafficCounts { vehicles: vehicles.unwrap_or(base.vehicles), pedestrians: pedestrians.unwrap_or(base.pedestrians) };
         Weather::by_id(weather).map_err(value_err)?;
-        Ok(Env { town, weather, rig, traffic, privileged, world: None, renderer: None, state: None, expert: Expert::new(), events: EventCounts::default(), closed: false })
+        Ok(Env { town, weather, shadows, rig, traffic, privileged, world: None, renderer: None, state: None, expert: Expert::new(), events: EventCounts::default(), closed: false })
     }
 
     /// Starts an episode: route `route` (a seeded random route; default: the seed) or
@@ -357,16 +360,17 @@ impl Agent for PyPolicy {
 /// Runs the suite (a condition or `all`) with a Python policy through the Rust runner,
 /// writing the same run folder as `bench run` (resumable); returns results.json's text.
 #[pyfunction]
-#[pyo3(signature = (policy, condition, out, jobs = 1, suite = "corl2017", tasks = None, episodes_limit = None, repeats = 1, cameras = vec!["center".to_string()], images = vec!["rgb".to_string()], name = "policy"))]
+#[pyo3(signature = (policy, condition, out, jobs = 1, suite = "corl2017", tasks = None, episodes_limit = None, repeats = 1, cameras = vec!["center".to_string()], images = vec!["rgb".to_string()], name = "policy", shadows = true))]
 #[allow(clippy::too_many_arguments)]
-fn run_benchmark(py: Python<'_>, policy: Py<PyAny>, condition: &str, out: &str, jobs: usize, suite: &str, tasks: Option<Vec<String>>, episodes_limit: Option<usize>, repeats: u32, cameras: Vec<String>, images: Vec<String>, name: &str) -> PyResult<String> {
+fn run_benchmark(py: Python<'_>, policy: Py<PyAny>, condition: &str, out: &str, jobs: usize, suite: &str, tasks: Option<Vec<String>>, episodes_limit: Option<usize>, repeats: u32, cameras: Vec<String>, images: Vec<String>, name: &str, shadows: bool) -> PyResult<String> {
     if jobs == 0 {
         return Err(PyValueError::new_err("jobs must be at least 1"));
     }
     let rig = rig_of(&cameras, &images)?;
     let s = Suite::resolve(suite).map_err(value_err)?;
     let agent_name = format!("python:{name}");
-    let cfg = RunConfig::new(&s, suite, condition, tasks.as_deref(), repeats, &agent_name, episodes_limit, None).map_err(value_err)?;
+    let mut cfg = RunConfig::new(&s, suite, condition, tasks.as_deref(), repeats, &agent_name, episodes_limit, None).map_err(value_err)?;
+    cfg.shadows = shadows;
     let dir = std::path::Path::new(out);
     let rd = RunDir::open(dir, &cfg).map_err(value_err)?;
     let planned = runner::plan(&s, &cfg).map_err(value_err)?.len();

@@ -205,3 +205,15 @@ def test_an_exception_in_the_policy_stops_the_run_and_records_nothing(tmp_path):
     assert "no such sensor" in str(e.value) and "\n" not in str(e.value)
     log = tmp_path / "run" / "episodes.jsonl"
     assert not log.exists() or log.read_text() == "", "the failed episode is not recorded"
+
+
+def test_shadows_can_be_left_out_and_only_the_picture_changes():
+    def first(shadows):
+        env = mjdrive.DrivingEnv(town="town1", weather=1, images=("rgb", "seg"), shadows=shadows)
+        obs, _ = env.reset(seed=3)
+        env.close()
+        return obs
+    lit, flat = first(True), first(False)
+    assert np.array_equal(lit["seg"], flat["seg"])
+    # The sun's shadows darken part of the picture.
+    assert lit["rgb"].astype(float).mean() < flat["rgb"].astype(float).mean() - 0.5
