@@ -215,5 +215,6 @@ def test_shadows_can_be_left_out_and_only_the_picture_changes():
         return obs
     lit, flat = first(True), first(False)
     assert np.array_equal(lit["seg"], flat["seg"])
-    # The sun's shadows darken part of the picture.
-    assert lit["rgb"].astype(float).mean() < flat["rgb"].astype(float).mean() - 0.5
+    # The sun's shadows change the picture (shaded pixels; the Rust tests check where).
+    changed = np.abs(lit["rgb"].astype(int) - flat["rgb"].astype(int)).max(axis=2) > 10
+    assert changed.mean() > 0.02, changed.mean()
