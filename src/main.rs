@@ -51,6 +51,38 @@ impl LearnedArgs {
     }
 }
 
+/// How a training run goes (`bench train`, `bench train-depth`).
+#[derive(clap::Args, Clone, Copy)]
+struct TrainRunArgs {
+    /// Override the config's iterations, batch size and seed.
+    #[arg(long)]
+    iters: Option<u64>,
+    #[arg(long)]
+    batch: Option<usize>,
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Torch threads (1 makes training bitwise reproducible).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Where the network trains: cpu, cuda (needs a CUDA libtorch), auto.
+    #[arg(long, value_enum, default_value = "cpu")]
+    device: DeviceArg,
+}
+
+impl TrainRunArgs {
+    /// Applies the overrides to a config's (iters, batch, seed) and sets the threads.
+    fn apply(&self, iters: &mut u64, batch: &mut usize, seed: &mut u64) -> Result<tch::Device> {
+        *iters = self.iters.unwrap_or(*iters);
+        *batch = self.batch.unwrap_or(*batch);
+        *seed = self.seed.unwrap_or(*seed);
+        if let Some(t) = self.threads {
+            anyhow::ensure!(t > 0, "--threads must be at least 1");
+            tch::set_num_threads(t as i32);
+        }
+        Ok(Device::from(self.device).tch())
+    }
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// Drive one episode on random route N of a town (a seeded start and goal on road
@@ -354,19 +386,8 @@ enum Cmd {
         /// Model folder.
         #[arg(long)]
         out: PathBuf,
-        /// Override the config's iterations, batch size and seed.
-        #[arg(long)]
-        iters: Option<u64>,
-        #[arg(long)]
-        batch: Option<usize>,
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Torch threads (1 makes training bitwise reproducible).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Where the network trains: cpu, cuda (needs a CUDA libtorch), auto.
-        #[arg(long, value_enum, default_value = "cpu")]
-        device: DeviceArg,
+        #[command(flatten)]
+        run: TrainRunArgs,
     },
     /// Train the monocular depth estimator (RGB network view in, active depth out) on a
     /// dataset; resumable like `bench train`. Writes model.json, last.ot, adam.ot,
@@ -381,19 +402,8 @@ enum Cmd {
         /// Model folder.
         #[arg(long)]
         out: PathBuf,
-        /// Override the config's iterations, batch size and seed.
-        #[arg(long)]
-        iters: Option<u64>,
-        #[arg(long)]
-        batch: Option<usize>,
-        #[arg(long)]
-        seed: Option<u64>,
-        /// Torch threads.
-        #[arg(long)]
-        threads: Option<usize>,
-        /// Where the network trains: cpu, cuda (needs a CUDA libtorch), auto.
-        #[arg(long, value_enum, default_value = "cpu")]
-        device: DeviceArg,
+        #[command(flatten)]
+        run: TrainRunArgs,
     },
     /// Score a depth model on the held-out episodes of datasets: abs-rel, sq-rel, RMSE,
     /// RMSE-log and delta < 1.25, 1.25^2, 1.25^3 in metres against the true depth within
@@ -662,7 +672,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Suite { cmd } => suite_cmd(cmd),
         Cmd::Collect { town, weathers, hours, out, agent, jobs, seed, vehicles, pedestrians, no_shadows } => collect(&town, weathers, hours, &out, &agent, jobs, seed, TrafficCounts { vehicles, pedestrians }, !no_shadows),
         Cmd::Dataset { cmd } => dataset(cmd),
-        Cmd::Train { model, depth_model, data, config, out, iters, batch, seed, threads, device } => {
+        Cmd::Train { model, depth_model, data, config, out, run } => {
             use mjdrive::learn::{net::Variant, train};
             let v = Variant::parse(&model).map_err(|e| anyhow::anyhow!("--model: {e}"))?;
             let depth = match depth_model {
@@ -670,13 +680,7 @@ fn run(cli: Cli) -> Result<()> {
                 None => None,
             };
             let mut cfg = train::TrainConfig::load(&config)?;
-            cfg.iters = iters.unwrap_or(cfg.iters);
-            cfg.batch = batch.unwrap_or(cfg.batch);
-            cfg.seed = seed.unwrap_or(cfg.seed);
-            if let Some(t) = threads {
-                anyhow::ensure!(t > 0, "--threads must be at least 1");
-                tch::set_num_threads(t as i32);
-            }
+            let device = run.apply(&mut cfg.iters, &mut cfg.batch, &mut cfg.seed)?;
             let bar = progress_bar(cfg.iters, "{bar:40} {pos}/{len} iterations, {msg}, ETA {eta}");
             let mut drive = |iter: u64, weights: &Path| -> std::result::Result<train::DrivingScore, String> {
                 let dv = cfg.driving.as_ref().expect("validate is passed only with a driving config");
@@ -686,7 +690,7 @@ fn run(cli: Cli) -> Result<()> {
                 Ok(score)
             };
             let validate: Option<train::Validate> = if cfg.driving.is_some() { Some(&mut drive) } else { None };
-            let rows = train::train(&v, &data, &cfg, &out, Device::from(device).tch(), depth.as_ref(), &mut |r| {
+            let rows = train::train(&v, &data, &cfg, &out, device, depth.as_ref(), &mut |r| {
                 bar.set_position(r.iter);
                 bar.set_message(format!("loss {:.4}, {:.0} samples/s", r.loss, r.samples_per_s));
             }, validate)?;
@@ -697,18 +701,12 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::TrainDepth { data, config, out, iters, batch, seed, threads, device } => {
+        Cmd::TrainDepth { data, config, out, run } => {
             use mjdrive::learn::depth;
             let mut cfg = depth::DepthConfig::load(&config)?;
-            cfg.iters = iters.unwrap_or(cfg.iters);
-            cfg.batch = batch.unwrap_or(cfg.batch);
-            cfg.seed = seed.unwrap_or(cfg.seed);
-            if let Some(t) = threads {
-                anyhow::ensure!(t > 0, "--threads must be at least 1");
-                tch::set_num_threads(t as i32);
-            }
+            let device = run.apply(&mut cfg.iters, &mut cfg.batch, &mut cfg.seed)?;
             let bar = progress_bar(cfg.iters, "{bar:40} {pos}/{len} iterations, {msg}, ETA {eta}");
-            let rows = depth::train_depth(&data, &cfg, &out, Device::from(device).tch(), &mut |r| {
+            let rows = depth::train_depth(&data, &cfg, &out, device, &mut |r| {
                 bar.set_position(r.iter);
                 bar.set_message(format!("L1 log-depth {:.4}, {:.0} samples/s", r.loss, r.samples_per_s));
             })?;

@@ -540,8 +540,15 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     let cfg = d.join("depth.toml");
     std::fs::write(&cfg, "lr = 1e-3\nlr_halve_every = 1000\nbatch = 8\niters = 40\nvalidate_every = 20\ncheckpoint_every = 10\nvalidation_rows = 16\nseed = 1\n").unwrap();
     let depth = d.join("depth");
-    let train_depth = |iters: &str| bench(&["train-depth", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap(), "--out", depth.to_str().unwrap(), "--threads", "2", "--iters", iters]);
+    let train_into = |out: &Path, iters: &str| bench(&["train-depth", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "1", "--iters", iters]);
+    let train_depth = |iters: &str| train_into(&depth, iters);
     ok(&train_depth("40"));
+    // Stopped at 20 and resumed: the same curve, as `bench train`'s.
+    let halves = d.join("halves");
+    ok(&train_into(&halves, "20"));
+    ok(&train_into(&halves, "40"));
+    let losses = |dir: &Path| std::fs::read_to_string(dir.join("log.csv")).unwrap().lines().map(|l| l.split(',').nth(1).unwrap().to_string()).collect::<Vec<_>>();
+    assert_eq!(losses(&halves), losses(&depth), "a resumed depth run follows the same curve");
     let log = std::fs::read_to_string(depth.join("log.csv")).unwrap();
     let rows: Vec<Vec<String>> = log.lines().skip(1).map(|l| l.split(',').map(String::from).collect()).collect();
     assert_eq!(rows.len(), 40);

@@ -21,7 +21,7 @@
 //! `FILE.json` (or a method `mjdrive_config() -> str`) says `{"output": "active_depth"}`.
 
 use super::data::{Loader, Needs};
-use super::train::{Adam, Prefetch, TrainError, copy_named, save_tensors};
+use super::train::{Adam, Folder, Prefetch, TrainError, check_schedule, halved, load_checked, load_config};
 use crate::agents::ModelFile;
 use crate::dataset::{DatasetError, H, W};
 use crate::sensors::depth::MAX_M;
@@ -129,25 +129,15 @@ pub struct DepthConfig {
 
 impl DepthConfig {
     pub fn load(path: &Path) -> Result<DepthConfig, TrainError> {
-        let text = std::fs::read_to_string(path).map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
-        let c: DepthConfig = toml::from_str(&text).map_err(|e| TrainError::Config(format!("{}: {}", path.display(), crate::store::toml_error(&text, &e))))?;
-        c.validate().map_err(|m| TrainError::Config(format!("{}: {m}", path.display())))?;
-        Ok(c)
+        load_config(path, DepthConfig::validate)
     }
 
     pub fn validate(&self) -> Result<(), String> {
-        let pos = |name: &str, ok: bool| if ok { Ok(()) } else { Err(format!("{name} must be > 0")) };
-        pos("lr", self.lr.is_finite() && self.lr > 0.0)?;
-        pos("lr_halve_every", self.lr_halve_every > 0)?;
-        pos("batch", self.batch > 0)?;
-        pos("iters", self.iters > 0)?;
-        pos("validate_every", self.validate_every > 0)?;
-        pos("checkpoint_every", self.checkpoint_every > 0)?;
-        pos("validation_rows", self.validation_rows > 0)
+        check_schedule(self.lr, &[("lr_halve_every", self.lr_halve_every), ("batch", self.batch as u64), ("iters", self.iters), ("validate_every", self.validate_every), ("checkpoint_every", self.checkpoint_every), ("validation_rows", self.validation_rows as u64)])
     }
 
     fn lr_at(&self, iter: u64) -> f64 {
-        self.lr * 0.5f64.powi((iter / self.lr_halve_every) as i32)
+        halved(self.lr, self.lr_halve_every, iter)
     }
 }
 
@@ -157,11 +147,6 @@ pub struct DepthSpec {
     pub arch: String,
     pub config: DepthConfig,
     pub data: String,
-}
-
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-struct State {
-    iter: u64,
 }
 
 /// One line of a depth model's `log.csv`.
@@ -198,22 +183,7 @@ fn depth_loss(net: &DepthNet, rgb: &Tensor, depth: &Tensor, train: bool) -> (Ten
 
 /// Loads a depth checkpoint into `vs` by name and shape (one-line errors).
 pub fn load_depth_weights(vs: &nn::VarStore, path: &Path) -> Result<Vec<u8>, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("cannot read: {e}"))?;
-    let saved: std::collections::BTreeMap<String, Tensor> = Tensor::load_multi_from_stream_with_device(std::io::Cursor::new(&bytes), tch::Device::Cpu)
-        .map_err(|e| format!("not a checkpoint: {}", e.to_string().lines().next().unwrap_or("")))?
-        .into_iter()
-        .collect();
-    let mut vars = vs.variables();
-    copy_named(
-        &saved,
-        vars.iter_mut().map(|(n, t)| (n.clone(), t)),
-        |name| format!("has no tensor '{name}': not a {ARCH} depth checkpoint"),
-        |name, found, need| format!("tensor '{name}' has shape {found:?}, the {ARCH} depth network needs {need:?}"),
-    )?;
-    if let Some(extra) = saved.keys().find(|k| !vars.contains_key(*k)) {
-        return Err(format!("has a tensor '{extra}' the {ARCH} depth network does not: not a depth checkpoint"));
-    }
-    Ok(bytes)
+    load_checked(vs, path, &format!("the {ARCH} depth network"), "not a depth checkpoint, or one of another architecture")
 }
 
 /// Trains the depth estimator on `data` into `out` (resuming what is there), as
@@ -223,18 +193,7 @@ pub fn load_depth_weights(vs: &nn::VarStore, path: &Path) -> Result<Vec<u8>, Str
 /// does not depend on the command). Returns the rows this call logged.
 pub fn train_depth(data: &Path, cfg: &DepthConfig, out: &Path, device: tch::Device, progress: &mut dyn FnMut(&DepthLogRow)) -> Result<Vec<DepthLogRow>, TrainError> {
     cfg.validate().map_err(TrainError::Config)?;
-    let ck = |p: &Path, msg: String| TrainError::Checkpoint { path: p.display().to_string(), msg };
-    std::fs::create_dir_all(out).map_err(|e| ck(out, e.to_string()))?;
     let spec = DepthSpec { arch: ARCH.into(), config: cfg.clone(), data: crate::store::repo_relative(data) };
-    let spec_path = out.join("model.json");
-    if let Ok(t) = std::fs::read_to_string(&spec_path) {
-        let mut old: DepthSpec = serde_json::from_str(&t).map_err(|e| ck(&spec_path, format!("not a depth model description: {e}")))?;
-        old.config.iters = cfg.iters;
-        if old != spec {
-            return Err(TrainError::Config(format!("{} holds another model ({}); use another --out", out.display(), crate::store::field_differences(&old, &spec).join("; "))));
-        }
-    }
-    write_atomic(&spec_path, serde_json::to_string_pretty(&spec).unwrap_or_default().as_bytes())?;
     let (train_files, val_files) = crate::dataset::split(data)?;
     if train_files.is_empty() {
         return Err(TrainError::Config(format!("{}: no training files (every episode is a validation episode)", data.display())));
@@ -250,19 +209,8 @@ pub fn train_depth(data: &Path, cfg: &DepthConfig, out: &Path, device: tch::Devi
     let net = DepthNet::new(&vs.root());
     let mut vars = vs.trainable_variables();
     let mut adam = Adam::new(&vars);
-    let state_path = out.join("state.json");
-    let mut iter = 0;
-    if let Ok(t) = std::fs::read_to_string(&state_path) {
-        let st: State = serde_json::from_str(&t).map_err(|e| ck(&state_path, e.to_string()))?;
-        let w = out.join("last.ot");
-        load_depth_weights(&vs, &w).map_err(|msg| ck(&w, msg))?;
-        adam.load(&out.join("adam.ot"))?;
-        iter = st.iter;
-    }
-    let log_path = out.join("log.csv");
-    let mut log_text = std::fs::read_to_string(&log_path).unwrap_or_else(|_| format!("{DEPTH_LOG_HEADER}\n"));
-    let kept: Vec<&str> = log_text.lines().filter(|l| l.starts_with("iteration") || l.split(',').next().and_then(|x| x.parse::<u64>().ok()).is_some_and(|i| i <= iter)).collect();
-    log_text = kept.join("\n") + "\n";
+    let mut folder = Folder::open(out, &spec, DEPTH_LOG_HEADER, |old: &mut DepthSpec| old.config.iters = cfg.iters, &vs, &mut adam, load_depth_weights)?;
+    let mut iter = folder.iter;
     let mut rows = vec![];
     while iter < cfg.iters {
         let t0 = std::time::Instant::now();
@@ -286,17 +234,12 @@ pub fn train_depth(data: &Path, cfg: &DepthConfig, out: &Path, device: tch::Devi
             row.val_loss = Some(vl.double_value(&[]));
             row.val_abs_rel = Some(ar);
         }
-        log_text.push_str(&row.csv());
-        log_text.push('\n');
+        folder.log(&row.csv());
         progress(&row);
         rows.push(row);
         if iter.is_multiple_of(cfg.checkpoint_every) || iter == cfg.iters || validation_point {
-            let weights = vs.variables();
-            save_tensors(&weights.iter().map(|(n, t)| (n.clone(), t)).collect::<Vec<_>>(), &out.join("last.ot"))?;
-            adam.save(&out.join("adam.ot"))?;
-            write_atomic(&log_path, log_text.as_bytes())?;
-            write_depth_curves(out)?;
-            write_atomic(&state_path, serde_json::to_string(&State { iter }).unwrap_or_default().as_bytes())?;
+            folder.iter = iter;
+            folder.checkpoint(&vs, &adam, write_depth_curves)?;
         }
     }
     write_depth_curves(out)?;

@@ -71,21 +71,12 @@ pub type Validate<'a> = &'a mut dyn FnMut(u64, &Path) -> Result<DrivingScore, St
 impl TrainConfig {
     /// A config file (`configs/train/*.toml`); errors name the file and the field.
     pub fn load(path: &Path) -> Result<TrainConfig, TrainError> {
-        let text = std::fs::read_to_string(path).map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
-        let c: TrainConfig = toml::from_str(&text).map_err(|e| TrainError::Config(format!("{}: {}", path.display(), crate::store::toml_error(&text, &e))))?;
-        c.validate().map_err(|m| TrainError::Config(format!("{}: {m}", path.display())))?;
-        Ok(c)
+        load_config(path, TrainConfig::validate)
     }
 
     pub fn validate(&self) -> Result<(), String> {
+        check_schedule(self.lr, &[("lr_halve_every", self.lr_halve_every), ("batch", self.batch as u64), ("iters", self.iters), ("validate_every", self.validate_every), ("checkpoint_every", self.checkpoint_every), ("validation_rows", self.validation_rows as u64)])?;
         let pos = |name: &str, ok: bool| if ok { Ok(()) } else { Err(format!("{name} must be > 0")) };
-        pos("lr", self.lr.is_finite() && self.lr > 0.0)?;
-        pos("lr_halve_every", self.lr_halve_every > 0)?;
-        pos("batch", self.batch > 0)?;
-        pos("iters", self.iters > 0)?;
-        pos("validate_every", self.validate_every > 0)?;
-        pos("checkpoint_every", self.checkpoint_every > 0)?;
-        pos("validation_rows", self.validation_rows > 0)?;
         if !(0.0..=1.0).contains(&self.beta) {
             return Err(format!("beta must be in [0, 1], got {}", self.beta));
         }
@@ -102,8 +93,33 @@ impl TrainConfig {
     }
 
     pub fn lr_at(&self, iter: u64) -> f64 {
-        self.lr * 0.5f64.powi((iter / self.lr_halve_every) as i32)
+        halved(self.lr, self.lr_halve_every, iter)
     }
+}
+
+/// What every trainer's config must have: a finite positive learning rate and positive
+/// counts (named as in the file).
+pub(crate) fn check_schedule(lr: f64, counts: &[(&str, u64)]) -> Result<(), String> {
+    if !(lr.is_finite() && lr > 0.0) {
+        return Err("lr must be > 0".into());
+    }
+    match counts.iter().find(|(_, v)| *v == 0) {
+        Some((name, _)) => Err(format!("{name} must be > 0")),
+        None => Ok(()),
+    }
+}
+
+/// The learning rate at iteration `iter`: `lr` halved every `every` iterations.
+pub(crate) fn halved(lr: f64, every: u64, iter: u64) -> f64 {
+    lr * 0.5f64.powi((iter / every) as i32)
+}
+
+/// A TOML config file checked by `validate`; errors name the file and the field.
+pub(crate) fn load_config<T: serde::de::DeserializeOwned>(path: &Path, validate: impl Fn(&T) -> Result<(), String>) -> Result<T, TrainError> {
+    let text = std::fs::read_to_string(path).map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
+    let c: T = toml::from_str(&text).map_err(|e| TrainError::Config(format!("{}: {}", path.display(), crate::store::toml_error(&text, &e))))?;
+    validate(&c).map_err(|m| TrainError::Config(format!("{}: {m}", path.display())))?;
+    Ok(c)
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -205,19 +221,86 @@ fn loss(net: &Net, v: &Variant, cfg: &TrainConfig, b: &super::data::Batch, depth
 /// `VarStore::load` panics on a shape mismatch). Returns the file's bytes; errors are
 /// one line, for the caller to prefix with the path.
 pub fn load_weights(vs: &nn::VarStore, path: &Path, variant: &str) -> Result<Vec<u8>, String> {
+    load_checked(vs, path, &format!("variant '{variant}'"), "a checkpoint of another variant")
+}
+
+/// `load_weights` for any network: `net` names it in the errors ("variant 'ef'"), and
+/// `foreign` says what a file with other tensor names is.
+pub(crate) fn load_checked(vs: &nn::VarStore, path: &Path, net: &str, foreign: &str) -> Result<Vec<u8>, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("cannot read: {e}"))?;
     let saved: std::collections::BTreeMap<String, Tensor> = Tensor::load_multi_from_stream_with_device(std::io::Cursor::new(&bytes), tch::Device::Cpu).map_err(|e| format!("not a checkpoint: {}", e.to_string().lines().next().unwrap_or("")))?.into_iter().collect();
     let mut vars = vs.variables();
     copy_named(
         &saved,
         vars.iter_mut().map(|(n, t)| (n.clone(), t)),
-        |name| format!("has no tensor '{name}': a checkpoint of another variant than '{variant}'"),
-        |name, found, need| format!("tensor '{name}' has shape {found:?}, variant '{variant}' needs {need:?}"),
+        |name| format!("has no tensor '{name}': {foreign} than {net}"),
+        |name, found, need| format!("tensor '{name}' has shape {found:?}, {net} needs {need:?}"),
     )?;
     if let Some(extra) = saved.keys().find(|k| !vars.contains_key(*k)) {
-        return Err(format!("has a tensor '{extra}' that variant '{variant}' does not: a checkpoint of another variant"));
+        return Err(format!("has a tensor '{extra}' that {net} does not: {foreign}"));
     }
     Ok(bytes)
+}
+
+/// What the trainers share about a model folder: the spec that claims it, the resume
+/// point, `log.csv` kept up to it, and the atomic checkpoint of weights, optimiser,
+/// log, curves and state.
+pub(crate) struct Folder {
+    out: std::path::PathBuf,
+    log_text: String,
+    pub iter: u64,
+}
+
+impl Folder {
+    /// Claims `out` for `spec` (`model.json`). A folder of another spec is refused,
+    /// naming the fields; `same_run` first makes the old spec comparable (more or fewer
+    /// iterations continue the same run). If the folder holds a checkpoint, `load` reads
+    /// its weights into `vs` and the optimiser's moments are restored.
+    pub fn open<S>(out: &Path, spec: &S, header: &str, same_run: impl Fn(&mut S), vs: &nn::VarStore, adam: &mut Adam, load: impl Fn(&nn::VarStore, &Path) -> Result<Vec<u8>, String>) -> Result<Folder, TrainError>
+    where
+        S: serde::Serialize + serde::de::DeserializeOwned + PartialEq,
+    {
+        let ck = |p: &Path, msg: String| TrainError::Checkpoint { path: p.display().to_string(), msg };
+        std::fs::create_dir_all(out).map_err(|e| ck(out, e.to_string()))?;
+        let spec_path = out.join("model.json");
+        if let Ok(t) = std::fs::read_to_string(&spec_path) {
+            let mut old: S = serde_json::from_str(&t).map_err(|e| ck(&spec_path, format!("not a model description of this kind: {e}")))?;
+            same_run(&mut old);
+            if &old != spec {
+                return Err(TrainError::Config(format!("{} holds another model ({}); use another --out", out.display(), crate::store::field_differences(&old, spec).join("; "))));
+            }
+        }
+        write_atomic(&spec_path, serde_json::to_string_pretty(spec).unwrap_or_default().as_bytes())?;
+        let state_path = out.join("state.json");
+        let mut iter = 0;
+        if let Ok(t) = std::fs::read_to_string(&state_path) {
+            let st: State = serde_json::from_str(&t).map_err(|e| ck(&state_path, e.to_string()))?;
+            let w = out.join("last.ot");
+            load(vs, &w).map_err(|msg| ck(&w, msg))?;
+            adam.load(&out.join("adam.ot"))?;
+            iter = st.iter;
+        }
+        // Rows past the last checkpoint were not saved with it: drop them before going on.
+        let log_text = std::fs::read_to_string(out.join("log.csv")).unwrap_or_else(|_| format!("{header}\n"));
+        let kept: Vec<&str> = log_text.lines().filter(|l| l.starts_with("iteration") || l.split(',').next().and_then(|x| x.parse::<u64>().ok()).is_some_and(|i| i <= iter)).collect();
+        Ok(Folder { out: out.to_path_buf(), log_text: kept.join("\n") + "\n", iter })
+    }
+
+    pub fn log(&mut self, line: &str) {
+        self.log_text.push_str(line);
+        self.log_text.push('\n');
+    }
+
+    /// Writes the checkpoint of iteration `self.iter`, the state last, then `curves`.
+    pub fn checkpoint(&self, vs: &nn::VarStore, adam: &Adam, curves: impl Fn(&Path) -> Result<(), TrainError>) -> Result<(), TrainError> {
+        let weights = vs.variables();
+        save_tensors(&weights.iter().map(|(n, t)| (n.clone(), t)).collect::<Vec<_>>(), &self.out.join("last.ot"))?;
+        adam.save(&self.out.join("adam.ot"))?;
+        write_atomic(&self.out.join("log.csv"), self.log_text.as_bytes())?;
+        curves(&self.out)?;
+        write_atomic(&self.out.join("state.json"), serde_json::to_string(&State { iter: self.iter }).unwrap_or_default().as_bytes())?;
+        Ok(())
+    }
 }
 
 /// The training loader on its own thread, one batch ahead, so reading and decompressing
@@ -366,22 +449,8 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
         (false, Some(_)) => return Err(TrainError::Config(format!("model '{}' reads the sensor's depth: --depth-model is for est-d and est-ef", variant.name))),
         _ => {}
     }
-    std::fs::create_dir_all(out).map_err(|e| TrainError::Checkpoint { path: out.display().to_string(), msg: e.to_string() })?;
     let depth_model = depth.map(|m| DepthRef { source: m.source.recorded(), files: m.files().to_vec() });
     let spec = ModelSpec { variant: variant.clone(), config: cfg.clone(), data: crate::store::repo_relative(data), depth_model };
-    let spec_path = out.join("model.json");
-    match std::fs::read_to_string(&spec_path) {
-        Ok(t) => {
-            let mut old: ModelSpec = serde_json::from_str(&t).map_err(|e| TrainError::Checkpoint { path: spec_path.display().to_string(), msg: e.to_string() })?;
-            // More (or fewer) iterations continue the same run; anything else is another model.
-            old.config.iters = cfg.iters;
-            if old != spec {
-                return Err(TrainError::Config(format!("{} holds another model ({}); use another --out", out.display(), crate::store::field_differences(&old, &spec).join("; "))));
-            }
-            write_atomic(&spec_path, serde_json::to_string_pretty(&spec).unwrap_or_default().as_bytes())?;
-        }
-        Err(_) => write_atomic(&spec_path, serde_json::to_string_pretty(&spec).unwrap_or_default().as_bytes())?,
-    }
     let (train_files, val_files) = crate::dataset::split(data)?;
     if train_files.is_empty() {
         return Err(TrainError::Config(format!("{}: no training files (every episode is a validation episode)", data.display())));
@@ -397,20 +466,8 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
     let net = Net::new(&vs.root(), variant);
     let mut vars = vs.trainable_variables();
     let mut adam = Adam::new(&vars);
-    let state_path = out.join("state.json");
-    let mut iter = 0;
-    if let Ok(t) = std::fs::read_to_string(&state_path) {
-        let st: State = serde_json::from_str(&t).map_err(|e| TrainError::Checkpoint { path: state_path.display().to_string(), msg: e.to_string() })?;
-        let w = out.join("last.ot");
-        load_weights(&vs, &w, &variant.name).map_err(|msg| TrainError::Checkpoint { path: w.display().to_string(), msg })?;
-        adam.load(&out.join("adam.ot"))?;
-        iter = st.iter;
-    }
-    let log_path = out.join("log.csv");
-    // Rows past the last checkpoint were not saved with it: drop them before going on.
-    let mut log_text = std::fs::read_to_string(&log_path).unwrap_or_else(|_| format!("{LOG_HEADER}\n"));
-    let kept: Vec<&str> = log_text.lines().filter(|l| l.starts_with("iteration") || l.split(',').next().and_then(|x| x.parse::<u64>().ok()).is_some_and(|i| i <= iter)).collect();
-    log_text = kept.join("\n") + "\n";
+    let mut folder = Folder::open(out, &spec, LOG_HEADER, |old: &mut ModelSpec| old.config.iters = cfg.iters, &vs, &mut adam, |vs, w| load_weights(vs, w, &variant.name))?;
+    let mut iter = folder.iter;
     if cfg.driving.is_none() {
         // Without a driving config there is nothing to select by.
         validate = None;
@@ -435,6 +492,9 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
         let lr = cfg.lr_at(iter - 1);
         adam.step(&mut vars, iter, lr);
         let mut row = LogRow { iter, loss: l.double_value(&[]), steer: parts[0], throttle: parts[1], brake: parts[2], speed: parts[3], val_loss: None, lr, samples_per_s: cfg.batch as f64 / t0.elapsed().as_secs_f64() };
+        if !row.loss.is_finite() {
+            return Err(TrainError::Torch(format!("iteration {iter}: the loss is {} (diverged; lower lr in the config)", row.loss)));
+        }
         let validation_point = iter.is_multiple_of(cfg.validate_every);
         if validation_point
             && let Some(v) = val.as_mut()
@@ -444,17 +504,12 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
             let (vl, _) = tch::no_grad(|| loss(&net, variant, cfg, &vb, depth, false))?;
             row.val_loss = Some(vl.double_value(&[]));
         }
-        log_text.push_str(&row.csv());
-        log_text.push('\n');
+        folder.log(&row.csv());
         progress(&row);
         rows.push(row);
         if iter.is_multiple_of(cfg.checkpoint_every) || iter == cfg.iters || validation_point {
-            let weights = vs.variables();
-            save_tensors(&weights.iter().map(|(n, t)| (n.clone(), t)).collect::<Vec<_>>(), &out.join("last.ot"))?;
-            adam.save(&out.join("adam.ot"))?;
-            write_atomic(&log_path, log_text.as_bytes())?;
-            write_curves(out)?;
-            write_atomic(&state_path, serde_json::to_string(&State { iter }).unwrap_or_default().as_bytes())?;
+            folder.iter = iter;
+            folder.checkpoint(&vs, &adam, write_curves)?;
         }
         if validation_point && let Some(v) = validate.as_mut() {
             let keep = checkpoint_of(out, iter);
