@@ -54,11 +54,13 @@ impl LearnedArgs {
 /// How a training run goes (`bench train`, `bench train-depth`).
 #[derive(clap::Args, Clone, Copy)]
 struct TrainRunArgs {
-    /// Override the config's iterations, batch size and seed.
+    /// Override the config's iterations (more continue a finished run).
     #[arg(long)]
     iters: Option<u64>,
+    /// Override the config's batch size.
     #[arg(long)]
     batch: Option<usize>,
+    /// Override the config's seed.
     #[arg(long)]
     seed: Option<u64>,
     /// Torch threads (1 makes training bitwise reproducible).
