@@ -422,7 +422,11 @@ enum Cmd {
         /// Output folder (default: the model folder, or the TorchScript file's folder).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Print the evaluation as one JSON object (keys: model, data, overall, weathers,
+        /// Score every episode, not only the held-out ones: for datasets the model never
+        /// trained on (another town). Recorded as "episodes" in depth-eval.json.
+        #[arg(long)]
+        all: bool,
+        /// Print the evaluation as one JSON object (keys: model, data, episodes, overall, weathers,
         /// towns, train_weathers, test_weathers, models; each metrics object: abs_rel,
         /// sq_rel, rmse, rmse_log, delta1, delta2, delta3, pixels, frames).
         #[arg(long)]
@@ -719,7 +723,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::DepthEval { model, data, out, json } => {
+        Cmd::DepthEval { model, data, out, all, json } => {
             use mjdrive::learn::depth::{DepthModel, DepthSource, contact_sheet, evaluate};
             let src: DepthSource = model.parse().map_err(|e| anyhow::anyhow!("--model: {e}"))?;
             let m = DepthModel::load(&src)?;
@@ -729,7 +733,7 @@ fn run(cli: Cli) -> Result<()> {
             });
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             let bar = progress_bar(0, "{bar:40} {pos}/{len} held-out files, ETA {eta}");
-            let e = evaluate(&m, &data, &mut |done, total| {
+            let e = evaluate(&m, &data, all, &mut |done, total| {
                 bar.set_length(total as u64);
                 bar.set_position(done as u64);
             })
@@ -737,13 +741,13 @@ fn run(cli: Cli) -> Result<()> {
             bar.finish_and_clear();
             let path = out.join("depth-eval.json");
             mjdrive::store::write_atomic(&path, serde_json::to_string_pretty(&e)?.as_bytes())?;
-            contact_sheet(&m, &data[0], 6, &out.join("contact.png")).map_err(|e| anyhow::anyhow!(e))?;
+            contact_sheet(&m, &data[0], 6, all, &out.join("contact.png")).map_err(|e| anyhow::anyhow!(e))?;
             if json {
                 println!("{}", serde_json::to_string(&e)?);
                 return Ok(());
             }
             let line = |name: &str, x: &mjdrive::learn::depth::DepthMetrics| println!("{name:<16} {:7.3} {:7.3} {:7.2} {:8.3} {:6.3} {:6.3} {:6.3} {:7}", x.abs_rel, x.sq_rel, x.rmse, x.rmse_log, x.delta1, x.delta2, x.delta3, x.frames);
-            println!("{:<16} {:>7} {:>7} {:>7} {:>8} {:>6} {:>6} {:>6} {:>7}", "held-out rows", "abs-rel", "sq-rel", "RMSE", "RMSE-log", "d1", "d2", "d3", "frames");
+            println!("{:<16} {:>7} {:>7} {:>7} {:>8} {:>6} {:>6} {:>6} {:>7}", if all { "all rows" } else { "held-out rows" }, "abs-rel", "sq-rel", "RMSE", "RMSE-log", "d1", "d2", "d3", "frames");
             line("all", &e.overall);
             for (k, v) in [("train weathers", &e.train_weathers), ("test weathers", &e.test_weathers)] {
                 if let Some(v) = v {

@@ -572,6 +572,12 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     assert_eq!(e["towns"]["town1"]["frames"], all["frames"]);
     assert!(e["test_weathers"].is_null() && !e["train_weathers"].is_null());
     assert!(depth.join("contact.png").exists() && depth.join("depth-eval.json").exists());
+    // --all scores every row (for data the model never trained on, another town).
+    let out = bench(&["depth-eval", "--model", depth.to_str().unwrap(), "--data", data.to_str().unwrap(), "--all", "--json", "--out", d.join("all").to_str().unwrap()]);
+    ok(&out);
+    let every: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows_all: usize = mjdrive::dataset::files(&data).unwrap().iter().map(|f| mjdrive::dataset::Chunk::read(f).unwrap().camera.len()).sum();
+    assert_eq!((every["episodes"].as_str(), every["overall"]["frames"].as_u64()), (Some("all"), Some(rows_all as u64)));
 
     // est-ef: trained on the estimate (no depth model: refused), recorded with it.
     let tcfg = d.join("tiny.toml");

@@ -610,6 +610,9 @@ pub fn true_depth(depth_mm: &Tensor, channel: &Tensor) -> Tensor {
 pub struct DepthEval {
     pub model: String,
     pub data: Vec<String>,
+    /// "held-out" (every tenth episode of each dataset) or "all" (datasets the model
+    /// never trained on, such as another town).
+    pub episodes: String,
     pub overall: DepthMetrics,
     /// Keyed "w1", "w3", ...: each weather in the held-out rows.
     pub weathers: std::collections::BTreeMap<String, DepthMetrics>,
@@ -634,22 +637,23 @@ fn read_eval_file(p: &Path) -> Result<(Tensor, Tensor, Tensor, Vec<u32>), Datase
     Ok((rgb, mm, ch, weather))
 }
 
-/// Held-out rows of each dataset (its validation episodes, `dataset::split`) scored
-/// against the true depth; `progress` gets (files done, files).
-pub fn evaluate(model: &DepthModel, data: &[PathBuf], progress: &mut dyn FnMut(usize, usize)) -> Result<DepthEval, String> {
+/// Held-out rows of each dataset (its validation episodes, `dataset::split`), or with
+/// `all` every row, scored against the true depth; `progress` gets (files done, files).
+pub fn evaluate(model: &DepthModel, data: &[PathBuf], all: bool, progress: &mut dyn FnMut(usize, usize)) -> Result<DepthEval, String> {
     use std::collections::BTreeMap;
     let mut files: Vec<(String, PathBuf)> = vec![];
     for d in data {
         let source = crate::dataset::collect::CollectConfig::of_dataset(d).map_err(|e| e.to_string())?.town;
         // The town's short name (the file stem), as everywhere else.
         let town = Path::new(&source).file_stem().and_then(|s| s.to_str()).unwrap_or(&source).to_string();
-        let (_, val) = crate::dataset::split(d).map_err(|e| e.to_string())?;
-        if val.is_empty() {
-            return Err(format!("{}: no held-out episodes (the split keeps every 10th episode, from episode 9; collect more)", d.display()));
+        let (train, val) = crate::dataset::split(d).map_err(|e| e.to_string())?;
+        let scored = if all { train.into_iter().chain(val).collect() } else { val };
+        if scored.is_empty() {
+            return Err(format!("{}: no held-out episodes (the split holds out every 10th episode, from episode 9: collect more, or --all for data the model never trained on)", d.display()));
         }
-        files.extend(val.into_iter().map(|f| (town.clone(), f)));
+        files.extend(scored.into_iter().map(|f| (town.clone(), f)));
     }
-    let (mut all, mut by_w, mut by_t) = ((DepthSums::default(), 0), BTreeMap::<u32, (DepthSums, usize)>::new(), BTreeMap::<String, (DepthSums, usize)>::new());
+    let (mut total, mut by_w, mut by_t) = ((DepthSums::default(), 0), BTreeMap::<u32, (DepthSums, usize)>::new(), BTreeMap::<String, (DepthSums, usize)>::new());
     for (k, (town, f)) in files.iter().enumerate() {
         let (rgb, mm, ch, weather) = read_eval_file(f).map_err(|e| e.to_string())?;
         let truth = true_depth(&mm, &ch);
@@ -663,7 +667,7 @@ pub fn evaluate(model: &DepthModel, data: &[PathBuf], progress: &mut dyn FnMut(u
                 let mut s = DepthSums::default();
                 s.add(&pred.get(r), &truth.get(at + r));
                 let wid = weather[(at + r) as usize];
-                for acc in [&mut all, by_w.entry(wid).or_default(), by_t.entry(town.clone()).or_default()] {
+                for acc in [&mut total, by_w.entry(wid).or_default(), by_t.entry(town.clone()).or_default()] {
                     acc.0.merge(&s);
                     acc.1 += 1;
                 }
@@ -685,7 +689,8 @@ pub fn evaluate(model: &DepthModel, data: &[PathBuf], progress: &mut dyn FnMut(u
     Ok(DepthEval {
         model: model.source.to_string(),
         data: data.iter().map(|d| crate::store::repo_relative(d)).collect(),
-        overall: all.0.metrics(all.1),
+        episodes: if all { "all" } else { "held-out" }.into(),
+        overall: total.0.metrics(total.1),
         train_weathers: pool(&crate::world::weather::TRAIN_WEATHERS),
         test_weathers: pool(&crate::world::weather::TEST_WEATHERS),
         weathers: by_w.into_iter().map(|(w, (s, n))| (format!("w{w}"), s.metrics(n))).collect(),
@@ -694,11 +699,12 @@ pub fn evaluate(model: &DepthModel, data: &[PathBuf], progress: &mut dyn FnMut(u
     })
 }
 
-/// A contact sheet of `rows` held-out frames: RGB, true depth, estimated depth and the
-/// absolute relative error, side by side at 2x (depth as grey, near is bright).
-pub fn contact_sheet(model: &DepthModel, data: &Path, rows: usize, out: &Path) -> Result<(), String> {
-    let (_, val) = crate::dataset::split(data).map_err(|e| e.to_string())?;
-    let f = val.first().ok_or_else(|| format!("{}: no held-out episodes", data.display()))?;
+/// A contact sheet of `rows` frames of the first held-out file (with `all`, the first
+/// file): RGB, true depth, estimated depth and the absolute relative error, side by side
+/// at 2x (depth as grey, near is bright).
+pub fn contact_sheet(model: &DepthModel, data: &Path, rows: usize, all: bool, out: &Path) -> Result<(), String> {
+    let (train, val) = crate::dataset::split(data).map_err(|e| e.to_string())?;
+    let f = if all { train.first().or(val.first()) } else { val.first() }.ok_or_else(|| format!("{}: no held-out episodes", data.display()))?;
     let (rgb, mm, ch, _) = read_eval_file(f).map_err(|e| e.to_string())?;
     let n = rgb.size()[0] as usize;
     let picks: Vec<i64> = (0..rows.min(n)).map(|k| (k * n / rows.min(n).max(1)) as i64).collect();
