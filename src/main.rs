@@ -428,7 +428,7 @@ enum Cmd {
         all: bool,
         /// Print the evaluation as one JSON object (keys: model, data, episodes, overall, weathers,
         /// towns, train_weathers, test_weathers, models; each metrics object: abs_rel,
-        /// sq_rel, rmse, rmse_log, delta1, delta2, delta3, pixels, frames).
+        /// sq_rel, rmse, rmse_log, delta1, delta2, delta3, pixels, rows).
         #[arg(long)]
         json: bool,
     },
@@ -746,8 +746,8 @@ fn run(cli: Cli) -> Result<()> {
                 println!("{}", serde_json::to_string(&e)?);
                 return Ok(());
             }
-            let line = |name: &str, x: &mjdrive::learn::depth::DepthMetrics| println!("{name:<16} {:7.3} {:7.3} {:7.2} {:8.3} {:6.3} {:6.3} {:6.3} {:7}", x.abs_rel, x.sq_rel, x.rmse, x.rmse_log, x.delta1, x.delta2, x.delta3, x.frames);
-            println!("{:<16} {:>7} {:>7} {:>7} {:>8} {:>6} {:>6} {:>6} {:>7}", if all { "all rows" } else { "held-out rows" }, "abs-rel", "sq-rel", "RMSE", "RMSE-log", "d1", "d2", "d3", "frames");
+            let line = |name: &str, x: &mjdrive::learn::depth::DepthMetrics| println!("{name:<16} {:7.3} {:7.3} {:7.2} {:8.3} {:6.3} {:6.3} {:6.3} {:7}", x.abs_rel, x.sq_rel, x.rmse, x.rmse_log, x.delta1, x.delta2, x.delta3, x.rows);
+            println!("{:<16} {:>7} {:>7} {:>7} {:>8} {:>6} {:>6} {:>6} {:>7}", if all { "all rows" } else { "held-out rows" }, "abs-rel", "sq-rel", "RMSE", "RMSE-log", "d1", "d2", "d3", "rows");
             line("all", &e.overall);
             for (k, v) in [("train weathers", &e.train_weathers), ("test weathers", &e.test_weathers)] {
                 if let Some(v) = v {

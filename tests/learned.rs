@@ -564,12 +564,12 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let all = &e["overall"];
     let held_out = mjdrive::dataset::Chunk::read(&data.join("data_00009_000.h5")).unwrap().camera.len();
-    assert_eq!(all["frames"].as_u64(), Some(held_out as u64));
+    assert_eq!(all["rows"].as_u64(), Some(held_out as u64));
     let m = |k: &str| all[k].as_f64().unwrap();
     assert!(m("abs_rel") > 0.0 && m("abs_rel") < 1.0 && m("rmse") > 0.0, "{all}");
     assert!(m("delta1") <= m("delta2") && m("delta2") <= m("delta3") && m("delta3") <= 1.0, "{all}");
-    assert_eq!(e["weathers"]["w1"]["frames"], all["frames"]);
-    assert_eq!(e["towns"]["town1"]["frames"], all["frames"]);
+    assert_eq!(e["weathers"]["w1"]["rows"], all["rows"]);
+    assert_eq!(e["towns"]["town1"]["rows"], all["rows"]);
     assert!(e["test_weathers"].is_null() && !e["train_weathers"].is_null());
     assert!(depth.join("contact.png").exists() && depth.join("depth-eval.json").exists());
     // --all scores every row (for data the model never trained on, another town).
@@ -577,7 +577,7 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     ok(&out);
     let every: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let rows_all: usize = mjdrive::dataset::files(&data).unwrap().iter().map(|f| mjdrive::dataset::Chunk::read(f).unwrap().camera.len()).sum();
-    assert_eq!((every["episodes"].as_str(), every["overall"]["frames"].as_u64()), (Some("all"), Some(rows_all as u64)));
+    assert_eq!((every["episodes"].as_str(), every["overall"]["rows"].as_u64()), (Some("all"), Some(rows_all as u64)));
 
     // est-ef: trained on the estimate (no depth model: refused), recorded with it.
     let tcfg = d.join("tiny.toml");

@@ -284,9 +284,23 @@ pub struct DepthSpeed {
 /// Times `iters` training iterations of batch `batch` on `files` after `warmup`, and
 /// batch-1 inference; uses torch's current thread count.
 pub fn time_depth(files: &[PathBuf], batch: usize, warmup: usize, iters: usize) -> Result<DepthSpeed, TrainError> {
-    let mut loader = Prefetch::new(Loader::open(files, Needs { rgb: true, depth: true, seg: false }, 0)?.uniform(), 0, batch);
     let vs = nn::VarStore::new(tch::Device::Cpu);
     let net = DepthNet::new(&vs.root());
+    // Inference first, on the fresh network (as the drivers' figures are): timed after
+    // the training steps in the same process it measured two to three times slower.
+    let x = Tensor::zeros([1, 3, H as i64, W as i64], (Kind::Uint8, tch::Device::Cpu));
+    let n = 50;
+    let infer_ms = tch::no_grad(|| {
+        for _ in 0..5 {
+            let _ = metres_of(&net, &x);
+        }
+        let t = std::time::Instant::now();
+        for _ in 0..n {
+            let _ = metres_of(&net, &x);
+        }
+        1000.0 * t.elapsed().as_secs_f64() / n as f64
+    });
+    let mut loader = Prefetch::new(Loader::open(files, Needs { rgb: true, depth: true, seg: false }, 0)?.uniform(), 0, batch);
     let mut vars = vs.trainable_variables();
     let mut adam = Adam::new(&vars);
     let total = (warmup + iters) as u64;
@@ -301,18 +315,6 @@ pub fn time_depth(files: &[PathBuf], batch: usize, warmup: usize, iters: usize) 
         adam.step(&mut vars, k + 1, 1e-3);
     }
     let train = (iters * batch) as f64 / t0.elapsed().as_secs_f64();
-    let x = Tensor::zeros([1, 3, H as i64, W as i64], (Kind::Uint8, tch::Device::Cpu));
-    let n = 50;
-    let infer_ms = tch::no_grad(|| {
-        for _ in 0..5 {
-            let _ = metres_of(&net, &x);
-        }
-        let t = std::time::Instant::now();
-        for _ in 0..n {
-            let _ = metres_of(&net, &x);
-        }
-        1000.0 * t.elapsed().as_secs_f64() / n as f64
-    });
     Ok(DepthSpeed { train_samples_per_s: train, batch, infer_ms, parameters: vs.variables().values().map(|t| t.numel()).sum() })
 }
 
@@ -540,8 +542,8 @@ pub struct DepthMetrics {
     pub delta2: f64,
     pub delta3: f64,
     pub pixels: f64,
-    /// Frames (rows) scored.
-    pub frames: usize,
+    /// Rows (camera images) scored.
+    pub rows: usize,
 }
 
 impl DepthSums {
@@ -580,7 +582,7 @@ impl DepthSums {
         self.d3 += o.d3;
     }
 
-    pub fn metrics(&self, frames: usize) -> DepthMetrics {
+    pub fn metrics(&self, rows: usize) -> DepthMetrics {
         let n = self.pixels.max(1.0);
         DepthMetrics {
             abs_rel: self.abs_rel / n,
@@ -591,7 +593,7 @@ impl DepthSums {
             delta2: self.d2 / n,
             delta3: self.d3 / n,
             pixels: self.pixels,
-            frames,
+            rows,
         }
     }
 }
@@ -622,6 +624,10 @@ pub struct DepthEval {
     pub train_weathers: Option<DepthMetrics>,
     pub test_weathers: Option<DepthMetrics>,
     pub models: Vec<ModelFile>,
+    /// What produced it: git revision, libtorch, machine.
+    pub git_revision: String,
+    pub libtorch: String,
+    pub machine: String,
 }
 
 /// Rows of a held-out file: (rgb [N, 3, 88, 200], depth_m [N, 1, ..], active channel,
@@ -696,6 +702,9 @@ pub fn evaluate(model: &DepthModel, data: &[PathBuf], all: bool, progress: &mut 
         weathers: by_w.into_iter().map(|(w, (s, n))| (format!("w{w}"), s.metrics(n))).collect(),
         towns: by_t.into_iter().map(|(t, (s, n))| (t, s.metrics(n))).collect(),
         models: model.files().to_vec(),
+        git_revision: env!("MJDRIVE_GIT_REV").to_string(),
+        libtorch: crate::sim::libtorch_version(),
+        machine: crate::perf::machine(),
     })
 }
 
