@@ -168,7 +168,7 @@ fn traffic_is_bitwise_reproducible_and_independent_of_the_previous_episode() {
 #[test]
 fn sidewalk_furniture_stands_clear_of_the_walkers_paths_and_the_lanes() {
     use mjdrive::actors::walkers::{WALKER_RADIUS, WANDER};
-    use mjdrive::town::props::{BIN_HALF, KerbKind};
+    use mjdrive::town::props::{BIN_HALF, HYDRANT_R, KerbKind};
     for name in ["town1", "town2"] {
         let t = town(name);
         let g = mjdrive::actors::WalkGraph::build(&t.network);
@@ -177,7 +177,7 @@ fn sidewalk_furniture_stands_clear_of_the_walkers_paths_and_the_lanes() {
             g.edges.iter().filter(|e| !e.crossing).map(|e| e.pts.windows(2).map(|s| mjdrive::town::geom::seg_point_dist(s[0], s[1], p)).fold(f64::INFINITY, f64::min)).fold(f64::INFINITY, f64::min)
         };
         let reach = WANDER + WALKER_RADIUS;
-        let items = t.props.lamps.iter().map(|l| (l.pos, 0.08)).chain(t.props.kerb_items.iter().map(|k| (k.pos, if k.kind == KerbKind::Bin { BIN_HALF[1] } else { 0.13 })));
+        let items = t.props.lamps.iter().map(|l| (l.pos, 0.08)).chain(t.props.kerb_items.iter().map(|k| (k.pos, if k.kind == KerbKind::Bin { BIN_HALF[1] } else { HYDRANT_R })));
         let mut n = 0;
         for (p, r) in items {
             n += 1;
@@ -185,5 +185,9 @@ fn sidewalk_furniture_stands_clear_of_the_walkers_paths_and_the_lanes() {
             assert!(matches!(t.network.area_at(p, 0.0), Area::Sidewalk | Area::OffRoad), "{name}: furniture on the road at {p:?}");
         }
         assert!(n > 50, "{name}: {n} items");
+        // Both kinds of kerb item find room (a footprint test too wide once left no hydrants).
+        for kind in [KerbKind::Bin, KerbKind::Hydrant] {
+            assert!(t.props.kerb_items.iter().filter(|k| k.kind == kind).count() >= 3, "{name}: too few {kind:?}");
+        }
     }
 }

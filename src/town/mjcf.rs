@@ -208,6 +208,16 @@ impl Mesh {
 }
 
 /// Fixed-precision number: millimetres, and no "-0".
+/// Attributes of a hidden static collision primitive (group 3, accepts contacts only).
+fn hidden() -> String {
+    format!("contype=\"0\" conaffinity=\"{STATIC_AFFINITY}\" group=\"{COLLISION_GROUP}\"")
+}
+
+/// A regular octagon of radius `r` around `c` (poles, trunks, hydrants).
+fn octagon(c: V2, r: f64) -> ConvexPoly {
+    ConvexPoly::new((0..8).map(|k| c + V2::from_angle(k as f64 * std::f64::consts::FRAC_PI_4) * r).collect())
+}
+
 fn f(x: f64) -> String {
     let s = format!("{:.3}", x);
     let t = s.trim_end_matches('0').trim_end_matches('.');
@@ -239,6 +249,18 @@ struct Emitter {
 }
 
 impl Emitter {
+    /// Drawn-only merged meshes, one geom each (empty ones are left out):
+    /// (geom and mesh name, mesh, material).
+    fn drawn_meshes<'m>(&mut self, meshes: impl IntoIterator<Item = (String, &'m Mesh, String)>) {
+        for (name, mesh, mat) in meshes {
+            if mesh.is_empty() {
+                continue;
+            }
+            mesh.write_asset(&mut self.assets, &name);
+            self.geom(&format!("name=\"{name}\" type=\"mesh\" mesh=\"{name}\" material=\"{mat}\" contype=\"0\" conaffinity=\"0\""));
+        }
+    }
+
     fn geom(&mut self, attrs: &str) {
         let _ = writeln!(self.body, "    <geom {attrs}/>");
         self.geoms += 1;
@@ -361,7 +383,7 @@ impl Town {
         }
 
         // Collision-only sidewalk blocks.
-        let hidden = format!("contype=\"0\" conaffinity=\"{STATIC_AFFINITY}\" group=\"{COLLISION_GROUP}\"");
+        let hidden = hidden();
         for (i, p) in net.pieces.iter().filter(|p| p.kind == super::network::PieceKind::Sidewalk).enumerate() {
             if let Some((c, hx, hy, yaw)) = as_rect(&p.poly) {
                 e.geom(&format!(
@@ -393,7 +415,7 @@ impl Town {
     /// bushes, poles) also gets a hidden primitive in the collision group. Lamps stay
     /// separate geoms because the light cycles recolour them one by one.
     fn emit_props(&self, e: &mut Emitter, props: &Props) {
-        let hidden = format!("contype=\"0\" conaffinity=\"{STATIC_AFFINITY}\" group=\"{COLLISION_GROUP}\"");
+        let hidden = hidden();
         let drawn = "contype=\"0\" conaffinity=\"0\"";
         let st = &self.spec.style;
         let mut facades: Vec<Mesh> = st.facades.iter().map(|_| Mesh::default()).collect();
@@ -414,7 +436,6 @@ impl Town {
         let kind = st.vegetation.kind;
         let mut crowns = Mesh::default();
         let mut trunks = Mesh::default();
-        let octagon = |c: V2, r: f64| ConvexPoly::new((0..8).map(|k| c + V2::from_angle(k as f64 * std::f64::consts::FRAC_PI_4) * r).collect());
         for (i, t) in props.trees.iter().enumerate() {
             let (x, y, h) = (t.pos.x, t.pos.y, t.height);
             if t.bush {
@@ -465,20 +486,14 @@ impl Town {
         merged.push(("tree_trunks".into(), &trunks, "trunk".into()));
         merged.push(("tl_poles".into(), &poles, "tl_pole".into()));
         merged.push(("tl_housings".into(), &housings, "tl_housing".into()));
-        for (name, mesh, mat) in merged {
-            if mesh.is_empty() {
-                continue;
-            }
-            mesh.write_asset(&mut e.assets, &name);
-            e.geom(&format!("name=\"{name}\" type=\"mesh\" mesh=\"{name}\" material=\"{mat}\" {drawn}"));
-        }
+        e.drawn_meshes(merged);
     }
 
     /// Lamps, kerb items, boundaries and parked cars: merged drawn meshes by material, and
     /// a hidden collision primitive for each solid thing. Names carry the class: `furn_`
     /// and `park_` are "other" (parked cars are scenery, not traffic).
     fn emit_furniture(&self, e: &mut Emitter, props: &Props) {
-        let hidden = format!("contype=\"0\" conaffinity=\"{STATIC_AFFINITY}\" group=\"{COLLISION_GROUP}\"");
+        let hidden = hidden();
         let mut merged: Vec<(String, Mesh, String)> = vec![];
         if let Some(fu) = &self.spec.furniture {
             let boundary_tex = if fu.boundary == super::spec::BoundaryKind::Hedge { " texture=\"tex_foliage\"" } else { "" };
@@ -487,7 +502,7 @@ impl Town {
             e.assets.push_str("    <material name=\"furn_lamp_head\" rgba=\"0.92 0.9 0.8 1\" emission=\"0.4\"/>\n");
             e.assets.push_str("    <material name=\"furn_bin\" rgba=\"0.12 0.3 0.16 1\" specular=\"0.2\"/>\n");
             e.assets.push_str("    <material name=\"furn_hydrant\" rgba=\"0.72 0.1 0.08 1\" specular=\"0.3\"/>\n");
-            self.emit_sidewalk_furniture(e, props, fu, &hidden, &mut merged);
+            self.emit_sidewalk_furniture(e, props, fu, &mut merged);
         }
         if !props.parked.is_empty() {
             for (k, c) in CAR_PAINT.iter().enumerate() {
@@ -521,19 +536,13 @@ impl Town {
         merged.push(("park_strips".into(), strips, "lot".into()));
         merged.push(("park_tyres".into(), tyres, "park_tyre".into()));
         merged.extend(shells.into_iter().enumerate().map(|(k, m)| (format!("park_shells{k}"), m, format!("park_paint{k}"))));
-        for (name, mesh, mat) in merged {
-            if mesh.is_empty() {
-                continue;
-            }
-            mesh.write_asset(&mut e.assets, &name);
-            e.geom(&format!("name=\"{name}\" type=\"mesh\" mesh=\"{name}\" material=\"{mat}\" contype=\"0\" conaffinity=\"0\""));
-        }
+        e.drawn_meshes(merged.iter().map(|(n, m, mat)| (n.clone(), m, mat.clone())));
     }
 
     /// Lamps, bins, hydrants and boundaries: collision primitives now, drawn meshes into
     /// `merged`.
-    fn emit_sidewalk_furniture(&self, e: &mut Emitter, props: &Props, fu: &super::spec::FurnitureSpec, hidden: &str, merged: &mut Vec<(String, Mesh, String)>) {
-        let octagon = |c: V2, r: f64| ConvexPoly::new((0..8).map(|k| c + V2::from_angle(k as f64 * std::f64::consts::FRAC_PI_4) * r).collect());
+    fn emit_sidewalk_furniture(&self, e: &mut Emitter, props: &Props, fu: &super::spec::FurnitureSpec, merged: &mut Vec<(String, Mesh, String)>) {
+        let hidden = hidden();
         let h = fu.lamp_height;
         let (mut lamps, mut heads) = (Mesh::default(), Mesh::default());
         for (i, l) in props.lamps.iter().enumerate() {
@@ -552,10 +561,10 @@ impl Town {
                     e.geom(&format!("name=\"furn_bin{i}\" type=\"box\" pos=\"{x} {y} 0.5\" size=\"{hl} {hw} 0.5\" quat=\"{}\" {hidden}", yaw_quat(k.dir.angle())));
                 }
                 super::props::KerbKind::Hydrant => {
-                    hydrants.prism(&octagon(k.pos, 0.13), 0.0, 0.6);
+                    hydrants.prism(&octagon(k.pos, super::props::HYDRANT_R), 0.0, 0.6);
                     hydrants.prism(&octagon(k.pos, 0.09), 0.6, 0.78);
                     hydrants.prism(&ConvexPoly::rect(k.pos, k.dir, 0.22, 0.05), 0.38, 0.48);
-                    e.geom(&format!("name=\"furn_hydrant{i}\" type=\"cylinder\" pos=\"{x} {y} 0.39\" size=\"0.13 0.39\" {hidden}"));
+                    e.geom(&format!("name=\"furn_hydrant{i}\" type=\"cylinder\" pos=\"{x} {y} 0.39\" size=\"{} 0.39\" {hidden}", super::props::HYDRANT_R));
                 }
             }
         }

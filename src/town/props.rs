@@ -103,6 +103,7 @@ pub struct Props {
 /// sidewalk's far edge.
 const LAMP_IN: f64 = 0.3;
 const HYDRANT_IN: f64 = 0.25;
+pub const HYDRANT_R: f64 = 0.13;
 const BIN_OUT: f64 = 0.2;
 pub const BIN_HALF: [f64; 2] = [0.28, 0.2];
 /// Depth of a parking strip behind the sidewalk (m), and a parked car's lateral offset
@@ -254,8 +255,11 @@ impl Props {
                 for _ in 0..items {
                     let t = rng.uniform(0.0, len);
                     let kind = if rng.chance(0.5) { KerbKind::Bin } else { KerbKind::Hydrant };
-                    let pos = at(t, if kind == KerbKind::Bin { sw - BIN_OUT } else { HYDRANT_IN });
-                    if free(t) && on_sidewalk(&ConvexPoly::rect(pos, road.dir, 0.3, 0.3)) && taken.iter().all(|q| q.dist(pos) > 1.5) {
+                    let (pos, [hl, hw]) = match kind {
+                        KerbKind::Bin => (at(t, sw - BIN_OUT), BIN_HALF),
+                        KerbKind::Hydrant => (at(t, HYDRANT_IN), [HYDRANT_R; 2]),
+                    };
+                    if free(t) && on_sidewalk(&ConvexPoly::rect(pos, road.dir, hl, hw)) && taken.iter().all(|q| q.dist(pos) > 1.5) {
                         self.kerb_items.push(KerbItem { pos, dir: road.dir, kind });
                         taken.push(pos);
                     }
