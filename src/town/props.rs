@@ -132,15 +132,18 @@ impl Props {
         // added to or removed from its file.
         let mut frng = Rng::new(spec.seed, 2);
         let furniture = spec.furniture.as_ref();
+        // Occupancy of the parking strip on `side` (+1 left, -1 right, looking a -> b) of
+        // road `ri`, if the town parks cars there.
         let parking_side = |ri: usize, side: f64| -> Option<f64> {
             let (a, b) = (&spec.nodes[net.roads[ri].a].id, &spec.nodes[net.roads[ri].b].id);
             furniture?.parking.iter().find_map(|p| {
-                let s = match (p.side, &p.from == a && &p.to == b) {
-                    (Side::Left, true) | (Side::Right, false) => 1.0,
-                    _ => -1.0,
+                let along = match (&p.from, &p.to) {
+                    (f, t) if f == a && t == b => 1.0,
+                    (f, t) if f == b && t == a => -1.0,
+                    _ => return None,
                 };
-                let same_road = (&p.from == a && &p.to == b) || (&p.from == b && &p.to == a);
-                (same_road && s == side).then_some(p.occupancy)
+                let left = if p.side == Side::Left { 1.0 } else { -1.0 };
+                (left * along == side).then_some(p.occupancy)
             })
         };
 
