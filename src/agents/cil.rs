@@ -51,6 +51,13 @@ pub fn image_names(v: &Variant) -> Vec<String> {
         .collect()
 }
 
+/// An estimated-depth variant's stacked input from uint8 RGB [N, 3, 88, 200]: the rgb
+/// and the estimator's depth channel, in the variant's input order.
+fn with_estimate(v: &Variant, rgb: &Tensor, depth: &DepthModel) -> Result<Tensor, String> {
+    let est = depth.channel(rgb)?;
+    Ok(Tensor::cat(&v.inputs().iter().map(|i| if *i == Input::Depth { est.shallow_clone() } else { rgb.shallow_clone() }).collect::<Vec<_>>(), 1))
+}
+
 /// The checkpoint `cil:DIR` drives: `best.ot` (best by V_P) when present, else `last.ot`.
 pub fn driving_checkpoint(dir: &Path) -> Result<PathBuf, ModelError> {
     ["best.ot", "last.ot"].iter().map(|f| dir.join(f)).find(|p| p.exists()).ok_or_else(|| me(dir, "no checkpoint (best.ot or last.ot): not a trained model folder (bench train --out)"))
@@ -128,8 +135,7 @@ impl Trained {
             return stacked_images(cam, &image_names(v), false);
         };
         let rgb = stacked_images(cam, &["rgb".to_string()], false)?;
-        let est = depth.channel(&rgb)?;
-        Ok(Tensor::cat(&v.inputs().iter().map(|i| if *i == Input::Depth { est.shallow_clone() } else { rgb.shallow_clone() }).collect::<Vec<_>>(), 1))
+        with_estimate(v, &rgb, depth)
     }
 
     /// The estimator of an estimated-depth variant.
@@ -158,10 +164,7 @@ impl Trained {
         let ins = [Tensor::zeros([1, c, 88, 200], (Kind::Uint8, tch::Device::Cpu)), Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)), Tensor::from_slice(&[2i64])];
         let mut f = |inp: &[Tensor]| {
             let x = match &self.depth {
-                Some(d) => {
-                    let est = d.channel(&inp[0]).expect("our estimator traces");
-                    Tensor::cat(&v.inputs().iter().map(|i| if *i == Input::Depth { est.shallow_clone() } else { inp[0].shallow_clone() }).collect::<Vec<_>>(), 1)
-                }
+                Some(d) => with_estimate(v, &inp[0], d).expect("our estimator traces"),
                 None => inp[0].shallow_clone(),
             };
             vec![self.net.act(v, &x, &inp[1].to_kind(Kind::Float), &inp[2])]

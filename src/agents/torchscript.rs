@@ -81,6 +81,22 @@ pub(crate) fn torch_msg(e: &tch::TchError) -> String {
     e.to_string().lines().map(str::trim).find(|l| !l.is_empty()).unwrap_or("unknown torch error").to_string()
 }
 
+/// The JSON config of a TorchScript file: its sidecar (`model.pt` -> `model.json`), else
+/// what a method `mjdrive_config() -> str` returns, else `default`. Errors name the file
+/// at fault; `what` names the kind of config in them.
+pub(crate) fn module_config<T: serde::de::DeserializeOwned>(path: &Path, module: &CModule, default: T, what: &str) -> Result<T, (PathBuf, String)> {
+    let sidecar = path.with_extension("json");
+    if sidecar.exists() {
+        let text = std::fs::read_to_string(&sidecar).map_err(|e| (sidecar.clone(), e.to_string()))?;
+        return serde_json::from_str(&text).map_err(|e| (sidecar.clone(), format!("not a {what}: {e}")));
+    }
+    match module.method_is::<tch::IValue>("mjdrive_config", &[]) {
+        Ok(tch::IValue::String(s)) => serde_json::from_str(&s).map_err(|e| (path.to_path_buf(), format!("mjdrive_config(): {e}"))),
+        Ok(_) => Err((path.to_path_buf(), "mjdrive_config() must return a JSON string".into())),
+        Err(_) => Ok(default),
+    }
+}
+
 pub struct TorchScriptAgent {
     path: PathBuf,
     module: CModule,
@@ -101,17 +117,7 @@ impl TorchScriptAgent {
         }
         let mut module = CModule::load_data_on_device(&mut bytes.as_slice(), device).map_err(|e| err(format!("not a TorchScript module: {}", torch_msg(&e))))?;
         module.set_eval();
-        let sidecar = path.with_extension("json");
-        let cfg: TsConfig = if sidecar.exists() {
-            let text = std::fs::read_to_string(&sidecar).map_err(|e| LoadError { path: sidecar.display().to_string(), msg: e.to_string() })?;
-            serde_json::from_str(&text).map_err(|e| LoadError { path: sidecar.display().to_string(), msg: format!("not a TorchScript driver config: {e}") })?
-        } else {
-            match module.method_is::<tch::IValue>("mjdrive_config", &[]) {
-                Ok(tch::IValue::String(s)) => serde_json::from_str(&s).map_err(|e| err(format!("mjdrive_config(): {e}")))?,
-                Ok(_) => return Err(err("mjdrive_config() must return a JSON string".into())),
-                Err(_) => TsConfig::default(),
-            }
-        };
+        let cfg: TsConfig = module_config(path, &module, TsConfig::default(), "TorchScript driver config").map_err(|(p, msg)| LoadError { path: p.display().to_string(), msg })?;
         let kinds = cfg.kinds().map_err(|m| err(format!("config: {m}")))?;
         let mut agent = TorchScriptAgent { path: path.to_path_buf(), module, cfg, kinds, device, model: ModelFile::of(path, &bytes) };
         // The signature check: zeros in, [1, 3] finite out.

@@ -108,9 +108,9 @@ pub fn channel_of_metres(m: &Tensor) -> Tensor {
     (m.clamp(0.0, MAX_M as f64) / MAX_M as f64 * 255.0).round().to_kind(Kind::Uint8)
 }
 
-/// Metres from the active-depth channel (what the network is trained on), at least 1 m.
+/// Metres from the active-depth channel (0..255 for 0..100 m).
 fn metres_of_channel(ch: &Tensor) -> Tensor {
-    (ch.to_kind(Kind::Float) / 255.0 * MAX_M as f64).clamp(crate::sensors::depth::MIN_M as f64, MAX_M as f64)
+    ch.to_kind(Kind::Float) / 255.0 * MAX_M as f64
 }
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -174,7 +174,8 @@ impl DepthLogRow {
 /// channel [N, 88, 200], both uint8 as stored.
 fn depth_loss(net: &DepthNet, rgb: &Tensor, depth: &Tensor, train: bool) -> (Tensor, f64) {
     let x = rgb.permute([0, 3, 1, 2]).to_kind(Kind::Float) / 255.0;
-    let target = metres_of_channel(&depth.unsqueeze(1));
+    // The training target, at least 1 m (the channel's 0 is a hole the log cannot take).
+    let target = metres_of_channel(&depth.unsqueeze(1)).clamp(crate::sensors::depth::MIN_M as f64, MAX_M as f64);
     let pred = net.forward_t(&x, train);
     let loss = (&pred - target.log()).abs().mean(Kind::Float);
     let abs_rel = tch::no_grad(|| ((pred.exp() - &target).abs() / &target).mean(Kind::Float).double_value(&[]));
@@ -351,32 +352,40 @@ pub enum DepthSource {
 impl std::str::FromStr for DepthSource {
     type Err = String;
     fn from_str(s: &str) -> Result<DepthSource, String> {
-        match s.split_once(':') {
-            Some(("torchscript", "")) | None if s.is_empty() => Err("the depth model's path is missing (DIR or torchscript:FILE)".into()),
-            Some(("torchscript", p)) if !p.is_empty() => Ok(DepthSource::TorchScript(PathBuf::from(p))),
-            Some(("torchscript", _)) => Err("the depth model's path is missing (DIR or torchscript:FILE)".into()),
-            _ => Ok(DepthSource::Folder(PathBuf::from(s))),
+        match s.strip_prefix("torchscript:").unwrap_or(s) {
+            "" => Err("the depth model's path is missing (DIR or torchscript:FILE)".into()),
+            p if s.starts_with("torchscript:") => Ok(DepthSource::TorchScript(PathBuf::from(p))),
+            p => Ok(DepthSource::Folder(PathBuf::from(p))),
         }
     }
 }
 
 impl DepthSource {
+    /// The folder or file.
+    pub fn path(&self) -> &Path {
+        match self {
+            DepthSource::Folder(p) | DepthSource::TorchScript(p) => p,
+        }
+    }
+
+    /// The same kind of source at another path.
+    fn at(&self, p: PathBuf) -> DepthSource {
+        match self {
+            DepthSource::Folder(_) => DepthSource::Folder(p),
+            DepthSource::TorchScript(_) => DepthSource::TorchScript(p),
+        }
+    }
+
     /// The source as `model.json` records it: a path inside the repository relative to
     /// it, so a clone elsewhere finds it.
     pub fn recorded(&self) -> DepthSource {
-        match self {
-            DepthSource::Folder(p) => DepthSource::Folder(PathBuf::from(crate::store::repo_relative(p))),
-            DepthSource::TorchScript(p) => DepthSource::TorchScript(PathBuf::from(crate::store::repo_relative(p))),
-        }
+        self.at(PathBuf::from(crate::store::repo_relative(self.path())))
     }
 
     /// A recorded source's path as found from here: as given, else under the repository.
     pub fn resolved(&self) -> DepthSource {
-        let fix = |p: &Path| if p.exists() || p.is_absolute() { p.to_path_buf() } else { crate::store::repo_root().join(p) };
-        match self {
-            DepthSource::Folder(p) => DepthSource::Folder(fix(p)),
-            DepthSource::TorchScript(p) => DepthSource::TorchScript(fix(p)),
-        }
+        let p = self.path();
+        self.at(if p.exists() || p.is_absolute() { p.to_path_buf() } else { crate::store::repo_root().join(p) })
     }
 }
 
@@ -433,29 +442,16 @@ impl DepthModel {
                 let bytes = std::fs::read(path).map_err(|e| dme(path, format!("cannot read: {e}")))?;
                 let mut module = tch::CModule::load_data_on_device(&mut bytes.as_slice(), tch::Device::Cpu).map_err(|e| dme(path, format!("not a TorchScript module: {}", crate::agents::torchscript::torch_msg(&e))))?;
                 module.set_eval();
-                let sidecar = path.with_extension("json");
-                let cfg: DepthTsConfig = if sidecar.exists() {
-                    let text = std::fs::read_to_string(&sidecar).map_err(|e| dme(&sidecar, e.to_string()))?;
-                    serde_json::from_str(&text).map_err(|e| dme(&sidecar, format!("not a depth model config: {e}")))?
-                } else {
-                    match module.method_is::<tch::IValue>("mjdrive_config", &[]) {
-                        Ok(tch::IValue::String(s)) => serde_json::from_str(&s).map_err(|e| dme(path, format!("mjdrive_config(): {e}")))?,
-                        Ok(_) => return Err(dme(path, "mjdrive_config() must return a JSON string")),
-                        Err(_) => DepthTsConfig { output: DepthOutput::Metres },
-                    }
-                };
+                let cfg: DepthTsConfig = crate::agents::torchscript::module_config(path, &module, DepthTsConfig { output: DepthOutput::Metres }, "depth model config").map_err(|(p, m)| dme(&p, m))?;
                 (Backend::Script { module, output: cfg.output }, vec![ModelFile::of(path, &bytes)])
             }
         };
         let m = DepthModel { source: source.clone(), backend, files };
         // The signature check: a blank frame in, one finite depth map of the right shape out.
-        let path = match source {
-            DepthSource::Folder(d) => d.clone(),
-            DepthSource::TorchScript(p) => p.clone(),
-        };
-        let probe = m.metres(&Tensor::zeros([1, 3, H as i64, W as i64], (Kind::Uint8, tch::Device::Cpu))).map_err(|msg| dme(&path, format!("wrong signature: {msg}")))?;
+        let path = source.path();
+        let probe = m.metres(&Tensor::zeros([1, 3, H as i64, W as i64], (Kind::Uint8, tch::Device::Cpu))).map_err(|msg| dme(path, format!("wrong signature: {msg}")))?;
         if probe.isnan().any().int64_value(&[]) != 0 {
-            return Err(dme(&path, "wrong signature: the depth of a blank frame is NaN"));
+            return Err(dme(path, "wrong signature: the depth of a blank frame is NaN"));
         }
         Ok(m)
     }
@@ -475,7 +471,7 @@ impl DepthModel {
                 let y = y.to_kind(Kind::Float);
                 Ok(match output {
                     DepthOutput::Metres => y,
-                    DepthOutput::ActiveDepth => y / 255.0 * MAX_M as f64,
+                    DepthOutput::ActiveDepth => metres_of_channel(&y),
                 })
             }
         })?;
@@ -521,6 +517,8 @@ impl DepthModel {
 /// accumulated as sums so batches, weathers and towns add up exactly.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct DepthSums {
+    /// Rows (images) added.
+    pub rows: usize,
     pub pixels: f64,
     abs_rel: f64,
     sq_rel: f64,
@@ -547,9 +545,10 @@ pub struct DepthMetrics {
 }
 
 impl DepthSums {
-    /// Adds the pixels of `pred` and `truth` (metres, any shape, same size) whose true
-    /// depth is in 1-100 m; predictions are clamped to that range first.
+    /// Adds one row: the pixels of `pred` and `truth` (metres, any shape, same size)
+    /// whose true depth is in 1-100 m; predictions are clamped to that range first.
     pub fn add(&mut self, pred: &Tensor, truth: &Tensor) {
+        self.rows += 1;
         let (lo, hi) = (crate::sensors::depth::MIN_M as f64, MAX_M as f64);
         let valid = truth.ge(lo).logical_and(&truth.le(hi));
         let g = truth.masked_select(&valid).to_kind(Kind::Double);
@@ -572,6 +571,7 @@ impl DepthSums {
     }
 
     pub fn merge(&mut self, o: &DepthSums) {
+        self.rows += o.rows;
         self.pixels += o.pixels;
         self.abs_rel += o.abs_rel;
         self.sq_rel += o.sq_rel;
@@ -582,7 +582,7 @@ impl DepthSums {
         self.d3 += o.d3;
     }
 
-    pub fn metrics(&self, rows: usize) -> DepthMetrics {
+    pub fn metrics(&self) -> DepthMetrics {
         let n = self.pixels.max(1.0);
         DepthMetrics {
             abs_rel: self.abs_rel / n,
@@ -593,7 +593,7 @@ impl DepthSums {
             delta2: self.d2 / n,
             delta3: self.d3 / n,
             pixels: self.pixels,
-            rows,
+            rows: self.rows,
         }
     }
 }
@@ -603,7 +603,7 @@ impl DepthSums {
 /// protocol range 1-100 m is scored.
 pub fn true_depth(depth_mm: &Tensor, channel: &Tensor) -> Tensor {
     let m = depth_mm.to_kind(Kind::Float) / 1000.0;
-    let far = channel.to_kind(Kind::Float) / 255.0 * MAX_M as f64;
+    let far = metres_of_channel(channel);
     far.where_self(&depth_mm.to_kind(Kind::Int).ge(u16::MAX as i64), &m)
 }
 
@@ -659,7 +659,7 @@ pub fn evaluate(model: &DepthModel, data: &[PathBuf], all: bool, progress: &mut 
         }
         files.extend(scored.into_iter().map(|f| (town.clone(), f)));
     }
-    let (mut total, mut by_w, mut by_t) = ((DepthSums::default(), 0), BTreeMap::<u32, (DepthSums, usize)>::new(), BTreeMap::<String, (DepthSums, usize)>::new());
+    let (mut total, mut by_w, mut by_t) = (DepthSums::default(), BTreeMap::<u32, DepthSums>::new(), BTreeMap::<String, DepthSums>::new());
     for (k, (town, f)) in files.iter().enumerate() {
         let (rgb, mm, ch, weather) = read_eval_file(f).map_err(|e| e.to_string())?;
         let truth = true_depth(&mm, &ch);
@@ -674,8 +674,7 @@ pub fn evaluate(model: &DepthModel, data: &[PathBuf], all: bool, progress: &mut 
                 s.add(&pred.get(r), &truth.get(at + r));
                 let wid = weather[(at + r) as usize];
                 for acc in [&mut total, by_w.entry(wid).or_default(), by_t.entry(town.clone()).or_default()] {
-                    acc.0.merge(&s);
-                    acc.1 += 1;
+                    acc.merge(&s);
                 }
             }
             at += len;
@@ -683,24 +682,19 @@ pub fn evaluate(model: &DepthModel, data: &[PathBuf], all: bool, progress: &mut 
         progress(k + 1, files.len());
     }
     let pool = |ids: &[u32]| {
-        let mut s = (DepthSums::default(), 0);
-        for (w, (ws, n)) in &by_w {
-            if ids.contains(w) {
-                s.0.merge(ws);
-                s.1 += n;
-            }
-        }
-        (s.1 > 0).then(|| s.0.metrics(s.1))
+        let mut s = DepthSums::default();
+        by_w.iter().filter(|(w, _)| ids.contains(w)).for_each(|(_, ws)| s.merge(ws));
+        (s.rows > 0).then(|| s.metrics())
     };
     Ok(DepthEval {
         model: model.source.to_string(),
         data: data.iter().map(|d| crate::store::repo_relative(d)).collect(),
         episodes: if all { "all" } else { "held-out" }.into(),
-        overall: total.0.metrics(total.1),
+        overall: total.metrics(),
         train_weathers: pool(&crate::world::weather::TRAIN_WEATHERS),
         test_weathers: pool(&crate::world::weather::TEST_WEATHERS),
-        weathers: by_w.into_iter().map(|(w, (s, n))| (format!("w{w}"), s.metrics(n))).collect(),
-        towns: by_t.into_iter().map(|(t, (s, n))| (t, s.metrics(n))).collect(),
+        weathers: by_w.into_iter().map(|(w, s)| (format!("w{w}"), s.metrics())).collect(),
+        towns: by_t.into_iter().map(|(t, s)| (t, s.metrics())).collect(),
         models: model.files().to_vec(),
         git_revision: env!("MJDRIVE_GIT_REV").to_string(),
         libtorch: crate::sim::libtorch_version(),
@@ -779,7 +773,8 @@ mod tests {
         let pred = Tensor::full([6], 4.0, (Kind::Float, tch::Device::Cpu));
         let mut s = DepthSums::default();
         s.add(&pred, &truth);
-        let m = s.metrics(1);
+        let m = s.metrics();
+        assert_eq!(m.rows, 1);
         assert_eq!(m.pixels, 4.0);
         // abs-rel: (2/2 + 0 + 4/8 + 12/16) / 4 = (1 + 0.5 + 0.75) / 4.
         assert!((m.abs_rel - 2.25 / 4.0).abs() < 1e-12, "{}", m.abs_rel);
@@ -793,7 +788,7 @@ mod tests {
         // Sums add: the same pixels twice give the same means.
         let mut twice = s;
         twice.merge(&s);
-        assert!((twice.metrics(2).abs_rel - m.abs_rel).abs() < 1e-15);
+        assert!((twice.metrics().abs_rel - m.abs_rel).abs() < 1e-15 && twice.rows == 2);
     }
 
     #[test]
