@@ -21,7 +21,7 @@
 //! `FILE.json` (or a method `mjdrive_config() -> str`) says `{"output": "active_depth"}`.
 
 use super::data::{Loader, Needs};
-use super::train::{Adam, Folder, Prefetch, TrainError, check_schedule, halved, load_checked, load_config};
+use super::train::{Adam, Folder, Prefetch, TrainError, check_schedule, halved, load_checked, load_config, mean_ms, timed_steps};
 use crate::agents::ModelFile;
 use crate::dataset::{DatasetError, H, W};
 use crate::sensors::depth::MAX_M;
@@ -290,32 +290,9 @@ pub fn time_depth(files: &[PathBuf], batch: usize, warmup: usize, iters: usize) 
     // Inference first, on the fresh network (as the drivers' figures are): timed after
     // the training steps in the same process it measured two to three times slower.
     let x = Tensor::zeros([1, 3, H as i64, W as i64], (Kind::Uint8, tch::Device::Cpu));
-    let n = 50;
-    let infer_ms = tch::no_grad(|| {
-        for _ in 0..5 {
-            let _ = metres_of(&net, &x);
-        }
-        let t = std::time::Instant::now();
-        for _ in 0..n {
-            let _ = metres_of(&net, &x);
-        }
-        1000.0 * t.elapsed().as_secs_f64() / n as f64
-    });
-    let mut loader = Prefetch::new(Loader::open(files, Needs { rgb: true, depth: true, seg: false }, 0)?.uniform(), 0, batch);
-    let mut vars = vs.trainable_variables();
-    let mut adam = Adam::new(&vars);
-    let total = (warmup + iters) as u64;
-    let mut t0 = std::time::Instant::now();
-    for k in 0..total {
-        if k == warmup as u64 {
-            t0 = std::time::Instant::now();
-        }
-        let b = loader.get(k, (k + 1 < total).then_some(k + 1))?;
-        let (l, _) = depth_loss(&net, b.rgb.as_ref().expect("rgb"), b.depth.as_ref().expect("depth"), true);
-        l.backward();
-        adam.step(&mut vars, k + 1, 1e-3);
-    }
-    let train = (iters * batch) as f64 / t0.elapsed().as_secs_f64();
+    let infer_ms = tch::no_grad(|| mean_ms(50, || drop(metres_of(&net, &x))));
+    let loader = Loader::open(files, Needs { rgb: true, depth: true, seg: false }, 0)?.uniform();
+    let train = timed_steps(loader, &vs, 1e-3, batch, warmup, iters, |b| Ok(depth_loss(&net, b.rgb.as_ref().expect("rgb"), b.depth.as_ref().expect("depth"), true).0))?;
     Ok(DepthSpeed { train_samples_per_s: train, batch, infer_ms, parameters: vs.variables().values().map(|t| t.numel()).sum() })
 }
 

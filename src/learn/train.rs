@@ -674,14 +674,11 @@ pub struct TrainSpeed {
     pub loader_samples_per_s: f64,
 }
 
-/// Times `iters` iterations of batch `batch` on `files` after `warmup` untimed ones, with
-/// the real loader (on its thread), loss and optimiser of `train`, and the loader alone on as many
-/// batches. Uses torch's current thread count.
-pub fn time_training(variant: &Variant, files: &[std::path::PathBuf], batch: usize, warmup: usize, iters: usize) -> Result<TrainSpeed, TrainError> {
-    let cfg = TrainConfig { lr: 2e-4, lr_halve_every: 50_000, batch, iters: iters as u64, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 100_000, checkpoint_every: 100_000, validation_rows: batch, seed: 0, driving: None };
-    let mut loader = Prefetch::new(Loader::open(files, needs(variant), 0)?, 0, batch);
-    let vs = nn::VarStore::new(tch::Device::Cpu);
-    let net = Net::new(&vs.root(), variant);
+/// Samples/s of `iters` training iterations of batch `batch` after `warmup` untimed
+/// ones: batches from `loader` on its thread, `loss` of each, backward, an Adam step at
+/// `lr` over the trainable variables of `vs`.
+pub(crate) fn timed_steps(loader: Loader, vs: &nn::VarStore, lr: f64, batch: usize, warmup: usize, iters: usize, loss: impl Fn(&super::data::Batch) -> Result<Tensor, TrainError>) -> Result<f64, TrainError> {
+    let mut loader = Prefetch::new(loader, 0, batch);
     let mut vars = vs.trainable_variables();
     let mut adam = Adam::new(&vars);
     let total = (warmup + iters) as u64;
@@ -691,11 +688,32 @@ pub fn time_training(variant: &Variant, files: &[std::path::PathBuf], batch: usi
             t0 = std::time::Instant::now();
         }
         let b = loader.get(k, (k + 1 < total).then_some(k + 1))?;
-        let (l, _) = loss(&net, variant, &cfg, &b, None, true)?;
-        l.backward();
-        adam.step(&mut vars, k + 1, cfg.lr);
+        loss(&b)?.backward();
+        adam.step(&mut vars, k + 1, lr);
     }
-    let train = (iters * batch) as f64 / t0.elapsed().as_secs_f64();
+    Ok((iters * batch) as f64 / t0.elapsed().as_secs_f64())
+}
+
+/// Mean milliseconds of one call of `f` over `n` calls after 5 untimed ones.
+pub(crate) fn mean_ms(n: usize, f: impl Fn()) -> f64 {
+    for _ in 0..5 {
+        f();
+    }
+    let t = std::time::Instant::now();
+    for _ in 0..n {
+        f();
+    }
+    1000.0 * t.elapsed().as_secs_f64() / n as f64
+}
+
+/// Times `iters` iterations of batch `batch` on `files` after `warmup` untimed ones, with
+/// the real loader (on its thread), loss and optimiser of `train`, and the loader alone on as many
+/// batches. Uses torch's current thread count.
+pub fn time_training(variant: &Variant, files: &[std::path::PathBuf], batch: usize, warmup: usize, iters: usize) -> Result<TrainSpeed, TrainError> {
+    let cfg = TrainConfig { lr: 2e-4, lr_halve_every: 50_000, batch, iters: iters as u64, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 100_000, checkpoint_every: 100_000, validation_rows: batch, seed: 0, driving: None };
+    let vs = nn::VarStore::new(tch::Device::Cpu);
+    let net = Net::new(&vs.root(), variant);
+    let train = timed_steps(Loader::open(files, needs(variant), 0)?, &vs, cfg.lr, batch, warmup, iters, |b| Ok(loss(&net, variant, &cfg, b, None, true)?.0))?;
     let mut alone = Loader::open(files, needs(variant), 1)?;
     let t1 = std::time::Instant::now();
     for _ in 0..iters {
