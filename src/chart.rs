@@ -47,7 +47,13 @@ fn to_image(buf: Vec<u8>, w: u32, h: u32) -> Result<RgbImage, ChartError> {
 
 /// Grouped bars: for each group (x axis), one bar per series (`values[g]`, None: no
 /// bar), values in 0..`y_max`, each labelled with its value.
-pub fn bars(title: &str, groups: &[String], series: &[(String, Colour, Vec<Option<f64>>)], y_label: &str, y_max: f64, (w, h): (u32, u32)) -> Result<RgbImage, ChartError> {
+pub fn bars(title: &str, groups: &[String], series: &[(String, Colour, Vec<Option<f64>>)], y_label: &str, y_max: f64, size: (u32, u32)) -> Result<RgbImage, ChartError> {
+    let with: Vec<(String, Colour, Vec<Option<(f64, f64)>>)> = series.iter().map(|(n, c, v)| (n.clone(), *c, v.iter().map(|x| x.map(|x| (x, 0.0))).collect())).collect();
+    bars_with_errors(title, groups, &with, y_label, y_max, size)
+}
+
+/// `bars` with an error bar of +- the second value on each bar (none when it is 0).
+pub fn bars_with_errors(title: &str, groups: &[String], series: &[(String, Colour, Vec<Option<(f64, f64)>>)], y_label: &str, y_max: f64, (w, h): (u32, u32)) -> Result<RgbImage, ChartError> {
     let mut buf = vec![255u8; (w * h * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
@@ -78,17 +84,16 @@ pub fn bars(title: &str, groups: &[String], series: &[(String, Colour, Vec<Optio
         for (si, (name, c, values)) in series.iter().enumerate() {
             let col = rgb(*c);
             let bw = 0.8 / n;
-            let rects: Vec<_> = values
-                .iter()
-                .enumerate()
-                .filter_map(|(g, v)| v.map(|v| (g, v)))
-                .map(|(g, v)| {
-                    let x0 = g as f64 + 0.1 + si as f64 * bw;
-                    Rectangle::new([(x0, 0.0), (x0 + bw * 0.9, v)], col.filled())
-                })
-                .collect();
+            let at = |g: usize| g as f64 + 0.1 + si as f64 * bw;
+            let present: Vec<(usize, f64, f64)> = values.iter().enumerate().filter_map(|(g, v)| v.map(|(v, e)| (g, v, e))).collect();
+            let rects: Vec<_> = present.iter().map(|&(g, v, _)| Rectangle::new([(at(g), 0.0), (at(g) + bw * 0.9, v)], col.filled())).collect();
             chart.draw_series(rects).map_err(err)?.label(name.clone()).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], col.filled()));
-            let labels: Vec<_> = values.iter().enumerate().filter_map(|(g, v)| v.map(|v| (g, v))).map(|(g, v)| Text::new(format!("{v:.0}"), (g as f64 + 0.1 + (si as f64 + 0.2) * bw, v + y_max * 0.06), font(11.0))).collect();
+            let whiskers: Vec<_> = present.iter().filter(|p| p.2 > 0.0).map(|&(g, v, e)| {
+                let x = at(g) + bw * 0.45;
+                PathElement::new(vec![(x, (v - e).max(0.0)), (x, v + e)], BLACK.stroke_width(2))
+            }).collect();
+            chart.draw_series(whiskers).map_err(err)?;
+            let labels: Vec<_> = present.iter().map(|&(g, v, e)| Text::new(format!("{v:.0}"), (at(g) + 0.2 * bw, v + e + y_max * 0.06), font(11.0))).collect();
             chart.draw_series(labels).map_err(err)?;
         }
         chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).label_font(font(12.0)).background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(err)?;

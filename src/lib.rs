@@ -11,6 +11,7 @@ pub mod dataset;
 pub mod draw;
 pub mod learn;
 pub mod episode;
+pub mod experiment;
 pub mod perf;
 pub mod plan;
 pub mod rng;

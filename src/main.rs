@@ -174,6 +174,30 @@ enum Cmd {
         #[arg(short, long)]
         out: PathBuf,
     },
+    /// The paper's whole experiment as resumable stages (README, "The paper's
+    /// experiment"): collect, train the depth estimator, train and select every model,
+    /// benchmark, report. Each stage is skipped when its output exists with the same
+    /// config hash, so the same command continues after a kill or on another day.
+    Experiment {
+        /// The experiment config (configs/experiments/*.toml).
+        config: PathBuf,
+        /// The experiment folder (data, models, run folders; not committed).
+        #[arg(long)]
+        out: PathBuf,
+        /// Run at most this many stages that need work, then stop (each stage is at
+        /// most about two hours on a 2-core machine); default: all that are left.
+        #[arg(long)]
+        stages: Option<usize>,
+        /// Only the stages whose name starts with this (e.g. `train/ef`, `bench/`).
+        #[arg(long)]
+        only: Option<String>,
+        /// List the stages with their state and hash, run nothing.
+        #[arg(long)]
+        status: bool,
+        /// Rewrite the report from what exists, run nothing.
+        #[arg(long)]
+        report: bool,
+    },
     /// Throughput on this machine: physics-only control steps/s, camera frames/s, and a
     /// learned driver in the closed loop (a benchmark; tests never time anything).
     Perf {
@@ -692,7 +716,7 @@ fn run(cli: Cli) -> Result<()> {
                 let dv = cfg.driving.as_ref().expect("validate is passed only with a driving config");
                 let show = |set: &str, done: usize, total: usize| bar.set_message(format!("iteration {iter}: driving {set} {done}/{total}"));
                 let score = mjdrive::bench::select::drive_checkpoint(&out, weights, iter, dv, &AgentOptions::default(), &show).map_err(|e| e.to_string())?;
-                bar.suspend(|| println!("iteration {iter}: {} -> V_P {:.1}", score.sets.iter().map(|(n, r, k)| format!("{n} {r:.0}% of {k}")).collect::<Vec<_>>().join(", "), score.vp));
+                bar.suspend(|| println!("iteration {iter}: {}", mjdrive::bench::select::score_line(&score)));
                 Ok(score)
             };
             let validate: Option<train::Validate> = if cfg.driving.is_some() { Some(&mut drive) } else { None };
@@ -805,6 +829,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Cmd::Report { runs, paper, models, verify, allow_mixed_suites } => bench_report(&runs, paper.as_deref(), &models, verify, allow_mixed_suites),
+        Cmd::Experiment { config, out, stages, only, status, report } => experiment(&config, &out, stages, only, status, report),
         Cmd::Perf { town, steps, learned_episodes, data, train_iters, json } => {
             anyhow::ensure!(steps > 0, "--steps must be at least 1");
             let p = mjdrive::perf::run(std::sync::Arc::new(Town::resolve(&town)?), steps, learned_episodes, &mjdrive::perf::LearnPerf { data: data.as_deref(), train_iters, variants: vec![] })?;
@@ -873,6 +898,52 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
+fn experiment(config: &Path, out: &Path, stages: Option<usize>, only: Option<String>, status: bool, report_only: bool) -> Result<()> {
+    use mjdrive::experiment::{self, ExperimentConfig, Plan, RunLimit, Stage, State};
+    let cfg = ExperimentConfig::load(config)?;
+    let plan = Plan::new(&cfg, out)?;
+    if status {
+        for s in &plan.stages {
+            let st = match experiment::state(s)? {
+                State::Done(r) => format!("done ({:.1} min)", r.wall_s / 60.0),
+                State::Started => "started".into(),
+                State::Pending => "pending".into(),
+            };
+            println!("{:<44} {:<18} {}", s.name, st, s.hash);
+        }
+        return Ok(());
+    }
+    if report_only {
+        experiment::report::write(&cfg, config, out, &plan)?;
+        println!("wrote {}", cfg.report.dir.join("README.md").display());
+        return Ok(());
+    }
+    struct Bars {
+        bar: indicatif::ProgressBar,
+    }
+    impl experiment::Observer for Bars {
+        fn stage(&self, k: usize, n: usize, s: &Stage) {
+            self.bar.suspend(|| println!("[{}/{n}] {}", k + 1, s.name));
+            self.bar.set_position(0);
+        }
+        fn progress(&self, done: u64, total: u64, msg: &str) {
+            self.bar.set_length(total);
+            self.bar.set_position(done);
+            self.bar.set_message(msg.to_string());
+        }
+        fn line(&self, msg: &str) {
+            self.bar.suspend(|| println!("{msg}"));
+        }
+    }
+    let obs = Bars { bar: progress_bar(0, "{bar:40} {pos}/{len} {msg}, ETA {eta}") };
+    let t0 = std::time::Instant::now();
+    let done = experiment::run(&cfg, config, out, &plan, &RunLimit { stages, only }, &obs)?;
+    obs.bar.finish_and_clear();
+    let left = plan.stages.iter().filter(|s| !matches!(experiment::state(s), Ok(State::Done(_)))).count();
+    println!("{} stage(s) done now in {:.1} min, {left} of {} left; report in {}; on {}", done.len(), t0.elapsed().as_secs_f64() / 60.0, plan.stages.len(), cfg.report.dir.join("README.md").display(), mjdrive::perf::machine());
+    Ok(())
+}
+
 fn drive_constant(at: &WorldArgs, pose: usize, steps: u64, c: mjdrive::world::Control) -> Result<()> {
     anyhow::ensure!(c.sanitised() == Some(c), "controls out of range: steer {} must be in [-1, 1], throttle {} and brake {} in [0, 1]", c.steer, c.throttle, c.brake);
     let mut world = at.world_at(vec![], pose)?;
@@ -896,32 +967,26 @@ fn bench_run(condition: &str, suite_name: &str, agent: &AgentSpec, opts: AgentOp
         cfg = cfg.with_weathers(&s, &w)?;
     }
     cfg.shadows = shadows;
-    let probe = runner::make_agent(agent, &opts)?;
-    let info = runner::AgentInfo::of(probe.as_ref(), &opts);
-    drop(probe);
     let out = out.unwrap_or_else(|| cfg.default_out(condition));
     let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
-    let dir = runner::RunDir::open(&out, &cfg)?;
     let planned = runner::plan(&s, &cfg)?.len();
     let bar = progress_bar(planned as u64, "{bar:40} {pos}/{len} episodes, {msg}, ETA {eta}");
     let t0 = std::time::Instant::now();
-    let before = dir.records()?;
-    let recs = runner::run(&s, &cfg, &dir, jobs, &opts, &|done, _total, ok| {
+    let run = runner::run_folder(&s, &cfg, &out, jobs, &opts, &|done, _total, ok| {
         bar.set_position(done as u64);
         bar.set_message(format!("{ok} succeeded"));
     })?;
     bar.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
-    let res = report::finish(&out, &s, &cfg, planned, &recs, &info)?;
+    let res = run.results;
     print!("{}", report::summary_md(&res).split("\n## Notes").next().unwrap_or(""));
-    let done_before: std::collections::BTreeSet<usize> = before.iter().map(|r| r.index).collect();
-    let frames: usize = recs.iter().filter(|r| !done_before.contains(&r.index)).map(|r| r.frames).sum();
     println!(
-        "\n{} episodes ({} run now) in {wall:.1} s wall with {jobs} jobs: {frames} simulated frames, {:.0} frames/s, on {}; wrote {}",
-        recs.len(),
-        recs.len() - before.len(),
-        frames as f64 / wall.max(1e-9),
+        "\n{} episodes ({} run now) in {wall:.1} s wall with {jobs} jobs: {} simulated frames, {:.0} frames/s, on {}; wrote {}",
+        run.records.len(),
+        run.records.len() - run.before,
+        run.frames_now,
+        run.frames_now as f64 / wall.max(1e-9),
         mjdrive::perf::machine(),
         out.display()
     );

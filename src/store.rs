@@ -122,6 +122,15 @@ pub fn toml_error(text: &str, e: &toml::de::Error) -> String {
     }
 }
 
+/// A TOML config file checked by `validate`; the error names the file, and the line,
+/// column and field of a syntax or type error.
+pub fn load_toml<T: serde::de::DeserializeOwned>(path: &Path, validate: impl Fn(&T) -> Result<(), String>) -> Result<T, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let c: T = toml::from_str(&text).map_err(|e| format!("{}: {}", path.display(), toml_error(&text, &e)))?;
+    validate(&c).map_err(|m| format!("{}: {m}", path.display()))?;
+    Ok(c)
+}
+
 /// The repository root (where Cargo.toml of this crate lives).
 pub fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -18,6 +18,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
 
+mod common;
+use common::short_suite;
+
 fn bench(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_bench")).args(args).output().expect("run bench")
 }
@@ -31,20 +34,6 @@ fn tmp(name: &str) -> PathBuf {
 
 fn ok(out: &std::process::Output) {
     assert!(out.status.success(), "stdout: {}\nstderr: {}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-}
-
-/// The CoRL 2017 suite with budgets four to six times shorter (an untrained network uses
-/// its whole budget), re-fingerprinted as a new suite version must be.
-fn short_suite(dir: &Path) -> PathBuf {
-    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/corl2017.toml")).unwrap();
-    let text = text.replace("version = \"corl2017-mjdrive-2\"", "version = \"short-budget-test\"").replace("budget_speed_kmh = 10.0", "budget_speed_kmh = 60.0").replace("budget_extra_s = 10.0", "budget_extra_s = 2.0");
-    let s: mjdrive::bench::suite::Suite = toml::from_str(&text).unwrap();
-    let old = format!("scoring_hash = \"{}\"", s.scoring_hash);
-    let text = text.replace(&old, &format!("scoring_hash = \"{}\"", mjdrive::bench::suite::scoring_fingerprint(&s)));
-    let p = dir.join("short.toml");
-    std::fs::write(&p, text).unwrap();
-    mjdrive::bench::suite::Suite::resolve(p.to_str().unwrap()).unwrap();
-    p
 }
 
 fn ef_config() -> TsConfig {

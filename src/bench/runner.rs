@@ -66,10 +66,19 @@ pub struct RunConfig {
     /// field had them on.
     #[serde(default = "yes")]
     pub shadows: bool,
+    /// The first repeat index: the run covers repeats `first_repeat..first_repeat +
+    /// repeats`, so further repeats of a condition can be run (and resumed) as folders
+    /// of their own (`bench experiment` does). Absent from run.json when 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub first_repeat: u32,
 }
 
 fn yes() -> bool {
     true
+}
+
+fn is_zero(x: &u32) -> bool {
+    *x == 0
 }
 
 impl RunConfig {
@@ -90,7 +99,7 @@ impl RunConfig {
             return Err(RunError::Invalid("--episodes-limit must be at least 1".into()));
         }
         let shard = shard.map(parse_shard).transpose()?;
-        Ok(RunConfig { suite: suite_name.to_string(), suite_version: suite.version.clone(), suite_hash: suite.fingerprint(), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard, weathers: None, shadows: true })
+        Ok(RunConfig { suite: suite_name.to_string(), suite_version: suite.version.clone(), suite_hash: suite.fingerprint(), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard, weathers: None, shadows: true, first_repeat: 0 })
     }
 
     /// Restricts the run to `weathers`, each of which every condition of the run must have.
@@ -236,7 +245,7 @@ pub fn plan(suite: &Suite, cfg: &RunConfig) -> Result<Vec<(usize, EpisodeId)>, R
             let mut n = 0;
             'task: for pair in 0..pairs.for_task(task).len() {
                 for &weather in cond.weathers.iter().filter(|w| cfg.weathers.as_ref().is_none_or(|only| only.contains(w))) {
-                    for repeat in 0..cfg.repeats {
+                    for repeat in cfg.first_repeat..cfg.first_repeat + cfg.repeats {
                         if cfg.episodes_limit.is_some_and(|k| n >= k) {
                             break 'task;
                         }
@@ -475,4 +484,28 @@ fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut Worl
     let res = episode::run(world, agent, &spec, renderer.as_mut(), &Rig::none(), None).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?;
     let rec = EpisodeRecord::new(index, id.clone(), &cond.town, seed, &res);
     Ok((rec, res.log))
+}
+
+/// One run folder, whole: opens (or resumes) `out` for `cfg`, drives what is left of
+/// the plan with `cfg.agent`, and writes results.json, summary.md, report.png and the
+/// README. What `bench run` and `bench experiment` do for every run they make.
+pub struct FolderRun {
+    pub results: super::report::Results,
+    pub records: Vec<EpisodeRecord>,
+    /// Episodes already in the folder before this call.
+    pub before: usize,
+    /// Simulated frames of the episodes run by this call.
+    pub frames_now: usize,
+}
+
+pub fn run_folder(suite: &Suite, cfg: &RunConfig, out: &Path, jobs: usize, opts: &AgentOptions, progress: &(dyn Fn(usize, usize, usize) + Sync)) -> Result<FolderRun, RunError> {
+    let spec: AgentSpec = cfg.agent.parse()?;
+    let info = AgentInfo::of(make_agent(&spec, opts)?.as_ref(), opts);
+    let dir = RunDir::open(out, cfg)?;
+    let planned = plan(suite, cfg)?.len();
+    let before: BTreeSet<usize> = dir.records()?.iter().map(|r| r.index).collect();
+    let records = run(suite, cfg, &dir, jobs, opts, progress)?;
+    let results = super::report::finish(out, suite, cfg, planned, &records, &info)?;
+    let frames_now = records.iter().filter(|r| !before.contains(&r.index)).map(|r| r.frames).sum();
+    Ok(FolderRun { results, records, before: before.len(), frames_now })
 }

@@ -66,3 +66,8 @@ pub fn drive_checkpoint(model: &Path, weights: &Path, iter: u64, dv: &DrivingVal
     }
     Ok(DrivingScore { sets, vp })
 }
+
+/// A checkpoint's score in one line: each set's success rate and episodes, then V_P.
+pub fn score_line(score: &DrivingScore) -> String {
+    format!("{} -> V_P {:.1}", score.sets.iter().map(|(n, r, k)| format!("{n} {r:.0}% of {k}")).collect::<Vec<_>>().join(", "), score.vp)
+}

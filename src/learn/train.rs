@@ -116,10 +116,7 @@ pub(crate) fn halved(lr: f64, every: u64, iter: u64) -> f64 {
 
 /// A TOML config file checked by `validate`; errors name the file and the field.
 pub(crate) fn load_config<T: serde::de::DeserializeOwned>(path: &Path, validate: impl Fn(&T) -> Result<(), String>) -> Result<T, TrainError> {
-    let text = std::fs::read_to_string(path).map_err(|e| TrainError::Config(format!("{}: {e}", path.display())))?;
-    let c: T = toml::from_str(&text).map_err(|e| TrainError::Config(format!("{}: {}", path.display(), crate::store::toml_error(&text, &e))))?;
-    validate(&c).map_err(|m| TrainError::Config(format!("{}: {m}", path.display())))?;
-    Ok(c)
+    crate::store::load_toml(path, validate).map_err(TrainError::Config)
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -1,0 +1,572 @@
+//! The paper's whole experiment as one resumable pipeline (`bench experiment`): collect
+//! the training set, train the depth estimator, train every CIL variant (each selected
+//! by V_P while it trains), run the benchmark, and write the report.
+//!
+//! The pipeline is a fixed list of stages computed from the config alone. Each stage
+//! owns one folder under the experiment folder and has a key (everything its output
+//! depends on, with the hashes of the stages it reads) and a hash of that key. A stage
+//! that finishes writes `stage.json` with its hash; a later command skips it when the
+//! hash still matches, and refuses (naming the differing fields) when it does not, so a
+//! changed config never silently mixes outputs. A stage killed half-way has no
+//! `stage.json` and is resumed by the same command, through the resume of the command
+//! it wraps (`bench collect`, `bench train-depth`, `bench train`, `bench run`), which
+//! in turn refuse a folder made with other settings. Stages run in an order that puts
+//! each model's headline benchmark right after its training, so a partial experiment
+//! already answers the headline question for the models it has.
+
+pub mod report;
+
+use crate::actors::TrafficCounts;
+use crate::agents::spec::{AgentOptions, AgentSpec};
+use crate::bench::runner::{self, RunConfig};
+use crate::bench::suite::Suite;
+use crate::learn::depth::{DepthConfig, DepthModel, DepthSource};
+use crate::learn::net::Variant;
+use crate::learn::train::{self, TrainConfig};
+use crate::store::{fnv, write_atomic};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    #[error("{0}")]
+    Config(String),
+    #[error("stage {stage}: {msg}")]
+    Stage { stage: String, msg: String },
+    #[error("stage {stage}: {dir} holds the output of another config (stage.json differs in {fields}); move the folder away to redo the stage")]
+    Changed { stage: String, dir: String, fields: String },
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
+}
+
+fn stage_err(stage: &str, e: impl std::fmt::Display) -> ExperimentError {
+    ExperimentError::Stage { stage: stage.to_string(), msg: e.to_string() }
+}
+
+/// `configs/experiments/*.toml`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentConfig {
+    pub name: String,
+    /// The benchmark suite (name or path) of every drive: validation and benchmark.
+    #[serde(default = "default_suite")]
+    pub suite: String,
+    /// Sun shadows in the data and in every drive.
+    #[serde(default = "yes")]
+    pub shadows: bool,
+    /// Worker threads of the benchmark runs; 0 is one per core.
+    #[serde(default)]
+    pub jobs: usize,
+    pub data: DataPlan,
+    /// The monocular depth estimator, needed by the estimated-depth variants.
+    #[serde(default)]
+    pub depth: Option<DepthPlan>,
+    pub train: TrainPlan,
+    /// Benchmark runs in order of priority; a (model, condition, repeat) listed twice
+    /// runs once.
+    #[serde(default)]
+    pub benchmark: Vec<BenchPlan>,
+    pub report: ReportPlan,
+}
+
+fn default_suite() -> String {
+    "corl2017".into()
+}
+
+fn yes() -> bool {
+    true
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataPlan {
+    pub town: String,
+    pub weathers: Vec<u32>,
+    pub hours: f64,
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default = "default_vehicles")]
+    pub vehicles: usize,
+    #[serde(default = "default_pedestrians")]
+    pub pedestrians: usize,
+    /// Collection workers (the data does not depend on it).
+    #[serde(default = "one")]
+    pub jobs: usize,
+}
+
+fn default_vehicles() -> usize {
+    30
+}
+
+fn default_pedestrians() -> usize {
+    50
+}
+
+fn one() -> usize {
+    1
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DepthPlan {
+    /// A `bench train-depth` config.
+    pub config: PathBuf,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainPlan {
+    /// A `bench train` config; its `[driving]` table selects each run's checkpoint by V_P.
+    pub config: PathBuf,
+    /// Variants, in the order they are trained (`learn::net::Variant` names).
+    pub models: Vec<String>,
+    /// Training runs per model, seeded config seed + run; the benchmark drives the run
+    /// of highest V_P (the paper trains five and keeps the best).
+    #[serde(default = "one_u32")]
+    pub runs: u32,
+    /// Torch threads while training (default: libtorch's, one per core).
+    #[serde(default)]
+    pub threads: Option<usize>,
+}
+
+fn one_u32() -> u32 {
+    1
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BenchPlan {
+    pub condition: String,
+    /// Trained variants or `expert`.
+    pub models: Vec<String>,
+    /// Repeats 0..repeats, each its own stage.
+    #[serde(default = "one_u32")]
+    pub repeats: u32,
+    /// Only these tasks (default: the suite's), and at most this many episodes per
+    /// task: a slice, for pilots and tests (its runs are marked partial).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tasks: Option<Vec<String>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episodes_limit: Option<usize>,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReportPlan {
+    /// Where the report is written (committed: small files only).
+    pub dir: PathBuf,
+    /// The paper's published tables (`configs/paper`).
+    #[serde(default = "default_paper")]
+    pub paper: PathBuf,
+}
+
+fn default_paper() -> PathBuf {
+    PathBuf::from("configs/paper")
+}
+
+pub const EXPERT: &str = "expert";
+
+impl ExperimentConfig {
+    /// Reads and checks a config; every error names the file and the field.
+    pub fn load(path: &Path) -> Result<ExperimentConfig, ExperimentError> {
+        let c: ExperimentConfig = crate::store::load_toml(path, ExperimentConfig::validate).map_err(ExperimentError::Config)?;
+        Ok(c)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.data.hours.is_finite() && self.data.hours > 0.0) {
+            return Err(format!("data.hours must be > 0, got {}", self.data.hours));
+        }
+        if self.data.weathers.is_empty() {
+            return Err("data.weathers is empty".into());
+        }
+        for w in &self.data.weathers {
+            crate::world::Weather::by_id(*w).map_err(|e| format!("data.weathers: {e}"))?;
+        }
+        if self.data.jobs == 0 {
+            return Err("data.jobs must be at least 1".into());
+        }
+        if self.train.runs == 0 {
+            return Err("train.runs must be at least 1".into());
+        }
+        if self.train.threads == Some(0) {
+            return Err("train.threads must be at least 1".into());
+        }
+        let mut seen = vec![];
+        for m in &self.train.models {
+            let v = Variant::parse(m).map_err(|e| format!("train.models: {e}"))?;
+            if v.estimated && self.depth.is_none() {
+                return Err(format!("train.models: '{m}' needs a depth estimator, but there is no [depth] table"));
+            }
+            if seen.contains(m) {
+                return Err(format!("train.models: '{m}' is listed twice"));
+            }
+            seen.push(m.clone());
+        }
+        let suite = Suite::resolve(&self.suite).map_err(|e| format!("suite: {e}"))?;
+        for (i, b) in self.benchmark.iter().enumerate() {
+            suite.condition(&b.condition).map_err(|e| format!("benchmark[{i}].condition: {e}"))?;
+            RunConfig::new(&suite, &self.suite, &b.condition, b.tasks.as_deref(), 1, EXPERT, b.episodes_limit, None).map_err(|e| format!("benchmark[{i}]: {e}"))?;
+            if b.repeats == 0 {
+                return Err(format!("benchmark[{i}].repeats must be at least 1"));
+            }
+            if let Some(m) = b.models.iter().find(|m| m.as_str() != EXPERT && !self.train.models.contains(m)) {
+                return Err(format!("benchmark[{i}].models: '{m}' is neither trained (train.models) nor '{EXPERT}'"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What one stage does.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Work {
+    Collect,
+    Depth,
+    Train { model: String, run: u32 },
+    Bench { model: String, condition: String, repeat: u32, tasks: Option<Vec<String>>, episodes_limit: Option<usize> },
+}
+
+/// One step of the pipeline: its folder, its key and the key's hash.
+#[derive(Debug, Clone)]
+pub struct Stage {
+    pub name: String,
+    pub dir: PathBuf,
+    pub work: Work,
+    pub key: serde_json::Value,
+    pub hash: String,
+}
+
+/// `stage.json`: what a finished stage was made from, and what it cost.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StageRecord {
+    pub stage: String,
+    pub hash: String,
+    pub key: serde_json::Value,
+    /// Wall seconds of the commands that worked on it (a killed command's part is lost).
+    pub wall_s: f64,
+    pub finished_unix_s: u64,
+    pub git_revision: String,
+    pub machine: String,
+}
+
+fn hash_of(key: &serde_json::Value) -> String {
+    format!("{:016x}", fnv(&key.to_string()))
+}
+
+/// The stages of `cfg` under `out`, in the order they run.
+pub struct Plan {
+    pub stages: Vec<Stage>,
+    /// The resolved training configs, per model and run (the run's seed applied).
+    train: Vec<(String, u32, TrainConfig)>,
+    depth: Option<DepthConfig>,
+}
+
+impl Plan {
+    pub fn new(cfg: &ExperimentConfig, out: &Path) -> Result<Plan, ExperimentError> {
+        let suite = Suite::resolve(&cfg.suite).map_err(|e| ExperimentError::Config(format!("suite: {e}")))?;
+        let town = crate::town::Town::resolve(&cfg.data.town).map_err(|e| ExperimentError::Config(format!("data.town: {e}")))?;
+        let collect = collect_config(cfg, &town.source);
+        let mut stages = vec![];
+        let data_key = serde_json::json!({ "collect": collect });
+        let data_hash = hash_of(&data_key);
+        stages.push(Stage { name: "collect".into(), dir: out.join("data"), work: Work::Collect, key: data_key, hash: data_hash.clone() });
+        let depth = cfg.depth.as_ref().map(|d| DepthConfig::load(&d.config).map_err(|e| ExperimentError::Config(format!("depth.config: {e}")))).transpose()?;
+        let depth_stage = depth.as_ref().map(|d| {
+            let key = serde_json::json!({ "config": d, "data": data_hash });
+            Stage { name: "depth".into(), dir: out.join("depth"), work: Work::Depth, hash: hash_of(&key), key }
+        });
+        let base = TrainConfig::load(&cfg.train.config).map_err(|e| ExperimentError::Config(format!("train.config: {e}")))?;
+        let mut train_cfgs = vec![];
+        let mut trained: std::collections::BTreeMap<String, Vec<String>> = Default::default();
+        let bench_stage = |model: &str, b: &BenchPlan, repeat: u32, trained: &[String]| {
+            let condition = &b.condition;
+            let mut key = serde_json::json!({
+                "model": model, "trained": trained, "condition": condition, "repeat": repeat,
+                "suite": cfg.suite, "suite_hash": suite.fingerprint(), "shadows": cfg.shadows,
+            });
+            if b.tasks.is_some() || b.episodes_limit.is_some() {
+                key["tasks"] = serde_json::json!(b.tasks);
+                key["episodes_limit"] = serde_json::json!(b.episodes_limit);
+            }
+            Stage { name: format!("bench/{model}/{condition}/r{repeat}"), dir: out.join("bench").join(model).join(condition).join(format!("r{repeat}")), work: Work::Bench { model: model.into(), condition: condition.clone(), repeat, tasks: b.tasks.clone(), episodes_limit: b.episodes_limit }, hash: hash_of(&key), key }
+        };
+        let headline = cfg.benchmark.first();
+        // The expert needs no training: its headline run first (seconds).
+        if let Some(h) = headline.filter(|h| h.models.iter().any(|m| m == EXPERT)) {
+            for r in 0..h.repeats {
+                stages.push(bench_stage(EXPERT, h, r, &[]));
+            }
+        }
+        let mut depth_pending = depth_stage;
+        for m in &cfg.train.models {
+            let v = Variant::parse(m).map_err(ExperimentError::Config)?;
+            if v.estimated {
+                if let Some(d) = depth_pending.take() {
+                    stages.push(d);
+                }
+            }
+            let mut hashes = vec![];
+            for run in 0..cfg.train.runs {
+                let mut tc = base.clone();
+                tc.seed = base.seed + run as u64;
+                let mut key = serde_json::json!({ "variant": m, "config": tc, "data": data_hash });
+                if v.estimated {
+                    key["depth"] = serde_json::json!(stages.iter().find(|s| s.work == Work::Depth).map(|s| s.hash.clone()));
+                }
+                let hash = hash_of(&key);
+                hashes.push(hash.clone());
+                stages.push(Stage { name: format!("train/{m}/run{run}"), dir: out.join("train").join(m).join(format!("run{run}")), work: Work::Train { model: m.clone(), run }, key, hash });
+                train_cfgs.push((m.clone(), run, tc));
+            }
+            if let Some(h) = headline.filter(|h| h.models.contains(m)) {
+                for r in 0..h.repeats {
+                    stages.push(bench_stage(m, h, r, &hashes));
+                }
+            }
+            trained.insert(m.clone(), hashes);
+        }
+        if let Some(d) = depth_pending.take() {
+            stages.push(d);
+        }
+        for b in cfg.benchmark.iter().skip(1) {
+            for r in 0..b.repeats {
+                for m in &b.models {
+                    let s = bench_stage(m, b, r, trained.get(m).map_or(&[][..], |v| &v[..]));
+                    if !stages.iter().any(|x| x.name == s.name) {
+                        stages.push(s);
+                    }
+                }
+            }
+        }
+        Ok(Plan { stages, train: train_cfgs, depth })
+    }
+
+    pub fn stage(&self, name: &str) -> Option<&Stage> {
+        self.stages.iter().find(|s| s.name == name)
+    }
+
+    fn data_dir(&self) -> &Path {
+        &self.stages[0].dir
+    }
+
+    fn depth_dir(&self) -> Option<&Path> {
+        self.stages.iter().find(|s| s.work == Work::Depth).map(|s| s.dir.as_path())
+    }
+}
+
+fn collect_config(cfg: &ExperimentConfig, town_source: &str) -> crate::dataset::collect::CollectConfig {
+    crate::dataset::collect::CollectConfig {
+        town: town_source.to_string(),
+        weathers: cfg.data.weathers.clone(),
+        hours: cfg.data.hours,
+        seed: cfg.data.seed,
+        traffic: TrafficCounts { vehicles: cfg.data.vehicles, pedestrians: cfg.data.pedestrians },
+        agent: AgentSpec::Expert.to_string(),
+        shadows: cfg.shadows,
+    }
+}
+
+/// The stages whose output `s` reads.
+pub fn needs<'a>(plan: &'a Plan, s: &Stage) -> Vec<&'a Stage> {
+    let data = &plan.stages[0];
+    match &s.work {
+        Work::Collect => vec![],
+        Work::Depth => vec![data],
+        Work::Train { model, .. } => {
+            let mut v = vec![data];
+            if Variant::parse(model).is_ok_and(|v| v.estimated) {
+                v.extend(plan.stages.iter().filter(|x| x.work == Work::Depth));
+            }
+            v
+        }
+        Work::Bench { model, .. } => plan.stages.iter().filter(|x| matches!(&x.work, Work::Train { model: m, .. } if m == model)).collect(),
+    }
+}
+
+/// Where a stage stands.
+#[derive(Debug, Clone, PartialEq)]
+pub enum State {
+    Done(StageRecord),
+    /// Its folder exists without `stage.json`: a killed or running stage.
+    Started,
+    Pending,
+}
+
+pub fn state(s: &Stage) -> Result<State, ExperimentError> {
+    let p = s.dir.join("stage.json");
+    match std::fs::read_to_string(&p) {
+        Ok(t) => {
+            let r: StageRecord = serde_json::from_str(&t).map_err(|e| stage_err(&s.name, format!("{}: {e}", p.display())))?;
+            if r.hash != s.hash {
+                let fields = crate::store::field_differences(&r.key, &s.key);
+                return Err(ExperimentError::Changed { stage: s.name.clone(), dir: s.dir.display().to_string(), fields: if fields.is_empty() { "its hash".into() } else { fields.join(", ") } });
+            }
+            Ok(State::Done(r))
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(if s.dir.exists() { State::Started } else { State::Pending }),
+        Err(e) => Err(stage_err(&s.name, format!("{}: {e}", p.display()))),
+    }
+}
+
+/// What a running pipeline tells its caller.
+pub trait Observer: Sync {
+    /// Stage `k` of the `n` that will run in this command starts.
+    fn stage(&self, k: usize, n: usize, s: &Stage);
+    /// Progress within the stage.
+    fn progress(&self, done: u64, total: u64, msg: &str);
+    /// A line worth keeping in the log.
+    fn line(&self, msg: &str);
+}
+
+/// How much of the plan one command runs.
+#[derive(Debug, Clone, Default)]
+pub struct RunLimit {
+    /// At most this many stages that need work (None: all).
+    pub stages: Option<usize>,
+    /// Only stages whose name starts with this.
+    pub only: Option<String>,
+}
+
+/// The training run of `model` the benchmark drives: the one of highest V_P (the
+/// earliest of equals), or run 0 when none was validated by driving.
+pub fn best_run(out: &Path, model: &str, runs: u32) -> (u32, Option<f64>) {
+    let mut best = (0, None::<f64>);
+    for r in 0..runs {
+        let b: Option<train::Best> = std::fs::read_to_string(out.join("train").join(model).join(format!("run{r}")).join("best.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
+        if let Some(b) = b {
+            if best.1.is_none_or(|v| b.vp > v) {
+                best = (r, Some(b.vp));
+            }
+        }
+    }
+    best
+}
+
+/// Runs the stages of `plan` that are not done (within `limit`), then rewrites the
+/// report. Returns the names of the stages this call finished.
+pub fn run(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan, limit: &RunLimit, obs: &dyn Observer) -> Result<Vec<String>, ExperimentError> {
+    std::fs::create_dir_all(out).map_err(|e| ExperimentError::Config(format!("{}: {e}", out.display())))?;
+    let mut todo = vec![];
+    for s in &plan.stages {
+        if limit.only.as_ref().is_some_and(|p| !s.name.starts_with(p.as_str())) {
+            continue;
+        }
+        if !matches!(state(s)?, State::Done(_)) {
+            todo.push(s);
+        }
+    }
+    if let Some(k) = limit.stages {
+        todo.truncate(k);
+    }
+    let mut finished = vec![];
+    let mut failure = None;
+    for (k, s) in todo.iter().enumerate() {
+        if let Some(n) = needs(plan, s).into_iter().find(|n| !matches!(state(n), Ok(State::Done(_)))) {
+            failure = Some(stage_err(&s.name, format!("needs stage {} first, which is not done", n.name)));
+            break;
+        }
+        obs.stage(k, todo.len(), s);
+        let t0 = std::time::Instant::now();
+        let r = run_stage(cfg, out, plan, s, obs);
+        let wall = t0.elapsed().as_secs_f64() + spent(s);
+        match r {
+            Ok(()) => {
+                let rec = StageRecord { stage: s.name.clone(), hash: s.hash.clone(), key: s.key.clone(), wall_s: wall, finished_unix_s: now(), git_revision: env!("MJDRIVE_GIT_REV").into(), machine: crate::perf::machine() };
+                write_atomic(&s.dir.join("stage.json"), serde_json::to_string_pretty(&rec).unwrap_or_default().as_bytes())?;
+                let _ = std::fs::remove_file(s.dir.join("stage.wall"));
+                obs.line(&format!("{}: done in {:.1} min", s.name, wall / 60.0));
+                finished.push(s.name.clone());
+            }
+            Err(e) => {
+                if s.dir.exists() {
+                    write_atomic(&s.dir.join("stage.wall"), format!("{wall}").as_bytes())?;
+                }
+                failure = Some(e);
+                break;
+            }
+        }
+    }
+    // The report shows what there is, also after a failed stage.
+    let rep = report::write(cfg, config_path, out, plan);
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    rep?;
+    Ok(finished)
+}
+
+/// Wall seconds earlier commands spent on a stage that did not finish.
+fn spent(s: &Stage) -> f64 {
+    std::fs::read_to_string(s.dir.join("stage.wall")).ok().and_then(|t| t.trim().parse().ok()).unwrap_or(0.0)
+}
+
+fn now() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0)
+}
+
+fn run_stage(cfg: &ExperimentConfig, out: &Path, plan: &Plan, s: &Stage, obs: &dyn Observer) -> Result<(), ExperimentError> {
+    let e = |x: &dyn std::fmt::Display| stage_err(&s.name, x);
+    match &s.work {
+        Work::Collect => {
+            let town = crate::town::Town::resolve(&cfg.data.town).map_err(|x| e(&x))?;
+            let cc = collect_config(cfg, &town.source);
+            let entries = crate::dataset::collect::collect(&cc, &s.dir, cfg.data.jobs, &|done, total| obs.progress(done as u64, total as u64, "frames kept")).map_err(|x| e(&x))?;
+            let st = crate::dataset::stats(&s.dir).map_err(|x| e(&x))?;
+            write_atomic(&s.dir.join("stats.json"), serde_json::to_string_pretty(&st).unwrap_or_default().as_bytes())?;
+            obs.line(&format!("collect: {} episodes, {} frames = {:.3} h", entries.len(), st.frames, st.frames as f64 / 36_000.0));
+        }
+        Work::Depth => {
+            let dc = plan.depth.as_ref().ok_or_else(|| e(&"no [depth] table"))?;
+            crate::learn::depth::train_depth(plan.data_dir(), dc, &s.dir, tch::Device::Cpu, &mut |r| obs.progress(r.iter, dc.iters, &format!("L1 log-depth {:.4}", r.loss))).map_err(|x| e(&x))?;
+            let (_, held_out) = crate::dataset::split(plan.data_dir()).map_err(|x| e(&x))?;
+            if held_out.is_empty() {
+                obs.line("depth: no held-out episodes (every tenth) to score the estimator on");
+                return Ok(());
+            }
+            let m = DepthModel::load(&DepthSource::Folder(s.dir.clone())).map_err(|x| e(&x))?;
+            let ev = crate::learn::depth::evaluate(&m, &[plan.data_dir().to_path_buf()], false, &mut |d, t| obs.progress(d as u64, t as u64, "held-out files")).map_err(|x| e(&x))?;
+            write_atomic(&s.dir.join("depth-eval.json"), serde_json::to_string_pretty(&ev).unwrap_or_default().as_bytes())?;
+            obs.line(&format!("depth: held-out abs-rel {:.3}", ev.overall.abs_rel));
+        }
+        Work::Train { model, run } => {
+            let v = Variant::parse(model).map_err(|x| e(&x))?;
+            let tc = &plan.train.iter().find(|(m, r, _)| m == model && r == run).ok_or_else(|| e(&"not in the plan"))?.2;
+            let depth = if v.estimated {
+                let d = plan.depth_dir().ok_or_else(|| e(&"needs the depth stage"))?;
+                Some(DepthModel::load(&DepthSource::Folder(d.to_path_buf())).map_err(|x| e(&x))?)
+            } else {
+                None
+            };
+            if let Some(t) = cfg.train.threads {
+                tch::set_num_threads(t as i32);
+            }
+            let iters = tc.iters;
+            let mut drive = |iter: u64, weights: &Path| -> Result<train::DrivingScore, String> {
+                let dv = tc.driving.as_ref().ok_or("no driving validation")?;
+                let show = |set: &str, done: usize, total: usize| obs.progress(done as u64, total as u64, &format!("iteration {iter}: driving {set}"));
+                let score = crate::bench::select::drive_checkpoint(&s.dir, weights, iter, dv, &AgentOptions::default(), &show).map_err(|x| x.to_string())?;
+                obs.line(&format!("{}: iteration {iter}: {}", s.name, crate::bench::select::score_line(&score)));
+                Ok(score)
+            };
+            let validate: Option<train::Validate> = if tc.driving.is_some() { Some(&mut drive) } else { None };
+            train::train(&v, plan.data_dir(), tc, &s.dir, tch::Device::Cpu, depth.as_ref(), &mut |r| obs.progress(r.iter, iters, &format!("loss {:.4}, {:.0} samples/s", r.loss, r.samples_per_s)), validate).map_err(|x| e(&x))?;
+        }
+        Work::Bench { model, condition, repeat, tasks, episodes_limit } => {
+            let suite = Suite::resolve(&cfg.suite).map_err(|x| e(&x))?;
+            let spec = if model == EXPERT {
+                AgentSpec::Expert
+            } else {
+                let (r, _) = best_run(out, model, cfg.train.runs);
+                AgentSpec::Cil(out.join("train").join(model).join(format!("run{r}")), None)
+            };
+            let mut rc = RunConfig::new(&suite, &cfg.suite, condition, tasks.as_deref(), 1, &spec.to_string(), *episodes_limit, None).map_err(|x| e(&x))?;
+            rc.shadows = cfg.shadows;
+            rc.first_repeat = *repeat;
+            let jobs = if cfg.jobs == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { cfg.jobs };
+            let r = runner::run_folder(&suite, &rc, &s.dir, jobs, &AgentOptions::default(), &|done, total, ok| obs.progress(done as u64, total as u64, &format!("episodes, {ok} succeeded"))).map_err(|x| e(&x))?;
+            let line: Vec<String> = r.results.results.iter().map(|t| format!("{} {:.0}%", t.task.name(), t.success_rate)).collect();
+            obs.line(&format!("{}: {}", s.name, line.join(", ")));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,531 @@
+//! The experiment's report: a folder of small files (committed) that a reviewer can
+//! check number by number: `README.md` with the setup, the stage list, our Tables
+//! II-V next to the paper's, and a discussion derived from the numbers; the
+//! `results.json` and `stage.json` of every run and stage it quotes; training logs;
+//! plots. It is rewritten from the experiment folder after every command, so it always
+//! shows what exists, and marks what has not been run yet.
+
+use super::{EXPERT, ExperimentConfig, ExperimentError, Plan, State, Work, best_run, state};
+use crate::bench::report::{TaskResult, task_result};
+use crate::bench::runner::{EpisodeRecord, read_records};
+use crate::bench::suite::{Suite, Task};
+use crate::chart::{self, Colour, PALETTE};
+use crate::store::write_atomic;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// The paper's scale, for the table that says how ours differs.
+pub const PAPER_HOURS: f64 = 25.0;
+pub const PAPER_ITERS: u64 = 500_000;
+pub const PAPER_BATCH: usize = 120;
+pub const PAPER_RUNS: u32 = 5;
+pub const PAPER_REPEATS: u32 = 3;
+pub const PAPER_VP_EPISODES: usize = 25;
+
+/// Our variant name as the paper's tables write it.
+pub fn paper_name(model: &str) -> String {
+    match model {
+        "rgb" => "RGB".into(),
+        "d" => "D".into(),
+        "ss" => "SS".into(),
+        "ef" => "EF".into(),
+        "mf" => "MF".into(),
+        "lf" => "LF".into(),
+        "est-d" => "estD".into(),
+        "est-ef" => "estEF".into(),
+        EXPERT => "Expert".into(),
+        other => other.to_string(),
+    }
+}
+
+/// One model's benchmark in one condition, pooled over the repeats that are done.
+struct Pooled {
+    repeats: Vec<u32>,
+    tasks: Vec<TaskResult>,
+    /// Mean over tasks of the success rate, per repeat.
+    per_repeat_mean: Vec<f64>,
+    episodes: usize,
+}
+
+impl Pooled {
+    fn task(&self, t: Task) -> Option<&TaskResult> {
+        self.tasks.iter().find(|x| x.task == t)
+    }
+
+    /// Success over all tasks (%, mean over repeats) and the standard error of that
+    /// mean from the episode count (binomial), the spread one benchmark run has even
+    /// when the driver is fixed.
+    fn overall(&self) -> (f64, f64) {
+        let n = self.tasks.len().max(1) as f64;
+        let p = self.tasks.iter().map(|t| t.success_rate).sum::<f64>() / n / 100.0;
+        (100.0 * p, 100.0 * (p * (1.0 - p) / self.episodes.max(1) as f64).sqrt())
+    }
+
+    /// The sample standard deviation over repeats of the all-task mean (None with one).
+    fn repeat_std(&self) -> Option<f64> {
+        let v = &self.per_repeat_mean;
+        (v.len() > 1).then(|| {
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
+        })
+    }
+}
+
+fn pooled(out: &Path, model: &str, condition: &str, plan: &Plan) -> Result<Option<Pooled>, ExperimentError> {
+    let mut recs: Vec<EpisodeRecord> = vec![];
+    let mut repeats = vec![];
+    for s in &plan.stages {
+        if let Work::Bench { model: m, condition: c, repeat, .. } = &s.work {
+            if m == model && c == condition && matches!(state(s)?, State::Done(_)) {
+                recs.extend(read_records(&s.dir.join("episodes.jsonl")).map_err(|e| super::stage_err(&s.name, e))?);
+                repeats.push(*repeat);
+            }
+        }
+    }
+    if recs.is_empty() {
+        return Ok(None);
+    }
+    let _ = out;
+    let mut tasks = vec![];
+    for t in Task::ALL {
+        let mine: Vec<&EpisodeRecord> = recs.iter().filter(|r| r.id.task == t).collect();
+        if !mine.is_empty() {
+            tasks.push(task_result(condition, t, &mine));
+        }
+    }
+    let per_repeat_mean = repeats
+        .iter()
+        .map(|&r| {
+            let rates: Vec<f64> = Task::ALL
+                .iter()
+                .filter_map(|&t| {
+                    let x: Vec<&EpisodeRecord> = recs.iter().filter(|e| e.id.task == t && e.id.repeat == r).collect();
+                    (!x.is_empty()).then(|| 100.0 * x.iter().filter(|e| e.success).count() as f64 / x.len() as f64)
+                })
+                .collect();
+            rates.iter().sum::<f64>() / rates.len().max(1) as f64
+        })
+        .collect();
+    Ok(Some(Pooled { repeats, tasks, per_repeat_mean, episodes: recs.len() }))
+}
+
+/// A small CSV with a header, as a list of column -> value maps.
+fn read_csv(path: &Path) -> Result<Vec<BTreeMap<String, String>>, ExperimentError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ExperimentError::Config(format!("{}: {e}", path.display())))?;
+    let mut lines = text.lines();
+    let head: Vec<String> = lines.next().unwrap_or("").split(',').map(|s| s.trim().to_string()).collect();
+    let mut rows = vec![];
+    for (i, l) in lines.enumerate() {
+        if l.trim().is_empty() {
+            continue;
+        }
+        let v: Vec<&str> = l.split(',').collect();
+        if v.len() != head.len() {
+            return Err(ExperimentError::Config(format!("{}: line {}: {} fields, the header has {}", path.display(), i + 2, v.len(), head.len())));
+        }
+        rows.push(head.iter().cloned().zip(v.iter().map(|s| s.trim().to_string())).collect());
+    }
+    Ok(rows)
+}
+
+fn copy_into(src: &Path, dst: &Path) -> Result<(), ExperimentError> {
+    if let Some(p) = dst.parent() {
+        std::fs::create_dir_all(p).map_err(|e| ExperimentError::Config(format!("{}: {e}", p.display())))?;
+    }
+    let bytes = std::fs::read(src).map_err(|e| ExperimentError::Config(format!("{}: {e}", src.display())))?;
+    Ok(write_atomic(dst, &bytes)?)
+}
+
+fn cell(x: Option<(f64, f64)>, repeats: usize) -> String {
+    match x {
+        Some((m, s)) if repeats > 1 => format!("{m:.1} ± {s:.1}"),
+        Some((m, _)) => format!("{m:.1}"),
+        None => "–".into(),
+    }
+}
+
+fn km_cell(t: &TaskResult, kind: &str) -> String {
+    match t.km_per.get(kind) {
+        Some(Some(x)) => format!("{x:.2}"),
+        _ => format!("> {:.2}", t.km_driven),
+    }
+}
+
+/// Writes the report of the experiment in `out` to `cfg.report.dir`.
+pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan) -> Result<(), ExperimentError> {
+    let dir = &cfg.report.dir;
+    std::fs::create_dir_all(dir).map_err(|e| ExperimentError::Config(format!("{}: {e}", dir.display())))?;
+    let paper = crate::bench::report::paper_success(&cfg.report.paper.join("success_rates.csv")).map_err(ExperimentError::Config)?;
+    let paper_vp = read_csv(&cfg.report.paper.join("validation_vp.csv"))?;
+    let paper_km = read_csv(&cfg.report.paper.join("infractions_new_town_weather_dynamic.csv"))?;
+    let suite = Suite::resolve(&cfg.suite).map_err(|e| ExperimentError::Config(format!("suite: {e}")))?;
+    let config_text = std::fs::read_to_string(config_path).map_err(|e| ExperimentError::Config(format!("{}: {e}", config_path.display())))?;
+    let config_hash = format!("{:016x}", crate::store::fnv(&config_text));
+    write_atomic(&dir.join("experiment.toml"), config_text.as_bytes())?;
+
+    // Stages: state, cost, provenance; copy what each finished stage's numbers rest on.
+    let mut states = vec![];
+    let mut stages_csv = String::from("stage,state,hash,wall_s,git_revision,machine\n");
+    for s in &plan.stages {
+        let st = state(s)?;
+        let rel = s.dir.strip_prefix(out).unwrap_or(&s.dir);
+        match &st {
+            State::Done(r) => {
+                let _ = writeln!(stages_csv, "{},done,{},{:.0},{},\"{}\"", s.name, s.hash, r.wall_s, r.git_revision, r.machine);
+                copy_into(&s.dir.join("stage.json"), &dir.join(rel).join("stage.json"))?;
+                let files: &[&str] = match s.work {
+                    Work::Collect => &["collect.json", "stats.json"],
+                    Work::Depth => &["model.json", "log.csv", "loss.png", "depth-eval.json"],
+                    Work::Train { .. } => &["model.json", "log.csv", "loss.png", "validation.csv", "best.json"],
+                    Work::Bench { .. } => &["results.json", "summary.md"],
+                };
+                for f in files {
+                    if s.dir.join(f).exists() {
+                        copy_into(&s.dir.join(f), &dir.join(rel).join(f))?;
+                    }
+                }
+            }
+            State::Started => {
+                let _ = writeln!(stages_csv, "{},started,{},,,", s.name, s.hash);
+            }
+            State::Pending => {
+                let _ = writeln!(stages_csv, "{},pending,{},,,", s.name, s.hash);
+            }
+        }
+        states.push(st);
+    }
+    write_atomic(&dir.join("stages.csv"), stages_csv.as_bytes())?;
+    let done = |name: &str| plan.stages.iter().zip(&states).any(|(s, st)| s.name == name && matches!(st, State::Done(_)));
+    let walls: Vec<(&super::Stage, f64)> = plan.stages.iter().zip(&states).filter_map(|(s, st)| if let State::Done(r) = st { Some((s, r.wall_s)) } else { None }).collect();
+    let spent_h: f64 = walls.iter().map(|w| w.1).sum::<f64>() / 3600.0;
+
+    let mut md = String::new();
+    let _ = writeln!(md, "# {}: the paper's experiment at CPU scale\n", cfg.name);
+    let _ = writeln!(md, "Written by `bench experiment {} --out {}` (do not edit: the next run rewrites it). Config hash `{config_hash}`, written by mjdrive `{}`, MuJoCo {}, libtorch {}, on {}.\n", crate::store::repo_relative(config_path), out.display(), env!("MJDRIVE_GIT_REV"), crate::sim::MUJOCO_VERSION, crate::sim::libtorch_version(), crate::perf::machine());
+    let n_done = states.iter().filter(|s| matches!(s, State::Done(_))).count();
+    let complete = n_done == plan.stages.len();
+    if !complete {
+        let _ = writeln!(md, "**PARTIAL: {n_done} of {} stages are done** ({spent_h:.1} h of compute so far); the tables show what exists and mark the rest `–`. The same command continues the experiment (see `stages.csv`).\n", plan.stages.len());
+    }
+
+    // Setup and scale.
+    let tc = &plan.train.first().map(|t| t.2.clone());
+    let _ = writeln!(md, "## Setup and how it differs from the paper's scale\n");
+    let _ = writeln!(md, "| | this experiment | the paper |\n|---|---|---|");
+    let _ = writeln!(md, "| training data | {} h of expert driving with noise injection, Town 1, weathers {:?}, {} cars, {} pedestrians, seed {} | {PAPER_HOURS} h, Town 1, the same four weathers |", cfg.data.hours, cfg.data.weathers, cfg.data.vehicles, cfg.data.pedestrians, cfg.data.seed);
+    if let Some(t) = tc {
+        let _ = writeln!(md, "| training per model | {} iterations of batch {} ({:.0}k samples, {:.2}% of the paper's), lr {} halved every {} | {}k iterations of batch {PAPER_BATCH} |", t.iters, t.batch, (t.iters as f64 * t.batch as f64) / 1000.0, 100.0 * (t.iters as f64 * t.batch as f64) / (PAPER_ITERS as f64 * PAPER_BATCH as f64), t.lr, t.lr_halve_every, PAPER_ITERS / 1000);
+        if let Some(d) = &t.driving {
+            let _ = writeln!(md, "| model selection (V_P) | every {} iterations, {} {} episodes per validation set | every 100k iterations, {PAPER_VP_EPISODES} episodes per set |", t.validate_every, d.episodes, d.task);
+        }
+    }
+    let _ = writeln!(md, "| training runs per model | {} (the best V_P is benchmarked) | {PAPER_RUNS} (the best is benchmarked) |", cfg.train.runs);
+    let max_rep = cfg.benchmark.iter().map(|b| b.repeats).max().unwrap_or(0);
+    let _ = writeln!(md, "| benchmark repeats | up to {max_rep} per condition (see each table for how many are done) | {PAPER_REPEATS} |");
+    if let Some(d) = &plan.depth {
+        let _ = writeln!(md, "| depth estimator | our `unet-s` (401k parameters), {} iterations of batch {}, L1 on log depth | not specified beyond \"a monocular depth network trained on the training set\" |", d.iters, d.batch);
+    }
+    let _ = writeln!(md, "| simulator | mjdrive (MuJoCo 3.17.0), suite `{}` (fingerprint {}), shadows {} | CARLA 0.8 |", suite.version, suite.fingerprint(), if cfg.shadows { "on" } else { "off" });
+    let _ = writeln!(md);
+
+    // Stage table with costs.
+    let _ = writeln!(md, "## Stages\n\n| stage | state | wall time | hash |\n|---|---|---|---|");
+    for (s, st) in plan.stages.iter().zip(&states) {
+        let (label, wall) = match st {
+            State::Done(r) => ("done", format!("{:.1} min", r.wall_s / 60.0)),
+            State::Started => ("started", String::new()),
+            State::Pending => ("pending", String::new()),
+        };
+        let _ = writeln!(md, "| `{}` | {label} | {wall} | `{}` |", s.name, s.hash);
+    }
+    let _ = writeln!(md);
+    // What is left, priced at the mean cost of finished stages of the same kind.
+    let kind = |w: &Work| match w {
+        Work::Collect => "collect",
+        Work::Depth => "depth",
+        Work::Train { .. } => "train",
+        Work::Bench { model, .. } if model == EXPERT => "bench-expert",
+        Work::Bench { .. } => "bench",
+    };
+    let mut left_h = 0.0;
+    let mut unpriced = 0;
+    for (s, st) in plan.stages.iter().zip(&states) {
+        if matches!(st, State::Done(_)) {
+            continue;
+        }
+        let same: Vec<f64> = walls.iter().filter(|(x, _)| kind(&x.work) == kind(&s.work)).map(|w| w.1).collect();
+        if same.is_empty() {
+            unpriced += 1;
+        } else {
+            left_h += same.iter().sum::<f64>() / same.len() as f64 / 3600.0;
+        }
+    }
+    if !complete {
+        let _ = writeln!(md, "Left: {} stages, about {left_h:.1} h at the mean cost of finished stages of the same kind{}.\n", plan.stages.len() - n_done, if unpriced > 0 { format!(", plus {unpriced} of a kind not yet measured") } else { String::new() });
+    }
+
+    // Table II: V_P.
+    let _ = writeln!(md, "## Table II: validation V_P (%) per training run\n");
+    let _ = writeln!(md, "V_P = 0.25 V_w + 0.25 V_t + 0.50 V_wt at the selected checkpoint (`best.json`). The paper's five runs are from `configs/paper/validation_vp.csv`.\n");
+    let runs = cfg.train.runs;
+    let _ = writeln!(md, "| model | {} | selected | paper runs 1-5 | paper best |\n|---|{}---|---|---|", (0..runs).map(|r| format!("ours run {r}")).collect::<Vec<_>>().join(" | "), "---|".repeat(runs as usize));
+    for m in &cfg.train.models {
+        let pn = paper_name(m);
+        let mut ours = vec![];
+        for r in 0..runs {
+            let b: Option<crate::learn::train::Best> = std::fs::read_to_string(out.join("train").join(m).join(format!("run{r}")).join("best.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
+            ours.push(match (b, done(&format!("train/{m}/run{r}"))) {
+                (Some(b), true) => format!("{:.1} (iter {})", b.vp, b.iteration),
+                (Some(b), false) => format!("{:.1} (iter {}, training)", b.vp, b.iteration),
+                (None, _) => "–".into(),
+            });
+        }
+        let (sel, _) = best_run(out, m, runs);
+        let pv: Vec<f64> = paper_vp.iter().filter_map(|r| r.get(&pn)?.parse().ok()).collect();
+        let _ = writeln!(md, "| {pn} | {} | run {sel} | {} | {} |", ours.join(" | "), if pv.is_empty() { "–".into() } else { pv.iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", ") }, pv.iter().cloned().fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v)))).map_or("–".into(), |v| format!("{v:.0}")));
+    }
+    let _ = writeln!(md);
+
+    // Table III: success per condition and task.
+    let conditions: Vec<String> = {
+        let mut v: Vec<String> = vec![];
+        for b in &cfg.benchmark {
+            if !v.contains(&b.condition) {
+                v.push(b.condition.clone());
+            }
+        }
+        v
+    };
+    let models_of = |c: &str| -> Vec<String> {
+        let mut v: Vec<String> = vec![];
+        for b in cfg.benchmark.iter().filter(|b| b.condition == c) {
+            for m in &b.models {
+                if !v.contains(m) {
+                    v.push(m.clone());
+                }
+            }
+        }
+        v
+    };
+    let mut pooled_all: BTreeMap<(String, String), Pooled> = BTreeMap::new();
+    for c in &conditions {
+        for m in models_of(c) {
+            if let Some(p) = pooled(out, &m, c, plan)? {
+                pooled_all.insert((m.clone(), c.clone()), p);
+            }
+        }
+    }
+    let _ = writeln!(md, "## Table III: success rate (%) per task and condition\n");
+    let _ = writeln!(md, "Ours: mean ± standard deviation over the benchmark repeats done (no ± with one repeat); paper: mean ± std over its three runs. Each cell of ours is 50 episodes per repeat (25 pairs x 2 weathers), so one run's binomial standard error is up to 7 points per task.\n");
+    for c in &conditions {
+        let _ = writeln!(md, "### {c}\n\n| model | repeats | {} | all tasks |\n|---|---|{}---|", Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "), "---|".repeat(Task::ALL.len()));
+        for m in models_of(c) {
+            let pn = paper_name(&m);
+            let p = pooled_all.get(&(m.clone(), c.clone()));
+            let reps = p.map_or(0, |p| p.repeats.len());
+            let cells: Vec<String> = Task::ALL
+                .iter()
+                .map(|&t| {
+                    let ours = cell(p.and_then(|p| p.task(t)).map(|x| (x.success_rate, x.success_std)), reps);
+                    match paper.get(&(c.clone(), t.name().to_string(), pn.clone())) {
+                        Some((a, b)) => format!("{ours} (paper {a:.1} ± {b:.1})"),
+                        None => ours,
+                    }
+                })
+                .collect();
+            let all = p.map_or("–".into(), |p| format!("{:.1}", p.overall().0));
+            let _ = writeln!(md, "| {pn} | {reps} | {} | {all} |", cells.join(" | "));
+        }
+        let _ = writeln!(md);
+    }
+
+    // Table IV: infractions, new town and weather, dynamic navigation.
+    let headline = cfg.benchmark.first().map(|b| b.condition.clone()).unwrap_or_default();
+    let _ = writeln!(md, "## Table IV: km per infraction, {headline}, navigation with dynamic obstacles\n");
+    let _ = writeln!(md, "Ours pooled over the repeats done (\"> X\": none in X km); paper: mean ± std (`configs/paper/infractions_new_town_weather_dynamic.csv`). The paper's table has the two incursions and km driven; our collisions are listed as well.\n");
+    let t4: Vec<String> = models_of(&headline).into_iter().filter(|m| ["rgb", "d", "ef", EXPERT].contains(&m.as_str())).collect();
+    let _ = writeln!(md, "| metric | {} |\n|---|{}", t4.iter().map(|m| paper_name(m)).collect::<Vec<_>>().join(" | "), "---|".repeat(t4.len()));
+    let rows = [("km per sidewalk incursion", Some("sidewalk"), "km_per_sidewalk_incursion"), ("km per opposite-lane incursion", Some("opposite_lane"), "km_per_opposite_lane_incursion"), ("km per collision with cars", Some("collision_vehicles"), ""), ("km per collision with pedestrians", Some("collision_pedestrians"), ""), ("km per collision with other objects", Some("collision_other"), ""), ("km driven", None, "km_driven")];
+    for (label, kind, pkey) in rows {
+        let cells: Vec<String> = t4
+            .iter()
+            .map(|m| {
+                let ours = pooled_all.get(&(m.clone(), headline.clone())).and_then(|p| p.task(Task::NavigationDynamic)).map_or("–".into(), |t| match kind {
+                    Some(k) => km_cell(t, k),
+                    None => format!("{:.2}", t.km_driven),
+                });
+                let pn = paper_name(m);
+                let pv = paper_km.iter().find(|r| r.get("metric").map(String::as_str) == Some(pkey)).and_then(|r| Some((r.get(&format!("{pn}_mean"))?.clone(), r.get(&format!("{pn}_std")).cloned().unwrap_or_default())));
+                match pv {
+                    Some((a, b)) if !a.is_empty() => format!("{ours} (paper {a}{})", if b.is_empty() { String::new() } else { format!(" ± {b}") }),
+                    _ => ours,
+                }
+            })
+            .collect();
+        let _ = writeln!(md, "| {label} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(md);
+
+    // Table V: estimated depth against active depth.
+    let _ = writeln!(md, "## Table V: estimated depth, success rate (%) over all four tasks\n");
+    let depth_eval: Option<serde_json::Value> = plan.depth_dir().and_then(|d| std::fs::read_to_string(d.join("depth-eval.json")).ok()).and_then(|t| serde_json::from_str(&t).ok());
+    if let Some(e) = &depth_eval {
+        let _ = writeln!(md, "The depth estimator on the held-out Town 1 episodes: abs-rel {:.3}, RMSE {:.2} m, delta < 1.25 {:.3} (`depth/depth-eval.json`).\n", e["overall"]["abs_rel"].as_f64().unwrap_or(f64::NAN), e["overall"]["rmse"].as_f64().unwrap_or(f64::NAN), e["overall"]["delta1"].as_f64().unwrap_or(f64::NAN));
+    }
+    let t5 = ["d", "est-d", "ef", "est-ef"];
+    let _ = writeln!(md, "| condition | {} |\n|---|{}", t5.iter().map(|m| paper_name(m)).collect::<Vec<_>>().join(" | "), "---|".repeat(t5.len()));
+    for c in &conditions {
+        let cells: Vec<String> = t5
+            .iter()
+            .map(|m| {
+                let ours = pooled_all.get(&(m.to_string(), c.clone())).map_or("–".into(), |p| format!("{:.1}", p.overall().0));
+                let pn = paper_name(m);
+                let pv: Vec<f64> = Task::ALL.iter().filter_map(|t| paper.get(&(c.clone(), t.name().to_string(), pn.clone())).map(|x| x.0)).collect();
+                if pv.len() == Task::ALL.len() { format!("{ours} (paper {:.1})", pv.iter().sum::<f64>() / pv.len() as f64) } else { ours }
+            })
+            .collect();
+        let _ = writeln!(md, "| {c} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(md);
+
+    // Plots.
+    let _ = writeln!(md, "## Plots\n");
+    for c in &conditions {
+        let ms = models_of(c);
+        let series: Vec<(String, Colour, Vec<Option<(f64, f64)>>)> = ms
+            .iter()
+            .enumerate()
+            .filter_map(|(i, m)| {
+                let p = pooled_all.get(&(m.clone(), c.clone()))?;
+                Some((paper_name(m), colour(i), Task::ALL.iter().map(|&t| p.task(t).map(|x| (x.success_rate, x.success_std))).collect()))
+            })
+            .collect();
+        if series.is_empty() {
+            continue;
+        }
+        let groups: Vec<String> = Task::ALL.iter().map(|t| t.name().to_string()).collect();
+        let img = chart::bars_with_errors(&format!("{}: success rate per task (error bars: std over repeats)", c), &groups, &series, "success %", 100.0, (1000, 420)).map_err(|e| ExperimentError::Config(e.to_string()))?;
+        let f = format!("success-{c}.png");
+        chart::save(&img, &dir.join(&f)).map_err(|e| ExperimentError::Config(e.to_string()))?;
+        let _ = writeln!(md, "![success, {c}]({f})\n");
+    }
+    if curves(cfg, out, dir)? {
+        let _ = writeln!(md, "Training curves of the benchmarked run of every model (loss, 20-iteration mean) and its V_P at each validation point:\n\n![training loss](curves-loss.png)\n\n![V_P](curves-vp.png)\n");
+    }
+    let mut traj = vec![];
+    for m in models_of(&headline) {
+        let src = out.join("bench").join(&m).join(&headline).join("r0").join("report.png");
+        if src.exists() {
+            let f = format!("trajectories/{m}.png");
+            copy_into(&src, &dir.join(&f))?;
+            traj.push(format!("[{}]({f})", paper_name(&m)));
+        }
+    }
+    if !traj.is_empty() {
+        let _ = writeln!(md, "Every trajectory of the first {headline} repeat per model (blue: success, grey: not, with events): {}.\n", traj.join(", "));
+    }
+
+    // Discussion, from the numbers.
+    let _ = writeln!(md, "## Discussion\n");
+    let _ = writeln!(md, "{}", discussion(&headline, &pooled_all, &paper));
+    let _ = writeln!(md, "### What the CPU scale may hide\n");
+    let _ = writeln!(md, "- The models saw {:.1}% of the paper's training samples and {:.0}% of its driving hours; the paper's gaps between fusion schemes may only open with more data and iterations, and under-trained models rank by how fast they learn, not by what they can learn.", tc.as_ref().map_or(0.0, |t| 100.0 * (t.iters as f64 * t.batch as f64) / (PAPER_ITERS as f64 * PAPER_BATCH as f64)), 100.0 * cfg.data.hours / PAPER_HOURS);
+    let _ = writeln!(md, "- One training run per model (the paper keeps the best of {PAPER_RUNS}): the run-to-run spread of training, which the paper's Table II shows is large (RGB 36-48, EF 71-91), is not sampled, so a ranking can flip with the seed alone.");
+    let _ = writeln!(md, "- V_P is scored on a few one-turn episodes per set instead of 25 navigation episodes, so the selected checkpoint is a noisier choice.");
+    let _ = writeln!(md, "- Benchmark repeats differ only in traffic-light phases and traffic (the simulator is deterministic), so their spread is smaller than CARLA's run-to-run spread.\n");
+    let _ = writeln!(md, "## Provenance\n");
+    let _ = writeln!(md, "- `experiment.toml`: the config (hash `{config_hash}`); `stages.csv`: every stage's key hash, wall time, git revision and machine; `<stage>/stage.json`: the full key of each finished stage.");
+    let _ = writeln!(md, "- `bench/<model>/<condition>/r<k>/results.json`: each benchmark run's results with its provenance (git revision, suite fingerprint, MuJoCo, libtorch, machine, model file hashes); the frame logs stay in the experiment folder.");
+    let _ = writeln!(md, "- `train/<model>/run<k>/`: `model.json` (variant, config, data), `log.csv`, `validation.csv`, `best.json`, `loss.png`; `data/`: `collect.json` and `stats.json`; `depth/`: the estimator's log and evaluation.");
+    write_atomic(&dir.join("README.md"), md.as_bytes())?;
+    Ok(())
+}
+
+fn colour(i: usize) -> Colour {
+    const MORE: [Colour; 4] = [[20, 20, 20], [0, 170, 170], [190, 160, 0], [240, 100, 160]];
+    if i < PALETTE.len() { PALETTE[i] } else { MORE[(i - PALETTE.len()) % MORE.len()] }
+}
+
+/// curves-loss.png and curves-vp.png from the benchmarked run of every trained model.
+fn curves(cfg: &ExperimentConfig, out: &Path, dir: &Path) -> Result<bool, ExperimentError> {
+    let mut loss = vec![];
+    let mut vp = vec![];
+    for (i, m) in cfg.train.models.iter().enumerate() {
+        let (r, _) = best_run(out, m, cfg.train.runs);
+        let md = out.join("train").join(m).join(format!("run{r}"));
+        let Ok(rows) = read_csv(&md.join("log.csv")) else { continue };
+        let pts: Vec<(f64, f64)> = rows.iter().filter_map(|r| Some((r.get("iteration")?.parse().ok()?, r.get("loss")?.parse().ok()?))).collect();
+        let smooth: Vec<(f64, f64)> = pts.chunks(20).map(|c| (c[c.len() - 1].0, c.iter().map(|p| p.1).sum::<f64>() / c.len() as f64)).collect();
+        loss.push(chart::Series { name: paper_name(m), colour: colour(i), points: smooth, dots: false });
+        if let Ok(v) = crate::learn::train::validation_rows(&md) {
+            if !v.is_empty() {
+                vp.push(chart::Series { name: paper_name(m), colour: colour(i), points: v.iter().map(|r| (r.iter as f64, r.score.vp)).collect(), dots: false });
+            }
+        }
+    }
+    if loss.is_empty() {
+        return Ok(false);
+    }
+    let e = |x: chart::ChartError| ExperimentError::Config(x.to_string());
+    chart::save(&chart::lines("training loss of every model", "iteration", "loss", &loss, chart::YAxis::Log, (1000, 450)).map_err(e)?, &dir.join("curves-loss.png")).map_err(e)?;
+    chart::save(&chart::lines("V_P at each validation point", "iteration", "V_P %", &vp, chart::YAxis::Fixed(0.0, 100.0), (1000, 450)).map_err(e)?, &dir.join("curves-vp.png")).map_err(e)?;
+    Ok(true)
+}
+
+/// The headline comparison in words: our ranking of EF, RGB and D against the paper's,
+/// and which of our differences exceed two standard errors of a benchmark run.
+fn discussion(headline: &str, pooled: &BTreeMap<(String, String), Pooled>, paper: &crate::bench::report::PaperTable) -> String {
+    let mut s = String::new();
+    let paper_overall = |m: &str| -> Option<f64> {
+        let v: Vec<f64> = Task::ALL.iter().filter_map(|t| paper.get(&(headline.to_string(), t.name().to_string(), paper_name(m))).map(|x| x.0)).collect();
+        (v.len() == Task::ALL.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let trio = ["ef", "rgb", "d"];
+    let ours: Vec<(&str, f64, f64)> = trio.iter().filter_map(|m| pooled.get(&(m.to_string(), headline.to_string())).map(|p| (*m, p.overall().0, p.overall().1))).collect();
+    if ours.len() < trio.len() {
+        let _ = writeln!(s, "The headline comparison (EF vs RGB vs D in {headline}) needs all three models benchmarked; {} of them are so far{}.\n", ours.len(), if ours.is_empty() { String::new() } else { format!(" ({})", ours.iter().map(|(m, v, _)| format!("{} {v:.1}%", paper_name(m))).collect::<Vec<_>>().join(", ")) });
+    } else {
+        let mut ranked = ours.clone();
+        ranked.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let mut pr: Vec<(&str, f64)> = trio.iter().filter_map(|m| paper_overall(m).map(|v| (*m, v))).collect();
+        pr.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let order = |v: &[&str]| v.iter().map(|m| paper_name(m)).collect::<Vec<_>>().join(" > ");
+        let ours_order: Vec<&str> = ranked.iter().map(|x| x.0).collect();
+        let paper_order: Vec<&str> = pr.iter().map(|x| x.0).collect();
+        let _ = writeln!(
+            s,
+            "**Headline ({headline}, mean success over the four tasks).** Ours: {} ({}). The paper: {} ({}). The rankings {}.\n",
+            order(&ours_order),
+            ranked.iter().map(|(m, v, e)| format!("{} {v:.1} ± {e:.1} s.e.{}", paper_name(m), pooled[&(m.to_string(), headline.to_string())].repeat_std().map_or(String::new(), |x| format!(", std over repeats {x:.1}")))).collect::<Vec<_>>().join(", "),
+            order(&paper_order),
+            pr.iter().map(|(m, v)| format!("{} {v:.1}", paper_name(m))).collect::<Vec<_>>().join(", "),
+            if ours_order == paper_order { "agree" } else { "disagree" }
+        );
+        for i in 0..ranked.len() {
+            for j in i + 1..ranked.len() {
+                let (a, b) = (ranked[i], ranked[j]);
+                let d = a.1 - b.1;
+                let se = (a.2 * a.2 + b.2 * b.2).sqrt();
+                let _ = writeln!(s, "- {} - {} = {d:+.1} points, {} (two standard errors of the difference: {:.1}).", paper_name(a.0), paper_name(b.0), if d > 2.0 * se { "larger than the run-to-run spread of one benchmark run" } else { "within the run-to-run spread" }, 2.0 * se);
+            }
+        }
+        let _ = writeln!(s);
+    }
+    let mut others = vec![];
+    for ((m, c), p) in pooled {
+        if c != headline || m == EXPERT || trio.contains(&m.as_str()) {
+            continue;
+        }
+        let (v, e) = p.overall();
+        others.push(format!("{} {v:.1} ± {e:.1}{}", paper_name(m), paper_overall(m).map_or(String::new(), |x| format!(" (paper {x:.1})"))));
+    }
+    if !others.is_empty() {
+        let _ = writeln!(s, "Other models in {headline} (mean over tasks ± standard error): {}.\n", others.join(", "));
+    }
+    if let Some(p) = pooled.get(&(EXPERT.to_string(), headline.to_string())) {
+        let (v, _) = p.overall();
+        let _ = writeln!(s, "The expert, the reference row, succeeds in {v:.1}% of these {headline} episodes{}.\n", if v >= 95.0 { ": the routes and budgets can be driven, so the learned drivers' failures are theirs" } else { "" });
+    }
+    s
+}

@@ -1,0 +1,193 @@
+//! `bench experiment`: the whole pipeline (collect, depth, train with V_P, benchmark,
+//! report) on a tiny real config, stage by stage; finished stages are skipped, a stage
+//! whose config changed is refused by name, bad configs are one-line errors.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+mod common;
+use common::short_suite;
+
+fn bench(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_bench")).args(args).output().expect("run bench")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("mjdrive-experiment-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn ok(out: &std::process::Output) -> String {
+    assert!(out.status.success(), "stdout: {}\nstderr: {}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).to_string()
+}
+
+fn fails_with(out: &std::process::Output, parts: &[&str]) {
+    assert_eq!(out.status.code(), Some(1), "stdout: {}", String::from_utf8_lossy(&out.stdout));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(parts.iter().all(|p| err.contains(p)) && err.trim().lines().count() == 1, "{err}");
+}
+
+/// A tiny experiment: Town 1's shortest route (seed 209, no traffic), a depth
+/// estimator and two variants trained for a few iterations with V_P on one straight
+/// episode per set, benchmarked on one straight episode of the short-budget suite.
+fn tiny(d: &Path, iters: u64) -> PathBuf {
+    let suite = short_suite(d);
+    std::fs::write(d.join("depth.toml"), "lr = 1e-3\nlr_halve_every = 1000\nbatch = 4\niters = 6\nvalidate_every = 6\ncheckpoint_every = 3\nvalidation_rows = 4\nseed = 1\n").unwrap();
+    std::fs::write(
+        d.join("train.toml"),
+        format!("lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = {iters}\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 5\ncheckpoint_every = 5\nvalidation_rows = 8\nseed = 2\n\n[driving]\nsuite = \"{s}\"\ntask = \"straight\"\nepisodes = 1\n", s = suite.display()),
+    )
+    .unwrap();
+    let p = d.join("tiny.toml");
+    std::fs::write(
+        &p,
+        format!(
+            r#"name = "tiny"
+suite = "{s}"
+shadows = false
+jobs = 2
+
+[data]
+town = "town1"
+weathers = [1]
+hours = 0.003
+seed = 209
+vehicles = 0
+pedestrians = 0
+
+[depth]
+config = "{d}/depth.toml"
+
+[train]
+config = "{d}/train.toml"
+models = ["ef", "est-d"]
+threads = 2
+
+[[benchmark]]
+condition = "new-town-weather"
+models = ["expert", "ef", "est-d"]
+tasks = ["straight"]
+episodes_limit = 1
+
+[[benchmark]]
+condition = "training"
+models = ["ef"]
+tasks = ["straight"]
+episodes_limit = 1
+repeats = 2
+
+[report]
+dir = "{d}/report"
+"#,
+            s = suite.display(),
+            d = d.display()
+        ),
+    )
+    .unwrap();
+    p
+}
+
+fn status(cfg: &Path, out: &Path) -> Vec<(String, String)> {
+    ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--status"])).lines().map(|l| {
+        let f: Vec<&str> = l.split_whitespace().collect();
+        (f[0].to_string(), f[1].to_string())
+    }).collect()
+}
+
+#[test]
+fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_stage() {
+    let d = tmp("pipeline");
+    let cfg = tiny(&d, 10);
+    let out = d.join("exp");
+    let o = out.to_str().unwrap();
+    // Each model's headline benchmark right after its training; the depth estimator
+    // right before the first estimated-depth model; further conditions and repeats last.
+    let names: Vec<String> = status(&cfg, &out).into_iter().map(|s| s.0).collect();
+    assert_eq!(names, ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "depth", "train/est-d/run0", "bench/est-d/new-town-weather/r0", "bench/ef/training/r0", "bench/ef/training/r1"]);
+    assert!(status(&cfg, &out).iter().all(|s| s.1 == "pending"));
+
+    // A stage whose input is not done is refused, not run on nothing.
+    fails_with(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--only", "train/ef"]), &["stage train/ef/run0", "needs stage collect first"]);
+
+    // Two stages, then the rest.
+    let first = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--stages", "2"]));
+    assert!(first.contains("2 stage(s) done now"), "{first}");
+    let st = status(&cfg, &out);
+    assert_eq!(st.iter().filter(|s| s.1 == "done").map(|s| s.0.as_str()).collect::<Vec<_>>(), ["collect", "bench/expert/new-town-weather/r0"]);
+    let report = std::fs::read_to_string(d.join("report/README.md")).unwrap();
+    assert!(report.contains("PARTIAL: 2 of 9 stages are done"), "{report}");
+    ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]));
+    assert!(status(&cfg, &out).iter().all(|s| s.1 == "done"));
+
+    // What each stage made: V_P-selected models, run folders driven by the selected
+    // checkpoint, repeats as folders of their own, the depth estimator feeding est-d.
+    let best: mjdrive::learn::train::Best = serde_json::from_str(&std::fs::read_to_string(out.join("train/ef/run0/best.json")).unwrap()).unwrap();
+    assert!([5, 10].contains(&best.iteration));
+    let res = mjdrive::bench::report::load(&out.join("bench/ef/new-town-weather/r0")).unwrap();
+    assert_eq!(res.config.agent, format!("cil:{}", out.join("train/ef/run0").display()));
+    assert!(!res.agent.privileged);
+    assert!(res.agent.models.iter().any(|m| m.path.ends_with("best.ot")), "{:?}", res.agent.models);
+    let r1 = mjdrive::bench::report::load(&out.join("bench/ef/training/r1")).unwrap();
+    assert_eq!(r1.config.first_repeat, 1);
+    let recs = mjdrive::bench::runner::read_records(&out.join("bench/ef/training/r1/episodes.jsonl")).unwrap();
+    assert_eq!(recs.iter().map(|r| r.id.repeat).collect::<Vec<_>>(), [1]);
+    let est: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("train/est-d/run0/model.json")).unwrap()).unwrap();
+    assert!(est["depth_model"]["source"].to_string().contains("depth"), "{est}");
+    let expert = mjdrive::bench::report::load(&out.join("bench/expert/new-town-weather/r0")).unwrap();
+    // (The short-budget suite is too short even for the expert: this checks the row.)
+    assert!(expert.agent.privileged);
+    assert_eq!(expert.results.iter().map(|r| r.episodes).collect::<Vec<_>>(), [1]);
+
+    // The report: tables next to the paper's numbers, provenance copied, plots.
+    let rd = d.join("report");
+    let report = std::fs::read_to_string(rd.join("README.md")).unwrap();
+    for part in ["## Table II", "## Table III", "## Table IV", "## Table V", "### new-town-weather", "### training", "| EF | 1 |", "(paper 97.3 ± 2.3)", "| Expert | 1 | ", "## Discussion", "## Provenance"] {
+        assert!(report.contains(part), "no '{part}' in\n{report}");
+    }
+    assert!(!report.contains("PARTIAL"), "{report}");
+    for f in ["experiment.toml", "stages.csv", "bench/ef/new-town-weather/r0/results.json", "bench/ef/training/r1/results.json", "train/ef/run0/validation.csv", "train/ef/run0/log.csv", "train/est-d/run0/stage.json", "data/collect.json", "success-new-town-weather.png", "curves-loss.png", "curves-vp.png", "trajectories/ef.png"] {
+        assert!(rd.join(f).exists(), "report lacks {f}");
+    }
+    let copied = mjdrive::bench::report::load(&rd.join("bench/ef/new-town-weather/r0")).unwrap();
+    assert_eq!(copied, res);
+
+    // Everything done: a re-run does nothing.
+    let again = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]));
+    assert!(again.contains("0 stage(s) done now"), "{again}");
+
+    // More iterations change the training stages' keys and every stage after them: the
+    // first one is refused by name, with the field.
+    tiny(&d, 15);
+    fails_with(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]), &["stage train/ef/run0", "config.iters", "move the folder away"]);
+}
+
+#[test]
+fn bad_experiment_configs_are_one_line_errors_naming_the_file_and_field() {
+    let d = tmp("bad");
+    let good = tiny(&d, 10);
+    let text = std::fs::read_to_string(&good).unwrap();
+    let cases = [
+        (text.replace("models = [\"ef\", \"est-d\"]", "models = [\"ef\", \"rgbd\"]"), "train.models"),
+        (text.replace("[depth]\nconfig", "[nodepth]\nconfig"), "nodepth"),
+        (text.replace("condition = \"training\"", "condition = \"moon\""), "benchmark[1].condition"),
+        (text.replace("models = [\"ef\"]\ntasks", "models = [\"lf\"]\ntasks"), "benchmark[1].models: 'lf'"),
+        (text.replace("hours = 0.003", "hours = -1.0"), "data.hours"),
+        (text.replace("tasks = [\"straight\"]\nepisodes_limit = 1\nrepeats", "tasks = [\"flying\"]\nepisodes_limit = 1\nrepeats"), "benchmark[1]"),
+    ];
+    for (i, (t, field)) in cases.iter().enumerate() {
+        let p = d.join(format!("bad{i}.toml"));
+        std::fs::write(&p, t).unwrap();
+        fails_with(&bench(&["experiment", p.to_str().unwrap(), "--out", d.join("x").to_str().unwrap(), "--status"]), &[p.to_str().unwrap(), field]);
+    }
+    // Estimated depth without a [depth] table.
+    let p = d.join("nodepth.toml");
+    let mut t = text.clone();
+    let a = t.find("[depth]").unwrap();
+    let b = t.find("[train]").unwrap();
+    t.replace_range(a..b, "");
+    std::fs::write(&p, t).unwrap();
+    fails_with(&bench(&["experiment", p.to_str().unwrap(), "--out", d.join("x").to_str().unwrap(), "--status"]), &["train.models", "'est-d' needs a depth estimator"]);
+}
