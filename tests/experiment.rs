@@ -81,6 +81,7 @@ repeats = 2
 
 [report]
 dir = "{d}/report"
+models = ["ef"]
 "#,
             s = suite.display(),
             d = d.display()
@@ -153,6 +154,13 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     }
     let copied = mjdrive::bench::report::load(&rd.join("bench/ef/new-town-weather/r0")).unwrap();
     assert_eq!(copied, res);
+
+    // The kept model: half the size, and it drives as a `cil:` folder.
+    let full = std::fs::metadata(out.join("train/ef/run0/best.ot")).unwrap().len();
+    let half = std::fs::metadata(rd.join("models/ef/best.ot")).unwrap().len();
+    assert!(half * 10 < full * 6, "{half} bytes in half precision, {full} in float32");
+    let suite = d.join("short.toml");
+    ok(&bench(&["run", "--suite", suite.to_str().unwrap(), "--condition", "new-town-weather", "--tasks", "straight", "--episodes-limit", "1", "--agent", &format!("cil:{}", rd.join("models/ef").display()), "--out", d.join("kept").to_str().unwrap()]));
 
     // Everything done: a re-run does nothing.
     let again = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]));

@@ -157,6 +157,16 @@ pub struct ReportPlan {
     /// The paper's published tables (`configs/paper`).
     #[serde(default = "default_paper")]
     pub paper: PathBuf,
+    /// Models whose benchmarked checkpoint the report keeps, in half precision, as a
+    /// `cil:` folder (`models/<model>/`), when it is under `max_model_mb`.
+    #[serde(default)]
+    pub models: Vec<String>,
+    #[serde(default = "default_max_mb")]
+    pub max_model_mb: f64,
+}
+
+fn default_max_mb() -> f64 {
+    20.0
 }
 
 fn default_paper() -> PathBuf {
@@ -201,6 +211,9 @@ impl ExperimentConfig {
                 return Err(format!("train.models: '{m}' is listed twice"));
             }
             seen.push(m.clone());
+        }
+        if let Some(m) = self.report.models.iter().find(|m| !self.train.models.contains(m)) {
+            return Err(format!("report.models: '{m}' is not trained (train.models)"));
         }
         let suite = Suite::resolve(&self.suite).map_err(|e| format!("suite: {e}"))?;
         for (i, b) in self.benchmark.iter().enumerate() {

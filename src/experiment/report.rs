@@ -426,6 +426,14 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         let _ = writeln!(md, "Every trajectory of the first {headline} repeat per model (blue: success, grey: not, with events): {}.\n", traj.join(", "));
     }
 
+    let kept = keep_models(cfg, out, dir)?;
+    if !kept.is_empty() {
+        let _ = writeln!(md, "## Models kept with the report
+
+{}
+", kept.join("\n"));
+    }
+
     // Discussion, from the numbers.
     let _ = writeln!(md, "## Discussion\n");
     let _ = writeln!(md, "{}", discussion(&headline, &pooled_all, &paper));
@@ -440,6 +448,43 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "- `train/<model>/run<k>/`: `model.json` (variant, config, data), `log.csv`, `validation.csv`, `best.json`, `loss.png`; `data/`: `collect.json` and `stats.json`; `depth/`: the estimator's log and evaluation.");
     write_atomic(&dir.join("README.md"), md.as_bytes())?;
     Ok(())
+}
+
+/// The benchmarked checkpoint of each of `report.models` whose training is done, as a
+/// half-precision `cil:` folder `models/<model>/` (model.json, best.json, best.ot),
+/// rewritten only when its source changes; one line each for the README.
+fn keep_models(cfg: &ExperimentConfig, out: &Path, dir: &Path) -> Result<Vec<String>, ExperimentError> {
+    let mut lines = vec![];
+    for m in &cfg.report.models {
+        let (r, _) = best_run(out, m, cfg.train.runs);
+        let src = out.join("train").join(m).join(format!("run{r}"));
+        if !src.join("stage.json").exists() {
+            continue;
+        }
+        let ck = crate::agents::cil::driving_checkpoint(&src).map_err(|e| ExperimentError::Config(e.to_string()))?;
+        let bytes = std::fs::read(&ck).map_err(|e| ExperimentError::Config(format!("{}: {e}", ck.display())))?;
+        let source = format!("{:016x}", crate::store::fnv_bytes(&bytes));
+        let dst = dir.join("models").join(m);
+        let stamp = dst.join("source.txt");
+        if std::fs::read_to_string(&stamp).ok().as_deref() != Some(source.as_str()) {
+            std::fs::create_dir_all(&dst).map_err(|e| ExperimentError::Config(format!("{}: {e}", dst.display())))?;
+            let size = crate::learn::train::write_half(&ck, &dst.join("best.ot.tmp")).map_err(|e| ExperimentError::Config(e.to_string()))?;
+            if size as f64 > cfg.report.max_model_mb * 1e6 {
+                let _ = std::fs::remove_dir_all(&dst);
+                lines.push(format!("- {}: {:.1} MB in half precision, over the {} MB limit: not kept; `bench experiment` rebuilds it from `{}`.", paper_name(m), size as f64 / 1e6, cfg.report.max_model_mb, src.display()));
+                continue;
+            }
+            std::fs::rename(dst.join("best.ot.tmp"), dst.join("best.ot")).map_err(|e| ExperimentError::Config(format!("{}: {e}", dst.display())))?;
+            copy_into(&src.join("model.json"), &dst.join("model.json"))?;
+            if src.join("best.json").exists() {
+                copy_into(&src.join("best.json"), &dst.join("best.json"))?;
+            }
+            write_atomic(&stamp, source.as_bytes())?;
+        }
+        let size = std::fs::metadata(dst.join("best.ot")).map(|x| x.len()).unwrap_or(0);
+        lines.push(format!("- {}: `models/{m}/` ({:.1} MB, half precision of `{}` with FNV-1a `{source}`): drive it with `bench run --agent cil:{}/models/{m}`.", paper_name(m), size as f64 / 1e6, ck.display(), crate::store::repo_relative(dir)));
+    }
+    Ok(lines)
 }
 
 fn colour(i: usize) -> Colour {

@@ -718,3 +718,19 @@ pub fn time_training(variant: &Variant, files: &[std::path::PathBuf], batch: usi
     }
     Ok(TrainSpeed { samples_per_s: train, loader_samples_per_s: (iters * batch) as f64 / t1.elapsed().as_secs_f64() })
 }
+
+/// Writes the tensors of checkpoint `src` to `dst` in half precision (float tensors
+/// only): half the size, for committing a model. Loading converts them back to the
+/// network's float32, so `cil:` drives a half-precision folder as it drives any other.
+/// Returns the size of `dst` in bytes.
+pub fn write_half(src: &Path, dst: &Path) -> Result<u64, TrainError> {
+    let ck = |p: &Path, msg: String| TrainError::Checkpoint { path: p.display().to_string(), msg };
+    let saved = Tensor::load_multi(src).map_err(|e| ck(src, format!("not a checkpoint: {}", e.to_string().lines().next().unwrap_or(""))))?;
+    let half: Vec<(String, Tensor)> = saved.into_iter().map(|(n, t)| {
+        let t = if t.is_floating_point() { t.to_kind(Kind::Half) } else { t };
+        (n, t)
+    }).collect();
+    let named: Vec<(String, &Tensor)> = half.iter().map(|(n, t)| (n.clone(), t)).collect();
+    save_tensors(&named, dst)?;
+    std::fs::metadata(dst).map(|m| m.len()).map_err(|e| ck(dst, e.to_string()))
+}
