@@ -583,3 +583,59 @@ fn run_stage(cfg: &ExperimentConfig, out: &Path, plan: &Plan, s: &Stage, obs: &d
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn paper_cpu() -> ExperimentConfig {
+        let root = crate::store::repo_root();
+        let mut c = ExperimentConfig::load(&root.join("configs/experiments/paper-cpu.toml")).unwrap();
+        c.train.config = root.join(&c.train.config);
+        c.depth.as_mut().unwrap().config = root.join(&c.depth.as_ref().unwrap().config);
+        c
+    }
+
+    #[test]
+    fn the_paper_cpu_plan_benchmarks_each_model_right_after_its_training() {
+        let p = Plan::new(&paper_cpu(), Path::new("x")).unwrap();
+        let names: Vec<&str> = p.stages.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(names.len(), 26);
+        assert_eq!(names[..5], ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "train/rgb/run0"]);
+        let depth = names.iter().position(|n| *n == "depth").unwrap();
+        assert_eq!(names[depth + 1], "train/est-d/run0");
+        assert_eq!(names[names.len() - 3..], ["bench/ef/new-town-weather/r1", "bench/rgb/new-town-weather/r1", "bench/d/new-town-weather/r1"]);
+        // Every stage's folder and hash are its own.
+        let mut hashes: Vec<&str> = p.stages.iter().map(|s| s.hash.as_str()).collect();
+        hashes.sort();
+        hashes.dedup();
+        assert_eq!(hashes.len(), 26);
+    }
+
+    #[test]
+    fn training_runs_are_seeded_apart_and_the_benchmark_drives_the_best_v_p() {
+        let mut c = paper_cpu();
+        c.train.runs = 2;
+        let p = Plan::new(&c, Path::new("x")).unwrap();
+        let seed = |n: &str| p.stage(n).unwrap().key["config"]["seed"].as_u64().unwrap();
+        assert_eq!((seed("train/ef/run0"), seed("train/ef/run1")), (0, 1));
+        let trained = &p.stage("bench/ef/new-town-weather/r0").unwrap().key["trained"];
+        assert_eq!(trained.as_array().unwrap().len(), 2);
+        // The expert's benchmark does not depend on any training.
+        assert_eq!(p.stage("bench/expert/new-town-weather/r0").unwrap().key["trained"], serde_json::json!([]));
+
+        let out = std::env::temp_dir().join(format!("mjdrive-best-run-{}", std::process::id()));
+        let best = |run: u32, vp: f64| {
+            let d = out.join("train/ef").join(format!("run{run}"));
+            std::fs::create_dir_all(&d).unwrap();
+            std::fs::write(d.join("best.json"), serde_json::to_string(&train::Best { iteration: 400, vp, checkpoint: "checkpoints/iter_400.ot".into() }).unwrap()).unwrap();
+        };
+        assert_eq!(best_run(&out, "ef", 2), (0, None), "no validation yet: run 0");
+        best(0, 40.0);
+        best(1, 55.0);
+        assert_eq!(best_run(&out, "ef", 2), (1, Some(55.0)));
+        best(1, 40.0);
+        assert_eq!(best_run(&out, "ef", 2), (0, Some(40.0)), "the earliest of equals");
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}
