@@ -166,6 +166,22 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     let again = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]));
     assert!(again.contains("0 stage(s) done now"), "{again}");
 
+    // A fresh checkout has the committed report but not the experiment folder: the
+    // finished stages come back from the report, and the report stays the same.
+    let before = std::fs::read_to_string(rd.join("README.md")).unwrap();
+    std::fs::rename(&out, d.join("exp-elsewhere")).unwrap();
+    let back = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]));
+    assert!(back.contains("0 stage(s) done now") && back.contains("train/ef/run0: restored"), "{back}");
+    assert!(status(&cfg, &out).iter().all(|s| s.1 == "done"));
+    assert_eq!(std::fs::read_to_string(rd.join("README.md")).unwrap(), before);
+    // A benchmark lost from both runs again, driven by the kept half-precision model.
+    std::fs::remove_dir_all(out.join("bench/ef/training/r1")).unwrap();
+    std::fs::remove_dir_all(rd.join("bench/ef/training/r1")).unwrap();
+    let redo = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]));
+    assert!(redo.contains("1 stage(s) done now"), "{redo}");
+    assert_eq!(std::fs::read(out.join("train/ef/run0/best.ot")).unwrap(), std::fs::read(rd.join("models/ef/best.ot")).unwrap());
+    assert!(rd.join("bench/ef/training/r1/results.json").exists());
+
     // More iterations change the training stages' keys and every stage after them: the
     // first one is refused by name, with the field.
     tiny(&d, 15);

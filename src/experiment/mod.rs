@@ -396,6 +396,98 @@ pub fn needs<'a>(plan: &'a Plan, s: &Stage) -> Vec<&'a Stage> {
     }
 }
 
+/// The kind of a stage, as `ARCHIVED` and the cost estimate name it.
+pub fn kind(w: &Work) -> &'static str {
+    match w {
+        Work::Collect => "collect",
+        Work::Depth => "depth",
+        Work::Train { .. } => "train",
+        Work::Bench { .. } => "bench",
+    }
+}
+
+/// What the report keeps of each finished stage besides its `stage.json`: the small
+/// files its numbers rest on, and enough to restore the stage on a machine that does
+/// not have the experiment folder (`restore`). The depth estimator's weights (1.6 MB)
+/// are kept whole, so the estimated-depth models can be trained later; a CIL model's
+/// weights only for `[report] models`, in half precision.
+pub const ARCHIVED: [(&str, &[&str]); 4] = [
+    ("collect", &["collect.json", "stats.json"]),
+    ("depth", &["model.json", "log.csv", "loss.png", "depth-eval.json", "last.ot"]),
+    ("train", &["model.json", "log.csv", "loss.png", "validation.csv", "best.json"]),
+    ("bench", &["run.json", "episodes.jsonl", "results.json", "summary.md"]),
+];
+
+/// Brings back from the report folder the stages an earlier machine finished, when
+/// this experiment folder lacks them (a fresh checkout keeps the committed report but
+/// not the git-ignored experiment folder): a stage is restored when the report holds
+/// its `stage.json` with the same hash and what later stages need of it. A benchmark
+/// run always (its records are kept); the depth estimator always (its weights are
+/// kept); a trained model when its half-precision checkpoint is kept or every
+/// benchmark that drives it is restored; the data when no stage that reads it is left.
+/// Everything else runs again; collection is deterministic, so the data come back
+/// bitwise the same. Returns the names of the restored stages.
+pub fn restore(cfg: &ExperimentConfig, plan: &Plan) -> Result<Vec<String>, ExperimentError> {
+    let out_of = |s: &Stage| -> Option<PathBuf> {
+        let rel = s.dir.strip_prefix(plan.stages[0].dir.parent()?).ok()?;
+        Some(cfg.report.dir.join(rel))
+    };
+    let archived = |s: &Stage| -> bool {
+        let Some(a) = out_of(s) else { return false };
+        std::fs::read_to_string(a.join("stage.json")).ok().and_then(|t| serde_json::from_str::<StageRecord>(&t).ok()).is_some_and(|r| r.hash == s.hash)
+    };
+    let mut restored = vec![];
+    let mut bring = |s: &Stage, extra: &[(PathBuf, &str)]| -> Result<(), ExperimentError> {
+        let a = out_of(s).ok_or_else(|| stage_err(&s.name, "outside the experiment folder"))?;
+        std::fs::create_dir_all(&s.dir).map_err(|e| stage_err(&s.name, format!("{}: {e}", s.dir.display())))?;
+        for f in ARCHIVED.iter().find(|(k, _)| *k == kind(&s.work)).map_or(&[][..], |x| x.1) {
+            if a.join(f).exists() {
+                report::copy_into(&a.join(f), &s.dir.join(f))?;
+            }
+        }
+        for (src, name) in extra {
+            report::copy_into(src, &s.dir.join(name))?;
+        }
+        // stage.json last: a stage is done only with everything in place.
+        report::copy_into(&a.join("stage.json"), &s.dir.join("stage.json"))?;
+        restored.push(s.name.clone());
+        Ok(())
+    };
+    let local = |s: &Stage| s.dir.join("stage.json").exists();
+    let mut done: Vec<String> = plan.stages.iter().filter(|s| local(s)).map(|s| s.name.clone()).collect();
+    for s in plan.stages.iter().filter(|s| matches!(s.work, Work::Bench { .. } | Work::Depth)) {
+        if !local(s) && archived(s) {
+            bring(s, &[])?;
+            done.push(s.name.clone());
+        }
+    }
+    for s in &plan.stages {
+        let Work::Train { model, .. } = &s.work else { continue };
+        if local(s) || !archived(s) {
+            continue;
+        }
+        let kept = cfg.report.dir.join("models").join(model).join("best.ot");
+        let drivers_done = plan.stages.iter().filter(|b| matches!(&b.work, Work::Bench { model: m, .. } if m == model)).all(|b| done.contains(&b.name));
+        // The kept checkpoint is the benchmarked run's; with several runs only that one
+        // comes back with weights.
+        let is_best = best_run(&cfg.report.dir, model, cfg.train.runs).0 == match s.work { Work::Train { run, .. } => run, _ => 0 };
+        if kept.exists() && is_best {
+            bring(s, &[(kept, "best.ot")])?;
+        } else if drivers_done {
+            bring(s, &[])?;
+        } else {
+            continue;
+        }
+        done.push(s.name.clone());
+    }
+    let data = &plan.stages[0];
+    let readers_done = plan.stages.iter().filter(|s| matches!(s.work, Work::Depth | Work::Train { .. })).all(|s| done.contains(&s.name));
+    if !local(data) && archived(data) && readers_done {
+        bring(data, &[])?;
+    }
+    Ok(restored)
+}
+
 /// Where a stage stands.
 #[derive(Debug, Clone, PartialEq)]
 pub enum State {
@@ -459,6 +551,9 @@ pub fn best_run(out: &Path, model: &str, runs: u32) -> (u32, Option<f64>) {
 /// report. Returns the names of the stages this call finished.
 pub fn run(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan, limit: &RunLimit, obs: &dyn Observer) -> Result<Vec<String>, ExperimentError> {
     std::fs::create_dir_all(out).map_err(|e| ExperimentError::Config(format!("{}: {e}", out.display())))?;
+    for name in restore(cfg, plan)? {
+        obs.line(&format!("{name}: restored from {}", cfg.report.dir.display()));
+    }
     let mut todo = vec![];
     for s in &plan.stages {
         if limit.only.as_ref().is_some_and(|p| !s.name.starts_with(p.as_str())) {

@@ -5,7 +5,7 @@
 //! plots. It is rewritten from the experiment folder after every command, so it always
 //! shows what exists, and marks what has not been run yet.
 
-use super::{EXPERT, ExperimentConfig, ExperimentError, Plan, State, Work, best_run, state};
+use super::{EXPERT, ExperimentConfig, ExperimentError, Plan, State, Work, best_run, kind, state};
 use crate::bench::report::{TaskResult, task_result};
 use crate::bench::runner::{EpisodeRecord, read_records};
 use crate::bench::suite::{Suite, Task};
@@ -129,7 +129,7 @@ fn read_csv(path: &Path) -> Result<Vec<BTreeMap<String, String>>, ExperimentErro
     Ok(rows)
 }
 
-fn copy_into(src: &Path, dst: &Path) -> Result<(), ExperimentError> {
+pub(super) fn copy_into(src: &Path, dst: &Path) -> Result<(), ExperimentError> {
     if let Some(p) = dst.parent() {
         std::fs::create_dir_all(p).map_err(|e| ExperimentError::Config(format!("{}: {e}", p.display())))?;
     }
@@ -174,13 +174,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
             State::Done(r) => {
                 let _ = writeln!(stages_csv, "{},done,{},{:.0},{},\"{}\"", s.name, s.hash, r.wall_s, r.git_revision, r.machine);
                 copy_into(&s.dir.join("stage.json"), &dir.join(rel).join("stage.json"))?;
-                let files: &[&str] = match s.work {
-                    Work::Collect => &["collect.json", "stats.json"],
-                    Work::Depth => &["model.json", "log.csv", "loss.png", "depth-eval.json"],
-                    Work::Train { .. } => &["model.json", "log.csv", "loss.png", "validation.csv", "best.json"],
-                    Work::Bench { .. } => &["results.json", "summary.md"],
-                };
-                for f in files {
+                for f in super::ARCHIVED.iter().find(|(k, _)| *k == kind(&s.work)).map_or(&[][..], |a| a.1) {
                     if s.dir.join(f).exists() {
                         copy_into(&s.dir.join(f), &dir.join(rel).join(f))?;
                     }
@@ -241,20 +235,14 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     }
     let _ = writeln!(md);
     // What is left, priced at the mean cost of finished stages of the same kind.
-    let kind = |w: &Work| match w {
-        Work::Collect => "collect",
-        Work::Depth => "depth",
-        Work::Train { .. } => "train",
-        Work::Bench { model, .. } if model == EXPERT => "bench-expert",
-        Work::Bench { .. } => "bench",
-    };
     let mut left_h = 0.0;
     let mut unpriced = 0;
     for (s, st) in plan.stages.iter().zip(&states) {
         if matches!(st, State::Done(_)) {
             continue;
         }
-        let same: Vec<f64> = walls.iter().filter(|(x, _)| kind(&x.work) == kind(&s.work)).map(|w| w.1).collect();
+        let cost_kind = |w: &Work| if matches!(w, Work::Bench { model, .. } if model == EXPERT) { "bench-expert" } else { kind(w) };
+        let same: Vec<f64> = walls.iter().filter(|(x, _)| cost_kind(&x.work) == cost_kind(&s.work)).map(|w| w.1).collect();
         if same.is_empty() {
             unpriced += 1;
         } else {
@@ -416,9 +404,12 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let mut traj = vec![];
     for m in models_of(&headline) {
         let src = out.join("bench").join(&m).join(&headline).join("r0").join("report.png");
+        let f = format!("trajectories/{m}.png");
         if src.exists() {
-            let f = format!("trajectories/{m}.png");
             copy_into(&src, &dir.join(&f))?;
+        }
+        // A run restored from the report has no report.png; the copy made then stays.
+        if dir.join(&f).exists() && done(&format!("bench/{m}/{headline}/r0")) {
             traj.push(format!("[{}]({f})", paper_name(&m)));
         }
     }
@@ -466,7 +457,11 @@ fn keep_models(cfg: &ExperimentConfig, out: &Path, dir: &Path) -> Result<Vec<Str
         let source = format!("{:016x}", crate::store::fnv_bytes(&bytes));
         let dst = dir.join("models").join(m);
         let stamp = dst.join("source.txt");
-        if std::fs::read_to_string(&stamp).ok().as_deref() != Some(source.as_str()) {
+        // A checkpoint restored from the kept one (`super::restore`) is that file itself.
+        let kept_now = std::fs::read(dst.join("best.ot")).ok().map(|b| format!("{:016x}", crate::store::fnv_bytes(&b)));
+        let stamped = std::fs::read_to_string(&stamp).ok();
+        let source = if kept_now.as_deref() == Some(source.as_str()) { stamped.clone().unwrap_or(source) } else { source };
+        if stamped.as_deref() != Some(source.as_str()) {
             std::fs::create_dir_all(&dst).map_err(|e| ExperimentError::Config(format!("{}: {e}", dst.display())))?;
             let size = crate::learn::train::write_half(&ck, &dst.join("best.ot.tmp")).map_err(|e| ExperimentError::Config(e.to_string()))?;
             if size as f64 > cfg.report.max_model_mb * 1e6 {
