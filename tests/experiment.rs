@@ -92,7 +92,7 @@ models = ["ef"]
 }
 
 fn status(cfg: &Path, out: &Path) -> Vec<(String, String)> {
-    ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--status"])).lines().map(|l| {
+    ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--status"])).lines().filter(|l| !l.contains(": restored from ")).map(|l| {
         let f: Vec<&str> = l.split_whitespace().collect();
         (f[0].to_string(), f[1].to_string())
     }).collect()
