@@ -628,3 +628,21 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     fails_with(&run("never", &[]), &["changed since training"]);
     std::fs::remove_dir_all(&d).ok();
 }
+
+/// The committed EF model of the CPU-scale experiment (`results/paper-cpu/models/ef`,
+/// half precision) drives four new-town-weather episodes and must reproduce their
+/// golden results: a change to rendering, the network code, the driver's
+/// post-processing or the loop that moves learned driving fails here, not only one that
+/// moves the expert. After an intended change: `bench run` with these arguments and
+/// copy its results.json to tests/golden/learned-ef.json in the same commit.
+#[test]
+fn the_committed_ef_model_drives_its_golden_results() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let model = root.join("results/paper-cpu/models/ef");
+    let d = tmp("golden-ef");
+    let out = bench(&["run", "--condition", "new-town-weather", "--tasks", "straight,one-turn", "--episodes-limit", "2", "--agent", &format!("cil:{}", model.display()), "--jobs", "2", "--torch-threads", "1", "--out", d.join("run").to_str().unwrap(), "--check", root.join("tests/golden/learned-ef.json").to_str().unwrap()]);
+    ok(&out);
+    let res = mjdrive::bench::report::load(&d.join("run")).unwrap();
+    assert!(!res.agent.privileged);
+    assert_eq!(res.episodes_done, 4);
+}

@@ -46,6 +46,10 @@ struct Pooled {
     /// Mean over tasks of the success rate, per repeat.
     per_repeat_mean: Vec<f64>,
     episodes: usize,
+    /// Episodes that timed out with under 10% of the route covered (a stalled driver).
+    stalled: usize,
+    /// Mean share of the route covered, over all episodes.
+    completion: f64,
 }
 
 impl Pooled {
@@ -107,7 +111,9 @@ fn pooled(out: &Path, model: &str, condition: &str, plan: &Plan) -> Result<Optio
             rates.iter().sum::<f64>() / rates.len().max(1) as f64
         })
         .collect();
-    Ok(Some(Pooled { repeats, tasks, per_repeat_mean, episodes: recs.len() }))
+    let stalled = recs.iter().filter(|r| r.ending == "timeout" && r.completion < 0.1).count();
+    let completion = recs.iter().map(|r| r.completion).sum::<f64>() / recs.len() as f64;
+    Ok(Some(Pooled { repeats, tasks, per_repeat_mean, episodes: recs.len(), stalled, completion }))
 }
 
 /// A small CSV with a header, as a list of column -> value maps.
@@ -431,6 +437,9 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "### What the CPU scale may hide\n");
     let _ = writeln!(md, "- The models saw {:.1}% of the paper's training samples and {:.0}% of its driving hours; the paper's gaps between fusion schemes may only open with more data and iterations, and under-trained models rank by how fast they learn, not by what they can learn.", tc.as_ref().map_or(0.0, |t| 100.0 * (t.iters as f64 * t.batch as f64) / (PAPER_ITERS as f64 * PAPER_BATCH as f64)), 100.0 * cfg.data.hours / PAPER_HOURS);
     let _ = writeln!(md, "- One training run per model (the paper keeps the best of {PAPER_RUNS}): the run-to-run spread of training, which the paper's Table II shows is large (RGB 36-48, EF 71-91), is not sampled, so a ranking can flip with the seed alone.");
+    if let Some(t) = tc.as_ref().filter(|t| t.lr_halve_every * 4 < t.iters) {
+        let _ = writeln!(md, "- The learning rate is halved every {} iterations, the paper's schedule compressed with the iterations: only the first {} of {} iterations run at a quarter of the initial rate or more (the paper: 100k of 500k), so the models get few effective updates; a slower decay is the first thing to try at this scale.", t.lr_halve_every, 2 * t.lr_halve_every, t.iters);
+    }
     let _ = writeln!(md, "- V_P is scored on a few one-turn episodes per set instead of 25 navigation episodes, so the selected checkpoint is a noisier choice.");
     let _ = writeln!(md, "- Benchmark repeats differ only in traffic-light phases and traffic (the simulator is deterministic), so their spread is smaller than CARLA's run-to-run spread.\n");
     let _ = writeln!(md, "## Provenance\n");
@@ -562,6 +571,14 @@ fn discussion(headline: &str, pooled: &BTreeMap<(String, String), Pooled>, paper
     }
     if !others.is_empty() {
         let _ = writeln!(s, "Other models in {headline} (mean over tasks ± standard error): {}.\n", others.join(", "));
+    }
+    let how: Vec<String> = pooled
+        .iter()
+        .filter(|((m, c), _)| c == headline && m != EXPERT)
+        .map(|((m, _), p)| format!("{} covers {:.0}% of its routes on average and stalls (times out under 10% of the route) in {} of {} episodes", paper_name(m), 100.0 * p.completion, p.stalled, p.episodes))
+        .collect();
+    if !how.is_empty() {
+        let _ = writeln!(s, "How the learned drivers fail in {headline}: {}.\n", how.join("; "));
     }
     if let Some(p) = pooled.get(&(EXPERT.to_string(), headline.to_string())) {
         let (v, _) = p.overall();
