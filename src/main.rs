@@ -903,9 +903,12 @@ fn experiment(config: &Path, out: &Path, stages: Option<usize>, only: Option<Str
     let cfg = ExperimentConfig::load(config)?;
     let plan = Plan::new(&cfg, out)?;
     // What the committed report holds of a fresh checkout's experiment comes back first,
-    // so that neither the status nor a rewritten report forgets it.
-    for name in experiment::restore(&cfg, &plan)? {
-        println!("{name}: restored from {}", cfg.report.dir.display());
+    // so that neither the status nor a rewritten report forgets it (`experiment::run`
+    // restores by itself).
+    if status || report_only {
+        for name in experiment::restore(&cfg, &plan)? {
+            println!("{name}: restored from {}", cfg.report.dir.display());
+        }
     }
     if status {
         for s in &plan.stages {

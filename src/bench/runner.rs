@@ -500,11 +500,12 @@ pub struct FolderRun {
 
 pub fn run_folder(suite: &Suite, cfg: &RunConfig, out: &Path, jobs: usize, opts: &AgentOptions, progress: &(dyn Fn(usize, usize, usize) + Sync)) -> Result<FolderRun, RunError> {
     let spec: AgentSpec = cfg.agent.parse()?;
+    // The probe that checks the driver before the folder is made also describes it.
     let info = AgentInfo::of(make_agent(&spec, opts)?.as_ref(), opts);
     let dir = RunDir::open(out, cfg)?;
     let planned = plan(suite, cfg)?.len();
     let before: BTreeSet<usize> = dir.records()?.iter().map(|r| r.index).collect();
-    let records = run(suite, cfg, &dir, jobs, opts, progress)?;
+    let records = run_with(suite, cfg, &dir, jobs, &|| make_agent(&spec, opts), progress)?;
     let results = super::report::finish(out, suite, cfg, planned, &records, &info)?;
     let frames_now = records.iter().filter(|r| !before.contains(&r.index)).map(|r| r.frames).sum();
     Ok(FolderRun { results, records, before: before.len(), frames_now })

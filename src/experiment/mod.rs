@@ -243,6 +243,9 @@ pub enum Work {
 #[derive(Debug, Clone)]
 pub struct Stage {
     pub name: String,
+    /// The stage's folder relative to the experiment folder; the report keeps its
+    /// files under the same relative path.
+    pub rel: PathBuf,
     pub dir: PathBuf,
     pub work: Work,
     pub key: serde_json::Value,
@@ -282,11 +285,11 @@ impl Plan {
         let mut stages = vec![];
         let data_key = serde_json::json!({ "collect": collect });
         let data_hash = hash_of(&data_key);
-        stages.push(Stage { name: "collect".into(), dir: out.join("data"), work: Work::Collect, key: data_key, hash: data_hash.clone() });
+        stages.push(Stage { name: "collect".into(), rel: "data".into(), dir: out.join("data"), work: Work::Collect, key: data_key, hash: data_hash.clone() });
         let depth = cfg.depth.as_ref().map(|d| DepthConfig::load(&d.config).map_err(|e| ExperimentError::Config(format!("depth.config: {e}")))).transpose()?;
         let depth_stage = depth.as_ref().map(|d| {
             let key = serde_json::json!({ "config": d, "data": data_hash });
-            Stage { name: "depth".into(), dir: out.join("depth"), work: Work::Depth, hash: hash_of(&key), key }
+            Stage { name: "depth".into(), rel: "depth".into(), dir: out.join("depth"), work: Work::Depth, hash: hash_of(&key), key }
         });
         let base = TrainConfig::load(&cfg.train.config).map_err(|e| ExperimentError::Config(format!("train.config: {e}")))?;
         let mut train_cfgs = vec![];
@@ -301,7 +304,8 @@ impl Plan {
                 key["tasks"] = serde_json::json!(b.tasks);
                 key["episodes_limit"] = serde_json::json!(b.episodes_limit);
             }
-            Stage { name: format!("bench/{model}/{condition}/r{repeat}"), dir: out.join("bench").join(model).join(condition).join(format!("r{repeat}")), work: Work::Bench { model: model.into(), condition: condition.clone(), repeat, tasks: b.tasks.clone(), episodes_limit: b.episodes_limit }, hash: hash_of(&key), key }
+            let rel = Path::new("bench").join(model).join(condition).join(format!("r{repeat}"));
+            Stage { name: format!("bench/{model}/{condition}/r{repeat}"), dir: out.join(&rel), rel, work: Work::Bench { model: model.into(), condition: condition.clone(), repeat, tasks: b.tasks.clone(), episodes_limit: b.episodes_limit }, hash: hash_of(&key), key }
         };
         let headline = cfg.benchmark.first();
         // The expert needs no training: its headline run first (seconds).
@@ -328,7 +332,8 @@ impl Plan {
                 }
                 let hash = hash_of(&key);
                 hashes.push(hash.clone());
-                stages.push(Stage { name: format!("train/{m}/run{run}"), dir: out.join("train").join(m).join(format!("run{run}")), work: Work::Train { model: m.clone(), run }, key, hash });
+                let rel = Path::new("train").join(m).join(format!("run{run}"));
+                stages.push(Stage { name: format!("train/{m}/run{run}"), dir: out.join(&rel), rel, work: Work::Train { model: m.clone(), run }, key, hash });
                 train_cfgs.push((m.clone(), run, tc));
             }
             if let Some(h) = headline.filter(|h| h.models.contains(m)) {
@@ -396,7 +401,7 @@ pub fn needs<'a>(plan: &'a Plan, s: &Stage) -> Vec<&'a Stage> {
     }
 }
 
-/// The kind of a stage, as `ARCHIVED` and the cost estimate name it.
+/// The kind of a stage, as the report's cost estimate groups them.
 pub fn kind(w: &Work) -> &'static str {
     match w {
         Work::Collect => "collect",
@@ -411,12 +416,14 @@ pub fn kind(w: &Work) -> &'static str {
 /// not have the experiment folder (`restore`). The depth estimator's weights (1.6 MB)
 /// are kept whole, so the estimated-depth models can be trained later; a CIL model's
 /// weights only for `[report] models`, in half precision.
-pub const ARCHIVED: [(&str, &[&str]); 4] = [
-    ("collect", &["collect.json", "stats.json"]),
-    ("depth", &["model.json", "log.csv", "loss.png", "depth-eval.json", "last.ot"]),
-    ("train", &["model.json", "log.csv", "loss.png", "validation.csv", "best.json"]),
-    ("bench", &["run.json", "episodes.jsonl", "results.json", "summary.md"]),
-];
+pub fn archived_files(w: &Work) -> &'static [&'static str] {
+    match w {
+        Work::Collect => &["collect.json", "stats.json"],
+        Work::Depth => &["model.json", "log.csv", "loss.png", "depth-eval.json", "last.ot"],
+        Work::Train { .. } => &["model.json", "log.csv", "loss.png", "validation.csv", "best.json"],
+        Work::Bench { .. } => &["run.json", "episodes.jsonl", "results.json", "summary.md"],
+    }
+}
 
 /// Brings back from the report folder the stages an earlier machine finished, when
 /// this experiment folder lacks them (a fresh checkout keeps the committed report but
@@ -428,19 +435,14 @@ pub const ARCHIVED: [(&str, &[&str]); 4] = [
 /// Everything else runs again; collection is deterministic, so the data come back
 /// bitwise the same. Returns the names of the restored stages.
 pub fn restore(cfg: &ExperimentConfig, plan: &Plan) -> Result<Vec<String>, ExperimentError> {
-    let out_of = |s: &Stage| -> Option<PathBuf> {
-        let rel = s.dir.strip_prefix(plan.stages[0].dir.parent()?).ok()?;
-        Some(cfg.report.dir.join(rel))
-    };
     let archived = |s: &Stage| -> bool {
-        let Some(a) = out_of(s) else { return false };
-        std::fs::read_to_string(a.join("stage.json")).ok().and_then(|t| serde_json::from_str::<StageRecord>(&t).ok()).is_some_and(|r| r.hash == s.hash)
+        std::fs::read_to_string(cfg.report.dir.join(&s.rel).join("stage.json")).ok().and_then(|t| serde_json::from_str::<StageRecord>(&t).ok()).is_some_and(|r| r.hash == s.hash)
     };
     let mut restored = vec![];
     let mut bring = |s: &Stage, extra: &[(PathBuf, &str)]| -> Result<(), ExperimentError> {
-        let a = out_of(s).ok_or_else(|| stage_err(&s.name, "outside the experiment folder"))?;
+        let a = cfg.report.dir.join(&s.rel);
         std::fs::create_dir_all(&s.dir).map_err(|e| stage_err(&s.name, format!("{}: {e}", s.dir.display())))?;
-        for f in ARCHIVED.iter().find(|(k, _)| *k == kind(&s.work)).map_or(&[][..], |x| x.1) {
+        for f in archived_files(&s.work) {
             if a.join(f).exists() {
                 report::copy_into(&a.join(f), &s.dir.join(f))?;
             }
@@ -462,7 +464,7 @@ pub fn restore(cfg: &ExperimentConfig, plan: &Plan) -> Result<Vec<String>, Exper
         }
     }
     for s in &plan.stages {
-        let Work::Train { model, .. } = &s.work else { continue };
+        let Work::Train { model, run } = &s.work else { continue };
         if local(s) || !archived(s) {
             continue;
         }
@@ -470,7 +472,7 @@ pub fn restore(cfg: &ExperimentConfig, plan: &Plan) -> Result<Vec<String>, Exper
         let drivers_done = plan.stages.iter().filter(|b| matches!(&b.work, Work::Bench { model: m, .. } if m == model)).all(|b| done.contains(&b.name));
         // The kept checkpoint is the benchmarked run's; with several runs only that one
         // comes back with weights.
-        let is_best = best_run(&cfg.report.dir, model, cfg.train.runs).0 == match s.work { Work::Train { run, .. } => run, _ => 0 };
+        let is_best = best_run(&cfg.report.dir, model, cfg.train.runs).0 == *run;
         if kept.exists() && is_best {
             bring(s, &[(kept, "best.ot")])?;
         } else if drivers_done {
@@ -537,14 +539,18 @@ pub struct RunLimit {
 pub fn best_run(out: &Path, model: &str, runs: u32) -> (u32, Option<f64>) {
     let mut best = (0, None::<f64>);
     for r in 0..runs {
-        let b: Option<train::Best> = std::fs::read_to_string(out.join("train").join(model).join(format!("run{r}")).join("best.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
-        if let Some(b) = b {
+        if let Some(b) = best_of(out, model, r) {
             if best.1.is_none_or(|v| b.vp > v) {
                 best = (r, Some(b.vp));
             }
         }
     }
     best
+}
+
+/// The `best.json` of training run `run` of `model` under `out`, if it has one.
+pub fn best_of(out: &Path, model: &str, run: u32) -> Option<train::Best> {
+    std::fs::read_to_string(out.join("train").join(model).join(format!("run{run}")).join("best.json")).ok().and_then(|t| serde_json::from_str(&t).ok())
 }
 
 /// Runs the stages of `plan` that are not done (within `limit`), then rewrites the

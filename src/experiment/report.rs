@@ -76,7 +76,7 @@ impl Pooled {
     }
 }
 
-fn pooled(out: &Path, model: &str, condition: &str, plan: &Plan) -> Result<Option<Pooled>, ExperimentError> {
+fn pooled(model: &str, condition: &str, plan: &Plan) -> Result<Option<Pooled>, ExperimentError> {
     let mut recs: Vec<EpisodeRecord> = vec![];
     let mut repeats = vec![];
     for s in &plan.stages {
@@ -90,7 +90,6 @@ fn pooled(out: &Path, model: &str, condition: &str, plan: &Plan) -> Result<Optio
     if recs.is_empty() {
         return Ok(None);
     }
-    let _ = out;
     let mut tasks = vec![];
     for t in Task::ALL {
         let mine: Vec<&EpisodeRecord> = recs.iter().filter(|r| r.id.task == t).collect();
@@ -175,12 +174,12 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let mut stages_csv = String::from("stage,state,hash,wall_s,git_revision,machine\n");
     for s in &plan.stages {
         let st = state(s)?;
-        let rel = s.dir.strip_prefix(out).unwrap_or(&s.dir);
+        let rel = &s.rel;
         match &st {
             State::Done(r) => {
                 let _ = writeln!(stages_csv, "{},done,{},{:.0},{},\"{}\"", s.name, s.hash, r.wall_s, r.git_revision, r.machine);
                 copy_into(&s.dir.join("stage.json"), &dir.join(rel).join("stage.json"))?;
-                for f in super::ARCHIVED.iter().find(|(k, _)| *k == kind(&s.work)).map_or(&[][..], |a| a.1) {
+                for f in super::archived_files(&s.work) {
                     if s.dir.join(f).exists() {
                         copy_into(&s.dir.join(f), &dir.join(rel).join(f))?;
                     }
@@ -268,8 +267,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         let pn = paper_name(m);
         let mut ours = vec![];
         for r in 0..runs {
-            let b: Option<crate::learn::train::Best> = std::fs::read_to_string(out.join("train").join(m).join(format!("run{r}")).join("best.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
-            ours.push(match (b, done(&format!("train/{m}/run{r}"))) {
+            ours.push(match (super::best_of(out, m, r), done(&format!("train/{m}/run{r}"))) {
                 (Some(b), true) => format!("{:.1} (iter {})", b.vp, b.iteration),
                 (Some(b), false) => format!("{:.1} (iter {}, training)", b.vp, b.iteration),
                 (None, _) => "–".into(),
@@ -305,7 +303,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let mut pooled_all: BTreeMap<(String, String), Pooled> = BTreeMap::new();
     for c in &conditions {
         for m in models_of(c) {
-            if let Some(p) = pooled(out, &m, c, plan)? {
+            if let Some(p) = pooled(&m, c, plan)? {
                 pooled_all.insert((m.clone(), c.clone()), p);
             }
         }
@@ -374,9 +372,10 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
             .iter()
             .map(|m| {
                 let ours = pooled_all.get(&(m.to_string(), c.clone())).map_or("–".into(), |p| format!("{:.1}", p.overall().0));
-                let pn = paper_name(m);
-                let pv: Vec<f64> = Task::ALL.iter().filter_map(|t| paper.get(&(c.clone(), t.name().to_string(), pn.clone())).map(|x| x.0)).collect();
-                if pv.len() == Task::ALL.len() { format!("{ours} (paper {:.1})", pv.iter().sum::<f64>() / pv.len() as f64) } else { ours }
+                match paper_mean(&paper, c, m) {
+                    Some(v) => format!("{ours} (paper {v:.1})"),
+                    None => ours,
+                }
             })
             .collect();
         let _ = writeln!(md, "| {c} | {} |", cells.join(" | "));
@@ -522,14 +521,18 @@ fn curves(cfg: &ExperimentConfig, out: &Path, dir: &Path) -> Result<bool, Experi
     Ok(true)
 }
 
+/// The paper's success rate of `model` in `condition`, the mean over the four tasks
+/// (None unless the paper has all four).
+fn paper_mean(paper: &crate::bench::report::PaperTable, condition: &str, model: &str) -> Option<f64> {
+    let v: Vec<f64> = Task::ALL.iter().filter_map(|t| paper.get(&(condition.to_string(), t.name().to_string(), paper_name(model))).map(|x| x.0)).collect();
+    (v.len() == Task::ALL.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
 /// The headline comparison in words: our ranking of EF, RGB and D against the paper's,
 /// and which of our differences exceed two standard errors of a benchmark run.
 fn discussion(headline: &str, pooled: &BTreeMap<(String, String), Pooled>, paper: &crate::bench::report::PaperTable) -> String {
     let mut s = String::new();
-    let paper_overall = |m: &str| -> Option<f64> {
-        let v: Vec<f64> = Task::ALL.iter().filter_map(|t| paper.get(&(headline.to_string(), t.name().to_string(), paper_name(m))).map(|x| x.0)).collect();
-        (v.len() == Task::ALL.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
-    };
+    let paper_overall = |m: &str| paper_mean(paper, headline, m);
     let trio = ["ef", "rgb", "d"];
     let ours: Vec<(&str, f64, f64)> = trio.iter().filter_map(|m| pooled.get(&(m.to_string(), headline.to_string())).map(|p| (*m, p.overall().0, p.overall().1))).collect();
     if ours.len() < trio.len() {
