@@ -362,7 +362,7 @@ fn bench_train_killed_and_resumed_writes_the_same_log_as_an_uninterrupted_run() 
 }
 
 fn train_cfg(iters: u64) -> TrainConfig {
-    TrainConfig { lr: 2e-4, lr_halve_every: 1000, batch: 8, iters, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 5, checkpoint_every: 5, validation_rows: 8, seed: 3, driving: None }
+    TrainConfig { lr: 2e-4, lr_halve_every: 1000, batch: 8, iters, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 5, checkpoint_every: 5, validation_rows: 8, seed: 3, skip_waiting: false, driving: None }
 }
 
 #[test]

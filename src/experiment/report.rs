@@ -215,6 +215,9 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "| training data | {} h of expert driving with noise injection, Town 1, weathers {:?}, {} cars, {} pedestrians, seed {} | {PAPER_HOURS} h, Town 1, the same four weathers |", cfg.data.hours, cfg.data.weathers, cfg.data.vehicles, cfg.data.pedestrians, cfg.data.seed);
     if let Some(t) = tc {
         let _ = writeln!(md, "| training per model | {} iterations of batch {} ({:.0}k samples, {:.2}% of the paper's), lr {} halved every {} | {}k iterations of batch {PAPER_BATCH} |", t.iters, t.batch, (t.iters as f64 * t.batch as f64) / 1000.0, 100.0 * (t.iters as f64 * t.batch as f64) / (PAPER_ITERS as f64 * PAPER_BATCH as f64), t.lr, t.lr_halve_every, PAPER_ITERS / 1000);
+        if t.skip_waiting {
+            let _ = writeln!(md, "| training rows | all but those where the expert stands still (below {} m/s) with the brake held: waiting at lights and behind traffic (`skip_waiting`) | all |", crate::learn::data::WAITING_SPEED);
+        }
         if let Some(d) = &t.driving {
             let _ = writeln!(md, "| model selection (V_P) | every {} iterations, {} {} episodes per validation set | every 100k iterations, {PAPER_VP_EPISODES} episodes per set |", t.validate_every, d.episodes, d.task);
         }
@@ -438,6 +441,15 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "- One training run per model (the paper keeps the best of {PAPER_RUNS}): the run-to-run spread of training, which the paper's Table II shows is large (RGB 36-48, EF 71-91), is not sampled, so a ranking can flip with the seed alone.");
     if let Some(t) = tc.as_ref().filter(|t| t.lr_halve_every * 4 < t.iters) {
         let _ = writeln!(md, "- The learning rate is halved every {} iterations, the paper's schedule compressed with the iterations: only the first {} of {} iterations run at a quarter of the initial rate or more (the paper: 100k of 500k), so the models get few effective updates; a slower decay is the first thing to try at this scale.", t.lr_halve_every, 2 * t.lr_halve_every, t.iters);
+    }
+    if tc.as_ref().is_some_and(|t| t.skip_waiting) {
+        let _ = writeln!(md, "- The training rows leave out the expert waiting at a standstill (`skip_waiting`). At this scale a network that cannot yet read a red light or the car ahead learns from those rows that standing still means braking, and then never pulls away from its start (the inertia problem of Codevilla et al., 2019). So our drivers rarely stop for lights or traffic: that costs collisions (Table IV) more than success, which the CoRL 2017 metric does not tie to lights.");
+    }
+    if let Some(t) = tc.as_ref().filter(|t| t.lr != 2e-4) {
+        let _ = writeln!(md, "- The learning rate is {} instead of the paper's 2e-4, chosen for the short run.", t.lr);
+    }
+    if tc.as_ref().is_some_and(|t| t.skip_waiting || t.lr != 2e-4) {
+        let _ = writeln!(md, "  The measurements behind these changes are in the comments of the training config, `{}`.", cfg.train.config.display());
     }
     let _ = writeln!(md, "- V_P is scored on a few one-turn episodes per set instead of 25 navigation episodes, so the selected checkpoint is a noisier choice.");
     let _ = writeln!(md, "- Benchmark repeats differ only in traffic-light phases and traffic (the simulator is deterministic), so their spread is smaller than CARLA's run-to-run spread.\n");

@@ -56,6 +56,9 @@ pub struct Loader {
     uniform: bool,
 }
 
+/// Below this forward speed (m/s) the expert counts as standing still.
+pub const WAITING_SPEED: f32 = 0.1;
+
 /// Open files kept at once (each holds an HDF5 handle and its chunk cache).
 const OPEN_FILES: usize = 64;
 
@@ -88,6 +91,23 @@ impl Loader {
             return Err(DatasetError::File { path: files.first().map_or("(no files)".into(), |p| p.display().to_string()), msg: "no rows to train on".into() });
         }
         Ok(Loader { files: files.to_vec(), index, labels, needs, rng: Rng::new(seed, 0x6c6f_6164), open: BTreeMap::new(), uniform: false })
+    }
+
+    /// Leaves out the rows where the expert stands still (below `WAITING_SPEED`) with
+    /// more brake than throttle: waiting at a light or behind traffic. The rows where it
+    /// pulls away from standstill stay. No row left is an error.
+    pub fn without_waiting(mut self) -> Result<Loader, DatasetError> {
+        let labels = &self.labels;
+        for rows in &mut self.index {
+            rows.retain(|&(f, r)| {
+                let [_, throttle, brake, speed] = labels[f as usize][r as usize];
+                !(speed < WAITING_SPEED && brake > throttle)
+            });
+        }
+        if self.index.iter().all(|b| b.is_empty()) {
+            return Err(DatasetError::File { path: self.files.first().map_or("(no files)".into(), |p| p.display().to_string()), msg: "no rows to train on: the expert waits in every row (skip_waiting)".into() });
+        }
+        Ok(self)
     }
 
     /// Draws rows uniformly over all of them (the depth estimator: depth does not depend
@@ -252,6 +272,56 @@ mod tests {
         let mut a = Loader::open(&f, Needs { rgb: false, depth: false, seg: true }, 9).unwrap();
         let mut c = Loader::open(&f, Needs { rgb: false, depth: false, seg: true }, 9).unwrap();
         assert!(a.batch(16).unwrap().targets.equal(&c.batch(16).unwrap().targets));
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn skip_waiting_leaves_out_standstill_braking_rows_only() {
+        let d = std::env::temp_dir().join(format!("mjdrive-loader-wait-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        let p = file(&d, "data_00000_000.h5", 12, &[2.0]);
+        // Rows 0-3 wait (standing, braking), 4-5 pull away (standing, throttle), 6-7
+        // brake while moving, the rest cruise.
+        {
+            let f = hdf5::File::open_rw(&p).unwrap();
+            let t = f.dataset("targets").unwrap();
+            let mut v: Vec<f32> = t.read_raw().unwrap();
+            for (r, row) in v.chunks_exact_mut(TARGETS).enumerate() {
+                let (speed, throttle, brake) = match r {
+                    0..=3 => (0.02, 0.0, 1.0),
+                    4..=5 => (0.0, 0.8, 0.0),
+                    6..=7 => (4.0, 0.0, 1.0),
+                    _ => (8.0, 0.3, 0.0),
+                };
+                row[col::SPEED] = speed;
+                row[col::GAS] = throttle;
+                row[col::BRAKE] = brake;
+            }
+            t.write_raw(&v).unwrap();
+        }
+        let all = Loader::open(std::slice::from_ref(&p), Needs::default(), 0).unwrap();
+        assert_eq!(all.rows_per_branch(), [12, 0, 0, 0]);
+        let mut kept = all.without_waiting().unwrap();
+        assert_eq!(kept.rows_per_branch(), [8, 0, 0, 0]);
+        let b = kept.batch(200).unwrap();
+        let s: Vec<f32> = Vec::try_from(b.speed.view([-1])).unwrap();
+        let brake: Vec<f32> = Vec::try_from(b.targets.select(1, 2)).unwrap();
+        assert!(s.iter().zip(&brake).all(|(&v, &k)| !(v < WAITING_SPEED && k > 0.0)), "a waiting row was drawn");
+        assert!(s.iter().any(|&v| v < WAITING_SPEED), "the pull-away rows stay");
+        // A dataset of waiting only has nothing left: an error naming the file.
+        let only = file(&d, "data_00001_000.h5", 3, &[2.0]);
+        {
+            let f = hdf5::File::open_rw(&only).unwrap();
+            let t = f.dataset("targets").unwrap();
+            let mut v: Vec<f32> = t.read_raw().unwrap();
+            for row in v.chunks_exact_mut(TARGETS) {
+                (row[col::SPEED], row[col::BRAKE]) = (0.0, 1.0);
+            }
+            t.write_raw(&v).unwrap();
+        }
+        let e = Loader::open(std::slice::from_ref(&only), Needs::default(), 0).unwrap().without_waiting().err().expect("refused").to_string();
+        assert!(e.contains("data_00001_000.h5") && e.contains("skip_waiting"), "{e}");
         std::fs::remove_dir_all(&d).ok();
     }
 

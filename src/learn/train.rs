@@ -30,6 +30,13 @@ pub struct TrainConfig {
     /// Rows of the validation loss.
     pub validation_rows: usize,
     pub seed: u64,
+    /// Leave out the rows where the expert stands still with the brake held (waiting at
+    /// a light or behind traffic; `Loader::without_waiting`). Not in the paper: at CPU
+    /// scale a network that cannot yet read lights learns "standing still -> keep
+    /// braking" from them and never starts (the inertia problem of Codevilla et al.,
+    /// 2019). Off when absent, so configs without it keep their hashes.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub skip_waiting: bool,
     /// Model selection by driving: at each validation point the checkpoint drives the
     /// protocol's three validation sets and `best.ot` keeps the one of highest V_P.
     /// Absent: no driving validation, and `cil:` drives `last.ot`.
@@ -456,8 +463,12 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
         return Err(TrainError::Config("--device cuda: this libtorch sees no CUDA device (point LIBTORCH at a CUDA build; README, GPU)".into()));
     }
     let nd = needs(variant);
-    let mut loader = Prefetch::new(Loader::open(&train_files, nd, cfg.seed)?, cfg.seed, cfg.batch);
-    let mut val = if val_files.is_empty() { None } else { Some(Loader::open(&val_files, nd, cfg.seed ^ 0x76616c)?) };
+    let open = |files: &[std::path::PathBuf], seed: u64| -> Result<Loader, TrainError> {
+        let l = Loader::open(files, nd, seed)?;
+        Ok(if cfg.skip_waiting { l.without_waiting()? } else { l })
+    };
+    let mut loader = Prefetch::new(open(&train_files, cfg.seed)?, cfg.seed, cfg.batch);
+    let mut val = if val_files.is_empty() { None } else { Some(open(&val_files, cfg.seed ^ 0x76616c)?) };
     tch::manual_seed(cfg.seed as i64);
     let vs = nn::VarStore::new(device);
     let net = Net::new(&vs.root(), variant);
@@ -707,7 +718,7 @@ pub(crate) fn mean_ms(n: usize, f: impl Fn()) -> f64 {
 /// the real loader (on its thread), loss and optimiser of `train`, and the loader alone on as many
 /// batches. Uses torch's current thread count.
 pub fn time_training(variant: &Variant, files: &[std::path::PathBuf], batch: usize, warmup: usize, iters: usize) -> Result<TrainSpeed, TrainError> {
-    let cfg = TrainConfig { lr: 2e-4, lr_halve_every: 50_000, batch, iters: iters as u64, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 100_000, checkpoint_every: 100_000, validation_rows: batch, seed: 0, driving: None };
+    let cfg = TrainConfig { lr: 2e-4, lr_halve_every: 50_000, batch, iters: iters as u64, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 100_000, checkpoint_every: 100_000, validation_rows: batch, seed: 0, skip_waiting: false, driving: None };
     let vs = nn::VarStore::new(tch::Device::Cpu);
     let net = Net::new(&vs.root(), variant);
     let train = timed_steps(Loader::open(files, needs(variant), 0)?, &vs, cfg.lr, batch, warmup, iters, |b| Ok(loss(&net, variant, &cfg, b, None, true)?.0))?;
