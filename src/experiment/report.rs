@@ -443,7 +443,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         let _ = writeln!(md, "- The learning rate is halved every {} iterations, the paper's schedule compressed with the iterations: only the first {} of {} iterations run at a quarter of the initial rate or more (the paper: 100k of 500k), so the models get few effective updates; a slower decay is the first thing to try at this scale.", t.lr_halve_every, 2 * t.lr_halve_every, t.iters);
     }
     if tc.as_ref().is_some_and(|t| t.skip_waiting) {
-        let _ = writeln!(md, "- The training rows leave out the expert waiting at a standstill (`skip_waiting`). At this scale a network that cannot yet read a red light or the car ahead learns from those rows that standing still means braking, and then never pulls away from its start (the inertia problem of Codevilla et al., 2019). So our drivers rarely stop for lights or traffic: that costs collisions (Table IV) more than success, which the CoRL 2017 metric does not tie to lights.");
+        let _ = writeln!(md, "- The training rows leave out the expert waiting at a standstill (`skip_waiting`). At this scale a network that cannot yet read a red light or the car ahead learns from those rows that standing still means braking, and then never pulls away from its start (the inertia problem of Codevilla et al., 2019). Our drivers learn to stop only from the rows where the expert slows down, not from those where it waits; where that shows, it is in the collisions of Table IV, since CoRL 2017 success does not depend on obeying lights.");
     }
     if let Some(t) = tc.as_ref().filter(|t| t.lr != 2e-4) {
         let _ = writeln!(md, "- The learning rate is {} instead of the paper's 2e-4, chosen for the short run.", t.lr);
@@ -453,6 +453,9 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     }
     let _ = writeln!(md, "- V_P is scored on a few one-turn episodes per set instead of 25 navigation episodes, so the selected checkpoint is a noisier choice.");
     let _ = writeln!(md, "- Benchmark repeats differ only in traffic-light phases and traffic (the simulator is deterministic), so their spread is smaller than CARLA's run-to-run spread.\n");
+    if dir.join(ATTEMPTS).exists() {
+        let _ = writeln!(md, "Earlier attempts and the checks behind the training config are in [`{ATTEMPTS}`]({ATTEMPTS}) (written by hand).\n");
+    }
     let _ = writeln!(md, "## Provenance\n");
     let _ = writeln!(md, "- `experiment.toml`: the config (hash `{config_hash}`); `stages.csv`: every stage's key hash, wall time, git revision and machine; `<stage>/stage.json`: the full key of each finished stage.");
     let _ = writeln!(md, "- `bench/<model>/<condition>/r<k>/results.json`: each benchmark run's results with its provenance (git revision, suite fingerprint, MuJoCo, libtorch, machine, model file hashes); the frame logs stay in the experiment folder.");
@@ -460,6 +463,10 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     write_atomic(&dir.join("README.md"), md.as_bytes())?;
     Ok(())
 }
+
+/// A hand-written page of the report folder (the pipeline only links it): runs that
+/// were replaced and the checks that chose the config.
+const ATTEMPTS: &str = "earlier-attempts.md";
 
 /// The benchmarked checkpoint of each of `report.models` whose training is done, as a
 /// half-precision `cil:` folder `models/<model>/` (model.json, best.json, best.ot),
