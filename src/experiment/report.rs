@@ -555,7 +555,7 @@ fn discussion(headline: &str, pooled: &BTreeMap<(String, String), Pooled>, paper
     let trio = ["ef", "rgb", "d"];
     let ours: Vec<(&str, f64, f64)> = trio.iter().filter_map(|m| pooled.get(&(m.to_string(), headline.to_string())).map(|p| (*m, p.overall().0, p.overall().1))).collect();
     if ours.len() < trio.len() {
-        let _ = writeln!(s, "The headline comparison (EF vs RGB vs D in {headline}) needs all three models benchmarked; {} of them are so far{}.\n", ours.len(), if ours.is_empty() { String::new() } else { format!(" ({})", ours.iter().map(|(m, v, _)| format!("{} {v:.1}%", paper_name(m))).collect::<Vec<_>>().join(", ")) });
+        let _ = writeln!(s, "The headline comparison (EF vs RGB vs D in {headline}) needs all three models benchmarked; {} of 3 so far{}.\n", ours.len(), if ours.is_empty() { String::new() } else { format!(" ({})", ours.iter().map(|(m, v, _)| format!("{} {v:.1}%", paper_name(m))).collect::<Vec<_>>().join(", ")) });
     } else {
         let mut ranked = ours.clone();
         ranked.sort_by(|a, b| b.1.total_cmp(&a.1));
