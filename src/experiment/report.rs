@@ -19,6 +19,7 @@ use std::path::Path;
 pub const PAPER_HOURS: f64 = 25.0;
 pub const PAPER_ITERS: u64 = 500_000;
 pub const PAPER_BATCH: usize = 120;
+pub const PAPER_LR: f64 = 2e-4;
 pub const PAPER_RUNS: u32 = 5;
 pub const PAPER_REPEATS: u32 = 3;
 pub const PAPER_VP_EPISODES: usize = 25;
@@ -445,10 +446,10 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     if tc.as_ref().is_some_and(|t| t.skip_waiting) {
         let _ = writeln!(md, "- The training rows leave out the expert waiting at a standstill (`skip_waiting`). At this scale a network that cannot yet read a red light or the car ahead learns from those rows that standing still means braking, and then never pulls away from its start (the inertia problem of Codevilla et al., 2019). Our drivers learn to stop only from the rows where the expert slows down, not from those where it waits; where that shows, it is in the collisions of Table IV, since CoRL 2017 success does not depend on obeying lights.");
     }
-    if let Some(t) = tc.as_ref().filter(|t| t.lr != 2e-4) {
-        let _ = writeln!(md, "- The learning rate is {} instead of the paper's 2e-4, chosen for the short run.", t.lr);
+    if let Some(t) = tc.as_ref().filter(|t| t.lr != PAPER_LR) {
+        let _ = writeln!(md, "- The learning rate is {} instead of the paper's {PAPER_LR:e}, chosen for the short run.", t.lr);
     }
-    if tc.as_ref().is_some_and(|t| t.skip_waiting || t.lr != 2e-4) {
+    if tc.as_ref().is_some_and(|t| t.skip_waiting || t.lr != PAPER_LR) {
         let _ = writeln!(md, "  The measurements behind these changes are in the comments of the training config, `{}`.", cfg.train.config.display());
     }
     let _ = writeln!(md, "- V_P is scored on a few one-turn episodes per set instead of 25 navigation episodes, so the selected checkpoint is a noisier choice.");

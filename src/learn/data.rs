@@ -280,26 +280,25 @@ mod tests {
         let d = std::env::temp_dir().join(format!("mjdrive-loader-wait-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).unwrap();
-        let p = file(&d, "data_00000_000.h5", 12, &[2.0]);
-        // Rows 0-3 wait (standing, braking), 4-5 pull away (standing, throttle), 6-7
-        // brake while moving, the rest cruise.
-        {
-            let f = hdf5::File::open_rw(&p).unwrap();
+        // Sets (speed, throttle, brake) of every row of a written file.
+        let relabel = |p: &Path, label: &dyn Fn(usize) -> (f32, f32, f32)| {
+            let f = hdf5::File::open_rw(p).unwrap();
             let t = f.dataset("targets").unwrap();
             let mut v: Vec<f32> = t.read_raw().unwrap();
             for (r, row) in v.chunks_exact_mut(TARGETS).enumerate() {
-                let (speed, throttle, brake) = match r {
-                    0..=3 => (0.02, 0.0, 1.0),
-                    4..=5 => (0.0, 0.8, 0.0),
-                    6..=7 => (4.0, 0.0, 1.0),
-                    _ => (8.0, 0.3, 0.0),
-                };
-                row[col::SPEED] = speed;
-                row[col::GAS] = throttle;
-                row[col::BRAKE] = brake;
+                (row[col::SPEED], row[col::GAS], row[col::BRAKE]) = label(r);
             }
             t.write_raw(&v).unwrap();
-        }
+        };
+        let p = file(&d, "data_00000_000.h5", 12, &[2.0]);
+        // Rows 0-3 wait (standing, braking), 4-5 pull away (standing, throttle), 6-7
+        // brake while moving, the rest cruise.
+        relabel(&p, &|r| match r {
+            0..=3 => (0.02, 0.0, 1.0),
+            4..=5 => (0.0, 0.8, 0.0),
+            6..=7 => (4.0, 0.0, 1.0),
+            _ => (8.0, 0.3, 0.0),
+        });
         let all = Loader::open(std::slice::from_ref(&p), Needs::default(), 0).unwrap();
         assert_eq!(all.rows_per_branch(), [12, 0, 0, 0]);
         let mut kept = all.without_waiting().unwrap();
@@ -311,15 +310,7 @@ mod tests {
         assert!(s.iter().any(|&v| v < WAITING_SPEED), "the pull-away rows stay");
         // A dataset of waiting only has nothing left: an error naming the file.
         let only = file(&d, "data_00001_000.h5", 3, &[2.0]);
-        {
-            let f = hdf5::File::open_rw(&only).unwrap();
-            let t = f.dataset("targets").unwrap();
-            let mut v: Vec<f32> = t.read_raw().unwrap();
-            for row in v.chunks_exact_mut(TARGETS) {
-                (row[col::SPEED], row[col::BRAKE]) = (0.0, 1.0);
-            }
-            t.write_raw(&v).unwrap();
-        }
+        relabel(&only, &|_| (0.0, 0.0, 1.0));
         let e = Loader::open(std::slice::from_ref(&only), Needs::default(), 0).unwrap().without_waiting().err().expect("refused").to_string();
         assert!(e.contains("data_00001_000.h5") && e.contains("skip_waiting"), "{e}");
         std::fs::remove_dir_all(&d).ok();
