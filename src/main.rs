@@ -36,6 +36,12 @@ struct LearnedArgs {
     /// {"output": "active_depth"}; README, Monocular depth).
     #[arg(long)]
     depth_model: Option<String>,
+    /// For a cil: driver: also the released CIL agent's `avoid_stopping` rule, which the
+    /// protocol leaves out: below 2 m/s, when the speed branch reads more than 3 m/s
+    /// from the image, no brake and (5.6 m/s - speed) / 25 more throttle. Recorded in
+    /// the driver's name (`cil:DIR+avoid-stopping`; README, Learned drivers).
+    #[arg(long)]
+    avoid_stopping: bool,
 }
 
 impl LearnedArgs {
@@ -44,10 +50,10 @@ impl LearnedArgs {
         Ok(AgentOptions { device: self.device.into(), torch_threads: self.torch_threads })
     }
 
-    /// The driver `agent` names, with --depth-model applied.
+    /// The driver `agent` names, with --depth-model and --avoid-stopping applied.
     fn agent(&self, agent: &str) -> Result<AgentSpec> {
         let depth = self.depth_model.as_deref().map(|d| d.parse::<mjdrive::learn::depth::DepthSource>().map_err(|e| anyhow::anyhow!("--depth-model: {e}"))).transpose()?;
-        Ok(agent_spec("agent", agent)?.with_depth_model(depth)?)
+        Ok(agent_spec("agent", agent)?.with_depth_model(depth)?.with_avoid_stopping(self.avoid_stopping)?)
     }
 }
 

@@ -226,7 +226,7 @@ pub fn learning(lp: &LearnPerf) -> Result<Learning, PerfError> {
         let net = Net::new(&vs.root(), &v);
         let x = Tensor::zeros([1, v.raw_channels(), 88, 200], (Kind::Uint8, tch::Device::Cpu));
         let (sp, cmd) = (Tensor::from_slice(&[5.0f32]).view([1, 1]), Tensor::from_slice(&[2i64]));
-        let ms = tch::no_grad(|| crate::learn::train::mean_ms(50, || drop(net.act(&v, &x, &sp, &cmd))));
+        let ms = tch::no_grad(|| crate::learn::train::mean_ms(50, || drop(net.act(&v, &x, &sp, &cmd, false))));
         inference_ms.insert(name.clone(), ms);
     }
     let depth = crate::learn::depth::time_depth(&files, 32, 2, lp.train_iters.max(1) * 4)?;

@@ -463,8 +463,8 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
         let x = (tch::Tensor::rand([1, 4, 88, 200], (tch::Kind::Float, tch::Device::Cpu)) * 255.0).to_kind(tch::Kind::Uint8);
         let speed = tch::Tensor::from_slice(&[k as f32 * 3.0]).view([1, 1]);
         let cmd = tch::Tensor::from_slice(&[command]);
-        let a = t.act(&x, &speed, &cmd);
-        assert!(a.equal(&t2.act(&x, &speed, &cmd)), "checkpoint round trip, command {command}");
+        let a = t.act(&x, &speed, &cmd, false);
+        assert!(a.equal(&t2.act(&x, &speed, &cmd, false)), "checkpoint round trip, command {command}");
         let b = tch::no_grad(|| module.forward_ts(&[x.shallow_clone(), speed.shallow_clone(), cmd.shallow_clone()])).unwrap();
         let diff = (&a - &b).abs().max().double_value(&[]);
         assert!(diff < 1e-5, "the TorchScript export differs by {diff} (command {command})");

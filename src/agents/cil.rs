@@ -2,7 +2,9 @@
 //! folder's `model.json` (variant and training config) and its best checkpoint by V_P
 //! (`best.ot`; `last.ot` when no driving validation ran), reads the centre camera's
 //! network view (the variant's inputs: rgb, active depth, segmentation), runs batch 1,
-//! and applies the released CIL agent's post-processing (`learn::net::postprocess`).
+//! and applies the released CIL agent's post-processing (`learn::net::postprocess`;
+//! `cil:DIR+avoid-stopping` or `--avoid-stopping` adds its restart rule,
+//! `learn::net::avoid_stopping`, which the protocol leaves out).
 //!
 //! An estimated-depth model (est-d, est-ef) reads only the camera's RGB: the depth model
 //! it was trained with (recorded with its hashes in `model.json`) estimates the depth
@@ -122,9 +124,10 @@ impl Trained {
     }
 
     /// Post-processed (steer, throttle, brake) [N, 3] from the stacked uint8 images
-    /// [N, C, 88, 200], speed [N, 1] m/s and command [N] int64.
-    pub fn act(&self, images: &Tensor, speed: &Tensor, command: &Tensor) -> Tensor {
-        tch::no_grad(|| self.net.act(&self.spec.variant, images, speed, command))
+    /// [N, C, 88, 200], speed [N, 1] m/s and command [N] int64; `restart`: the
+    /// released agent's `avoid_stopping` too.
+    pub fn act(&self, images: &Tensor, speed: &Tensor, command: &Tensor, restart: bool) -> Tensor {
+        tch::no_grad(|| self.net.act(&self.spec.variant, images, speed, command, restart))
     }
 
     /// The driver's input tensor of one camera: its images stacked, the estimated depth
@@ -167,7 +170,7 @@ impl Trained {
                 Some(d) => with_estimate(v, &inp[0], d).expect("our estimator traces"),
                 None => inp[0].shallow_clone(),
             };
-            vec![self.net.act(v, &x, &inp[1].to_kind(Kind::Float), &inp[2])]
+            vec![self.net.act(v, &x, &inp[1].to_kind(Kind::Float), &inp[2], false)]
         };
         let m = tch::no_grad(|| tch::CModule::create_by_tracing("MjdriveCil", "forward", &ins, &mut f)).map_err(|e| me(out, torch_msg(&e)))?;
         let tmp = out.with_extension("pt.partial");
@@ -182,14 +185,17 @@ pub struct CilAgent {
     name: String,
     model: Trained,
     kinds: ImageKinds,
+    restart: bool,
 }
 
 impl CilAgent {
     /// `cil:DIR`, the folder's driving checkpoint; `depth` replaces an estimated-depth
-    /// model's estimator.
-    pub fn load(dir: &Path, depth: Option<&DepthSource>, opts: &AgentOptions) -> Result<CilAgent, ModelError> {
-        let name = super::spec::AgentSpec::Cil(dir.to_path_buf(), depth.cloned()).to_string();
-        CilAgent::from_model(name, Trained::with_depth(dir, &driving_checkpoint(dir)?, depth)?, opts)
+    /// model's estimator; `avoid_stopping` adds the released agent's restart rule.
+    pub fn load(dir: &Path, depth: Option<&DepthSource>, avoid_stopping: bool, opts: &AgentOptions) -> Result<CilAgent, ModelError> {
+        let name = super::spec::AgentSpec::Cil { dir: dir.to_path_buf(), depth: depth.cloned(), avoid_stopping }.to_string();
+        let mut a = CilAgent::from_model(name, Trained::with_depth(dir, &driving_checkpoint(dir)?, depth)?, opts)?;
+        a.restart = avoid_stopping;
+        Ok(a)
     }
 
     /// A given model (a checkpoint of the folder, for validation), named `name`.
@@ -199,14 +205,14 @@ impl CilAgent {
         }
         tch::set_num_threads(opts.torch_threads.max(1) as i32);
         let kinds = ImageKinds::parse(&image_names(model.variant()).join(",")).map_err(|e| me(&model.dir, e))?;
-        let mut a = CilAgent { name, model, kinds };
+        let mut a = CilAgent { name, model, kinds, restart: false };
         a.infer(&blank_camera(), 0.0, 2).map_err(|m| me(&a.model.weights, m))?;
         Ok(a)
     }
 
     fn infer(&mut self, cam: &CameraImages, speed: f64, command: u8) -> Result<Control, String> {
         let x = self.model.images(cam)?;
-        let out = self.model.act(&x, &Tensor::from_slice(&[speed as f32]).view([1, 1]), &Tensor::from_slice(&[command as i64]));
+        let out = self.model.act(&x, &Tensor::from_slice(&[speed as f32]).view([1, 1]), &Tensor::from_slice(&[command as i64]), self.restart);
         let v: Vec<f32> = Vec::try_from(out.flatten(0, -1)).map_err(|e| torch_msg(&e))?;
         Ok(Control { steer: v[0], throttle: v[1], brake: v[2] })
     }

@@ -671,7 +671,7 @@ fn run_stage(cfg: &ExperimentConfig, out: &Path, plan: &Plan, s: &Stage, obs: &d
                 AgentSpec::Expert
             } else {
                 let (r, _) = best_run(out, model, cfg.train.runs);
-                AgentSpec::Cil(out.join("train").join(model).join(format!("run{r}")), None)
+                AgentSpec::Cil { dir: out.join("train").join(model).join(format!("run{r}")), depth: None, avoid_stopping: false }
             };
             let mut rc = RunConfig::new(&suite, &cfg.suite, condition, tasks.as_deref(), 1, &spec.to_string(), *episodes_limit, None).map_err(|x| e(&x))?;
             rc.shadows = cfg.shadows;

@@ -322,16 +322,42 @@ pub fn postprocess(a: &Tensor, speed: &Tensor) -> Tensor {
     Tensor::cat(&[steer, throttle, brake], 1)
 }
 
+/// `avoid_stopping` of the released CIL agent (CARLA 0.8's `ImitationLearning`, on by
+/// default there; not among the protocol's rules, so off unless asked): a car below
+/// 2 m/s whose speed branch says it should be doing more than 3 m/s gets no brake and
+/// (5.6 m/s - speed) / 25 more throttle. It answers the inertia problem (a network that
+/// learnt "standing still -> keep braking") with the one output trained on the image
+/// alone. Applied before `postprocess`, as there. `a` [N, 3], `predicted` [N, 1] in
+/// m/s / 25 (the speed branch), `speed` [N, 1] m/s.
+pub fn avoid_stopping(a: &Tensor, predicted: &Tensor, speed: &Tensor) -> Tensor {
+    let stuck = speed.lt(RESTART_BELOW).logical_and(&(predicted * SPEED_NORM).gt(RESTART_PREDICTED));
+    let steer = a.narrow(1, 0, 1);
+    let throttle = a.narrow(1, 1, 1);
+    let brake = a.narrow(1, 2, 1);
+    let pushed = &throttle + (RESTART_TARGET - speed) / SPEED_NORM;
+    let throttle = pushed.where_self(&stuck, &throttle);
+    let brake = brake.zeros_like().where_self(&stuck, &brake);
+    Tensor::cat(&[steer, throttle, brake], 1)
+}
+
+/// `avoid_stopping`'s numbers, as in the released agent (m/s).
+pub const RESTART_BELOW: f64 = 2.0;
+pub const RESTART_PREDICTED: f64 = 3.0;
+pub const RESTART_TARGET: f64 = 5.6;
+
 impl Net {
-    /// The driving output: the commanded branch's action, post-processed. `x` is the
-    /// stacked uint8 image [N, raw_channels, 88, 200], `speed` [N, 1] m/s, `command`
-    /// [N] int64 in the dataset's codes (2 follow, 3 left, 4 right, 5 straight, 0 goal).
-    /// In tensor operations throughout, so the same function is traced for export.
-    pub fn act(&self, v: &Variant, x: &Tensor, speed: &Tensor, command: &Tensor) -> Tensor {
-        let (actions, _) = self.forward_t(&v.towers_of_stacked(x), speed, false);
+    /// The driving output: the commanded branch's action, post-processed (with
+    /// `avoid_stopping` first when `restart`). `x` is the stacked uint8 image
+    /// [N, raw_channels, 88, 200], `speed` [N, 1] m/s, `command` [N] int64 in the
+    /// dataset's codes (2 follow, 3 left, 4 right, 5 straight, 0 goal). In tensor
+    /// operations throughout, so the same function is traced for export.
+    pub fn act(&self, v: &Variant, x: &Tensor, speed: &Tensor, command: &Tensor, restart: bool) -> Tensor {
+        let (actions, predicted) = self.forward_t(&v.towers_of_stacked(x), speed, false);
         // branch_of in tensor form: 3, 4, 5 -> 1, 2, 3; 2 and 0 -> 0.
         let b = (command - 2).clamp(0, 3);
-        postprocess(&select(&actions, &b), speed)
+        let a = select(&actions, &b);
+        let a = if restart { avoid_stopping(&a, &predicted, speed) } else { a };
+        postprocess(&a, speed)
     }
 }
 
@@ -399,6 +425,35 @@ mod tests {
         let f = p.features(&Tensor::zeros([1, 3, 88, 200], (Kind::Float, tch::Device::Cpu)), false);
         assert_eq!(f.size(), vec![1, 256, 2, 16]);
         assert_eq!(f.flatten(1, -1).size()[1], FEATURES);
+    }
+
+    /// Rows of (speed m/s, speed-branch prediction m/s, raw action) -> driven action.
+    #[test]
+    fn avoid_stopping_restarts_only_a_stopped_car_the_speed_branch_says_should_move() {
+        let rows: [(f32, f32, [f32; 3], [f32; 3]); 5] = [
+            // Stopped, the image says 5 m/s: no brake, 0.224 more throttle.
+            (0.0, 5.0, [0.1, 0.05, 0.6], [0.1, 0.274, 0.0]),
+            // Stopped and meant to be (a red light, as the speed branch sees it).
+            (0.0, 2.0, [0.1, 0.05, 0.6], [0.1, 0.05, 0.6]),
+            // Already moving at 2.5 m/s: the protocol's rules only.
+            (2.5, 8.0, [-2.0, 0.3, 0.05], [-1.0, 0.3, 0.0]),
+            (1.0, 6.0, [0.0, 0.0, 0.0], [0.0, 0.184, 0.0]),
+            // Above 10 m/s with no brake, no throttle, restart or not.
+            (12.0, 9.0, [0.0, 0.5, 0.0], [0.0, 0.0, 0.0]),
+        ];
+        let col = |f: &dyn Fn(&(f32, f32, [f32; 3], [f32; 3])) -> f32| Tensor::from_slice(&rows.iter().map(f).collect::<Vec<f32>>()).view([5, 1]);
+        let speed = col(&|r| r.0);
+        let predicted = col(&|r| r.1 / SPEED_NORM as f32);
+        let a = Tensor::from_slice(&rows.iter().flat_map(|r| r.2).collect::<Vec<f32>>()).view([5, 3]);
+        let out = Vec::<f32>::try_from(postprocess(&avoid_stopping(&a, &predicted, &speed), &speed).flatten(0, -1)).unwrap();
+        for (i, r) in rows.iter().enumerate() {
+            for k in 0..3 {
+                assert!((out[3 * i + k] - r.3[k]).abs() < 1e-6, "row {i}: {:?}, expected {:?}", &out[3 * i..3 * i + 3], r.3);
+            }
+        }
+        // Without it, the stopped car of row 0 keeps braking.
+        let plain = Vec::<f32>::try_from(postprocess(&a, &speed).flatten(0, -1)).unwrap();
+        assert_eq!(&plain[0..3], &[0.1, 0.05, 0.6]);
     }
 
     #[test]
