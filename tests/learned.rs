@@ -471,19 +471,25 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     }
     assert_eq!(std::fs::read_to_string(pt.with_extension("json")).unwrap().replace([' ', '\n'], ""), r#"{"images":["rgb","active_depth"],"dtype":"uint8"}"#);
 
-    // Both drive an episode in `bench run`; the results name the checkpoint they drove.
-    for agent in [format!("cil:{}", model.display()), format!("torchscript:{}", pt.display())] {
-        let out = d.join(agent.split(':').next().unwrap());
+    // Both drive an episode in `bench run`, and cil: with the released agent's restart
+    // rule too; the results name the driver and the checkpoint it drove.
+    for (k, agent) in [format!("cil:{}", model.display()), format!("torchscript:{}", pt.display()), format!("cil:{}+avoid-stopping", model.display())].into_iter().enumerate() {
+        let out = d.join(format!("drive{k}"));
         ok(&bench(&["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--agent", &agent, "--out", out.to_str().unwrap()]));
         let recs = mjdrive::bench::runner::read_records(&out.join("episodes.jsonl")).unwrap();
         assert_eq!(recs.len(), 1);
         assert!(!recs[0].ending.starts_with("failed"), "{agent}: {}", recs[0].ending);
         let res = mjdrive::bench::report::load(&out).unwrap();
         assert!(!res.agent.privileged);
+        assert_eq!(res.agent.name, agent);
         if agent.starts_with("cil") {
             assert!(res.agent.models.iter().any(|m| m.path.ends_with("best.ot")), "{:?}", res.agent.models);
         }
     }
+
+    // A TorchScript module has no speed branch for the restart rule to read.
+    let args = ["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--out", d.join("never").to_str().unwrap(), "--avoid-stopping", "--agent"];
+    fails_with(&bench(&[&args[..], &[&format!("torchscript:{}", pt.display())]].concat()), &["--avoid-stopping", "no speed branch"]);
 
     // A checkpoint of another variant, a truncated one: one-line errors naming the file.
     let rgb = d.join("rgb");
