@@ -488,8 +488,9 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     }
 
     // A TorchScript module has no speed branch for the restart rule to read.
-    let args = ["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--out", d.join("never").to_str().unwrap(), "--avoid-stopping", "--agent"];
-    fails_with(&bench(&[&args[..], &[&format!("torchscript:{}", pt.display())]].concat()), &["--avoid-stopping", "no speed branch"]);
+    let (never, ts) = (d.join("never"), format!("torchscript:{}", pt.display()));
+    let args = ["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--out", never.to_str().unwrap(), "--avoid-stopping", "--agent", &ts];
+    fails_with(&bench(&args), &["--avoid-stopping", "no speed branch"]);
 
     // A checkpoint of another variant, a truncated one: one-line errors naming the file.
     let rgb = d.join("rgb");
@@ -596,7 +597,7 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
         let rgb = (tch::Tensor::rand([1, 3, 88, 200], (tch::Kind::Float, tch::Device::Cpu)) * 255.0).to_kind(tch::Kind::Uint8);
         let est_depth = t.depth_model().unwrap().channel(&rgb).unwrap();
         let (speed, cmd) = (tch::Tensor::from_slice(&[4.0f32]).view([1, 1]), tch::Tensor::from_slice(&[2i64]));
-        let a = t.act(&tch::Tensor::cat(&[&rgb, &est_depth], 1), &speed, &cmd);
+        let a = t.act(&tch::Tensor::cat(&[&rgb, &est_depth], 1), &speed, &cmd, false);
         let b = tch::no_grad(|| module.forward_ts(&[rgb, speed, cmd])).unwrap();
         assert!((&a - &b).abs().max().double_value(&[]) < 1e-5);
     }
