@@ -79,6 +79,13 @@ tasks = ["straight"]
 episodes_limit = 1
 repeats = 2
 
+[[benchmark]]
+condition = "training"
+models = ["ef"]
+tasks = ["straight"]
+episodes_limit = 1
+avoid_stopping = true
+
 [report]
 dir = "{d}/report"
 models = ["ef"]
@@ -107,7 +114,7 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     // Each model's headline benchmark right after its training; the depth estimator
     // right before the first estimated-depth model; further conditions and repeats last.
     let names: Vec<String> = status(&cfg, &out).into_iter().map(|s| s.0).collect();
-    assert_eq!(names, ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "depth", "train/est-d/run0", "bench/est-d/new-town-weather/r0", "bench/ef/training/r0", "bench/ef/training/r1"]);
+    assert_eq!(names, ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "depth", "train/est-d/run0", "bench/est-d/new-town-weather/r0", "bench/ef/training/r0", "bench/ef/training/r1", "bench/ef+avoid-stopping/training/r0"]);
     assert!(status(&cfg, &out).iter().all(|s| s.1 == "pending"));
 
     // A stage whose input is not done is refused, not run on nothing.
@@ -119,7 +126,7 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     let st = status(&cfg, &out);
     assert_eq!(st.iter().filter(|s| s.1 == "done").map(|s| s.0.as_str()).collect::<Vec<_>>(), ["collect", "bench/expert/new-town-weather/r0"]);
     let report = std::fs::read_to_string(d.join("report/README.md")).unwrap();
-    assert!(report.contains("PARTIAL: 2 of 9 stages are done"), "{report}");
+    assert!(report.contains("PARTIAL: 2 of 10 stages are done"), "{report}");
     ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]));
     assert!(status(&cfg, &out).iter().all(|s| s.1 == "done"));
 
@@ -135,6 +142,10 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     assert_eq!(r1.config.first_repeat, 1);
     let recs = mjdrive::bench::runner::read_records(&out.join("bench/ef/training/r1/episodes.jsonl")).unwrap();
     assert_eq!(recs.iter().map(|r| r.id.repeat).collect::<Vec<_>>(), [1]);
+    // The restart-rule ablation drives the same checkpoint with the rule on.
+    let restart = mjdrive::bench::report::load(&out.join("bench/ef+avoid-stopping/training/r0")).unwrap();
+    assert_eq!(restart.config.agent, format!("cil:{}+avoid-stopping", out.join("train/ef/run0").display()));
+    assert_eq!(restart.agent.models, res.agent.models);
     let est: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("train/est-d/run0/model.json")).unwrap()).unwrap();
     assert!(est["depth_model"]["source"].to_string().contains("depth"), "{est}");
     let expert = mjdrive::bench::report::load(&out.join("bench/expert/new-town-weather/r0")).unwrap();
@@ -145,11 +156,11 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     // The report: tables next to the paper's numbers, provenance copied, plots.
     let rd = d.join("report");
     let report = std::fs::read_to_string(rd.join("README.md")).unwrap();
-    for part in ["## Table II", "## Table III", "## Table IV", "## Table V", "### new-town-weather", "### training", "| EF | 1 |", "(paper 97.3 ± 2.3)", "| Expert | 1 | ", "## Discussion", "## Provenance"] {
+    for part in ["## Table II", "## Table III", "## Table IV", "## Table V", "### new-town-weather", "### training", "| EF | 1 |", "(paper 97.3 ± 2.3)", "| Expert | 1 | ", "## The released agent's restart rule", "| EF | training | protocol | 2 |", "| EF | training | + avoid_stopping | 1 |", "## Discussion", "## Provenance"] {
         assert!(report.contains(part), "no '{part}' in\n{report}");
     }
     assert!(!report.contains("PARTIAL"), "{report}");
-    for f in ["experiment.toml", "stages.csv", "bench/ef/new-town-weather/r0/results.json", "bench/ef/training/r1/results.json", "train/ef/run0/validation.csv", "train/ef/run0/log.csv", "train/est-d/run0/stage.json", "data/collect.json", "success-new-town-weather.png", "curves-loss.png", "curves-vp.png", "trajectories/ef.png"] {
+    for f in ["experiment.toml", "stages.csv", "bench/ef/new-town-weather/r0/results.json", "bench/ef/training/r1/results.json", "bench/ef+avoid-stopping/training/r0/results.json", "train/ef/run0/validation.csv", "train/ef/run0/log.csv", "train/est-d/run0/stage.json", "data/collect.json", "success-new-town-weather.png", "curves-loss.png", "curves-vp.png", "trajectories/ef.png"] {
         assert!(rd.join(f).exists(), "report lacks {f}");
     }
     let copied = mjdrive::bench::report::load(&rd.join("bench/ef/new-town-weather/r0")).unwrap();

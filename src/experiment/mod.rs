@@ -147,6 +147,12 @@ pub struct BenchPlan {
     pub tasks: Option<Vec<String>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub episodes_limit: Option<usize>,
+    /// The learned drivers with the released agent's restart rule as well
+    /// (`cil:DIR+avoid-stopping`), an ablation the protocol's rules leave out; its stages
+    /// are `bench/MODEL+avoid-stopping/...` and the report sets them beside the plain
+    /// runs of the same repeats.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub avoid_stopping: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -225,9 +231,18 @@ impl ExperimentConfig {
             if let Some(m) = b.models.iter().find(|m| m.as_str() != EXPERT && !self.train.models.contains(m)) {
                 return Err(format!("benchmark[{i}].models: '{m}' is neither trained (train.models) nor '{EXPERT}'"));
             }
+            if b.avoid_stopping && b.models.iter().any(|m| m == EXPERT) {
+                return Err(format!("benchmark[{i}].avoid_stopping: '{EXPERT}' has no speed branch for the rule to read (list learned models only)"));
+            }
         }
         Ok(())
     }
+}
+
+/// A benchmark stage's driver as its folder and the report name it: the model, and
+/// `+avoid-stopping` with the released agent's restart rule.
+pub fn driver_label(model: &str, avoid_stopping: bool) -> String {
+    if avoid_stopping { format!("{model}+avoid-stopping") } else { model.to_string() }
 }
 
 /// What one stage does.
@@ -236,7 +251,7 @@ pub enum Work {
     Collect,
     Depth,
     Train { model: String, run: u32 },
-    Bench { model: String, condition: String, repeat: u32, tasks: Option<Vec<String>>, episodes_limit: Option<usize> },
+    Bench { model: String, condition: String, repeat: u32, tasks: Option<Vec<String>>, episodes_limit: Option<usize>, avoid_stopping: bool },
 }
 
 /// One step of the pipeline: its folder, its key and the key's hash.
@@ -304,8 +319,13 @@ impl Plan {
                 key["tasks"] = serde_json::json!(b.tasks);
                 key["episodes_limit"] = serde_json::json!(b.episodes_limit);
             }
-            let rel = Path::new("bench").join(model).join(condition).join(format!("r{repeat}"));
-            Stage { name: format!("bench/{model}/{condition}/r{repeat}"), dir: out.join(&rel), rel, work: Work::Bench { model: model.into(), condition: condition.clone(), repeat, tasks: b.tasks.clone(), episodes_limit: b.episodes_limit }, hash: hash_of(&key), key }
+            if b.avoid_stopping {
+                key["avoid_stopping"] = serde_json::json!(true);
+            }
+            let driver = driver_label(model, b.avoid_stopping);
+            let rel = Path::new("bench").join(&driver).join(condition).join(format!("r{repeat}"));
+            let work = Work::Bench { model: model.into(), condition: condition.clone(), repeat, tasks: b.tasks.clone(), episodes_limit: b.episodes_limit, avoid_stopping: b.avoid_stopping };
+            Stage { name: format!("bench/{driver}/{condition}/r{repeat}"), dir: out.join(&rel), rel, work, hash: hash_of(&key), key }
         };
         let headline = cfg.benchmark.first();
         // The expert needs no training: its headline run first (seconds).
@@ -665,13 +685,13 @@ fn run_stage(cfg: &ExperimentConfig, out: &Path, plan: &Plan, s: &Stage, obs: &d
             let validate: Option<train::Validate> = if tc.driving.is_some() { Some(&mut drive) } else { None };
             train::train(&v, plan.data_dir(), tc, &s.dir, tch::Device::Cpu, depth.as_ref(), &mut |r| obs.progress(r.iter, iters, &format!("loss {:.4}, {:.0} samples/s", r.loss, r.samples_per_s)), validate).map_err(|x| e(&x))?;
         }
-        Work::Bench { model, condition, repeat, tasks, episodes_limit } => {
+        Work::Bench { model, condition, repeat, tasks, episodes_limit, avoid_stopping } => {
             let suite = Suite::resolve(&cfg.suite).map_err(|x| e(&x))?;
             let spec = if model == EXPERT {
                 AgentSpec::Expert
             } else {
                 let (r, _) = best_run(out, model, cfg.train.runs);
-                AgentSpec::Cil { dir: out.join("train").join(model).join(format!("run{r}")), depth: None, avoid_stopping: false }
+                AgentSpec::Cil { dir: out.join("train").join(model).join(format!("run{r}")), depth: None, avoid_stopping: *avoid_stopping }
             };
             let mut rc = RunConfig::new(&suite, &cfg.suite, condition, tasks.as_deref(), 1, &spec.to_string(), *episodes_limit, None).map_err(|x| e(&x))?;
             rc.shadows = cfg.shadows;
@@ -701,7 +721,7 @@ mod tests {
     fn the_paper_cpu_plan_benchmarks_each_model_right_after_its_training() {
         let p = Plan::new(&paper_cpu(), Path::new("x")).unwrap();
         let names: Vec<&str> = p.stages.iter().map(|s| s.name.as_str()).collect();
-        assert_eq!(names.len(), 26);
+        assert_eq!(names.len(), 29);
         assert_eq!(names[..5], ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "train/rgb/run0"]);
         let depth = names.iter().position(|n| *n == "depth").unwrap();
         assert_eq!(names[depth + 1], "train/est-d/run0");
@@ -710,7 +730,25 @@ mod tests {
         let mut hashes: Vec<&str> = p.stages.iter().map(|s| s.hash.as_str()).collect();
         hashes.sort();
         hashes.dedup();
-        assert_eq!(hashes.len(), 26);
+        assert_eq!(hashes.len(), 29);
+        // The restart-rule ablation has stages of its own; the plain runs keep the hashes
+        // of the runs already done (results/paper-cpu/stages.csv), which adding it to the
+        // config must not make stale.
+        let at = names.iter().position(|n| *n == "bench/ef+avoid-stopping/new-town-weather/r0").unwrap();
+        assert_eq!(names[at..at + 3], ["bench/ef+avoid-stopping/new-town-weather/r0", "bench/rgb+avoid-stopping/new-town-weather/r0", "bench/d+avoid-stopping/new-town-weather/r0"]);
+        assert_eq!(p.stages[at].rel, Path::new("bench/ef+avoid-stopping/new-town-weather/r0"));
+        assert_eq!(p.stages[at].key["avoid_stopping"], serde_json::json!(true));
+        let plain = p.stage("bench/ef/new-town-weather/r0").unwrap();
+        assert!(plain.key.get("avoid_stopping").is_none());
+        assert_eq!((plain.hash.as_str(), p.stage("train/ef/run0").unwrap().hash.as_str()), ("811f93d0bcd38cbf", "dc4b88fcd3878155"));
+    }
+
+    #[test]
+    fn the_restart_rule_is_refused_for_the_expert() {
+        let mut c = paper_cpu();
+        c.benchmark.push(BenchPlan { condition: "training".into(), models: vec!["expert".into()], repeats: 1, tasks: None, episodes_limit: None, avoid_stopping: true });
+        let e = c.validate().unwrap_err();
+        assert!(e.contains(&format!("benchmark[{}].avoid_stopping", c.benchmark.len() - 1)) && e.contains("no speed branch"), "{e}");
     }
 
     #[test]

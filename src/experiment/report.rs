@@ -77,12 +77,14 @@ impl Pooled {
     }
 }
 
-fn pooled(model: &str, condition: &str, plan: &Plan) -> Result<Option<Pooled>, ExperimentError> {
+/// `restart`: the runs with the released agent's restart rule (`avoid_stopping`) instead
+/// of the protocol's plain ones.
+fn pooled(model: &str, condition: &str, restart: bool, plan: &Plan) -> Result<Option<Pooled>, ExperimentError> {
     let mut recs: Vec<EpisodeRecord> = vec![];
     let mut repeats = vec![];
     for s in &plan.stages {
-        if let Work::Bench { model: m, condition: c, repeat, .. } = &s.work {
-            if m == model && c == condition && matches!(state(s)?, State::Done(_)) {
+        if let Work::Bench { model: m, condition: c, repeat, avoid_stopping, .. } = &s.work {
+            if m == model && c == condition && *avoid_stopping == restart && matches!(state(s)?, State::Done(_)) {
                 recs.extend(read_records(&s.dir.join("episodes.jsonl")).map_err(|e| super::stage_err(&s.name, e))?);
                 repeats.push(*repeat);
             }
@@ -307,7 +309,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let mut pooled_all: BTreeMap<(String, String), Pooled> = BTreeMap::new();
     for c in &conditions {
         for m in models_of(c) {
-            if let Some(p) = pooled(&m, c, plan)? {
+            if let Some(p) = pooled(&m, c, false, plan)? {
                 pooled_all.insert((m.clone(), c.clone()), p);
             }
         }
@@ -362,6 +364,32 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         let _ = writeln!(md, "| {label} | {} |", cells.join(" | "));
     }
     let _ = writeln!(md);
+
+    // The restart rule, where the config asks for it.
+    let ablation: Vec<(String, String)> = cfg.benchmark.iter().filter(|b| b.avoid_stopping).flat_map(|b| b.models.iter().map(|m| (m.clone(), b.condition.clone()))).fold(vec![], |mut v, x| {
+        if !v.contains(&x) {
+            v.push(x);
+        }
+        v
+    });
+    if !ablation.is_empty() {
+        let _ = writeln!(md, "## The released agent's restart rule (`avoid_stopping`), an ablation
+");
+        let _ = writeln!(md, "The released CIL agent also had, on by default, a rule the protocol leaves out: below 2 m/s, when the speed branch reads more than 3 m/s from the image, no brake and (5.6 m/s - speed) / 25 more throttle (`--avoid-stopping`, README). The same models on the same episodes, with the protocol's rules only and with the restart rule as well; stalled: episodes that ran out of time with under 10% of the route covered.
+");
+        let _ = writeln!(md, "| model | condition | rules | repeats | {} | all tasks | stalled | route covered |
+|---|---|---|---|{}---|---|---|", Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "), "---|".repeat(Task::ALL.len()));
+        for (m, c) in &ablation {
+            for restart in [false, true] {
+                let p = pooled(m, c, restart, plan)?;
+                let reps = p.as_ref().map_or(0, |p| p.repeats.len());
+                let cells: Vec<String> = Task::ALL.iter().map(|&t| cell(p.as_ref().and_then(|p| p.task(t)).map(|x| (x.success_rate, x.success_std)), reps)).collect();
+                let (all, stalled, covered) = p.as_ref().map_or(("–".into(), "–".into(), "–".into()), |p| (format!("{:.1}", p.overall().0), format!("{} of {}", p.stalled, p.episodes), format!("{:.0}%", 100.0 * p.completion)));
+                let _ = writeln!(md, "| {} | {c} | {} | {reps} | {} | {all} | {stalled} | {covered} |", paper_name(m), if restart { "+ avoid_stopping" } else { "protocol" }, cells.join(" | "));
+            }
+        }
+        let _ = writeln!(md);
+    }
 
     // Table V: estimated depth against active depth.
     let _ = writeln!(md, "## Table V: estimated depth, success rate (%) over all four tasks\n");
