@@ -373,12 +373,9 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         v
     });
     if !ablation.is_empty() {
-        let _ = writeln!(md, "## The released agent's restart rule (`avoid_stopping`), an ablation
-");
-        let _ = writeln!(md, "The released CIL agent also had, on by default, a rule the protocol leaves out: below 2 m/s, when the speed branch reads more than 3 m/s from the image, no brake and (5.6 m/s - speed) / 25 more throttle (`--avoid-stopping`, README). The same models on the same episodes, with the protocol's rules only and with the restart rule as well; stalled: episodes that ran out of time with under 10% of the route covered.
-");
-        let _ = writeln!(md, "| model | condition | rules | repeats | {} | all tasks | stalled | route covered |
-|---|---|---|---|{}---|---|---|", Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "), "---|".repeat(Task::ALL.len()));
+        let _ = writeln!(md, "## The released agent's restart rule (`avoid_stopping`), an ablation\n");
+        let _ = writeln!(md, "The released CIL agent also had, on by default, a rule the protocol leaves out: below 2 m/s, when the speed branch reads more than 3 m/s from the image, no brake and (5.6 m/s - speed) / 25 more throttle (`--avoid-stopping`, README). The same checkpoints on the same episodes (per repeat), with the protocol's rules only and with the restart rule as well; stalled: episodes that ran out of time with under 10% of the route covered.\n");
+        let _ = writeln!(md, "| model | condition | rules | repeats | {} | all tasks | stalled | route covered |\n|---|---|---|---|{}---|---|---|", Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "), "---|".repeat(Task::ALL.len()));
         for (m, c) in &ablation {
             for restart in [false, true] {
                 let p = pooled(m, c, restart, plan)?;
