@@ -296,7 +296,10 @@ impl Plan {
     pub fn new(cfg: &ExperimentConfig, out: &Path) -> Result<Plan, ExperimentError> {
         let suite = Suite::resolve(&cfg.suite).map_err(|e| ExperimentError::Config(format!("suite: {e}")))?;
         let town = crate::town::Town::resolve(&cfg.data.town).map_err(|e| ExperimentError::Config(format!("data.town: {e}")))?;
-        let collect = collect_config(cfg, &town.source);
+        // The key names the town file relative to the repository, so that a checkout
+        // elsewhere computes the same hashes and continues from the committed report.
+        let mut collect = collect_config(cfg, &town.source);
+        collect.town = crate::store::repo_relative(Path::new(&town.source));
         let mut stages = vec![];
         let data_key = serde_json::json!({ "collect": collect });
         let data_hash = hash_of(&data_key);
@@ -731,6 +734,11 @@ mod tests {
         hashes.sort();
         hashes.dedup();
         assert_eq!(hashes.len(), 29);
+        // No key holds where the repository is: a checkout elsewhere (CI's clean clone)
+        // must compute the same hashes to continue from the committed report.
+        let root = crate::store::repo_root().canonicalize().unwrap();
+        assert!(p.stages.iter().all(|s| !s.key.to_string().contains(root.to_str().unwrap())), "a stage key names {}", root.display());
+        assert_eq!(p.stages[0].key["collect"]["town"], "towns/town1.toml");
         // The restart-rule ablation has stages of its own; the plain runs keep the hashes
         // of the runs already done (results/paper-cpu/stages.csv), which adding it to the
         // config must not make stale.
@@ -740,7 +748,7 @@ mod tests {
         assert_eq!(p.stages[at].key["avoid_stopping"], serde_json::json!(true));
         let plain = p.stage("bench/ef/new-town-weather/r0").unwrap();
         assert!(plain.key.get("avoid_stopping").is_none());
-        assert_eq!((plain.hash.as_str(), p.stage("train/ef/run0").unwrap().hash.as_str()), ("811f93d0bcd38cbf", "dc4b88fcd3878155"));
+        assert_eq!((plain.hash.as_str(), p.stage("train/ef/run0").unwrap().hash.as_str()), ("01b8a49f481a1f1b", "4b60d86fd66e6ff0"));
     }
 
     #[test]
