@@ -438,7 +438,12 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     let best: mjdrive::learn::train::Best = serde_json::from_str(&std::fs::read_to_string(model.join("best.json")).unwrap()).unwrap();
     let top = rows.iter().map(|r| r.score.vp).fold(f64::MIN, f64::max);
     assert_eq!(best.vp, top);
-    assert_eq!(best.iteration, rows.iter().find(|r| r.score.vp == top).unwrap().iter, "the earliest of the best");
+    // Among checkpoints of equal V_P, the lowest validation loss (then the earliest).
+    let vl = mjdrive::learn::train::validation_losses(&model);
+    let tied: Vec<u64> = rows.iter().filter(|r| r.score.vp == top).map(|r| r.iter).collect();
+    let loss = |i: u64| vl.get(&i).copied().unwrap_or(f64::INFINITY);
+    let lowest = tied.iter().copied().fold(None::<u64>, |b, i| if b.is_none_or(|b| loss(i) < loss(b)) { Some(i) } else { b }).unwrap();
+    assert_eq!(best.iteration, lowest, "V_P ties {tied:?} with validation losses {vl:?}");
     assert_eq!(std::fs::read(model.join("best.ot")).unwrap(), std::fs::read(model.join(&best.checkpoint)).unwrap());
     // Running the command again trains and drives nothing more.
     let again = train();

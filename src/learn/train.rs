@@ -658,9 +658,26 @@ fn drive_pending(out: &Path, validate: &mut dyn FnMut(u64, &Path) -> Result<Driv
     refresh_best(out, &rows)
 }
 
-/// `best.ot` and `best.json` for the highest V_P of `rows` (the earliest of equals).
+/// The validation loss of `log.csv` by iteration (the rows that have one).
+pub fn validation_losses(out: &Path) -> std::collections::BTreeMap<u64, f64> {
+    let log = std::fs::read_to_string(out.join("log.csv")).unwrap_or_default();
+    log.lines().skip(1).filter_map(|l| {
+        let f: Vec<&str> = l.split(',').collect();
+        Some((f.first()?.parse().ok()?, f.get(6)?.parse().ok()?))
+    }).collect()
+}
+
+/// The row `best.json` names: the highest V_P; among equals the lowest validation loss
+/// (a few validation episodes often all fail early on, and then V_P alone would pick
+/// the least trained checkpoint), then the earliest.
+pub fn best_row<'a>(rows: &'a [ValidationRow], val_loss: &std::collections::BTreeMap<u64, f64>) -> Option<&'a ValidationRow> {
+    let vl = |r: &ValidationRow| val_loss.get(&r.iter).copied().unwrap_or(f64::INFINITY);
+    rows.iter().fold(None::<&ValidationRow>, |b, r| if b.is_none_or(|b| r.score.vp > b.score.vp || (r.score.vp == b.score.vp && vl(r) < vl(b))) { Some(r) } else { b })
+}
+
+/// `best.ot` and `best.json` for `best_row`.
 fn refresh_best(out: &Path, rows: &[ValidationRow]) -> Result<(), TrainError> {
-    let Some(best) = rows.iter().fold(None::<&ValidationRow>, |b, r| if b.is_none_or(|b| r.score.vp > b.score.vp) { Some(r) } else { b }) else {
+    let Some(best) = best_row(rows, &validation_losses(out)) else {
         return Ok(());
     };
     let ck = checkpoint_of(out, best.iter);
@@ -744,4 +761,24 @@ pub fn write_half(src: &Path, dst: &Path) -> Result<u64, TrainError> {
     let named: Vec<(String, &Tensor)> = half.iter().map(|(n, t)| (n.clone(), t)).collect();
     save_tensors(&named, dst)?;
     std::fs::metadata(dst).map(|m| m.len()).map_err(|e| ck(dst, e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ties_of_v_p_go_to_the_lowest_validation_loss_then_the_earliest() {
+        let rows = |vps: &[(u64, f64)]| vps.iter().map(|&(iter, vp)| ValidationRow { iter, score: DrivingScore { sets: vec![], vp } }).collect::<Vec<_>>();
+        let vl: std::collections::BTreeMap<u64, f64> = [(400, 0.136), (800, 0.115), (1200, 0.112), (1600, 0.089), (2000, 0.094)].into();
+        // Every checkpoint failed every episode (train/d/run0 of paper-cpu): the best fit.
+        let all_zero = rows(&[(400, 0.0), (800, 0.0), (1200, 0.0), (1600, 0.0), (2000, 0.0)]);
+        assert_eq!(best_row(&all_zero, &vl).unwrap().iter, 1600);
+        // V_P first, whatever the loss.
+        let one = rows(&[(400, 0.0), (800, 25.0), (1600, 5.0)]);
+        assert_eq!(best_row(&one, &vl).unwrap().iter, 800);
+        // Without validation losses, the earliest of equals.
+        assert_eq!(best_row(&all_zero, &Default::default()).unwrap().iter, 400);
+        assert!(best_row(&[], &vl).is_none());
+    }
 }
