@@ -441,9 +441,7 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     // Among checkpoints of equal V_P, the lowest validation loss (then the earliest).
     let vl = mjdrive::learn::train::validation_losses(&model);
     let tied: Vec<u64> = rows.iter().filter(|r| r.score.vp == top).map(|r| r.iter).collect();
-    let loss = |i: u64| vl.get(&i).copied().unwrap_or(f64::INFINITY);
-    let lowest = tied.iter().copied().fold(None::<u64>, |b, i| if b.is_none_or(|b| loss(i) < loss(b)) { Some(i) } else { b }).unwrap();
-    assert_eq!(best.iteration, lowest, "V_P ties {tied:?} with validation losses {vl:?}");
+    assert_eq!(best.iteration, mjdrive::learn::train::best_row(&rows, &vl).unwrap().iter, "V_P ties {tied:?} with validation losses {vl:?}");
     assert_eq!(std::fs::read(model.join("best.ot")).unwrap(), std::fs::read(model.join(&best.checkpoint)).unwrap());
     // Running the command again trains and drives nothing more.
     let again = train();

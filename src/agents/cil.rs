@@ -193,19 +193,18 @@ impl CilAgent {
     /// model's estimator; `avoid_stopping` adds the released agent's restart rule.
     pub fn load(dir: &Path, depth: Option<&DepthSource>, avoid_stopping: bool, opts: &AgentOptions) -> Result<CilAgent, ModelError> {
         let name = super::spec::AgentSpec::Cil { dir: dir.to_path_buf(), depth: depth.cloned(), avoid_stopping }.to_string();
-        let mut a = CilAgent::from_model(name, Trained::with_depth(dir, &driving_checkpoint(dir)?, depth)?, opts)?;
-        a.restart = avoid_stopping;
-        Ok(a)
+        CilAgent::from_model(name, Trained::with_depth(dir, &driving_checkpoint(dir)?, depth)?, avoid_stopping, opts)
     }
 
-    /// A given model (a checkpoint of the folder, for validation), named `name`.
-    pub fn from_model(name: String, model: Trained, opts: &AgentOptions) -> Result<CilAgent, ModelError> {
+    /// A given model (a checkpoint of the folder, for validation), named `name`;
+    /// `restart`: the released agent's `avoid_stopping` as well.
+    pub fn from_model(name: String, model: Trained, restart: bool, opts: &AgentOptions) -> Result<CilAgent, ModelError> {
         if opts.device.tch() != tch::Device::Cpu {
             return Err(me(&model.dir, "cil: drivers run on the CPU; export to TorchScript (bench export) to drive on a GPU"));
         }
         tch::set_num_threads(opts.torch_threads.max(1) as i32);
         let kinds = ImageKinds::parse(&image_names(model.variant()).join(",")).map_err(|e| me(&model.dir, e))?;
-        let mut a = CilAgent { name, model, kinds, restart: false };
+        let mut a = CilAgent { name, model, kinds, restart };
         a.infer(&blank_camera(), 0.0, 2).map_err(|m| me(&a.model.weights, m))?;
         Ok(a)
     }

@@ -40,7 +40,7 @@ pub fn drive_checkpoint(model: &Path, weights: &Path, iter: u64, dv: &DrivingVal
     let name = format!("cil:{}@iter_{iter:07}", model.display());
     let make = || -> Result<Box<dyn Agent>, RunError> {
         let t = Trained::with_weights(model, weights).map_err(|e| RunError::Invalid(e.to_string()))?;
-        Ok(Box::new(CilAgent::from_model(name.clone(), t, opts).map_err(|e| RunError::Invalid(e.to_string()))?))
+        Ok(Box::new(CilAgent::from_model(name.clone(), t, false, opts).map_err(|e| RunError::Invalid(e.to_string()))?))
     };
     let jobs = if dv.jobs == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { dv.jobs };
     // The drivers set torch's (process-wide) thread count for inference; training's is

@@ -10,6 +10,7 @@ use crate::bench::report::{TaskResult, task_result};
 use crate::bench::runner::{EpisodeRecord, read_records};
 use crate::bench::suite::{Suite, Task};
 use crate::chart::{self, Colour, PALETTE};
+use crate::learn::net::{RESTART_BELOW, RESTART_PREDICTED, RESTART_TARGET, SPEED_NORM};
 use crate::store::write_atomic;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -286,26 +287,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md);
 
     // Table III: success per condition and task.
-    let conditions: Vec<String> = {
-        let mut v: Vec<String> = vec![];
-        for b in &cfg.benchmark {
-            if !v.contains(&b.condition) {
-                v.push(b.condition.clone());
-            }
-        }
-        v
-    };
-    let models_of = |c: &str| -> Vec<String> {
-        let mut v: Vec<String> = vec![];
-        for b in cfg.benchmark.iter().filter(|b| b.condition == c) {
-            for m in &b.models {
-                if !v.contains(m) {
-                    v.push(m.clone());
-                }
-            }
-        }
-        v
-    };
+    let conditions: Vec<String> = unique(cfg.benchmark.iter().map(|b| b.condition.clone()));
+    let models_of = |c: &str| -> Vec<String> { unique(cfg.benchmark.iter().filter(|b| b.condition == c).flat_map(|b| b.models.iter().cloned())) };
     let mut pooled_all: BTreeMap<(String, String), Pooled> = BTreeMap::new();
     for c in &conditions {
         for m in models_of(c) {
@@ -366,15 +349,10 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md);
 
     // The restart rule, where the config asks for it.
-    let ablation: Vec<(String, String)> = cfg.benchmark.iter().filter(|b| b.avoid_stopping).flat_map(|b| b.models.iter().map(|m| (m.clone(), b.condition.clone()))).fold(vec![], |mut v, x| {
-        if !v.contains(&x) {
-            v.push(x);
-        }
-        v
-    });
+    let ablation = unique(cfg.benchmark.iter().filter(|b| b.avoid_stopping).flat_map(|b| b.models.iter().map(|m| (m.clone(), b.condition.clone()))));
     if !ablation.is_empty() {
         let _ = writeln!(md, "## The released agent's restart rule (`avoid_stopping`), an ablation\n");
-        let _ = writeln!(md, "The released CIL agent also had, on by default, a rule the protocol leaves out: below 2 m/s, when the speed branch reads more than 3 m/s from the image, no brake and (5.6 m/s - speed) / 25 more throttle (`--avoid-stopping`, README). The same checkpoints on the same episodes (per repeat), with the protocol's rules only and with the restart rule as well; stalled: episodes that ran out of time with under 10% of the route covered.\n");
+        let _ = writeln!(md, "The released CIL agent also had, on by default, a rule the protocol leaves out: below {RESTART_BELOW} m/s, when the speed branch reads more than {RESTART_PREDICTED} m/s from the image, no brake and ({RESTART_TARGET} m/s - speed) / {SPEED_NORM} more throttle (`--avoid-stopping`, README). The same checkpoints on the same episodes (per repeat), with the protocol's rules only and with the restart rule as well; stalled: episodes that ran out of time with under 10% of the route covered.\n");
         let _ = writeln!(md, "| model | condition | rules | repeats | {} | all tasks | stalled | route covered |\n|---|---|---|---|{}---|---|---|", Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "), "---|".repeat(Task::ALL.len()));
         for (m, c) in &ablation {
             for restart in [false, true] {
@@ -488,6 +466,17 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "- `train/<model>/run<k>/`: `model.json` (variant, config, data), `log.csv`, `validation.csv`, `best.json`, `loss.png`; `data/`: `collect.json` and `stats.json`; `depth/`: the estimator's log and evaluation.");
     write_atomic(&dir.join("README.md"), md.as_bytes())?;
     Ok(())
+}
+
+/// `items` in their first order, each once.
+fn unique<T: PartialEq>(items: impl IntoIterator<Item = T>) -> Vec<T> {
+    let mut v = vec![];
+    for x in items {
+        if !v.contains(&x) {
+            v.push(x);
+        }
+    }
+    v
 }
 
 /// A hand-written page of the report folder (the pipeline only links it): runs that

@@ -533,8 +533,7 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
 /// moving mean) and its terms, the validation loss, and V_P when the model was driven.
 pub fn write_curves(out: &Path) -> Result<(), TrainError> {
     use crate::chart::{PALETTE, Series, YAxis, lines};
-    let log = std::fs::read_to_string(out.join("log.csv")).unwrap_or_default();
-    let rows: Vec<Vec<f64>> = log.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).filter(|r: &Vec<f64>| r.len() >= 9).collect();
+    let rows = log_rows(out);
     let smooth = |col: usize| -> Vec<(f64, f64)> {
         rows.iter().enumerate().map(|(k, _)| {
             let w = &rows[k.saturating_sub(19)..=k];
@@ -543,7 +542,7 @@ pub fn write_curves(out: &Path) -> Result<(), TrainError> {
     };
     let names = ["loss", "steer", "throttle", "brake", "speed"];
     let mut series: Vec<Series> = names.iter().enumerate().map(|(k, n)| Series { name: if k == 0 { "training loss".into() } else { format!("L1 {n}") }, colour: PALETTE[k % PALETTE.len()], points: smooth(k + 1), dots: false }).collect();
-    series.push(Series { name: "validation loss".into(), colour: [0, 0, 0], points: rows.iter().filter(|r| r[6].is_finite()).map(|r| (r[0], r[6])).collect(), dots: true });
+    series.push(Series { name: "validation loss".into(), colour: [0, 0, 0], points: rows.iter().filter(|r| r[VAL_LOSS].is_finite()).map(|r| (r[0], r[VAL_LOSS])).collect(), dots: true });
     let chart = |e: crate::chart::ChartError| TrainError::Checkpoint { path: out.join("loss.png").display().to_string(), msg: e.to_string() };
     let top = lines(&format!("{}: loss (20-iteration mean)", out.file_name().and_then(|n| n.to_str()).unwrap_or("model")), "iteration", "loss", &series, YAxis::Log, (900, 420)).map_err(chart)?;
     let vrows = validation_rows(out)?;
@@ -658,13 +657,18 @@ fn drive_pending(out: &Path, validate: &mut dyn FnMut(u64, &Path) -> Result<Driv
     refresh_best(out, &rows)
 }
 
+/// The rows of `log.csv` as numbers (an empty field is NaN), in `LOG_HEADER`'s columns.
+fn log_rows(out: &Path) -> Vec<Vec<f64>> {
+    let log = std::fs::read_to_string(out.join("log.csv")).unwrap_or_default();
+    log.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).filter(|r: &Vec<f64>| r.len() >= LOG_HEADER.split(',').count()).collect()
+}
+
+/// `val_loss`'s column in `LOG_HEADER`.
+const VAL_LOSS: usize = 6;
+
 /// The validation loss of `log.csv` by iteration (the rows that have one).
 pub fn validation_losses(out: &Path) -> std::collections::BTreeMap<u64, f64> {
-    let log = std::fs::read_to_string(out.join("log.csv")).unwrap_or_default();
-    log.lines().skip(1).filter_map(|l| {
-        let f: Vec<&str> = l.split(',').collect();
-        Some((f.first()?.parse().ok()?, f.get(6)?.parse().ok()?))
-    }).collect()
+    log_rows(out).into_iter().filter(|r| r[VAL_LOSS].is_finite()).map(|r| (r[0] as u64, r[VAL_LOSS])).collect()
 }
 
 /// The row `best.json` names: the highest V_P; among equals the lowest validation loss
