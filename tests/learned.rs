@@ -184,6 +184,18 @@ fn a_torchscript_driver_runs_the_benchmark_with_images_deterministically() {
     assert_eq!(res.provenance.libtorch, "2.15.0");
     let summary = std::fs::read_to_string(a.join("summary.md")).unwrap();
     assert!(summary.contains("not privileged") && summary.contains("fnv1a64"), "{summary}");
+    // The run is bound to the weights, not to the path: the same file name with other
+    // weights must not resume it (a retrained `best.ot` would mix two checkpoints).
+    let cfg: mjdrive::bench::runner::RunConfig = serde_json::from_str(&std::fs::read_to_string(a.join("run.json")).unwrap()).unwrap();
+    assert_eq!(cfg.model_hashes, vec![res.agent.models[0].fnv1a64.clone()]);
+    {
+        let _g = torch_rng();
+        example_module(ExampleNet::Tiny, &ef_config(), 8, &model).unwrap();
+    }
+    let again = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&a, "1")).output().unwrap();
+    assert!(!again.status.success(), "a run resumed with other weights");
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(err.contains("model_hashes") && err.contains(&res.agent.models[0].fnv1a64) && err.lines().count() == 1, "{err}");
 }
 
 #[test]

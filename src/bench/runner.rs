@@ -71,6 +71,12 @@ pub struct RunConfig {
     /// of their own (`bench experiment` does). Absent from run.json when 0.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub first_repeat: u32,
+    /// The FNV-1a 64 of each file the driver loads (`AgentInfo::models`), filled in by
+    /// `run_folder`: a `cil:DIR` name stays the same when its `best.ot` is replaced, so
+    /// without these a resumed run could mix two checkpoints. Absent when the driver
+    /// loads no file.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub model_hashes: Vec<String>,
 }
 
 fn yes() -> bool {
@@ -99,7 +105,7 @@ impl RunConfig {
             return Err(RunError::Invalid("--episodes-limit must be at least 1".into()));
         }
         let shard = shard.map(parse_shard).transpose()?;
-        Ok(RunConfig { suite: suite_name.to_string(), suite_version: suite.version.clone(), suite_hash: suite.fingerprint(), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard, weathers: None, shadows: true, first_repeat: 0 })
+        Ok(RunConfig { suite: suite_name.to_string(), suite_version: suite.version.clone(), suite_hash: suite.fingerprint(), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard, weathers: None, shadows: true, first_repeat: 0, model_hashes: vec![] })
     }
 
     /// Restricts the run to `weathers`, each of which every condition of the run must have.
@@ -366,6 +372,9 @@ impl RunDir {
                     if old.suite_version == cfg.suite_version && old.suite_hash != cfg.suite_hash {
                         what.push_str(" (another suite with the same version)");
                     }
+                    if old.agent == cfg.agent && old.model_hashes != cfg.model_hashes {
+                        what.push_str(" (the same driver name with other weights)");
+                    }
                     return Err(RunError::Mismatch { path: dir.display().to_string(), what });
                 }
             }
@@ -502,6 +511,7 @@ pub fn run_folder(suite: &Suite, cfg: &RunConfig, out: &Path, jobs: usize, opts:
     let spec: AgentSpec = cfg.agent.parse()?;
     // The probe that checks the driver before the folder is made also describes it.
     let info = AgentInfo::of(make_agent(&spec, opts)?.as_ref(), opts);
+    let cfg = &RunConfig { model_hashes: info.models.iter().map(|m| m.fnv1a64.clone()).collect(), ..cfg.clone() };
     let dir = RunDir::open(out, cfg)?;
     let planned = plan(suite, cfg)?.len();
     let before: BTreeSet<usize> = dir.records()?.iter().map(|r| r.index).collect();
