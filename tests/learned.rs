@@ -652,19 +652,38 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
 }
 
 /// The committed EF model of the CPU-scale experiment (`results/paper-cpu/models/ef`,
-/// half precision) drives four new-town-weather episodes and must reproduce their
-/// golden results: a change to rendering, the network code, the driver's
+/// half precision) drives four new-town-weather episodes and must reproduce the golden
+/// results of this kind of CPU: a change to rendering, the network code, the driver's
 /// post-processing or the loop that moves learned driving fails here, not only one that
-/// moves the expert. After an intended change: `bench run` with these arguments and
-/// copy its results.json to tests/golden/learned-ef.json in the same commit.
+/// moves the expert. libtorch picks its kernels by CPU (an Intel Xeon and an AMD EPYC
+/// sum in other orders), and the closed loop turns last-bit differences into other
+/// trajectories, so each CPU kind has its own golden file in `tests/golden/learned-ef/`
+/// and the run must match one of them. After an intended change: `bench run` with these
+/// arguments, copy its results.json over the golden of the machine you ran it on, and
+/// delete the goldens you cannot regenerate.
 #[test]
-fn the_committed_ef_model_drives_its_golden_results() {
+fn the_committed_ef_model_drives_the_golden_results_of_one_cpu_kind() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let model = root.join("results/paper-cpu/models/ef");
     let d = tmp("golden-ef");
-    let out = bench(&["run", "--condition", "new-town-weather", "--tasks", "straight,one-turn", "--episodes-limit", "2", "--agent", &format!("cil:{}", model.display()), "--jobs", "2", "--torch-threads", "1", "--out", d.join("run").to_str().unwrap(), "--check", root.join("tests/golden/learned-ef.json").to_str().unwrap()]);
+    let out = bench(&["run", "--condition", "new-town-weather", "--tasks", "straight,one-turn", "--episodes-limit", "2", "--agent", &format!("cil:{}", model.display()), "--jobs", "2", "--torch-threads", "1", "--out", d.join("run").to_str().unwrap()]);
     ok(&out);
     let res = mjdrive::bench::report::load(&d.join("run")).unwrap();
     assert!(!res.agent.privileged);
     assert_eq!(res.episodes_done, 4);
+    let mut goldens: Vec<PathBuf> = std::fs::read_dir(root.join("tests/golden/learned-ef")).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "json")).collect();
+    goldens.sort();
+    assert!(!goldens.is_empty());
+    let mut misses = vec![];
+    for g in &goldens {
+        let gold = mjdrive::bench::report::load_file(g).unwrap();
+        assert_eq!(gold.config.agent, "cil:results/paper-cpu/models/ef", "{}: made with another model", g.display());
+        let diff = mjdrive::bench::report::check_golden(g, &res).unwrap();
+        if diff.is_empty() {
+            std::fs::remove_dir_all(&d).ok();
+            return;
+        }
+        misses.push(format!("{} (made on {}): {} metrics differ, first {}", g.display(), gold.provenance.machine, diff.len(), diff[0]));
+    }
+    panic!("the run on {} matches no golden file:\n{}", res.provenance.machine, misses.join("\n"));
 }

@@ -289,7 +289,8 @@ pub fn check_golden(golden: &Path, res: &Results) -> Result<Vec<String>, RunErro
     Ok(diff(&g.results, &res.results))
 }
 
-fn load_file(p: &Path) -> Result<Results, RunError> {
+/// A results.json by its path (`load` takes the run folder).
+pub fn load_file(p: &Path) -> Result<Results, RunError> {
     let text = std::fs::read_to_string(p).map_err(|e| RunError::Io { path: p.display().to_string(), msg: e.to_string() })?;
     serde_json::from_str(&text).map_err(|e| RunError::Io { path: p.display().to_string(), msg: format!("not a results file: {e}") })
 }
