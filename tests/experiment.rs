@@ -193,6 +193,18 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     assert_eq!(std::fs::read(out.join("train/ef/run0/best.ot")).unwrap(), std::fs::read(rd.join("models/ef/best.ot")).unwrap());
     assert!(rd.join("bench/ef/training/r1/results.json").exists());
 
+    // Stages finished on two machines: the stage table says which ran where.
+    assert!(!std::fs::read_to_string(rd.join("README.md")).unwrap().contains("Machines: "));
+    let sj = out.join("bench/ef/training/r1/stage.json");
+    let mut rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&sj).unwrap()).unwrap();
+    rec["machine"] = "Another CPU, 2 cores available, x86_64".into();
+    std::fs::write(&sj, serde_json::to_string_pretty(&rec).unwrap()).unwrap();
+    ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--report"]));
+    let two = std::fs::read_to_string(rd.join("README.md")).unwrap();
+    assert!(two.contains("| stage | state | wall time | hash | machine |") && two.contains("2 = Another CPU, 2 cores available, x86_64"), "{two}");
+    let row = two.lines().find(|l| l.starts_with("| `bench/ef/training/r1`")).unwrap();
+    assert!(row.ends_with(" 2 |"), "{row}");
+
     // More iterations change the training stages' keys and every stage after them: the
     // first one is refused by name, with the field.
     tiny(&d, 15);
