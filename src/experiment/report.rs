@@ -252,7 +252,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     }
     let _ = writeln!(md);
     if several {
-        let _ = writeln!(md, "Machines: {}. The simulator and the expert give the same episodes on each, bitwise; a learned driver does not, since libtorch's kernels differ by CPU and the closed loop amplifies the last bit (README, \"The benchmark\"), so a benchmark stage is reproducible on its own machine's CPU kind. A model trained on one machine and benchmarked on another is still scored under the same rules.\n", machines.iter().enumerate().map(|(i, m)| format!("{} = {m}", i + 1)).collect::<Vec<_>>().join("; "));
+        let _ = writeln!(md, "Machines: {}. The simulator, the renderer and the expert give the same episodes on the machines seen so far (the expert's golden slices pass on both, and the collected data deflate to the same byte count); a learned driver does not, since libtorch's kernels differ by CPU and the closed loop amplifies the last bit (README, \"The benchmark\"), so a learned driver's benchmark stage is reproducible on its own machine's CPU kind. A model trained on one machine and benchmarked on another is still scored under the same rules.\n", machines.iter().enumerate().map(|(i, m)| format!("{} = {m}", i + 1)).collect::<Vec<_>>().join("; "));
     }
     // What is left, priced at the mean cost of finished stages of the same kind.
     let mut left_h = 0.0;
