@@ -678,7 +678,7 @@ fn the_committed_ef_model_drives_the_golden_results_of_one_cpu_kind() {
     for g in &goldens {
         let gold = mjdrive::bench::report::load_file(g).unwrap();
         assert_eq!(gold.config.agent, "cil:results/paper-cpu/models/ef", "{}: made with another model", g.display());
-        let diff = mjdrive::bench::report::check_golden(g, &res).unwrap();
+        let diff = mjdrive::bench::report::diff(&gold.results, &res.results);
         if diff.is_empty() {
             std::fs::remove_dir_all(&d).ok();
             return;
