@@ -241,18 +241,19 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     // same CPU kind.
     let machines = unique(states.iter().filter_map(|st| if let State::Done(r) = st { Some(r.machine.clone()) } else { None }));
     let several = machines.len() > 1;
-    let _ = writeln!(md, "## Stages\n\n| stage | state | wall time | hash |{}\n|---|---|---|---|{}", if several { " machine |" } else { "" }, if several { "---|" } else { "" });
+    let machine_cell = |cell: &str| if several { format!(" {cell} |") } else { String::new() };
+    let _ = writeln!(md, "## Stages\n\n| stage | state | wall time | hash |{}\n|---|---|---|---|{}", machine_cell("machine"), machine_cell("---"));
     for (s, st) in plan.stages.iter().zip(&states) {
         let (label, wall, machine) = match st {
             State::Done(r) => ("done", format!("{:.1} min", r.wall_s / 60.0), machines.iter().position(|m| m == &r.machine).map_or(String::new(), |i| format!("{}", i + 1))),
             State::Started => ("started", String::new(), String::new()),
             State::Pending => ("pending", String::new(), String::new()),
         };
-        let _ = writeln!(md, "| `{}` | {label} | {wall} | `{}` |{}", s.name, s.hash, if several { format!(" {machine} |") } else { String::new() });
+        let _ = writeln!(md, "| `{}` | {label} | {wall} | `{}` |{}", s.name, s.hash, machine_cell(&machine));
     }
     let _ = writeln!(md);
     if several {
-        let _ = writeln!(md, "Machines: {}. The simulator, the renderer and the expert give the same episodes on the machines seen so far (the expert's golden slices pass on both, and the collected data deflate to the same byte count); a learned driver does not, since libtorch's kernels differ by CPU and the closed loop amplifies the last bit (README, \"The benchmark\"), so a learned driver's benchmark stage is reproducible on its own machine's CPU kind. A model trained on one machine and benchmarked on another is still scored under the same rules.\n", machines.iter().enumerate().map(|(i, m)| format!("{} = {m}", i + 1)).collect::<Vec<_>>().join("; "));
+        let _ = writeln!(md, "Machines: {}. The simulator, the renderer and the expert give the same episodes on the machines seen so far (the expert's golden slices pass on each, and the collected data deflate to the same byte count); a learned driver does not, since libtorch's kernels differ by CPU and the closed loop amplifies the last bit (README, \"The benchmark\"), so a learned driver's benchmark stage is reproducible on its own machine's CPU kind. A model trained on one machine and benchmarked on another is still scored under the same rules.\n", machines.iter().enumerate().map(|(i, m)| format!("{} = {m}", i + 1)).collect::<Vec<_>>().join("; "));
     }
     // What is left, priced at the mean cost of finished stages of the same kind.
     let mut left_h = 0.0;
