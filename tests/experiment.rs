@@ -211,6 +211,61 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     fails_with(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]), &["stage train/ef/run0", "config.iters", "move the folder away"]);
 }
 
+/// The `stage.wall` files under `dir` (a stage's folder is its name, but `collect`'s
+/// is `data`), with the seconds each holds.
+fn walls(root: &Path, dir: &Path, found: &mut Vec<(String, f64)>) {
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            walls(root, &p, found);
+        } else if p.file_name().is_some_and(|n| n == "stage.wall") {
+            if let Some(secs) = std::fs::read_to_string(&p).ok().and_then(|t| t.trim().parse().ok()) {
+                let rel = p.parent().unwrap().strip_prefix(root).unwrap().to_string_lossy().to_string();
+                found.push((if rel == "data" { "collect".into() } else { rel }, secs));
+            }
+        }
+    }
+}
+
+#[test]
+fn a_killed_stage_keeps_the_wall_time_it_spent_before_the_kill() {
+    // A kill (a session's end) skips every error path, so the time a stage had spent is
+    // only kept if the stage records it while it runs; the report's cost figures and
+    // the experiment's time budget are summed from these records.
+    let d = tmp("killed");
+    let cfg = tiny(&d, 10);
+    let out = d.join("exp");
+    let o = out.to_str().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_bench"))
+        .args(["experiment", cfg.to_str().unwrap(), "--out", o])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("run bench");
+    let t0 = std::time::Instant::now();
+    let (stage, before) = loop {
+        let mut found = vec![];
+        walls(&out, &out, &mut found);
+        if let Some(w) = found.into_iter().find(|w| w.1 >= 6.0) {
+            break w;
+        }
+        assert!(child.try_wait().unwrap().is_none(), "the experiment ended before any stage had run 6 s");
+        assert!(t0.elapsed().as_secs() < 900, "no stage recorded 6 s of wall time in 15 min");
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    };
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(status(&cfg, &out).iter().any(|s| s.0 == stage && s.1 != "done"), "{stage} was done before the kill");
+
+    // The same command again finishes the stage, counting the killed command's time.
+    ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--only", &stage]));
+    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join(if stage == "collect" { "data" } else { &stage }).join("stage.json")).unwrap()).unwrap();
+    assert!(rec["wall_s"].as_f64().unwrap() >= before, "{stage}: {} s recorded, {before} s spent before the kill", rec["wall_s"]);
+    let mut left = vec![];
+    walls(&out, &out, &mut left);
+    assert!(left.iter().all(|w| w.0 != stage), "{stage} still has a stage.wall once done: {left:?}");
+}
+
 #[test]
 fn bad_experiment_configs_are_one_line_errors_naming_the_file_and_field() {
     let d = tmp("bad");

@@ -603,9 +603,10 @@ pub fn run(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan, 
             break;
         }
         obs.stage(k, todo.len(), s);
+        let base = spent(s);
         let t0 = std::time::Instant::now();
-        let r = run_stage(cfg, out, plan, s, obs);
-        let wall = t0.elapsed().as_secs_f64() + spent(s);
+        let r = with_wall_heartbeat(s, base, t0, || run_stage(cfg, out, plan, s, obs));
+        let wall = base + t0.elapsed().as_secs_f64();
         match r {
             Ok(()) => {
                 let rec = StageRecord { stage: s.name.clone(), hash: s.hash.clone(), key: s.key.clone(), wall_s: wall, finished_unix_s: now(), git_revision: env!("MJDRIVE_GIT_REV").into(), machine: crate::perf::machine() };
@@ -630,6 +631,30 @@ pub fn run(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan, 
     }
     rep?;
     Ok(finished)
+}
+
+/// How often a running stage records its wall time so far.
+const WALL_HEARTBEAT: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// Runs `f` while a thread rewrites the stage's `stage.wall` (`base` plus the time since
+/// `t0`) every `WALL_HEARTBEAT`: a kill (a session's end, a reboot) never reaches the
+/// error path that writes it, and without this the killed command's hours would vanish
+/// from the stage's wall time and from the report's cost figures.
+fn with_wall_heartbeat<T>(s: &Stage, base: f64, t0: std::time::Instant, f: impl FnOnce() -> T) -> T {
+    let (done, wait) = std::sync::mpsc::channel::<()>();
+    std::thread::scope(|scope| {
+        scope.spawn(move || {
+            while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = wait.recv_timeout(WALL_HEARTBEAT) {
+                // The stage makes its folder itself; before that there is nothing to lose.
+                if s.dir.exists() {
+                    let _ = write_atomic(&s.dir.join("stage.wall"), format!("{}", base + t0.elapsed().as_secs_f64()).as_bytes());
+                }
+            }
+        });
+        let r = f();
+        drop(done);
+        r
+    })
 }
 
 /// Wall seconds earlier commands spent on a stage that did not finish.
