@@ -211,17 +211,25 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     fails_with(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]), &["stage train/ef/run0", "config.iters", "move the folder away"]);
 }
 
-/// The `stage.wall` files under `dir` (a stage's folder is its name, but `collect`'s
-/// is `data`), with the seconds each holds.
-fn walls(root: &Path, dir: &Path, found: &mut Vec<(String, f64)>) {
+/// A stage's `stage.wall` found under the experiment's folder: the stage's name, the
+/// folder it lives in (its name, but `collect`'s is `data`), and the seconds it holds.
+#[derive(Debug)]
+struct Wall {
+    stage: String,
+    folder: PathBuf,
+    secs: f64,
+}
+
+fn walls(root: &Path, dir: &Path, found: &mut Vec<Wall>) {
     for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
         let p = e.path();
         if p.is_dir() {
             walls(root, &p, found);
         } else if p.file_name().is_some_and(|n| n == "stage.wall") {
             if let Some(secs) = std::fs::read_to_string(&p).ok().and_then(|t| t.trim().parse().ok()) {
-                let rel = p.parent().unwrap().strip_prefix(root).unwrap().to_string_lossy().to_string();
-                found.push((if rel == "data" { "collect".into() } else { rel }, secs));
+                let folder = p.parent().unwrap().to_path_buf();
+                let rel = folder.strip_prefix(root).unwrap().to_string_lossy().to_string();
+                found.push(Wall { stage: if rel == "data" { "collect".into() } else { rel }, folder, secs });
             }
         }
     }
@@ -243,10 +251,10 @@ fn a_killed_stage_keeps_the_wall_time_it_spent_before_the_kill() {
         .spawn()
         .expect("run bench");
     let t0 = std::time::Instant::now();
-    let (stage, before) = loop {
+    let Wall { stage, folder, secs: before } = loop {
         let mut found = vec![];
         walls(&out, &out, &mut found);
-        if let Some(w) = found.into_iter().find(|w| w.1 >= 6.0) {
+        if let Some(w) = found.into_iter().find(|w| w.secs >= 6.0) {
             break w;
         }
         assert!(child.try_wait().unwrap().is_none(), "the experiment ended before any stage had run 6 s");
@@ -259,11 +267,11 @@ fn a_killed_stage_keeps_the_wall_time_it_spent_before_the_kill() {
 
     // The same command again finishes the stage, counting the killed command's time.
     ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--only", &stage]));
-    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join(if stage == "collect" { "data" } else { &stage }).join("stage.json")).unwrap()).unwrap();
+    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(folder.join("stage.json")).unwrap()).unwrap();
     assert!(rec["wall_s"].as_f64().unwrap() >= before, "{stage}: {} s recorded, {before} s spent before the kill", rec["wall_s"]);
     let mut left = vec![];
     walls(&out, &out, &mut left);
-    assert!(left.iter().all(|w| w.0 != stage), "{stage} still has a stage.wall once done: {left:?}");
+    assert!(left.iter().all(|w| w.stage != stage), "{stage} still has a stage.wall once done: {left:?}");
 }
 
 #[test]
