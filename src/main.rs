@@ -584,10 +584,12 @@ impl CameraArg {
 #[derive(Subcommand)]
 enum DatasetCmd {
     /// Hours, frames, frames per command and weather, noise share, the share of episodes
-    /// kept per noise kind, and a check of every file (bad files are listed by name).
-    /// --json: one object with frames, files, rows, hours, bytes, frames_per_command,
-    /// frames_per_weather, noise_share, bad_files, episodes_per_noise. Exits non-zero when
-    /// the folder has no readable data file.
+    /// kept per noise kind, the expert's throttle and brake labels per speed band (with
+    /// the waiting frames that `skip_waiting` leaves out), and a check of every file (bad
+    /// files are listed by name). --json: one object with frames, files, rows, hours,
+    /// bytes, frames_per_command, frames_per_weather, noise_share, bad_files,
+    /// episodes_per_noise, frames_per_speed. Exits non-zero when the folder has no
+    /// readable data file.
     Stats {
         /// Dataset folder.
         path: PathBuf,
@@ -1124,6 +1126,10 @@ fn dataset(cmd: DatasetCmd) -> Result<()> {
                 println!("noise on in {:.1}% of frames", 100.0 * s.noise_share);
                 if !s.episodes_per_noise.is_empty() {
                     println!("episodes kept per noise kind: {}", kept_per_noise(&s));
+                }
+                println!("labels per speed band (m/s): frames, waiting (left out by skip_waiting); over the rest: mean throttle, mean brake, braking (brake > {})", mjdrive::dataset::BRAKING);
+                for b in &s.frames_per_speed {
+                    println!("  {:>7}: {:>7} frames, {:>6} waiting; throttle {:.3}, brake {:.3}, braking {:.0}%", b.band, b.frames, b.waiting, b.kept_throttle_mean, b.kept_brake_mean, 100.0 * b.kept_braking_share);
                 }
                 for b in &s.bad_files {
                     println!("BAD FILE {b}");

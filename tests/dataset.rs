@@ -111,6 +111,11 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
         assert!(kept <= n && (v["share"].as_f64().unwrap() - kept as f64 / n as f64).abs() < 1e-12, "{k}: {v}");
         assert_eq!(kept as usize, entries.iter().filter(|e| e["noise"] == k.as_str() && e["status"] == "kept").count());
     }
+    // Every centre-camera frame falls in one speed band, and the waiting ones are among
+    // the slowest.
+    let bands = j["frames_per_speed"].as_array().unwrap();
+    assert_eq!(bands.iter().map(|b| b["frames"].as_u64().unwrap()).sum::<u64>() as usize, s.frames, "{bands:?}");
+    assert!(bands[1..].iter().all(|b| b["waiting"] == 0), "{bands:?}");
     let sheet = a.join("sheet.png");
     let v = Command::new(env!("CARGO_BIN_EXE_bench")).args(["dataset", "view", a.to_str().unwrap(), "--index", "300", "-o", sheet.to_str().unwrap()]).output().unwrap();
     assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));

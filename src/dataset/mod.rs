@@ -163,6 +163,71 @@ pub fn files(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
     Ok(v)
 }
 
+/// Below this forward speed (m/s) the expert counts as standing still.
+pub const WAITING_SPEED: f32 = 0.1;
+
+/// The expert waits (at a light or behind traffic): it stands still with more brake than
+/// throttle. `skip_waiting` trains without these rows; standing still with throttle is
+/// pulling away, and stays.
+pub fn waits(speed: f32, throttle: f32, brake: f32) -> bool {
+    speed < WAITING_SPEED && brake > throttle
+}
+
+/// Upper edges (m/s) of the speed bands of `Stats::frames_per_speed`; the last band is
+/// open. The low bands are narrow because that is where a learned driver either pulls
+/// away or stalls (the inertia problem).
+pub const SPEED_BANDS: [f32; 5] = [WAITING_SPEED, 0.5, 1.0, 2.0, 5.0];
+
+/// A brake label above this counts as braking: the released CIL agent zeroes a brake
+/// below it at test time, so a smaller one never reaches the car.
+pub const BRAKING: f32 = 0.1;
+
+/// The expert's longitudinal labels in one speed band, over the centre-camera frames.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct SpeedBand {
+    /// "lo-hi" in m/s; the last band is "lo-".
+    pub band: String,
+    pub frames: usize,
+    /// Frames where the expert waits (`waits`): the ones `skip_waiting` leaves out.
+    pub waiting: usize,
+    /// Over the other frames (what a `skip_waiting` training sees): the mean throttle and
+    /// brake labels and the share of frames that brake (above `BRAKING`).
+    pub kept_throttle_mean: f64,
+    pub kept_brake_mean: f64,
+    pub kept_braking_share: f64,
+}
+
+fn speed_bands(labels: &[(f32, f32, f32)]) -> Vec<SpeedBand> {
+    let band_of = |v: f32| SPEED_BANDS.iter().position(|&hi| v < hi).unwrap_or(SPEED_BANDS.len());
+    let mut sums = vec![(0usize, 0usize, 0.0f64, 0.0f64, 0usize); SPEED_BANDS.len() + 1];
+    for &(v, throttle, brake) in labels {
+        let b = &mut sums[band_of(v)];
+        b.0 += 1;
+        if waits(v, throttle, brake) {
+            b.1 += 1;
+        } else {
+            b.2 += throttle as f64;
+            b.3 += brake as f64;
+            b.4 += (brake > BRAKING) as usize;
+        }
+    }
+    sums.iter()
+        .enumerate()
+        .map(|(i, &(frames, waiting, throttle, brake, braking))| {
+            let lo = if i == 0 { 0.0 } else { SPEED_BANDS[i - 1] };
+            let kept = (frames - waiting).max(1) as f64;
+            SpeedBand {
+                band: SPEED_BANDS.get(i).map_or(format!("{lo}-"), |hi| format!("{lo}-{hi}")),
+                frames,
+                waiting,
+                kept_throttle_mean: throttle / kept,
+                kept_brake_mean: brake / kept,
+                kept_braking_share: braking as f64 / kept,
+            }
+        })
+        .collect()
+}
+
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct Stats {
     pub files: usize,
@@ -180,6 +245,9 @@ pub struct Stats {
     /// From `episodes.jsonl`: per noise kind, the episodes driven and how many were kept
     /// (the rest were dropped for a collision, a timeout or standing still).
     pub episodes_per_noise: std::collections::BTreeMap<String, KeptShare>,
+    /// The expert's throttle and brake labels by speed band (`SPEED_BANDS`): what a
+    /// network is taught near a standstill, with and without the waiting frames.
+    pub frames_per_speed: Vec<SpeedBand>,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
@@ -228,6 +296,7 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
         }
     }
     let mut noisy = 0;
+    let mut labels = vec![];
     for p in files(dir)? {
         s.bytes += std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
         match Chunk::read(&p) {
@@ -243,6 +312,7 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
                     *s.frames_per_command.entry(format!("{cmd}")).or_default() += 1;
                     *s.frames_per_weather.entry(format!("{}", c.trace[r * 3 + 2])).or_default() += 1;
                     noisy += (c.target(r, col::NOISE) > 0.5) as usize;
+                    labels.push((c.target(r, col::SPEED), c.target(r, col::GAS), c.target(r, col::BRAKE)));
                 }
             }
             Err(e) => s.bad_files.push(e.to_string()),
@@ -250,6 +320,7 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
     }
     s.hours = s.frames as f64 / 36_000.0;
     s.noise_share = if s.frames > 0 { noisy as f64 / s.frames as f64 } else { 0.0 };
+    s.frames_per_speed = speed_bands(&labels);
     Ok(s)
 }
 
@@ -367,6 +438,37 @@ mod tests {
             assert!(d.filters().iter().any(|x| matches!(x, hdf5::filters::Filter::Deflate(_))), "{name}: {:?}", d.filters());
         }
         std::fs::remove_file(&p).ok();
+    }
+
+    #[test]
+    fn speed_bands_count_the_waiting_frames_apart_from_what_skip_waiting_keeps() {
+        // Centre-camera frames only: a lateral camera's row repeats its frame's labels.
+        let n = 8;
+        let px = H * W;
+        // (speed, throttle, brake) per row: 0-2 wait, 3 pulls away, 4 slows to a stop,
+        // 5 brakes lightly while moving (not braking: below BRAKING), 6 cruises, 7 is a
+        // lateral camera that would wait.
+        let labels = [(0.0, 0.0, 1.0), (0.05, 0.0, 0.5), (0.09, 0.1, 0.2), (0.0, 0.8, 0.0), (0.3, 0.0, 0.6), (3.0, 0.2, 0.05), (9.0, 0.4, 0.0), (0.0, 0.0, 1.0)];
+        let mut targets = vec![0.0; n * TARGETS];
+        for (r, &(v, g, b)) in labels.iter().enumerate() {
+            (targets[r * TARGETS + col::SPEED], targets[r * TARGETS + col::GAS], targets[r * TARGETS + col::BRAKE]) = (v, g, b);
+        }
+        let c = Chunk { rgb: vec![0; n * px * 3], targets, depth: vec![0; n * px], depth_m: vec![0; n * px], seg: vec![0; n * px], camera: vec![0, 0, 0, 0, 0, 0, 0, 1], trace: vec![0; n * 3] };
+        let d = std::env::temp_dir().join(format!("mjdrive-speed-bands-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        c.write(&d.join("data_00000_000.h5"), "{}").unwrap();
+        let st = stats(&d).unwrap();
+        let b = &st.frames_per_speed;
+        assert_eq!(b.iter().map(|b| b.band.as_str()).collect::<Vec<_>>(), ["0-0.1", "0.1-0.5", "0.5-1", "1-2", "2-5", "5-"]);
+        assert_eq!(b.iter().map(|b| (b.frames, b.waiting)).collect::<Vec<_>>(), [(4, 3), (1, 0), (0, 0), (0, 0), (1, 0), (1, 0)]);
+        assert_eq!(b.iter().map(|b| b.frames).sum::<usize>(), st.frames);
+        // Below 0.1 m/s only the pull-away frame is kept: full throttle, no brake.
+        assert_eq!((b[0].kept_throttle_mean, b[0].kept_brake_mean, b[0].kept_braking_share), (0.8f32 as f64, 0.0, 0.0));
+        assert_eq!((b[1].kept_brake_mean, b[1].kept_braking_share), (0.6f32 as f64, 1.0));
+        assert_eq!(b[4].kept_braking_share, 0.0, "a 0.05 brake never reaches the car");
+        assert_eq!(b[2], SpeedBand { band: "0.5-1".into(), ..SpeedBand::default() }, "an empty band has zeros, not NaN");
+        std::fs::remove_dir_all(&d).ok();
     }
 
     #[test]

@@ -220,7 +220,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     if let Some(t) = tc {
         let _ = writeln!(md, "| training per model | {} iterations of batch {} ({:.0}k samples, {:.2}% of the paper's), lr {} halved every {} | {}k iterations of batch {PAPER_BATCH} |", t.iters, t.batch, (t.iters as f64 * t.batch as f64) / 1000.0, 100.0 * (t.iters as f64 * t.batch as f64) / (PAPER_ITERS as f64 * PAPER_BATCH as f64), t.lr, t.lr_halve_every, PAPER_ITERS / 1000);
         if t.skip_waiting {
-            let _ = writeln!(md, "| training rows | all but those where the expert stands still (below {} m/s) with the brake held: waiting at lights and behind traffic (`skip_waiting`) | all |", crate::learn::data::WAITING_SPEED);
+            let _ = writeln!(md, "| training rows | all but those where the expert stands still (below {} m/s) with the brake held: waiting at lights and behind traffic (`skip_waiting`) | all |", crate::dataset::WAITING_SPEED);
         }
         if let Some(d) = &t.driving {
             let _ = writeln!(md, "| model selection (V_P) | every {} iterations, {} {} episodes per validation set | every 100k iterations, {PAPER_VP_EPISODES} episodes per set |", t.validate_every, d.episodes, d.task);

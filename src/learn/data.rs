@@ -56,9 +56,6 @@ pub struct Loader {
     uniform: bool,
 }
 
-/// Below this forward speed (m/s) the expert counts as standing still.
-pub const WAITING_SPEED: f32 = 0.1;
-
 /// Open files kept at once (each holds an HDF5 handle and its chunk cache).
 const OPEN_FILES: usize = 64;
 
@@ -93,15 +90,14 @@ impl Loader {
         Ok(Loader { files: files.to_vec(), index, labels, needs, rng: Rng::new(seed, 0x6c6f_6164), open: BTreeMap::new(), uniform: false })
     }
 
-    /// Leaves out the rows where the expert stands still (below `WAITING_SPEED`) with
-    /// more brake than throttle: waiting at a light or behind traffic. The rows where it
+    /// Leaves out the rows where the expert waits (`dataset::waits`). The rows where it
     /// pulls away from standstill stay. No row left is an error.
     pub fn without_waiting(mut self) -> Result<Loader, DatasetError> {
         let labels = &self.labels;
         for rows in &mut self.index {
             rows.retain(|&(f, r)| {
                 let [_, throttle, brake, speed] = labels[f as usize][r as usize];
-                !(speed < WAITING_SPEED && brake > throttle)
+                !crate::dataset::waits(speed, throttle, brake)
             });
         }
         if self.index.iter().all(|b| b.is_empty()) {
@@ -218,7 +214,7 @@ impl Loader {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::Chunk;
+    use crate::dataset::{Chunk, WAITING_SPEED};
 
     /// A file of `n` rows: row r's image bytes are all r, its command `cmds[r % len]`.
     fn file(dir: &Path, name: &str, n: usize, cmds: &[f32]) -> PathBuf {
