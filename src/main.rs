@@ -1127,7 +1127,7 @@ fn dataset(cmd: DatasetCmd) -> Result<()> {
                 if !s.episodes_per_noise.is_empty() {
                     println!("episodes kept per noise kind: {}", kept_per_noise(&s));
                 }
-                println!("labels per speed band (m/s): frames, waiting (left out by skip_waiting); over the rest: mean throttle, mean brake, braking (brake > {})", mjdrive::dataset::BRAKING);
+                println!("labels per speed band (m/s): frames, waiting (left out by skip_waiting); over the rest: mean throttle, mean brake, braking (brake > {})", mjdrive::learn::net::BRAKE_DEADBAND);
                 for b in &s.frames_per_speed {
                     println!("  {:>7}: {:>7} frames, {:>6} waiting; throttle {:.3}, brake {:.3}, braking {:.0}%", b.band, b.frames, b.waiting, b.kept_throttle_mean, b.kept_brake_mean, 100.0 * b.kept_braking_share);
                 }

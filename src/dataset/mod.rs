@@ -178,10 +178,6 @@ pub fn waits(speed: f32, throttle: f32, brake: f32) -> bool {
 /// away or stalls (the inertia problem).
 pub const SPEED_BANDS: [f32; 5] = [WAITING_SPEED, 0.5, 1.0, 2.0, 5.0];
 
-/// A brake label above this counts as braking: the released CIL agent zeroes a brake
-/// below it at test time, so a smaller one never reaches the car.
-pub const BRAKING: f32 = 0.1;
-
 /// The expert's longitudinal labels in one speed band, over the centre-camera frames.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct SpeedBand {
@@ -191,7 +187,8 @@ pub struct SpeedBand {
     /// Frames where the expert waits (`waits`): the ones `skip_waiting` leaves out.
     pub waiting: usize,
     /// Over the other frames (what a `skip_waiting` training sees): the mean throttle and
-    /// brake labels and the share of frames that brake (above `BRAKING`).
+    /// brake labels and the share of frames whose brake would reach the car (above the
+    /// released agent's `learn::net::BRAKE_DEADBAND`).
     pub kept_throttle_mean: f64,
     pub kept_brake_mean: f64,
     pub kept_braking_share: f64,
@@ -208,7 +205,8 @@ fn speed_bands(labels: &[(f32, f32, f32)]) -> Vec<SpeedBand> {
         } else {
             b.2 += throttle as f64;
             b.3 += brake as f64;
-            b.4 += (brake > BRAKING) as usize;
+            // In f32, as the agent's tensor comparison casts the scalar to the tensor's dtype.
+            b.4 += (brake > crate::learn::net::BRAKE_DEADBAND as f32) as usize;
         }
     }
     sums.iter()
@@ -446,7 +444,7 @@ mod tests {
         let n = 8;
         let px = H * W;
         // (speed, throttle, brake) per row: 0-2 wait, 3 pulls away, 4 slows to a stop,
-        // 5 brakes lightly while moving (not braking: below BRAKING), 6 cruises, 7 is a
+        // 5 brakes lightly while moving (not braking: below the deadband), 6 cruises, 7 is a
         // lateral camera that would wait.
         let labels = [(0.0, 0.0, 1.0), (0.05, 0.0, 0.5), (0.09, 0.1, 0.2), (0.0, 0.8, 0.0), (0.3, 0.0, 0.6), (3.0, 0.2, 0.05), (9.0, 0.4, 0.0), (0.0, 0.0, 1.0)];
         let mut targets = vec![0.0; n * TARGETS];

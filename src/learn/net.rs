@@ -307,16 +307,20 @@ pub fn to_input(tower: &[Input], n: i64, rgb: Option<&Tensor>, depth: Option<&Te
     Ok(Tensor::cat(&parts, 1))
 }
 
+/// The released CIL agent zeroes a brake below this at test time (`postprocess`), so a
+/// smaller brake never reaches the car.
+pub const BRAKE_DEADBAND: f64 = 0.1;
+
 /// The released CIL agent's test-time post-processing (protocol section 8), as tensor
 /// operations so a traced TorchScript export carries it: controls clamped to their
-/// ranges, a brake below 0.1 is zero, a throttle above the brake means no brake, and
+/// ranges, a brake below `BRAKE_DEADBAND` is zero, a throttle above the brake means no brake, and
 /// above 10 m/s with no brake there is no throttle. `a` [N, 3], `speed` [N, 1] m/s.
 pub fn postprocess(a: &Tensor, speed: &Tensor) -> Tensor {
     let steer = a.narrow(1, 0, 1).clamp(-1.0, 1.0);
     let throttle = a.narrow(1, 1, 1).clamp(0.0, 1.0);
     let brake = a.narrow(1, 2, 1).clamp(0.0, 1.0);
     let zero = brake.zeros_like();
-    let brake = zero.where_self(&brake.lt(0.1), &brake);
+    let brake = zero.where_self(&brake.lt(BRAKE_DEADBAND), &brake);
     let brake = zero.where_self(&throttle.gt_tensor(&brake), &brake);
     let throttle = zero.where_self(&speed.gt(10.0).logical_and(&brake.eq(0.0)), &throttle);
     Tensor::cat(&[steer, throttle, brake], 1)
