@@ -462,6 +462,39 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Score a CIL model offline on a dataset's centre-camera frames: its controls (with
+    /// the post-processing of `bench run`) against the expert's labels, as mean absolute
+    /// errors overall and per command branch, and per speed band (those of `dataset
+    /// stats`) the expert's and the network's throttle and braking share, the frames
+    /// where the expert waits apart. A diagnosis of a closed-loop failure (does the
+    /// network brake where the expert pulls away?), not a benchmark score.
+    CilEval {
+        /// Model folder (`bench train --out`): its driving checkpoint, best.ot else last.ot.
+        #[arg(long)]
+        model: PathBuf,
+        /// Checkpoint to score instead.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Dataset folder (`bench collect`).
+        #[arg(long)]
+        data: PathBuf,
+        /// Episodes scored: held-out (every tenth, which training never sees), training
+        /// (the ones a model trained on this dataset learnt from) or all.
+        #[arg(long, default_value = "held-out")]
+        rows: String,
+        /// Apply the released agent's restart rule too, as `bench run --avoid-stopping`.
+        #[arg(long)]
+        avoid_stopping: bool,
+        /// Torch threads (default: libtorch's).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Print one JSON object (keys: model, checkpoint, variant, data, rows,
+        /// avoid_stopping, frames, mae, per_branch, per_speed, models, git_revision,
+        /// libtorch, machine; per_speed rows: band, frames, waiting, label_throttle_mean,
+        /// label_braking_share, throttle_mean, braking_share, waiting_braking_share).
+        #[arg(long)]
+        json: bool,
+    },
     /// Export a trained CIL model folder to one TorchScript file with the signature of
     /// `--agent torchscript:` (post-processing included, config sidecar next to it):
     /// PyTorch loads it with torch.jit.load and it drives as `--agent cil:` does. An
@@ -793,6 +826,43 @@ fn run(cli: Cli) -> Result<()> {
                 line(&format!("town {t}"), v);
             }
             println!("wrote {} and {}", path.display(), out.join("contact.png").display());
+            Ok(())
+        }
+        Cmd::CilEval { model, checkpoint, data, rows, avoid_stopping, threads, json } => {
+            use mjdrive::agents::cil::{Trained, driving_checkpoint};
+            use mjdrive::learn::offline::{Rows, evaluate};
+            let which: Rows = rows.parse().map_err(|e| anyhow::anyhow!("--rows: {e}"))?;
+            if let Some(t) = threads {
+                anyhow::ensure!(t > 0, "--threads must be at least 1");
+                tch::set_num_threads(t as i32);
+            }
+            let w = match checkpoint {
+                Some(c) => c,
+                None => driving_checkpoint(&model)?,
+            };
+            let t = Trained::with_weights(&model, &w)?;
+            let bar = progress_bar(0, "{bar:40} {pos}/{len} data files, ETA {eta}");
+            let e = evaluate(&t, &data, which, avoid_stopping, &mut |done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            })
+            .map_err(|e| anyhow::anyhow!(e))?;
+            bar.finish_and_clear();
+            if json {
+                println!("{}", serde_json::to_string(&e)?);
+                return Ok(());
+            }
+            println!("{} ({}, {}) on the {} frames of {}: {} centre-camera frames{}", e.model, e.variant, e.checkpoint, e.rows, e.data, e.frames, if avoid_stopping { ", with avoid_stopping" } else { "" });
+            println!("{:<10} {:>7} {:>10} {:>10} {:>10}", "branch", "frames", "steer MAE", "thr. MAE", "brake MAE");
+            println!("{:<10} {:>7} {:>10.4} {:>10.4} {:>10.4}", "all", e.frames, e.mae.steer, e.mae.throttle, e.mae.brake);
+            for b in &e.per_branch {
+                println!("{:<10} {:>7} {:>10.4} {:>10.4} {:>10.4}", b.branch, b.frames, b.mae.steer, b.mae.throttle, b.mae.brake);
+            }
+            println!("per speed band (m/s); throttle and braking over the frames where the expert does not wait, then the network's braking where it waits:");
+            println!("{:<8} {:>7} {:>7} {:>10} {:>10} {:>10} {:>10} {:>12}", "band", "frames", "waiting", "thr. exp.", "thr. net", "brake exp.", "brake net", "waiting net");
+            for b in &e.per_speed {
+                println!("{:<8} {:>7} {:>7} {:>10.3} {:>10.3} {:>9.0}% {:>9.0}% {:>11.0}%", b.band, b.frames, b.waiting, b.label_throttle_mean, b.throttle_mean, 100.0 * b.label_braking_share, 100.0 * b.braking_share, 100.0 * b.waiting_braking_share);
+            }
             Ok(())
         }
         Cmd::Export { model, checkpoint, out } => {

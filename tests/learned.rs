@@ -467,6 +467,51 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     let _g = torch_rng();
     let t = mjdrive::agents::cil::Trained::open(&model).unwrap();
     assert!(t.weights.ends_with("best.ot"));
+    // Offline scoring: `bench cil-eval` gives the figures of the driver run frame by frame
+    // on the recorded camera images (batch 1, through the closed loop's input path), and
+    // its speed bands count what `dataset stats` counts.
+    let eval = bench(&["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap(), "--rows", "all", "--threads", "1", "--json"]);
+    ok(&eval);
+    let e: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let stats = bench(&["dataset", "stats", data.to_str().unwrap(), "--json"]);
+    ok(&stats);
+    let s: serde_json::Value = serde_json::from_slice(&stats.stdout).unwrap();
+    assert_eq!(e["frames"], s["frames"]);
+    assert_eq!(e["checkpoint"].as_str().map(|c| c.ends_with("best.ot")), Some(true), "{}", e["checkpoint"]);
+    assert_eq!(e["per_branch"].as_array().unwrap().iter().map(|b| b["frames"].as_u64().unwrap()).sum::<u64>(), s["frames"].as_u64().unwrap());
+    for (b, sb) in e["per_speed"].as_array().unwrap().iter().zip(s["frames_per_speed"].as_array().unwrap()) {
+        assert_eq!((&b["band"], &b["frames"], &b["waiting"]), (&sb["band"], &sb["frames"], &sb["waiting"]));
+        for (k, sk) in [("label_throttle_mean", "kept_throttle_mean"), ("label_braking_share", "kept_braking_share")] {
+            assert!((b[k].as_f64().unwrap() - sb[sk].as_f64().unwrap()).abs() < 1e-9, "{k} in band {}", b["band"]);
+        }
+    }
+    let (mut n, mut sums) = (0usize, [0f64; 3]);
+    for f in mjdrive::dataset::files(&data).unwrap() {
+        use mjdrive::dataset::{Chunk, H, W, col};
+        let c = Chunk::read(&f).unwrap();
+        let px = H * W;
+        for r in (0..c.rows()).filter(|&r| c.camera[r] == 0) {
+            let images = mjdrive::sensors::render::Images { width: W as u32, height: H as u32, rgb: c.rgb[r * px * 3..(r + 1) * px * 3].to_vec(), depth: vec![], seg: c.seg[r * px..(r + 1) * px].to_vec() };
+            let cam = mjdrive::sensors::rig::CameraImages { camera: "centre".into(), images, active_depth: c.depth[r * px..(r + 1) * px].to_vec() };
+            let speed = tch::Tensor::from_slice(&[c.target(r, col::SPEED)]).view([1, 1]);
+            let a = t.act(&t.images(&cam).unwrap(), &speed, &tch::Tensor::from_slice(&[c.target(r, col::COMMAND) as i64]), false);
+            for (k, label) in [col::STEER, col::GAS, col::BRAKE].into_iter().enumerate() {
+                sums[k] += (a.double_value(&[0, k as i64]) - c.target(r, label) as f64).abs();
+            }
+            n += 1;
+        }
+    }
+    assert_eq!(n as u64, e["frames"].as_u64().unwrap());
+    // Batches of 50 and batch 1 may round differently; a flipped brake threshold moves a
+    // mean by 0.1 / frames.
+    for (k, name, tol) in [(0, "steer", 1e-4), (1, "throttle", 2e-3), (2, "brake", 2e-3)] {
+        let got = e["mae"][name].as_f64().unwrap();
+        assert!((got - sums[k] / n as f64).abs() < tol, "{name} MAE {got} vs {} frame by frame", sums[k] / n as f64);
+    }
+    // This tiny set has no held-out episode; a bad --rows is refused.
+    fails_with(&bench(&["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap()]), &["no held-out episodes", data.file_name().unwrap().to_str().unwrap()]);
+    fails_with(&bench(&["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap(), "--rows", "some"]), &["--rows", "unknown rows 'some'"]);
+
     let copy = d.join("copy.ot");
     std::fs::copy(&t.weights, &copy).unwrap();
     let t2 = mjdrive::agents::cil::Trained::with_weights(&model, &copy).unwrap();

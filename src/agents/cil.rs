@@ -141,6 +141,26 @@ impl Trained {
         with_estimate(v, &rgb, depth)
     }
 
+    /// The driver's input tensor of N dataset rows, as `images` gives for a camera: `rgb`
+    /// [N, 88, 200, 3], active depth and segmentation [N, 88, 200], uint8 as stored.
+    pub fn rows_input(&self, rgb: &Tensor, depth: &Tensor, seg: &Tensor) -> Result<Tensor, String> {
+        let v = &self.spec.variant;
+        let rgb = rgb.permute([0, 3, 1, 2]).contiguous();
+        if let Some(d) = &self.depth {
+            return with_estimate(v, &rgb, d);
+        }
+        let one = |t: &Tensor| t.unsqueeze(1);
+        let parts: Vec<Tensor> = image_names(v)
+            .iter()
+            .map(|k| match k.as_str() {
+                "rgb" => rgb.shallow_clone(),
+                "active_depth" => one(depth),
+                _ => one(seg),
+            })
+            .collect();
+        Ok(Tensor::cat(&parts, 1).contiguous())
+    }
+
     /// The estimator of an estimated-depth variant.
     pub fn depth_model(&self) -> Option<&DepthModel> {
         self.depth.as_ref()

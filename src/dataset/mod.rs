@@ -194,11 +194,21 @@ pub struct SpeedBand {
     pub kept_braking_share: f64,
 }
 
+/// The speed band (index into `SPEED_BANDS`, the open last band included) of a speed.
+pub fn speed_band(v: f32) -> usize {
+    SPEED_BANDS.iter().position(|&hi| v < hi).unwrap_or(SPEED_BANDS.len())
+}
+
+/// Band `i`'s name: "lo-hi" in m/s, the open last band "lo-".
+pub fn speed_band_name(i: usize) -> String {
+    let lo = if i == 0 { 0.0 } else { SPEED_BANDS[i - 1] };
+    SPEED_BANDS.get(i).map_or(format!("{lo}-"), |hi| format!("{lo}-{hi}"))
+}
+
 fn speed_bands(labels: &[(f32, f32, f32)]) -> Vec<SpeedBand> {
-    let band_of = |v: f32| SPEED_BANDS.iter().position(|&hi| v < hi).unwrap_or(SPEED_BANDS.len());
     let mut sums = vec![(0usize, 0usize, 0.0f64, 0.0f64, 0usize); SPEED_BANDS.len() + 1];
     for &(v, throttle, brake) in labels {
-        let b = &mut sums[band_of(v)];
+        let b = &mut sums[speed_band(v)];
         b.0 += 1;
         if waits(v, throttle, brake) {
             b.1 += 1;
@@ -212,10 +222,9 @@ fn speed_bands(labels: &[(f32, f32, f32)]) -> Vec<SpeedBand> {
     sums.iter()
         .enumerate()
         .map(|(i, &(frames, waiting, throttle, brake, braking))| {
-            let lo = if i == 0 { 0.0 } else { SPEED_BANDS[i - 1] };
             let kept = (frames - waiting).max(1) as f64;
             SpeedBand {
-                band: SPEED_BANDS.get(i).map_or(format!("{lo}-"), |hi| format!("{lo}-{hi}")),
+                band: speed_band_name(i),
                 frames,
                 waiting,
                 kept_throttle_mean: throttle / kept,

@@ -1,0 +1,265 @@
+//! Offline scoring of a trained CIL model (`bench cil-eval`): its controls on a
+//! dataset's centre-camera frames set beside the expert's labels, per command branch and
+//! per speed band. Closed-loop success says that a driver failed, not where; here the
+//! same network, with the same post-processing as in `bench run`, is asked frame by frame
+//! what it would do where the expert's answer is known. The speed bands are those of
+//! `bench dataset stats`, so the lowest one shows what the network does where the expert
+//! pulls away from a standstill and where it waits: the inertia problem behind stalled
+//! drivers. Offline error predicts closed-loop driving only loosely (Codevilla et al.,
+//! "On offline evaluation of vision-based driving models", 2018): a diagnosis, not a
+//! score of the benchmark.
+
+use crate::agents::ModelFile;
+use crate::agents::cil::Trained;
+use crate::dataset::{self, Chunk, H, W, col};
+use crate::learn::net::{BRAKE_DEADBAND, branch_of};
+use std::path::{Path, PathBuf};
+use tch::Tensor;
+
+/// Which episodes of a dataset are scored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rows {
+    /// The validation episodes (`dataset::split`), which training never sees.
+    HeldOut,
+    /// The episodes a model trained on this dataset learnt from.
+    Training,
+    All,
+}
+
+impl std::str::FromStr for Rows {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Rows, String> {
+        match s {
+            "held-out" => Ok(Rows::HeldOut),
+            "training" => Ok(Rows::Training),
+            "all" => Ok(Rows::All),
+            _ => Err(format!("unknown rows '{s}' (held-out, training, all)")),
+        }
+    }
+}
+
+impl Rows {
+    pub fn name(self) -> &'static str {
+        match self {
+            Rows::HeldOut => "held-out",
+            Rows::Training => "training",
+            Rows::All => "all",
+        }
+    }
+}
+
+/// Mean absolute error of each control against the label.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct Errors {
+    pub steer: f64,
+    pub throttle: f64,
+    pub brake: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BranchEval {
+    /// follow, left, right, straight (the goal command drives follow, as in `bench run`).
+    pub branch: String,
+    pub frames: usize,
+    pub mae: Errors,
+}
+
+/// One speed band. Braking: a label above `BRAKE_DEADBAND` (as `dataset stats` counts
+/// it), a network brake that survives the post-processing (what the car would get).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BandEval {
+    pub band: String,
+    pub frames: usize,
+    /// Frames where the expert waits (`dataset::waits`), which `skip_waiting` leaves out.
+    pub waiting: usize,
+    /// Over the other frames: the expert's and the network's mean throttle and braking share.
+    pub label_throttle_mean: f64,
+    pub label_braking_share: f64,
+    pub throttle_mean: f64,
+    pub braking_share: f64,
+    /// Over the waiting frames: the share where the network brakes too.
+    pub waiting_braking_share: f64,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct CilEval {
+    /// The model folder and the checkpoint scored.
+    pub model: String,
+    pub checkpoint: String,
+    pub variant: String,
+    pub data: String,
+    /// "held-out", "training" or "all".
+    pub rows: String,
+    /// The released agent's restart rule applied too (`--avoid-stopping`).
+    pub avoid_stopping: bool,
+    /// Centre-camera frames scored.
+    pub frames: usize,
+    pub mae: Errors,
+    pub per_branch: Vec<BranchEval>,
+    pub per_speed: Vec<BandEval>,
+    pub models: Vec<ModelFile>,
+    pub git_revision: String,
+    pub libtorch: String,
+    pub machine: String,
+}
+
+/// One scored frame: the expert's label and the network's post-processed controls,
+/// (steer, throttle, brake) each.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scored {
+    pub command: u8,
+    pub speed: f32,
+    pub label: [f32; 3],
+    pub control: [f32; 3],
+}
+
+const BRANCH_NAMES: [&str; 4] = ["follow", "left", "right", "straight"];
+
+fn errors(frames: &[&Scored]) -> Errors {
+    let n = frames.len().max(1) as f64;
+    let mean = |k: usize| frames.iter().map(|f| (f.control[k] - f.label[k]).abs() as f64).sum::<f64>() / n;
+    Errors { steer: mean(0), throttle: mean(1), brake: mean(2) }
+}
+
+/// The tallies of `CilEval` over scored frames: overall errors, per branch, per speed
+/// band (every band listed, an empty one with zeros).
+pub fn tally(frames: &[Scored]) -> (Errors, Vec<BranchEval>, Vec<BandEval>) {
+    let all: Vec<&Scored> = frames.iter().collect();
+    let per_branch = (0..4)
+        .map(|b| {
+            let of: Vec<&Scored> = frames.iter().filter(|f| branch_of(f.command) == b as i64).collect();
+            BranchEval { branch: BRANCH_NAMES[b].into(), frames: of.len(), mae: errors(&of) }
+        })
+        .collect();
+    // In f32, as the agent's tensor comparison casts the scalar to the tensor's dtype.
+    let label_brakes = |f: &Scored| f.label[2] > BRAKE_DEADBAND as f32;
+    let per_speed = (0..=dataset::SPEED_BANDS.len())
+        .map(|i| {
+            let (waiting, kept): (Vec<&Scored>, Vec<&Scored>) = frames.iter().filter(|f| dataset::speed_band(f.speed) == i).partition(|f| dataset::waits(f.speed, f.label[1], f.label[2]));
+            let share = |of: &[&Scored], p: &dyn Fn(&Scored) -> bool| of.iter().filter(|f| p(f)).count() as f64 / of.len().max(1) as f64;
+            let mean = |of: &[&Scored], v: &dyn Fn(&Scored) -> f32| of.iter().map(|f| v(f) as f64).sum::<f64>() / of.len().max(1) as f64;
+            BandEval {
+                band: dataset::speed_band_name(i),
+                frames: waiting.len() + kept.len(),
+                waiting: waiting.len(),
+                label_throttle_mean: mean(&kept, &|f| f.label[1]),
+                label_braking_share: share(&kept, &label_brakes),
+                throttle_mean: mean(&kept, &|f| f.control[1]),
+                braking_share: share(&kept, &|f| f.control[2] > 0.0),
+                waiting_braking_share: share(&waiting, &|f| f.control[2] > 0.0),
+            }
+        })
+        .collect();
+    (errors(&all), per_branch, per_speed)
+}
+
+/// Rows scored per forward pass: keeps memory flat.
+const BATCH: usize = 50;
+
+/// The network's post-processed controls on the centre-camera rows of one data file.
+fn score_file(model: &Trained, p: &Path, restart: bool) -> Result<Vec<Scored>, String> {
+    let c = Chunk::read(p).map_err(|e| e.to_string())?;
+    let px = H * W;
+    let centre: Vec<usize> = (0..c.rows()).filter(|&r| c.camera[r] == 0).collect();
+    let mut out = Vec::with_capacity(centre.len());
+    for rows in centre.chunks(BATCH) {
+        let n = rows.len() as i64;
+        let gather = |v: &[u8], k: usize| -> Vec<u8> { rows.iter().flat_map(|&r| v[r * px * k..(r + 1) * px * k].iter().copied()).collect() };
+        let rgb = Tensor::from_slice(&gather(&c.rgb, 3)).view([n, H as i64, W as i64, 3]);
+        let depth = Tensor::from_slice(&gather(&c.depth, 1)).view([n, H as i64, W as i64]);
+        let seg = Tensor::from_slice(&gather(&c.seg, 1)).view([n, H as i64, W as i64]);
+        let x = model.rows_input(&rgb, &depth, &seg).map_err(|m| format!("{}: {m}", p.display()))?;
+        let speed: Vec<f32> = rows.iter().map(|&r| c.target(r, col::SPEED)).collect();
+        let command: Vec<i64> = rows.iter().map(|&r| c.target(r, col::COMMAND) as i64).collect();
+        let a = model.act(&x, &Tensor::from_slice(&speed).view([n, 1]), &Tensor::from_slice(&command), restart);
+        let a: Vec<f32> = Vec::try_from(a.flatten(0, -1)).map_err(|e| format!("{}: reading the controls: {e}", p.display()))?;
+        for (k, &r) in rows.iter().enumerate() {
+            let control = [a[k * 3], a[k * 3 + 1], a[k * 3 + 2]];
+            if control.iter().any(|v| !v.is_finite()) {
+                return Err(format!("{}: row {r}: the network gave a non-finite control {control:?}", p.display()));
+            }
+            out.push(Scored { command: c.target(r, col::COMMAND) as u8, speed: speed[k], label: [c.target(r, col::STEER), c.target(r, col::GAS), c.target(r, col::BRAKE)], control });
+        }
+    }
+    Ok(out)
+}
+
+/// Scores `model` on the `rows` episodes of dataset `data`; `progress` gets (files done,
+/// files). No file to score is an error naming the folder.
+pub fn evaluate(model: &Trained, data: &Path, rows: Rows, restart: bool, progress: &mut dyn FnMut(usize, usize)) -> Result<CilEval, String> {
+    let (train, val) = dataset::split(data).map_err(|e| e.to_string())?;
+    let files: Vec<PathBuf> = match rows {
+        Rows::HeldOut => val,
+        Rows::Training => train,
+        Rows::All => train.into_iter().chain(val).collect(),
+    };
+    if files.is_empty() {
+        return Err(format!("{}: no {} episodes to score (every 10th episode, from episode 9, is held out)", data.display(), rows.name()));
+    }
+    let mut frames = vec![];
+    for (k, f) in files.iter().enumerate() {
+        frames.extend(score_file(model, f, restart)?);
+        progress(k + 1, files.len());
+    }
+    let (mae, per_branch, per_speed) = tally(&frames);
+    Ok(CilEval {
+        model: crate::store::repo_relative(&model.dir),
+        checkpoint: crate::store::repo_relative(&model.weights),
+        variant: model.variant().name.clone(),
+        data: crate::store::repo_relative(data),
+        rows: rows.name().into(),
+        avoid_stopping: restart,
+        frames: frames.len(),
+        mae,
+        per_branch,
+        per_speed,
+        models: model.files().to_vec(),
+        git_revision: env!("MJDRIVE_GIT_REV").to_string(),
+        libtorch: crate::sim::libtorch_version(),
+        machine: crate::perf::machine(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn f(command: u8, speed: f32, label: [f32; 3], control: [f32; 3]) -> Scored {
+        Scored { command, speed, label, control }
+    }
+
+    #[test]
+    fn a_network_that_brakes_where_the_expert_pulls_away_shows_in_the_standstill_band() {
+        let frames = [
+            // Standstill: the expert pulls away twice, the network brakes once.
+            f(2, 0.0, [0.0, 0.7, 0.0], [0.0, 0.0, 0.8]),
+            f(2, 0.05, [0.0, 0.7, 0.0], [0.0, 0.5, 0.0]),
+            // Standstill, the expert waits: the network brakes too.
+            f(3, 0.0, [0.0, 0.0, 1.0], [0.0, 0.0, 0.6]),
+            // Slowing down with a brake inside the deadband (not braking for the labels).
+            f(4, 0.8, [0.2, 0.0, 0.05], [0.1, 0.2, 0.0]),
+            // Cruising.
+            f(5, 8.0, [-0.1, 0.4, 0.0], [0.1, 0.5, 0.0]),
+        ];
+        let (mae, branches, bands) = tally(&frames);
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-6;
+        assert!(close(mae.steer, (0.0 + 0.0 + 0.0 + 0.1 + 0.2) / 5.0), "{mae:?}");
+        assert!(close(mae.brake, (0.8 + 0.0 + 0.4 + 0.05 + 0.0) / 5.0), "{mae:?}");
+        assert_eq!(branches.iter().map(|b| (b.branch.as_str(), b.frames)).collect::<Vec<_>>(), vec![("follow", 2), ("left", 1), ("right", 1), ("straight", 1)]);
+        assert!(close(branches[3].mae.steer, 0.2));
+        assert_eq!(bands.len(), dataset::SPEED_BANDS.len() + 1);
+        assert_eq!(bands.iter().map(|b| b.frames).sum::<usize>(), frames.len());
+        let still = &bands[0];
+        assert_eq!((still.frames, still.waiting), (3, 1));
+        assert!(close(still.label_throttle_mean, 0.7) && close(still.label_braking_share, 0.0));
+        assert!(close(still.throttle_mean, 0.25) && close(still.braking_share, 0.5));
+        assert!(close(still.waiting_braking_share, 1.0));
+        let slow = &bands[dataset::speed_band(0.8)];
+        assert_eq!(slow.frames, 1);
+        assert!(close(slow.label_braking_share, 0.0), "a label brake inside the deadband does not count");
+        // An empty band reads zeros, not NaN.
+        let empty = &bands[dataset::speed_band(3.0)];
+        assert_eq!(empty.frames, 0);
+        assert!([empty.label_throttle_mean, empty.throttle_mean, empty.braking_share, empty.waiting_braking_share].iter().all(|&v| v == 0.0));
+    }
+}
