@@ -83,12 +83,18 @@ impl TrainRunArgs {
         *iters = self.iters.unwrap_or(*iters);
         *batch = self.batch.unwrap_or(*batch);
         *seed = self.seed.unwrap_or(*seed);
-        if let Some(t) = self.threads {
-            anyhow::ensure!(t > 0, "--threads must be at least 1");
-            tch::set_num_threads(t as i32);
-        }
+        set_torch_threads(self.threads)?;
         Ok(Device::from(self.device).tch())
     }
+}
+
+/// `--threads`: libtorch's intra-op threads when given, libtorch's default otherwise.
+fn set_torch_threads(threads: Option<usize>) -> Result<()> {
+    if let Some(t) = threads {
+        anyhow::ensure!(t > 0, "--threads must be at least 1");
+        tch::set_num_threads(t as i32);
+    }
+    Ok(())
 }
 
 #[derive(Subcommand)]
@@ -829,18 +835,10 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Cmd::CilEval { model, checkpoint, data, rows, avoid_stopping, threads, json } => {
-            use mjdrive::agents::cil::{Trained, driving_checkpoint};
             use mjdrive::learn::offline::{Rows, evaluate};
             let which: Rows = rows.parse().map_err(|e| anyhow::anyhow!("--rows: {e}"))?;
-            if let Some(t) = threads {
-                anyhow::ensure!(t > 0, "--threads must be at least 1");
-                tch::set_num_threads(t as i32);
-            }
-            let w = match checkpoint {
-                Some(c) => c,
-                None => driving_checkpoint(&model)?,
-            };
-            let t = Trained::with_weights(&model, &w)?;
+            set_torch_threads(threads)?;
+            let t = mjdrive::agents::cil::Trained::at(&model, checkpoint.as_deref())?;
             let bar = progress_bar(0, "{bar:40} {pos}/{len} data files, ETA {eta}");
             let e = evaluate(&t, &data, which, avoid_stopping, &mut |done, total| {
                 bar.set_length(total as u64);
@@ -866,7 +864,6 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Cmd::Export { model, checkpoint, out } => {
-            use mjdrive::agents::cil::{Trained, driving_checkpoint};
             if is_depth_folder(&model) {
                 anyhow::ensure!(checkpoint.is_none(), "--checkpoint: a depth model exports its last.ot");
                 let m = mjdrive::learn::depth::DepthModel::load(&mjdrive::learn::depth::DepthSource::Folder(model.clone()))?;
@@ -874,13 +871,9 @@ fn run(cli: Cli) -> Result<()> {
                 println!("wrote {} and {} from {} (depth model, {} parameters, metres out)", out.display(), out.with_extension("json").display(), model.display(), m.parameters().unwrap_or(0));
                 return Ok(());
             }
-            let w = match checkpoint {
-                Some(c) => c,
-                None => driving_checkpoint(&model)?,
-            };
-            let t = Trained::with_weights(&model, &w)?;
+            let t = mjdrive::agents::cil::Trained::at(&model, checkpoint.as_deref())?;
             let cfg = t.export(&out)?;
-            println!("wrote {} and {} from {} (variant '{}', {} parameters, images {})", out.display(), out.with_extension("json").display(), w.display(), t.variant().name, t.parameters(), cfg.images.join(","));
+            println!("wrote {} and {} from {} (variant '{}', {} parameters, images {})", out.display(), out.with_extension("json").display(), t.weights.display(), t.variant().name, t.parameters(), cfg.images.join(","));
             Ok(())
         }
         Cmd::TorchscriptExample { net, images, dtype, seed, out } => {

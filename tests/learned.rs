@@ -511,10 +511,18 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     // This tiny set has no held-out episode; a bad --rows is refused.
     fails_with(&bench(&["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap()]), &["no held-out episodes", data.file_name().unwrap().to_str().unwrap()]);
     fails_with(&bench(&["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap(), "--rows", "some"]), &["--rows", "unknown rows 'some'"]);
+    fails_with(&bench(&["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap(), "--rows", "all", "--threads", "0"]), &["--threads must be at least 1"]);
+    let missing = d.join("no-such.ot");
+    for cmd in ["cil-eval", "export"] {
+        let mut args = vec![cmd, "--model", model.to_str().unwrap(), "--checkpoint", missing.to_str().unwrap()];
+        args.extend(if cmd == "export" { ["-o", "/tmp/unused.pt"] } else { ["--data", data.to_str().unwrap()] });
+        fails_with(&bench(&args), &["no-such.ot"]);
+    }
 
     let copy = d.join("copy.ot");
     std::fs::copy(&t.weights, &copy).unwrap();
-    let t2 = mjdrive::agents::cil::Trained::with_weights(&model, &copy).unwrap();
+    let t2 = mjdrive::agents::cil::Trained::at(&model, Some(&copy)).unwrap();
+    assert_eq!(t2.weights, copy);
     let pt = d.join("ef.pt");
     ok(&bench(&["export", "--model", model.to_str().unwrap(), "-o", pt.to_str().unwrap()]));
     let module = tch::CModule::load(&pt).unwrap();

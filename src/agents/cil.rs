@@ -80,7 +80,16 @@ pub struct Trained {
 impl Trained {
     /// The model folder's driving checkpoint.
     pub fn open(dir: &Path) -> Result<Trained, ModelError> {
-        Trained::with_weights(dir, &driving_checkpoint(dir)?)
+        Trained::at(dir, None)
+    }
+
+    /// The model folder's network with `checkpoint`'s weights when given, else with its
+    /// driving checkpoint (what `--checkpoint` selects on the command line).
+    pub fn at(dir: &Path, checkpoint: Option<&Path>) -> Result<Trained, ModelError> {
+        match checkpoint {
+            Some(w) => Trained::with_weights(dir, w),
+            None => Trained::with_weights(dir, &driving_checkpoint(dir)?),
+        }
     }
 
     /// The model folder's network with the weights of `weights` (a checkpoint of it).

@@ -173,6 +173,13 @@ pub fn waits(speed: f32, throttle: f32, brake: f32) -> bool {
     speed < WAITING_SPEED && brake > throttle
 }
 
+/// A brake label that reaches the car: above the released agent's
+/// `learn::net::BRAKE_DEADBAND`, below which its post-processing zeroes the brake. In f32,
+/// as the agent's tensor comparison casts the scalar to the tensor's dtype.
+pub fn brakes(brake: f32) -> bool {
+    brake > crate::learn::net::BRAKE_DEADBAND as f32
+}
+
 /// Upper edges (m/s) of the speed bands of `Stats::frames_per_speed`; the last band is
 /// open. The low bands are narrow because that is where a learned driver either pulls
 /// away or stalls (the inertia problem).
@@ -187,8 +194,7 @@ pub struct SpeedBand {
     /// Frames where the expert waits (`waits`): the ones `skip_waiting` leaves out.
     pub waiting: usize,
     /// Over the other frames (what a `skip_waiting` training sees): the mean throttle and
-    /// brake labels and the share of frames whose brake would reach the car (above the
-    /// released agent's `learn::net::BRAKE_DEADBAND`).
+    /// brake labels and the share of frames whose brake would reach the car (`brakes`).
     pub kept_throttle_mean: f64,
     pub kept_brake_mean: f64,
     pub kept_braking_share: f64,
@@ -215,8 +221,7 @@ fn speed_bands(labels: &[(f32, f32, f32)]) -> Vec<SpeedBand> {
         } else {
             b.2 += throttle as f64;
             b.3 += brake as f64;
-            // In f32, as the agent's tensor comparison casts the scalar to the tensor's dtype.
-            b.4 += (brake > crate::learn::net::BRAKE_DEADBAND as f32) as usize;
+            b.4 += brakes(brake) as usize;
         }
     }
     sums.iter()
@@ -421,6 +426,17 @@ pub fn split(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), DatasetError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_brake_label_at_the_deadband_does_not_reach_the_car() {
+        // The agent's post-processing zeroes a brake below the deadband and keeps one
+        // above it; at the deadband itself (0.1 in f32) the car gets no brake.
+        assert!(!brakes(0.0) && !brakes(0.1) && !brakes(0.099));
+        assert!(brakes(0.1001) && brakes(1.0));
+        let bands = speed_bands(&[(0.0, 0.7, 0.1), (0.0, 0.7, 0.2), (3.0, 0.0, 0.5), (3.0, 0.5, 0.0)]);
+        assert_eq!((bands[0].frames, bands[0].waiting, bands[0].kept_braking_share), (2, 0, 0.5));
+        assert_eq!(bands[4].kept_braking_share, 0.5);
+    }
 
     #[test]
     fn images_are_stored_one_deflated_chunk_per_row_and_read_back_exactly() {

@@ -12,7 +12,7 @@
 use crate::agents::ModelFile;
 use crate::agents::cil::Trained;
 use crate::dataset::{self, Chunk, H, W, col};
-use crate::learn::net::{BRAKE_DEADBAND, branch_of};
+use crate::learn::net::branch_of;
 use std::path::{Path, PathBuf};
 use tch::Tensor;
 
@@ -64,7 +64,7 @@ pub struct BranchEval {
     pub mae: Errors,
 }
 
-/// One speed band. Braking: a label above `BRAKE_DEADBAND` (as `dataset stats` counts
+/// One speed band. Braking: a label for which `dataset::brakes` holds (as `dataset stats` counts
 /// it), a network brake that survives the post-processing (what the car would get).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct BandEval {
@@ -131,8 +131,7 @@ pub fn tally(frames: &[Scored]) -> (Errors, Vec<BranchEval>, Vec<BandEval>) {
             BranchEval { branch: BRANCH_NAMES[b].into(), frames: of.len(), mae: errors(&of) }
         })
         .collect();
-    // In f32, as the agent's tensor comparison casts the scalar to the tensor's dtype.
-    let label_brakes = |f: &Scored| f.label[2] > BRAKE_DEADBAND as f32;
+    let label_brakes = |f: &Scored| dataset::brakes(f.label[2]);
     let per_speed = (0..=dataset::SPEED_BANDS.len())
         .map(|i| {
             let (waiting, kept): (Vec<&Scored>, Vec<&Scored>) = frames.iter().filter(|f| dataset::speed_band(f.speed) == i).partition(|f| dataset::waits(f.speed, f.label[1], f.label[2]));
