@@ -205,6 +205,22 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     let row = two.lines().find(|l| l.starts_with("| `bench/ef/training/r1`")).unwrap();
     assert!(row.ends_with(" 2 |"), "{row}");
 
+    // A model over the size limit is not kept; a machine without the experiment folder
+    // gets its training stage back without weights (its benchmarks are all done), and
+    // the report says so instead of failing on the missing checkpoint.
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&cfg, text.replace("[report]\n", "[report]\nmax_model_mb = 0.001\n")).unwrap();
+    std::fs::remove_dir_all(rd.join("models/ef")).unwrap();
+    ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--report"]));
+    assert!(!rd.join("models/ef").exists());
+    std::fs::rename(&out, d.join("exp-elsewhere-2")).unwrap();
+    let back = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--report"]));
+    assert!(back.contains("train/ef/run0: restored") && !out.join("train/ef/run0/best.ot").exists(), "{back}");
+    assert!(status(&cfg, &out).iter().all(|s| s.1 == "done"));
+    let unkept = std::fs::read_to_string(rd.join("README.md")).unwrap();
+    assert!(unkept.contains("- EF: not kept (over the 0.001 MB limit in half precision); ") && unkept.contains("driving it again means training it again"), "{unkept}");
+    std::fs::write(&cfg, text).unwrap();
+
     // More iterations change the training stages' keys and every stage after them: the
     // first one is refused by name, with the field.
     tiny(&d, 15);

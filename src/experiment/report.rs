@@ -503,10 +503,16 @@ fn keep_models(cfg: &ExperimentConfig, out: &Path, dir: &Path) -> Result<Vec<Str
         if !src.join("stage.json").exists() {
             continue;
         }
-        let ck = crate::agents::cil::driving_checkpoint(&src).map_err(|e| ExperimentError::Config(e.to_string()))?;
+        let dst = dir.join("models").join(m);
+        // A training stage restored from the report without weights (`super::restore`:
+        // its model was not kept and every benchmark driving it is done) has nothing to
+        // keep; the report says so instead of failing on the missing checkpoint.
+        let Ok(ck) = crate::agents::cil::driving_checkpoint(&src) else {
+            lines.push(format!("- {}: not kept (over the {} MB limit in half precision); `{}` came back from the report without its weights, as every benchmark that drives it is done, so driving it again means training it again.", paper_name(m), cfg.report.max_model_mb, src.display()));
+            continue;
+        };
         let bytes = std::fs::read(&ck).map_err(|e| ExperimentError::Config(format!("{}: {e}", ck.display())))?;
         let source = format!("{:016x}", crate::store::fnv_bytes(&bytes));
-        let dst = dir.join("models").join(m);
         let stamp = dst.join("source.txt");
         // A checkpoint restored from the kept one (`super::restore`) is that file itself.
         let kept_now = std::fs::read(dst.join("best.ot")).ok().map(|b| format!("{:016x}", crate::store::fnv_bytes(&b)));
