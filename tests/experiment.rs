@@ -192,6 +192,9 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     assert!(redo.contains("1 stage(s) done now"), "{redo}");
     assert_eq!(std::fs::read(out.join("train/ef/run0/best.ot")).unwrap(), std::fs::read(rd.join("models/ef/best.ot")).unwrap());
     assert!(rd.join("bench/ef/training/r1/results.json").exists());
+    let redone = std::fs::read_to_string(rd.join("README.md")).unwrap();
+    assert!(redone.contains("float32 `best.ot`, except `bench/ef/training/r1`, which drove the half-precision copy"), "{redone}");
+    assert!(!before.contains("which drove the half-precision copy"), "{before}");
 
     // Stages finished on two machines: the stage table says which ran where.
     assert!(!std::fs::read_to_string(rd.join("README.md")).unwrap().contains("Machines: "));

@@ -473,8 +473,32 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "- `experiment.toml`: the config (hash `{config_hash}`); `stages.csv`: every stage's key hash, wall time, git revision and machine; `<stage>/stage.json`: the full key of each finished stage.");
     let _ = writeln!(md, "- `bench/<model>/<condition>/r<k>/results.json`: each benchmark run's results with its provenance (git revision, suite fingerprint, MuJoCo, libtorch, machine, model file hashes); the frame logs stay in the experiment folder.");
     let _ = writeln!(md, "- `train/<model>/run<k>/`: `model.json` (variant, config, data), `log.csv`, `validation.csv`, `best.json`, `loss.png`; `data/`: `collect.json` and `stats.json`; `depth/`: the estimator's log and evaluation.");
+    let half = half_precision_drives(plan, dir)?;
+    if !half.is_empty() {
+        let _ = writeln!(md, "- Weights: each benchmark of a trained model drove its training run's float32 `best.ot`, except {}, which drove the half-precision copy kept in `models/` (restored on a machine without the training folder, `experiment::restore`). The two copies round the network's outputs differently and the closed loop amplifies that, so such a run differs from one of the float32 checkpoint by more than its traffic. The FNV-1a of the file each run drove is in its `results.json`.", half.join(", "));
+    }
     write_atomic(&dir.join("README.md"), md.as_bytes())?;
     Ok(())
+}
+
+/// The finished benchmark stages whose driven checkpoint is the kept half-precision one
+/// (`models/<model>/best.ot`, by FNV-1a) rather than the training run's float32 file.
+fn half_precision_drives(plan: &Plan, dir: &Path) -> Result<Vec<String>, ExperimentError> {
+    let mut kept: BTreeMap<&str, Option<String>> = BTreeMap::new();
+    let mut stages = vec![];
+    for s in &plan.stages {
+        let Work::Bench { model, .. } = &s.work else { continue };
+        if model == EXPERT || !matches!(state(s)?, State::Done(_)) {
+            continue;
+        }
+        let half = kept.entry(model.as_str()).or_insert_with(|| std::fs::read(dir.join("models").join(model).join("best.ot")).ok().map(|b| format!("{:016x}", crate::store::fnv_bytes(&b))));
+        let Some(half) = half else { continue };
+        let r = crate::bench::report::load(&s.dir).map_err(|e| super::stage_err(&s.name, e))?;
+        if r.agent.models.iter().any(|f| f.path.ends_with("best.ot") && f.fnv1a64 == *half) {
+            stages.push(format!("`{}`", s.name));
+        }
+    }
+    Ok(stages)
 }
 
 /// `items` in their first order, each once.
