@@ -38,7 +38,7 @@ fn tiny(d: &Path, iters: u64) -> PathBuf {
     std::fs::write(d.join("depth.toml"), "lr = 1e-3\nlr_halve_every = 1000\nbatch = 4\niters = 6\nvalidate_every = 6\ncheckpoint_every = 3\nvalidation_rows = 4\nseed = 1\n").unwrap();
     std::fs::write(
         d.join("train.toml"),
-        format!("lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = {iters}\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 5\ncheckpoint_every = 5\nvalidation_rows = 8\nseed = 2\n\n[driving]\nsuite = \"{s}\"\ntask = \"straight\"\nepisodes = 1\n", s = suite.display()),
+        format!("lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = {iters}\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 5\ncheckpoint_every = 5\nvalidation_rows = 8\nseed = 2\nskip_waiting = true\n\n[driving]\nsuite = \"{s}\"\ntask = \"straight\"\nepisodes = 1\n", s = suite.display()),
     )
     .unwrap();
     let p = d.join("tiny.toml");
@@ -156,7 +156,7 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     // The report: tables next to the paper's numbers, provenance copied, plots.
     let rd = d.join("report");
     let report = std::fs::read_to_string(rd.join("README.md")).unwrap();
-    for part in ["## Table II", "## Table III", "## Table IV", "## Table V", "### new-town-weather", "### training", "| EF | 1 |", "(paper 97.3 ± 2.3)", "| Expert | 1 | ", "## The released agent's restart rule", "| EF | training | protocol | 2 |", "| EF | training | + avoid_stopping | 1 |", "## Discussion", "## Provenance"] {
+    for part in ["## Table II", "## Table III", "## Table IV", "## Table V", "### new-town-weather", "### training", "| EF | 1 |", "(paper 97.3 ± 2.3)", "| Expert | 1 | ", "## The released agent's restart rule", "| EF | training | protocol | 2 |", "| EF | training | + avoid_stopping | 1 |", "## Discussion", "## Provenance", "(`skip_waiting`)", "stall (time out under 10% of the route) in ", "of their 2 new-town-weather episodes."] {
         assert!(report.contains(part), "no '{part}' in\n{report}");
     }
     assert!(!report.contains("PARTIAL"), "{report}");

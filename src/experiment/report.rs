@@ -457,6 +457,16 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     }
     if tc.as_ref().is_some_and(|t| t.skip_waiting) {
         let _ = writeln!(md, "- The training rows leave out the expert waiting at a standstill (`skip_waiting`). At this scale a network that cannot yet read a red light or the car ahead learns from those rows that standing still means braking, and then never pulls away from its start (the inertia problem of Codevilla et al., 2019). Our drivers learn to stop only from the rows where the expert slows down, not from those where it waits; where that shows, it is in the collisions of Table IV, since CoRL 2017 success does not depend on obeying lights.");
+        // What the rule was meant to prevent, measured: the stalls that remain.
+        let learned: Vec<&Pooled> = pooled_all.iter().filter(|((m, c), _)| c == &headline && m != EXPERT).map(|(_, p)| p).collect();
+        if !learned.is_empty() {
+            let (stalled, episodes) = learned.iter().fold((0, 0), |(s, e), p| (s + p.stalled, e + p.episodes));
+            if stalled > 0 {
+                let _ = writeln!(md, "  Leaving those rows out did not stop the stalls: the learned drivers stall (time out under 10% of the route) in {stalled} of their {episodes} {headline} episodes.");
+            } else {
+                let _ = writeln!(md, "  With those rows left out, the learned drivers stall (time out under 10% of the route) in none of their {episodes} {headline} episodes.");
+            }
+        }
     }
     if let Some(t) = tc.as_ref().filter(|t| t.lr != PAPER_LR) {
         let _ = writeln!(md, "- The learning rate is {} instead of the paper's {PAPER_LR:e}, chosen for the short run.", t.lr);
