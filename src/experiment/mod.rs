@@ -753,7 +753,9 @@ mod tests {
         assert_eq!(names[..5], ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "train/rgb/run0"]);
         let depth = names.iter().position(|n| *n == "depth").unwrap();
         assert_eq!(names[depth + 1], "train/est-d/run0");
-        assert_eq!(names[names.len() - 3..], ["bench/ef/new-town-weather/r1", "bench/rgb/new-town-weather/r1", "bench/d/new-town-weather/r1"]);
+        // The headline's repeats come before the ablation outside the protocol, so a run
+        // cut short loses the ablation first.
+        assert_eq!(names[names.len() - 6..names.len() - 3], ["bench/ef/new-town-weather/r1", "bench/rgb/new-town-weather/r1", "bench/d/new-town-weather/r1"]);
         // Every stage's folder and hash are its own.
         let mut hashes: Vec<&str> = p.stages.iter().map(|s| s.hash.as_str()).collect();
         hashes.sort();
@@ -768,12 +770,15 @@ mod tests {
         // of the runs already done (results/paper-cpu/stages.csv), which adding it to the
         // config must not make stale.
         let at = names.iter().position(|n| *n == "bench/ef+avoid-stopping/new-town-weather/r0").unwrap();
-        assert_eq!(names[at..at + 3], ["bench/ef+avoid-stopping/new-town-weather/r0", "bench/rgb+avoid-stopping/new-town-weather/r0", "bench/d+avoid-stopping/new-town-weather/r0"]);
+        assert_eq!(names[at..], ["bench/ef+avoid-stopping/new-town-weather/r0", "bench/rgb+avoid-stopping/new-town-weather/r0", "bench/d+avoid-stopping/new-town-weather/r0"]);
         assert_eq!(p.stages[at].rel, Path::new("bench/ef+avoid-stopping/new-town-weather/r0"));
         assert_eq!(p.stages[at].key["avoid_stopping"], serde_json::json!(true));
         let plain = p.stage("bench/ef/new-town-weather/r0").unwrap();
         assert!(plain.key.get("avoid_stopping").is_none());
         assert_eq!((plain.hash.as_str(), p.stage("train/ef/run0").unwrap().hash.as_str()), ("01b8a49f481a1f1b", "4b60d86fd66e6ff0"));
+        // Moving a block in the config reorders its stages without making them stale.
+        assert_eq!(p.stage("bench/ef/new-town-weather/r1").unwrap().hash, "4ee2926dd1c75868");
+        assert_eq!(p.stage("bench/ef+avoid-stopping/new-town-weather/r0").unwrap().hash, "41c5408573e3684f");
     }
 
     #[test]

@@ -449,6 +449,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     // Discussion, from the numbers.
     let _ = writeln!(md, "## Discussion\n");
     let _ = writeln!(md, "{}", discussion(&headline, &pooled_all, &paper));
+    let overall: BTreeMap<(String, String), (f64, f64)> = pooled_all.iter().map(|(k, p)| (k.clone(), p.overall())).collect();
+    let _ = write!(md, "{}", generalisation(&headline, &overall, &paper));
     let _ = writeln!(md, "### What the CPU scale may hide\n");
     let _ = writeln!(md, "- The models saw {:.1}% of the paper's training samples and {:.0}% of its driving hours; the paper's gaps between fusion schemes may only open with more data and iterations, and under-trained models rank by how fast they learn, not by what they can learn.", tc.as_ref().map_or(0.0, |t| 100.0 * (t.iters as f64 * t.batch as f64) / (PAPER_ITERS as f64 * PAPER_BATCH as f64)), 100.0 * cfg.data.hours / PAPER_HOURS);
     let _ = writeln!(md, "- One training run per model (the paper keeps the best of {PAPER_RUNS}): the run-to-run spread of training, which the paper's Table II shows is large (RGB 36-48, EF 71-91), is not sampled, so a ranking can flip with the seed alone.");
@@ -485,7 +487,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "- `train/<model>/run<k>/`: `model.json` (variant, config, data), `log.csv`, `validation.csv`, `best.json`, `loss.png`; `data/`: `collect.json` and `stats.json`; `depth/`: the estimator's log and evaluation.");
     let half = half_precision_drives(plan, dir)?;
     if !half.is_empty() {
-        let _ = writeln!(md, "- Weights: each benchmark of a trained model drove its training run's float32 `best.ot`, except {}, which drove the half-precision copy kept in `models/` (restored on a machine without the training folder, `experiment::restore`). The two copies round the network's outputs differently and the closed loop amplifies that, so such a run differs from one of the float32 checkpoint by more than its traffic. The FNV-1a of the file each run drove is in its `results.json`.", half.join(", "));
+        let _ = writeln!(md, "- Weights: each benchmark of a trained model drove its training run's float32 `best.ot`, except {}, which drove the half-precision copy kept in `models/` (restored on a machine without the training folder, `experiment::restore`). The two copies round the network's outputs differently and the closed loop amplifies that, so such a run differs from one of the float32 checkpoint by more than its traffic. The FNV-1a of the file each run drove is in its `results.json`.", prose_list(&half));
     }
     write_atomic(&dir.join("README.md"), md.as_bytes())?;
     Ok(())
@@ -509,6 +511,15 @@ fn half_precision_drives(plan: &Plan, dir: &Path) -> Result<Vec<String>, Experim
         }
     }
     Ok(stages)
+}
+
+/// `a`, `a and b`, `a, b and c`: a list as a sentence names it.
+fn prose_list(items: &[String]) -> String {
+    match items {
+        [] => String::new(),
+        [one] => one.clone(),
+        [init @ .., last] => format!("{} and {last}", init.join(", ")),
+    }
 }
 
 /// `items` in their first order, each once.
@@ -671,4 +682,105 @@ fn discussion(headline: &str, pooled: &BTreeMap<(String, String), Pooled>, paper
         let _ = writeln!(s, "The expert, the reference row, succeeds in {v:.1}% of these {headline} episodes{}.\n", if v >= 95.0 { ": the routes and budgets can be driven, so the learned drivers' failures are theirs" } else { "" });
     }
     s
+}
+
+/// The paper's second finding, besides the headline ranking: a model that sees depth
+/// loses less than RGB alone from the training condition to the headline one (the paper:
+/// RGB 91.1 to 63.8, EF 94.8 to 91.7). Each model benchmarked in both, ours beside the
+/// paper's. `overall`: (model, condition) -> (success over the four tasks, its
+/// standard error).
+fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64)>, paper: &crate::bench::report::PaperTable) -> String {
+    let mut s = String::new();
+    let conditions = unique(overall.keys().map(|(_, c)| c.as_str()).filter(|c| *c != headline));
+    for c in conditions {
+        let mut models: Vec<&str> = ["ef", "rgb", "d"].into_iter().filter(|m| overall.contains_key(&(m.to_string(), c.to_string()))).collect();
+        let others = unique(overall.keys().filter(|(m, k)| k == c && m != EXPERT && !models.contains(&m.as_str())).map(|(m, _)| m.as_str()));
+        models.extend(others);
+        models.retain(|m| overall.contains_key(&(m.to_string(), headline.to_string())));
+        if models.is_empty() {
+            continue;
+        }
+        let _ = writeln!(s, "**From {c} to {headline}** (success over the four tasks, %): how much each model loses in the new town and weather.\n");
+        let _ = writeln!(s, "| model | ours, {c} | ours, {headline} | ours, lost (two s.e.) | paper, {c} | paper, {headline} | paper, lost |\n|---|---|---|---|---|---|---|");
+        let mut ours_drop = vec![];
+        let mut paper_drop = vec![];
+        for m in &models {
+            let (a, ea) = overall[&(m.to_string(), c.to_string())];
+            let (b, eb) = overall[&(m.to_string(), headline.to_string())];
+            ours_drop.push((*m, a - b));
+            let (pa, pb) = (paper_mean(paper, c, m), paper_mean(paper, headline, m));
+            let fmt = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.1}"));
+            let lost = match (pa, pb) {
+                (Some(pa), Some(pb)) => {
+                    paper_drop.push((*m, pa - pb));
+                    format!("{:.1}", pa - pb)
+                }
+                _ => "–".into(),
+            };
+            let _ = writeln!(s, "| {} | {a:.1} | {b:.1} | {:.1} ({:.1}) | {} | {} | {lost} |", paper_name(m), a - b, 2.0 * (ea * ea + eb * eb).sqrt(), fmt(pa), fmt(pb));
+        }
+        let _ = writeln!(s);
+        let extremes = |v: &[(&str, f64)]| {
+            let most = v.iter().max_by(|x, y| x.1.total_cmp(&y.1)).unwrap();
+            let least = v.iter().min_by(|x, y| x.1.total_cmp(&y.1)).unwrap();
+            (most.0, least.0)
+        };
+        if models.len() > 1 {
+            let (om, ol) = extremes(&ours_drop);
+            let mut line = format!("Ours: {} loses the most, {} the least", paper_name(om), paper_name(ol));
+            if paper_drop.len() == models.len() {
+                let (pm, pl) = extremes(&paper_drop);
+                let _ = write!(line, "; the paper's: {} the most, {} the least ({})", paper_name(pm), paper_name(pl), if (om, ol) == (pm, pl) { "the same" } else { "not the same" });
+            }
+            let _ = writeln!(s, "{line}. A model that already fails in {c} has little left to lose, so a small loss from a low start is no sign that it generalises.\n");
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{generalisation, prose_list};
+    use std::collections::BTreeMap;
+
+    #[test]
+    fn the_loss_from_training_to_new_town_weather_is_set_beside_the_papers() {
+        let mut ours = BTreeMap::new();
+        for (m, tr, nt) in [("ef", 60.0, 23.0), ("rgb", 50.0, 31.0), ("d", 10.0, 0.0), ("expert", 100.0, 100.0), ("ss", 70.0, 27.0)] {
+            ours.insert((m.to_string(), "training".to_string()), (tr, 3.0));
+            ours.insert((m.to_string(), "new-town-weather".to_string()), (nt, 4.0));
+        }
+        // SS only in the headline: no row, as it has nothing to lose from.
+        ours.remove(&("ss".to_string(), "training".to_string()));
+        let mut paper = BTreeMap::new();
+        for (m, tr, nt) in [("EF", 94.0, 90.0), ("RGB", 90.0, 60.0), ("D", 88.0, 80.0)] {
+            for t in mjdrive_tasks() {
+                paper.insert(("training".to_string(), t.to_string(), m.to_string()), (tr, 1.0));
+                paper.insert(("new-town-weather".to_string(), t.to_string(), m.to_string()), (nt, 1.0));
+            }
+        }
+        let s = generalisation("new-town-weather", &ours, &paper);
+        assert!(s.contains("**From training to new-town-weather**"), "{s}");
+        assert!(s.contains("| EF | 60.0 | 23.0 | 37.0 (10.0) | 94.0 | 90.0 | 4.0 |"), "{s}");
+        assert!(s.contains("| RGB | 50.0 | 31.0 | 19.0 (10.0) | 90.0 | 60.0 | 30.0 |"), "{s}");
+        assert!(s.contains("| D | 10.0 | 0.0 | 10.0 (10.0) |"), "{s}");
+        assert!(!s.contains("| SS |") && !s.contains("| Expert |"), "{s}");
+        assert!(s.contains("Ours: EF loses the most, D the least; the paper's: RGB the most, EF the least (not the same)"), "{s}");
+        // Nothing in a second condition: nothing to say.
+        ours.retain(|(_, c), _| c == "new-town-weather");
+        assert_eq!(generalisation("new-town-weather", &ours, &paper), "");
+    }
+
+    fn mjdrive_tasks() -> Vec<&'static str> {
+        crate::bench::suite::Task::ALL.iter().map(|t| t.name()).collect()
+    }
+
+    #[test]
+    fn a_list_of_stages_reads_as_a_sentence() {
+        let l = |v: &[&str]| prose_list(&v.iter().map(|s| s.to_string()).collect::<Vec<_>>());
+        assert_eq!(l(&[]), "");
+        assert_eq!(l(&["`a`"]), "`a`");
+        assert_eq!(l(&["`a`", "`b`"]), "`a` and `b`");
+        assert_eq!(l(&["`a`", "`b`", "`c`"]), "`a`, `b` and `c`");
+    }
 }
