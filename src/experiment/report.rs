@@ -720,11 +720,11 @@ fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64
             let _ = writeln!(s, "| {} | {a:.1} | {b:.1} | {:.1} ({:.1}) | {} | {} | {lost} |", paper_name(m), a - b, 2.0 * (ea * ea + eb * eb).sqrt(), fmt(pa), fmt(pb));
         }
         let _ = writeln!(s);
-        let extremes = |v: &[(&str, f64)]| {
-            let most = v.iter().max_by(|x, y| x.1.total_cmp(&y.1)).unwrap();
-            let least = v.iter().min_by(|x, y| x.1.total_cmp(&y.1)).unwrap();
-            (most.0, least.0)
-        };
+        fn extremes<'a>(v: &[(&'a str, f64)]) -> (&'a str, &'a str) {
+            let most = v.iter().max_by(|x, y| x.1.total_cmp(&y.1)).map_or("", |x| x.0);
+            let least = v.iter().min_by(|x, y| x.1.total_cmp(&y.1)).map_or("", |x| x.0);
+            (most, least)
+        }
         if models.len() > 1 {
             let (om, ol) = extremes(&ours_drop);
             let mut line = format!("Ours: {} loses the most, {} the least", paper_name(om), paper_name(ol));
