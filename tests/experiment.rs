@@ -320,3 +320,78 @@ fn bad_experiment_configs_are_one_line_errors_naming_the_file_and_field() {
     std::fs::write(&p, t).unwrap();
     fails_with(&bench(&["experiment", p.to_str().unwrap(), "--out", d.join("x").to_str().unwrap(), "--status"]), &["train.models", "'est-d' needs a depth estimator"]);
 }
+
+#[test]
+fn a_benchmark_stage_cut_off_with_its_machine_finishes_on_the_next_from_the_report() {
+    // A session's end takes the machine and its git-ignored experiment folder with it.
+    // A report written while a benchmark stage runs keeps the episodes it has finished;
+    // the next machine drives only the rest, to the records of one uninterrupted run.
+    let d = tmp("carried");
+    let cfg = tiny(&d, 10);
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&cfg, text.replacen("episodes_limit = 1", "episodes_limit = 3", 1)).unwrap();
+    let out = d.join("exp");
+    let o = out.to_str().unwrap();
+    let rd = d.join("report");
+    let stage = "bench/expert/new-town-weather/r0";
+    ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--only", stage]));
+    let whole = std::fs::read_to_string(out.join(stage).join("episodes.jsonl")).unwrap();
+    assert_eq!(whole.lines().count(), 3, "{whole}");
+    let sorted = |t: &str| {
+        let mut v: Vec<String> = t.lines().map(String::from).collect();
+        v.sort();
+        v
+    };
+
+    // The stage as a report written while it ran sees it: one episode finished, the
+    // next one half-appended by the running command, 40 s spent on another machine.
+    std::fs::rename(&out, d.join("exp-whole")).unwrap();
+    std::fs::remove_dir_all(rd.join(stage)).unwrap();
+    let sd = out.join(stage);
+    std::fs::create_dir_all(&sd).unwrap();
+    std::fs::copy(d.join("exp-whole").join(stage).join("run.json"), sd.join("run.json")).unwrap();
+    // The carried episode marked, to tell it from one driven again.
+    let mut marked: mjdrive::bench::runner::EpisodeRecord = serde_json::from_str(whole.lines().next().unwrap()).unwrap();
+    marked.clamped_controls += 1000;
+    let first = &serde_json::to_string(&marked).unwrap();
+    let second = whole.lines().nth(1).unwrap();
+    let torn = format!("{first}\n{}", &second[..second.len() / 2]);
+    std::fs::write(sd.join("episodes.jsonl"), &torn).unwrap();
+    std::fs::write(sd.join("stage.wall"), "40").unwrap();
+    std::fs::write(sd.join("stage.by"), r#"{"git_revision":"0123456789abcdef","machine":"Lost CPU, 2 cores available, x86_64"}"#).unwrap();
+    ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--report"]));
+    let a = rd.join("partial").join(stage);
+    assert_eq!(std::fs::read_to_string(a.join("episodes.jsonl")).unwrap(), format!("{first}\n"));
+    let carried: mjdrive::experiment::Carried = serde_json::from_str(&std::fs::read_to_string(a.join("carried.json")).unwrap()).unwrap();
+    assert_eq!((carried.wall_s, carried.episodes(), carried.parts[0].machine.as_str()), (40.0, 1, "Lost CPU, 2 cores available, x86_64"));
+    // The running command's half line is left as it is, for it to finish.
+    assert_eq!(std::fs::read_to_string(sd.join("episodes.jsonl")).unwrap(), torn);
+    assert!(std::fs::read_to_string(rd.join("README.md")).unwrap().contains(&format!("- `partial/<stage>/`")));
+
+    // The machine is lost; the next one finishes the stage from the report.
+    std::fs::rename(&out, d.join("exp-lost")).unwrap();
+    let back = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--only", stage]));
+    assert!(back.contains(&format!("{stage} (1 finished episodes of a machine cut off mid-stage): restored")), "{back}");
+    let finished = std::fs::read_to_string(out.join(stage).join("episodes.jsonl")).unwrap();
+    assert_eq!(finished.lines().next(), Some(first.as_str()), "{finished}");
+    assert_eq!(sorted(&finished)[..], sorted(&whole.replacen(whole.lines().next().unwrap(), first, 1))[..]);
+    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join(stage).join("stage.json")).unwrap()).unwrap();
+    assert!(rec["wall_s"].as_f64().unwrap() >= 40.0, "{rec}");
+    assert!(!rd.join("partial").exists(), "the finished stage's partial archive stays");
+    assert!(rd.join(stage).join("carried.json").exists());
+    let report = std::fs::read_to_string(rd.join("README.md")).unwrap();
+    assert!(report.contains(&format!("`{stage}` (1 episode by mjdrive `0123456` on Lost CPU, 2 cores available, x86_64 first)")), "{report}");
+    assert!(!report.contains("`partial/<stage>/`"), "{report}");
+
+    // A partial archive of another config's stage is not carried.
+    std::fs::remove_dir_all(&out).unwrap();
+    std::fs::remove_dir_all(rd.join(stage)).unwrap();
+    std::fs::create_dir_all(&a).unwrap();
+    let mut stale = carried.clone();
+    stale.hash = "0000000000000000".into();
+    std::fs::write(a.join("carried.json"), serde_json::to_string(&stale).unwrap()).unwrap();
+    std::fs::write(a.join("episodes.jsonl"), format!("{first}\n")).unwrap();
+    std::fs::copy(d.join("exp-whole").join(stage).join("run.json"), a.join("run.json")).unwrap();
+    let st = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--status"]));
+    assert!(!st.contains("restored") && !out.join(stage).exists(), "{st}");
+}

@@ -444,8 +444,57 @@ pub fn archived_files(w: &Work) -> &'static [&'static str] {
         Work::Collect => &["collect.json", "stats.json"],
         Work::Depth => &["model.json", "log.csv", "loss.png", "depth-eval.json", "last.ot"],
         Work::Train { .. } => &["model.json", "log.csv", "loss.png", "validation.csv", "best.json"],
-        Work::Bench { .. } => &["run.json", "episodes.jsonl", "results.json", "summary.md"],
+        Work::Bench { .. } => &["run.json", "episodes.jsonl", "results.json", "summary.md", CARRIED],
     }
+}
+
+/// A benchmark stage's record of the machines that worked on it before the one that
+/// finished it: each a machine whose session ended (and whose experiment folder was
+/// lost) while the stage ran, after the episodes it had finished were archived.
+pub const CARRIED: &str = "carried.json";
+
+/// `carried.json`: the episodes of a benchmark stage that ran elsewhere first.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Carried {
+    pub stage: String,
+    pub hash: String,
+    /// Wall seconds spent on the stage up to the snapshot, all machines together.
+    pub wall_s: f64,
+    /// In the order they ran.
+    pub parts: Vec<CarriedPart>,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CarriedPart {
+    pub episodes: usize,
+    pub git_revision: String,
+    pub machine: String,
+}
+
+impl Carried {
+    pub fn episodes(&self) -> usize {
+        self.parts.iter().map(|p| p.episodes).sum()
+    }
+}
+
+/// Where the report keeps the finished episodes of a benchmark stage that was running
+/// when the report was written (`report::write`), for `restore` to carry to the next
+/// machine: a session's end then costs the episodes since the last report, not the
+/// stage's hours.
+pub fn partial_dir(cfg: &ExperimentConfig, s: &Stage) -> PathBuf {
+    cfg.report.dir.join("partial").join(&s.rel)
+}
+
+/// The whole lines of a JSONL file that another process may be appending to: read
+/// without the repair of a torn last line that `read_jsonl` writes back, which here
+/// would cut the writer's line in two.
+pub(crate) fn whole_lines(path: &Path) -> Result<String, ExperimentError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(String::new()),
+        Err(e) => return Err(ExperimentError::Config(format!("{}: {e}", path.display()))),
+    };
+    Ok(text.rfind('\n').map_or(String::new(), |i| text[..=i].to_string()))
 }
 
 /// Brings back from the report folder the stages an earlier machine finished, when
@@ -456,7 +505,9 @@ pub fn archived_files(w: &Work) -> &'static [&'static str] {
 /// kept); a trained model when its half-precision checkpoint is kept or every
 /// benchmark that drives it is restored; the data when no stage that reads it is left.
 /// Everything else runs again; collection is deterministic, so the data come back
-/// bitwise the same. Returns the names of the restored stages.
+/// bitwise the same. A benchmark stage the report holds only part of (`partial_dir`)
+/// comes back with those episodes, to be finished. Returns the names of the restored
+/// stages, a part-restored one with how much of it.
 pub fn restore(cfg: &ExperimentConfig, plan: &Plan) -> Result<Vec<String>, ExperimentError> {
     let archived = |s: &Stage| -> bool {
         std::fs::read_to_string(cfg.report.dir.join(&s.rel).join("stage.json")).ok().and_then(|t| serde_json::from_str::<StageRecord>(&t).ok()).is_some_and(|r| r.hash == s.hash)
@@ -479,11 +530,16 @@ pub fn restore(cfg: &ExperimentConfig, plan: &Plan) -> Result<Vec<String>, Exper
         Ok(())
     };
     let local = |s: &Stage| s.dir.join("stage.json").exists();
+    let mut carried = vec![];
     let mut done: Vec<String> = plan.stages.iter().filter(|s| local(s)).map(|s| s.name.clone()).collect();
     for s in plan.stages.iter().filter(|s| matches!(s.work, Work::Bench { .. } | Work::Depth)) {
         if !local(s) && archived(s) {
             bring(s, &[])?;
             done.push(s.name.clone());
+        } else if !local(s) && matches!(s.work, Work::Bench { .. }) && !s.dir.join("episodes.jsonl").exists() {
+            if let Some(n) = carry_partial(cfg, s)? {
+                carried.push(format!("{} ({n} finished episodes of a machine cut off mid-stage)", s.name));
+            }
         }
     }
     for s in &plan.stages {
@@ -510,7 +566,33 @@ pub fn restore(cfg: &ExperimentConfig, plan: &Plan) -> Result<Vec<String>, Exper
     if !local(data) && archived(data) && readers_done {
         bring(data, &[])?;
     }
+    restored.extend(carried);
     Ok(restored)
+}
+
+/// Brings a benchmark stage's finished episodes archived from a machine that was cut
+/// off while it ran (`partial_dir`) into its folder, for the runner to resume from:
+/// the episodes are seeded one by one, so the rest run as they would have there.
+/// Returns how many, or None when the report holds none of this stage's hash.
+fn carry_partial(cfg: &ExperimentConfig, s: &Stage) -> Result<Option<usize>, ExperimentError> {
+    let a = partial_dir(cfg, s);
+    let p = a.join(CARRIED);
+    let Ok(text) = std::fs::read_to_string(&p) else { return Ok(None) };
+    let c: Carried = serde_json::from_str(&text).map_err(|e| stage_err(&s.name, format!("{}: {e}", p.display())))?;
+    if c.hash != s.hash {
+        return Ok(None);
+    }
+    let recs = runner::read_records(&a.join("episodes.jsonl")).map_err(|e| stage_err(&s.name, e))?;
+    if recs.len() != c.episodes() {
+        return Err(stage_err(&s.name, format!("{} has {} episodes, {} says {}", a.join("episodes.jsonl").display(), recs.len(), p.display(), c.episodes())));
+    }
+    std::fs::create_dir_all(&s.dir).map_err(|e| stage_err(&s.name, format!("{}: {e}", s.dir.display())))?;
+    report::copy_into(&a.join("run.json"), &s.dir.join("run.json"))?;
+    report::copy_into(&p, &s.dir.join(CARRIED))?;
+    write_atomic(&s.dir.join("stage.wall"), format!("{}", c.wall_s).as_bytes())?;
+    // The episodes last: a folder with them is one the runner resumes.
+    report::copy_into(&a.join("episodes.jsonl"), &s.dir.join("episodes.jsonl"))?;
+    Ok(Some(recs.len()))
 }
 
 /// Where a stage stands.
@@ -612,6 +694,7 @@ pub fn run(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan, 
                 let rec = StageRecord { stage: s.name.clone(), hash: s.hash.clone(), key: s.key.clone(), wall_s: wall, finished_unix_s: now(), git_revision: env!("MJDRIVE_GIT_REV").into(), machine: crate::perf::machine() };
                 write_atomic(&s.dir.join("stage.json"), serde_json::to_string_pretty(&rec).unwrap_or_default().as_bytes())?;
                 let _ = std::fs::remove_file(s.dir.join("stage.wall"));
+                let _ = std::fs::remove_file(s.dir.join("stage.by"));
                 obs.line(&format!("{}: done in {:.1} min", s.name, wall / 60.0));
                 finished.push(s.name.clone());
             }
@@ -644,10 +727,14 @@ fn with_wall_heartbeat<T>(s: &Stage, base: f64, t0: std::time::Instant, f: impl 
     let (done, wait) = std::sync::mpsc::channel::<()>();
     std::thread::scope(|scope| {
         scope.spawn(move || {
+            let mut by_written = false;
             while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = wait.recv_timeout(WALL_HEARTBEAT) {
                 // The stage makes its folder itself; before that there is nothing to lose.
                 if s.dir.exists() {
                     let _ = write_atomic(&s.dir.join("stage.wall"), format!("{}", base + t0.elapsed().as_secs_f64()).as_bytes());
+                    if !by_written {
+                        by_written = write_atomic(&s.dir.join("stage.by"), serde_json::to_string(&RunningBy::this()).unwrap_or_default().as_bytes()).is_ok();
+                    }
                 }
             }
         });
@@ -657,8 +744,27 @@ fn with_wall_heartbeat<T>(s: &Stage, base: f64, t0: std::time::Instant, f: impl 
     })
 }
 
+/// `stage.by`: the build and machine of the command running a stage, written as it
+/// starts, so that a report written by another process can say who ran its episodes.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunningBy {
+    pub git_revision: String,
+    pub machine: String,
+}
+
+impl RunningBy {
+    fn this() -> RunningBy {
+        RunningBy { git_revision: env!("MJDRIVE_GIT_REV").into(), machine: crate::perf::machine() }
+    }
+}
+
+/// Who runs (or last ran) stage `s`: its `stage.by`, or this build on this machine.
+pub(crate) fn running_by(s: &Stage) -> RunningBy {
+    std::fs::read_to_string(s.dir.join("stage.by")).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_else(RunningBy::this)
+}
+
 /// Wall seconds earlier commands spent on a stage that did not finish.
-fn spent(s: &Stage) -> f64 {
+pub(crate) fn spent(s: &Stage) -> f64 {
     std::fs::read_to_string(s.dir.join("stage.wall")).ok().and_then(|t| t.trim().parse().ok()).unwrap_or(0.0)
 }
 

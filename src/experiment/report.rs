@@ -182,6 +182,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         match &st {
             State::Done(r) => {
                 let _ = writeln!(stages_csv, "{},done,{},{:.0},{},\"{}\"", s.name, s.hash, r.wall_s, r.git_revision, r.machine);
+                remove_partial(&super::partial_dir(cfg, s))?;
                 copy_into(&s.dir.join("stage.json"), &dir.join(rel).join("stage.json"))?;
                 for f in super::archived_files(&s.work) {
                     if s.dir.join(f).exists() {
@@ -191,6 +192,9 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
             }
             State::Started => {
                 let _ = writeln!(stages_csv, "{},started,{},,,", s.name, s.hash);
+                if matches!(s.work, Work::Bench { .. }) {
+                    archive_partial(cfg, s)?;
+                }
             }
             State::Pending => {
                 let _ = writeln!(stages_csv, "{},pending,{},,,", s.name, s.hash);
@@ -199,6 +203,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         states.push(st);
     }
     write_atomic(&dir.join("stages.csv"), stages_csv.as_bytes())?;
+    let _ = std::fs::remove_dir(dir.join("partial"));
     let done = |name: &str| plan.stages.iter().zip(&states).any(|(s, st)| s.name == name && matches!(st, State::Done(_)));
     let walls: Vec<(&super::Stage, f64)> = plan.stages.iter().zip(&states).filter_map(|(s, st)| if let State::Done(r) = st { Some((s, r.wall_s)) } else { None }).collect();
     let spent_h: f64 = walls.iter().map(|w| w.1).sum::<f64>() / 3600.0;
@@ -485,6 +490,13 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "- `experiment.toml`: the config (hash `{config_hash}`); `stages.csv`: every stage's key hash, wall time, git revision and machine; `<stage>/stage.json`: the full key of each finished stage.");
     let _ = writeln!(md, "- `bench/<model>/<condition>/r<k>/results.json`: each benchmark run's results with its provenance (git revision, suite fingerprint, MuJoCo, libtorch, machine, model file hashes); the frame logs stay in the experiment folder.");
     let _ = writeln!(md, "- `train/<model>/run<k>/`: `model.json` (variant, config, data), `log.csv`, `validation.csv`, `best.json`, `loss.png`; `data/`: `collect.json` and `stats.json`; `depth/`: the estimator's log and evaluation.");
+    let carried = carried_stages(plan)?;
+    if !carried.is_empty() {
+        let _ = writeln!(md, "- Stages finished after a machine was cut off mid-stage (a session's end), from the episodes it had finished, kept in the report (`partial/`) and carried to the next machine: {}. The stage table names the machine that finished each; every episode is seeded by itself, so the carried ones are those the finishing machine would have driven. Their frame logs stayed on the lost machine, so these runs' trajectory pages lack the carried episodes.", carried.join("; "));
+    }
+    if dir.join("partial").exists() {
+        let _ = writeln!(md, "- `partial/<stage>/`: the finished episodes of a benchmark stage still running when this report was written, which `bench experiment` carries to a machine without the experiment folder.");
+    }
     let half = half_precision_drives(plan, dir)?;
     if !half.is_empty() {
         let _ = writeln!(md, "- Weights: each benchmark of a trained model drove its training run's float32 `best.ot`, except {}, which drove the half-precision copy kept in `models/` (restored on a machine without the training folder, `experiment::restore`). The two copies round the network's outputs differently and the closed loop amplifies that, so such a run differs from one of the float32 checkpoint by more than its traffic. The FNV-1a of the file each run drove is in its `results.json`.", prose_list(&half));
@@ -511,6 +523,78 @@ fn half_precision_drives(plan: &Plan, dir: &Path) -> Result<Vec<String>, Experim
         }
     }
     Ok(stages)
+}
+
+/// Archives what a started benchmark stage has finished (`super::partial_dir`), with the
+/// revision and machine that ran each part. Reads the episodes as whole lines: the stage
+/// may be running in another process, appending to them.
+fn archive_partial(cfg: &ExperimentConfig, s: &super::Stage) -> Result<(), ExperimentError> {
+    let ep = s.dir.join("episodes.jsonl");
+    let lines = super::whole_lines(&ep)?;
+    let a = super::partial_dir(cfg, s);
+    if lines.is_empty() || !s.dir.join("run.json").exists() {
+        return Ok(());
+    }
+    for (i, l) in lines.lines().enumerate() {
+        serde_json::from_str::<EpisodeRecord>(l).map_err(|e| super::stage_err(&s.name, format!("{} line {}: {e}", ep.display(), i + 1)))?;
+    }
+    let n = lines.lines().count();
+    let mut parts = match std::fs::read_to_string(s.dir.join(super::CARRIED)) {
+        Ok(t) => serde_json::from_str::<super::Carried>(&t).map_err(|e| super::stage_err(&s.name, format!("{}: {e}", s.dir.join(super::CARRIED).display())))?.parts,
+        Err(_) => vec![],
+    };
+    let before: usize = parts.iter().map(|p| p.episodes).sum();
+    if n > before {
+        let by = super::running_by(s);
+        parts.push(super::CarriedPart { episodes: n - before, git_revision: by.git_revision, machine: by.machine });
+    }
+    let c = super::Carried { stage: s.name.clone(), hash: s.hash.clone(), wall_s: super::spent(s), parts };
+    copy_into(&s.dir.join("run.json"), &a.join("run.json"))?;
+    write_atomic(&a.join("episodes.jsonl"), lines.as_bytes())?;
+    write_atomic(&a.join(super::CARRIED), serde_json::to_string_pretty(&c).unwrap_or_default().as_bytes())?;
+    Ok(())
+}
+
+/// Removes a finished stage's partial archive and the folders it leaves empty.
+fn remove_partial(a: &Path) -> Result<(), ExperimentError> {
+    if !a.exists() {
+        return Ok(());
+    }
+    std::fs::remove_dir_all(a).map_err(|e| ExperimentError::Config(format!("{}: {e}", a.display())))?;
+    let mut p = a.parent();
+    while let Some(d) = p {
+        if std::fs::remove_dir(d).is_err() || d.file_name().is_some_and(|n| n == "partial") {
+            break;
+        }
+        p = d.parent();
+    }
+    Ok(())
+}
+
+/// The finished stages that were carried from a machine cut off mid-stage, each with
+/// who drove its carried episodes.
+fn carried_stages(plan: &Plan) -> Result<Vec<String>, ExperimentError> {
+    let mut v = vec![];
+    for s in &plan.stages {
+        let p = s.dir.join(super::CARRIED);
+        if !matches!(state(s)?, State::Done(_)) || !p.exists() {
+            continue;
+        }
+        let t = std::fs::read_to_string(&p).map_err(|e| ExperimentError::Config(format!("{}: {e}", p.display())))?;
+        let c: super::Carried = serde_json::from_str(&t).map_err(|e| super::stage_err(&s.name, format!("{}: {e}", p.display())))?;
+        let parts: Vec<String> = c.parts.iter().map(|p| format!("{} by mjdrive `{}` on {}", count(p.episodes, "episode"), short_rev(&p.git_revision), p.machine)).collect();
+        v.push(format!("`{}` ({} first)", s.name, prose_list(&parts)));
+    }
+    Ok(v)
+}
+
+/// `1 episode`, `2 episodes`.
+fn count(n: usize, noun: &str) -> String {
+    if n == 1 { format!("1 {noun}") } else { format!("{n} {noun}s") }
+}
+
+fn short_rev(rev: &str) -> &str {
+    rev.get(..7).unwrap_or(rev)
 }
 
 /// `a`, `a and b`, `a, b and c`: a list as a sentence names it.
