@@ -85,13 +85,37 @@ fn control(i: usize) -> Control {
     Control { steer: 0.05 * ((i as f32) * 0.2).sin(), throttle: 0.4, brake: 0.0 }
 }
 
+/// The machine in words, as provenance: CPU model, the vector instruction set libtorch
+/// picks its kernels by, cores, architecture. The instruction set is named because a
+/// model name alone does not tell two CPU kinds apart that drive a learned agent apart
+/// (two "AMD EPYC" machines, one with AVX-512 and one without, gave the committed EF
+/// model other trajectories).
 pub fn machine() -> String {
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
-        .unwrap_or_else(|| "unknown CPU".into());
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |name: &str| info.lines().find(|l| l.split(':').next().is_some_and(|k| k.trim() == name)).map(|l| l.split_once(':').map_or("", |x| x.1).trim().to_string());
+    let cpu = field("model name").unwrap_or_else(|| "unknown CPU".into());
+    let flags = field("flags").unwrap_or_default();
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    format!("{cpu}, {cores} cores available, {}", std::env::consts::ARCH)
+    match vector_isa(&flags.split_whitespace().collect::<Vec<_>>()) {
+        Some(isa) => format!("{cpu} ({isa}), {cores} cores available, {}", std::env::consts::ARCH),
+        None => format!("{cpu}, {cores} cores available, {}", std::env::consts::ARCH),
+    }
+}
+
+/// The widest of ATen's CPU capabilities (AVX-512 needs F, BW, VL and DQ; then AVX2)
+/// that the CPU flags allow, with AMX named apart, which oneDNN uses when present.
+fn vector_isa(flags: &[&str]) -> Option<&'static str> {
+    let has = |f: &str| flags.contains(&f);
+    let avx512 = ["avx512f", "avx512bw", "avx512vl", "avx512dq"].iter().all(|f| has(f));
+    if avx512 && has("amx_tile") {
+        Some("AVX-512, AMX")
+    } else if avx512 {
+        Some("AVX-512")
+    } else if has("avx2") && has("fma") {
+        Some("AVX2")
+    } else {
+        None
+    }
 }
 
 /// Options of the learning figures.
@@ -325,5 +349,22 @@ impl PerfReport {
         }
         s.push_str(&format!("depth estimator ({} parameters): training {:.1} samples/s at batch 32, batch-1 inference {:.2} ms\n", self.depth_parameters, self.depth_train_samples_per_s, self.depth_infer_ms));
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::vector_isa;
+
+    #[test]
+    fn the_machine_names_the_vector_instruction_set_libtorch_dispatches_on() {
+        let zen4 = "fpu sse2 avx avx2 fma avx512f avx512dq avx512cd avx512bw avx512vl avx512_bf16";
+        let zen3 = "fpu sse2 avx avx2 fma sha_ni";
+        let spr = "avx2 fma avx512f avx512dq avx512bw avx512vl amx_bf16 amx_tile amx_int8";
+        let f = |s: &str| vector_isa(&s.split_whitespace().collect::<Vec<_>>());
+        assert_eq!((f(zen4), f(zen3), f(spr)), (Some("AVX-512"), Some("AVX2"), Some("AVX-512, AMX")));
+        // AVX-512F alone is not ATen's AVX-512 capability.
+        assert_eq!(f("avx2 fma avx512f"), Some("AVX2"));
+        assert_eq!(f("sse2 sse4_2"), None);
     }
 }

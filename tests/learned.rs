@@ -709,8 +709,9 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
 /// results of this kind of CPU: a change to rendering, the network code, the driver's
 /// post-processing or the loop that moves learned driving fails here, not only one that
 /// moves the expert. libtorch picks its kernels by CPU (an Intel Xeon and an AMD EPYC
-/// sum in other orders), and the closed loop turns last-bit differences into other
-/// trajectories, so each CPU kind has its own golden file in `tests/golden/learned-ef/`
+/// sum in other orders, and so do two AMD EPYCs with and without AVX-512), and the
+/// closed loop turns last-bit differences into other trajectories, so each CPU kind has
+/// its own golden file in `tests/golden/learned-ef/`, named by CPU and instruction set,
 /// and the run must match one of them. After an intended change: `bench run` with these
 /// arguments, copy its results.json over the golden of the machine you ran it on, and
 /// delete the goldens you cannot regenerate.
