@@ -381,6 +381,7 @@ fn a_benchmark_stage_cut_off_with_its_machine_finishes_on_the_next_from_the_repo
     assert!(rd.join(stage).join("carried.json").exists());
     let report = std::fs::read_to_string(rd.join("README.md")).unwrap();
     assert!(report.contains(&format!("`{stage}` (1 episode by mjdrive `0123456` on Lost CPU, 2 cores available, x86_64 first)")), "{report}");
+    assert!(report.contains(&format!("; `{stage}` mixed CPU kinds, and a learned driver's episodes depend on the kind")), "{report}");
     assert!(!report.contains("`partial/<stage>/`"), "{report}");
 
     // A partial archive of another config's stage is not carried.

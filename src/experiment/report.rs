@@ -492,7 +492,14 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "- `train/<model>/run<k>/`: `model.json` (variant, config, data), `log.csv`, `validation.csv`, `best.json`, `loss.png`; `data/`: `collect.json` and `stats.json`; `depth/`: the estimator's log and evaluation.");
     let carried = carried_stages(plan)?;
     if !carried.is_empty() {
-        let _ = writeln!(md, "- Stages finished after a machine was cut off mid-stage (a session's end), from the episodes it had finished, kept in the report (`partial/`) and carried to the next machine: {}. The stage table names the machine that finished each; every episode is seeded by itself, so the carried ones are those the finishing machine would have driven. Their frame logs stayed on the lost machine, so these runs' trajectory pages lack the carried episodes.", carried.join("; "));
+        let list: Vec<&str> = carried.iter().map(|c| c.0.as_str()).collect();
+        let mixed: Vec<&str> = carried.iter().filter(|c| c.1).map(|c| c.0.split(' ').next().unwrap_or("")).collect();
+        let kinds = if mixed.is_empty() {
+            "each was carried between machines of one CPU kind".to_string()
+        } else {
+            format!("{} mixed CPU kinds, and a learned driver's episodes depend on the kind (README, \"The benchmark\"), so such a run is not what one machine would have driven, though every episode in it is scored under the same rules", prose_list(&mixed.iter().map(|m| m.to_string()).collect::<Vec<_>>()))
+        };
+        let _ = writeln!(md, "- Stages finished after a machine was cut off mid-stage (a session's end), from the episodes it had finished, kept in the report (`partial/`) and carried to the next machine: {}; the stage table names the machine that finished each. Every episode is seeded by itself, so on one CPU kind the carried episodes are those the finishing machine would have driven; {kinds}. Their frame logs stayed on the lost machine, so these runs' trajectory pages lack the carried episodes.", list.join("; "));
     }
     if dir.join("partial").exists() {
         let _ = writeln!(md, "- `partial/<stage>/`: the finished episodes of a benchmark stage still running when this report was written, which `bench experiment` carries to a machine without the experiment folder.");
@@ -572,18 +579,21 @@ fn remove_partial(a: &Path) -> Result<(), ExperimentError> {
 }
 
 /// The finished stages that were carried from a machine cut off mid-stage, each with
-/// who drove its carried episodes.
-fn carried_stages(plan: &Plan) -> Result<Vec<String>, ExperimentError> {
+/// who drove its carried episodes, and whether any of them ran on another machine than
+/// the one that finished it.
+fn carried_stages(plan: &Plan) -> Result<Vec<(String, bool)>, ExperimentError> {
     let mut v = vec![];
     for s in &plan.stages {
         let p = s.dir.join(super::CARRIED);
-        if !matches!(state(s)?, State::Done(_)) || !p.exists() {
+        let State::Done(finished) = state(s)? else { continue };
+        if !p.exists() {
             continue;
         }
         let t = std::fs::read_to_string(&p).map_err(|e| ExperimentError::Config(format!("{}: {e}", p.display())))?;
         let c: super::Carried = serde_json::from_str(&t).map_err(|e| super::stage_err(&s.name, format!("{}: {e}", p.display())))?;
         let parts: Vec<String> = c.parts.iter().map(|p| format!("{} by mjdrive `{}` on {}", count(p.episodes, "episode"), short_rev(&p.git_revision), p.machine)).collect();
-        v.push(format!("`{}` ({} first)", s.name, prose_list(&parts)));
+        let mixed = c.parts.iter().any(|p| p.machine != finished.machine);
+        v.push((format!("`{}` ({} first)", s.name, prose_list(&parts)), mixed));
     }
     Ok(v)
 }
