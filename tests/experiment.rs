@@ -363,7 +363,7 @@ fn a_benchmark_stage_cut_off_with_its_machine_finishes_on_the_next_from_the_repo
     let a = rd.join("partial").join(stage);
     assert_eq!(std::fs::read_to_string(a.join("episodes.jsonl")).unwrap(), format!("{first}\n"));
     let carried: mjdrive::experiment::Carried = serde_json::from_str(&std::fs::read_to_string(a.join("carried.json")).unwrap()).unwrap();
-    assert_eq!((carried.wall_s, carried.episodes(), carried.parts[0].machine.as_str()), (40.0, 1, "Lost CPU, 2 cores available, x86_64"));
+    assert_eq!((carried.wall_s, carried.episodes(), carried.parts[0].by.machine.as_str()), (40.0, 1, "Lost CPU, 2 cores available, x86_64"));
     // The running command's half line is left as it is, for it to finish.
     assert_eq!(std::fs::read_to_string(sd.join("episodes.jsonl")).unwrap(), torn);
     assert!(std::fs::read_to_string(rd.join("README.md")).unwrap().contains(&format!("- `partial/<stage>/`")));

@@ -467,8 +467,9 @@ pub struct Carried {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CarriedPart {
     pub episodes: usize,
-    pub git_revision: String,
-    pub machine: String,
+    /// Flattened, so `carried.json` names the revision and machine beside the count.
+    #[serde(flatten)]
+    pub by: RunningBy,
 }
 
 impl Carried {

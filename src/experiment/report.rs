@@ -203,7 +203,6 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         states.push(st);
     }
     write_atomic(&dir.join("stages.csv"), stages_csv.as_bytes())?;
-    let _ = std::fs::remove_dir(dir.join("partial"));
     let done = |name: &str| plan.stages.iter().zip(&states).any(|(s, st)| s.name == name && matches!(st, State::Done(_)));
     let walls: Vec<(&super::Stage, f64)> = plan.stages.iter().zip(&states).filter_map(|(s, st)| if let State::Done(r) = st { Some((s, r.wall_s)) } else { None }).collect();
     let spent_h: f64 = walls.iter().map(|w| w.1).sum::<f64>() / 3600.0;
@@ -492,12 +491,12 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "- `train/<model>/run<k>/`: `model.json` (variant, config, data), `log.csv`, `validation.csv`, `best.json`, `loss.png`; `data/`: `collect.json` and `stats.json`; `depth/`: the estimator's log and evaluation.");
     let carried = carried_stages(plan)?;
     if !carried.is_empty() {
-        let list: Vec<&str> = carried.iter().map(|c| c.0.as_str()).collect();
-        let mixed: Vec<&str> = carried.iter().filter(|c| c.1).map(|c| c.0.split(' ').next().unwrap_or("")).collect();
+        let list: Vec<&str> = carried.iter().map(|c| c.text.as_str()).collect();
+        let mixed: Vec<String> = carried.iter().filter(|c| c.mixed).map(|c| format!("`{}`", c.stage)).collect();
         let kinds = if mixed.is_empty() {
             "each was carried between machines of one CPU kind".to_string()
         } else {
-            format!("{} mixed CPU kinds, and a learned driver's episodes depend on the kind (README, \"The benchmark\"), so such a run is not what one machine would have driven, though every episode in it is scored under the same rules", prose_list(&mixed.iter().map(|m| m.to_string()).collect::<Vec<_>>()))
+            format!("{} mixed CPU kinds, and a learned driver's episodes depend on the kind (README, \"The benchmark\"), so such a run is not what one machine would have driven, though every episode in it is scored under the same rules", prose_list(&mixed))
         };
         let _ = writeln!(md, "- Stages finished after a machine was cut off mid-stage (a session's end), from the episodes it had finished, kept in the report (`partial/`) and carried to the next machine: {}; the stage table names the machine that finished each. Every episode is seeded by itself, so on one CPU kind the carried episodes are those the finishing machine would have driven; {kinds}. Their frame logs stayed on the lost machine, so these runs' trajectory pages lack the carried episodes.", list.join("; "));
     }
@@ -552,8 +551,7 @@ fn archive_partial(cfg: &ExperimentConfig, s: &super::Stage) -> Result<(), Exper
     };
     let before: usize = parts.iter().map(|p| p.episodes).sum();
     if n > before {
-        let by = super::running_by(s);
-        parts.push(super::CarriedPart { episodes: n - before, git_revision: by.git_revision, machine: by.machine });
+        parts.push(super::CarriedPart { episodes: n - before, by: super::running_by(s) });
     }
     let c = super::Carried { stage: s.name.clone(), hash: s.hash.clone(), wall_s: super::spent(s), parts };
     copy_into(&s.dir.join("run.json"), &a.join("run.json"))?;
@@ -578,10 +576,17 @@ fn remove_partial(a: &Path) -> Result<(), ExperimentError> {
     Ok(())
 }
 
-/// The finished stages that were carried from a machine cut off mid-stage, each with
-/// who drove its carried episodes, and whether any of them ran on another machine than
-/// the one that finished it.
-fn carried_stages(plan: &Plan) -> Result<Vec<(String, bool)>, ExperimentError> {
+/// A finished stage carried from a machine cut off mid-stage.
+struct CarriedStage {
+    stage: String,
+    /// The stage with who drove its carried episodes, as the provenance list names it.
+    text: String,
+    /// Whether any carried episodes ran on another machine than the one that finished it.
+    mixed: bool,
+}
+
+/// The finished stages that were carried from a machine cut off mid-stage.
+fn carried_stages(plan: &Plan) -> Result<Vec<CarriedStage>, ExperimentError> {
     let mut v = vec![];
     for s in &plan.stages {
         let p = s.dir.join(super::CARRIED);
@@ -591,9 +596,9 @@ fn carried_stages(plan: &Plan) -> Result<Vec<(String, bool)>, ExperimentError> {
         }
         let t = std::fs::read_to_string(&p).map_err(|e| ExperimentError::Config(format!("{}: {e}", p.display())))?;
         let c: super::Carried = serde_json::from_str(&t).map_err(|e| super::stage_err(&s.name, format!("{}: {e}", p.display())))?;
-        let parts: Vec<String> = c.parts.iter().map(|p| format!("{} by mjdrive `{}` on {}", count(p.episodes, "episode"), short_rev(&p.git_revision), p.machine)).collect();
-        let mixed = c.parts.iter().any(|p| p.machine != finished.machine);
-        v.push((format!("`{}` ({} first)", s.name, prose_list(&parts)), mixed));
+        let parts: Vec<String> = c.parts.iter().map(|p| format!("{} by mjdrive `{}` on {}", count(p.episodes, "episode"), short_rev(&p.by.git_revision), p.by.machine)).collect();
+        let mixed = c.parts.iter().any(|p| p.by.machine != finished.machine);
+        v.push(CarriedStage { text: format!("`{}` ({} first)", s.name, prose_list(&parts)), stage: s.name.clone(), mixed });
     }
     Ok(v)
 }
