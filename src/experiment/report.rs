@@ -259,23 +259,11 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     if several {
         let _ = writeln!(md, "Machines: {}. The simulator, the renderer and the expert give the same episodes on the machines seen so far (the expert's golden slices pass on each, and the collected data deflate to the same byte count); a learned driver does not, since libtorch's kernels differ by CPU and the closed loop amplifies the last bit (README, \"The benchmark\"), so a learned driver's benchmark stage is reproducible on its own machine's CPU kind. A model trained on one machine and benchmarked on another is still scored under the same rules.\n", machines.iter().enumerate().map(|(i, m)| format!("{} = {m}", i + 1)).collect::<Vec<_>>().join("; "));
     }
-    // What is left, priced at the mean cost of finished stages of the same kind.
-    let mut left_h = 0.0;
-    let mut unpriced = 0;
-    for (s, st) in plan.stages.iter().zip(&states) {
-        if matches!(st, State::Done(_)) {
-            continue;
-        }
-        let cost_kind = |w: &Work| if matches!(w, Work::Bench { model, .. } if model == EXPERT) { "bench-expert" } else { kind(w) };
-        let same: Vec<f64> = walls.iter().filter(|(x, _)| cost_kind(&x.work) == cost_kind(&s.work)).map(|w| w.1).collect();
-        if same.is_empty() {
-            unpriced += 1;
-        } else {
-            left_h += same.iter().sum::<f64>() / same.len() as f64 / 3600.0;
-        }
-    }
+    let left: Vec<(&Work, f64)> = plan.stages.iter().zip(&states).filter(|(_, st)| !matches!(st, State::Done(_))).map(|(s, st)| (&s.work, if matches!(st, State::Started) { super::spent(s) } else { 0.0 })).collect();
+    let done_walls: Vec<(&Work, f64)> = walls.iter().map(|(s, w)| (&s.work, *w)).collect();
+    let (left_h, unpriced) = price_left(&left, &done_walls);
     if !complete {
-        let _ = writeln!(md, "Left: {} stages, about {left_h:.1} h at the mean cost of finished stages of the same kind{}.\n", plan.stages.len() - n_done, if unpriced > 0 { format!(", plus {unpriced} of a kind not yet measured") } else { String::new() });
+        let _ = writeln!(md, "Left: {} stages, about {left_h:.1} h at the mean cost of finished stages of the same kind (a benchmark: of the same driver kind and condition where one is done), less what a started one has spent{}.\n", plan.stages.len() - n_done, if unpriced > 0 { format!(", plus {unpriced} of a kind not yet measured") } else { String::new() });
     }
 
     // Table II: V_P.
@@ -509,6 +497,36 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     }
     write_atomic(&dir.join("README.md"), md.as_bytes())?;
     Ok(())
+}
+
+/// Hours left for the unfinished stages `left` (each with the wall seconds it has spent
+/// so far), and how many of them no finished stage prices. Each is priced at the mean
+/// wall time of the finished stages of its most specific cost class that has one: a
+/// benchmark by who drives (the expert or a network) and condition, since a condition's
+/// routes and a stalling network's timeouts set its length, then by who drives alone.
+fn price_left(left: &[(&Work, f64)], done: &[(&Work, f64)]) -> (f64, usize) {
+    fn classes(w: &Work) -> Vec<String> {
+        match w {
+            Work::Bench { model, condition, .. } => {
+                let who = if model == EXPERT { "bench-expert" } else { "bench-learned" };
+                vec![format!("{who}/{condition}"), who.to_string()]
+            }
+            w => vec![kind(w).to_string()],
+        }
+    }
+    let mut hours = 0.0;
+    let mut unpriced = 0;
+    for (w, spent) in left {
+        let mean = classes(w).iter().find_map(|c| {
+            let same: Vec<f64> = done.iter().filter(|(x, _)| classes(x).contains(c)).map(|d| d.1).collect();
+            (!same.is_empty()).then(|| same.iter().sum::<f64>() / same.len() as f64)
+        });
+        match mean {
+            Some(m) => hours += (m - spent).max(0.0) / 3600.0,
+            None => unpriced += 1,
+        }
+    }
+    (hours, unpriced)
 }
 
 /// The finished benchmark stages whose driven checkpoint is the kept half-precision one
@@ -839,7 +857,8 @@ fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64
 
 #[cfg(test)]
 mod tests {
-    use super::{generalisation, prose_list};
+    use super::{generalisation, price_left, prose_list};
+    use crate::experiment::Work;
     use std::collections::BTreeMap;
 
     #[test]
@@ -881,5 +900,24 @@ mod tests {
         assert_eq!(l(&["`a`"]), "`a`");
         assert_eq!(l(&["`a`", "`b`"]), "`a` and `b`");
         assert_eq!(l(&["`a`", "`b`", "`c`"]), "`a`, `b` and `c`");
+    }
+
+    #[test]
+    fn what_is_left_is_priced_by_the_same_driver_kind_and_condition() {
+        let bench = |model: &str, condition: &str| Work::Bench { model: model.into(), condition: condition.into(), repeat: 0, tasks: None, episodes_limit: None, avoid_stopping: false };
+        let train = Work::Train { model: "rgb".into(), run: 0 };
+        let (nw_ef, nw_rgb, tr_rgb, tr_expert) = (bench("ef", "new-town-weather"), bench("rgb", "new-town-weather"), bench("rgb", "training"), bench("expert", "training"));
+        let done = [(&nw_ef, 1800.0), (&nw_rgb, 3600.0), (&tr_rgb, 3.0 * 3600.0), (&tr_expert, 360.0), (&train, 7200.0)];
+        let (d_nw, d_tr, d_nt, expert_nw, collect) = (bench("d", "new-town-weather"), bench("d", "training"), bench("d", "new-town"), bench("expert", "new-town-weather"), Work::Collect);
+        // A network's benchmark in a measured condition: that condition's mean.
+        assert_eq!(price_left(&[(&d_nw, 0.0)], &done), (0.75, 0));
+        assert_eq!(price_left(&[(&d_tr, 0.0)], &done), (3.0, 0));
+        // Started: less what it has spent, never below nothing.
+        assert_eq!(price_left(&[(&d_tr, 3600.0)], &done), (2.0, 0));
+        assert_eq!(price_left(&[(&d_tr, 4.0 * 3600.0)], &done), (0.0, 0));
+        // An unmeasured condition: every network benchmark's mean; the expert apart.
+        assert_eq!(price_left(&[(&d_nt, 0.0)], &done), ((1800.0 + 3600.0 + 3.0 * 3600.0) / 3.0 / 3600.0, 0));
+        assert_eq!(price_left(&[(&expert_nw, 0.0)], &done), (0.1, 0));
+        assert_eq!(price_left(&[(&train, 0.0), (&collect, 0.0)], &done), (2.0, 1));
     }
 }
