@@ -156,7 +156,7 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     // The report: tables next to the paper's numbers, provenance copied, plots.
     let rd = d.join("report");
     let report = std::fs::read_to_string(rd.join("README.md")).unwrap();
-    for part in ["## Table II", "## Table III", "## Table IV", "## Table V", "### new-town-weather", "### training", "| EF | 1 |", "(paper 97.3 ± 2.3)", "| Expert | 1 | ", "## The released agent's restart rule", "| EF | training | protocol | 2 |", "| EF | training | + avoid_stopping | 1 |", "## Discussion", "**From training to new-town-weather**", "| model | ours, training | ours, new-town-weather |", "## Provenance", "(`skip_waiting`)", "stall (time out under 10% of the route) in ", "of their 2 new-town-weather episodes."] {
+    for part in ["## Table II", "## Table III", "## Table IV", "## Table V", "### new-town-weather", "### training", "| EF | 1 |", "(paper 97.3 ± 2.3)", "| Expert | 1 | ", "## The released agent's restart rule", "| EF | training | protocol | 2 |", "| EF | training | + avoid_stopping | 1 |", "### Success per weather", " of 1) |", "1 episode per task and repeat: one run", "## Discussion", "**From training to new-town-weather**", "| model | ours, training | ours, new-town-weather |", "## Provenance", "(`skip_waiting`)", "stall (time out under 10% of the route) in ", "of their 2 new-town-weather episodes."] {
         assert!(report.contains(part), "no '{part}' in\n{report}");
     }
     assert!(!report.contains("PARTIAL"), "{report}");

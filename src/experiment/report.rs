@@ -52,6 +52,8 @@ struct Pooled {
     stalled: usize,
     /// Mean share of the route covered, over all episodes.
     completion: f64,
+    /// Per weather id: episodes and successes, over all tasks and repeats.
+    per_weather: BTreeMap<u32, (usize, usize)>,
 }
 
 impl Pooled {
@@ -116,7 +118,13 @@ fn pooled(model: &str, condition: &str, restart: bool, plan: &Plan) -> Result<Op
         .collect();
     let stalled = recs.iter().filter(|r| r.ending == "timeout" && r.completion < 0.1).count();
     let completion = recs.iter().map(|r| r.completion).sum::<f64>() / recs.len() as f64;
-    Ok(Some(Pooled { repeats, tasks, per_repeat_mean, episodes: recs.len(), stalled, completion }))
+    let mut per_weather: BTreeMap<u32, (usize, usize)> = BTreeMap::new();
+    for r in &recs {
+        let w = per_weather.entry(r.id.weather).or_default();
+        w.0 += 1;
+        w.1 += usize::from(r.success);
+    }
+    Ok(Some(Pooled { repeats, tasks, per_repeat_mean, episodes: recs.len(), stalled, completion, per_weather }))
 }
 
 /// A small CSV with a header, as a list of column -> value maps.
@@ -299,9 +307,14 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         }
     }
     let _ = writeln!(md, "## Table III: success rate (%) per task and condition\n");
-    let _ = writeln!(md, "Ours: mean ± standard deviation over the benchmark repeats done (no ± with one repeat); paper: mean ± std over its three runs. Each cell of ours is 50 episodes per repeat (25 pairs x 2 weathers), so one run's binomial standard error is up to 7 points per task.\n");
+    let _ = writeln!(md, "Ours: mean ± standard deviation over the benchmark repeats done (no ± with one repeat); paper: mean ± std over its three runs. Each cell of ours is the suite's pairs of one task times the condition's weathers per repeat (the count is under each condition), so one run has a binomial standard error of up to 50/sqrt(n) points per task.\n");
     for c in &conditions {
-        let _ = writeln!(md, "### {c}\n\n| model | repeats | {} | all tasks |\n|---|---|{}---|", Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "), "---|".repeat(Task::ALL.len()));
+        let _ = writeln!(md, "### {c}\n");
+        let per_cell = models_of(c).iter().filter_map(|m| pooled_all.get(&(m.clone(), c.clone()))).flat_map(|p| p.tasks.iter().map(|t| t.episodes / p.repeats.len().max(1))).max();
+        if let Some(n) = per_cell.filter(|&n| n > 0) {
+            let _ = writeln!(md, "{} per task and repeat: one run's binomial standard error is up to {:.0} points per task.\n", count(n, "episode"), 50.0 / (n as f64).sqrt());
+        }
+        let _ = writeln!(md, "| model | repeats | {} | all tasks |\n|---|---|{}---|", Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "), "---|".repeat(Task::ALL.len()));
         for m in models_of(c) {
             let pn = paper_name(&m);
             let p = pooled_all.get(&(m.clone(), c.clone()));
@@ -321,6 +334,9 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         }
         let _ = writeln!(md);
     }
+
+    let by_weather: Vec<(String, String, &BTreeMap<u32, (usize, usize)>)> = conditions.iter().flat_map(|c| models_of(c).into_iter().filter_map(|m| pooled_all.get(&(m.clone(), c.clone())).map(|p| (c.clone(), paper_name(&m), &p.per_weather)))).collect();
+    md.push_str(&weather_table(&by_weather));
 
     // Table IV: infractions, new town and weather, dynamic navigation.
     let headline = cfg.benchmark.first().map(|b| b.condition.clone()).unwrap_or_default();
@@ -497,6 +513,28 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     }
     write_atomic(&dir.join("README.md"), md.as_bytes())?;
     Ok(())
+}
+
+/// Success per weather (%, over the tasks and repeats done), a table per condition:
+/// a weather that one model fails in shows here and is averaged away in Table III. Rows:
+/// (condition, model name, episodes and successes per weather id).
+fn weather_table(rows: &[(String, String, &BTreeMap<u32, (usize, usize)>)]) -> String {
+    let mut s = String::new();
+    if rows.is_empty() {
+        return s;
+    }
+    let _ = writeln!(s, "### Success per weather\n\nOver the four tasks and the repeats done (%, successes of episodes).\n");
+    for c in unique(rows.iter().map(|r| r.0.as_str())) {
+        let weathers: Vec<u32> = unique(rows.iter().filter(|r| r.0 == c).flat_map(|r| r.2.keys().copied()).collect::<std::collections::BTreeSet<u32>>());
+        let name = |w: u32| crate::world::weather::Weather::by_id(w).map_or(format!("weather {w}"), |x| format!("{w} {}", x.name));
+        let _ = writeln!(s, "| {c} | {} |\n|---|{}", weathers.iter().map(|&w| name(w)).collect::<Vec<_>>().join(" | "), "---|".repeat(weathers.len()));
+        for (_, model, per) in rows.iter().filter(|r| r.0 == c) {
+            let cells: Vec<String> = weathers.iter().map(|w| per.get(w).filter(|x| x.0 > 0).map_or("–".into(), |&(n, k)| format!("{:.1} ({k} of {n})", 100.0 * k as f64 / n as f64))).collect();
+            let _ = writeln!(s, "| {model} | {} |", cells.join(" | "));
+        }
+        let _ = writeln!(s);
+    }
+    s
 }
 
 /// Hours left for the unfinished stages `left` (each with the wall seconds it has spent
@@ -857,7 +895,7 @@ fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64
 
 #[cfg(test)]
 mod tests {
-    use super::{generalisation, price_left, prose_list};
+    use super::{generalisation, price_left, prose_list, weather_table};
     use crate::experiment::Work;
     use std::collections::BTreeMap;
 
@@ -919,5 +957,23 @@ mod tests {
         assert_eq!(price_left(&[(&d_nt, 0.0)], &done), ((1800.0 + 3600.0 + 3.0 * 3600.0) / 3.0 / 3600.0, 0));
         assert_eq!(price_left(&[(&expert_nw, 0.0)], &done), (0.1, 0));
         assert_eq!(price_left(&[(&train, 0.0), (&collect, 0.0)], &done), (2.0, 1));
+    }
+
+    #[test]
+    fn success_is_tabled_per_weather_so_one_failing_weather_shows() {
+        let rgb_tr = BTreeMap::from([(1, (100, 28)), (3, (100, 29)), (6, (100, 11)), (8, (100, 28))]);
+        let expert_tr = BTreeMap::from([(1, (100, 100)), (3, (100, 100)), (6, (100, 100)), (8, (100, 100))]);
+        let rgb_nw = BTreeMap::from([(4, (100, 34)), (14, (100, 28))]);
+        let d_nw = BTreeMap::from([(4, (100, 0))]);
+        let rows = vec![("training".to_string(), "Expert".to_string(), &expert_tr), ("training".to_string(), "RGB".to_string(), &rgb_tr), ("new-town-weather".to_string(), "RGB".to_string(), &rgb_nw), ("new-town-weather".to_string(), "D".to_string(), &d_nw)];
+        let s = weather_table(&rows);
+        assert!(s.contains("| training | 1 clear noon | 3 clear after rain | 6 heavy rain noon | 8 clear sunset |\n|---|---|---|---|---|"), "{s}");
+        assert!(s.contains("| RGB | 28.0 (28 of 100) | 29.0 (29 of 100) | 11.0 (11 of 100) | 28.0 (28 of 100) |"), "{s}");
+        assert!(s.contains("| Expert | 100.0 (100 of 100) |"), "{s}");
+        // The conditions in their first order; a weather a model has no episodes in: a dash.
+        assert!(s.find("| training |") < s.find("| new-town-weather |"), "{s}");
+        assert!(s.contains("| new-town-weather | 4 wet cloudy noon | 14 soft rainy sunset |"), "{s}");
+        assert!(s.contains("| D | 0.0 (0 of 100) | – |"), "{s}");
+        assert_eq!(weather_table(&[]), "");
     }
 }
