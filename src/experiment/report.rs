@@ -525,7 +525,7 @@ fn weather_table(rows: &[(String, String, &BTreeMap<u32, (usize, usize)>)]) -> S
     }
     let _ = writeln!(s, "### Success per weather\n\nOver the four tasks and the repeats done (%, successes of episodes).\n");
     for c in unique(rows.iter().map(|r| r.0.as_str())) {
-        let weathers: Vec<u32> = unique(rows.iter().filter(|r| r.0 == c).flat_map(|r| r.2.keys().copied()).collect::<std::collections::BTreeSet<u32>>());
+        let weathers: Vec<u32> = rows.iter().filter(|r| r.0 == c).flat_map(|r| r.2.keys().copied()).collect::<std::collections::BTreeSet<u32>>().into_iter().collect();
         let name = |w: u32| crate::world::weather::Weather::by_id(w).map_or(format!("weather {w}"), |x| format!("{w} {}", x.name));
         let _ = writeln!(s, "| {c} | {} |\n|---|{}", weathers.iter().map(|&w| name(w)).collect::<Vec<_>>().join(" | "), "---|".repeat(weathers.len()));
         for (_, model, per) in rows.iter().filter(|r| r.0 == c) {
