@@ -28,7 +28,8 @@ while true; do
   next=$("$B" experiment "$CFG" --out "$OUT" --status | grep -v "restored from" | grep -v " done " | head -1 | awk '{print $1}')
   [ -z "$next" ] && break
   echo "start $next $(date -u +%FT%TZ)"
-  "$B" experiment "$CFG" --out "$OUT" --only "$next" &
+  # --only is a prefix: one stage, or bench/.../navigation would take -dynamic with it.
+  "$B" experiment "$CFG" --out "$OUT" --only "$next" --stages 1 &
   pid=$!
   t=0
   while kill -0 $pid 2>/dev/null; do

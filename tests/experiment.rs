@@ -86,6 +86,13 @@ tasks = ["straight"]
 episodes_limit = 1
 avoid_stopping = true
 
+[[benchmark]]
+condition = "training"
+models = ["expert"]
+tasks = ["straight", "one-turn"]
+episodes_limit = 1
+stage_per_task = true
+
 [report]
 dir = "{d}/report"
 models = ["ef"]
@@ -114,7 +121,7 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     // Each model's headline benchmark right after its training; the depth estimator
     // right before the first estimated-depth model; further conditions and repeats last.
     let names: Vec<String> = status(&cfg, &out).into_iter().map(|s| s.0).collect();
-    assert_eq!(names, ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "depth", "train/est-d/run0", "bench/est-d/new-town-weather/r0", "bench/ef/training/r0", "bench/ef/training/r1", "bench/ef+avoid-stopping/training/r0"]);
+    assert_eq!(names, ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "depth", "train/est-d/run0", "bench/est-d/new-town-weather/r0", "bench/ef/training/r0", "bench/ef/training/r1", "bench/ef+avoid-stopping/training/r0", "bench/expert/training/r0/straight", "bench/expert/training/r0/one-turn"]);
     assert!(status(&cfg, &out).iter().all(|s| s.1 == "pending"));
 
     // A stage whose input is not done is refused, not run on nothing.
@@ -126,7 +133,7 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     let st = status(&cfg, &out);
     assert_eq!(st.iter().filter(|s| s.1 == "done").map(|s| s.0.as_str()).collect::<Vec<_>>(), ["collect", "bench/expert/new-town-weather/r0"]);
     let report = std::fs::read_to_string(d.join("report/README.md")).unwrap();
-    assert!(report.contains("PARTIAL: 2 of 10 stages are done"), "{report}");
+    assert!(report.contains("PARTIAL: 2 of 12 stages are done"), "{report}");
     ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]));
     assert!(status(&cfg, &out).iter().all(|s| s.1 == "done"));
 
@@ -165,6 +172,21 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     }
     let copied = mjdrive::bench::report::load(&rd.join("bench/ef/new-town-weather/r0")).unwrap();
     assert_eq!(copied, res);
+
+    // A stage per task: each task's episodes in a run folder of their own, and the
+    // report pools the repeat only while every piece of it is done.
+    let piece = mjdrive::bench::report::load(&out.join("bench/expert/training/r0/one-turn")).unwrap();
+    assert_eq!(piece.results.iter().map(|r| (r.task.name(), r.episodes)).collect::<Vec<_>>(), [("one-turn", 1)]);
+    let training_rows = |report: &str| report.split("### training").nth(1).unwrap().split("###").next().unwrap().to_string();
+    assert!(training_rows(&report).contains("| Expert | 1 | "), "{report}");
+    std::fs::remove_file(out.join("bench/expert/training/r0/one-turn/stage.json")).unwrap();
+    std::fs::remove_dir_all(rd.join("bench/expert/training/r0/one-turn")).unwrap();
+    ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--report"]));
+    let half_done = std::fs::read_to_string(rd.join("README.md")).unwrap();
+    assert!(training_rows(&half_done).contains("| Expert | 0 | – | – | – | – | – |"), "{half_done}");
+    let resumed = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]));
+    assert!(resumed.contains("1 stage(s) done now"), "{resumed}");
+    assert!(training_rows(&std::fs::read_to_string(rd.join("README.md")).unwrap()).contains("| Expert | 1 | "));
 
     // The kept model: half the size, and it drives as a `cil:` folder.
     let full = std::fs::metadata(out.join("train/ef/run0/best.ot")).unwrap().len();

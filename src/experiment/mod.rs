@@ -153,6 +153,13 @@ pub struct BenchPlan {
     /// runs of the same repeats.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub avoid_stopping: bool,
+    /// A stage per task instead of one per repeat (`bench/MODEL/CONDITION/rK/TASK`):
+    /// Town 1's routes make a training-condition run of a driver that times out about
+    /// four hours, over the two a stage may take. The episodes are the same either way
+    /// (each is seeded by its own id); the report pools a repeat once all its tasks are
+    /// done.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub stage_per_task: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -222,6 +229,7 @@ impl ExperimentConfig {
             return Err(format!("report.models: '{m}' is not trained (train.models)"));
         }
         let suite = Suite::resolve(&self.suite).map_err(|e| format!("suite: {e}"))?;
+        let mut split = std::collections::BTreeMap::new();
         for (i, b) in self.benchmark.iter().enumerate() {
             suite.condition(&b.condition).map_err(|e| format!("benchmark[{i}].condition: {e}"))?;
             RunConfig::new(&suite, &self.suite, &b.condition, b.tasks.as_deref(), 1, EXPERT, b.episodes_limit, None).map_err(|e| format!("benchmark[{i}]: {e}"))?;
@@ -233,6 +241,17 @@ impl ExperimentConfig {
             }
             if b.avoid_stopping && b.models.iter().any(|m| m == EXPERT) {
                 return Err(format!("benchmark[{i}].avoid_stopping: '{EXPERT}' has no speed branch for the rule to read (list learned models only)"));
+            }
+            for m in &b.models {
+                for r in 0..b.repeats {
+                    let k = (m.as_str(), b.condition.as_str(), b.avoid_stopping, r);
+                    if split.insert(k, b.stage_per_task).is_some_and(|was| was != b.stage_per_task) {
+                        return Err(format!("benchmark[{i}].stage_per_task: '{m}' on {} repeat {r} is planned both whole and per task in another block", b.condition));
+                    }
+                }
+            }
+            if b.stage_per_task && i == 0 {
+                return Err("benchmark[0].stage_per_task: the headline's trajectory pages read one run folder per repeat (split a later block)".into());
             }
         }
         Ok(())
@@ -312,29 +331,48 @@ impl Plan {
         let base = TrainConfig::load(&cfg.train.config).map_err(|e| ExperimentError::Config(format!("train.config: {e}")))?;
         let mut train_cfgs = vec![];
         let mut trained: std::collections::BTreeMap<String, Vec<String>> = Default::default();
-        let bench_stage = |model: &str, b: &BenchPlan, repeat: u32, trained: &[String]| {
+        // One stage per repeat, or per repeat and task (`stage_per_task`). A whole stage's
+        // key has no `tasks` unless its block names some, so the hashes of the runs
+        // already done stay as they were before stages could be split.
+        let bench_stages = |model: &str, b: &BenchPlan, repeat: u32, trained: &[String]| -> Vec<Stage> {
             let condition = &b.condition;
-            let mut key = serde_json::json!({
-                "model": model, "trained": trained, "condition": condition, "repeat": repeat,
-                "suite": cfg.suite, "suite_hash": suite.fingerprint(), "shadows": cfg.shadows,
-            });
-            if b.tasks.is_some() || b.episodes_limit.is_some() {
-                key["tasks"] = serde_json::json!(b.tasks);
-                key["episodes_limit"] = serde_json::json!(b.episodes_limit);
-            }
-            if b.avoid_stopping {
-                key["avoid_stopping"] = serde_json::json!(true);
-            }
-            let driver = driver_label(model, b.avoid_stopping);
-            let rel = Path::new("bench").join(&driver).join(condition).join(format!("r{repeat}"));
-            let work = Work::Bench { model: model.into(), condition: condition.clone(), repeat, tasks: b.tasks.clone(), episodes_limit: b.episodes_limit, avoid_stopping: b.avoid_stopping };
-            Stage { name: format!("bench/{driver}/{condition}/r{repeat}"), dir: out.join(&rel), rel, work, hash: hash_of(&key), key }
+            let pieces: Vec<Option<Vec<String>>> = if b.stage_per_task {
+                let all: Vec<String> = b.tasks.clone().unwrap_or_else(|| suite.tasks.iter().map(|t| t.name().to_string()).collect());
+                all.into_iter().map(|t| Some(vec![t])).collect()
+            } else {
+                vec![b.tasks.clone()]
+            };
+            pieces
+                .into_iter()
+                .map(|tasks| {
+                    let mut key = serde_json::json!({
+                        "model": model, "trained": trained, "condition": condition, "repeat": repeat,
+                        "suite": cfg.suite, "suite_hash": suite.fingerprint(), "shadows": cfg.shadows,
+                    });
+                    if tasks.is_some() || b.episodes_limit.is_some() {
+                        key["tasks"] = serde_json::json!(tasks);
+                        key["episodes_limit"] = serde_json::json!(b.episodes_limit);
+                    }
+                    if b.avoid_stopping {
+                        key["avoid_stopping"] = serde_json::json!(true);
+                    }
+                    let driver = driver_label(model, b.avoid_stopping);
+                    let mut rel = Path::new("bench").join(&driver).join(condition).join(format!("r{repeat}"));
+                    let mut name = format!("bench/{driver}/{condition}/r{repeat}");
+                    if let (true, Some([t])) = (b.stage_per_task, tasks.as_deref()) {
+                        rel = rel.join(t);
+                        name = format!("{name}/{t}");
+                    }
+                    let work = Work::Bench { model: model.into(), condition: condition.clone(), repeat, tasks, episodes_limit: b.episodes_limit, avoid_stopping: b.avoid_stopping };
+                    Stage { name, dir: out.join(&rel), rel, work, hash: hash_of(&key), key }
+                })
+                .collect()
         };
         let headline = cfg.benchmark.first();
         // The expert needs no training: its headline run first (seconds).
         if let Some(h) = headline.filter(|h| h.models.iter().any(|m| m == EXPERT)) {
             for r in 0..h.repeats {
-                stages.push(bench_stage(EXPERT, h, r, &[]));
+                stages.extend(bench_stages(EXPERT, h, r, &[]));
             }
         }
         let mut depth_pending = depth_stage;
@@ -361,7 +399,7 @@ impl Plan {
             }
             if let Some(h) = headline.filter(|h| h.models.contains(m)) {
                 for r in 0..h.repeats {
-                    stages.push(bench_stage(m, h, r, &hashes));
+                    stages.extend(bench_stages(m, h, r, &hashes));
                 }
             }
             trained.insert(m.clone(), hashes);
@@ -372,9 +410,10 @@ impl Plan {
         for b in cfg.benchmark.iter().skip(1) {
             for r in 0..b.repeats {
                 for m in &b.models {
-                    let s = bench_stage(m, b, r, trained.get(m).map_or(&[][..], |v| &v[..]));
-                    if !stages.iter().any(|x| x.name == s.name) {
-                        stages.push(s);
+                    for s in bench_stages(m, b, r, trained.get(m).map_or(&[][..], |v| &v[..])) {
+                        if !stages.iter().any(|x| x.name == s.name) {
+                            stages.push(s);
+                        }
                     }
                 }
             }
@@ -856,7 +895,7 @@ mod tests {
     fn the_paper_cpu_plan_benchmarks_each_model_right_after_its_training() {
         let p = Plan::new(&paper_cpu(), Path::new("x")).unwrap();
         let names: Vec<&str> = p.stages.iter().map(|s| s.name.as_str()).collect();
-        assert_eq!(names.len(), 29);
+        assert_eq!(names.len(), 32);
         assert_eq!(names[..5], ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "train/rgb/run0"]);
         let depth = names.iter().position(|n| *n == "depth").unwrap();
         assert_eq!(names[depth + 1], "train/est-d/run0");
@@ -867,7 +906,7 @@ mod tests {
         let mut hashes: Vec<&str> = p.stages.iter().map(|s| s.hash.as_str()).collect();
         hashes.sort();
         hashes.dedup();
-        assert_eq!(hashes.len(), 29);
+        assert_eq!(hashes.len(), 32);
         // No key holds where the repository is: a checkout elsewhere (CI's clean clone)
         // must compute the same hashes to continue from the committed report.
         let root = crate::store::repo_root().canonicalize().unwrap();
@@ -886,12 +925,36 @@ mod tests {
         // Moving a block in the config reorders its stages without making them stale.
         assert_eq!(p.stage("bench/ef/new-town-weather/r1").unwrap().hash, "4ee2926dd1c75868");
         assert_eq!(p.stage("bench/ef+avoid-stopping/new-town-weather/r0").unwrap().hash, "41c5408573e3684f");
+        // ef's training-condition run is a stage per task, each with the task in its key
+        // and folder; rgb's and d's, run whole before stages could be split, keep their
+        // hashes.
+        assert_eq!((p.stage("bench/rgb/training/r0").unwrap().hash.as_str(), p.stage("bench/d/training/r0").unwrap().hash.as_str()), ("bb91e089cad75b03", "2c6aae8d3f6d2749"));
+        assert!(p.stage("bench/d/training/r0").unwrap().key.get("tasks").is_none());
+        let at = names.iter().position(|n| *n == "bench/ef/training/r0/straight").unwrap();
+        assert_eq!(names[at..at + 4], ["bench/ef/training/r0/straight", "bench/ef/training/r0/one-turn", "bench/ef/training/r0/navigation", "bench/ef/training/r0/navigation-dynamic"]);
+        assert_eq!(names[at - 1], "bench/d/training/r0");
+        let piece = p.stage("bench/ef/training/r0/navigation").unwrap();
+        assert_eq!((&piece.rel, &piece.key["tasks"]), (&Path::new("bench/ef/training/r0/navigation").to_path_buf(), &serde_json::json!(["navigation"])));
+        assert!(matches!(&piece.work, Work::Bench { tasks: Some(t), repeat: 0, .. } if t == &["navigation"]));
+    }
+
+    #[test]
+    fn a_stage_per_task_is_refused_for_the_headline_and_beside_a_whole_run_of_the_same_repeat() {
+        let mut c = paper_cpu();
+        c.benchmark[0].stage_per_task = true;
+        let e = c.validate().unwrap_err();
+        assert!(e.starts_with("benchmark[0].stage_per_task") && e.contains("trajectory"), "{e}");
+        let mut c = paper_cpu();
+        c.benchmark.push(BenchPlan { condition: "training".into(), models: vec!["rgb".into()], repeats: 2, tasks: None, episodes_limit: None, avoid_stopping: false, stage_per_task: true });
+        let e = c.validate().unwrap_err();
+        assert!(e.contains(&format!("benchmark[{}].stage_per_task: 'rgb' on training repeat 0", c.benchmark.len() - 1)), "{e}");
+        assert!(paper_cpu().validate().is_ok());
     }
 
     #[test]
     fn the_restart_rule_is_refused_for_the_expert() {
         let mut c = paper_cpu();
-        c.benchmark.push(BenchPlan { condition: "training".into(), models: vec!["expert".into()], repeats: 1, tasks: None, episodes_limit: None, avoid_stopping: true });
+        c.benchmark.push(BenchPlan { condition: "training".into(), models: vec!["expert".into()], repeats: 1, tasks: None, episodes_limit: None, avoid_stopping: true, stage_per_task: false });
         let e = c.validate().unwrap_err();
         assert!(e.contains(&format!("benchmark[{}].avoid_stopping", c.benchmark.len() - 1)) && e.contains("no speed branch"), "{e}");
     }

@@ -82,16 +82,31 @@ impl Pooled {
 
 /// `restart`: the runs with the released agent's restart rule (`avoid_stopping`) instead
 /// of the protocol's plain ones.
+/// A repeat counts once every stage of it is done (with `stage_per_task`, one per task),
+/// so an all-task mean never stands on some of the tasks.
 fn pooled(model: &str, condition: &str, restart: bool, plan: &Plan) -> Result<Option<Pooled>, ExperimentError> {
-    let mut recs: Vec<EpisodeRecord> = vec![];
-    let mut repeats = vec![];
+    let mut per_repeat: BTreeMap<u32, Vec<&super::Stage>> = BTreeMap::new();
     for s in &plan.stages {
         if let Work::Bench { model: m, condition: c, repeat, avoid_stopping, .. } = &s.work {
-            if m == model && c == condition && *avoid_stopping == restart && matches!(state(s)?, State::Done(_)) {
-                recs.extend(read_records(&s.dir.join("episodes.jsonl")).map_err(|e| super::stage_err(&s.name, e))?);
-                repeats.push(*repeat);
+            if m == model && c == condition && *avoid_stopping == restart {
+                per_repeat.entry(*repeat).or_default().push(s);
             }
         }
+    }
+    let mut recs: Vec<EpisodeRecord> = vec![];
+    let mut repeats = vec![];
+    for (repeat, stages) in per_repeat {
+        let mut all_done = true;
+        for s in &stages {
+            all_done &= matches!(state(s)?, State::Done(_));
+        }
+        if !all_done {
+            continue;
+        }
+        for s in stages {
+            recs.extend(read_records(&s.dir.join("episodes.jsonl")).map_err(|e| super::stage_err(&s.name, e))?);
+        }
+        repeats.push(repeat);
     }
     if recs.is_empty() {
         return Ok(None);
@@ -269,9 +284,9 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     }
     let left: Vec<(&Work, f64)> = plan.stages.iter().zip(&states).filter(|(_, st)| !matches!(st, State::Done(_))).map(|(s, st)| (&s.work, if matches!(st, State::Started) { super::spent(s) } else { 0.0 })).collect();
     let done_walls: Vec<(&Work, f64)> = walls.iter().map(|(s, w)| (&s.work, *w)).collect();
-    let (left_h, unpriced) = price_left(&left, &done_walls);
+    let (left_h, unpriced) = price_left(&left, &done_walls, suite.tasks.len());
     if !complete {
-        let _ = writeln!(md, "Left: {} stages, about {left_h:.1} h at the mean cost of finished stages of the same kind (a benchmark: of the same driver kind and condition where one is done), less what a started one has spent{}.\n", plan.stages.len() - n_done, if unpriced > 0 { format!(", plus {unpriced} of a kind not yet measured") } else { String::new() });
+        let _ = writeln!(md, "Left: {} stages, about {left_h:.1} h at the mean cost of finished stages of the same kind (a benchmark: of the same driver kind and condition where one is done; a stage of one task: of that task, else its share of a whole run), less what a started one has spent{}.\n", plan.stages.len() - n_done, if unpriced > 0 { format!(", plus {unpriced} of a kind not yet measured") } else { String::new() });
     }
 
     // Table II: V_P.
@@ -542,24 +557,35 @@ fn weather_table(rows: &[(String, String, &BTreeMap<u32, (usize, usize)>)]) -> S
 /// wall time of the finished stages of its most specific cost class that has one: a
 /// benchmark by who drives (the expert or a network) and condition, since a condition's
 /// routes and a stalling network's timeouts set its length, then by who drives alone.
-fn price_left(left: &[(&Work, f64)], done: &[(&Work, f64)]) -> (f64, usize) {
-    fn classes(w: &Work) -> Vec<String> {
+/// A benchmark of some of the suite's `tasks` (a stage per task) is priced first by the
+/// finished ones of the same tasks, else at its share of a whole run (the finished
+/// runs of the coarser class counted at their whole-run cost).
+fn price_left(left: &[(&Work, f64)], done: &[(&Work, f64)], tasks: usize) -> (f64, usize) {
+    // A stage's cost classes, each with the share of that class's unit the stage is.
+    let classes = |w: &Work| -> Vec<(String, f64)> {
         match w {
-            Work::Bench { model, condition, .. } => {
+            Work::Bench { model, condition, tasks: some, .. } => {
                 let who = if model == EXPERT { "bench-expert" } else { "bench-learned" };
-                vec![format!("{who}/{condition}"), who.to_string()]
+                let share = some.as_ref().map_or(1.0, |t| t.len() as f64 / tasks.max(1) as f64);
+                let mut v = vec![];
+                if let Some(t) = some {
+                    v.push((format!("{who}/{condition}/{}", t.join("+")), 1.0));
+                }
+                v.push((format!("{who}/{condition}"), share));
+                v.push((who.to_string(), share));
+                v
             }
-            w => vec![kind(w).to_string()],
+            w => vec![(kind(w).to_string(), 1.0)],
         }
-    }
+    };
     let mut hours = 0.0;
     let mut unpriced = 0;
     for (w, spent) in left {
-        let mean = classes(w).iter().find_map(|c| {
-            let same: Vec<f64> = done.iter().filter(|(x, _)| classes(x).contains(c)).map(|d| d.1).collect();
-            (!same.is_empty()).then(|| same.iter().sum::<f64>() / same.len() as f64)
+        let price = classes(w).iter().find_map(|(c, share)| {
+            let same: Vec<f64> = done.iter().filter_map(|(x, wall)| classes(x).into_iter().find(|(xc, _)| xc == c).map(|(_, s)| wall / s)).collect();
+            (!same.is_empty()).then(|| share * same.iter().sum::<f64>() / same.len() as f64)
         });
-        match mean {
+        match price {
             Some(m) => hours += (m - spent).max(0.0) / 3600.0,
             None => unpriced += 1,
         }
@@ -948,15 +974,25 @@ mod tests {
         let done = [(&nw_ef, 1800.0), (&nw_rgb, 3600.0), (&tr_rgb, 3.0 * 3600.0), (&tr_expert, 360.0), (&train, 7200.0)];
         let (d_nw, d_tr, d_nt, expert_nw, collect) = (bench("d", "new-town-weather"), bench("d", "training"), bench("d", "new-town"), bench("expert", "new-town-weather"), Work::Collect);
         // A network's benchmark in a measured condition: that condition's mean.
-        assert_eq!(price_left(&[(&d_nw, 0.0)], &done), (0.75, 0));
-        assert_eq!(price_left(&[(&d_tr, 0.0)], &done), (3.0, 0));
+        assert_eq!(price_left(&[(&d_nw, 0.0)], &done, 4), (0.75, 0));
+        assert_eq!(price_left(&[(&d_tr, 0.0)], &done, 4), (3.0, 0));
         // Started: less what it has spent, never below nothing.
-        assert_eq!(price_left(&[(&d_tr, 3600.0)], &done), (2.0, 0));
-        assert_eq!(price_left(&[(&d_tr, 4.0 * 3600.0)], &done), (0.0, 0));
+        assert_eq!(price_left(&[(&d_tr, 3600.0)], &done, 4), (2.0, 0));
+        assert_eq!(price_left(&[(&d_tr, 4.0 * 3600.0)], &done, 4), (0.0, 0));
         // An unmeasured condition: every network benchmark's mean; the expert apart.
-        assert_eq!(price_left(&[(&d_nt, 0.0)], &done), ((1800.0 + 3600.0 + 3.0 * 3600.0) / 3.0 / 3600.0, 0));
-        assert_eq!(price_left(&[(&expert_nw, 0.0)], &done), (0.1, 0));
-        assert_eq!(price_left(&[(&train, 0.0), (&collect, 0.0)], &done), (2.0, 1));
+        assert_eq!(price_left(&[(&d_nt, 0.0)], &done, 4), ((1800.0 + 3600.0 + 3.0 * 3600.0) / 3.0 / 3600.0, 0));
+        assert_eq!(price_left(&[(&expert_nw, 0.0)], &done, 4), (0.1, 0));
+        assert_eq!(price_left(&[(&train, 0.0), (&collect, 0.0)], &done, 4), (2.0, 1));
+        // A stage of one task: a quarter of a whole run of its kind and condition, until
+        // a stage of the same task is done; a finished one counts in the coarser classes
+        // at its whole-run equivalent (its wall time over its share).
+        let piece = |task: &str| Work::Bench { model: "ef".into(), condition: "training".into(), repeat: 0, tasks: Some(vec![task.into()]), episodes_limit: None, avoid_stopping: false };
+        let (straight, navigation) = (piece("straight"), piece("navigation"));
+        assert_eq!(price_left(&[(&straight, 0.0), (&navigation, 0.0)], &done, 4), (1.5, 0));
+        let with_piece = [(&tr_rgb, 3.0 * 3600.0), (&straight, 900.0)];
+        assert_eq!(price_left(&[(&straight, 0.0)], &with_piece, 4), (0.25, 0));
+        assert_eq!(price_left(&[(&navigation, 0.0)], &with_piece, 4), ((3.0 * 3600.0 + 4.0 * 900.0) / 2.0 / 4.0 / 3600.0, 0));
+        assert_eq!(price_left(&[(&d_tr, 0.0)], &with_piece, 4), ((3.0 * 3600.0 + 4.0 * 900.0) / 2.0 / 3600.0, 0));
     }
 
     #[test]
