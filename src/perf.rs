@@ -89,17 +89,30 @@ fn control(i: usize) -> Control {
 /// picks its kernels by, cores, architecture. The instruction set is named because a
 /// model name alone does not tell two CPU kinds apart that drive a learned agent apart
 /// (two "AMD EPYC" machines, one with AVX-512 and one without, gave the committed EF
-/// model other trajectories).
+/// model other trajectories). The variables that cap the kernels' instruction sets
+/// (`KERNEL_PINS`) are named too where set: `ONEDNN_MAX_CPU_ISA=AVX2` makes the AVX-512
+/// EPYC drive as the AVX2 one, so a pinned run is of another kind than its CPU's.
 pub fn machine() -> String {
     let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
     let field = |name: &str| info.lines().find(|l| l.split(':').next().is_some_and(|k| k.trim() == name)).map(|l| l.split_once(':').map_or("", |x| x.1).trim().to_string());
     let cpu = field("model name").unwrap_or_else(|| "unknown CPU".into());
     let flags = field("flags").unwrap_or_default();
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    match vector_isa(&flags.split_whitespace().collect::<Vec<_>>()) {
-        Some(isa) => format!("{cpu} ({isa}), {cores} cores available, {}", std::env::consts::ARCH),
-        None => format!("{cpu}, {cores} cores available, {}", std::env::consts::ARCH),
-    }
+    let pins: Vec<(&str, String)> = KERNEL_PINS.iter().filter_map(|&k| std::env::var(k).ok().filter(|v| !v.is_empty()).map(|v| (k, v))).collect();
+    describe(&cpu, vector_isa(&flags.split_whitespace().collect::<Vec<_>>()), &pins, cores)
+}
+
+/// The environment variables by which libtorch's kernel libraries choose their code
+/// paths by instruction set: ATen's own vectorised kernels, oneDNN's (convolutions;
+/// `DNNL_` is its older prefix) and MKL's (matrix products; conditional numerical
+/// reproducibility).
+pub const KERNEL_PINS: [&str; 5] = ["ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA", "MKL_CBWR", "MKL_ENABLE_INSTRUCTIONS"];
+
+fn describe(cpu: &str, isa: Option<&str>, pins: &[(&str, String)], cores: usize) -> String {
+    let mut kind: Vec<String> = isa.map(String::from).into_iter().collect();
+    kind.extend(pins.iter().map(|(k, v)| format!("{k}={v}")));
+    let kind = if kind.is_empty() { String::new() } else { format!(" ({})", kind.join("; ")) };
+    format!("{cpu}{kind}, {cores} cores available, {}", std::env::consts::ARCH)
 }
 
 /// The widest of ATen's CPU capabilities (AVX-512 needs F, BW, VL and DQ; then AVX2)
@@ -354,7 +367,7 @@ impl PerfReport {
 
 #[cfg(test)]
 mod tests {
-    use super::vector_isa;
+    use super::{describe, vector_isa};
 
     #[test]
     fn the_machine_names_the_vector_instruction_set_libtorch_dispatches_on() {
@@ -366,5 +379,14 @@ mod tests {
         // AVX-512F alone is not ATen's AVX-512 capability.
         assert_eq!(f("avx2 fma avx512f"), Some("AVX2"));
         assert_eq!(f("sse2 sse4_2"), None);
+    }
+
+    #[test]
+    fn a_machine_with_pinned_kernels_is_another_kind_than_its_cpu() {
+        let arch = std::env::consts::ARCH;
+        assert_eq!(describe("AMD EPYC", Some("AVX-512"), &[], 2), format!("AMD EPYC (AVX-512), 2 cores available, {arch}"));
+        assert_eq!(describe("AMD EPYC", Some("AVX-512"), &[("ONEDNN_MAX_CPU_ISA", "AVX2".into()), ("MKL_CBWR", "AVX2".into())], 2), format!("AMD EPYC (AVX-512; ONEDNN_MAX_CPU_ISA=AVX2; MKL_CBWR=AVX2), 2 cores available, {arch}"));
+        assert_eq!(describe("Some CPU", None, &[], 16), format!("Some CPU, 16 cores available, {arch}"));
+        assert_eq!(describe("Some CPU", None, &[("MKL_CBWR", "COMPATIBLE".into())], 1), format!("Some CPU (MKL_CBWR=COMPATIBLE), 1 cores available, {arch}"));
     }
 }

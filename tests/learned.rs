@@ -704,6 +704,14 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     std::fs::remove_dir_all(&d).ok();
 }
 
+/// The arguments of the golden EF runs: four new-town-weather episodes, two jobs.
+fn golden_run(model: &Path, out: &Path) -> Vec<String> {
+    let args = ["run", "--condition", "new-town-weather", "--tasks", "straight,one-turn", "--episodes-limit", "2", "--jobs", "2", "--torch-threads", "1"];
+    let mut v: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+    v.extend(["--agent".into(), format!("cil:{}", model.display()), "--out".into(), out.display().to_string()]);
+    v
+}
+
 /// The committed EF model of the CPU-scale experiment (`results/paper-cpu/models/ef`,
 /// half precision) drives four new-town-weather episodes and must reproduce the golden
 /// results of this kind of CPU: a change to rendering, the network code, the driver's
@@ -720,7 +728,8 @@ fn the_committed_ef_model_drives_the_golden_results_of_one_cpu_kind() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let model = root.join("results/paper-cpu/models/ef");
     let d = tmp("golden-ef");
-    let out = bench(&["run", "--condition", "new-town-weather", "--tasks", "straight,one-turn", "--episodes-limit", "2", "--agent", &format!("cil:{}", model.display()), "--jobs", "2", "--torch-threads", "1", "--out", d.join("run").to_str().unwrap()]);
+    let args = golden_run(&model, &d.join("run"));
+    let out = bench(&args.iter().map(String::as_str).collect::<Vec<_>>());
     ok(&out);
     let res = mjdrive::bench::report::load(&d.join("run")).unwrap();
     assert!(!res.agent.privileged);
@@ -740,4 +749,28 @@ fn the_committed_ef_model_drives_the_golden_results_of_one_cpu_kind() {
         misses.push(format!("{} (made on {}): {} metrics differ, first {}", g.display(), gold.provenance.machine, diff.len(), diff[0]));
     }
     panic!("the run on {} matches no golden file:\n{}", res.provenance.machine, misses.join("\n"));
+}
+
+/// `ONEDNN_MAX_CPU_ISA=AVX2` caps oneDNN's kernels (the convolutions) at AVX2. On an AMD
+/// EPYC, with or without AVX-512, the committed EF model must then drive the golden
+/// results of the AVX2 EPYC: on these machines the convolutions are what tells the two kinds
+/// apart (measured 2026-12-20 on the AVX-512 one, where `ATEN_CPU_CAPABILITY=avx2` alone
+/// changed nothing, and adding `MKL_CBWR=AVX2` to the pin gave other trajectories). The run's provenance
+/// names the pin, so it is never taken for a run of its CPU's own kind. Elsewhere (an
+/// Intel CPU, whose unpinned runs differ from both EPYCs) only the provenance is checked.
+#[test]
+fn a_run_with_onednn_pinned_to_avx2_names_the_pin_and_drives_on_an_amd_epyc_as_the_avx2_one() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let d = tmp("pinned-ef");
+    let out = Command::new(env!("CARGO_BIN_EXE_bench")).args(golden_run(&root.join("results/paper-cpu/models/ef"), &d.join("run"))).env("ONEDNN_MAX_CPU_ISA", "AVX2").output().expect("run bench");
+    ok(&out);
+    let res = mjdrive::bench::report::load(&d.join("run")).unwrap();
+    let machine = &res.provenance.machine;
+    assert!(machine.contains("ONEDNN_MAX_CPU_ISA=AVX2)") || machine.contains("ONEDNN_MAX_CPU_ISA=AVX2;"), "{machine}");
+    if machine.starts_with("AMD EPYC") {
+        let gold = mjdrive::bench::report::load_file(&root.join("tests/golden/learned-ef/amd-epyc-avx2.json")).unwrap();
+        let diff = mjdrive::bench::report::diff(&gold.results, &res.results);
+        assert!(diff.is_empty(), "pinned on {machine}: {} metrics differ from the AVX2 EPYC's, first {}", diff.len(), diff.first().map_or("", |s| s.as_str()));
+    }
+    std::fs::remove_dir_all(&d).ok();
 }
