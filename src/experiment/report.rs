@@ -81,9 +81,8 @@ impl Pooled {
 }
 
 /// `restart`: the runs with the released agent's restart rule (`avoid_stopping`) instead
-/// of the protocol's plain ones.
-/// A repeat counts once every stage of it is done (with `stage_per_task`, one per task),
-/// so an all-task mean never stands on some of the tasks.
+/// of the protocol's plain ones. A repeat counts once every stage of it is done (with
+/// `stage_per_task`, one per task), so an all-task mean never stands on some tasks.
 fn pooled(model: &str, condition: &str, restart: bool, plan: &Plan) -> Result<Option<Pooled>, ExperimentError> {
     let mut per_repeat: BTreeMap<u32, Vec<&super::Stage>> = BTreeMap::new();
     for s in &plan.stages {
