@@ -985,7 +985,10 @@ fn experiment(config: &Path, out: &Path, stages: Option<usize>, only: Option<Str
         for s in &plan.stages {
             let st = match experiment::state(s)? {
                 State::Done(r) => format!("done ({:.1} min)", r.wall_s / 60.0),
-                State::Started => "started".into(),
+                State::Started => match experiment::bench_progress(&cfg, s)? {
+                    Some((done, total)) => format!("started ({done}/{total})"),
+                    None => "started".into(),
+                },
                 State::Pending => "pending".into(),
             };
             println!("{:<44} {:<18} {}", s.name, st, s.hash);

@@ -389,6 +389,10 @@ fn a_benchmark_stage_cut_off_with_its_machine_finishes_on_the_next_from_the_repo
     // The running command's half line is left as it is, for it to finish.
     assert_eq!(std::fs::read_to_string(sd.join("episodes.jsonl")).unwrap(), torn);
     assert!(std::fs::read_to_string(rd.join("README.md")).unwrap().contains(&format!("- `partial/<stage>/`")));
+    // How far it is, in whole episodes of the three it runs, in the status and the report.
+    assert!(std::fs::read_to_string(rd.join("README.md")).unwrap().contains(&format!("| `{stage}` | started (1 of 3 episodes) |")));
+    let st = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--status"]));
+    assert!(st.lines().any(|l| l.starts_with(stage) && l.contains(" started (1/3) ")), "{st}");
 
     // The machine is lost; the next one finishes the stage from the report.
     std::fs::rename(&out, d.join("exp-lost")).unwrap();

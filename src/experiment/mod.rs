@@ -812,6 +812,27 @@ fn now() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0)
 }
 
+/// The `bench run` config of a benchmark stage, driven by `agent`.
+fn run_config(cfg: &ExperimentConfig, suite: &Suite, w: &Work, agent: &str) -> Result<RunConfig, String> {
+    let Work::Bench { condition, repeat, tasks, episodes_limit, .. } = w else { return Err("not a benchmark stage".into()) };
+    let mut rc = RunConfig::new(suite, &cfg.suite, condition, tasks.as_deref(), 1, agent, *episodes_limit, None).map_err(|e| e.to_string())?;
+    rc.shadows = cfg.shadows;
+    rc.first_repeat = *repeat;
+    Ok(rc)
+}
+
+/// How far a benchmark stage is: the episodes in its folder and those it runs (None for
+/// other stages). Counts whole lines: the stage may be running, appending to them.
+pub fn bench_progress(cfg: &ExperimentConfig, s: &Stage) -> Result<Option<(usize, usize)>, ExperimentError> {
+    if !matches!(s.work, Work::Bench { .. }) {
+        return Ok(None);
+    }
+    let suite = Suite::resolve(&cfg.suite).map_err(|e| stage_err(&s.name, e))?;
+    let rc = run_config(cfg, &suite, &s.work, EXPERT).map_err(|e| stage_err(&s.name, e))?;
+    let total = runner::plan(&suite, &rc).map_err(|e| stage_err(&s.name, e))?.len();
+    Ok(Some((whole_lines(&s.dir.join("episodes.jsonl"))?.lines().count(), total)))
+}
+
 fn run_stage(cfg: &ExperimentConfig, out: &Path, plan: &Plan, s: &Stage, obs: &dyn Observer) -> Result<(), ExperimentError> {
     let e = |x: &dyn std::fmt::Display| stage_err(&s.name, x);
     match &s.work {
@@ -859,7 +880,7 @@ fn run_stage(cfg: &ExperimentConfig, out: &Path, plan: &Plan, s: &Stage, obs: &d
             let validate: Option<train::Validate> = if tc.driving.is_some() { Some(&mut drive) } else { None };
             train::train(&v, plan.data_dir(), tc, &s.dir, tch::Device::Cpu, depth.as_ref(), &mut |r| obs.progress(r.iter, iters, &format!("loss {:.4}, {:.0} samples/s", r.loss, r.samples_per_s)), validate).map_err(|x| e(&x))?;
         }
-        Work::Bench { model, condition, repeat, tasks, episodes_limit, avoid_stopping } => {
+        Work::Bench { model, avoid_stopping, .. } => {
             let suite = Suite::resolve(&cfg.suite).map_err(|x| e(&x))?;
             let spec = if model == EXPERT {
                 AgentSpec::Expert
@@ -867,9 +888,7 @@ fn run_stage(cfg: &ExperimentConfig, out: &Path, plan: &Plan, s: &Stage, obs: &d
                 let (r, _) = best_run(out, model, cfg.train.runs);
                 AgentSpec::Cil { dir: out.join("train").join(model).join(format!("run{r}")), depth: None, avoid_stopping: *avoid_stopping }
             };
-            let mut rc = RunConfig::new(&suite, &cfg.suite, condition, tasks.as_deref(), 1, &spec.to_string(), *episodes_limit, None).map_err(|x| e(&x))?;
-            rc.shadows = cfg.shadows;
-            rc.first_repeat = *repeat;
+            let rc = run_config(cfg, &suite, &s.work, &spec.to_string()).map_err(|x| e(&x))?;
             let jobs = if cfg.jobs == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { cfg.jobs };
             let r = runner::run_folder(&suite, &rc, &s.dir, jobs, &AgentOptions::default(), &|done, total, ok| obs.progress(done as u64, total as u64, &format!("episodes, {ok} succeeded"))).map_err(|x| e(&x))?;
             let line: Vec<String> = r.results.results.iter().map(|t| format!("{} {:.0}%", t.task.name(), t.success_rate)).collect();

@@ -271,9 +271,12 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "## Stages\n\n| stage | state | wall time | hash |{}\n|---|---|---|---|{}", machine_cell("machine"), machine_cell("---"));
     for (s, st) in plan.stages.iter().zip(&states) {
         let (label, wall, machine) = match st {
-            State::Done(r) => ("done", format!("{:.1} min", r.wall_s / 60.0), machines.iter().position(|m| m == &r.machine).map_or(String::new(), |i| format!("{}", i + 1))),
-            State::Started => ("started", String::new(), String::new()),
-            State::Pending => ("pending", String::new(), String::new()),
+            State::Done(r) => ("done".to_string(), format!("{:.1} min", r.wall_s / 60.0), machines.iter().position(|m| m == &r.machine).map_or(String::new(), |i| format!("{}", i + 1))),
+            State::Started => (match super::bench_progress(cfg, s)? {
+                Some((done, total)) => format!("started ({done} of {total} episodes)"),
+                None => "started".into(),
+            }, String::new(), String::new()),
+            State::Pending => ("pending".into(), String::new(), String::new()),
         };
         let _ = writeln!(md, "| `{}` | {label} | {wall} | `{}` |{}", s.name, s.hash, machine_cell(&machine));
     }
