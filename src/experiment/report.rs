@@ -54,6 +54,11 @@ struct Pooled {
     completion: f64,
     /// Per weather id: episodes and successes, over all tasks and repeats.
     per_weather: BTreeMap<u32, (usize, usize)>,
+    /// Standard error (%) of the all-task mean, with the start/goal pair as the unit
+    /// (`clustered_se`).
+    se: f64,
+    /// Episodes that repeat another of the same task and pair bit for bit (`alike`).
+    alike: usize,
 }
 
 impl Pooled {
@@ -61,13 +66,11 @@ impl Pooled {
         self.tasks.iter().find(|x| x.task == t)
     }
 
-    /// Success over all tasks (%, mean over repeats) and the standard error of that
-    /// mean from the episode count (binomial), the spread one benchmark run has even
-    /// when the driver is fixed.
+    /// Success over all tasks (%, the mean of the per-task rates, each pooled over the
+    /// repeats) and the standard error of that mean (`clustered_se`).
     fn overall(&self) -> (f64, f64) {
         let n = self.tasks.len().max(1) as f64;
-        let p = self.tasks.iter().map(|t| t.success_rate).sum::<f64>() / n / 100.0;
-        (100.0 * p, 100.0 * (p * (1.0 - p) / self.episodes.max(1) as f64).sqrt())
+        (self.tasks.iter().map(|t| t.success_rate).sum::<f64>() / n, self.se)
     }
 
     /// The sample standard deviation over repeats of the all-task mean (None with one).
@@ -138,7 +141,52 @@ fn pooled(model: &str, condition: &str, restart: bool, plan: &Plan) -> Result<Op
         w.0 += 1;
         w.1 += usize::from(r.success);
     }
-    Ok(Some(Pooled { repeats, tasks, per_repeat_mean, episodes: recs.len(), stalled, completion, per_weather }))
+    Ok(Some(Pooled { repeats, tasks, per_repeat_mean, episodes: recs.len(), stalled, completion, per_weather, se: 100.0 * clustered_se(&recs), alike: alike(&recs) }))
+}
+
+/// Standard error (a fraction) of the mean over tasks of the per-task success rates,
+/// with the start/goal pair as the sampling unit. A pair's episodes are not independent
+/// draws: its weathers and repeats share the route, the two navigation tasks share the
+/// pairs, and a driver whose input does not show the weather (depth, segmentation)
+/// drives a pair bit for bit alike in every weather when nothing else moves. So the
+/// per-episode binomial error would be too small for such a driver, and, since it
+/// ignores that the tasks are strata with very different rates, too large for the
+/// mean of a driver that succeeds on one task and fails on the others. This is the
+/// cluster-robust (sandwich) estimate over pairs, with the C / (C - 1) correction;
+/// with under two pairs, the per-task binomial one.
+fn clustered_se(recs: &[EpisodeRecord]) -> f64 {
+    let mut per_task: BTreeMap<Task, (usize, usize)> = BTreeMap::new();
+    for r in recs {
+        let t = per_task.entry(r.id.task).or_default();
+        t.0 += 1;
+        t.1 += usize::from(r.success);
+    }
+    let tasks = per_task.len().max(1) as f64;
+    let rate = |t: &Task| per_task[t].1 as f64 / per_task[t].0 as f64;
+    let mut clusters: BTreeMap<(Task, usize), f64> = BTreeMap::new();
+    for r in recs {
+        let (n, _) = per_task[&r.id.task];
+        *clusters.entry((r.id.task.pair_task(), r.id.pair)).or_default() += (f64::from(u8::from(r.success)) - rate(&r.id.task)) / (tasks * n as f64);
+    }
+    let c = clusters.len() as f64;
+    if clusters.len() < 2 {
+        return per_task.iter().map(|(t, (n, _))| rate(t) * (1.0 - rate(t)) / *n as f64).sum::<f64>().sqrt() / tasks;
+    }
+    (c / (c - 1.0) * clusters.values().map(|x| x * x).sum::<f64>()).sqrt()
+}
+
+/// How many episodes repeat another of the same task and pair bit for bit (the same
+/// ending, frames, km, route covered and events), in another weather or repeat: the
+/// same drive, not another draw.
+fn alike(recs: &[EpisodeRecord]) -> usize {
+    let distinct: std::collections::BTreeSet<_> = recs
+        .iter()
+        .map(|r| {
+            let e = &r.events;
+            (r.id.task, r.id.pair, r.ending.as_str(), r.frames, r.km.to_bits(), r.completion.to_bits(), [e.sidewalk, e.opposite_lane, e.collision_other, e.collision_vehicles, e.collision_pedestrians])
+        })
+        .collect();
+    recs.len() - distinct.len()
 }
 
 /// A small CSV with a header, as a list of column -> value maps.
@@ -324,7 +372,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         }
     }
     let _ = writeln!(md, "## Table III: success rate (%) per task and condition\n");
-    let _ = writeln!(md, "Ours: mean ± standard deviation over the benchmark repeats done (no ± with one repeat); paper: mean ± std over its three runs. Each cell of ours is the suite's pairs of one task times the condition's weathers per repeat (the count is under each condition), so one run has a binomial standard error of up to 50/sqrt(n) points per task.\n");
+    let _ = writeln!(md, "Ours: mean ± standard deviation over the benchmark repeats done (no ± with one repeat); paper: mean ± std over its three runs. Each cell of ours is the suite's pairs of one task times the condition's weathers per repeat (the count is under each condition), so one run has a binomial standard error of up to 50/sqrt(n) points per task if its episodes are independent draws (for a driver that drives a pair alike in every weather they are not: see Success per weather).\n");
     for c in &conditions {
         let _ = writeln!(md, "### {c}\n");
         let per_cell = models_of(c).iter().filter_map(|m| pooled_all.get(&(m.clone(), c.clone()))).flat_map(|p| p.tasks.iter().map(|t| t.episodes / p.repeats.len().max(1))).max();
@@ -354,6 +402,17 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
 
     let by_weather: Vec<(String, String, &BTreeMap<u32, (usize, usize)>)> = conditions.iter().flat_map(|c| models_of(c).into_iter().filter_map(|m| pooled_all.get(&(m.clone(), c.clone())).map(|p| (c.clone(), paper_name(&m), &p.per_weather)))).collect();
     md.push_str(&weather_table(&by_weather));
+    let mut repeated = vec![];
+    for c in &conditions {
+        for m in models_of(c) {
+            if let Some(p) = pooled_all.get(&(m.clone(), c.clone())).filter(|p| p.alike > 0) {
+                repeated.push(format!("{} in {c}, {} of {}", paper_name(&m), p.alike, p.episodes));
+            }
+        }
+    }
+    if !repeated.is_empty() {
+        let _ = writeln!(md, "Episodes that repeat another of the same task and pair bit for bit (ending, frames, km, route covered and events), in another weather or repeat: {}. A driver whose input does not show the weather (depth, segmentation) drives a pair alike in every weather when nothing else moves (the tasks without traffic), so its rates are equal across weathers by construction, not by robustness; repeats differ only in light phases and traffic, which a driver that cannot see a light's colour does not react to; the others repeat a drive where they stall the same way from the start. The discussion's standard errors take the pair, not the episode, as the unit (`clustered_se`).\n", repeated.join("; "));
+    }
 
     // Table IV: infractions, new town and weather, dynamic navigation.
     let headline = cfg.benchmark.first().map(|b| b.condition.clone()).unwrap_or_default();
@@ -831,6 +890,7 @@ fn discussion(headline: &str, pooled: &BTreeMap<(String, String), Pooled>, paper
             pr.iter().map(|(m, v)| format!("{} {v:.1}", paper_name(m))).collect::<Vec<_>>().join(", "),
             if ours_order == paper_order { "agree" } else { "disagree" }
         );
+        let _ = writeln!(s, "s.e.: the standard error of the all-task mean from the benchmark's episodes alone, the trained network fixed, with the start/goal pair as the unit, since a pair's weathers, repeats and two navigation tasks are not independent draws (the cluster-robust estimate over the suite's pairs, tasks weighted equally as in the mean).\n");
         for i in 0..ranked.len() {
             for j in i + 1..ranked.len() {
                 let (a, b) = (ranked[i], ranked[j]);
@@ -923,7 +983,9 @@ fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64
 
 #[cfg(test)]
 mod tests {
-    use super::{generalisation, price_left, prose_list, weather_table};
+    use super::{alike, clustered_se, generalisation, price_left, prose_list, weather_table};
+    use crate::bench::runner::EpisodeRecord;
+    use crate::bench::suite::Task;
     use crate::experiment::Work;
     use std::collections::BTreeMap;
 
@@ -995,6 +1057,45 @@ mod tests {
         assert_eq!(price_left(&[(&straight, 0.0)], &with_piece, 4), (0.25, 0));
         assert_eq!(price_left(&[(&navigation, 0.0)], &with_piece, 4), ((3.0 * 3600.0 + 4.0 * 900.0) / 2.0 / 4.0 / 3600.0, 0));
         assert_eq!(price_left(&[(&d_tr, 0.0)], &with_piece, 4), ((3.0 * 3600.0 + 4.0 * 900.0) / 2.0 / 3600.0, 0));
+    }
+
+    /// An episode record as `episodes.jsonl` has it; `moved` sets the drive's km.
+    fn record(task: Task, weather: u32, pair: usize, success: bool, moved: f64) -> EpisodeRecord {
+        serde_json::from_value(serde_json::json!({
+            "index": 0, "id": {"condition": "training", "task": task, "weather": weather, "pair": pair, "repeat": 0},
+            "town": "town1", "seed": weather * 100 + pair as u32, "success": success, "ending": if success { "success" } else { "timeout" },
+            "route_length": 150.0, "time_budget": 60.0, "duration": 60.0, "frames": 600, "km": moved, "completion": moved * 6.0,
+            "events": {"sidewalk": 0, "opposite_lane": 0, "collision_other": 0, "collision_vehicles": 0, "collision_pedestrians": 0},
+            "clamped_controls": 0, "replans": 0, "placed": {"vehicles": 0, "pedestrians": 0}
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn the_standard_error_takes_the_pair_not_the_episode_as_the_unit() {
+        // A driver that drives each of 25 pairs alike in both weathers (D without
+        // traffic): 50 episodes, 25 draws. Its error is that of 25 episodes.
+        let twice: Vec<EpisodeRecord> = (0..25).flat_map(|p| [4, 14].map(|w| record(Task::Straight, w, p, p < 10, 0.01 * p as f64))).collect();
+        let (p, n) = (0.4_f64, 25.0);
+        assert!((clustered_se(&twice) - (p * (1.0 - p) / n * n / (n - 1.0)).sqrt()).abs() < 1e-12, "{}", clustered_se(&twice));
+        assert!(clustered_se(&twice) > (p * (1.0 - p) / 50.0_f64).sqrt());
+        assert_eq!(alike(&twice), 25);
+        // The same rate from 50 different drives: no episode repeats another.
+        let apart: Vec<EpisodeRecord> = (0..25).flat_map(|p| [4, 14].map(|w| record(Task::Straight, w, p, p < 10, 0.01 * p as f64 + f64::from(w)))).collect();
+        assert_eq!(alike(&apart), 0);
+        // Tasks are strata: every straight drive succeeds and every one-turn one fails, so
+        // the all-task mean (50%) has no spread over episodes, where the pooled binomial
+        // error would say 5 points.
+        let strata: Vec<EpisodeRecord> = (0..25).flat_map(|p| [record(Task::Straight, 4, p, true, 0.1), record(Task::OneTurn, 4, p, false, 0.01 * p as f64)]).collect();
+        assert!(clustered_se(&strata) < 1e-12, "{}", clustered_se(&strata));
+        // The two navigation tasks share their pairs: a pair driven alike in both counts
+        // once, as a pair driven twice alike in one task does.
+        let nav: Vec<EpisodeRecord> = (0..25).flat_map(|p| [Task::Navigation, Task::NavigationDynamic].map(|t| record(t, 4, p, p < 10, 0.01 * p as f64))).collect();
+        let nav_once: Vec<EpisodeRecord> = (0..25).map(|p| record(Task::Navigation, 4, p, p < 10, 0.0)).collect();
+        assert!((clustered_se(&nav) - clustered_se(&nav_once)).abs() < 1e-12, "{} {}", clustered_se(&nav), clustered_se(&nav_once));
+        // One pair: no spread over pairs to estimate; the per-task binomial error.
+        assert_eq!(clustered_se(&[record(Task::Straight, 4, 0, true, 0.1)]), 0.0);
+        assert!((clustered_se(&[record(Task::Straight, 4, 0, true, 0.1), record(Task::Straight, 14, 0, false, 0.0)]) - 0.5 / 2.0_f64.sqrt()).abs() < 1e-12);
     }
 
     #[test]
