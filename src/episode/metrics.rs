@@ -99,8 +99,9 @@ pub fn km_driven(log: &[FrameRecord]) -> f64 {
     log.windows(2).map(|w| ((w[1].x - w[0].x).powi(2) + (w[1].y - w[0].y).powi(2)).sqrt()).sum::<f64>() / 1000.0
 }
 
-/// Event counts per kind, in `EventKind::ALL` order.
-#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+/// Event counts per kind, in `EventKind::ALL` order. Ordered, so that a set of episode
+/// outcomes can key on them whole (`experiment::report::alike`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default, serde::Serialize, serde::Deserialize)]
 pub struct EventCounts {
     pub sidewalk: u32,
     pub opposite_lane: u32,

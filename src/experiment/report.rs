@@ -179,13 +179,7 @@ fn clustered_se(recs: &[EpisodeRecord]) -> f64 {
 /// ending, frames, km, route covered and events), in another weather or repeat: the
 /// same drive, not another draw.
 fn alike(recs: &[EpisodeRecord]) -> usize {
-    let distinct: std::collections::BTreeSet<_> = recs
-        .iter()
-        .map(|r| {
-            let e = &r.events;
-            (r.id.task, r.id.pair, r.ending.as_str(), r.frames, r.km.to_bits(), r.completion.to_bits(), [e.sidewalk, e.opposite_lane, e.collision_other, e.collision_vehicles, e.collision_pedestrians])
-        })
-        .collect();
+    let distinct: std::collections::BTreeSet<_> = recs.iter().map(|r| (r.id.task, r.id.pair, r.ending.as_str(), r.frames, r.km.to_bits(), r.completion.to_bits(), r.events)).collect();
     recs.len() - distinct.len()
 }
 
