@@ -85,6 +85,7 @@ models = ["ef"]
 tasks = ["straight"]
 episodes_limit = 1
 avoid_stopping = true
+first_repeat = 1
 
 [[benchmark]]
 condition = "training"
@@ -121,7 +122,7 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     // Each model's headline benchmark right after its training; the depth estimator
     // right before the first estimated-depth model; further conditions and repeats last.
     let names: Vec<String> = status(&cfg, &out).into_iter().map(|s| s.0).collect();
-    assert_eq!(names, ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "depth", "train/est-d/run0", "bench/est-d/new-town-weather/r0", "bench/ef/training/r0", "bench/ef/training/r1", "bench/ef+avoid-stopping/training/r0", "bench/expert/training/r0/straight", "bench/expert/training/r0/one-turn"]);
+    assert_eq!(names, ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "depth", "train/est-d/run0", "bench/est-d/new-town-weather/r0", "bench/ef/training/r0", "bench/ef/training/r1", "bench/ef+avoid-stopping/training/r1", "bench/expert/training/r0/straight", "bench/expert/training/r0/one-turn"]);
     assert!(status(&cfg, &out).iter().all(|s| s.1 == "pending"));
 
     // A stage whose input is not done is refused, not run on nothing.
@@ -149,10 +150,13 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     assert_eq!(r1.config.first_repeat, 1);
     let recs = mjdrive::bench::runner::read_records(&out.join("bench/ef/training/r1/episodes.jsonl")).unwrap();
     assert_eq!(recs.iter().map(|r| r.id.repeat).collect::<Vec<_>>(), [1]);
-    // The restart-rule ablation drives the same checkpoint with the rule on.
-    let restart = mjdrive::bench::report::load(&out.join("bench/ef+avoid-stopping/training/r0")).unwrap();
+    // The restart-rule ablation drives the same checkpoint with the rule on, on the
+    // episodes of the repeat it is planned at (`first_repeat`).
+    let restart = mjdrive::bench::report::load(&out.join("bench/ef+avoid-stopping/training/r1")).unwrap();
     assert_eq!(restart.config.agent, format!("cil:{}+avoid-stopping", out.join("train/ef/run0").display()));
     assert_eq!(restart.agent.models, res.agent.models);
+    let restart_recs = mjdrive::bench::runner::read_records(&out.join("bench/ef+avoid-stopping/training/r1/episodes.jsonl")).unwrap();
+    assert_eq!(restart_recs.iter().map(|r| (r.id.clone(), r.seed)).collect::<Vec<_>>(), recs.iter().map(|r| (r.id.clone(), r.seed)).collect::<Vec<_>>());
     let est: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("train/est-d/run0/model.json")).unwrap()).unwrap();
     assert!(est["depth_model"]["source"].to_string().contains("depth"), "{est}");
     let expert = mjdrive::bench::report::load(&out.join("bench/expert/new-town-weather/r0")).unwrap();
@@ -163,11 +167,11 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     // The report: tables next to the paper's numbers, provenance copied, plots.
     let rd = d.join("report");
     let report = std::fs::read_to_string(rd.join("README.md")).unwrap();
-    for part in ["## Table II", "## Table III", "## Table IV", "## Table V", "### new-town-weather", "### training", "| EF | 1 |", "(paper 97.3 ± 2.3)", "| Expert | 1 | ", "## The released agent's restart rule", "| EF | training | protocol | 2 |", "| EF | training | + avoid_stopping | 1 |", "### Success per weather", " of 1) |", "1 episode per task and repeat: one run", "## Discussion", "**From training to new-town-weather**", "| model | ours, training | ours, new-town-weather |", "## Provenance", "(`skip_waiting`)", "stall (time out under 10% of the route) in ", "of their 2 new-town-weather episodes."] {
+    for part in ["## Table II", "## Table III", "## Table IV", "## Table V", "### new-town-weather", "### training", "| EF | 1 |", "(paper 97.3 ± 2.3)", "| Expert | 1 | ", "## The released agent's restart rule", "| EF | training | protocol | r1 |", "| EF | training | + avoid_stopping | r1 |", "| all tasks | difference (two s.e.) |", "### Success per weather", " of 1) |", "1 episode per task and repeat: one run", "## Discussion", "**From training to new-town-weather**", "| model | ours, training | ours, new-town-weather |", "## Provenance", "(`skip_waiting`)", "stall (time out under 10% of the route) in ", "of their 2 new-town-weather episodes."] {
         assert!(report.contains(part), "no '{part}' in\n{report}");
     }
     assert!(!report.contains("PARTIAL"), "{report}");
-    for f in ["experiment.toml", "stages.csv", "bench/ef/new-town-weather/r0/results.json", "bench/ef/training/r1/results.json", "bench/ef+avoid-stopping/training/r0/results.json", "train/ef/run0/validation.csv", "train/ef/run0/log.csv", "train/est-d/run0/stage.json", "data/collect.json", "success-new-town-weather.png", "curves-loss.png", "curves-vp.png", "trajectories/ef.png"] {
+    for f in ["experiment.toml", "stages.csv", "bench/ef/new-town-weather/r0/results.json", "bench/ef/training/r1/results.json", "bench/ef+avoid-stopping/training/r1/results.json", "train/ef/run0/validation.csv", "train/ef/run0/log.csv", "train/est-d/run0/stage.json", "data/collect.json", "success-new-town-weather.png", "curves-loss.png", "curves-vp.png", "trajectories/ef.png"] {
         assert!(rd.join(f).exists(), "report lacks {f}");
     }
     let copied = mjdrive::bench::report::load(&rd.join("bench/ef/new-town-weather/r0")).unwrap();

@@ -132,15 +132,26 @@ fn one_u32() -> u32 {
     1
 }
 
+fn is_zero(x: &u32) -> bool {
+    *x == 0
+}
+
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BenchPlan {
     pub condition: String,
     /// Trained variants or `expert`.
     pub models: Vec<String>,
-    /// Repeats 0..repeats, each its own stage.
+    /// Repeats first_repeat..first_repeat + repeats, each its own stage.
     #[serde(default = "one_u32")]
     pub repeats: u32,
+    /// The first repeat (default 0). An ablation planned at a later repeat is paired with
+    /// the protocol's run of that repeat: the same episodes, and, where the later
+    /// repeats run on one machine from one copy of the weights, the same machine and
+    /// weights as well (`bench/MODEL/CONDITION/rK` of an earlier machine may have driven
+    /// the float32 checkpoint on another CPU kind).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub first_repeat: u32,
     /// Only these tasks (default: the suite's), and at most this many episodes per
     /// task: a slice, for pilots and tests (its runs are marked partial).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -160,6 +171,12 @@ pub struct BenchPlan {
     /// done.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub stage_per_task: bool,
+}
+
+impl BenchPlan {
+    pub fn repeat_range(&self) -> std::ops::Range<u32> {
+        self.first_repeat..self.first_repeat + self.repeats
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -242,8 +259,11 @@ impl ExperimentConfig {
             if b.avoid_stopping && b.models.iter().any(|m| m == EXPERT) {
                 return Err(format!("benchmark[{i}].avoid_stopping: '{EXPERT}' has no speed branch for the rule to read (list learned models only)"));
             }
+            if b.first_repeat > 0 && i == 0 {
+                return Err("benchmark[0].first_repeat: the headline starts at repeat 0, which its trajectory pages read (start a later block further on)".into());
+            }
             for m in &b.models {
-                for r in 0..b.repeats {
+                for r in b.repeat_range() {
                     let k = (m.as_str(), b.condition.as_str(), b.avoid_stopping, r);
                     if split.insert(k, b.stage_per_task).is_some_and(|was| was != b.stage_per_task) {
                         return Err(format!("benchmark[{i}].stage_per_task: '{m}' on {} repeat {r} is planned both whole and per task in another block", b.condition));
@@ -408,7 +428,7 @@ impl Plan {
             stages.push(d);
         }
         for b in cfg.benchmark.iter().skip(1) {
-            for r in 0..b.repeats {
+            for r in b.repeat_range() {
                 for m in &b.models {
                     for s in bench_stages(m, b, r, trained.get(m).map_or(&[][..], |v| &v[..])) {
                         if !stages.iter().any(|x| x.name == s.name) {
@@ -934,16 +954,21 @@ mod tests {
         // The restart-rule ablation has stages of its own; the plain runs keep the hashes
         // of the runs already done (results/paper-cpu/stages.csv), which adding it to the
         // config must not make stale.
-        let at = names.iter().position(|n| *n == "bench/ef+avoid-stopping/new-town-weather/r0").unwrap();
-        assert_eq!(names[at..], ["bench/ef+avoid-stopping/new-town-weather/r0", "bench/rgb+avoid-stopping/new-town-weather/r0", "bench/d+avoid-stopping/new-town-weather/r0"]);
-        assert_eq!(p.stages[at].rel, Path::new("bench/ef+avoid-stopping/new-town-weather/r0"));
+        // It runs repeat 1's episodes (`first_repeat`), paired with the protocol's r1.
+        let at = names.iter().position(|n| *n == "bench/ef+avoid-stopping/new-town-weather/r1").unwrap();
+        assert_eq!(names[at..], ["bench/ef+avoid-stopping/new-town-weather/r1", "bench/rgb+avoid-stopping/new-town-weather/r1", "bench/d+avoid-stopping/new-town-weather/r1"]);
+        assert_eq!(p.stages[at].rel, Path::new("bench/ef+avoid-stopping/new-town-weather/r1"));
+        assert_eq!(p.stages[at].key["repeat"], 1);
         assert_eq!(p.stages[at].key["avoid_stopping"], serde_json::json!(true));
         let plain = p.stage("bench/ef/new-town-weather/r0").unwrap();
         assert!(plain.key.get("avoid_stopping").is_none());
         assert_eq!((plain.hash.as_str(), p.stage("train/ef/run0").unwrap().hash.as_str()), ("01b8a49f481a1f1b", "4b60d86fd66e6ff0"));
         // Moving a block in the config reorders its stages without making them stale.
         assert_eq!(p.stage("bench/ef/new-town-weather/r1").unwrap().hash, "4ee2926dd1c75868");
-        assert_eq!(p.stage("bench/ef+avoid-stopping/new-town-weather/r0").unwrap().hash, "41c5408573e3684f");
+        // The ablation's key is the protocol's r1's, the rule added: the same episodes.
+        let mut abl = p.stage("bench/ef+avoid-stopping/new-town-weather/r1").unwrap().key.clone();
+        assert_eq!(abl.as_object_mut().unwrap().remove("avoid_stopping"), Some(serde_json::json!(true)));
+        assert_eq!(abl, p.stage("bench/ef/new-town-weather/r1").unwrap().key);
         // ef's training-condition run is a stage per task, each with the task in its key
         // and folder; rgb's and d's, run whole before stages could be split, keep their
         // hashes.
@@ -964,16 +989,29 @@ mod tests {
         let e = c.validate().unwrap_err();
         assert!(e.starts_with("benchmark[0].stage_per_task") && e.contains("trajectory"), "{e}");
         let mut c = paper_cpu();
-        c.benchmark.push(BenchPlan { condition: "training".into(), models: vec!["rgb".into()], repeats: 2, tasks: None, episodes_limit: None, avoid_stopping: false, stage_per_task: true });
+        c.benchmark.push(BenchPlan { condition: "training".into(), models: vec!["rgb".into()], repeats: 2, first_repeat: 0, tasks: None, episodes_limit: None, avoid_stopping: false, stage_per_task: true });
         let e = c.validate().unwrap_err();
         assert!(e.contains(&format!("benchmark[{}].stage_per_task: 'rgb' on training repeat 0", c.benchmark.len() - 1)), "{e}");
         assert!(paper_cpu().validate().is_ok());
     }
 
     #[test]
+    fn a_later_first_repeat_is_refused_for_the_headline_only() {
+        let mut c = paper_cpu();
+        c.benchmark[0].first_repeat = 1;
+        let e = c.validate().unwrap_err();
+        assert!(e.starts_with("benchmark[0].first_repeat"), "{e}");
+        let mut c = paper_cpu();
+        c.benchmark.push(BenchPlan { condition: "training".into(), models: vec!["rgb".into()], repeats: 2, first_repeat: 3, tasks: None, episodes_limit: None, avoid_stopping: false, stage_per_task: false });
+        let p = Plan::new(&c, Path::new("x")).unwrap();
+        assert!(p.stage("bench/rgb/training/r2").is_none());
+        assert_eq!((p.stage("bench/rgb/training/r3").unwrap().key["repeat"].clone(), p.stage("bench/rgb/training/r4").unwrap().key["repeat"].clone()), (serde_json::json!(3), serde_json::json!(4)));
+    }
+
+    #[test]
     fn the_restart_rule_is_refused_for_the_expert() {
         let mut c = paper_cpu();
-        c.benchmark.push(BenchPlan { condition: "training".into(), models: vec!["expert".into()], repeats: 1, tasks: None, episodes_limit: None, avoid_stopping: true, stage_per_task: false });
+        c.benchmark.push(BenchPlan { condition: "training".into(), models: vec!["expert".into()], repeats: 1, first_repeat: 0, tasks: None, episodes_limit: None, avoid_stopping: true, stage_per_task: false });
         let e = c.validate().unwrap_err();
         assert!(e.contains(&format!("benchmark[{}].avoid_stopping", c.benchmark.len() - 1)) && e.contains("no speed branch"), "{e}");
     }

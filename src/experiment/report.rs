@@ -59,6 +59,9 @@ struct Pooled {
     se: f64,
     /// Episodes that repeat another of the same task and pair bit for bit (`alike`).
     alike: usize,
+    /// Each start/goal pair's term of the all-task mean (`pair_terms`), for the error of a
+    /// difference between two models driven on the same pairs (`paired_se`).
+    terms: BTreeMap<(Task, usize), f64>,
 }
 
 impl Pooled {
@@ -86,11 +89,12 @@ impl Pooled {
 /// `restart`: the runs with the released agent's restart rule (`avoid_stopping`) instead
 /// of the protocol's plain ones. A repeat counts once every stage of it is done (with
 /// `stage_per_task`, one per task), so an all-task mean never stands on some tasks.
-fn pooled(model: &str, condition: &str, restart: bool, plan: &Plan) -> Result<Option<Pooled>, ExperimentError> {
+/// `only`: just these repeats (an ablation's, to set beside it the same episodes).
+fn pooled(model: &str, condition: &str, restart: bool, only: Option<&[u32]>, plan: &Plan) -> Result<Option<Pooled>, ExperimentError> {
     let mut per_repeat: BTreeMap<u32, Vec<&super::Stage>> = BTreeMap::new();
     for s in &plan.stages {
         if let Work::Bench { model: m, condition: c, repeat, avoid_stopping, .. } = &s.work {
-            if m == model && c == condition && *avoid_stopping == restart {
+            if m == model && c == condition && *avoid_stopping == restart && only.is_none_or(|o| o.contains(repeat)) {
                 per_repeat.entry(*repeat).or_default().push(s);
             }
         }
@@ -141,7 +145,7 @@ fn pooled(model: &str, condition: &str, restart: bool, plan: &Plan) -> Result<Op
         w.0 += 1;
         w.1 += usize::from(r.success);
     }
-    Ok(Some(Pooled { repeats, tasks, per_repeat_mean, episodes: recs.len(), stalled, completion, per_weather, se: 100.0 * clustered_se(&recs), alike: alike(&recs) }))
+    Ok(Some(Pooled { repeats, tasks, per_repeat_mean, episodes: recs.len(), stalled, completion, per_weather, se: 100.0 * clustered_se(&recs), alike: alike(&recs), terms: pair_terms(&recs) }))
 }
 
 /// Standard error (a fraction) of the mean over tasks of the per-task success rates,
@@ -155,24 +159,63 @@ fn pooled(model: &str, condition: &str, restart: bool, plan: &Plan) -> Result<Op
 /// cluster-robust (sandwich) estimate over pairs, with the C / (C - 1) correction;
 /// with under two pairs, the per-task binomial one.
 fn clustered_se(recs: &[EpisodeRecord]) -> f64 {
+    let per_task = task_counts(recs);
+    let clusters = pair_terms(recs);
+    if clusters.len() < 2 {
+        let tasks = per_task.len().max(1) as f64;
+        return per_task.values().map(|&(n, k)| (k as f64 / n as f64) * (1.0 - k as f64 / n as f64) / n as f64).sum::<f64>().sqrt() / tasks;
+    }
+    sandwich(clusters.values().copied())
+}
+
+/// Per task: episodes and successes.
+fn task_counts(recs: &[EpisodeRecord]) -> BTreeMap<Task, (usize, usize)> {
     let mut per_task: BTreeMap<Task, (usize, usize)> = BTreeMap::new();
     for r in recs {
         let t = per_task.entry(r.id.task).or_default();
         t.0 += 1;
         t.1 += usize::from(r.success);
     }
+    per_task
+}
+
+/// Each start/goal pair's share of the all-task mean's deviation (a fraction): the
+/// episode's success less its task's rate, over the tasks times the task's episodes,
+/// summed over the pair's episodes (the two navigation tasks share a pair).
+fn pair_terms(recs: &[EpisodeRecord]) -> BTreeMap<(Task, usize), f64> {
+    let per_task = task_counts(recs);
     let tasks = per_task.len().max(1) as f64;
-    let rate = |t: &Task| per_task[t].1 as f64 / per_task[t].0 as f64;
     let mut clusters: BTreeMap<(Task, usize), f64> = BTreeMap::new();
     for r in recs {
-        let (n, _) = per_task[&r.id.task];
-        *clusters.entry((r.id.task.pair_task(), r.id.pair)).or_default() += (f64::from(u8::from(r.success)) - rate(&r.id.task)) / (tasks * n as f64);
+        let (n, k) = per_task[&r.id.task];
+        *clusters.entry((r.id.task.pair_task(), r.id.pair)).or_default() += (f64::from(u8::from(r.success)) - k as f64 / n as f64) / (tasks * n as f64);
     }
-    let c = clusters.len() as f64;
-    if clusters.len() < 2 {
-        return per_task.iter().map(|(t, (n, _))| rate(t) * (1.0 - rate(t)) / *n as f64).sum::<f64>().sqrt() / tasks;
+    clusters
+}
+
+/// The cluster-robust standard error from the clusters' terms, with C / (C - 1).
+fn sandwich(terms: impl Iterator<Item = f64>) -> f64 {
+    let (c, ss) = terms.fold((0.0, 0.0), |(c, ss), x| (c + 1.0, ss + x * x));
+    if c < 2.0 { 0.0 } else { (c / (c - 1.0) * ss).sqrt() }
+}
+
+/// Standard error (%) of the difference of two models' all-task means, pair by pair:
+/// both drive the same pairs, so what a pair makes hard for one it may make hard for
+/// the other, and the difference's error is the spread over pairs of the difference of
+/// their terms (the same estimate as `clustered_se`, on the difference). Models whose
+/// tasks or pairs differ (nothing to pair): the unpaired error of independent runs.
+fn paired_se(a: &Pooled, b: &Pooled) -> f64 {
+    let same_tasks = a.tasks.iter().map(|t| t.task).eq(b.tasks.iter().map(|t| t.task));
+    match difference_se(&a.terms, &b.terms) {
+        Some(se) if same_tasks => 100.0 * se,
+        _ => a.se.hypot(b.se),
     }
-    (c / (c - 1.0) * clusters.values().map(|x| x * x).sum::<f64>()).sqrt()
+}
+
+/// The cluster-robust error (a fraction) of a difference from two models' `pair_terms`;
+/// None unless they hold the same two or more pairs.
+fn difference_se(a: &BTreeMap<(Task, usize), f64>, b: &BTreeMap<(Task, usize), f64>) -> Option<f64> {
+    (a.len() >= 2 && a.keys().eq(b.keys())).then(|| sandwich(a.values().zip(b.values()).map(|(x, y)| x - y)))
 }
 
 /// How many episodes repeat another of the same task and pair bit for bit (the same
@@ -309,6 +352,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     // same CPU kind.
     let machines = unique(states.iter().filter_map(|st| if let State::Done(r) = st { Some(r.machine.clone()) } else { None }));
     let several = machines.len() > 1;
+    let drove = drives(plan, &states, dir, &machines)?;
+    let drove_words = |m: &str, c: &str, restart: bool, only: Option<&[u32]>| drive_words(&drove, m, c, restart, only, machines.len());
     let machine_cell = |cell: &str| if several { format!(" {cell} |") } else { String::new() };
     let _ = writeln!(md, "## Stages\n\n| stage | state | wall time | hash |{}\n|---|---|---|---|{}", machine_cell("machine"), machine_cell("---"));
     for (s, st) in plan.stages.iter().zip(&states) {
@@ -360,7 +405,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let mut pooled_all: BTreeMap<(String, String), Pooled> = BTreeMap::new();
     for c in &conditions {
         for m in models_of(c) {
-            if let Some(p) = pooled(&m, c, false, plan)? {
+            if let Some(p) = pooled(&m, c, false, None, plan)? {
                 pooled_all.insert((m.clone(), c.clone()), p);
             }
         }
@@ -392,6 +437,10 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
             let _ = writeln!(md, "| {pn} | {reps} | {} | {all} |", cells.join(" | "));
         }
         let _ = writeln!(md);
+        let mixed: Vec<String> = models_of(c).iter().filter(|m| drive_kinds(&drove, m, c, false, None).len() > 1).map(|m| format!("{}: {}", paper_name(m), drove_words(m, c, false, None))).collect();
+        if !mixed.is_empty() {
+            let _ = writeln!(md, "Repeats driven from different copies of the weights or on different CPU kinds, so their spread holds the rounding and kernel differences as well as the traffic's: {}.\n", mixed.join("; "));
+        }
     }
 
     let by_weather: Vec<(String, String, &BTreeMap<u32, (usize, usize)>)> = conditions.iter().flat_map(|c| models_of(c).into_iter().filter_map(|m| pooled_all.get(&(m.clone(), c.clone())).map(|p| (c.clone(), paper_name(&m), &p.per_weather)))).collect();
@@ -436,21 +485,48 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md);
 
     // The restart rule, where the config asks for it.
-    let ablation = unique(cfg.benchmark.iter().filter(|b| b.avoid_stopping).flat_map(|b| b.models.iter().map(|m| (m.clone(), b.condition.clone()))));
+    // Each row pair is the same repeats, so the same episodes: the protocol's run of an
+    // ablation planned at a later repeat (`first_repeat`) is that repeat's alone.
+    let mut ablation: Vec<((String, String), Vec<u32>)> = vec![];
+    for b in cfg.benchmark.iter().filter(|b| b.avoid_stopping) {
+        for m in &b.models {
+            let k = (m.clone(), b.condition.clone());
+            match ablation.iter_mut().find(|(x, _)| x == &k) {
+                Some((_, r)) => r.extend(b.repeat_range().filter(|x| !r.contains(x)).collect::<Vec<_>>()),
+                None => ablation.push((k, b.repeat_range().collect())),
+            }
+        }
+    }
     if !ablation.is_empty() {
         let _ = writeln!(md, "## The released agent's restart rule (`avoid_stopping`), an ablation\n");
-        let _ = writeln!(md, "The released CIL agent also had, on by default, a rule the protocol leaves out: below {RESTART_BELOW} m/s, when the speed branch reads more than {RESTART_PREDICTED} m/s from the image, no brake and ({RESTART_TARGET} m/s - speed) / {SPEED_NORM} more throttle (`--avoid-stopping`, README). The same checkpoints on the same episodes (per repeat), with the protocol's rules only and with the restart rule as well; stalled: episodes that ran out of time with under 10% of the route covered.\n");
-        let _ = writeln!(md, "| model | condition | rules | repeats | {} | all tasks | stalled | route covered |\n|---|---|---|---|{}---|---|---|", Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "), "---|".repeat(Task::ALL.len()));
-        for (m, c) in &ablation {
-            for restart in [false, true] {
-                let p = pooled(m, c, restart, plan)?;
-                let reps = p.as_ref().map_or(0, |p| p.repeats.len());
-                let cells: Vec<String> = Task::ALL.iter().map(|&t| cell(p.as_ref().and_then(|p| p.task(t)).map(|x| (x.success_rate, x.success_std)), reps)).collect();
+        let _ = writeln!(md, "The released CIL agent also had, on by default, a rule the protocol leaves out: below {RESTART_BELOW} m/s, when the speed branch reads more than {RESTART_PREDICTED} m/s from the image, no brake and ({RESTART_TARGET} m/s - speed) / {SPEED_NORM} more throttle (`--avoid-stopping`, README). The same checkpoints on the same episodes (the repeats named), with the protocol's rules only and with the restart rule as well; stalled: episodes that ran out of time with under 10% of the route covered; the difference of the all-task means with two standard errors, pair by pair (`paired_se`).\n");
+        let _ = writeln!(md, "| model | condition | rules | repeats | {} | all tasks | difference (two s.e.) | stalled | route covered |\n|---|---|---|---|{}---|---|---|---|", Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "), "---|".repeat(Task::ALL.len()));
+        let mut unlike = vec![];
+        for ((m, c), repeats) in &ablation {
+            let rows = [pooled(m, c, false, Some(repeats), plan)?, pooled(m, c, true, Some(repeats), plan)?];
+            for (restart, p) in [false, true].into_iter().zip(&rows) {
+                let reps = p.as_ref().map_or(String::from("–"), |p| p.repeats.iter().map(|r| format!("r{r}")).collect::<Vec<_>>().join(", "));
+                let cells: Vec<String> = Task::ALL.iter().map(|&t| cell(p.as_ref().and_then(|p| p.task(t)).map(|x| (x.success_rate, x.success_std)), p.as_ref().map_or(0, |p| p.repeats.len()))).collect();
                 let (all, stalled, covered) = p.as_ref().map_or(("–".into(), "–".into(), "–".into()), |p| (format!("{:.1}", p.overall().0), format!("{} of {}", p.stalled, p.episodes), format!("{:.0}%", 100.0 * p.completion)));
-                let _ = writeln!(md, "| {} | {c} | {} | {reps} | {} | {all} | {stalled} | {covered} |", paper_name(m), if restart { "+ avoid_stopping" } else { "protocol" }, cells.join(" | "));
+                let diff = match (restart, &rows) {
+                    (true, [Some(a), Some(b)]) if a.repeats == b.repeats => format!("{:+.1} ({:.1})", b.overall().0 - a.overall().0, 2.0 * paired_se(b, a)),
+                    _ => String::new(),
+                };
+                let _ = writeln!(md, "| {} | {c} | {} | {reps} | {} | {all} | {diff} | {stalled} | {covered} |", paper_name(m), if restart { "+ avoid_stopping" } else { "protocol" }, cells.join(" | "));
+            }
+            if rows.iter().all(Option::is_some) {
+                let (mut a, mut b) = (drive_kinds(&drove, m, c, false, Some(repeats)), drive_kinds(&drove, m, c, true, Some(repeats)));
+                a.sort();
+                b.sort();
+                if a != b {
+                    unlike.push(format!("{} in {c} (protocol: {}; + avoid_stopping: {})", paper_name(m), drove_words(m, c, false, Some(repeats)), drove_words(m, c, true, Some(repeats))));
+                }
             }
         }
         let _ = writeln!(md);
+        if !unlike.is_empty() {
+            let _ = writeln!(md, "The two rows differ in more than the rule for {}: a difference there holds the copies' rounding or the CPU kinds' kernels as well.\n", prose_list(&unlike));
+        }
     }
 
     // Table V: estimated depth against active depth.
@@ -528,7 +604,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "## Discussion\n");
     let _ = writeln!(md, "{}", discussion(&headline, &pooled_all, &paper));
     let overall: BTreeMap<(String, String), (f64, f64)> = pooled_all.iter().map(|(k, p)| (k.clone(), p.overall())).collect();
-    let _ = write!(md, "{}", generalisation(&headline, &overall, &paper));
+    let runs: BTreeMap<(String, String), String> = pooled_all.keys().map(|(m, c)| ((m.clone(), c.clone()), drove_words(m, c, false, None))).collect();
+    let _ = write!(md, "{}", generalisation(&headline, &overall, &runs, &paper));
     let _ = writeln!(md, "### What the CPU scale may hide\n");
     let _ = writeln!(md, "- The models saw {:.1}% of the paper's training samples and {:.0}% of its driving hours; the paper's gaps between fusion schemes may only open with more data and iterations, and under-trained models rank by how fast they learn, not by what they can learn.", tc.as_ref().map_or(0.0, |t| 100.0 * (t.iters as f64 * t.batch as f64) / (PAPER_ITERS as f64 * PAPER_BATCH as f64)), 100.0 * cfg.data.hours / PAPER_HOURS);
     let _ = writeln!(md, "- One training run per model (the paper keeps the best of {PAPER_RUNS}): the run-to-run spread of training, which the paper's Table II shows is large (RGB 36-48, EF 71-91), is not sampled, so a ranking can flip with the seed alone.");
@@ -577,7 +654,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     if dir.join("partial").exists() {
         let _ = writeln!(md, "- `partial/<stage>/`: the finished episodes of a benchmark stage still running when this report was written, which `bench experiment` carries to a machine without the experiment folder.");
     }
-    let half = half_precision_drives(plan, dir)?;
+    let half: Vec<String> = drove.iter().filter(|d| d.half).map(|d| format!("`{}`", d.stage)).collect();
     if !half.is_empty() {
         let _ = writeln!(md, "- Weights: each benchmark of a trained model drove its training run's float32 `best.ot`, except {}, which drove the half-precision copy kept in `models/` (restored on a machine without the training folder, `experiment::restore`). The two copies round the network's outputs differently and the closed loop amplifies that, so such a run differs from one of the float32 checkpoint by more than its traffic. The FNV-1a of the file each run drove is in its `results.json`.", prose_list(&half));
     }
@@ -648,24 +725,70 @@ fn price_left(left: &[(&Work, f64)], done: &[(&Work, f64)], tasks: usize) -> (f6
     (hours, unpriced)
 }
 
-/// The finished benchmark stages whose driven checkpoint is the kept half-precision one
-/// (`models/<model>/best.ot`, by FNV-1a) rather than the training run's float32 file.
-fn half_precision_drives(plan: &Plan, dir: &Path) -> Result<Vec<String>, ExperimentError> {
+/// What a finished benchmark stage of a learned driver drove, besides its episodes:
+/// which copy of the weights and on which machine (numbered as in the stage table). Two
+/// runs that differ in either differ by more than their traffic: the copies round the
+/// network's outputs differently, libtorch's kernels differ by CPU kind, and the closed
+/// loop amplifies the last bit.
+#[derive(Debug, Clone, PartialEq)]
+struct Drive {
+    stage: String,
+    model: String,
+    condition: String,
+    repeat: u32,
+    restart: bool,
+    /// The kept half-precision copy (`models/<model>/best.ot`, by FNV-1a) rather than
+    /// the training run's float32 file.
+    half: bool,
+    machine: usize,
+}
+
+fn drives(plan: &Plan, states: &[State], dir: &Path, machines: &[String]) -> Result<Vec<Drive>, ExperimentError> {
     let mut kept: BTreeMap<&str, Option<String>> = BTreeMap::new();
-    let mut stages = vec![];
-    for s in &plan.stages {
-        let Work::Bench { model, .. } = &s.work else { continue };
-        if model == EXPERT || !matches!(state(s)?, State::Done(_)) {
+    let mut out = vec![];
+    for (s, st) in plan.stages.iter().zip(states) {
+        let Work::Bench { model, condition, repeat, avoid_stopping, .. } = &s.work else { continue };
+        let State::Done(done) = st else { continue };
+        if model == EXPERT {
             continue;
         }
         let half = kept.entry(model.as_str()).or_insert_with(|| std::fs::read(dir.join("models").join(model).join("best.ot")).ok().map(|b| format!("{:016x}", crate::store::fnv_bytes(&b))));
-        let Some(half) = half else { continue };
-        let r = crate::bench::report::load(&s.dir).map_err(|e| super::stage_err(&s.name, e))?;
-        if r.agent.models.iter().any(|f| f.path.ends_with("best.ot") && f.fnv1a64 == *half) {
-            stages.push(format!("`{}`", s.name));
+        let drove_half = match half {
+            Some(half) => crate::bench::report::load(&s.dir).map_err(|e| super::stage_err(&s.name, e))?.agent.models.iter().any(|f| f.path.ends_with("best.ot") && f.fnv1a64 == *half),
+            None => false,
+        };
+        let machine = machines.iter().position(|m| m == &done.machine).map_or(0, |i| i + 1);
+        out.push(Drive { stage: s.name.clone(), model: model.clone(), condition: condition.clone(), repeat: *repeat, restart: *avoid_stopping, half: drove_half, machine });
+    }
+    Ok(out)
+}
+
+fn select<'a>(drives: &'a [Drive], model: &'a str, condition: &'a str, restart: bool, only: Option<&'a [u32]>) -> impl Iterator<Item = &'a Drive> {
+    drives.iter().filter(move |d| d.model == model && d.condition == condition && d.restart == restart && only.is_none_or(|o| o.contains(&d.repeat)))
+}
+
+/// The distinct (half-precision copy, machine) of those runs.
+fn drive_kinds(drives: &[Drive], model: &str, condition: &str, restart: bool, only: Option<&[u32]>) -> Vec<(bool, usize)> {
+    unique(select(drives, model, condition, restart, only).map(|d| (d.half, d.machine)))
+}
+
+/// How the runs of `model` in `condition` (just `only`'s repeats, if given) were driven,
+/// in words: one copy and machine for all, or per repeat where they differ. `machines`:
+/// how many the stage table numbers (with one, the machine goes unsaid).
+fn drive_words(drives: &[Drive], model: &str, condition: &str, restart: bool, only: Option<&[u32]>, machines: usize) -> String {
+    let mut per_repeat: BTreeMap<u32, Vec<(bool, usize)>> = BTreeMap::new();
+    for d in select(drives, model, condition, restart, only) {
+        let v = per_repeat.entry(d.repeat).or_default();
+        if !v.contains(&(d.half, d.machine)) {
+            v.push((d.half, d.machine));
         }
     }
-    Ok(stages)
+    let one = |&(half, machine): &(bool, usize)| format!("{}{}", if half { "the half-precision copy" } else { "the float32 checkpoint" }, if machines > 1 { format!(" on machine {machine}") } else { String::new() });
+    match drive_kinds(drives, model, condition, restart, only).as_slice() {
+        [] => String::new(),
+        [x] => one(x),
+        _ => per_repeat.iter().map(|(r, v)| format!("r{r} {}", v.iter().map(one).collect::<Vec<_>>().join(" and "))).collect::<Vec<_>>().join(", "),
+    }
 }
 
 /// Archives what a started benchmark stage has finished (`super::partial_dir`), with the
@@ -884,12 +1007,13 @@ fn discussion(headline: &str, pooled: &BTreeMap<(String, String), Pooled>, paper
             pr.iter().map(|(m, v)| format!("{} {v:.1}", paper_name(m))).collect::<Vec<_>>().join(", "),
             if ours_order == paper_order { "agree" } else { "disagree" }
         );
-        let _ = writeln!(s, "s.e.: the standard error of the all-task mean from the benchmark's episodes alone, the trained network fixed, with the start/goal pair as the unit, since a pair's weathers, repeats and two navigation tasks are not independent draws (the cluster-robust estimate over the suite's pairs, tasks weighted equally as in the mean).\n");
+        let _ = writeln!(s, "s.e.: the standard error of the all-task mean from the benchmark's episodes alone, the trained network fixed, with the start/goal pair as the unit, since a pair's weathers, repeats and two navigation tasks are not independent draws (the cluster-robust estimate over the suite's pairs, tasks weighted equally as in the mean). The error of a difference between two models is taken pair by pair, since both drive the same pairs.\n");
         for i in 0..ranked.len() {
             for j in i + 1..ranked.len() {
                 let (a, b) = (ranked[i], ranked[j]);
                 let d = a.1 - b.1;
-                let se = (a.2 * a.2 + b.2 * b.2).sqrt();
+                let key = |m: &str| (m.to_string(), headline.to_string());
+                let se = paired_se(&pooled[&key(a.0)], &pooled[&key(b.0)]);
                 let _ = writeln!(s, "- {} - {} = {d:+.1} points, {} (two standard errors of the difference: {:.1}).", paper_name(a.0), paper_name(b.0), if d > 2.0 * se { "larger than the run-to-run spread of one benchmark run" } else { "within the run-to-run spread" }, 2.0 * se);
             }
         }
@@ -925,8 +1049,9 @@ fn discussion(headline: &str, pooled: &BTreeMap<(String, String), Pooled>, paper
 /// loses less than RGB alone from the training condition to the headline one (the paper:
 /// RGB 91.1 to 63.8, EF 94.8 to 91.7). Each model benchmarked in both, ours beside the
 /// paper's. `overall`: (model, condition) -> (success over the four tasks, its
-/// standard error).
-fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64)>, paper: &crate::bench::report::PaperTable) -> String {
+/// standard error); `runs`: (model, condition) -> how its runs were driven
+/// (`drive_words`), named where the two conditions' differ.
+fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64)>, runs: &BTreeMap<(String, String), String>, paper: &crate::bench::report::PaperTable) -> String {
     let mut s = String::new();
     let conditions = unique(overall.keys().map(|(_, c)| c.as_str()).filter(|c| *c != headline));
     for c in conditions {
@@ -957,6 +1082,17 @@ fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64
             let _ = writeln!(s, "| {} | {a:.1} | {b:.1} | {:.1} ({:.1}) | {} | {} | {lost} |", paper_name(m), a - b, 2.0 * (ea * ea + eb * eb).sqrt(), fmt(pa), fmt(pb));
         }
         let _ = writeln!(s);
+        let how = |m: &str, k: &str| runs.get(&(m.to_string(), k.to_string())).filter(|w| !w.is_empty());
+        let unlike: Vec<String> = models
+            .iter()
+            .filter_map(|m| match (how(m, c), how(m, headline)) {
+                (Some(x), Some(y)) if x != y => Some(format!("{} ({c}: {x}; {headline}: {y})", paper_name(m))),
+                _ => None,
+            })
+            .collect();
+        if !unlike.is_empty() {
+            let _ = writeln!(s, "The two columns' runs differ in more than the town and weather for {}: the copies round the network's outputs differently and libtorch's kernels differ by CPU kind, which the closed loop amplifies, so part of that loss is not the new town's and weather's.\n", prose_list(&unlike));
+        }
         fn extremes<'a>(v: &[(&'a str, f64)]) -> (&'a str, &'a str) {
             let most = v.iter().max_by(|x, y| x.1.total_cmp(&y.1)).map_or("", |x| x.0);
             let least = v.iter().min_by(|x, y| x.1.total_cmp(&y.1)).map_or("", |x| x.0);
@@ -977,7 +1113,7 @@ fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64
 
 #[cfg(test)]
 mod tests {
-    use super::{alike, clustered_se, generalisation, price_left, prose_list, weather_table};
+    use super::{Drive, alike, clustered_se, difference_se, drive_kinds, drive_words, generalisation, pair_terms, price_left, prose_list, weather_table};
     use crate::bench::runner::EpisodeRecord;
     use crate::bench::suite::Task;
     use crate::experiment::Work;
@@ -999,7 +1135,7 @@ mod tests {
                 paper.insert(("new-town-weather".to_string(), t.to_string(), m.to_string()), (nt, 1.0));
             }
         }
-        let s = generalisation("new-town-weather", &ours, &paper);
+        let s = generalisation("new-town-weather", &ours, &BTreeMap::new(), &paper);
         assert!(s.contains("**From training to new-town-weather**"), "{s}");
         assert!(s.contains("| EF | 60.0 | 23.0 | 37.0 (10.0) | 94.0 | 90.0 | 4.0 |"), "{s}");
         assert!(s.contains("| RGB | 50.0 | 31.0 | 19.0 (10.0) | 90.0 | 60.0 | 30.0 |"), "{s}");
@@ -1008,7 +1144,7 @@ mod tests {
         assert!(s.contains("Ours: EF loses the most, D the least; the paper's: RGB the most, EF the least (not the same)"), "{s}");
         // Nothing in a second condition: nothing to say.
         ours.retain(|(_, c), _| c == "new-town-weather");
-        assert_eq!(generalisation("new-town-weather", &ours, &paper), "");
+        assert_eq!(generalisation("new-town-weather", &ours, &BTreeMap::new(), &paper), "");
     }
 
     fn mjdrive_tasks() -> Vec<&'static str> {
@@ -1108,5 +1244,54 @@ mod tests {
         assert!(s.contains("| new-town-weather | 4 wet cloudy noon | 14 soft rainy sunset |"), "{s}");
         assert!(s.contains("| D | 0.0 (0 of 100) | – |"), "{s}");
         assert_eq!(weather_table(&[]), "");
+    }
+
+    #[test]
+    fn a_difference_between_models_on_the_same_pairs_takes_its_error_pair_by_pair() {
+        // Two models that both succeed on pairs 0-9 of 25 and fail on the rest: each has
+        // an error of its own, but what a pair makes easy for one it makes easy for the
+        // other, so their difference (0) has none.
+        let a: Vec<EpisodeRecord> = (0..25).map(|p| record(Task::Straight, 4, p, p < 10, 0.01 * p as f64)).collect();
+        let b: Vec<EpisodeRecord> = (0..25).map(|p| record(Task::Straight, 14, p, p < 10, 0.02 * p as f64)).collect();
+        assert!(clustered_se(&a) > 0.05);
+        assert_eq!(difference_se(&pair_terms(&a), &pair_terms(&b)), Some(0.0));
+        // One pair apart: the error of one pair's difference, not of two models' spreads.
+        let c: Vec<EpisodeRecord> = (0..25).map(|p| record(Task::Straight, 14, p, p < 11, 0.0)).collect();
+        let d = difference_se(&pair_terms(&a), &pair_terms(&c)).unwrap();
+        let (mean, n) = (1.0 / 25.0, 25.0_f64);
+        let by_hand = (n / (n - 1.0) * ((1.0 / n - mean / n).powi(2) + 24.0 * (mean / n).powi(2))).sqrt();
+        assert!((d - by_hand).abs() < 1e-12 && d < clustered_se(&a).hypot(clustered_se(&c)) / 3.0, "{d} {by_hand}");
+        // Other pairs (another town's): nothing to pair.
+        let other: Vec<EpisodeRecord> = (0..25).map(|p| record(Task::Straight, 1, p + 100, p < 10, 0.0)).collect();
+        assert_eq!(difference_se(&pair_terms(&a), &pair_terms(&other)), None);
+    }
+
+    fn drive(model: &str, condition: &str, repeat: u32, restart: bool, half: bool, machine: usize) -> Drive {
+        Drive { stage: format!("bench/{model}/{condition}/r{repeat}"), model: model.into(), condition: condition.into(), repeat, restart, half, machine }
+    }
+
+    #[test]
+    fn runs_driven_from_another_copy_of_the_weights_or_machine_are_named_beside_a_comparison() {
+        let drives = [drive("rgb", "new-town-weather", 0, false, false, 2), drive("rgb", "new-town-weather", 1, false, true, 3), drive("rgb", "training", 0, false, true, 3), drive("rgb", "new-town-weather", 1, true, true, 3)];
+        assert_eq!(drive_words(&drives, "rgb", "training", false, None, 3), "the half-precision copy on machine 3");
+        assert_eq!(drive_words(&drives, "rgb", "new-town-weather", false, None, 3), "r0 the float32 checkpoint on machine 2, r1 the half-precision copy on machine 3");
+        // The ablation's repeat alone: the same copy and machine as the rule's run.
+        assert_eq!(drive_words(&drives, "rgb", "new-town-weather", false, Some(&[1]), 3), drive_words(&drives, "rgb", "new-town-weather", true, Some(&[1]), 3));
+        assert_eq!(drive_kinds(&drives, "rgb", "new-town-weather", false, None).len(), 2);
+        // One machine in the stage table: it goes unsaid; nothing driven: nothing said.
+        assert_eq!(drive_words(&drives, "rgb", "training", false, None, 1), "the half-precision copy");
+        assert_eq!(drive_words(&drives, "d", "training", false, None, 3), "");
+        // Beside the loss from training to the headline, where the two columns differ.
+        let mut ours = BTreeMap::new();
+        let mut runs = BTreeMap::new();
+        for (m, c) in [("rgb", "training"), ("rgb", "new-town-weather"), ("d", "training"), ("d", "new-town-weather")] {
+            ours.insert((m.to_string(), c.to_string()), (20.0, 2.0));
+            runs.insert((m.to_string(), c.to_string()), if m == "rgb" { drive_words(&drives, m, c, false, None, 3) } else { "the float32 checkpoint on machine 1".to_string() });
+        }
+        let s = generalisation("new-town-weather", &ours, &runs, &BTreeMap::new());
+        assert!(s.contains("differ in more than the town and weather for RGB (training: the half-precision copy on machine 3; new-town-weather: r0 the float32 checkpoint on machine 2, r1 the half-precision copy on machine 3)"), "{s}");
+        assert!(!s.contains("D (training"), "{s}");
+        let same: BTreeMap<_, _> = runs.keys().map(|k| (k.clone(), "the float32 checkpoint".to_string())).collect();
+        assert!(!generalisation("new-town-weather", &ours, &same, &BTreeMap::new()).contains("differ in more than"));
     }
 }
