@@ -391,7 +391,7 @@ impl Plan {
         let headline = cfg.benchmark.first();
         // The expert needs no training: its headline run first (seconds).
         if let Some(h) = headline.filter(|h| h.models.iter().any(|m| m == EXPERT)) {
-            for r in 0..h.repeats {
+            for r in h.repeat_range() {
                 stages.extend(bench_stages(EXPERT, h, r, &[]));
             }
         }
@@ -418,7 +418,7 @@ impl Plan {
                 train_cfgs.push((m.clone(), run, tc));
             }
             if let Some(h) = headline.filter(|h| h.models.contains(m)) {
-                for r in 0..h.repeats {
+                for r in h.repeat_range() {
                     stages.extend(bench_stages(m, h, r, &hashes));
                 }
             }

@@ -358,7 +358,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "## Stages\n\n| stage | state | wall time | hash |{}\n|---|---|---|---|{}", machine_cell("machine"), machine_cell("---"));
     for (s, st) in plan.stages.iter().zip(&states) {
         let (label, wall, machine) = match st {
-            State::Done(r) => ("done".to_string(), format!("{:.1} min", r.wall_s / 60.0), machines.iter().position(|m| m == &r.machine).map_or(String::new(), |i| format!("{}", i + 1))),
+            State::Done(r) => ("done".to_string(), format!("{:.1} min", r.wall_s / 60.0), machine_number(machines.as_slice(), &r.machine).map_or(String::new(), |n| n.to_string())),
             State::Started => (match super::bench_progress(cfg, s)? {
                 Some((done, total)) => format!("started ({done} of {total} episodes)"),
                 None => "started".into(),
@@ -757,10 +757,15 @@ fn drives(plan: &Plan, states: &[State], dir: &Path, machines: &[String]) -> Res
             Some(half) => crate::bench::report::load(&s.dir).map_err(|e| super::stage_err(&s.name, e))?.agent.models.iter().any(|f| f.path.ends_with("best.ot") && f.fnv1a64 == *half),
             None => false,
         };
-        let machine = machines.iter().position(|m| m == &done.machine).map_or(0, |i| i + 1);
+        let machine = machine_number(machines, &done.machine).unwrap_or(0);
         out.push(Drive { stage: s.name.clone(), model: model.clone(), condition: condition.clone(), repeat: *repeat, restart: *avoid_stopping, half: drove_half, machine });
     }
     Ok(out)
+}
+
+/// A machine's number in the stage table (from 1, in the order the done stages name them).
+fn machine_number(machines: &[String], machine: &str) -> Option<usize> {
+    machines.iter().position(|m| m == machine).map(|i| i + 1)
 }
 
 fn select<'a>(drives: &'a [Drive], model: &'a str, condition: &'a str, restart: bool, only: Option<&'a [u32]>) -> impl Iterator<Item = &'a Drive> {
