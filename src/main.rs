@@ -740,7 +740,18 @@ fn progress_bar(len: u64, template: &str) -> indicatif::ProgressBar {
 
 /// A `bench train-depth` folder (its model.json names an architecture, not a variant).
 fn is_depth_folder(dir: &Path) -> bool {
-    std::fs::read_to_string(dir.join("model.json")).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()).is_some_and(|v| v.get("arch").is_some())
+    std::fs::read(dir.join("model.json")).ok().and_then(|t| mjdrive::learn::folder_kind(&t)) == Some(mjdrive::learn::FolderKind::Depth)
+}
+
+/// Says once, before training, that a dataset has no held-out episode, so the empty
+/// `val_loss` column is not a surprise.
+fn note_held_out(data: &Path) {
+    if let Ok((train, val)) = mjdrive::dataset::split(data)
+        && !train.is_empty()
+        && val.is_empty()
+    {
+        eprintln!("note: {} has no held-out episode (every {}th episode is held out): no validation loss will be computed", data.display(), mjdrive::dataset::VALIDATION_EVERY);
+    }
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -757,6 +768,7 @@ fn run(cli: Cli) -> Result<()> {
                 None => None,
             };
             let mut cfg = train::TrainConfig::load(&config)?;
+            note_held_out(&data);
             let device = run.apply(&mut cfg.iters, &mut cfg.batch, &mut cfg.seed)?;
             let bar = progress_bar(cfg.iters, "{bar:40} {pos}/{len} iterations, {msg}, ETA {eta}");
             let mut drive = |iter: u64, weights: &Path| -> std::result::Result<train::DrivingScore, String> {
@@ -774,13 +786,14 @@ fn run(cli: Cli) -> Result<()> {
             bar.finish_and_clear();
             match rows.last() {
                 Some(r) => println!("{}: {} iterations now ({} this run), loss {:.4}{}; {}", out.display(), r.iter, rows.len(), r.loss, rows.iter().rev().find_map(|x| x.val_loss).map_or(String::new(), |v| format!(", validation loss {v:.4}")), mjdrive::perf::machine()),
-                None => println!("{}: already trained to {} iterations", out.display(), cfg.iters),
+                None => println!("{}: already trained to {} iterations (asked {}): nothing to do", out.display(), train::trained_to(&out), cfg.iters),
             }
             Ok(())
         }
         Cmd::TrainDepth { data, config, out, run } => {
             use mjdrive::learn::depth;
             let mut cfg = depth::DepthConfig::load(&config)?;
+            note_held_out(&data);
             let device = run.apply(&mut cfg.iters, &mut cfg.batch, &mut cfg.seed)?;
             let bar = progress_bar(cfg.iters, "{bar:40} {pos}/{len} iterations, {msg}, ETA {eta}");
             let rows = depth::train_depth(&data, &cfg, &out, device, &mut |r| {
@@ -790,7 +803,7 @@ fn run(cli: Cli) -> Result<()> {
             bar.finish_and_clear();
             match rows.last() {
                 Some(r) => println!("{}: {} iterations now ({} this run), L1 log-depth {:.4}{}; {}", out.display(), r.iter, rows.len(), r.loss, rows.iter().rev().find_map(|x| x.val_abs_rel).map_or(String::new(), |v| format!(", validation abs-rel {v:.3}")), mjdrive::perf::machine()),
-                None => println!("{}: already trained to {} iterations", out.display(), cfg.iters),
+                None => println!("{}: already trained to {} iterations (asked {}): nothing to do", out.display(), mjdrive::learn::train::trained_to(&out), cfg.iters),
             }
             Ok(())
         }
@@ -864,6 +877,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Cmd::Export { model, checkpoint, out } => {
+            mjdrive::learn::train::check_export_target(&model, &out).map_err(anyhow::Error::msg)?;
             if is_depth_folder(&model) {
                 anyhow::ensure!(checkpoint.is_none(), "--checkpoint: a depth model exports its last.ot");
                 let m = mjdrive::learn::depth::DepthModel::load(&mjdrive::learn::depth::DepthSource::Folder(model.clone()))?;
@@ -958,6 +972,11 @@ fn run(cli: Cli) -> Result<()> {
             println!("town {} weather {} route {route} seed {} agent {}: {:?}", o.town, at.weather, o.spec.seed, req.agent, r.ending);
             println!("route {:.0} m, budget {:.0} s, driven {:.3} km in {:.1} s, {} frames, {} re-plans", r.route_length, r.time_budget, o.km, r.duration, r.frames, r.replans);
             println!("traffic placed: {} cars, {} pedestrians", r.placed.vehicles, r.placed.pedestrians);
+            if r.placed != req.traffic {
+                // Random placement keeps 12 m between cars and clear of the start: near the
+                // town's capacity it finds room for fewer than asked.
+                println!("note: {} cars and {} pedestrians were asked; the seeded placement found room for the numbers above", req.traffic.vehicles, req.traffic.pedestrians);
+            }
             if let Some(l) = r.log.last() {
                 println!("collision impulse (kg m/s): vehicles {:.0}, pedestrians {:.0}, other {:.0}", l.collision_vehicles, l.collision_pedestrians, l.collision_other);
             }
@@ -1072,6 +1091,7 @@ fn bench_run(condition: &str, suite_name: &str, agent: &AgentSpec, opts: AgentOp
         mjdrive::perf::machine(),
         out.display()
     );
+    anyhow::ensure!(res.failed() == 0 || res.failed() < res.episodes_done, "every one of the {} episodes failed (e.g. {}): the driver is broken; see {}/episodes.jsonl", res.episodes_done, res.failed_examples.join("; "), out.display());
     if let Some(g) = check {
         let d = report::check_golden(&g, &res)?;
         if !d.is_empty() {

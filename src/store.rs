@@ -39,6 +39,30 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), StoreError> {
     std::fs::rename(&tmp, path).map_err(|e| err(path, e))
 }
 
+/// A kill test's hook: with `MJDRIVE_FAILPOINT=NAME@K` in the environment the process
+/// aborts (no destructor runs and nothing is flushed, as under kill -9) the K-th time it
+/// passes the point `NAME` (`NAME` alone: the first time). Unset, it costs one lookup.
+pub fn failpoint(name: &str) {
+    use std::sync::OnceLock;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static SPEC: OnceLock<Option<(String, u64)>> = OnceLock::new();
+    static HITS: AtomicU64 = AtomicU64::new(0);
+    let spec = SPEC.get_or_init(|| {
+        let v = std::env::var("MJDRIVE_FAILPOINT").ok()?;
+        Some(match v.split_once('@') {
+            Some((n, k)) => (n.to_string(), k.parse().unwrap_or(1)),
+            None => (v, 1),
+        })
+    });
+    if let Some((n, k)) = spec
+        && n == name
+        && HITS.fetch_add(1, Ordering::SeqCst) + 1 == *k
+    {
+        eprintln!("failpoint {name}@{k}: aborting");
+        std::process::abort();
+    }
+}
+
 /// Reads an append-only JSON-lines log, dropping a last line cut short by a kill (and
 /// rewriting the file without it): that entry's work is simply done again. Any other
 /// bad line is an error naming it. A missing file is an empty log.

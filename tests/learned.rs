@@ -19,7 +19,7 @@ use std::process::Command;
 use std::sync::Arc;
 
 mod common;
-use common::short_suite;
+use common::{learnable_dataset, short_suite};
 
 fn bench(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_bench")).args(args).output().expect("run bench")
@@ -307,31 +307,6 @@ fn the_reference_driver_regression_slice_matches_its_golden_results() {
     assert!(String::from_utf8_lossy(&out.stdout).contains("every metric matches"));
 }
 
-/// Rows whose brightness sets the steering label, in episodes 0..n (episode 9 is held out).
-fn learnable_dataset(dir: &Path, episodes: u64) {
-    use mjdrive::dataset::{Chunk, H, TARGETS, W, col};
-    let px = H * W;
-    for e in 0..episodes {
-        let mut c = Chunk::default();
-        for r in 0..40usize {
-            let v = ((r * 37 + e as usize * 11) % 200) as u8 + 20;
-            c.rgb.extend(std::iter::repeat_n(v, px * 3));
-            c.depth.extend(std::iter::repeat_n(v, px));
-            c.depth_m.extend(std::iter::repeat_n(0u16, px));
-            c.seg.extend(std::iter::repeat_n(0u8, px));
-            let mut t = [0f32; TARGETS];
-            t[col::STEER] = (v as f32 - 120.0) / 100.0;
-            t[col::GAS] = 0.5;
-            t[col::SPEED] = 5.0;
-            t[col::COMMAND] = [2.0, 3.0, 4.0, 5.0][r % 4];
-            c.targets.extend_from_slice(&t);
-            c.camera.push(0);
-            c.trace.extend_from_slice(&[e as u32, r as u32, 1]);
-        }
-        c.write(&dir.join(format!("data_{e:05}_000.h5")), "{}").unwrap();
-    }
-}
-
 #[test]
 fn bench_train_killed_and_resumed_writes_the_same_log_as_an_uninterrupted_run() {
     let d = tmp("train-kill");
@@ -351,7 +326,7 @@ fn bench_train_killed_and_resumed_writes_the_same_log_as_an_uninterrupted_run() 
     }
     child.kill().unwrap();
     child.wait().unwrap();
-    let at_kill: u64 = std::fs::read_to_string(&state).unwrap().trim_start_matches("{\"iter\":").trim_end_matches('}').parse().unwrap();
+    let at_kill = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&state).unwrap()).unwrap()["iter"].as_u64().unwrap();
     assert!(at_kill < 30, "killed before the end (checkpoint at {at_kill})");
     ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&killed)).output().unwrap());
     // Same rows but the samples/s column: the same curve, bit for bit.

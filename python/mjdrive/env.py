@@ -49,6 +49,15 @@ def to_arrays(raw):
     return out
 
 
+def _check_count(what, v):
+    """A seed, route or weather id: None or a non-negative integer (ValueError naming
+    the option otherwise, instead of the binding's integer-conversion error)."""
+    if v is None:
+        return
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+        raise ValueError(f"{what} must be a non-negative integer, got {v!r}")
+
+
 class DrivingEnv(gym.Env):
     """One town and weather; options of `reset` choose the route, start/goal, weather.
 
@@ -62,6 +71,11 @@ class DrivingEnv(gym.Env):
         render_mode: None or "rgb_array" (the centre camera at 400x300).
         shadows: the sun's shadows in the sun weathers (False: as `--no-shadows`,
             about 2.5 times faster rendering there).
+
+    Threads: an environment is bound to the thread that created it (its world and GL
+    context live there). Calling it from another thread raises RuntimeError; create one
+    environment per thread. Several environments in several threads run in parallel
+    (the GIL is released while the world steps and renders).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -70,6 +84,9 @@ class DrivingEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r} (None, 'rgb_array')")
         self.render_mode = render_mode
+        _check_count("weather", weather)
+        for name, v in (("vehicles", vehicles), ("pedestrians", pedestrians)):
+            _check_count(name, v)
         self._core = _core.Env(town, weather, list(cameras), list(images), traffic, vehicles, pedestrians, privileged, bool(shadows))
         self._closed = False
         obs = {}
@@ -97,6 +114,11 @@ class DrivingEnv(gym.Env):
         unknown = set(options) - {"route", "start", "goal", "weather"}
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)} (route, start, goal, weather)")
+        for name in ("route", "weather"):
+            _check_count(f"reset option {name!r}", options.get(name))
+        if options.get("route") is not None and (options.get("start") is not None or options.get("goal") is not None):
+            raise ValueError("reset options: give 'route' or 'start' and 'goal', not both")
+        _check_count("seed", seed)
         ep_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31))
         raw, info = self._core.reset(ep_seed, options.get("route"), options.get("start"), options.get("goal"), options.get("weather"))
         return to_arrays(raw), info

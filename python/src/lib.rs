@@ -24,7 +24,8 @@ use std::sync::{Arc, Mutex};
 
 /// Moves a value that is not `Send` (a renderer and its GL context) into a closure that
 /// runs while the GIL is released. Sound here: `Python::detach` runs the closure on the
-/// calling thread, and `Env` is `unsendable`, so the value never leaves its thread.
+/// calling thread, and an `Env`'s core is only reached on its own thread
+/// (`ThreadBound`), so the value never leaves it.
 struct SameThread<T>(T);
 unsafe impl<T> Send for SameThread<T> {}
 
@@ -100,8 +101,7 @@ fn ending_name(e: &Ending) -> String {
 }
 
 /// One world, its renderer and a running episode, driven from Python.
-#[pyclass(unsendable)]
-struct Env {
+struct EnvCore {
     town: Arc<Town>,
     weather: u32,
     /// The sun weathers' shadows (`Weather::shadowed`).
@@ -117,7 +117,7 @@ struct Env {
     closed: bool,
 }
 
-impl Env {
+impl EnvCore {
     fn live(&self) -> PyResult<()> {
         if self.closed {
             return Err(PyRuntimeError::new_err("the environment is closed"));
@@ -193,13 +193,9 @@ impl Env {
     }
 }
 
-#[pymethods]
-impl Env {
-    #[new]
-    #[pyo3(signature = (town, weather = 1, cameras = vec!["center".to_string()], images = vec!["rgb".to_string()], traffic = "none", vehicles = None, pedestrians = None, privileged = false, shadows = true))]
+impl EnvCore {
     #[allow(clippy::too_many_arguments)]
-    #[allow(clippy::too_many_arguments)]
-    fn new(town: &str, weather: u32, cameras: Vec<String>, images: Vec<String>, traffic: &str, vehicles: Option<usize>, pedestrians: Option<usize>, privileged: bool, shadows: bool) -> PyResult<Env> {
+    fn new(town: &str, weather: u32, cameras: Vec<String>, images: Vec<String>, traffic: &str, vehicles: Option<usize>, pedestrians: Option<usize>, privileged: bool, shadows: bool) -> PyResult<EnvCore> {
         let town = Arc::new(Town::resolve(town).map_err(value_err)?);
         let rig = rig_of(&cameras, &images)?;
         let base = match traffic {
@@ -209,17 +205,19 @@ impl Env {
         };
         let traffic = TrafficCounts { vehicles: vehicles.unwrap_or(base.vehicles), pedestrians: pedestrians.unwrap_or(base.pedestrians) };
         Weather::by_id(weather).map_err(value_err)?;
-        Ok(Env { town, weather, shadows, rig, traffic, privileged, world: None, renderer: None, state: None, expert: Expert::new(), events: EventCounts::default(), closed: false })
+        Ok(EnvCore { town, weather, shadows, rig, traffic, privileged, world: None, renderer: None, state: None, expert: Expert::new(), events: EventCounts::default(), closed: false })
     }
 
     /// Starts an episode: route `route` (a seeded random route; default: the seed) or
     /// the pair `start`/`goal` ([x, y, heading degrees] on lane centrelines). Returns
     /// (observation, info).
-    #[pyo3(signature = (seed, route = None, start = None, goal = None, weather = None))]
     fn reset<'py>(&mut self, py: Python<'py>, seed: u64, route: Option<u64>, start: Option<[f64; 3]>, goal: Option<[f64; 3]>, weather: Option<u32>) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
         self.live()?;
         self.ensure_world(weather.unwrap_or(self.weather))?;
         let net = &self.town.network;
+        if route.is_some() && (start.is_some() || goal.is_some()) {
+            return Err(PyValueError::new_err("give a route or a start and goal, not both"));
+        }
         let (a, b) = match (start, goal) {
             (Some(s), Some(g)) => {
                 let pair = mjdrive::bench::suite::PairSpec { start: s, goal: g };
@@ -243,7 +241,12 @@ impl Env {
             let (w, r) = (world, renderer);
             EpisodeState::reset(w.0, r.0, &spec, &rig, privileged).map(SameThread).map_err(|e| e.to_string())
         });
-        self.state = Some(state.map_err(PyValueError::new_err)?.0);
+        let state = state.map_err(PyValueError::new_err)?.0;
+        if let Some(end) = state.done() {
+            // A start at the goal (or within its radius) would hand back an ended episode.
+            return Err(PyValueError::new_err(format!("the episode ended at reset ({}): the start is within the goal's radius; choose a goal farther away", ending_name(end))));
+        }
+        self.state = Some(state);
         let obs = self.observation(py)?;
         let info = self.info(py, &EventCounts::default())?;
         info.set_item("reward", 0.0)?;
@@ -289,7 +292,6 @@ impl Env {
     }
 
     /// The centre camera's view at `width` x `height` (4:3, at most 800x600), RGB bytes.
-    #[pyo3(signature = (width = 400, height = 300))]
     fn render<'py>(&mut self, py: Python<'py>, width: u32, height: u32) -> PyResult<Bound<'py, PyBytes>> {
         self.live()?;
         let world = self.world.as_mut().ok_or_else(|| PyRuntimeError::new_err("call reset() first"))?;
@@ -311,9 +313,96 @@ impl Env {
         self.closed = true;
     }
 
+}
+
+
+/// The rule an environment's thread follows: its world, renderer and GL context live on
+/// the thread that created it.
+const THREAD_RULE: &str = "an mjdrive environment is bound to the thread that created it (its GL context and world live there): create one environment per thread and use it only there";
+
+/// A value reached only from the thread that made it; from any other thread `get`
+/// raises RuntimeError (not a panic). Dropped elsewhere (a garbage collection on
+/// another thread), the value is leaked: its GL context can only be released on its own
+/// thread.
+struct ThreadBound<T> {
+    owner: std::thread::ThreadId,
+    inner: std::mem::ManuallyDrop<T>,
+}
+
+// Sound: the inner value is touched only on `owner` (`get` checks, `drop` leaks it
+// elsewhere), so sharing or moving the wrapper never moves the value's use.
+unsafe impl<T> Send for ThreadBound<T> {}
+unsafe impl<T> Sync for ThreadBound<T> {}
+
+impl<T> ThreadBound<T> {
+    fn new(value: T) -> ThreadBound<T> {
+        ThreadBound { owner: std::thread::current().id(), inner: std::mem::ManuallyDrop::new(value) }
+    }
+
+    fn get(&mut self) -> PyResult<&mut T> {
+        if std::thread::current().id() != self.owner {
+            return Err(PyRuntimeError::new_err(THREAD_RULE));
+        }
+        Ok(&mut self.inner)
+    }
+}
+
+impl<T> Drop for ThreadBound<T> {
+    fn drop(&mut self) {
+        if std::thread::current().id() == self.owner {
+            // SAFETY: dropped once, here, on its own thread.
+            unsafe { std::mem::ManuallyDrop::drop(&mut self.inner) }
+        }
+    }
+}
+
+/// The Python class: an `EnvCore` reached only from its own thread.
+#[pyclass]
+struct Env {
+    town: String,
+    core: ThreadBound<EnvCore>,
+}
+
+#[pymethods]
+impl Env {
+    #[new]
+    #[pyo3(signature = (town, weather = 1, cameras = vec!["center".to_string()], images = vec!["rgb".to_string()], traffic = "none", vehicles = None, pedestrians = None, privileged = false, shadows = true))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(town: &str, weather: u32, cameras: Vec<String>, images: Vec<String>, traffic: &str, vehicles: Option<usize>, pedestrians: Option<usize>, privileged: bool, shadows: bool) -> PyResult<Env> {
+        let core = EnvCore::new(town, weather, cameras, images, traffic, vehicles, pedestrians, privileged, shadows)?;
+        Ok(Env { town: core.town.name.clone(), core: ThreadBound::new(core) })
+    }
+
+    /// Starts an episode: route `route` (a seeded random route; default: the seed) or
+    /// the pair `start`/`goal` ([x, y, heading degrees] on lane centrelines). Returns
+    /// (observation, info).
+    #[pyo3(signature = (seed, route = None, start = None, goal = None, weather = None))]
+    fn reset<'py>(&mut self, py: Python<'py>, seed: u64, route: Option<u64>, start: Option<[f64; 3]>, goal: Option<[f64; 3]>, weather: Option<u32>) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+        self.core.get()?.reset(py, seed, route, start, goal, weather)
+    }
+
+    /// Applies (steer, throttle, brake) for 100 ms. Returns (observation, reward,
+    /// terminated, truncated, info).
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(&mut self, py: Python<'py>, steer: f32, throttle: f32, brake: f32) -> PyResult<(Bound<'py, PyDict>, f64, bool, bool, Bound<'py, PyDict>)> {
+        self.core.get()?.step(py, steer, throttle, brake)
+    }
+
+    /// The centre camera's view at `width` x `height` (4:3, at most 800x600), RGB bytes.
+    #[pyo3(signature = (width = 400, height = 300))]
+    fn render<'py>(&mut self, py: Python<'py>, width: u32, height: u32) -> PyResult<Bound<'py, PyBytes>> {
+        self.core.get()?.render(py, width, height)
+    }
+
+    /// Releases the world and its GL context; later calls raise.
+    fn close(&mut self) -> PyResult<()> {
+        self.core.get()?.close();
+        Ok(())
+    }
+
     #[getter]
     fn town(&self) -> String {
-        self.town.name.clone()
+        self.town.clone()
     }
 }
 

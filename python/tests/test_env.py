@@ -172,6 +172,62 @@ def test_bad_input_raises_a_one_line_python_exception():
     assert "closed" in str(e.value)
 
 
+def test_bad_reset_options_and_counts_name_the_option():
+    env = DrivingEnv(town="town1")
+    for opts, word in (({"route": -1}, "'route'"), ({"weather": -4}, "'weather'"), ({"route": 1.5}, "'route'")):
+        with pytest.raises(ValueError) as e:
+            env.reset(seed=0, options=opts)
+        assert word in str(e.value) and "non-negative integer" in str(e.value), str(e.value)
+    with pytest.raises(ValueError) as e:
+        env.reset(seed=-3)
+    assert "seed" in str(e.value)
+    # route together with start/goal used to ignore the route without a word.
+    pair = {"start": [438.25, 292.94, -90.0], "goal": [438.25, 80.88, -90.0]}
+    with pytest.raises(ValueError) as e:
+        env.reset(seed=0, options={"route": 3, **pair})
+    assert "not both" in str(e.value)
+    # A start equal to the goal used to return an already-ended episode.
+    with pytest.raises(ValueError) as e:
+        env.reset(seed=0, options={"start": pair["start"], "goal": pair["start"]})
+    assert "ended at reset" in str(e.value) and "\n" not in str(e.value), str(e.value)
+    obs, info = env.reset(seed=0, options=pair)
+    assert info["ending"] is None
+    env.close()
+    with pytest.raises(ValueError) as e:
+        DrivingEnv(town="town1", weather=-4)
+    assert "weather" in str(e.value)
+    # More traffic than the town holds: refused at once, before the model is built
+    # (100000 vehicles used to hang reset for minutes).
+    env = DrivingEnv(town="town2", traffic="dynamic", vehicles=100000)
+    t0 = time.time()
+    with pytest.raises(ValueError) as e:
+        env.reset(seed=0)
+    assert time.time() - t0 < 30
+    assert "vehicles: 100000 asked, but town2 holds at most" in str(e.value), str(e.value)
+    env.close()
+
+
+def test_an_environment_used_from_another_thread_raises_runtime_error_not_a_panic():
+    env = DrivingEnv(town="town2")
+    env.reset(seed=1)
+    caught = []
+
+    def other():
+        try:
+            env.step([0.0, 0.3, 0.0])
+        except Exception as e:  # a PanicException would not be caught here
+            caught.append(e)
+
+    t = threading.Thread(target=other)
+    t.start()
+    t.join()
+    assert len(caught) == 1 and isinstance(caught[0], RuntimeError), caught
+    assert "bound to the thread that created it" in str(caught[0])
+    # Still usable on its own thread.
+    env.step([0.0, 0.3, 0.0])
+    env.close()
+
+
 def slow_forward(obs):
     # Straight on, gently: a Python policy with the documented contract.
     return [0.0, 0.35 if obs["speed"][0] < 4.0 else 0.0, 0.0]

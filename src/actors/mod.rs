@@ -74,9 +74,38 @@ pub struct Actors {
 }
 
 /// Spawned cars keep this far apart (m), and this far from the ego's start.
-const SPAWN_GAP: f64 = 12.0;
+pub const SPAWN_GAP: f64 = 12.0;
 const SPAWN_EGO_GAP: f64 = 30.0;
 const SPAWN_WALKER_EGO_GAP: f64 = 10.0;
+
+/// Sidewalk (m of walk graph) per pedestrian at most: a crowd denser than this is not
+/// a town's traffic, and its bodies only slow the model down.
+pub const SIDEWALK_PER_PEDESTRIAN: f64 = 2.0;
+
+/// What a town can hold: the cars that fit on its road lanes at the spawn gap (a
+/// greedy packing along every lane, the most that `Actors::spawn`'s rule admits, since
+/// packing a line greedily is optimal), and a pedestrian per
+/// `SIDEWALK_PER_PEDESTRIAN` m of sidewalk. A world asked for more is refused before
+/// its model is built.
+pub fn town_capacity(town: &Town) -> TrafficCounts {
+    let net = &town.network;
+    let mut cars: Vec<V2> = vec![];
+    for l in net.lanes.iter().filter(|l| matches!(l.kind, LaneKind::Road { .. }) && l.length > 10.0) {
+        let (lo, hi) = (vehicles::NPC_HALF_LEN + 1.0, l.length - vehicles::NPC_HALF_LEN - 1.0);
+        let mut s = lo;
+        while s <= hi {
+            let (p, _) = crate::town::geom::point_at(&l.pts, s);
+            if cars.iter().all(|c| c.dist(p) >= SPAWN_GAP) {
+                cars.push(p);
+                s += SPAWN_GAP;
+            } else {
+                s += 1.0;
+            }
+        }
+    }
+    let sidewalk: f64 = WalkGraph::build(net).edges.iter().filter(|e| !e.crossing).map(|e| e.length).sum();
+    TrafficCounts { vehicles: cars.len(), pedestrians: (sidewalk / SIDEWALK_PER_PEDESTRIAN) as usize }
+}
 
 impl Actors {
     pub fn new(town: &Town, capacity: TrafficCounts) -> Actors {

@@ -102,7 +102,11 @@ impl Trained {
     pub fn with_depth(dir: &Path, weights: &Path, depth: Option<&DepthSource>) -> Result<Trained, ModelError> {
         let spec_path = dir.join("model.json");
         let text = std::fs::read(&spec_path).map_err(|e| me(&spec_path, format!("cannot read: {e} (not a trained model folder?)")))?;
+        if crate::learn::folder_kind(&text) == Some(crate::learn::FolderKind::Depth) {
+            return Err(me(dir, "a depth-model folder (bench train-depth), not a CIL model folder (bench train): give it as --depth-model"));
+        }
         let spec: ModelSpec = serde_json::from_slice(&text).map_err(|e| me(&spec_path, format!("not a model description: {e}")))?;
+        spec.variant.check().map_err(|e| me(&spec_path, e))?;
         let mut vs = nn::VarStore::new(tch::Device::Cpu);
         let net = Net::new(&vs.root(), &spec.variant);
         let bytes = crate::learn::train::load_weights(&vs, weights, &spec.variant.name).map_err(|e| me(weights, e))?;
@@ -234,7 +238,10 @@ impl CilAgent {
         tch::set_num_threads(opts.torch_threads.max(1) as i32);
         let kinds = ImageKinds::parse(&image_names(model.variant()).join(",")).map_err(|e| me(&model.dir, e))?;
         let mut a = CilAgent { name, model, kinds, restart };
-        a.infer(&blank_camera(), 0.0, 2).map_err(|m| me(&a.model.weights, m))?;
+        let c = a.infer(&blank_camera(), 0.0, 2).map_err(|m| me(&a.model.weights, m))?;
+        if c.sanitised().is_none() {
+            return Err(me(&a.model.weights, format!("the network gives non-finite controls [{}, {}, {}] for a blank frame at rest: its weights are broken", c.steer, c.throttle, c.brake)));
+        }
         Ok(a)
     }
 

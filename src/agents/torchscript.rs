@@ -76,9 +76,21 @@ pub struct LoadError {
     pub msg: String,
 }
 
-/// The first line of a torch error (the rest is a C++ backtrace).
+/// A torch error in one line: its first line (the rest is a C++ backtrace), and, when
+/// the TorchScript interpreter reports an exception raised inside the module, the
+/// module's own message ("RuntimeError: ..."), which comes after the script's traceback.
 pub(crate) fn torch_msg(e: &tch::TchError) -> String {
-    e.to_string().lines().map(str::trim).find(|l| !l.is_empty()).unwrap_or("unknown torch error").to_string()
+    one_line_torch(&e.to_string())
+}
+
+fn one_line_torch(text: &str) -> String {
+    let lines: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    let first = lines.first().copied().unwrap_or("unknown torch error");
+    let raised = |l: &&&str| l.split_once(": ").is_some_and(|(k, _)| !k.contains(' ') && (k.ends_with("Error") || k.ends_with("Exception")));
+    match lines.iter().skip(1).rev().find(raised) {
+        Some(own) if text.contains("TorchScript interpreter") => format!("{first} {own}"),
+        _ => first.to_string(),
+    }
 }
 
 /// The JSON config of a TorchScript file: its sidecar (`model.pt` -> `model.json`), else
@@ -120,9 +132,13 @@ impl TorchScriptAgent {
         let cfg: TsConfig = module_config(path, &module, TsConfig::default(), "TorchScript driver config").map_err(|(p, msg)| LoadError { path: p.display().to_string(), msg })?;
         let kinds = cfg.kinds().map_err(|m| err(format!("config: {m}")))?;
         let mut agent = TorchScriptAgent { path: path.to_path_buf(), module, cfg, kinds, device, model: ModelFile::of(path, &bytes) };
-        // The signature check: zeros in, [1, 3] finite out.
+        // The signature check: zeros in, [1, 3] finite out (a driver that answers NaN
+        // would fail every episode of a run that otherwise looks fine).
         let zeros = blank_camera();
-        agent.infer(&zeros, 0.0, 2).map_err(|m| err(format!("wrong signature: {m}")))?;
+        let c = agent.infer(&zeros, 0.0, 2).map_err(|m| err(format!("wrong signature: {m}")))?;
+        if c.sanitised().is_none() {
+            return Err(err(format!("forward returned non-finite controls [{}, {}, {}] (steer, throttle, brake) for a blank frame at rest: the model's weights or its arithmetic are broken", c.steer, c.throttle, c.brake)));
+        }
         Ok(agent)
     }
 
@@ -275,4 +291,15 @@ pub fn example_module(net: ExampleNet, cfg: &TsConfig, seed: i64, path: &Path) -
     let sidecar = path.with_extension("json");
     crate::store::write_atomic(&sidecar, serde_json::to_string_pretty(cfg).unwrap_or_default().as_bytes()).map_err(|e| err(e.to_string()))?;
     Ok(vs.variables().values().map(|t| t.numel()).sum())
+}
+
+#[cfg(test)]
+mod msg_tests {
+    #[test]
+    fn a_torchscript_modules_own_exception_message_is_kept_in_the_one_line_error() {
+        let text = "The following operation failed in the TorchScript interpreter.\nTraceback of TorchScript (most recent call last):\n  File \"x.py\", line 3, in forward\n    raise RuntimeError(\"weights missing\")\nRuntimeError: weights missing\n";
+        let m = super::one_line_torch(text);
+        assert_eq!(m, "The following operation failed in the TorchScript interpreter. RuntimeError: weights missing");
+        assert_eq!(super::one_line_torch("shape mismatch\n  frame #0: c10::Error"), "shape mismatch");
+    }
 }

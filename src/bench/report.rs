@@ -119,7 +119,21 @@ pub struct Results {
     /// The driver: privileged or not, its rig, the hashes of its model files, device.
     pub agent: AgentInfo,
     pub provenance: Provenance,
+    /// The first few failed episodes (divergence, a non-finite control, a render error)
+    /// as "episode: reason", so a run whose driver is broken says so in its summary.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub failed_examples: Vec<String>,
 }
+
+impl Results {
+    /// Episodes that failed (as opposed to timing out or succeeding).
+    pub fn failed(&self) -> usize {
+        self.results.iter().map(|r| r.failed).sum()
+    }
+}
+
+/// How many failed episodes `Results::failed_examples` names.
+const FAILED_EXAMPLES: usize = 3;
 
 pub fn make_results(suite: &Suite, cfg: &RunConfig, planned: usize, recs: &[EpisodeRecord], agent: &AgentInfo) -> Results {
     Results {
@@ -131,6 +145,7 @@ pub fn make_results(suite: &Suite, cfg: &RunConfig, planned: usize, recs: &[Epis
         episodes_done: recs.len(),
         results: results(cfg, recs),
         provenance: Provenance::now(suite, cfg),
+        failed_examples: recs.iter().filter(|r| r.ending.starts_with("failed")).take(FAILED_EXAMPLES).map(|r| format!("{}: {}", r.id.key(), r.ending)).collect(),
     }
 }
 
@@ -153,6 +168,10 @@ pub fn summary_md(r: &Results) -> String {
             _ => "the run was interrupted".into(),
         };
         let _ = writeln!(s, "**PARTIAL: {} of {} planned episodes; {why}. These are not suite results.**\n", r.episodes_done, r.episodes_planned);
+    }
+    let failed = r.failed();
+    if failed > 0 {
+        let _ = writeln!(s, "**FAILED: {failed} of {} episodes failed (not timeouts), e.g. {}. Their rows count as unsuccessful; `episodes.jsonl` has every reason.**\n", r.episodes_done, r.failed_examples.join("; "));
     }
     let conds: Vec<&String> = r.config.conditions.iter().collect();
     let _ = writeln!(s, "## Success rate (%), mean +- std over {} repeat(s)\n", r.config.repeats);

@@ -143,6 +143,21 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<(Vec<EpisodeRecord>, Vec<
     for d in shards {
         let p = d.join("run.json");
         let cfg: RunConfig = serde_json::from_str(&rd(&p)?).map_err(|e| io(&p, e))?;
+        cfgs.push((d.clone(), cfg));
+    }
+    // The runs first: shards of two different runs are named as such, not as an
+    // episode that differs.
+    let Some((first_dir, first)) = cfgs.first() else { return Err(RunError::Invalid("no shard folders given".into())) };
+    let mut whole = first.clone();
+    whole.shard = None;
+    for (d, c) in &cfgs {
+        let mut c2 = c.clone();
+        c2.shard = None;
+        if c2 != whole {
+            return Err(RunError::Invalid(format!("{} is a shard of another run than {}: {}", d.display(), first_dir.display(), crate::store::field_differences(&whole, &c2).join("; "))));
+        }
+    }
+    for (d, _) in &cfgs {
         for r in read_records(&d.join("episodes.jsonl"))? {
             if let Some(old) = recs.get(&r.index)
                 && old != &r
@@ -156,17 +171,6 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<(Vec<EpisodeRecord>, Vec<
             && let Ok(text) = std::fs::read_to_string(&rp)
         {
             agent = serde_json::from_str::<super::report::Results>(&text).ok().map(|r| r.agent);
-        }
-        cfgs.push((d.clone(), cfg));
-    }
-    let Some((first_dir, first)) = cfgs.first() else { return Err(RunError::Invalid("no shard folders given".into())) };
-    let mut whole = first.clone();
-    whole.shard = None;
-    for (d, c) in &cfgs {
-        let mut c2 = c.clone();
-        c2.shard = None;
-        if c2 != whole {
-            return Err(RunError::Invalid(format!("{} is a shard of another run than {}: {}", d.display(), first_dir.display(), crate::store::field_differences(&whole, &c2).join("; "))));
         }
     }
     let suite = Suite::resolve(&whole.suite)?;
@@ -354,6 +358,11 @@ pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>, RunError> {
     Ok(read_jsonl(path)?)
 }
 
+/// In a run folder, the keys (one a line) of finished episodes whose frame logs stayed
+/// behind on purpose (records carried from a machine that was cut off): a resume keeps
+/// them although `frames/` lacks their logs.
+pub const FRAMES_ABSENT: &str = "frames-absent.txt";
+
 /// A run folder: `run.json`, `episodes.jsonl`, `frames/`, and the reports.
 pub struct RunDir {
     pub dir: PathBuf,
@@ -390,6 +399,23 @@ impl RunDir {
         read_records(&self.dir.join("episodes.jsonl"))
     }
 
+    /// The finished episodes a resumed run keeps: those whose frame log is in
+    /// `frames/` (or named in `FRAMES_ABSENT`, carried from another machine without
+    /// it). A record whose log was deleted is dropped from `episodes.jsonl`, so its
+    /// episode is driven again (deterministically: the same record and log come back).
+    fn kept_records(&self) -> Result<Vec<EpisodeRecord>, RunError> {
+        let have = self.records()?;
+        let absent_file = self.dir.join(FRAMES_ABSENT);
+        let absent: BTreeSet<String> = std::fs::read_to_string(&absent_file).map(|t| t.lines().map(str::to_string).collect()).unwrap_or_default();
+        let (keep, lost): (Vec<EpisodeRecord>, Vec<EpisodeRecord>) = have.into_iter().partition(|r| absent.contains(&r.id.key()) || self.frames_path(&r.id).exists());
+        if !lost.is_empty() {
+            let path = self.dir.join("episodes.jsonl");
+            let text: String = keep.iter().map(|r| serde_json::to_string(r).map(|l| l + "\n")).collect::<Result<_, _>>().map_err(|e| io(&path, e))?;
+            write_atomic(&path, text.as_bytes())?;
+        }
+        Ok(keep)
+    }
+
     pub fn frames_path(&self, id: &EpisodeId) -> PathBuf {
         self.dir.join("frames").join(format!("{}.csv", id.key()))
     }
@@ -415,7 +441,7 @@ pub fn run(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, opts: &Age
 /// the driver in the run folder.
 pub fn run_with(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, factory: &(dyn Fn() -> Result<Box<dyn Agent>, RunError> + Sync), progress: &(dyn Fn(usize, usize, usize) + Sync)) -> Result<Vec<EpisodeRecord>, RunError> {
     let planned = plan(suite, cfg)?;
-    let have = run.records()?;
+    let have = run.kept_records()?;
     let done: BTreeSet<usize> = have.iter().map(|r| r.index).collect();
     let todo: Vec<(usize, EpisodeId)> = planned.iter().filter(|(k, _)| !done.contains(k)).cloned().collect();
     // Towns are loaded once; each worker builds its worlds on first use.

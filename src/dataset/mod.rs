@@ -423,6 +423,19 @@ pub fn split(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), DatasetError> {
     Ok((train, val))
 }
 
+/// `split` for a trainer: the training files must not be empty, and the error says
+/// whether the folder holds no dataset at all or only held-out episodes.
+pub fn training_split(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), DatasetError> {
+    let (train, val) = split(dir)?;
+    if train.is_empty() && val.is_empty() {
+        return Err(fe(dir, "no dataset files (data_EEEEE_KKK.h5, as bench collect --out writes them)"));
+    }
+    if train.is_empty() {
+        return Err(fe(dir, format!("no training files: its {} files are all of held-out episodes (every {VALIDATION_EVERY}th episode is held out for validation)", val.len())));
+    }
+    Ok((train, val))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

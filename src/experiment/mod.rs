@@ -246,7 +246,7 @@ impl ExperimentConfig {
             return Err(format!("report.models: '{m}' is not trained (train.models)"));
         }
         let suite = Suite::resolve(&self.suite).map_err(|e| format!("suite: {e}"))?;
-        let mut split = std::collections::BTreeMap::new();
+        let mut split: std::collections::BTreeMap<(&str, &str, bool, u32), (usize, &Option<Vec<String>>, Option<usize>, bool)> = std::collections::BTreeMap::new();
         for (i, b) in self.benchmark.iter().enumerate() {
             suite.condition(&b.condition).map_err(|e| format!("benchmark[{i}].condition: {e}"))?;
             RunConfig::new(&suite, &self.suite, &b.condition, b.tasks.as_deref(), 1, EXPERT, b.episodes_limit, None).map_err(|e| format!("benchmark[{i}]: {e}"))?;
@@ -262,11 +262,19 @@ impl ExperimentConfig {
             if b.first_repeat > 0 && i == 0 {
                 return Err("benchmark[0].first_repeat: the headline starts at repeat 0, which its trajectory pages read (start a later block further on)".into());
             }
+            // Blocks may overlap (a repeats = 2 block repeats the headline's r0), but only
+            // where they plan the same stage: one run folder cannot hold two slices.
             for m in &b.models {
                 for r in b.repeat_range() {
                     let k = (m.as_str(), b.condition.as_str(), b.avoid_stopping, r);
-                    if split.insert(k, b.stage_per_task).is_some_and(|was| was != b.stage_per_task) {
-                        return Err(format!("benchmark[{i}].stage_per_task: '{m}' on {} repeat {r} is planned both whole and per task in another block", b.condition));
+                    let here = (i, &b.tasks, b.episodes_limit, b.stage_per_task);
+                    if let Some(&(j, tasks, limit, per_task)) = split.get(&k) {
+                        let differs: Vec<&str> = [("tasks", *tasks != b.tasks), ("episodes_limit", limit != b.episodes_limit), ("stage_per_task", per_task != b.stage_per_task)].iter().filter(|x| x.1).map(|x| x.0).collect();
+                        if !differs.is_empty() {
+                            return Err(format!("benchmark[{i}]: '{m}' on {} repeat {r}{} is already planned by benchmark[{j}] with other {}; a run is planned once (drop one block or give it other repeats)", b.condition, if b.avoid_stopping { " with avoid_stopping" } else { "" }, differs.join(" and ")));
+                        }
+                    } else {
+                        split.insert(k, here);
                     }
                 }
             }
@@ -650,6 +658,9 @@ fn carry_partial(cfg: &ExperimentConfig, s: &Stage) -> Result<Option<usize>, Exp
     report::copy_into(&a.join("run.json"), &s.dir.join("run.json"))?;
     report::copy_into(&p, &s.dir.join(CARRIED))?;
     write_atomic(&s.dir.join("stage.wall"), format!("{}", c.wall_s).as_bytes())?;
+    // Their frame logs stayed on the machine that was cut off: the runner keeps them.
+    let keys: String = recs.iter().map(|r| r.id.key() + "\n").collect();
+    write_atomic(&s.dir.join(runner::FRAMES_ABSENT), keys.as_bytes()).map_err(|e| stage_err(&s.name, e))?;
     // The episodes last: a folder with them is one the runner resumes.
     report::copy_into(&a.join("episodes.jsonl"), &s.dir.join("episodes.jsonl"))?;
     Ok(Some(recs.len()))
@@ -991,8 +1002,22 @@ mod tests {
         let mut c = paper_cpu();
         c.benchmark.push(BenchPlan { condition: "training".into(), models: vec!["rgb".into()], repeats: 2, first_repeat: 0, tasks: None, episodes_limit: None, avoid_stopping: false, stage_per_task: true });
         let e = c.validate().unwrap_err();
-        assert!(e.contains(&format!("benchmark[{}].stage_per_task: 'rgb' on training repeat 0", c.benchmark.len() - 1)), "{e}");
+        assert!(e.contains(&format!("benchmark[{}]: 'rgb' on training repeat 0 is already planned by benchmark[1] with other stage_per_task", c.benchmark.len() - 1)), "{e}");
         assert!(paper_cpu().validate().is_ok());
+    }
+
+    #[test]
+    fn a_second_block_for_the_same_run_with_other_tasks_or_limit_is_refused_not_dropped() {
+        // It used to be dropped without a word: the stage of the first block won.
+        let mut c = paper_cpu();
+        c.benchmark.push(BenchPlan { condition: "new-town-weather".into(), models: vec!["ef".into()], repeats: 1, first_repeat: 0, tasks: Some(vec!["straight".into()]), episodes_limit: Some(3), avoid_stopping: false, stage_per_task: false });
+        let e = c.validate().unwrap_err();
+        assert!(e.contains(&format!("benchmark[{}]: 'ef' on new-town-weather repeat 0 is already planned by benchmark[0] with other tasks and episodes_limit", c.benchmark.len() - 1)), "{e}");
+        // The same run planned twice alike is one stage (paper-cpu's repeats = 2 block
+        // repeats the headline's r0).
+        let mut c = paper_cpu();
+        c.benchmark.push(BenchPlan { condition: "new-town-weather".into(), models: vec!["ef".into()], repeats: 1, first_repeat: 0, tasks: None, episodes_limit: None, avoid_stopping: false, stage_per_task: false });
+        assert!(c.validate().is_ok());
     }
 
     #[test]

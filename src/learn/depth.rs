@@ -195,10 +195,7 @@ pub fn load_depth_weights(vs: &nn::VarStore, path: &Path) -> Result<Vec<u8>, Str
 pub fn train_depth(data: &Path, cfg: &DepthConfig, out: &Path, device: tch::Device, progress: &mut dyn FnMut(&DepthLogRow)) -> Result<Vec<DepthLogRow>, TrainError> {
     cfg.validate().map_err(TrainError::Config)?;
     let spec = DepthSpec { arch: ARCH.into(), config: cfg.clone(), data: crate::store::repo_relative(data) };
-    let (train_files, val_files) = crate::dataset::split(data)?;
-    if train_files.is_empty() {
-        return Err(TrainError::Config(format!("{}: no training files (every episode is a validation episode)", data.display())));
-    }
+    let (train_files, val_files) = crate::dataset::training_split(data)?;
     if device != tch::Device::Cpu && !tch::Cuda::is_available() {
         return Err(TrainError::Config("--device cuda: this libtorch sees no CUDA device (point LIBTORCH at a CUDA build; README, GPU)".into()));
     }
@@ -404,6 +401,9 @@ impl DepthModel {
             DepthSource::Folder(dir) => {
                 let spec_path = dir.join("model.json");
                 let text = std::fs::read(&spec_path).map_err(|e| dme(&spec_path, format!("cannot read: {e} (not a bench train-depth folder?)")))?;
+                if super::folder_kind(&text) == Some(super::FolderKind::Cil) {
+                    return Err(dme(dir, "a CIL model folder (bench train), not a depth model (bench train-depth)"));
+                }
                 let spec: DepthSpec = serde_json::from_slice(&text).map_err(|e| dme(&spec_path, format!("not a depth model description: {e}")))?;
                 if spec.arch != ARCH {
                     return Err(dme(&spec_path, format!("architecture '{}' is not {ARCH}", spec.arch)));

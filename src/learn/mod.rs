@@ -11,3 +11,22 @@ pub mod net;
 pub mod offline;
 pub mod train;
 
+
+/// What trained a model folder, told from its `model.json`: a CIL driver (`bench
+/// train`, a `variant`) or a depth estimator (`bench train-depth`, an `arch`). Lets a
+/// command given the wrong kind say so instead of naming a missing field.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FolderKind {
+    Cil,
+    Depth,
+}
+
+/// The kind of the `model.json` text (None: neither, or not JSON).
+pub fn folder_kind(model_json: &[u8]) -> Option<FolderKind> {
+    let v: serde_json::Value = serde_json::from_slice(model_json).ok()?;
+    match (v.get("variant").is_some(), v.get("arch").is_some()) {
+        (true, false) => Some(FolderKind::Cil),
+        (false, true) => Some(FolderKind::Depth),
+        _ => None,
+    }
+}

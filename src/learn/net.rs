@@ -87,6 +87,25 @@ impl Variant {
         Ok(Variant { name: name.to_string(), towers, fusion, estimated: false })
     }
 
+    /// A variant read from a file (`model.json`) must be the one its name stands for:
+    /// towers, fusion and estimation all follow from the name, and the network is
+    /// built from them (an empty tower list would panic inside tch). The error names
+    /// the field.
+    pub fn check(&self) -> Result<(), String> {
+        let want = Variant::parse(&self.name).map_err(|e| format!("variant.name: {e}"))?;
+        let towers = |t: &[Vec<Input>]| serde_json::to_string(t).unwrap_or_default();
+        if self.towers != want.towers {
+            return Err(format!("variant.towers: {} is not what variant '{}' has ({})", towers(&self.towers), self.name, towers(&want.towers)));
+        }
+        if self.fusion != want.fusion {
+            return Err(format!("variant.fusion: {:?} is not what variant '{}' has ({:?})", self.fusion, self.name, want.fusion));
+        }
+        if self.estimated != want.estimated {
+            return Err(format!("variant.estimated: {} is not what variant '{}' has ({})", self.estimated, self.name, want.estimated));
+        }
+        Ok(())
+    }
+
     /// Input channels of each tower.
     pub fn channels(&self) -> Vec<i64> {
         self.towers.iter().map(|t| t.iter().map(|i| i.channels()).sum()).collect()

@@ -164,9 +164,62 @@ pub struct DepthRef {
     pub files: Vec<crate::agents::ModelFile>,
 }
 
+/// `state.json`, the commit record of a checkpoint: its iteration and the FNV-1a of each
+/// file that belongs to it. Written after the files' new versions are complete (as
+/// `NAME.next`) and before they replace the old ones, so a kill at any point leaves
+/// either the old checkpoint whole or the new one recoverable (`Folder::open`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 struct State {
     iter: u64,
+    /// File name -> fnv1a64 (hex). Absent in folders written before the journal: those
+    /// resume unchecked.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    files: std::collections::BTreeMap<String, String>,
+}
+
+/// The files of one checkpoint, in the order they are staged and applied.
+const CHECKPOINT_FILES: [&str; 3] = ["last.ot", "adam.ot", "log.csv"];
+
+/// The files a trainer writes into a model folder (for commands that write beside them,
+/// such as `bench export`, which must not overwrite any).
+pub const FOLDER_FILES: [&str; 9] = ["model.json", "state.json", "last.ot", "adam.ot", "log.csv", "loss.png", "best.ot", "best.json", "validation.csv"];
+
+/// Where `bench export` may write: the TorchScript file `out` and its config sidecar
+/// (`out` with `.json`) must be two files, and neither may replace a file of the model
+/// folder `model` (its `model.json`, weights, state, logs, kept checkpoints).
+pub fn check_export_target(model: &Path, out: &Path) -> Result<(), String> {
+    let sidecar = out.with_extension("json");
+    if sidecar == out {
+        return Err(format!("-o {}: the output would be its own config sidecar ({}); name it .pt", out.display(), sidecar.display()));
+    }
+    // Compare real locations: `--model .` and `-o ./x.pt` name the same folder.
+    let real = |p: &Path| -> std::path::PathBuf {
+        let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf()).join(p.file_name().unwrap_or_default())
+    };
+    let folder = std::fs::canonicalize(model).unwrap_or_else(|_| model.to_path_buf());
+    for (what, p) in [("the output", out), ("its config sidecar", sidecar.as_path())] {
+        let r = real(p);
+        let own = r.parent() == Some(folder.as_path()) && r.file_name().and_then(|n| n.to_str()).is_some_and(|n| FOLDER_FILES.contains(&n));
+        if own || r.starts_with(folder.join("checkpoints")) {
+            return Err(format!("-o {}: {what} {} would overwrite the model folder's own file; write the export elsewhere or under another name (e.g. {})", out.display(), p.display(), model.join("export.pt").display()));
+        }
+    }
+    Ok(())
+}
+
+/// The iteration a model folder's last checkpoint holds (0 without one).
+pub fn trained_to(out: &Path) -> u64 {
+    std::fs::read_to_string(out.join("state.json")).ok().and_then(|t| serde_json::from_str::<State>(&t).ok()).map_or(0, |s| s.iter)
+}
+
+fn staged(out: &Path, name: &str) -> std::path::PathBuf {
+    out.join(format!("{name}.next"))
+}
+
+fn file_hash(path: &Path) -> Result<String, TrainError> {
+    let bytes = std::fs::read(path).map_err(|e| TrainError::Checkpoint { path: path.display().to_string(), msg: format!("cannot read: {e}") })?;
+    Ok(format!("{:016x}", crate::store::fnv_bytes(&bytes)))
 }
 
 /// One line of `log.csv`.
@@ -277,11 +330,37 @@ impl Folder {
         write_atomic(&spec_path, serde_json::to_string_pretty(spec).unwrap_or_default().as_bytes())?;
         let state_path = out.join("state.json");
         let mut iter = 0;
-        if let Ok(t) = std::fs::read_to_string(&state_path) {
-            let st: State = serde_json::from_str(&t).map_err(|e| ck(&state_path, e.to_string()))?;
+        let state = match std::fs::read_to_string(&state_path) {
+            Ok(t) => Some(serde_json::from_str::<State>(&t).map_err(|e| ck(&state_path, format!("not a checkpoint state: {e}")))?),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+            Err(e) => return Err(ck(&state_path, e.to_string())),
+        };
+        // Finish or undo a checkpoint that a kill interrupted: a staged file that the
+        // state names is the committed one (move it into place); any other was staged
+        // for a checkpoint never committed (drop it).
+        for name in CHECKPOINT_FILES {
+            let next = staged(out, name);
+            if !next.exists() {
+                continue;
+            }
+            let committed = state.as_ref().and_then(|st| st.files.get(name)).is_some_and(|h| file_hash(&next).is_ok_and(|x| &x == h));
+            if committed {
+                std::fs::rename(&next, out.join(name)).map_err(|e| ck(&next, e.to_string()))?;
+            } else {
+                std::fs::remove_file(&next).map_err(|e| ck(&next, e.to_string()))?;
+            }
+        }
+        if let Some(st) = &state {
             let w = out.join("last.ot");
             load(vs, &w).map_err(|msg| ck(&w, msg))?;
             adam.load(&out.join("adam.ot"))?;
+            for (name, want) in &st.files {
+                let p = out.join(name);
+                let got = file_hash(&p)?;
+                if &got != want {
+                    return Err(ck(&p, format!("not the file of the checkpoint state.json records (iteration {}, fnv1a64 {want}; this one {got}): the folder was changed by hand; restore it or train into a new --out", st.iter)));
+                }
+            }
             iter = st.iter;
         }
         // Rows past the last checkpoint were not saved with it: drop them before going on.
@@ -295,14 +374,30 @@ impl Folder {
         self.log_text.push('\n');
     }
 
-    /// Writes the checkpoint of iteration `self.iter`, the state last, then `curves`.
+    /// Writes the checkpoint of iteration `self.iter` as one atomic step: the new
+    /// weights, optimiser moments and log are staged complete as `NAME.next`, then
+    /// `state.json` commits them (iteration and hashes), then they replace the old
+    /// files; `curves` (derived from the log) come last. `open` finishes a commit that
+    /// a kill cut short, or drops an uncommitted stage.
     pub fn checkpoint(&self, vs: &nn::VarStore, adam: &Adam, curves: impl Fn(&Path) -> Result<(), TrainError>) -> Result<(), TrainError> {
+        use crate::store::failpoint;
         let weights = vs.variables();
-        save_tensors(&weights.iter().map(|(n, t)| (n.clone(), t)).collect::<Vec<_>>(), &self.out.join("last.ot"))?;
-        adam.save(&self.out.join("adam.ot"))?;
-        write_atomic(&self.out.join("log.csv"), self.log_text.as_bytes())?;
+        save_tensors(&weights.iter().map(|(n, t)| (n.clone(), t)).collect::<Vec<_>>(), &staged(&self.out, "last.ot"))?;
+        failpoint("checkpoint:weights");
+        adam.save(&staged(&self.out, "adam.ot"))?;
+        failpoint("checkpoint:adam");
+        write_atomic(&staged(&self.out, "log.csv"), self.log_text.as_bytes())?;
+        failpoint("checkpoint:log");
+        let files = CHECKPOINT_FILES.iter().map(|n| Ok((n.to_string(), file_hash(&staged(&self.out, n))?))).collect::<Result<_, TrainError>>()?;
+        write_atomic(&self.out.join("state.json"), serde_json::to_string(&State { iter: self.iter, files }).unwrap_or_default().as_bytes())?;
+        failpoint("checkpoint:state");
+        for name in CHECKPOINT_FILES {
+            let next = staged(&self.out, name);
+            std::fs::rename(&next, self.out.join(name)).map_err(|e| TrainError::Checkpoint { path: next.display().to_string(), msg: e.to_string() })?;
+            failpoint(&format!("checkpoint:apply:{name}"));
+        }
         curves(&self.out)?;
-        write_atomic(&self.out.join("state.json"), serde_json::to_string(&State { iter: self.iter }).unwrap_or_default().as_bytes())?;
+        failpoint("checkpoint:curves");
         Ok(())
     }
 }
@@ -455,10 +550,7 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
     }
     let depth_model = depth.map(|m| DepthRef { source: m.source.recorded(), files: m.files().to_vec() });
     let spec = ModelSpec { variant: variant.clone(), config: cfg.clone(), data: crate::store::repo_relative(data), depth_model };
-    let (train_files, val_files) = crate::dataset::split(data)?;
-    if train_files.is_empty() {
-        return Err(TrainError::Config(format!("{}: no training files (every episode is a validation episode)", data.display())));
-    }
+    let (train_files, val_files) = crate::dataset::training_split(data)?;
     if device != tch::Device::Cpu && !tch::Cuda::is_available() {
         return Err(TrainError::Config("--device cuda: this libtorch sees no CUDA device (point LIBTORCH at a CUDA build; README, GPU)".into()));
     }

@@ -37,6 +37,8 @@ pub enum WorldError {
     Missing { kind: &'static str, name: String },
     #[error("start pose {index} is out of range: {town} has {count} start poses (0..{count})")]
     PoseOutOfRange { town: String, index: usize, count: usize },
+    #[error("{kind}: {asked} asked, but {town} holds at most {most} ({rule})")]
+    TooMuchTraffic { kind: &'static str, asked: usize, town: String, most: usize, rule: String },
 }
 
 /// Why a simulation stopped being trustworthy; the episode fails with this reason.
@@ -297,6 +299,13 @@ impl World {
     /// A world with room for `capacity` NPC cars and pedestrians; `reset_episode`
     /// places them.
     pub fn with_traffic(town: Arc<Town>, weather: Weather, cameras: Vec<CameraMount>, capacity: TrafficCounts) -> Result<World, WorldError> {
+        if capacity.vehicles > 0 || capacity.pedestrians > 0 {
+            let most = actors::town_capacity(&town);
+            let too_many = |kind, asked: usize, most: usize, rule: String| (asked > most).then(|| WorldError::TooMuchTraffic { kind, asked, town: town.name.clone(), most, rule });
+            if let Some(e) = too_many("vehicles", capacity.vehicles, most.vehicles, format!("cars on its road lanes, {} m apart", actors::SPAWN_GAP)).or_else(|| too_many("pedestrians", capacity.pedestrians, most.pedestrians, format!("one per {} m of sidewalk", actors::SIDEWALK_PER_PEDESTRIAN))) {
+                return Err(e);
+            }
+        }
         let (xml, files) = compose_mjcf(&town, &weather, &cameras, capacity);
         let files: Vec<(&str, &[u8])> = files.iter().map(|(n, b)| (n.as_str(), b.as_slice())).collect();
         let model = Arc::new(sim::compile_with_files(&xml, &files, &format!("world {} weather {}", town.name, weather.id))?);
