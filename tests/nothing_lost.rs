@@ -94,7 +94,9 @@ fn a_training_run_killed_at_any_point_of_a_checkpoint_resumes_to_the_uninterrupt
     }
     // A checkpoint file replaced by hand (another run's weights) is refused, naming it.
     let other = d.join("checkpoint-weights");
-    std::fs::copy(whole.join("checkpoints").join("iter_0000004.ot"), other.join("last.ot")).unwrap();
+    let mut w: Vec<(String, Tensor)> = tensors(&other.join("last.ot")).into_iter().collect();
+    w[0].1 = &w[0].1 + 1.0;
+    Tensor::save_multi(&w.iter().map(|(n, t)| (n.as_str(), t)).collect::<Vec<_>>(), other.join("last.ot")).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_bench")).args(train_args(&data, &cfg, &other)).args(["--iters", "16"]).output().unwrap();
     fails_with(&out, &["last.ot", "not the file of the checkpoint state.json records (iteration 12"]);
     std::fs::remove_dir_all(&d).ok();
@@ -218,8 +220,10 @@ fn training_names_what_is_wrong_with_its_data_folder_and_its_iterations() {
 fn nan_driver(path: &Path, nan_moving: bool) {
     let ins = [Tensor::zeros([1, 3, 88, 200], (Kind::Uint8, tch::Device::Cpu)), Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)), Tensor::from_slice(&[2i64])];
     let mut f = |inp: &[Tensor]| {
-        let go = Tensor::from_slice(&[0f32, 1.0, 0.0]).view([1, 3]);
-        let nan = Tensor::full([1, 3], f64::NAN, (Kind::Float, tch::Device::Cpu));
+        // Built from the input: a constant made with from_slice traces as zeros.
+        let z = inp[1].zeros_like();
+        let go = Tensor::cat(&[&z, &(&z + 1.0), &z], 1);
+        let nan = Tensor::cat(&[&z, &z, &z], 1) + f64::NAN;
         let at_rest = if nan_moving { inp[1].le(0.01) } else { inp[1].gt(1e9) };
         vec![go.where_self(&at_rest, &nan)]
     };
@@ -301,3 +305,4 @@ fn a_finished_episode_whose_frame_log_was_deleted_is_driven_again_and_unrelated_
     fails_with(&bench(&["merge", run.to_str().unwrap(), other.to_str().unwrap(), "-o", d.join("m").to_str().unwrap()]), &["is a shard of another run than", "agent"]);
     std::fs::remove_dir_all(&d).ok();
 }
+

@@ -403,7 +403,7 @@ impl RunDir {
     /// `frames/` (or named in `FRAMES_ABSENT`, carried from another machine without
     /// it). A record whose log was deleted is dropped from `episodes.jsonl`, so its
     /// episode is driven again (deterministically: the same record and log come back).
-    fn kept_records(&self) -> Result<Vec<EpisodeRecord>, RunError> {
+    pub fn kept_records(&self) -> Result<Vec<EpisodeRecord>, RunError> {
         let have = self.records()?;
         let absent_file = self.dir.join(FRAMES_ABSENT);
         let absent: BTreeSet<String> = std::fs::read_to_string(&absent_file).map(|t| t.lines().map(str::to_string).collect()).unwrap_or_default();
@@ -540,7 +540,7 @@ pub fn run_folder(suite: &Suite, cfg: &RunConfig, out: &Path, jobs: usize, opts:
     let cfg = &RunConfig { model_hashes: info.models.iter().map(|m| m.fnv1a64.clone()).collect(), ..cfg.clone() };
     let dir = RunDir::open(out, cfg)?;
     let planned = plan(suite, cfg)?.len();
-    let before: BTreeSet<usize> = dir.records()?.iter().map(|r| r.index).collect();
+    let before: BTreeSet<usize> = dir.kept_records()?.iter().map(|r| r.index).collect();
     let records = run_with(suite, cfg, &dir, jobs, &|| make_agent(&spec, opts), progress)?;
     let results = super::report::finish(out, suite, cfg, planned, &records, &info)?;
     let frames_now = records.iter().filter(|r| !before.contains(&r.index)).map(|r| r.frames).sum();
