@@ -109,6 +109,7 @@ class DrivingEnv(gym.Env):
         """Options: `route` (int, a seeded random route), or `start` and `goal`
         ([x, y, heading degrees]); `weather` (preset id). Without a seed, one is drawn
         from the environment's generator (seeded by the last `reset(seed=...)`)."""
+        _check_count("seed", seed)
         super().reset(seed=seed)
         options = dict(options or {})
         unknown = set(options) - {"route", "start", "goal", "weather"}
@@ -118,7 +119,6 @@ class DrivingEnv(gym.Env):
             _check_count(f"reset option {name!r}", options.get(name))
         if options.get("route") is not None and (options.get("start") is not None or options.get("goal") is not None):
             raise ValueError("reset options: give 'route' or 'start' and 'goal', not both")
-        _check_count("seed", seed)
         ep_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31))
         raw, info = self._core.reset(ep_seed, options.get("route"), options.get("start"), options.get("goal"), options.get("weather"))
         return to_arrays(raw), info
