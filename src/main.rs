@@ -495,9 +495,11 @@ enum Cmd {
         #[arg(long)]
         threads: Option<usize>,
         /// Print one JSON object (keys: model, checkpoint, variant, data, rows,
-        /// avoid_stopping, frames, mae, per_branch, per_speed, models, git_revision,
-        /// libtorch, machine; per_speed rows: band, frames, waiting, label_throttle_mean,
-        /// label_braking_share, throttle_mean, braking_share, waiting_braking_share).
+        /// avoid_stopping, frames, mae, per_branch, per_speed, speed_path, speed_response,
+        /// models, git_revision, libtorch, machine; per_speed rows: band, frames, waiting,
+        /// label_throttle_mean, label_braking_share, throttle_mean, braking_share,
+        /// waiting_braking_share; speed_path rows: layer, live, units; speed_response:
+        /// frame, speeds, per_branch as [branch, [[steer, throttle, brake] per speed]]).
         #[arg(long)]
         json: bool,
     },
@@ -627,7 +629,7 @@ enum DatasetCmd {
     /// the waiting frames that `skip_waiting` leaves out), and a check of every file (bad
     /// files are listed by name). --json: one object with frames, files, rows, hours,
     /// bytes, frames_per_command, frames_per_weather, noise_share, bad_files,
-    /// episodes_per_noise, frames_per_speed. Exits non-zero when the folder has no
+    /// episodes_per_noise, frames_per_speed, pull_away. Exits non-zero when the folder has no
     /// readable data file.
     Stats {
         /// Dataset folder.
@@ -874,6 +876,14 @@ fn run(cli: Cli) -> Result<()> {
             for b in &e.per_speed {
                 println!("{:<8} {:>7} {:>7} {:>10.3} {:>10.3} {:>9.0}% {:>9.0}% {:>11.0}%", b.band, b.frames, b.waiting, b.label_throttle_mean, b.throttle_mean, 100.0 * b.label_braking_share, 100.0 * b.braking_share, 100.0 * b.waiting_braking_share);
             }
+            let units: Vec<String> = e.speed_path.iter().map(|l| format!("{} {}/{}", l.layer, l.live, l.units)).collect();
+            println!("speed input: live units over 0-12 m/s: {}{}", units.join(", "), if e.speed_path.iter().any(|l| l.live == 0) { " (DEAD: the network cannot read its speed)" } else { "" });
+            let r = &e.speed_response;
+            println!("controls (steer, throttle, brake) for {} at {} m/s:", r.frame, r.speeds.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(", "));
+            for (b, c) in &r.per_branch {
+                println!("  {:<9} {}", b, c.iter().map(|x| format!("({:.3}, {:.3}, {:.3})", x[0], x[1], x[2])).collect::<Vec<_>>().join(" "));
+            }
+            println!("throttle span across speeds: {:.3}", r.throttle_span());
             Ok(())
         }
         Cmd::Export { model, checkpoint, out } => {
@@ -1217,6 +1227,7 @@ fn dataset(cmd: DatasetCmd) -> Result<()> {
                 for b in &s.frames_per_speed {
                     println!("  {:>7}: {:>7} frames, {:>6} waiting; throttle {:.3}, brake {:.3}, braking {:.0}%", b.band, b.frames, b.waiting, b.kept_throttle_mean, b.kept_brake_mean, 100.0 * b.kept_braking_share);
                 }
+                println!("pull-away frames (standing still, the expert on the throttle): {}", s.pull_away);
                 for b in &s.bad_files {
                     println!("BAD FILE {b}");
                 }

@@ -73,6 +73,26 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
         }
     }
     assert!(side_checked > 500, "{side_checked} frames with both side cameras checked");
+    // Every episode's first recorded frame is the car at rest, the expert pulling away
+    // (it used to be frame 10 at 2-3 m/s with full throttle, so the data never showed
+    // the state every benchmark episode starts in).
+    let mut first: std::collections::BTreeMap<u32, (u32, f32, f32, f32)> = Default::default();
+    for f in dataset::files(&a).unwrap() {
+        let c = Chunk::read(&f).unwrap();
+        for r in (0..c.rows()).filter(|&r| c.camera[r] == 0) {
+            let (ep, frame) = (c.trace[r * 3], c.trace[r * 3 + 1]);
+            let e = first.entry(ep).or_insert((u32::MAX, 0.0, 0.0, 0.0));
+            if frame < e.0 {
+                *e = (frame, c.target(r, col::SPEED), c.target(r, col::GAS), c.target(r, col::BRAKE));
+            }
+        }
+    }
+    assert!(!first.is_empty());
+    for (ep, (frame, speed, gas, brake)) in &first {
+        assert_eq!(*frame as u64, mjdrive::dataset::collect::SETTLE_FRAMES, "episode {ep}");
+        assert!(speed.abs() < 0.1 && dataset::pulls_away(*speed, *gas, *brake), "episode {ep}: first frame at {speed} m/s, throttle {gas}, brake {brake}");
+    }
+    assert!(s.pull_away >= first.len(), "{} pull-away frames", s.pull_away);
     assert!(noisy_rows > 0 && s.noise_share > 0.0, "the seed's first episode has lateral noise");
     // About 0.17 at 35 km/h, capped at 0.3 when slow.
     assert!((side_correction(35.0 / 3.6) - 0.17).abs() < 0.01 && side_correction(0.0) == 0.3);

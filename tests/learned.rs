@@ -454,6 +454,20 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     assert_eq!(e["frames"], s["frames"]);
     assert_eq!(e["checkpoint"].as_str().map(|c| c.ends_with("best.ot")), Some(true), "{}", e["checkpoint"]);
     assert_eq!(e["per_branch"].as_array().unwrap().iter().map(|b| b["frames"].as_u64().unwrap()).sum::<u64>(), s["frames"].as_u64().unwrap());
+    // The speed input's health: both measurement layers and the controls at four speeds
+    // for every command.
+    let layers: Vec<(String, u64, u64)> = e["speed_path"].as_array().unwrap().iter().map(|l| (l["layer"].as_str().unwrap().to_string(), l["live"].as_u64().unwrap(), l["units"].as_u64().unwrap())).collect();
+    assert_eq!(layers.iter().map(|l| (l.0.as_str(), l.2)).collect::<Vec<_>>(), [("measurements.fc0", 128), ("measurements.fc1", 128)]);
+    assert!(layers.iter().all(|l| l.1 <= l.2));
+    let resp = &e["speed_response"];
+    assert_eq!(resp["speeds"].as_array().unwrap().len(), 4);
+    assert_eq!(resp["per_branch"].as_array().unwrap().iter().map(|b| b[1].as_array().unwrap().len()).collect::<Vec<_>>(), [4, 4, 4, 4]);
+    // The committed D of the CPU experiment: its speed input is dead (0 of 128 units of
+    // the last measurement layer answer any speed in 0-12 m/s), and cil-eval says so.
+    let dead = bench(&["cil-eval", "--model", Path::new(env!("CARGO_MANIFEST_DIR")).join("results/paper-cpu/models/d").to_str().unwrap(), "--data", data.to_str().unwrap(), "--rows", "all", "--threads", "1"]);
+    ok(&dead);
+    let said = String::from_utf8_lossy(&dead.stdout);
+    assert!(said.contains("measurements.fc1 0/128") && said.contains("DEAD"), "{said}");
     for (b, sb) in e["per_speed"].as_array().unwrap().iter().zip(s["frames_per_speed"].as_array().unwrap()) {
         assert_eq!((&b["band"], &b["frames"], &b["waiting"]), (&sb["band"], &sb["frames"], &sb["waiting"]));
         for (k, sk) in [("label_throttle_mean", "kept_throttle_mean"), ("label_braking_share", "kept_braking_share")] {

@@ -143,6 +143,11 @@ impl Trained {
         tch::no_grad(|| self.net.act(&self.spec.variant, images, speed, command, restart))
     }
 
+    /// The live units of the network's speed-measurement path for `speeds` [N, 1] m/s.
+    pub fn measurement_units(&self, speeds: &Tensor) -> Vec<crate::learn::net::LayerUnits> {
+        self.net.measurement_units(speeds)
+    }
+
     /// The driver's input tensor of one camera: its images stacked, the estimated depth
     /// channel in place of active depth for an estimated-depth variant.
     pub fn images(&self, cam: &CameraImages) -> Result<Tensor, String> {

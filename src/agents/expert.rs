@@ -133,6 +133,9 @@ impl Expert {
             }
             d += net.lanes[l].length;
         }
+        // The road's own speed (cruise, slowing for turns): below it, something to stop
+        // or slow for (a car, a walker, a light, the goal) sets the target.
+        let road_speed = vt;
         let stop_at = |gap: f64, margin: f64| (2.0 * STOP_DECEL * (gap - margin).max(0.0)).sqrt();
 
         // Cars and walkers on the path.
@@ -196,19 +199,34 @@ impl Expert {
         vt = vt.min(stop_at(remaining + 1.5, 0.0).max(1.0));
         self.target_speed = vt;
 
-        // --- PI speed control -----------------------------------------------------------
+        // --- Speed control ----------------------------------------------------------------
+        // Throttle modulates speed (PI with a feed-forward of the target); a little over
+        // the target the expert lifts off and coasts, and the brake comes in only when
+        // coasting cannot slow it enough, in proportion to the excess over the coasting
+        // band, and for stops. A controller that braked at 0.3 m/s over the target
+        // alternated throttle and light braking at cruise, and an L1 regressor learns the
+        // median of such two-valued labels. Only the road's own speed gets the band:
+        // behind a car, towards a light, a walker or the goal (a target below the road
+        // speed) and at low targets the brake comes in at 0.3 m/s over, as before, so
+        // following and stopping stay as safe and precise as they were.
         let err = vt - v;
+        let band = if vt >= COAST_FROM && vt >= road_speed - 1e-9 { COAST_BAND } else { 0.3 };
         let mut c = Control { steer: steer as f32, throttle: 0.0, brake: 0.0 };
         if vt < 0.2 && v < 0.5 {
             self.integral = 0.0;
             c.brake = 1.0;
-        } else if err >= -0.3 {
+        } else if err >= -band {
             self.integral = (self.integral + err * 0.1).clamp(0.0, 4.0);
             c.throttle = (0.3 * err + 0.08 * self.integral + 0.02 * vt).clamp(0.0, 1.0) as f32;
         } else {
             self.integral *= 0.9;
-            c.brake = (0.25 * -err).clamp(0.0, 1.0) as f32;
+            c.brake = (0.25 * (-err - band + 0.3)).clamp(0.0, 1.0) as f32;
         }
         c
     }
 }
+
+/// Over the target by up to this much (m/s) the expert coasts instead of braking, when
+/// the target is the road's own speed and at least `COAST_FROM` (not a stop).
+const COAST_BAND: f64 = 1.2;
+const COAST_FROM: f64 = 0.9 * TURN;

@@ -7,7 +7,11 @@
 //! Each set is an ordinary run folder under `MODEL/validation/iter_N/SET/` (run.json,
 //! episodes.jsonl, results.json, README), so it resumes after a kill and can be read
 //! with `bench report`. The episodes are the suite's pairs of one task in that condition
-//! and weather, the first `episodes` of them.
+//! and weather, the first `episodes` of them. The suite is `configs/validation.toml`
+//! (the benchmark's conditions and rules on pairs drawn with another seed, under its own
+//! version, so other episode seeds too): selection never drives an episode the
+//! benchmark scores. (The finished `paper-cpu` experiment selected on `corl2017`'s
+//! new-town-weather one-turn pairs 0-4, five of the episodes it then scored.)
 
 use super::report;
 use super::runner::{self, AgentInfo, RunConfig, RunDir, RunError};
@@ -70,4 +74,46 @@ pub fn drive_checkpoint(model: &Path, weights: &Path, iter: u64, dv: &DrivingVal
 /// A checkpoint's score in one line: each set's success rate and episodes, then V_P.
 pub fn score_line(score: &DrivingScore) -> String {
     format!("{} -> V_P {:.1}", score.sets.iter().map(|(n, r, k)| format!("{n} {r:.0}% of {k}")).collect::<Vec<_>>().join(", "), score.vp)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::suite::Task;
+
+    #[test]
+    fn validation_episodes_are_disjoint_from_the_benchmarks() {
+        let (val, bench) = (Suite::resolve("validation").unwrap(), Suite::resolve("corl2017").unwrap());
+        assert_ne!(val.version, bench.version, "another version seeds every episode apart");
+        // The same conditions and scoring rules, so V_P measures what the benchmark does.
+        assert_eq!(val.scoring_hash, bench.scoring_hash);
+        let near = |a: [f64; 3], b: [f64; 3]| (a[0] - b[0]).hypot(a[1] - b[1]) < 5.0;
+        for (town, vp) in &val.towns {
+            let bp = &bench.towns[town];
+            for t in [Task::Straight, Task::OneTurn, Task::Navigation] {
+                for p in vp.for_task(t) {
+                    assert!(!bp.for_task(t).iter().any(|q| near(p.start, q.start) && near(p.goal, q.goal)), "{town} {}: a validation pair is a benchmark pair: {p:?}", t.name());
+                }
+            }
+        }
+        // Every episode model selection can drive, against every benchmark episode.
+        let seeds = |name: &str| -> std::collections::BTreeSet<u64> {
+            let s = &Suite::resolve(name).unwrap();
+            let mut out = std::collections::BTreeSet::new();
+            for c in &s.conditions {
+                let cfg = RunConfig::new(s, name, &c.name, None, 2, "expert", None, None).unwrap();
+                for (_, id) in runner::plan(s, &cfg).unwrap() {
+                    out.insert(runner::episode_seed(&s.version, &c.town, &id));
+                }
+            }
+            out
+        };
+        let (a, b) = (seeds("validation"), seeds("corl2017"));
+        assert!(a.len() > 500 && b.len() > 500);
+        assert!(a.is_disjoint(&b), "a validation episode seed equals a benchmark one");
+        // The sets selection drives exist in the validation suite.
+        for set in &SETS {
+            val.condition(set.condition).unwrap();
+        }
+    }
 }

@@ -72,8 +72,57 @@ pub fn drop_reason(log: &[crate::episode::FrameRecord], ending: &episode::Ending
     }
 }
 
-/// Frames dropped after spawn while the car settles (1 s).
+/// Frames dropped after spawn while the car settles on its springs (1 s), the brake held
+/// (`Settled`), so the first recorded frame is the car at rest with the expert's
+/// pull-away as its label: every benchmark episode starts from rest. (Before, the expert
+/// drove these frames and the first row was at 2-3 m/s with full throttle.)
 pub const SETTLE_FRAMES: u64 = 10;
+
+/// A driver held at rest, brake on, for its first `SETTLE_FRAMES` frames of an episode,
+/// then the wrapped driver (not called before, so its own state starts at the first
+/// recorded frame).
+pub struct Settled<A: crate::agents::Agent> {
+    pub inner: A,
+    frame: u64,
+}
+
+impl<A: crate::agents::Agent> Settled<A> {
+    pub fn new(inner: A) -> Settled<A> {
+        Settled { inner, frame: 0 }
+    }
+}
+
+impl<A: crate::agents::Agent> crate::agents::Agent for Settled<A> {
+    fn name(&self) -> String {
+        self.inner.name()
+    }
+    fn rig(&self) -> Rig {
+        self.inner.rig()
+    }
+    fn privileged(&self) -> bool {
+        self.inner.privileged()
+    }
+    fn reset(&mut self) {
+        self.frame = 0;
+        self.inner.reset();
+    }
+    fn act(&mut self, obs: &crate::agents::Observation) -> Result<crate::world::Control, crate::agents::AgentError> {
+        self.frame += 1;
+        if self.frame <= SETTLE_FRAMES {
+            return Ok(crate::world::Control { steer: 0.0, throttle: 0.0, brake: 1.0 });
+        }
+        self.inner.act(obs)
+    }
+    fn label(&self) -> Option<crate::agents::Label> {
+        if self.frame <= SETTLE_FRAMES { None } else { self.inner.label() }
+    }
+    fn models(&self) -> Vec<crate::agents::ModelFile> {
+        self.inner.models()
+    }
+    fn fatal(&self) -> Option<String> {
+        self.inner.fatal()
+    }
+}
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CollectConfig {
@@ -233,7 +282,7 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
     }
     let (_, world, renderer) = w.world.as_mut().expect("just made");
     let spec = EpisodeSpec::new(route.start, route.goal, cfg.traffic, seed);
-    let mut agent = Noisy::new(&mut *w.agent, Noiser::new(noise, seed));
+    let mut agent = Settled::new(Noisy::new(&mut *w.agent, Noiser::new(noise, seed)));
     let meta = serde_json::json!({"town": town.name, "collection_seed": cfg.seed, "episode": e, "format": "mjdrive-cil-1"}).to_string();
     let mut chunk = Chunk::default();
     let mut files: Vec<String> = vec![];

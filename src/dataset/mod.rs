@@ -260,6 +260,15 @@ pub struct Stats {
     /// The expert's throttle and brake labels by speed band (`SPEED_BANDS`): what a
     /// network is taught near a standstill, with and without the waiting frames.
     pub frames_per_speed: Vec<SpeedBand>,
+    /// Frames where the expert pulls away from a standstill (`pulls_away`): the state
+    /// every benchmark episode starts in.
+    pub pull_away: usize,
+}
+
+/// The expert pulls away: standing still (below `WAITING_SPEED`) with throttle and no
+/// more brake than throttle.
+pub fn pulls_away(speed: f32, throttle: f32, brake: f32) -> bool {
+    speed < WAITING_SPEED && throttle > 0.0 && throttle >= brake
 }
 
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
@@ -333,6 +342,7 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
     s.hours = s.frames as f64 / 36_000.0;
     s.noise_share = if s.frames > 0 { noisy as f64 / s.frames as f64 } else { 0.0 };
     s.frames_per_speed = speed_bands(&labels);
+    s.pull_away = labels.iter().filter(|&&(v, t, b)| pulls_away(v, t, b)).count();
     Ok(s)
 }
 

@@ -206,6 +206,32 @@ impl Cil {
     }
 }
 
+/// One layer of a network's speed-measurement path and how many of its ReLU units
+/// answer at all: a unit is live when its output is positive for at least one of the
+/// speeds tried. A path with no live unit in its last layer gives the joint layer the
+/// same input whatever the speed: the network cannot tell standing from cruising.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LayerUnits {
+    pub layer: String,
+    pub live: usize,
+    pub units: usize,
+}
+
+impl Cil {
+    /// `LayerUnits` of the measurement path (FC 128, 128, each with ReLU) over `speeds`
+    /// [N, 1] m/s, in evaluation mode (no dropout).
+    fn measurement_units(&self, prefix: &str, speeds: &Tensor) -> Vec<LayerUnits> {
+        let mut h = speeds / SPEED_NORM;
+        let mut out = vec![];
+        for (k, l) in self.meas.iter().enumerate() {
+            h = l.forward(&h).relu();
+            let live = h.gt(0.0).any_dim(0, false).sum(Kind::Int64).int64_value(&[]) as usize;
+            out.push(LayerUnits { layer: format!("{prefix}measurements.fc{k}"), live, units: h.size()[1] as usize });
+        }
+        out
+    }
+}
+
 /// A network of any variant.
 #[derive(Debug)]
 pub enum Net {
@@ -225,6 +251,15 @@ impl Net {
                 Net::Late { nets, mix }
             }
         }
+    }
+
+    /// The live units of every measurement path (late fusion has one per network) for
+    /// `speeds` [N, 1] m/s.
+    pub fn measurement_units(&self, speeds: &Tensor) -> Vec<LayerUnits> {
+        tch::no_grad(|| match self {
+            Net::Cil(c) => c.measurement_units("", speeds),
+            Net::Late { nets, .. } => nets.iter().enumerate().flat_map(|(k, n)| n.measurement_units(&format!("cil{k}."), speeds)).collect(),
+        })
     }
 
     /// `images`: one [N, C, 88, 200] float tensor per tower, as `Variant::towers` lists

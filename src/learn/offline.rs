@@ -12,7 +12,7 @@
 use crate::agents::ModelFile;
 use crate::agents::cil::Trained;
 use crate::dataset::{self, Chunk, H, W, col};
-use crate::learn::net::branch_of;
+use crate::learn::net::{LayerUnits, branch_of};
 use std::path::{Path, PathBuf};
 use tch::Tensor;
 
@@ -97,10 +97,65 @@ pub struct CilEval {
     pub mae: Errors,
     pub per_branch: Vec<BranchEval>,
     pub per_speed: Vec<BandEval>,
+    /// The measurement path's live units per layer over 0-12 m/s (`SWEEP`): a dead
+    /// speed input shows as 0 live units in its last layer.
+    pub speed_path: Vec<LayerUnits>,
+    /// The controls for one image (the first scored frame) at several speeds, per
+    /// command: a network that reads its speed input answers differently at rest and at
+    /// cruise.
+    pub speed_response: SpeedResponse,
     pub models: Vec<ModelFile>,
     pub git_revision: String,
     pub libtorch: String,
     pub machine: String,
+}
+
+/// Speeds (m/s) of the measurement-path sweep: 0 to 12 in steps of 0.1.
+pub fn sweep() -> Vec<f32> {
+    (0..=120).map(|k| k as f32 / 10.0).collect()
+}
+
+/// Speeds (m/s) at which `SpeedResponse` asks the network: rest, pulling away, town
+/// cruise, the suite's fastest roads.
+pub const RESPONSE_SPEEDS: [f32; 4] = [0.0, 2.0, 5.0, 9.5];
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SpeedResponse {
+    /// The image asked: "FILE row R".
+    pub frame: String,
+    pub speeds: Vec<f32>,
+    /// Per branch (follow, left, right, straight): the post-processed (steer, throttle,
+    /// brake) at each speed.
+    pub per_branch: Vec<(String, Vec<[f32; 3]>)>,
+}
+
+impl SpeedResponse {
+    /// The largest change of throttle across the speeds, over the branches.
+    pub fn throttle_span(&self) -> f32 {
+        self.per_branch.iter().map(|(_, c)| c.iter().map(|x| x[1]).fold(f32::MIN, f32::max) - c.iter().map(|x| x[1]).fold(f32::MAX, f32::min)).fold(0.0, f32::max)
+    }
+}
+
+/// The controls of `model` for the first centre-camera row of file `p` at each of
+/// `RESPONSE_SPEEDS` and every command.
+pub fn speed_response(model: &Trained, p: &Path) -> Result<SpeedResponse, String> {
+    let c = Chunk::read(p).map_err(|e| e.to_string())?;
+    let r = (0..c.rows()).find(|&r| c.camera[r] == 0).ok_or_else(|| format!("{}: no centre-camera row", p.display()))?;
+    let px = H * W;
+    let n = RESPONSE_SPEEDS.len() as i64;
+    let rep = |v: &[u8], k: usize| -> Vec<u8> { (0..n).flat_map(|_| v[r * px * k..(r + 1) * px * k].iter().copied()).collect() };
+    let rgb = Tensor::from_slice(&rep(&c.rgb, 3)).view([n, H as i64, W as i64, 3]);
+    let depth = Tensor::from_slice(&rep(&c.depth, 1)).view([n, H as i64, W as i64]);
+    let seg = Tensor::from_slice(&rep(&c.seg, 1)).view([n, H as i64, W as i64]);
+    let x = model.rows_input(&rgb, &depth, &seg).map_err(|m| format!("{}: {m}", p.display()))?;
+    let speed = Tensor::from_slice(&RESPONSE_SPEEDS).view([n, 1]);
+    let mut per_branch = vec![];
+    for (b, name) in BRANCH_NAMES.iter().enumerate() {
+        let command = Tensor::from_slice(&vec![b as i64 + 2; n as usize]);
+        let a: Vec<f32> = Vec::try_from(model.act(&x, &speed, &command, false).flatten(0, -1)).map_err(|e| format!("{}: reading the controls: {e}", p.display()))?;
+        per_branch.push((name.to_string(), a.chunks(3).map(|x| [x[0], x[1], x[2]]).collect()));
+    }
+    Ok(SpeedResponse { frame: format!("{} row {r}", crate::store::repo_relative(p)), speeds: RESPONSE_SPEEDS.to_vec(), per_branch })
 }
 
 /// One scored frame: the expert's label and the network's post-processed controls,
@@ -201,6 +256,9 @@ pub fn evaluate(model: &Trained, data: &Path, rows: Rows, restart: bool, progres
         progress(k + 1, files.len());
     }
     let (mae, per_branch, per_speed) = tally(&frames);
+    let sweep = sweep();
+    let speed_path = model.measurement_units(&Tensor::from_slice(&sweep).view([sweep.len() as i64, 1]));
+    let speed_response = speed_response(model, &files[0])?;
     Ok(CilEval {
         model: crate::store::repo_relative(&model.dir),
         checkpoint: crate::store::repo_relative(&model.weights),
@@ -212,6 +270,8 @@ pub fn evaluate(model: &Trained, data: &Path, rows: Rows, restart: bool, progres
         mae,
         per_branch,
         per_speed,
+        speed_path,
+        speed_response,
         models: model.files().to_vec(),
         git_revision: env!("MJDRIVE_GIT_REV").to_string(),
         libtorch: crate::sim::libtorch_version(),

@@ -48,7 +48,9 @@ pub struct TrainConfig {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DrivingValidation {
-    /// The suite whose conditions and pairs are driven (name or path).
+    /// The suite whose conditions and pairs are driven (name or path): by default
+    /// `validation` (configs/validation.toml), the benchmark's conditions on pairs of
+    /// its own, so a checkpoint is never chosen on the episodes it is then scored on.
     #[serde(default = "default_suite")]
     pub suite: String,
     /// The suite's task driven (straight, one-turn, navigation, navigation-dynamic).
@@ -61,7 +63,7 @@ pub struct DrivingValidation {
 }
 
 fn default_suite() -> String {
-    "corl2017".into()
+    "validation".into()
 }
 
 /// A checkpoint's validation drive: the success rate (%) and episodes of each set,
