@@ -170,6 +170,27 @@ fn the_expert_meets_its_bar_on_seeded_routes_with_full_traffic() {
     }
 }
 
+#[test]
+fn the_experts_labels_do_not_alternate_throttle_and_brake() {
+    // The earlier controller braked at 0.3 m/s over its target, also at cruise: on
+    // Town 2 routes 0-7 with the dynamic traffic (`bench drive --traffic dynamic`) it
+    // switched between throttle and brake 678 times in 4,251 frames (about 160 per
+    // 1,000), and an L1 regressor learns the median of such labels. Coasting over the
+    // road speed, the same drives switch 82 times in 4,118 frames.
+    let t = Arc::new(Town::resolve("town2").unwrap());
+    let traffic = TrafficCounts { vehicles: 15, pedestrians: 50 };
+    let ids: Vec<u64> = (0..8).collect();
+    let eps = mjdrive::bench::bar::run(t, Weather::by_id(1).unwrap(), traffic, mjdrive::agents::noise::NoiseKind::None, &ids, 2, &|_| {}).unwrap();
+    let (mut frames, mut switches) = (0usize, 0usize);
+    for e in &eps {
+        let kind: Vec<u8> = e.result.log.iter().map(|r| if r.brake > 0.0 { b'b' } else if r.throttle > 0.0 { b't' } else { b'0' }).collect();
+        frames += kind.len();
+        switches += kind.windows(2).filter(|w| w[0] != w[1] && w[0] != b'0' && w[1] != b'0').count();
+    }
+    let per_1000 = 1000.0 * switches as f64 / frames as f64;
+    assert!(per_1000 < 50.0, "{switches} throttle/brake switches in {frames} frames ({per_1000:.0} per 1,000)");
+}
+
 /// Returns NaN steering from frame 10 on.
 struct Broken(u32);
 impl Agent for Broken {
