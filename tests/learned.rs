@@ -349,7 +349,7 @@ fn bench_train_killed_and_resumed_writes_the_same_log_as_an_uninterrupted_run() 
 }
 
 fn train_cfg(iters: u64) -> TrainConfig {
-    TrainConfig { lr: 2e-4, lr_halve_every: 1000, batch: 8, iters, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 5, checkpoint_every: 5, validation_rows: 8, seed: 3, skip_waiting: false, driving: None }
+    TrainConfig { lr: 2e-4, lr_halve_every: 1000, batch: 8, iters, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 5, checkpoint_every: 5, validation_rows: 8, seed: 3, skip_waiting: false, speed_dropout: mjdrive::learn::net::SPEED_DROPOUT, driving: None }
 }
 
 #[test]
@@ -382,6 +382,62 @@ fn training_lowers_the_loss_and_a_resumed_run_follows_the_same_curve() {
     std::fs::write(&w, b"not a checkpoint").unwrap();
     let e = train(&v, &data, &train_cfg(31), &d.join("whole"), tch::Device::Cpu, None, &mut |_| {}, None).unwrap_err().to_string();
     assert!(e.contains("last.ot") && e.contains("not a checkpoint"), "{e}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// Rows whose throttle label is set by the speed alone (1 at rest, 0.2 at 10 m/s) on
+/// images that say nothing about it: only a network that reads its speed input fits them.
+fn speed_dataset(dir: &Path, episodes: u64) {
+    use mjdrive::dataset::{Chunk, H, TARGETS, W, col};
+    let px = H * W;
+    for e in 0..episodes {
+        let mut c = Chunk::default();
+        for r in 0..40usize {
+            let v = ((r * 53 + e as usize * 29) % 200) as u8 + 20;
+            c.rgb.extend(std::iter::repeat_n(v, px * 3));
+            c.depth.extend(std::iter::repeat_n(v, px));
+            c.depth_m.extend(std::iter::repeat_n(0u16, px));
+            c.seg.extend(std::iter::repeat_n(0u8, px));
+            let speed = ((r * 7 + e as usize * 3) % 11) as f32;
+            let mut t = [0f32; TARGETS];
+            t[col::GAS] = 1.0 - 0.08 * speed;
+            t[col::SPEED] = speed;
+            t[col::COMMAND] = [2.0, 3.0, 4.0, 5.0][r % 4];
+            c.targets.extend_from_slice(&t);
+            c.camera.push(0);
+            c.trace.extend_from_slice(&[e as u32, r as u32, 1]);
+        }
+        c.write(&dir.join(format!("data_{e:05}_000.h5")), "{}").unwrap();
+    }
+}
+
+#[test]
+fn without_the_measurement_dropout_the_speed_input_stays_live_and_the_throttle_answers_it() {
+    let _g = torch_rng();
+    tch::set_num_threads(1);
+    let d = tmp("speed-input");
+    let data = d.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    speed_dataset(&data, 10);
+    let v = mjdrive::learn::net::Variant::parse("rgb").unwrap();
+    let sweep = mjdrive::learn::offline::sweep();
+    let speeds = tch::Tensor::from_slice(&sweep).view([sweep.len() as i64, 1]);
+    let mut seen = vec![];
+    for drop in [mjdrive::learn::net::SPEED_DROPOUT, 0.0] {
+        let cfg = TrainConfig { lr: 1e-3, batch: 16, validate_every: 1000, checkpoint_every: 1000, speed_dropout: drop, ..train_cfg(120) };
+        let out = d.join(format!("drop-{drop}"));
+        train(&v, &data, &cfg, &out, tch::Device::Cpu, None, &mut |_| {}, None).unwrap();
+        let m = mjdrive::agents::cil::Trained::with_weights(&out, &out.join("last.ot")).unwrap();
+        let live = m.measurement_units(&speeds).last().unwrap().live;
+        let span = mjdrive::learn::offline::speed_response(&m, &data.join("data_00000_000.h5")).unwrap().throttle_span();
+        seen.push((drop, live, span));
+    }
+    eprintln!("(dropout, live units of the last measurement layer, throttle span): {seen:?}");
+    let (protocol, fixed) = (seen[0], seen[1]);
+    assert!(fixed.1 > 40 && fixed.2 > 0.3, "without the dropout: {fixed:?} (protocol's: {protocol:?})");
+    // With the protocol's dropout the same run answers the speed far less (measured:
+    // 52 live units and a throttle span of 0.10, against 57 and 0.46).
+    assert!(protocol.2 < 0.5 * fixed.2, "the protocol's dropout: {protocol:?} vs {fixed:?}");
     std::fs::remove_dir_all(&d).ok();
 }
 

@@ -116,6 +116,16 @@ impl Variant {
 pub const CONVS: [(i64, i64, i64); 8] = [(5, 2, 32), (3, 1, 32), (3, 2, 64), (3, 1, 64), (3, 2, 128), (3, 1, 128), (3, 1, 256), (3, 1, 256)];
 /// The flattened feature map of an 88 x 200 input (2 x 16 x 256).
 pub const FEATURES: i64 = 8192;
+/// The protocol's dropout after each layer of the speed-measurement path (keep 0.5).
+/// Measured at CPU scale (`results/issue36-probes/`): with it, the path's last layer
+/// dies in training (ReLU units that answer no speed in 0-12 m/s: 82 of 128 live at
+/// initialisation, 52 after 100 iterations and 10 after 400 at lr 1e-3; 64 after 200 at
+/// the protocol's 2e-4) and the throttle stops depending on the speed; without it, 67
+/// live after 100 iterations and the throttle still answers the speed. Dropout on a
+/// one-number input whose information is redundant across its units only adds noise,
+/// which the optimiser removes by switching the units off.
+pub const SPEED_DROPOUT: f64 = 0.5;
+
 /// The speed normaliser of the released model (m/s).
 pub const SPEED_NORM: f64 = 25.0;
 pub const BRANCHES: i64 = 4;
@@ -177,17 +187,20 @@ fn run_mlp(layers: &[nn::Linear], x: &Tensor, drop: &[f64], train: bool) -> Tens
 pub struct Cil {
     towers: Vec<Perception>,
     meas: Vec<nn::Linear>,
+    /// Dropout after each layer of the measurement path, in training (`SPEED_DROPOUT`).
+    meas_drop: f64,
     joint: nn::Linear,
     branches: Vec<Vec<nn::Linear>>,
     speed: Vec<nn::Linear>,
 }
 
 impl Cil {
-    pub fn new(p: &nn::Path, channels: &[i64]) -> Cil {
+    pub fn new(p: &nn::Path, channels: &[i64], meas_drop: f64) -> Cil {
         let towers: Vec<Perception> = channels.iter().enumerate().map(|(k, &c)| Perception::new(&(p / format!("perception{k}")), c)).collect();
         let pdim = 512 * towers.len() as i64;
         Cil {
             meas: mlp(&(p / "measurements"), &[1, 128, 128]),
+            meas_drop,
             joint: nn::linear(p / "joint", pdim + 128, 512, Default::default()),
             branches: (0..BRANCHES).map(|b| mlp(&(p / format!("branch{b}")), &[512, 256, 256, 3])).collect(),
             speed: mlp(&(p / "speed_branch"), &[pdim, 256, 256, 1]),
@@ -198,7 +211,7 @@ impl Cil {
     /// (actions of every branch [N, 4, 3], predicted speed [N, 1] in m/s / 25).
     pub fn forward_t(&self, images: &[Tensor], speed: &Tensor, train: bool) -> (Tensor, Tensor) {
         let p = Tensor::cat(&self.towers.iter().zip(images).map(|(t, x)| t.forward_t(x, train)).collect::<Vec<_>>(), 1);
-        let m = run_mlp(&self.meas, &(speed / SPEED_NORM), &[0.5], train).relu().dropout(0.5, train);
+        let m = run_mlp(&self.meas, &(speed / SPEED_NORM), &[self.meas_drop], train).relu().dropout(self.meas_drop, train);
         let j = self.joint.forward(&Tensor::cat(&[&p, &m], 1)).relu().dropout(0.5, train);
         let actions = Tensor::stack(&self.branches.iter().map(|b| run_mlp(b, &j, &[0.5, 0.0], train)).collect::<Vec<_>>(), 1);
         let sp = run_mlp(&self.speed, &p, &[0.5, 0.0], train);
@@ -241,12 +254,20 @@ pub enum Net {
 }
 
 impl Net {
+    /// The network of `v` with the protocol's dropout everywhere (what inference uses:
+    /// dropout acts only in training).
     pub fn new(p: &nn::Path, v: &Variant) -> Net {
+        Net::with_speed_dropout(p, v, SPEED_DROPOUT)
+    }
+
+    /// The network of `v` with dropout `speed_dropout` after each layer of the
+    /// measurement path (`TrainConfig::speed_dropout`).
+    pub fn with_speed_dropout(p: &nn::Path, v: &Variant, speed_dropout: f64) -> Net {
         let ch = v.channels();
         match v.fusion {
-            Fusion::Single | Fusion::Mid => Net::Cil(Cil::new(p, &ch)),
+            Fusion::Single | Fusion::Mid => Net::Cil(Cil::new(p, &ch, speed_dropout)),
             Fusion::Late => {
-                let nets: Vec<Cil> = ch.iter().enumerate().map(|(k, &c)| Cil::new(&(p / format!("cil{k}")), &[c])).collect();
+                let nets: Vec<Cil> = ch.iter().enumerate().map(|(k, &c)| Cil::new(&(p / format!("cil{k}")), &[c], speed_dropout)).collect();
                 let mix = (0..BRANCHES).map(|b| mlp(&(p / format!("mix{b}")), &[3 * nets.len() as i64, 32, 3])).collect();
                 Net::Late { nets, mix }
             }

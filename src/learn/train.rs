@@ -37,6 +37,12 @@ pub struct TrainConfig {
     /// 2019). Off when absent, so configs without it keep their hashes.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub skip_waiting: bool,
+    /// Dropout after each layer of the speed-measurement path (0 to below 1). Absent: the
+    /// protocol's 0.5 (`learn::net::SPEED_DROPOUT`), which kills the path at CPU scale
+    /// (the network then cannot tell standing from cruising); the CPU configs set 0.
+    /// Absent from a file when it is the protocol's, so older configs keep their hashes.
+    #[serde(default = "protocol_speed_dropout", skip_serializing_if = "is_protocol_speed_dropout")]
+    pub speed_dropout: f64,
     /// Model selection by driving: at each validation point the checkpoint drives the
     /// protocol's three validation sets and `best.ot` keeps the one of highest V_P.
     /// Absent: no driving validation, and `cil:` drives `last.ot`.
@@ -60,6 +66,14 @@ pub struct DrivingValidation {
     /// Worker threads of the drives; 0 is one per core.
     #[serde(default)]
     pub jobs: usize,
+}
+
+fn protocol_speed_dropout() -> f64 {
+    super::net::SPEED_DROPOUT
+}
+
+fn is_protocol_speed_dropout(x: &f64) -> bool {
+    *x == super::net::SPEED_DROPOUT
 }
 
 fn default_suite() -> String {
@@ -86,6 +100,9 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<(), String> {
         check_schedule(self.lr, &[("lr_halve_every", self.lr_halve_every), ("batch", self.batch as u64), ("iters", self.iters), ("validate_every", self.validate_every), ("checkpoint_every", self.checkpoint_every), ("validation_rows", self.validation_rows as u64)])?;
         let pos = |name: &str, ok: bool| if ok { Ok(()) } else { Err(format!("{name} must be > 0")) };
+        if !(0.0..1.0).contains(&self.speed_dropout) {
+            return Err(format!("speed_dropout must be in [0, 1), got {}", self.speed_dropout));
+        }
         if !(0.0..=1.0).contains(&self.beta) {
             return Err(format!("beta must be in [0, 1], got {}", self.beta));
         }
@@ -565,7 +582,7 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
     let mut val = if val_files.is_empty() { None } else { Some(open(&val_files, cfg.seed ^ 0x76616c)?) };
     tch::manual_seed(cfg.seed as i64);
     let vs = nn::VarStore::new(device);
-    let net = Net::new(&vs.root(), variant);
+    let net = Net::with_speed_dropout(&vs.root(), variant, cfg.speed_dropout);
     let mut vars = vs.trainable_variables();
     let mut adam = Adam::new(&vars);
     let mut folder = Folder::open(out, &spec, LOG_HEADER, |old: &mut ModelSpec| old.config.iters = cfg.iters, &vs, &mut adam, |vs, w| load_weights(vs, w, &variant.name))?;
@@ -833,9 +850,9 @@ pub(crate) fn mean_ms(n: usize, f: impl Fn()) -> f64 {
 /// the real loader (on its thread), loss and optimiser of `train`, and the loader alone on as many
 /// batches. Uses torch's current thread count.
 pub fn time_training(variant: &Variant, files: &[std::path::PathBuf], batch: usize, warmup: usize, iters: usize) -> Result<TrainSpeed, TrainError> {
-    let cfg = TrainConfig { lr: 2e-4, lr_halve_every: 50_000, batch, iters: iters as u64, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 100_000, checkpoint_every: 100_000, validation_rows: batch, seed: 0, skip_waiting: false, driving: None };
+    let cfg = TrainConfig { lr: 2e-4, lr_halve_every: 50_000, batch, iters: iters as u64, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 100_000, checkpoint_every: 100_000, validation_rows: batch, seed: 0, skip_waiting: false, speed_dropout: super::net::SPEED_DROPOUT, driving: None };
     let vs = nn::VarStore::new(tch::Device::Cpu);
-    let net = Net::new(&vs.root(), variant);
+    let net = Net::with_speed_dropout(&vs.root(), variant, cfg.speed_dropout);
     let train = timed_steps(Loader::open(files, needs(variant), 0)?, &vs, cfg.lr, batch, warmup, iters, |b| Ok(loss(&net, variant, &cfg, b, None, true)?.0))?;
     let mut alone = Loader::open(files, needs(variant), 1)?;
     let t1 = std::time::Instant::now();
