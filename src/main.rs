@@ -671,6 +671,10 @@ enum SuiteCmd {
         /// Pairs per task.
         #[arg(long, default_value_t = 25)]
         count: usize,
+        /// Draw no pair near one of this suite's pairs of the same task (both ends
+        /// within 5 m): validation pairs apart from the benchmark's.
+        #[arg(long)]
+        avoid: Option<String>,
     },
     /// Load a suite (its fingerprints checked) and check that every pair meets its
     /// task's definition.
@@ -1245,14 +1249,19 @@ fn dataset(cmd: DatasetCmd) -> Result<()> {
 
 fn suite_cmd(cmd: SuiteCmd) -> Result<()> {
     match cmd {
-        SuiteCmd::Pairs { town, seed, count } => {
+        SuiteCmd::Pairs { town, seed, count, avoid } => {
             anyhow::ensure!(count > 0, "--count must be at least 1");
             let t = Town::resolve(&town)?;
-            let p = suite::generate_pairs(&t, seed, count);
+            let other = match &avoid {
+                Some(name) => Some(suite::Suite::resolve(name)?.towns.get(&t.name).cloned().ok_or_else(|| anyhow::anyhow!("--avoid {name}: the suite has no pairs for {}", t.name))?),
+                None => None,
+            };
+            let p = suite::generate_pairs(&t, seed, count, other.as_ref());
             for (k, l) in [("straight", &p.straight), ("one_turn", &p.one_turn), ("navigation", &p.navigation)] {
                 anyhow::ensure!(l.len() == count, "only {} {k} pairs fit the task definition in {}", l.len(), t.name);
             }
-            print!("# bench suite pairs --town {town} --seed {seed} --count {count}\n{}", suite::pairs_toml(&t.name, &p));
+            let avoided = avoid.as_ref().map_or(String::new(), |a| format!(" --avoid {a}"));
+            print!("# bench suite pairs --town {town} --seed {seed} --count {count}{avoided}\n{}", suite::pairs_toml(&t.name, &p));
         }
         SuiteCmd::Check { suite: name } => {
             let s = suite::Suite::resolve(&name)?;

@@ -19,7 +19,7 @@ use std::process::Command;
 use std::sync::Arc;
 
 mod common;
-use common::{learnable_dataset, short_suite};
+use common::{learnable_dataset, short_suite, synthetic_dataset};
 
 fn bench(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_bench")).args(args).output().expect("run bench")
@@ -388,27 +388,15 @@ fn training_lowers_the_loss_and_a_resumed_run_follows_the_same_curve() {
 /// Rows whose throttle label is set by the speed alone (1 at rest, 0.2 at 10 m/s) on
 /// images that say nothing about it: only a network that reads its speed input fits them.
 fn speed_dataset(dir: &Path, episodes: u64) {
-    use mjdrive::dataset::{Chunk, H, TARGETS, W, col};
-    let px = H * W;
-    for e in 0..episodes {
-        let mut c = Chunk::default();
-        for r in 0..40usize {
-            let v = ((r * 53 + e as usize * 29) % 200) as u8 + 20;
-            c.rgb.extend(std::iter::repeat_n(v, px * 3));
-            c.depth.extend(std::iter::repeat_n(v, px));
-            c.depth_m.extend(std::iter::repeat_n(0u16, px));
-            c.seg.extend(std::iter::repeat_n(0u8, px));
-            let speed = ((r * 7 + e as usize * 3) % 11) as f32;
-            let mut t = [0f32; TARGETS];
-            t[col::GAS] = 1.0 - 0.08 * speed;
-            t[col::SPEED] = speed;
-            t[col::COMMAND] = [2.0, 3.0, 4.0, 5.0][r % 4];
-            c.targets.extend_from_slice(&t);
-            c.camera.push(0);
-            c.trace.extend_from_slice(&[e as u32, r as u32, 1]);
-        }
-        c.write(&dir.join(format!("data_{e:05}_000.h5")), "{}").unwrap();
-    }
+    use mjdrive::dataset::{TARGETS, col};
+    synthetic_dataset(dir, episodes, |e, r| {
+        let speed = ((r * 7 + e as usize * 3) % 11) as f32;
+        let mut t = [0f32; TARGETS];
+        t[col::GAS] = 1.0 - 0.08 * speed;
+        t[col::SPEED] = speed;
+        t[col::COMMAND] = [2.0, 3.0, 4.0, 5.0][r % 4];
+        (((r * 53 + e as usize * 29) % 200) as u8 + 20, t)
+    });
 }
 
 #[test]

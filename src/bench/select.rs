@@ -87,12 +87,11 @@ mod tests {
         assert_ne!(val.version, bench.version, "another version seeds every episode apart");
         // The same conditions and scoring rules, so V_P measures what the benchmark does.
         assert_eq!(val.scoring_hash, bench.scoring_hash);
-        let near = |a: [f64; 3], b: [f64; 3]| (a[0] - b[0]).hypot(a[1] - b[1]) < 5.0;
         for (town, vp) in &val.towns {
             let bp = &bench.towns[town];
             for t in [Task::Straight, Task::OneTurn, Task::Navigation] {
                 for p in vp.for_task(t) {
-                    assert!(!bp.for_task(t).iter().any(|q| near(p.start, q.start) && near(p.goal, q.goal)), "{town} {}: a validation pair is a benchmark pair: {p:?}", t.name());
+                    assert!(!bp.for_task(t).iter().any(|q| crate::bench::suite::near_pair(p, q)), "{town} {}: a validation pair is a benchmark pair: {p:?}", t.name());
                 }
             }
         }

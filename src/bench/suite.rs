@@ -335,7 +335,16 @@ fn pose_spec(net: &Network, lp: LanePos) -> PoseSpec {
 /// The documented procedure that made the committed pairs: draw seeded random start and
 /// goal positions on road lanes (5 m from lane ends), keep those whose route fits the
 /// task and whose rounded poses locate back to the same route, until `n` per task.
-pub fn generate_pairs(town: &Town, seed: u64, n: usize) -> TownPairs {
+/// Two pairs drive the same episode route for scoring purposes: both starts and both
+/// goals within 5 m.
+pub fn near_pair(a: &PairSpec, b: &PairSpec) -> bool {
+    let near = |p: [f64; 3], q: [f64; 3]| (p[0] - q[0]).hypot(p[1] - q[1]) < 5.0;
+    near(a.start, b.start) && near(a.goal, b.goal)
+}
+
+/// `n` pairs per task, drawn from `seed`; with `avoid`, none near (`near_pair`) one of
+/// its pairs of the same task (validation pairs kept apart from a benchmark's).
+pub fn generate_pairs(town: &Town, seed: u64, n: usize, avoid: Option<&TownPairs>) -> TownPairs {
     let net = &town.network;
     let mut lists: Vec<Vec<PairSpec>> = vec![];
     for (k, task) in [Task::Straight, Task::OneTurn, Task::Navigation].into_iter().enumerate() {
@@ -351,6 +360,9 @@ pub fn generate_pairs(town: &Town, seed: u64, n: usize) -> TownPairs {
                 continue;
             }
             let p = PairSpec { start: pose_spec(net, a), goal: pose_spec(net, b) };
+            if avoid.is_some_and(|other| other.for_task(task).iter().any(|q| near_pair(q, &p))) {
+                continue;
+            }
             if out.contains(&p) || pair_route(net, &p).map(|q| q.lanes != r.lanes).unwrap_or(true) {
                 continue;
             }

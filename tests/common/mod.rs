@@ -93,27 +93,37 @@ pub fn short_suite(dir: &Path) -> PathBuf {
     p
 }
 
-/// Rows whose brightness sets the steering label, in episodes 0..n (episode 9 is held out).
-pub fn learnable_dataset(dir: &Path, episodes: u64) {
-    use mjdrive::dataset::{Chunk, H, TARGETS, W, col};
+/// Synthetic centre-camera episodes 0..n of 40 rows each: `row(episode, r)` gives a
+/// row's brightness (every pixel of every image) and its targets.
+pub fn synthetic_dataset(dir: &Path, episodes: u64, row: impl Fn(u64, usize) -> (u8, [f32; mjdrive::dataset::TARGETS])) {
+    use mjdrive::dataset::{Chunk, H, W};
     let px = H * W;
     for e in 0..episodes {
         let mut c = Chunk::default();
         for r in 0..40usize {
-            let v = ((r * 37 + e as usize * 11) % 200) as u8 + 20;
+            let (v, t) = row(e, r);
             c.rgb.extend(std::iter::repeat_n(v, px * 3));
             c.depth.extend(std::iter::repeat_n(v, px));
             c.depth_m.extend(std::iter::repeat_n(0u16, px));
             c.seg.extend(std::iter::repeat_n(0u8, px));
-            let mut t = [0f32; TARGETS];
-            t[col::STEER] = (v as f32 - 120.0) / 100.0;
-            t[col::GAS] = 0.5;
-            t[col::SPEED] = 5.0;
-            t[col::COMMAND] = [2.0, 3.0, 4.0, 5.0][r % 4];
             c.targets.extend_from_slice(&t);
             c.camera.push(0);
             c.trace.extend_from_slice(&[e as u32, r as u32, 1]);
         }
         c.write(&dir.join(format!("data_{e:05}_000.h5")), "{}").unwrap();
     }
+}
+
+/// Rows whose brightness sets the steering label, in episodes 0..n (episode 9 is held out).
+pub fn learnable_dataset(dir: &Path, episodes: u64) {
+    use mjdrive::dataset::{TARGETS, col};
+    synthetic_dataset(dir, episodes, |e, r| {
+        let v = ((r * 37 + e as usize * 11) % 200) as u8 + 20;
+        let mut t = [0f32; TARGETS];
+        t[col::STEER] = (v as f32 - 120.0) / 100.0;
+        t[col::GAS] = 0.5;
+        t[col::SPEED] = 5.0;
+        t[col::COMMAND] = [2.0, 3.0, 4.0, 5.0][r % 4];
+        (v, t)
+    });
 }
