@@ -213,11 +213,11 @@ impl EnvCore {
     /// (observation, info).
     fn reset<'py>(&mut self, py: Python<'py>, seed: u64, route: Option<u64>, start: Option<[f64; 3]>, goal: Option<[f64; 3]>, weather: Option<u32>) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
         self.live()?;
-        self.ensure_world(weather.unwrap_or(self.weather))?;
-        let net = &self.town.network;
         if route.is_some() && (start.is_some() || goal.is_some()) {
             return Err(PyValueError::new_err("give a route or a start and goal, not both"));
         }
+        self.ensure_world(weather.unwrap_or(self.weather))?;
+        let net = &self.town.network;
         let (a, b) = match (start, goal) {
             (Some(s), Some(g)) => {
                 let pair = mjdrive::bench::suite::PairSpec { start: s, goal: g };
@@ -312,9 +312,7 @@ impl EnvCore {
         self.world = None;
         self.closed = true;
     }
-
 }
-
 
 /// The rule an environment's thread follows: its world, renderer and GL context live on
 /// the thread that created it.

@@ -15,7 +15,7 @@
 //! exactly as `cil:` does.
 
 use super::spec::AgentOptions;
-use super::torchscript::{TsConfig, blank_camera, stacked_images, torch_msg};
+use super::torchscript::{TsConfig, blank_camera, finite_at_rest, stacked_images, torch_msg};
 use super::{Agent, AgentError, ModelFile, Observation};
 use crate::learn::depth::{DepthModel, DepthSource};
 use crate::learn::net::{Input, Net, Variant};
@@ -244,9 +244,7 @@ impl CilAgent {
         let kinds = ImageKinds::parse(&image_names(model.variant()).join(",")).map_err(|e| me(&model.dir, e))?;
         let mut a = CilAgent { name, model, kinds, restart };
         let c = a.infer(&blank_camera(), 0.0, 2).map_err(|m| me(&a.model.weights, m))?;
-        if c.sanitised().is_none() {
-            return Err(me(&a.model.weights, format!("the network gives non-finite controls [{}, {}, {}] for a blank frame at rest: its weights are broken", c.steer, c.throttle, c.brake)));
-        }
+        finite_at_rest(c).map_err(|m| me(&a.model.weights, format!("the network gives {m}")))?;
         Ok(a)
     }
 

@@ -132,13 +132,10 @@ impl TorchScriptAgent {
         let cfg: TsConfig = module_config(path, &module, TsConfig::default(), "TorchScript driver config").map_err(|(p, msg)| LoadError { path: p.display().to_string(), msg })?;
         let kinds = cfg.kinds().map_err(|m| err(format!("config: {m}")))?;
         let mut agent = TorchScriptAgent { path: path.to_path_buf(), module, cfg, kinds, device, model: ModelFile::of(path, &bytes) };
-        // The signature check: zeros in, [1, 3] finite out (a driver that answers NaN
-        // would fail every episode of a run that otherwise looks fine).
+        // The signature check: zeros in, [1, 3] finite out.
         let zeros = blank_camera();
         let c = agent.infer(&zeros, 0.0, 2).map_err(|m| err(format!("wrong signature: {m}")))?;
-        if c.sanitised().is_none() {
-            return Err(err(format!("forward returned non-finite controls [{}, {}, {}] (steer, throttle, brake) for a blank frame at rest: the model's weights or its arithmetic are broken", c.steer, c.throttle, c.brake)));
-        }
+        finite_at_rest(c).map_err(|m| err(format!("forward returned {m}")))?;
         Ok(agent)
     }
 
@@ -162,6 +159,16 @@ impl TorchScriptAgent {
         }
         let v: Vec<f32> = Vec::try_from(out.to_kind(Kind::Float).to_device(tch::Device::Cpu).flatten(0, -1)).map_err(|e| torch_msg(&e))?;
         Ok(Control { steer: v[0], throttle: v[1], brake: v[2] })
+    }
+}
+
+/// The load-time check of a learned driver's answer for `blank_camera` at rest: a
+/// driver that answers a non-finite control would fail every episode of a run that
+/// otherwise looks fine, so it is refused when it loads.
+pub(crate) fn finite_at_rest(c: Control) -> Result<(), String> {
+    match c.sanitised() {
+        Some(_) => Ok(()),
+        None => Err(format!("non-finite controls [{}, {}, {}] (steer, throttle, brake) for a blank frame at rest: the model's weights or its arithmetic are broken", c.steer, c.throttle, c.brake)),
     }
 }
 

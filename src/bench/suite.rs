@@ -332,9 +332,6 @@ fn pose_spec(net: &Network, lp: LanePos) -> PoseSpec {
     [r(p.x, 100.0), r(p.y, 100.0), r(p.yaw.to_degrees(), 100.0)]
 }
 
-/// The documented procedure that made the committed pairs: draw seeded random start and
-/// goal positions on road lanes (5 m from lane ends), keep those whose route fits the
-/// task and whose rounded poses locate back to the same route, until `n` per task.
 /// Two pairs drive the same episode route for scoring purposes: both starts and both
 /// goals within 5 m.
 pub fn near_pair(a: &PairSpec, b: &PairSpec) -> bool {
@@ -342,8 +339,11 @@ pub fn near_pair(a: &PairSpec, b: &PairSpec) -> bool {
     near(a.start, b.start) && near(a.goal, b.goal)
 }
 
-/// `n` pairs per task, drawn from `seed`; with `avoid`, none near (`near_pair`) one of
-/// its pairs of the same task (validation pairs kept apart from a benchmark's).
+/// The documented procedure that made the committed pairs: draw seeded random start and
+/// goal positions on road lanes (5 m from lane ends), keep those whose route fits the
+/// task and whose rounded poses locate back to the same route, until `n` per task. With
+/// `avoid`, none near (`near_pair`) one of its pairs of the same task (validation pairs
+/// kept apart from a benchmark's).
 pub fn generate_pairs(town: &Town, seed: u64, n: usize, avoid: Option<&TownPairs>) -> TownPairs {
     let net = &town.network;
     let mut lists: Vec<Vec<PairSpec>> = vec![];

@@ -11,7 +11,6 @@ pub mod net;
 pub mod offline;
 pub mod train;
 
-
 /// What trained a model folder, told from its `model.json`: a CIL driver (`bench
 /// train`, a `variant`) or a depth estimator (`bench train-depth`, an `arch`). Lets a
 /// command given the wrong kind say so instead of naming a missing field.
