@@ -496,9 +496,11 @@ enum Cmd {
         threads: Option<usize>,
         /// Print one JSON object (keys: model, checkpoint, variant, data, rows,
         /// avoid_stopping, frames, mae, per_branch, per_speed, speed_path, speed_response,
-        /// models, git_revision, libtorch, machine; per_speed rows: band, frames, waiting,
+        /// unit_activity, models, git_revision, libtorch, machine; per_speed rows: band, frames, waiting,
         /// label_throttle_mean, label_braking_share, throttle_mean, braking_share,
-        /// waiting_braking_share; speed_path rows: layer, live, units; speed_response:
+        /// waiting_braking_share; speed_path and unit_activity rows: layer, live, units
+        /// (unit_activity: every fully connected ReLU layer over up to 200 centre-camera
+        /// frames of the first file); speed_response:
         /// frame, speeds, per_branch as [branch, [[steer, throttle, brake] per speed]]).
         #[arg(long)]
         json: bool,
@@ -726,6 +728,8 @@ enum TownCmd {
 }
 
 fn main() {
+    // Before anything can run a libtorch kernel.
+    mjdrive::perf::pin_kernels();
     if let Err(e) = run(Cli::parse()) {
         // One line: the chain of contexts, outermost first.
         let msg: Vec<String> = e.chain().map(|c| c.to_string()).collect();
@@ -888,6 +892,13 @@ fn run(cli: Cli) -> Result<()> {
                 println!("  {:<9} {}", b, c.iter().map(|x| format!("({:.3}, {:.3}, {:.3})", x[0], x[1], x[2])).collect::<Vec<_>>().join(" "));
             }
             println!("throttle span across speeds: {:.3}", r.throttle_span());
+            let low: Vec<String> = e.unit_activity.iter().filter(|l| l.live * 10 < l.units).map(|l| format!("{} {}/{}", l.layer, l.live, l.units)).collect();
+            println!(
+                "live units over {} frames, per fully connected layer: fewest {}; under 10% live: {}",
+                mjdrive::learn::offline::ACTIVITY_ROWS,
+                e.unit_activity.iter().min_by_key(|l| (l.live * 1000) / l.units.max(1)).map_or("-".into(), |l| format!("{} {}/{}", l.layer, l.live, l.units)),
+                if low.is_empty() { "none".into() } else { low.join(", ") }
+            );
             Ok(())
         }
         Cmd::Export { model, checkpoint, out } => {

@@ -93,13 +93,30 @@ fn control(i: usize) -> Control {
 /// (`KERNEL_PINS`) are named too where set: `ONEDNN_MAX_CPU_ISA=AVX2` makes the AVX-512
 /// EPYC drive as the AVX2 one, so a pinned run is of another kind than its CPU's.
 pub fn machine() -> String {
+    let (cpu, isa) = cpu_and_isa();
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let pins: Vec<(&str, String)> = KERNEL_PINS.iter().filter_map(|&k| std::env::var(k).ok().filter(|v| !v.is_empty()).map(|v| (k, v))).collect();
+    describe(&cpu, isa, &pins, cores)
+}
+
+/// The CPU's model name and widest vector instruction set (`vector_isa`), from
+/// /proc/cpuinfo.
+fn cpu_and_isa() -> (String, Option<&'static str>) {
     let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
     let field = |name: &str| info.lines().find(|l| l.split(':').next().is_some_and(|k| k.trim() == name)).map(|l| l.split_once(':').map_or("", |x| x.1).trim().to_string());
     let cpu = field("model name").unwrap_or_else(|| "unknown CPU".into());
     let flags = field("flags").unwrap_or_default();
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let pins: Vec<(&str, String)> = KERNEL_PINS.iter().filter_map(|&k| std::env::var(k).ok().filter(|v| !v.is_empty()).map(|v| (k, v))).collect();
-    describe(&cpu, vector_isa(&flags.split_whitespace().collect::<Vec<_>>()), &pins, cores)
+    (cpu, vector_isa(&flags.split_whitespace().collect::<Vec<_>>()))
+}
+
+/// The CPU kind alone: model name and the widest vector instruction set, without the
+/// pins or the cores ("AMD EPYC (AVX-512)"): what a list of the kinds a result was
+/// checked on names.
+pub fn cpu_kind() -> String {
+    match cpu_and_isa() {
+        (cpu, Some(isa)) => format!("{cpu} ({isa})"),
+        (cpu, None) => cpu,
+    }
 }
 
 /// The environment variables by which libtorch's kernel libraries choose their code
@@ -107,6 +124,39 @@ pub fn machine() -> String {
 /// `DNNL_` is its older prefix) and MKL's (matrix products; conditional numerical
 /// reproducibility).
 pub const KERNEL_PINS: [&str; 5] = ["ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA", "MKL_CBWR", "MKL_ENABLE_INSTRUCTIONS"];
+
+/// Opts out of `pin_kernels`: libtorch then picks its kernels by this CPU (faster on an
+/// AVX-512 machine, but a learned driver's trajectories are those of this CPU kind only).
+pub const NATIVE_KERNELS: &str = "MJDRIVE_NATIVE_KERNELS";
+
+/// The kernel paths every mjdrive process runs libtorch on unless told otherwise: ATen's
+/// vectorised kernels, oneDNN's convolutions and MKL's matrix products all at AVX2, MKL
+/// in its strict conditional-reproducibility mode. The closed loop turns a last-bit
+/// difference into another trajectory, and each library otherwise dispatches by CPU (an
+/// Intel Xeon, an AVX2 EPYC and an AVX-512 EPYC drove the same EF model three ways), so
+/// a learned benchmark was reproducible on one CPU kind only. MKL's CBWR documents the
+/// same results on every CPU with AVX2 for a given thread count; oneDNN and ATen capped
+/// at AVX2 run the same JIT and compiled kernels on every such CPU. Leaves everything as
+/// it is when any of `KERNEL_PINS` is already set (the user chose), when
+/// `MJDRIVE_NATIVE_KERNELS=1`, or on a CPU without AVX2 and FMA. Must run before libtorch
+/// runs its first kernel (each library reads its variable once): `bench`'s `main` and the
+/// Python module's init call it first. Returns the pins it set.
+pub fn pin_kernels() -> Vec<(&'static str, &'static str)> {
+    let set_by_user = KERNEL_PINS.iter().any(|k| std::env::var_os(k).is_some_and(|v| !v.is_empty()));
+    let native = std::env::var(NATIVE_KERNELS).is_ok_and(|v| v == "1");
+    if set_by_user || native || cpu_and_isa().1.is_none() {
+        return vec![];
+    }
+    for (k, v) in PINNED {
+        // SAFETY: called first thing in `main` and in the Python module's init, before
+        // this process starts threads of its own that read the environment.
+        unsafe { std::env::set_var(k, v) };
+    }
+    PINNED.to_vec()
+}
+
+/// What `pin_kernels` sets.
+pub const PINNED: [(&str, &str); 3] = [("ATEN_CPU_CAPABILITY", "avx2"), ("ONEDNN_MAX_CPU_ISA", "AVX2"), ("MKL_CBWR", "AVX2,STRICT")];
 
 fn describe(cpu: &str, isa: Option<&str>, pins: &[(&str, String)], cores: usize) -> String {
     let mut kind: Vec<String> = isa.map(String::from).into_iter().collect();

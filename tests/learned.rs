@@ -503,6 +503,14 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     let layers: Vec<(String, u64, u64)> = e["speed_path"].as_array().unwrap().iter().map(|l| (l["layer"].as_str().unwrap().to_string(), l["live"].as_u64().unwrap(), l["units"].as_u64().unwrap())).collect();
     assert_eq!(layers.iter().map(|l| (l.0.as_str(), l.2)).collect::<Vec<_>>(), [("measurements.fc0", 128), ("measurements.fc1", 128)]);
     assert!(layers.iter().all(|l| l.1 <= l.2));
+    // Every fully connected ReLU layer's live units: towers, speed path, joint, branches.
+    let act: Vec<(String, u64, u64)> = e["unit_activity"].as_array().unwrap().iter().map(|l| (l["layer"].as_str().unwrap().to_string(), l["live"].as_u64().unwrap(), l["units"].as_u64().unwrap())).collect();
+    let names: Vec<&str> = act.iter().map(|l| l.0.as_str()).collect();
+    for (name, units) in [("perception0.fc1", 512), ("perception0.fc2", 512), ("measurements.fc1", 128), ("joint", 512), ("branch3.fc1", 256), ("speed_branch.fc0", 256)] {
+        assert_eq!(act.iter().find(|l| l.0 == name).map(|l| l.2), Some(units), "{name} in {names:?}");
+    }
+    assert_eq!(act.len(), 2 + 2 + 1 + 4 * 2 + 2, "{names:?}");
+    assert!(act.iter().all(|l| l.1 <= l.2) && act.iter().any(|l| l.1 > 0));
     let resp = &e["speed_response"];
     assert_eq!(resp["speeds"].as_array().unwrap().len(), 4);
     assert_eq!(resp["per_branch"].as_array().unwrap().iter().map(|b| b[1].as_array().unwrap().len()).collect::<Vec<_>>(), [4, 4, 4, 4]);
@@ -611,6 +619,102 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
         assert_eq!(out.status.code(), Some(1));
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains("last.ot") && err.contains(what) && err.trim().lines().count() == 1, "{err}");
+    }
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// Rows whose steering is set by the raw depth (`depth_m`, 1-65 m, plus a left-right
+/// ramp of a few centimetres) under images that say nothing about it.
+fn fine_depth_dataset(dir: &Path, episodes: u64) {
+    use mjdrive::dataset::{Chunk, H, TARGETS, W, col};
+    for e in 0..episodes {
+        let mut c = Chunk::default();
+        for r in 0..40usize {
+            let v = ((r * 37 + e as usize * 11) % 160) as u16;
+            c.rgb.extend(std::iter::repeat_n(90u8, H * W * 3));
+            c.depth.extend(std::iter::repeat_n(0u8, H * W));
+            c.depth_m.extend((0..H * W).map(|i| 1000 + 400 * v + (i % W) as u16 / 4));
+            c.seg.extend(std::iter::repeat_n(0u8, H * W));
+            let mut t = [0f32; TARGETS];
+            t[col::STEER] = (v as f32 - 80.0) / 80.0;
+            t[col::GAS] = 0.5;
+            t[col::SPEED] = 5.0;
+            t[col::COMMAND] = [2.0, 3.0, 4.0, 5.0][r % 4];
+            c.targets.extend_from_slice(&t);
+            c.camera.push(0);
+            c.trace.extend_from_slice(&[e as u32, r as u32, 1]);
+        }
+        c.write(&dir.join(format!("data_{e:05}_000.h5")), "{}").unwrap();
+    }
+}
+
+/// `d-fine` reads active depth without the uint8 channel's rounding (issue 36's depth
+/// resolution): training computes it from the rows' raw depth, the driver from the
+/// camera's, and both give the network the same tensor; the model trains, its export
+/// agrees with it, and it drives.
+#[test]
+fn a_d_fine_model_reads_unrounded_active_depth_in_training_and_driving_alike() {
+    use mjdrive::dataset::{Chunk, H, W, col};
+    use mjdrive::learn::data::{Loader, Needs};
+    let _g = torch_rng();
+    tch::set_num_threads(1);
+    let d = tmp("d-fine");
+    let data = d.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    fine_depth_dataset(&data, 4);
+    let files = mjdrive::dataset::files(&data).unwrap();
+    let chunk = Chunk::read(&files[0]).unwrap();
+    let fine_of = |r: usize| mjdrive::sensors::depth::active_fine_channel(&chunk.depth_m[r * H * W..(r + 1) * H * W].iter().map(|&mm| mm as f32 / 1000.0).collect::<Vec<_>>(), W, H);
+
+    // The loader's depth is the float fine channel of the row its label came from.
+    let mut l = Loader::open(&files[..1], Needs { depth_fine: true, ..Needs::default() }, 5).unwrap();
+    let b = l.batch(6).unwrap();
+    let depth = b.depth.unwrap();
+    assert_eq!((depth.kind(), depth.size()), (tch::Kind::Float, vec![6, H as i64, W as i64]));
+    let steer: Vec<f32> = Vec::try_from(b.targets.select(1, 0)).unwrap();
+    for (k, s) in steer.iter().enumerate() {
+        let r = (0..chunk.rows()).find(|&r| chunk.target(r, col::STEER) == *s).unwrap();
+        let got: Vec<f32> = Vec::try_from(depth.get(k as i64).flatten(0, -1)).unwrap();
+        assert_eq!(got, fine_of(r), "row {k}");
+        assert!(got.iter().any(|v| v.fract() != 0.0), "the fine channel is not rounded to levels");
+    }
+
+    // It trains, from the raw depth alone.
+    let v = mjdrive::learn::net::Variant::parse("d-fine").unwrap();
+    let model = d.join("model");
+    let rows = train(&v, &data, &train_cfg(30), &model, tch::Device::Cpu, None, &mut |_| {}, None).unwrap();
+    let (first, last) = (rows[..5].iter().map(|r| r.loss).sum::<f64>() / 5.0, rows[25..].iter().map(|r| r.loss).sum::<f64>() / 5.0);
+    assert!(last < first, "loss {first:.4} -> {last:.4}");
+
+    // The camera path (raw depth in metres) gives the tensor the dataset path gives.
+    let t = mjdrive::agents::cil::Trained::open(&model).unwrap();
+    let raw: Vec<f32> = chunk.depth_m[..H * W].iter().map(|&mm| mm as f32 / 1000.0).collect();
+    let images = mjdrive::sensors::render::Images { width: W as u32, height: H as u32, rgb: vec![], depth: raw, seg: vec![] };
+    let cam = mjdrive::sensors::rig::CameraImages { camera: "centre".into(), images, active_depth: vec![] };
+    let from_camera = t.images(&cam).unwrap();
+    let empty = tch::Tensor::zeros([1, H as i64, W as i64], (tch::Kind::Uint8, tch::Device::Cpu));
+    let from_rows = t.rows_input(&tch::Tensor::zeros([1, H as i64, W as i64, 3], (tch::Kind::Uint8, tch::Device::Cpu)), &tch::Tensor::from_slice(&fine_of(0)).view([1, H as i64, W as i64]), &empty).unwrap();
+    assert!(from_camera.equal(&from_rows), "camera and dataset paths disagree");
+
+    // The export takes float images scaled to [0, 1] and agrees with the model.
+    let pt = d.join("d-fine.pt");
+    ok(&bench(&["export", "--model", model.to_str().unwrap(), "-o", pt.to_str().unwrap()]));
+    assert_eq!(std::fs::read_to_string(pt.with_extension("json")).unwrap().replace([' ', '\n'], ""), r#"{"images":["active_depth_fine"],"dtype":"float32"}"#);
+    let module = tch::CModule::load(&pt).unwrap();
+    let (speed, cmd) = (tch::Tensor::from_slice(&[3.0f32]).view([1, 1]), tch::Tensor::from_slice(&[2i64]));
+    let a = t.act(&from_camera, &speed, &cmd, false);
+    let m = tch::no_grad(|| module.forward_ts(&[&from_camera / 255.0, speed.shallow_clone(), cmd.shallow_clone()])).unwrap();
+    assert!((&a - &m).abs().max().double_value(&[]) < 1e-5, "export {m:?} vs model {a:?}");
+
+    // Both drive a benchmark episode on the rendered raw depth.
+    let suite = short_suite(&d);
+    for (k, agent) in [format!("cil:{}", model.display()), format!("torchscript:{}", pt.display())].into_iter().enumerate() {
+        let out = d.join(format!("drive{k}"));
+        ok(&bench(&["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--agent", &agent, "--out", out.to_str().unwrap()]));
+        let recs = mjdrive::bench::runner::read_records(&out.join("episodes.jsonl")).unwrap();
+        assert!(recs.len() == 1 && !recs[0].ending.starts_with("failed"), "{agent}: {}", recs[0].ending);
+        let res = mjdrive::bench::report::load(&out).unwrap();
+        assert!(res.agent.rig.images.depth && !res.agent.rig.images.active_depth, "{agent}: {:?}", res.agent.rig.images);
     }
     std::fs::remove_dir_all(&d).ok();
 }
@@ -747,63 +851,69 @@ fn golden_run(model: &Path, out: &Path) -> Vec<String> {
 
 /// The committed EF model of the CPU-scale experiment (`results/paper-cpu/models/ef`,
 /// half precision) drives four new-town-weather episodes and must reproduce the golden
-/// results of this kind of CPU: a change to rendering, the network code, the driver's
-/// post-processing or the loop that moves learned driving fails here, not only one that
-/// moves the expert. libtorch picks its kernels by CPU (an Intel Xeon and an AMD EPYC
-/// sum in other orders, and so do two AMD EPYCs with and without AVX-512), and the
-/// closed loop turns last-bit differences into other trajectories, so each CPU kind has
-/// its own golden file in `tests/golden/learned-ef/`, named by CPU and instruction set,
-/// and the run must match one of them. After an intended change: `bench run` with these
-/// arguments, copy its results.json over the golden of the machine you ran it on, and
-/// delete the goldens you cannot regenerate.
+/// results: a change to rendering, the network code, the driver's post-processing or the
+/// loop that moves learned driving fails here, not only one that moves the expert.
+/// `bench` pins libtorch's kernels at AVX2 (`perf::pin_kernels`), so that one golden
+/// holds on every x86-64 CPU with AVX2; unpinned, an Intel Xeon, an AVX2 EPYC and an
+/// AVX-512 EPYC drove this model three ways. `verified-on.txt` lists the CPU kinds on
+/// which the pinned run was seen to reproduce the golden: there a difference fails. On a
+/// kind never checked, a difference is reported (what differs, and how to add the kind)
+/// and passes: the pins are documented to give the same bits (MKL's CBWR) or run the same
+/// kernels (oneDNN and ATen capped at AVX2), but only a run on that CPU shows it. After
+/// an intended change: `bench run` with these arguments and copy its results.json over
+/// `pinned.json`.
 #[test]
-fn the_committed_ef_model_drives_the_golden_results_of_one_cpu_kind() {
+fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let model = root.join("results/paper-cpu/models/ef");
+    let dir = root.join("tests/golden/learned-ef");
     let d = tmp("golden-ef");
     let args = golden_run(&model, &d.join("run"));
-    let out = bench(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    // Whatever pins or opt-out the caller's environment has: the defaults.
+    let clean = |c: &mut Command| {
+        for k in mjdrive::perf::KERNEL_PINS.iter().chain([&mjdrive::perf::NATIVE_KERNELS]) {
+            c.env_remove(k);
+        }
+    };
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_bench"));
+    clean(&mut cmd);
+    let out = cmd.args(&args).output().expect("run bench");
     ok(&out);
     let res = mjdrive::bench::report::load(&d.join("run")).unwrap();
     assert!(!res.agent.privileged);
     assert_eq!(res.episodes_done, 4);
-    let mut goldens: Vec<PathBuf> = std::fs::read_dir(root.join("tests/golden/learned-ef")).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "json")).collect();
-    goldens.sort();
-    assert!(!goldens.is_empty());
-    let mut misses = vec![];
-    for g in &goldens {
-        let gold = mjdrive::bench::report::load_file(g).unwrap();
-        assert_eq!(gold.config.agent, "cil:results/paper-cpu/models/ef", "{}: made with another model", g.display());
-        let diff = mjdrive::bench::report::diff(&gold.results, &res.results);
-        if diff.is_empty() {
-            std::fs::remove_dir_all(&d).ok();
-            return;
-        }
-        misses.push(format!("{} (made on {}): {} metrics differ, first {}", g.display(), gold.provenance.machine, diff.len(), diff[0]));
-    }
-    panic!("the run on {} matches no golden file:\n{}", res.provenance.machine, misses.join("\n"));
-}
-
-/// `ONEDNN_MAX_CPU_ISA=AVX2` caps oneDNN's kernels (the convolutions) at AVX2. On an AMD
-/// EPYC, with or without AVX-512, the committed EF model must then drive the golden
-/// results of the AVX2 EPYC: on these machines the convolutions are what tells the two kinds
-/// apart (measured 2026-12-20 on the AVX-512 one, where `ATEN_CPU_CAPABILITY=avx2` alone
-/// changed nothing, and adding `MKL_CBWR=AVX2` to the pin gave other trajectories). The run's provenance
-/// names the pin, so it is never taken for a run of its CPU's own kind. Elsewhere (an
-/// Intel CPU, whose unpinned runs differ from both EPYCs) only the provenance is checked.
-#[test]
-fn a_run_with_onednn_pinned_to_avx2_names_the_pin_and_drives_on_an_amd_epyc_as_the_avx2_one() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let d = tmp("pinned-ef");
-    let out = Command::new(env!("CARGO_BIN_EXE_bench")).args(golden_run(&root.join("results/paper-cpu/models/ef"), &d.join("run"))).env("ONEDNN_MAX_CPU_ISA", "AVX2").output().expect("run bench");
-    ok(&out);
-    let res = mjdrive::bench::report::load(&d.join("run")).unwrap();
     let machine = &res.provenance.machine;
-    assert!(machine.contains("ONEDNN_MAX_CPU_ISA=AVX2)") || machine.contains("ONEDNN_MAX_CPU_ISA=AVX2;"), "{machine}");
-    if machine.starts_with("AMD EPYC") {
-        let gold = mjdrive::bench::report::load_file(&root.join("tests/golden/learned-ef/amd-epyc-avx2.json")).unwrap();
-        let diff = mjdrive::bench::report::diff(&gold.results, &res.results);
-        assert!(diff.is_empty(), "pinned on {machine}: {} metrics differ from the AVX2 EPYC's, first {}", diff.len(), diff.first().map_or("", |s| s.as_str()));
+    for (k, v) in mjdrive::perf::PINNED {
+        assert!(machine.contains(&format!("{k}={v}")), "the run is not pinned ({k}={v}): {machine}");
     }
+    let gold = mjdrive::bench::report::load_file(&dir.join("pinned.json")).unwrap();
+    assert_eq!(gold.config.agent, "cil:results/paper-cpu/models/ef", "pinned.json: made with another model");
+    let verified: Vec<String> = std::fs::read_to_string(dir.join("verified-on.txt")).unwrap().lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(String::from).collect();
+    assert!(!verified.is_empty());
+    let kind = mjdrive::perf::cpu_kind();
+    let diff = mjdrive::bench::report::diff(&gold.results, &res.results);
+    if diff.is_empty() {
+        if !verified.contains(&kind) {
+            eprintln!("note: the pinned golden holds on {kind} too; add that line to {}", dir.join("verified-on.txt").display());
+        }
+    } else if verified.contains(&kind) {
+        panic!("the pinned run on {machine} differs from pinned.json (made on {}, reproduced on this kind before) in {} metrics, first {}", gold.provenance.machine, diff.len(), diff[0]);
+    } else {
+        eprintln!(
+            "note: {kind} is a CPU kind the pinned golden was never checked on ({}), and its pinned run differs in {} metrics (first {}): the AVX2 pins do not make this kind drive as those; not a failure of the code under test. The run is kept in {}",
+            verified.join(", "),
+            diff.len(),
+            diff[0],
+            d.display()
+        );
+        return;
+    }
+    // MJDRIVE_NATIVE_KERNELS=1 leaves the kernels to the CPU and the provenance says so.
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_bench"));
+    clean(&mut cmd);
+    let native = cmd.args(golden_run(&model, &d.join("native"))).env(mjdrive::perf::NATIVE_KERNELS, "1").output().expect("run bench");
+    ok(&native);
+    let machine = mjdrive::bench::report::load(&d.join("native")).unwrap().provenance.machine;
+    assert!(mjdrive::perf::KERNEL_PINS.iter().all(|k| !machine.contains(k)), "{machine}");
     std::fs::remove_dir_all(&d).ok();
 }

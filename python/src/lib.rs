@@ -509,6 +509,9 @@ fn versions() -> (String, String) {
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // As `bench` does: learned drivers on the same kernels on every AVX2 CPU (a process
+    // whose libtorch already ran, e.g. torch imported and used first, keeps its own).
+    mjdrive::perf::pin_kernels();
     m.add_class::<Env>()?;
     m.add_function(wrap_pyfunction!(run_benchmark, m)?)?;
     m.add_function(wrap_pyfunction!(rust_step_fps, m)?)?;

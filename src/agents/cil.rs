@@ -47,6 +47,7 @@ pub fn image_names(v: &Variant) -> Vec<String> {
         .map(|i| match i {
             Input::Rgb => "rgb",
             Input::Depth => "active_depth",
+            Input::DepthFine => "active_depth_fine",
             Input::Seg => "seg",
         })
         .map(String::from)
@@ -143,6 +144,12 @@ impl Trained {
         tch::no_grad(|| self.net.act(&self.spec.variant, images, speed, command, restart))
     }
 
+    /// Live units of every fully connected ReLU layer (`Net::unit_activity`) over the
+    /// stacked images `images` [N, C, 88, 200] at speeds `speed` [N, 1] m/s.
+    pub fn unit_activity(&self, images: &Tensor, speed: &Tensor) -> Vec<crate::learn::net::LayerUnits> {
+        self.net.unit_activity(&self.spec.variant.towers_of_stacked(images), speed)
+    }
+
     /// The live units of the network's speed-measurement path for `speeds` [N, 1] m/s.
     pub fn measurement_units(&self, speeds: &Tensor) -> Vec<crate::learn::net::LayerUnits> {
         self.net.measurement_units(speeds)
@@ -160,7 +167,8 @@ impl Trained {
     }
 
     /// The driver's input tensor of N dataset rows, as `images` gives for a camera: `rgb`
-    /// [N, 88, 200, 3], active depth and segmentation [N, 88, 200], uint8 as stored.
+    /// [N, 88, 200, 3], active depth and segmentation [N, 88, 200], uint8 as stored (a
+    /// `d-fine` model's depth: the float fine channel, `sensors::depth::active_fine_channel`).
     pub fn rows_input(&self, rgb: &Tensor, depth: &Tensor, seg: &Tensor) -> Result<Tensor, String> {
         let v = &self.spec.variant;
         let rgb = rgb.permute([0, 3, 1, 2]).contiguous();
@@ -172,11 +180,11 @@ impl Trained {
             .iter()
             .map(|k| match k.as_str() {
                 "rgb" => rgb.shallow_clone(),
-                "active_depth" => one(depth),
+                "active_depth" | "active_depth_fine" => one(depth),
                 _ => one(seg),
             })
             .collect();
-        Ok(Tensor::cat(&parts, 1).contiguous())
+        Ok(super::torchscript::cat_promoted(&parts, 1).contiguous())
     }
 
     /// The estimator of an estimated-depth variant.
@@ -197,15 +205,19 @@ impl Trained {
     /// channels as `image_names`), the post-processing included, and its config sidecar.
     pub fn export(&self, out: &Path) -> Result<TsConfig, ModelError> {
         let v = &self.spec.variant;
-        let cfg = TsConfig { images: image_names(v), dtype: "uint8".into() };
+        // The fine depth channel is float: such a model takes float images scaled to
+        // [0, 1] as `stacked_images` gives them for a float module.
+        let float = v.inputs().contains(&Input::DepthFine);
+        let cfg = TsConfig { images: image_names(v), dtype: if float { "float32" } else { "uint8" }.into() };
         if self.depth.as_ref().is_some_and(|d| matches!(d.source, DepthSource::TorchScript(_))) {
             return Err(me(out, "an estimated-depth model exports with a bench train-depth estimator only (this one drives on a TorchScript depth model)"));
         }
         let c = if v.estimated { 3 } else { v.raw_channels() };
-        let ins = [Tensor::zeros([1, c, 88, 200], (Kind::Uint8, tch::Device::Cpu)), Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)), Tensor::from_slice(&[2i64])];
+        let ins = [Tensor::zeros([1, c, 88, 200], (if float { Kind::Float } else { Kind::Uint8 }, tch::Device::Cpu)), Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)), Tensor::from_slice(&[2i64])];
         let mut f = |inp: &[Tensor]| {
             let x = match &self.depth {
                 Some(d) => with_estimate(v, &inp[0], d).expect("our estimator traces"),
+                None if float => &inp[0] * 255.0,
                 None => inp[0].shallow_clone(),
             };
             vec![self.net.act(v, &x, &inp[1].to_kind(Kind::Float), &inp[2], false)]

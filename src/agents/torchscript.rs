@@ -9,7 +9,8 @@
 //!
 //! The images are the centre camera's 200x88 network view, channels stacked in the
 //! order the config lists them: `rgb` (3), `active_depth` (1, the 0..255 channel),
-//! `depth` (1, metres), `seg` (1, class id). With `"dtype": "uint8"` (the default) the
+//! `active_depth_fine` (1, the same scale unrounded; float32 only), `depth` (1, metres),
+//! `seg` (1, class id). With `"dtype": "uint8"` (the default) the
 //! tensor is uint8 as rendered (depth is not allowed); with `"float32"`, rgb and
 //! active_depth are divided by 255, depth stays in metres and seg is the class id.
 //!
@@ -188,13 +189,14 @@ pub fn stacked_images(cam: &CameraImages, names: &[String], float: bool) -> Resu
         let t = match k.as_str() {
             "rgb" if cam.images.rgb.len() == (h * w * 3) as usize => Tensor::from_slice(&cam.images.rgb).view([h, w, 3]).permute([2, 0, 1]),
             "active_depth" if cam.active_depth.len() == (h * w) as usize => Tensor::from_slice(&cam.active_depth).view([1, h, w]),
+            "active_depth_fine" if cam.images.depth.len() == (h * w) as usize => Tensor::from_slice(&crate::sensors::depth::active_fine_channel(&cam.images.depth, w as usize, h as usize)).view([1, h, w]),
             "depth" if cam.images.depth.len() == (h * w) as usize => Tensor::from_slice(&cam.images.depth).view([1, h, w]),
             "seg" if cam.images.seg.len() == (h * w) as usize => Tensor::from_slice(&cam.images.seg).view([1, h, w]),
             k => return Err(format!("camera '{}' has no {k} image at 200x88", cam.camera)),
         };
         let t = if float {
             match k.as_str() {
-                "rgb" | "active_depth" => t.to_kind(Kind::Float) / 255.0,
+                "rgb" | "active_depth" | "active_depth_fine" => t.to_kind(Kind::Float) / 255.0,
                 _ => t.to_kind(Kind::Float),
             }
         } else {
@@ -202,7 +204,16 @@ pub fn stacked_images(cam: &CameraImages, names: &[String], float: bool) -> Resu
         };
         parts.push(t);
     }
-    Ok(Tensor::cat(&parts, 0).unsqueeze(0).contiguous())
+    Ok(cat_promoted(&parts, 0).unsqueeze(0).contiguous())
+}
+
+/// `Tensor::cat` of images of which some may be float (the fine depth channel) and some
+/// uint8: all float then, on the same 0..255 scale.
+pub fn cat_promoted(parts: &[Tensor], dim: i64) -> Tensor {
+    if parts.iter().all(|t| t.kind() == parts[0].kind()) {
+        return Tensor::cat(parts, dim);
+    }
+    Tensor::cat(&parts.iter().map(|t| t.to_kind(Kind::Float)).collect::<Vec<_>>(), dim)
 }
 
 impl Agent for TorchScriptAgent {

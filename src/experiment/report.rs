@@ -30,6 +30,7 @@ pub fn paper_name(model: &str) -> String {
     match model {
         "rgb" => "RGB".into(),
         "d" => "D".into(),
+        "d-fine" => "D (unrounded depth)".into(),
         "ss" => "SS".into(),
         "ef" => "EF".into(),
         "mf" => "MF".into(),

@@ -16,11 +16,15 @@ use tch::{Kind, Tensor};
 pub struct Needs {
     pub rgb: bool,
     pub depth: bool,
+    /// The fine depth channel (`Input::DepthFine`) from the rows' raw depth, in the
+    /// batch's `depth` (float) instead of the stored uint8 channel.
+    pub depth_fine: bool,
     pub seg: bool,
 }
 
 /// One batch: images as stored (uint8: rgb [N, 88, 200, 3], active depth and classes
-/// [N, 88, 200]), speed [N, 1] m/s, targets [N, 3] (steer, throttle, brake), branch [N].
+/// [N, 88, 200]; with `Needs::depth_fine`, depth is the float fine channel [N, 88,
+/// 200]), speed [N, 1] m/s, targets [N, 3] (steer, throttle, brake), branch [N].
 pub struct Batch {
     pub rgb: Option<Tensor>,
     pub depth: Option<Tensor>,
@@ -142,6 +146,23 @@ impl Loader {
         Ok(&self.open[&fi])
     }
 
+    /// Row `r`'s raw depth (`depth_m`, uint16 mm) as the fine channel. The active-depth
+    /// post-processing runs here on the millimetre values, as the driver runs it on the
+    /// camera's: the two can differ by one 4 cm step where a raw depth lies within half a
+    /// millimetre of a step's edge.
+    fn read_fine_depth(&mut self, fi: u32, r: u32) -> Result<Vec<f32>, DatasetError> {
+        let p = self.files[fi as usize].clone();
+        let f = self.file(fi)?;
+        let d = f.dataset("depth_m").map_err(|e| fe(&p, format!("dataset 'depth_m': {e}")))?;
+        let r = r as usize;
+        let mm: Vec<u16> = d.read_slice::<u16, _, ndarray::Ix3>(ndarray::s![r..r + 1, .., ..]).map_err(|e| fe(&p, format!("reading 'depth_m' row {r}: {e}")))?.into_raw_vec_and_offset().0;
+        if mm.len() != H * W {
+            return Err(DatasetError::Shape { path: p.display().to_string(), name: "depth_m".into(), found: vec![mm.len()], expected: vec![H * W] });
+        }
+        let raw: Vec<f32> = mm.iter().map(|&v| v as f32 / 1000.0).collect();
+        Ok(crate::sensors::depth::active_fine_channel(&raw, W, H))
+    }
+
     fn read_row(&mut self, fi: u32, r: u32, name: &str, px: usize) -> Result<Vec<u8>, DatasetError> {
         let p = self.files[fi as usize].clone();
         let f = self.file(fi)?;
@@ -181,7 +202,7 @@ impl Loader {
             let (fi, r) = self.index[b][i];
             picks.push((b, fi, r));
         }
-        let (mut rgb, mut depth, mut seg) = (vec![], vec![], vec![]);
+        let (mut rgb, mut depth, mut fine, mut seg) = (vec![], vec![], vec![], vec![]);
         let (mut speed, mut targets, mut branch) = (vec![], vec![], vec![]);
         for &(b, fi, r) in &picks {
             if self.needs.rgb {
@@ -189,6 +210,9 @@ impl Loader {
             }
             if self.needs.depth {
                 depth.extend(self.read_row(fi, r, "depth", 1)?);
+            }
+            if self.needs.depth_fine {
+                fine.extend(self.read_fine_depth(fi, r)?);
             }
             if self.needs.seg {
                 seg.extend(self.read_row(fi, r, "seg", 1)?);
@@ -202,7 +226,7 @@ impl Loader {
         let img = |v: Vec<u8>, c: i64| if c == 3 { Tensor::from_slice(&v).view([n, H as i64, W as i64, 3]) } else { Tensor::from_slice(&v).view([n, H as i64, W as i64]) };
         Ok(Batch {
             rgb: self.needs.rgb.then(|| img(rgb, 3)),
-            depth: self.needs.depth.then(|| img(depth, 1)),
+            depth: if self.needs.depth_fine { Some(Tensor::from_slice(&fine).view([n, H as i64, W as i64])) } else { self.needs.depth.then(|| img(depth, 1)) },
             seg: self.needs.seg.then(|| img(seg, 1)),
             speed: Tensor::from_slice(&speed).view([n, 1]),
             targets: Tensor::from_slice(&targets).view([n, 3]).to_kind(Kind::Float),
@@ -245,7 +269,7 @@ mod tests {
         std::fs::create_dir_all(&d).unwrap();
         // Follow lane, right and straight; no left turns at all.
         let f = vec![file(&d, "data_00000_000.h5", 40, &[2.0, 2.0, 2.0, 4.0, 5.0]), file(&d, "data_00001_000.h5", 10, &[0.0, 5.0])];
-        let mut l = Loader::open(&f, Needs { rgb: true, depth: true, seg: false }, 3).unwrap();
+        let mut l = Loader::open(&f, Needs { rgb: true, depth: true, ..Needs::default() }, 3).unwrap();
         assert_eq!(l.rows_per_branch(), [29, 0, 8, 13]);
         assert_eq!(l.missing_branches(), vec!["left"]);
         let b = l.batch(120).unwrap();
@@ -265,8 +289,8 @@ mod tests {
             assert_eq!((px, dp), ((s * 100.0).round() as i64, (s * 100.0).round() as i64), "row {k}");
         }
         // Seeded: the same seed gives the same batch.
-        let mut a = Loader::open(&f, Needs { rgb: false, depth: false, seg: true }, 9).unwrap();
-        let mut c = Loader::open(&f, Needs { rgb: false, depth: false, seg: true }, 9).unwrap();
+        let mut a = Loader::open(&f, Needs { seg: true, ..Needs::default() }, 9).unwrap();
+        let mut c = Loader::open(&f, Needs { seg: true, ..Needs::default() }, 9).unwrap();
         assert!(a.batch(16).unwrap().targets.equal(&c.batch(16).unwrap().targets));
         std::fs::remove_dir_all(&d).ok();
     }

@@ -199,7 +199,7 @@ pub fn train_depth(data: &Path, cfg: &DepthConfig, out: &Path, device: tch::Devi
     if device != tch::Device::Cpu && !tch::Cuda::is_available() {
         return Err(TrainError::Config("--device cuda: this libtorch sees no CUDA device (point LIBTORCH at a CUDA build; README, GPU)".into()));
     }
-    let needs = Needs { rgb: true, depth: true, seg: false };
+    let needs = Needs { rgb: true, depth: true, ..Needs::default() };
     let mut loader = Prefetch::new(Loader::open(&train_files, needs, cfg.seed)?.uniform(), cfg.seed, cfg.batch);
     let mut val = if val_files.is_empty() { None } else { Some(Loader::open(&val_files, needs, cfg.seed ^ 0x76616c)?.uniform()) };
     tch::manual_seed(cfg.seed as i64);
@@ -288,7 +288,7 @@ pub fn time_depth(files: &[PathBuf], batch: usize, warmup: usize, iters: usize) 
     // the training steps in the same process it measured two to three times slower.
     let x = Tensor::zeros([1, 3, H as i64, W as i64], (Kind::Uint8, tch::Device::Cpu));
     let infer_ms = tch::no_grad(|| mean_ms(50, || drop(metres_of(&net, &x))));
-    let loader = Loader::open(files, Needs { rgb: true, depth: true, seg: false }, 0)?.uniform();
+    let loader = Loader::open(files, Needs { rgb: true, depth: true, ..Needs::default() }, 0)?.uniform();
     let train = timed_steps(loader, &vs, 1e-3, batch, warmup, iters, |b| Ok(depth_loss(&net, b.rgb.as_ref().expect("rgb"), b.depth.as_ref().expect("depth"), true).0))?;
     Ok(DepthSpeed { train_samples_per_s: train, batch, infer_ms, parameters: vs.variables().values().map(|t| t.numel()).sum() })
 }

@@ -26,6 +26,11 @@ pub enum Input {
     Rgb,
     /// Active depth, 1 channel: the 0..255 network channel scaled to [0, 1].
     Depth,
+    /// Active depth on the same scale without the rounding to 256 levels
+    /// (`sensors::depth::active_fine_channel`): stored as float, computed from the
+    /// dataset's raw depth (`depth_m`) in training and from the camera's raw depth when
+    /// driving. The `d-fine` variant.
+    DepthFine,
     /// The 5 segmentation classes, one-hot.
     Seg,
 }
@@ -34,7 +39,7 @@ impl Input {
     pub fn channels(self) -> i64 {
         match self {
             Input::Rgb => 3,
-            Input::Depth => 1,
+            Input::Depth | Input::DepthFine => 1,
             Input::Seg => 5,
         }
     }
@@ -64,7 +69,7 @@ pub struct Variant {
 }
 
 impl Variant {
-    pub const NAMES: [&'static str; 6] = ["rgb", "d", "ss", "ef", "mf", "lf"];
+    pub const NAMES: [&'static str; 7] = ["rgb", "d", "ss", "ef", "mf", "lf", "d-fine"];
     /// The single-sensor variants on estimated depth.
     pub const ESTIMATED: [&'static str; 2] = ["est-d", "est-ef"];
 
@@ -78,6 +83,7 @@ impl Variant {
         let (towers, fusion) = match name {
             "rgb" => (vec![vec![Rgb]], Fusion::Single),
             "d" => (vec![vec![Depth]], Fusion::Single),
+            "d-fine" => (vec![vec![DepthFine]], Fusion::Single),
             "ss" => (vec![vec![Seg]], Fusion::Single),
             "ef" => (vec![vec![Rgb, Depth]], Fusion::Single),
             "mf" => (vec![vec![Rgb], vec![Depth]], Fusion::Mid),
@@ -159,24 +165,38 @@ impl Perception {
     }
 
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Tensor {
+        self.forward_rec(x, train, "", &mut |_, _| {})
+    }
+
+    /// `forward_t`, handing each fully connected layer's ReLU output to `rec` under its
+    /// name (`PREFIXfc1`, `PREFIXfc2`).
+    fn forward_rec(&self, x: &Tensor, train: bool, prefix: &str, rec: &mut Recorder) -> Tensor {
         let f = self.features(x, train).flatten(1, -1);
-        let h = self.fc1.forward(&f).relu().dropout(0.3, train);
-        self.fc2.forward(&h).relu().dropout(0.3, train)
+        let h = self.fc1.forward(&f).relu();
+        rec(&format!("{prefix}fc1"), &h);
+        let h = self.fc2.forward(&h.dropout(0.3, train)).relu();
+        rec(&format!("{prefix}fc2"), &h);
+        h.dropout(0.3, train)
     }
 }
+
+/// Receives a layer's name and its ReLU output [N, units] (`Net::unit_activity`).
+type Recorder<'a> = dyn FnMut(&str, &Tensor) + 'a;
 
 fn mlp(p: &nn::Path, dims: &[i64]) -> Vec<nn::Linear> {
     dims.windows(2).enumerate().map(|(k, w)| nn::linear(p / format!("fc{k}"), w[0], w[1], Default::default())).collect()
 }
 
 /// Linear layers with ReLU between them (none after the last), dropout `drop[k]` after
-/// layer k's activation.
-fn run_mlp(layers: &[nn::Linear], x: &Tensor, drop: &[f64], train: bool) -> Tensor {
+/// layer k's activation; each ReLU output goes to `rec` as `PREFIXfcK`.
+fn run_mlp_rec(layers: &[nn::Linear], x: &Tensor, drop: &[f64], train: bool, prefix: &str, rec: &mut Recorder) -> Tensor {
     let mut h = x.shallow_clone();
     for (k, l) in layers.iter().enumerate() {
         h = l.forward(&h);
         if k + 1 < layers.len() {
-            h = h.relu().dropout(drop.get(k).copied().unwrap_or(0.0), train);
+            h = h.relu();
+            rec(&format!("{prefix}fc{k}"), &h);
+            h = h.dropout(drop.get(k).copied().unwrap_or(0.0), train);
         }
     }
     h
@@ -210,11 +230,20 @@ impl Cil {
 
     /// (actions of every branch [N, 4, 3], predicted speed [N, 1] in m/s / 25).
     pub fn forward_t(&self, images: &[Tensor], speed: &Tensor, train: bool) -> (Tensor, Tensor) {
-        let p = Tensor::cat(&self.towers.iter().zip(images).map(|(t, x)| t.forward_t(x, train)).collect::<Vec<_>>(), 1);
-        let m = run_mlp(&self.meas, &(speed / SPEED_NORM), &[self.meas_drop], train).relu().dropout(self.meas_drop, train);
-        let j = self.joint.forward(&Tensor::cat(&[&p, &m], 1)).relu().dropout(0.5, train);
-        let actions = Tensor::stack(&self.branches.iter().map(|b| run_mlp(b, &j, &[0.5, 0.0], train)).collect::<Vec<_>>(), 1);
-        let sp = run_mlp(&self.speed, &p, &[0.5, 0.0], train);
+        self.forward_rec(images, speed, train, "", &mut |_, _| {})
+    }
+
+    /// `forward_t`, handing every fully connected ReLU output to `rec` under its
+    /// parameter path (`perception0.fc1`, `measurements.fc1`, `joint`, `branch2.fc0`, ...).
+    fn forward_rec(&self, images: &[Tensor], speed: &Tensor, train: bool, prefix: &str, rec: &mut Recorder) -> (Tensor, Tensor) {
+        let p = Tensor::cat(&self.towers.iter().zip(images).enumerate().map(|(k, (t, x))| t.forward_rec(x, train, &format!("{prefix}perception{k}."), rec)).collect::<Vec<_>>(), 1);
+        let m = run_mlp_rec(&self.meas, &(speed / SPEED_NORM), &[self.meas_drop], train, &format!("{prefix}measurements."), rec).relu();
+        rec(&format!("{prefix}measurements.fc1"), &m);
+        let j = self.joint.forward(&Tensor::cat(&[&p, &m.dropout(self.meas_drop, train)], 1)).relu();
+        rec(&format!("{prefix}joint"), &j);
+        let j = j.dropout(0.5, train);
+        let actions = Tensor::stack(&self.branches.iter().enumerate().map(|(b, l)| run_mlp_rec(l, &j, &[0.5, 0.0], train, &format!("{prefix}branch{b}."), rec)).collect::<Vec<_>>(), 1);
+        let sp = run_mlp_rec(&self.speed, &p, &[0.5, 0.0], train, &format!("{prefix}speed_branch."), rec);
         (actions, sp)
     }
 }
@@ -287,12 +316,32 @@ impl Net {
     /// them (see `to_input`); `speed` [N, 1] m/s. Returns (actions of every branch
     /// [N, 4, 3], speed prediction [N, 1] normalised by 25).
     pub fn forward_t(&self, images: &[Tensor], speed: &Tensor, train: bool) -> (Tensor, Tensor) {
+        self.forward_rec(images, speed, train, &mut |_, _| {})
+    }
+
+    /// Per fully connected ReLU layer (named by its parameter path), how many of its
+    /// units are positive for at least one of the N inputs, in evaluation mode: a layer
+    /// with few live units passes little on, and a layer with none passes a constant
+    /// (the joint layer's or a late-fusion mixer's dead units would give every image
+    /// the same controls). `images` as `forward_t` takes them.
+    pub fn unit_activity(&self, images: &[Tensor], speed: &Tensor) -> Vec<LayerUnits> {
+        let mut out = vec![];
+        let _ = tch::no_grad(|| {
+            self.forward_rec(images, speed, false, &mut |name, h| {
+                let live = h.gt(0.0).any_dim(0, false).sum(Kind::Int64).int64_value(&[]) as usize;
+                out.push(LayerUnits { layer: name.to_string(), live, units: h.size()[1] as usize });
+            })
+        });
+        out
+    }
+
+    fn forward_rec(&self, images: &[Tensor], speed: &Tensor, train: bool, rec: &mut Recorder) -> (Tensor, Tensor) {
         match self {
-            Net::Cil(c) => c.forward_t(images, speed, train),
+            Net::Cil(c) => c.forward_rec(images, speed, train, "", rec),
             Net::Late { nets, mix } => {
-                let outs: Vec<(Tensor, Tensor)> = nets.iter().zip(images).map(|(n, x)| n.forward_t(std::slice::from_ref(x), speed, train)).collect();
+                let outs: Vec<(Tensor, Tensor)> = nets.iter().zip(images).enumerate().map(|(k, (n, x))| n.forward_rec(std::slice::from_ref(x), speed, train, &format!("cil{k}."), rec)).collect();
                 let stacked = Tensor::cat(&outs.iter().map(|o| o.0.shallow_clone()).collect::<Vec<_>>(), 2);
-                let actions = Tensor::stack(&mix.iter().enumerate().map(|(b, m)| run_mlp(m, &stacked.select(1, b as i64), &[0.0], train)).collect::<Vec<_>>(), 1);
+                let actions = Tensor::stack(&mix.iter().enumerate().map(|(b, m)| run_mlp_rec(m, &stacked.select(1, b as i64), &[0.0], train, &format!("mix{b}."), rec)).collect::<Vec<_>>(), 1);
                 let sp = Tensor::stack(&outs.iter().map(|o| o.1.shallow_clone()).collect::<Vec<_>>(), 0).mean_dim([0i64].as_slice(), false, Kind::Float);
                 (actions, sp)
             }
@@ -322,7 +371,8 @@ pub fn select(actions: &Tensor, branches: &Tensor) -> Tensor {
 /// segmentation one-hot over the five classes.
 fn scale(i: Input, raw: &Tensor) -> Tensor {
     match i {
-        Input::Rgb | Input::Depth => raw.to_kind(Kind::Float) / 255.0,
+        // The fine depth channel arrives as float on the same 0..255 scale.
+        Input::Rgb | Input::Depth | Input::DepthFine => raw.to_kind(Kind::Float) / 255.0,
         Input::Seg => raw.squeeze_dim(1).to_kind(Kind::Int64).one_hot(5).permute([0, 3, 1, 2]).to_kind(Kind::Float),
     }
 }
@@ -331,7 +381,7 @@ fn scale(i: Input, raw: &Tensor) -> Tensor {
 fn raw_channels(i: Input) -> i64 {
     match i {
         Input::Rgb => 3,
-        Input::Depth | Input::Seg => 1,
+        Input::Depth | Input::DepthFine | Input::Seg => 1,
     }
 }
 
@@ -375,6 +425,7 @@ pub fn to_input(tower: &[Input], n: i64, rgb: Option<&Tensor>, depth: Option<&Te
         let raw = match i {
             Input::Rgb => rgb.ok_or("the tower needs rgb")?.view([n, h, w, 3]).permute([0, 3, 1, 2]),
             Input::Depth => depth.ok_or("the tower needs active depth")?.view([n, 1, h, w]),
+            Input::DepthFine => depth.ok_or("the tower needs fine active depth")?.view([n, 1, h, w]),
             Input::Seg => seg.ok_or("the tower needs segmentation")?.view([n, 1, h, w]),
         };
         parts.push(scale(i, &raw));

@@ -104,6 +104,10 @@ pub struct CilEval {
     /// command: a network that reads its speed input answers differently at rest and at
     /// cruise.
     pub speed_response: SpeedResponse,
+    /// Live units of every fully connected ReLU layer over the first `ACTIVITY_ROWS`
+    /// centre-camera rows of the first file, at their recorded speeds: dead units
+    /// anywhere (a fusion layer, a late-fusion mixer) show here.
+    pub unit_activity: Vec<LayerUnits>,
     pub models: Vec<ModelFile>,
     pub git_revision: String,
     pub libtorch: String,
@@ -141,12 +145,8 @@ impl SpeedResponse {
 pub fn speed_response(model: &Trained, p: &Path) -> Result<SpeedResponse, String> {
     let c = Chunk::read(p).map_err(|e| e.to_string())?;
     let r = (0..c.rows()).find(|&r| c.camera[r] == 0).ok_or_else(|| format!("{}: no centre-camera row", p.display()))?;
-    let px = H * W;
     let n = RESPONSE_SPEEDS.len() as i64;
-    let rep = |v: &[u8], k: usize| -> Vec<u8> { (0..n).flat_map(|_| v[r * px * k..(r + 1) * px * k].iter().copied()).collect() };
-    let rgb = Tensor::from_slice(&rep(&c.rgb, 3)).view([n, H as i64, W as i64, 3]);
-    let depth = Tensor::from_slice(&rep(&c.depth, 1)).view([n, H as i64, W as i64]);
-    let seg = Tensor::from_slice(&rep(&c.seg, 1)).view([n, H as i64, W as i64]);
+    let (rgb, depth, seg) = gather_rows(&c, &vec![r; n as usize], fine(model));
     let x = model.rows_input(&rgb, &depth, &seg).map_err(|m| format!("{}: {m}", p.display()))?;
     let speed = Tensor::from_slice(&RESPONSE_SPEEDS).view([n, 1]);
     let mut per_branch = vec![];
@@ -156,6 +156,42 @@ pub fn speed_response(model: &Trained, p: &Path) -> Result<SpeedResponse, String
         per_branch.push((name.to_string(), a.chunks(3).map(|x| [x[0], x[1], x[2]]).collect()));
     }
     Ok(SpeedResponse { frame: format!("{} row {r}", crate::store::repo_relative(p)), speeds: RESPONSE_SPEEDS.to_vec(), per_branch })
+}
+
+/// Rows of `CilEval::unit_activity`.
+pub const ACTIVITY_ROWS: usize = 200;
+
+/// `CilEval::unit_activity` on the first `ACTIVITY_ROWS` centre-camera rows of file `p`.
+pub fn unit_activity(model: &Trained, p: &Path) -> Result<Vec<LayerUnits>, String> {
+    let c = Chunk::read(p).map_err(|e| e.to_string())?;
+    let rows: Vec<usize> = (0..c.rows()).filter(|&r| c.camera[r] == 0).take(ACTIVITY_ROWS).collect();
+    let (rgb, depth, seg) = gather_rows(&c, &rows, fine(model));
+    let x = model.rows_input(&rgb, &depth, &seg).map_err(|m| format!("{}: {m}", p.display()))?;
+    let speed: Vec<f32> = rows.iter().map(|&r| c.target(r, col::SPEED)).collect();
+    Ok(model.unit_activity(&x, &Tensor::from_slice(&speed).view([rows.len() as i64, 1])))
+}
+
+/// The model reads the fine depth channel (`d-fine`).
+fn fine(model: &Trained) -> bool {
+    model.variant().inputs().contains(&crate::learn::net::Input::DepthFine)
+}
+
+/// The images of `rows` of a chunk as `Trained::rows_input` takes them: rgb [N, 88, 200,
+/// 3], active depth and classes [N, 88, 200], uint8; with `fine`, the depth is the
+/// float fine channel from the rows' raw depth, as training reads it.
+fn gather_rows(c: &Chunk, rows: &[usize], fine: bool) -> (Tensor, Tensor, Tensor) {
+    let px = H * W;
+    let n = rows.len() as i64;
+    let gather = |v: &[u8], k: usize| -> Vec<u8> { rows.iter().flat_map(|&r| v[r * px * k..(r + 1) * px * k].iter().copied()).collect() };
+    let rgb = Tensor::from_slice(&gather(&c.rgb, 3)).view([n, H as i64, W as i64, 3]);
+    let depth = if fine {
+        let v: Vec<f32> = rows.iter().flat_map(|&r| crate::sensors::depth::active_fine_channel(&c.depth_m[r * px..(r + 1) * px].iter().map(|&mm| mm as f32 / 1000.0).collect::<Vec<_>>(), W, H)).collect();
+        Tensor::from_slice(&v).view([n, H as i64, W as i64])
+    } else {
+        Tensor::from_slice(&gather(&c.depth, 1)).view([n, H as i64, W as i64])
+    };
+    let seg = Tensor::from_slice(&gather(&c.seg, 1)).view([n, H as i64, W as i64]);
+    (rgb, depth, seg)
 }
 
 /// One scored frame: the expert's label and the network's post-processed controls,
@@ -213,15 +249,11 @@ const BATCH: usize = 50;
 /// The network's post-processed controls on the centre-camera rows of one data file.
 fn score_file(model: &Trained, p: &Path, restart: bool) -> Result<Vec<Scored>, String> {
     let c = Chunk::read(p).map_err(|e| e.to_string())?;
-    let px = H * W;
     let centre: Vec<usize> = (0..c.rows()).filter(|&r| c.camera[r] == 0).collect();
     let mut out = Vec::with_capacity(centre.len());
     for rows in centre.chunks(BATCH) {
         let n = rows.len() as i64;
-        let gather = |v: &[u8], k: usize| -> Vec<u8> { rows.iter().flat_map(|&r| v[r * px * k..(r + 1) * px * k].iter().copied()).collect() };
-        let rgb = Tensor::from_slice(&gather(&c.rgb, 3)).view([n, H as i64, W as i64, 3]);
-        let depth = Tensor::from_slice(&gather(&c.depth, 1)).view([n, H as i64, W as i64]);
-        let seg = Tensor::from_slice(&gather(&c.seg, 1)).view([n, H as i64, W as i64]);
+        let (rgb, depth, seg) = gather_rows(&c, rows, fine(model));
         let x = model.rows_input(&rgb, &depth, &seg).map_err(|m| format!("{}: {m}", p.display()))?;
         let speed: Vec<f32> = rows.iter().map(|&r| c.target(r, col::SPEED)).collect();
         let command: Vec<i64> = rows.iter().map(|&r| c.target(r, col::COMMAND) as i64).collect();
@@ -259,6 +291,7 @@ pub fn evaluate(model: &Trained, data: &Path, rows: Rows, restart: bool, progres
     let sweep = sweep();
     let speed_path = model.measurement_units(&Tensor::from_slice(&sweep).view([sweep.len() as i64, 1]));
     let speed_response = speed_response(model, &files[0])?;
+    let unit_activity = unit_activity(model, &files[0])?;
     Ok(CilEval {
         model: crate::store::repo_relative(&model.dir),
         checkpoint: crate::store::repo_relative(&model.weights),
@@ -272,6 +305,7 @@ pub fn evaluate(model: &Trained, data: &Path, rows: Rows, restart: bool, progres
         per_speed,
         speed_path,
         speed_response,
+        unit_activity,
         models: model.files().to_vec(),
         git_revision: env!("MJDRIVE_GIT_REV").to_string(),
         libtorch: crate::sim::libtorch_version(),

@@ -267,7 +267,7 @@ impl LogRow {
 fn needs(v: &Variant) -> Needs {
     let all = v.inputs();
     // Estimated depth is computed from the RGB rows, never read from the sensor's.
-    Needs { rgb: all.contains(&Input::Rgb) || v.estimated, depth: all.contains(&Input::Depth) && !v.estimated, seg: all.contains(&Input::Seg) }
+    Needs { rgb: all.contains(&Input::Rgb) || v.estimated, depth: all.contains(&Input::Depth) && !v.estimated, depth_fine: all.contains(&Input::DepthFine), seg: all.contains(&Input::Seg) }
 }
 
 /// Loss terms of a batch: (total, steer, throttle, brake, speed).

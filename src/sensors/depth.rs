@@ -100,6 +100,14 @@ pub fn active_channel(raw: &[f32], w: usize, h: usize) -> Vec<u8> {
     to_channel(&active_depth(raw, w, h))
 }
 
+/// The fine network channel of `d-fine` models: the same scale as `to_channel` (0 m -> 0,
+/// 100 m -> 255) without the rounding to 256 levels, so the 4 cm steps of active depth
+/// survive (the uint8 channel's 0.39 m steps leave a 15 cm curb at 5 m under half a
+/// level). From raw depth (m) of a w x h image.
+pub fn active_fine_channel(raw: &[f32], w: usize, h: usize) -> Vec<f32> {
+    active_depth(raw, w, h).iter().map(|&v| (v / MAX_M).clamp(0.0, 1.0) * 255.0).collect()
+}
+
 /// The network channel: 0 m -> 0, 100 m -> 255, linear, clamped.
 pub fn to_channel(d: &[f32]) -> Vec<u8> {
     d.iter().map(|&v| ((v / MAX_M).clamp(0.0, 1.0) * 255.0).round() as u8).collect()

@@ -48,8 +48,10 @@ impl ImageKinds {
                 "rgb" => k.rgb = true,
                 "active_depth" => k.active_depth = true,
                 "depth" => k.depth = true,
+                // Computed from the raw depth by the driver (`stacked_images`).
+                "active_depth_fine" => k.depth = true,
                 "seg" => k.seg = true,
-                x => return Err(format!("unknown image kind '{x}' (rgb, active_depth, depth, seg)")),
+                x => return Err(format!("unknown image kind '{x}' (rgb, active_depth, active_depth_fine, depth, seg)")),
             }
         }
         Ok(k)
