@@ -47,13 +47,28 @@ fn to_image(buf: Vec<u8>, w: u32, h: u32) -> Result<RgbImage, ChartError> {
 
 /// Grouped bars: for each group (x axis), one bar per series (`values[g]`, None: no
 /// bar), values in 0..`y_max`, each labelled with its value.
-pub fn bars(title: &str, groups: &[String], series: &[(String, Colour, Vec<Option<f64>>)], y_label: &str, y_max: f64, size: (u32, u32)) -> Result<RgbImage, ChartError> {
-    let with: Vec<(String, Colour, Vec<Option<(f64, f64)>>)> = series.iter().map(|(n, c, v)| (n.clone(), *c, v.iter().map(|x| x.map(|x| (x, 0.0))).collect())).collect();
+pub fn bars(
+    title: &str,
+    groups: &[String],
+    series: &[(String, Colour, Vec<Option<f64>>)],
+    y_label: &str,
+    y_max: f64,
+    size: (u32, u32),
+) -> Result<RgbImage, ChartError> {
+    let with: Vec<(String, Colour, Vec<Option<(f64, f64)>>)> =
+        series.iter().map(|(n, c, v)| (n.clone(), *c, v.iter().map(|x| x.map(|x| (x, 0.0))).collect())).collect();
     bars_with_errors(title, groups, &with, y_label, y_max, size)
 }
 
 /// `bars` with an error bar of +- the second value on each bar (none when it is 0).
-pub fn bars_with_errors(title: &str, groups: &[String], series: &[(String, Colour, Vec<Option<(f64, f64)>>)], y_label: &str, y_max: f64, (w, h): (u32, u32)) -> Result<RgbImage, ChartError> {
+pub fn bars_with_errors(
+    title: &str,
+    groups: &[String],
+    series: &[(String, Colour, Vec<Option<(f64, f64)>>)],
+    y_label: &str,
+    y_max: f64,
+    (w, h): (u32, u32),
+) -> Result<RgbImage, ChartError> {
     let mut buf = vec![255u8; (w * h * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
@@ -86,17 +101,36 @@ pub fn bars_with_errors(title: &str, groups: &[String], series: &[(String, Colou
             let bw = 0.8 / n;
             let at = |g: usize| g as f64 + 0.1 + si as f64 * bw;
             let present: Vec<(usize, f64, f64)> = values.iter().enumerate().filter_map(|(g, v)| v.map(|(v, e)| (g, v, e))).collect();
-            let rects: Vec<_> = present.iter().map(|&(g, v, _)| Rectangle::new([(at(g), 0.0), (at(g) + bw * 0.9, v)], col.filled())).collect();
-            chart.draw_series(rects).map_err(err)?.label(name.clone()).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], col.filled()));
-            let whiskers: Vec<_> = present.iter().filter(|p| p.2 > 0.0).map(|&(g, v, e)| {
-                let x = at(g) + bw * 0.45;
-                PathElement::new(vec![(x, (v - e).max(0.0)), (x, v + e)], BLACK.stroke_width(2))
-            }).collect();
+            let rects: Vec<_> =
+                present.iter().map(|&(g, v, _)| Rectangle::new([(at(g), 0.0), (at(g) + bw * 0.9, v)], col.filled())).collect();
+            chart
+                .draw_series(rects)
+                .map_err(err)?
+                .label(name.clone())
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], col.filled()));
+            let whiskers: Vec<_> = present
+                .iter()
+                .filter(|p| p.2 > 0.0)
+                .map(|&(g, v, e)| {
+                    let x = at(g) + bw * 0.45;
+                    PathElement::new(vec![(x, (v - e).max(0.0)), (x, v + e)], BLACK.stroke_width(2))
+                })
+                .collect();
             chart.draw_series(whiskers).map_err(err)?;
-            let labels: Vec<_> = present.iter().map(|&(g, v, e)| Text::new(format!("{v:.0}"), (at(g) + 0.2 * bw, v + e + y_max * 0.06), font(11.0))).collect();
+            let labels: Vec<_> = present
+                .iter()
+                .map(|&(g, v, e)| Text::new(format!("{v:.0}"), (at(g) + 0.2 * bw, v + e + y_max * 0.06), font(11.0)))
+                .collect();
             chart.draw_series(labels).map_err(err)?;
         }
-        chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).label_font(font(12.0)).background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(err)?;
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font(font(12.0))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)?;
         root.present().map_err(err)?;
     }
     to_image(buf, w, h)
@@ -126,27 +160,68 @@ pub fn lines(title: &str, x_label: &str, y_label: &str, series: &[Series], y: YA
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
-        let all: Vec<(f64, f64)> = series.iter().flat_map(|s| s.points.iter().copied()).filter(|p| p.0.is_finite() && p.1.is_finite() && (!log_y || p.1 > 0.0)).collect();
+        let all: Vec<(f64, f64)> = series
+            .iter()
+            .flat_map(|s| s.points.iter().copied())
+            .filter(|p| p.0.is_finite() && p.1.is_finite() && (!log_y || p.1 > 0.0))
+            .collect();
         let (x0, x1) = all.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
         let (y0, y1) = all.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
-        let (x0, x1) = if all.is_empty() { (0.0, 1.0) } else if x1 > x0 { (x0, x1) } else { (x0 - 1.0, x0 + 1.0) };
-        let (y0, y1) = if all.is_empty() { (0.1, 1.0) } else if y1 > y0 { (y0, y1) } else { (y0 * 0.5, y0 * 1.5 + 1e-9) };
+        let (x0, x1) = if all.is_empty() {
+            (0.0, 1.0)
+        } else if x1 > x0 {
+            (x0, x1)
+        } else {
+            (x0 - 1.0, x0 + 1.0)
+        };
+        let (y0, y1) = if all.is_empty() {
+            (0.1, 1.0)
+        } else if y1 > y0 {
+            (y0, y1)
+        } else {
+            (y0 * 0.5, y0 * 1.5 + 1e-9)
+        };
         let mut b = ChartBuilder::on(&root);
         b.caption(title, font(18.0)).margin(10).x_label_area_size(35).y_label_area_size(60);
         macro_rules! draw {
             ($chart:expr) => {{
                 let mut chart = $chart;
-                chart.configure_mesh().x_desc(x_label).y_desc(y_label).x_label_formatter(&|x| format!("{x:.0}")).y_label_formatter(&|y| if y.abs() >= 10.0 || *y == 0.0 { format!("{y:.0}") } else { format!("{y:.2}") }).label_style(font(13.0)).axis_desc_style(font(14.0)).draw().map_err(err)?;
+                chart
+                    .configure_mesh()
+                    .x_desc(x_label)
+                    .y_desc(y_label)
+                    .x_label_formatter(&|x| format!("{x:.0}"))
+                    .y_label_formatter(&|y| if y.abs() >= 10.0 || *y == 0.0 { format!("{y:.0}") } else { format!("{y:.2}") })
+                    .label_style(font(13.0))
+                    .axis_desc_style(font(14.0))
+                    .draw()
+                    .map_err(err)?;
                 for s in series {
                     let col = rgb(s.colour);
-                    let pts: Vec<(f64, f64)> = s.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite() && (!log_y || p.1 > 0.0)).collect();
+                    let pts: Vec<(f64, f64)> =
+                        s.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite() && (!log_y || p.1 > 0.0)).collect();
                     if s.dots {
-                        chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, col.filled()))).map_err(err)?.label(s.name.clone()).legend(move |(x, y)| Circle::new((x + 5, y), 4, col.filled()));
+                        chart
+                            .draw_series(pts.iter().map(|&p| Circle::new(p, 4, col.filled())))
+                            .map_err(err)?
+                            .label(s.name.clone())
+                            .legend(move |(x, y)| Circle::new((x + 5, y), 4, col.filled()));
                     } else {
-                        chart.draw_series(LineSeries::new(pts, col.stroke_width(2))).map_err(err)?.label(s.name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 12, y)], col.stroke_width(2)));
+                        chart
+                            .draw_series(LineSeries::new(pts, col.stroke_width(2)))
+                            .map_err(err)?
+                            .label(s.name.clone())
+                            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 12, y)], col.stroke_width(2)));
                     }
                 }
-                chart.configure_series_labels().position(SeriesLabelPosition::UpperRight).label_font(font(12.0)).background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(err)?;
+                chart
+                    .configure_series_labels()
+                    .position(SeriesLabelPosition::UpperRight)
+                    .label_font(font(12.0))
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .draw()
+                    .map_err(err)?;
             }};
         }
         match y {

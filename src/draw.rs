@@ -12,7 +12,6 @@ pub struct MapCanvas {
     scale: f64,
 }
 
-
 impl MapCanvas {
     pub fn new(bounds: Aabb, scale: f64, background: Rgb<u8>) -> MapCanvas {
         let w = ((bounds.max.x - bounds.min.x) * scale).ceil().max(1.0) as u32;
@@ -155,4 +154,3 @@ fn glyph(ch: char) -> [u8; 5] {
         _ => [0, 0, 2, 0, 0],
     }
 }
-

@@ -9,15 +9,14 @@ pub mod bench;
 pub mod chart;
 pub mod dataset;
 pub mod draw;
-pub mod learn;
 pub mod episode;
 pub mod experiment;
+pub mod learn;
 pub mod perf;
 pub mod plan;
 pub mod rng;
+pub mod sensors;
 pub mod sim;
 pub mod store;
-pub mod sensors;
 pub mod town;
 pub mod world;
-

@@ -52,7 +52,11 @@ impl LearnedArgs {
 
     /// The driver `agent` names, with --depth-model and --avoid-stopping applied.
     fn agent(&self, agent: &str) -> Result<AgentSpec> {
-        let depth = self.depth_model.as_deref().map(|d| d.parse::<mjdrive::learn::depth::DepthSource>().map_err(|e| anyhow::anyhow!("--depth-model: {e}"))).transpose()?;
+        let depth = self
+            .depth_model
+            .as_deref()
+            .map(|d| d.parse::<mjdrive::learn::depth::DepthSource>().map_err(|e| anyhow::anyhow!("--depth-model: {e}")))
+            .transpose()?;
         Ok(agent_spec("agent", agent)?.with_depth_model(depth)?.with_avoid_stopping(self.avoid_stopping)?)
     }
 }
@@ -760,7 +764,11 @@ fn note_held_out(data: &Path) {
         && !train.is_empty()
         && val.is_empty()
     {
-        eprintln!("note: {} has no held-out episode (every {}th episode is held out): no validation loss will be computed", data.display(), mjdrive::dataset::VALIDATION_EVERY);
+        eprintln!(
+            "note: {} has no held-out episode (every {}th episode is held out): no validation loss will be computed",
+            data.display(),
+            mjdrive::dataset::VALIDATION_EVERY
+        );
     }
 }
 
@@ -768,7 +776,9 @@ fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Town { cmd } => town(cmd),
         Cmd::Suite { cmd } => suite_cmd(cmd),
-        Cmd::Collect { town, weathers, hours, out, agent, jobs, seed, vehicles, pedestrians, no_shadows } => collect(&town, weathers, hours, &out, &agent, jobs, seed, TrafficCounts { vehicles, pedestrians }, !no_shadows),
+        Cmd::Collect { town, weathers, hours, out, agent, jobs, seed, vehicles, pedestrians, no_shadows } => {
+            collect(&town, weathers, hours, &out, &agent, jobs, seed, TrafficCounts { vehicles, pedestrians }, !no_shadows)
+        }
         Cmd::Dataset { cmd } => dataset(cmd),
         Cmd::Train { model, depth_model, data, config, out, run } => {
             use mjdrive::learn::{net::Variant, train};
@@ -783,20 +793,44 @@ fn run(cli: Cli) -> Result<()> {
             let bar = progress_bar(cfg.iters, "{bar:40} {pos}/{len} iterations, {msg}, ETA {eta}");
             let mut drive = |iter: u64, weights: &Path| -> std::result::Result<train::DrivingScore, String> {
                 let dv = cfg.driving.as_ref().expect("validate is passed only with a driving config");
-                let show = |set: &str, done: usize, total: usize| bar.set_message(format!("iteration {iter}: driving {set} {done}/{total}"));
-                let score = mjdrive::bench::select::drive_checkpoint(&out, weights, iter, dv, &AgentOptions::default(), &show).map_err(|e| e.to_string())?;
+                let show =
+                    |set: &str, done: usize, total: usize| bar.set_message(format!("iteration {iter}: driving {set} {done}/{total}"));
+                let score = mjdrive::bench::select::drive_checkpoint(&out, weights, iter, dv, &AgentOptions::default(), &show)
+                    .map_err(|e| e.to_string())?;
                 bar.suspend(|| println!("iteration {iter}: {}", mjdrive::bench::select::score_line(&score)));
                 Ok(score)
             };
             let validate: Option<train::Validate> = if cfg.driving.is_some() { Some(&mut drive) } else { None };
-            let rows = train::train(&v, &data, &cfg, &out, device, depth.as_ref(), &mut |r| {
-                bar.set_position(r.iter);
-                bar.set_message(format!("loss {:.4}, {:.0} samples/s", r.loss, r.samples_per_s));
-            }, validate)?;
+            let rows = train::train(
+                &v,
+                &data,
+                &cfg,
+                &out,
+                device,
+                depth.as_ref(),
+                &mut |r| {
+                    bar.set_position(r.iter);
+                    bar.set_message(format!("loss {:.4}, {:.0} samples/s", r.loss, r.samples_per_s));
+                },
+                validate,
+            )?;
             bar.finish_and_clear();
             match rows.last() {
-                Some(r) => println!("{}: {} iterations now ({} this run), loss {:.4}{}; {}", out.display(), r.iter, rows.len(), r.loss, rows.iter().rev().find_map(|x| x.val_loss).map_or(String::new(), |v| format!(", validation loss {v:.4}")), mjdrive::perf::machine()),
-                None => println!("{}: already trained to {} iterations (asked {}): nothing to do", out.display(), train::trained_to(&out), cfg.iters),
+                Some(r) => println!(
+                    "{}: {} iterations now ({} this run), loss {:.4}{}; {}",
+                    out.display(),
+                    r.iter,
+                    rows.len(),
+                    r.loss,
+                    rows.iter().rev().find_map(|x| x.val_loss).map_or(String::new(), |v| format!(", validation loss {v:.4}")),
+                    mjdrive::perf::machine()
+                ),
+                None => println!(
+                    "{}: already trained to {} iterations (asked {}): nothing to do",
+                    out.display(),
+                    train::trained_to(&out),
+                    cfg.iters
+                ),
             }
             Ok(())
         }
@@ -812,8 +846,21 @@ fn run(cli: Cli) -> Result<()> {
             })?;
             bar.finish_and_clear();
             match rows.last() {
-                Some(r) => println!("{}: {} iterations now ({} this run), L1 log-depth {:.4}{}; {}", out.display(), r.iter, rows.len(), r.loss, rows.iter().rev().find_map(|x| x.val_abs_rel).map_or(String::new(), |v| format!(", validation abs-rel {v:.3}")), mjdrive::perf::machine()),
-                None => println!("{}: already trained to {} iterations (asked {}): nothing to do", out.display(), mjdrive::learn::train::trained_to(&out), cfg.iters),
+                Some(r) => println!(
+                    "{}: {} iterations now ({} this run), L1 log-depth {:.4}{}; {}",
+                    out.display(),
+                    r.iter,
+                    rows.len(),
+                    r.loss,
+                    rows.iter().rev().find_map(|x| x.val_abs_rel).map_or(String::new(), |v| format!(", validation abs-rel {v:.3}")),
+                    mjdrive::perf::machine()
+                ),
+                None => println!(
+                    "{}: already trained to {} iterations (asked {}): nothing to do",
+                    out.display(),
+                    mjdrive::learn::train::trained_to(&out),
+                    cfg.iters
+                ),
             }
             Ok(())
         }
@@ -840,8 +887,24 @@ fn run(cli: Cli) -> Result<()> {
                 println!("{}", serde_json::to_string(&e)?);
                 return Ok(());
             }
-            let line = |name: &str, x: &mjdrive::learn::depth::DepthMetrics| println!("{name:<16} {:7.3} {:7.3} {:7.2} {:8.3} {:6.3} {:6.3} {:6.3} {:7}", x.abs_rel, x.sq_rel, x.rmse, x.rmse_log, x.delta1, x.delta2, x.delta3, x.rows);
-            println!("{:<16} {:>7} {:>7} {:>7} {:>8} {:>6} {:>6} {:>6} {:>7}", if all { "all rows" } else { "held-out rows" }, "abs-rel", "sq-rel", "RMSE", "RMSE-log", "d1", "d2", "d3", "rows");
+            let line = |name: &str, x: &mjdrive::learn::depth::DepthMetrics| {
+                println!(
+                    "{name:<16} {:7.3} {:7.3} {:7.2} {:8.3} {:6.3} {:6.3} {:6.3} {:7}",
+                    x.abs_rel, x.sq_rel, x.rmse, x.rmse_log, x.delta1, x.delta2, x.delta3, x.rows
+                )
+            };
+            println!(
+                "{:<16} {:>7} {:>7} {:>7} {:>8} {:>6} {:>6} {:>6} {:>7}",
+                if all { "all rows" } else { "held-out rows" },
+                "abs-rel",
+                "sq-rel",
+                "RMSE",
+                "RMSE-log",
+                "d1",
+                "d2",
+                "d3",
+                "rows"
+            );
             line("all", &e.overall);
             for (k, v) in [("train weathers", &e.train_weathers), ("test weathers", &e.test_weathers)] {
                 if let Some(v) = v {
@@ -873,30 +936,70 @@ fn run(cli: Cli) -> Result<()> {
                 println!("{}", serde_json::to_string(&e)?);
                 return Ok(());
             }
-            println!("{} ({}, {}) on the {} frames of {}: {} centre-camera frames{}", e.model, e.variant, e.checkpoint, e.rows, e.data, e.frames, if avoid_stopping { ", with avoid_stopping" } else { "" });
+            println!(
+                "{} ({}, {}) on the {} frames of {}: {} centre-camera frames{}",
+                e.model,
+                e.variant,
+                e.checkpoint,
+                e.rows,
+                e.data,
+                e.frames,
+                if avoid_stopping { ", with avoid_stopping" } else { "" }
+            );
             println!("{:<10} {:>7} {:>10} {:>10} {:>10}", "branch", "frames", "steer MAE", "thr. MAE", "brake MAE");
             println!("{:<10} {:>7} {:>10.4} {:>10.4} {:>10.4}", "all", e.frames, e.mae.steer, e.mae.throttle, e.mae.brake);
             for b in &e.per_branch {
                 println!("{:<10} {:>7} {:>10.4} {:>10.4} {:>10.4}", b.branch, b.frames, b.mae.steer, b.mae.throttle, b.mae.brake);
             }
-            println!("per speed band (m/s); throttle and braking over the frames where the expert does not wait, then the network's braking where it waits:");
-            println!("{:<8} {:>7} {:>7} {:>10} {:>10} {:>10} {:>10} {:>12}", "band", "frames", "waiting", "thr. exp.", "thr. net", "brake exp.", "brake net", "waiting net");
+            println!(
+                "per speed band (m/s); throttle and braking over the frames where the expert does not wait, then the network's braking where it waits:"
+            );
+            println!(
+                "{:<8} {:>7} {:>7} {:>10} {:>10} {:>10} {:>10} {:>12}",
+                "band", "frames", "waiting", "thr. exp.", "thr. net", "brake exp.", "brake net", "waiting net"
+            );
             for b in &e.per_speed {
-                println!("{:<8} {:>7} {:>7} {:>10.3} {:>10.3} {:>9.0}% {:>9.0}% {:>11.0}%", b.band, b.frames, b.waiting, b.label_throttle_mean, b.throttle_mean, 100.0 * b.label_braking_share, 100.0 * b.braking_share, 100.0 * b.waiting_braking_share);
+                println!(
+                    "{:<8} {:>7} {:>7} {:>10.3} {:>10.3} {:>9.0}% {:>9.0}% {:>11.0}%",
+                    b.band,
+                    b.frames,
+                    b.waiting,
+                    b.label_throttle_mean,
+                    b.throttle_mean,
+                    100.0 * b.label_braking_share,
+                    100.0 * b.braking_share,
+                    100.0 * b.waiting_braking_share
+                );
             }
             let units: Vec<String> = e.speed_path.iter().map(|l| format!("{} {}/{}", l.layer, l.live, l.units)).collect();
-            println!("speed input: live units over 0-12 m/s: {}{}", units.join(", "), if e.speed_path.iter().any(|l| l.live == 0) { " (DEAD: the network cannot read its speed)" } else { "" });
+            println!(
+                "speed input: live units over 0-12 m/s: {}{}",
+                units.join(", "),
+                if e.speed_path.iter().any(|l| l.live == 0) { " (DEAD: the network cannot read its speed)" } else { "" }
+            );
             let r = &e.speed_response;
-            println!("controls (steer, throttle, brake) for {} at {} m/s:", r.frame, r.speeds.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(", "));
+            println!(
+                "controls (steer, throttle, brake) for {} at {} m/s:",
+                r.frame,
+                r.speeds.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(", ")
+            );
             for (b, c) in &r.per_branch {
-                println!("  {:<9} {}", b, c.iter().map(|x| format!("({:.3}, {:.3}, {:.3})", x[0], x[1], x[2])).collect::<Vec<_>>().join(" "));
+                println!(
+                    "  {:<9} {}",
+                    b,
+                    c.iter().map(|x| format!("({:.3}, {:.3}, {:.3})", x[0], x[1], x[2])).collect::<Vec<_>>().join(" ")
+                );
             }
             println!("throttle span across speeds: {:.3}", r.throttle_span());
-            let low: Vec<String> = e.unit_activity.iter().filter(|l| l.live * 10 < l.units).map(|l| format!("{} {}/{}", l.layer, l.live, l.units)).collect();
+            let low: Vec<String> =
+                e.unit_activity.iter().filter(|l| l.live * 10 < l.units).map(|l| format!("{} {}/{}", l.layer, l.live, l.units)).collect();
             println!(
                 "live units over {} frames, per fully connected layer: fewest {}; under 10% live: {}",
                 mjdrive::learn::offline::ACTIVITY_ROWS,
-                e.unit_activity.iter().min_by_key(|l| (l.live * 1000) / l.units.max(1)).map_or("-".into(), |l| format!("{} {}/{}", l.layer, l.live, l.units)),
+                e.unit_activity
+                    .iter()
+                    .min_by_key(|l| (l.live * 1000) / l.units.max(1))
+                    .map_or("-".into(), |l| format!("{} {}/{}", l.layer, l.live, l.units)),
                 if low.is_empty() { "none".into() } else { low.join(", ") }
             );
             Ok(())
@@ -907,12 +1010,26 @@ fn run(cli: Cli) -> Result<()> {
                 anyhow::ensure!(checkpoint.is_none(), "--checkpoint: a depth model exports its last.ot");
                 let m = mjdrive::learn::depth::DepthModel::load(&mjdrive::learn::depth::DepthSource::Folder(model.clone()))?;
                 m.export(&out)?;
-                println!("wrote {} and {} from {} (depth model, {} parameters, metres out)", out.display(), out.with_extension("json").display(), model.display(), m.parameters().unwrap_or(0));
+                println!(
+                    "wrote {} and {} from {} (depth model, {} parameters, metres out)",
+                    out.display(),
+                    out.with_extension("json").display(),
+                    model.display(),
+                    m.parameters().unwrap_or(0)
+                );
                 return Ok(());
             }
             let t = mjdrive::agents::cil::Trained::at(&model, checkpoint.as_deref())?;
             let cfg = t.export(&out)?;
-            println!("wrote {} and {} from {} (variant '{}', {} parameters, images {})", out.display(), out.with_extension("json").display(), t.weights.display(), t.variant().name, t.parameters(), cfg.images.join(","));
+            println!(
+                "wrote {} and {} from {} (variant '{}', {} parameters, images {})",
+                out.display(),
+                out.with_extension("json").display(),
+                t.weights.display(),
+                t.variant().name,
+                t.parameters(),
+                cfg.images.join(",")
+            );
             Ok(())
         }
         Cmd::TorchscriptExample { net, images, dtype, seed, out } => {
@@ -923,26 +1040,58 @@ fn run(cli: Cli) -> Result<()> {
                 NetArg::CilSized => ExampleNet::CilSized,
             };
             let n = example_module(net, &cfg, seed, &out)?;
-            println!("wrote {} and {} ({n} parameters, {} input channels, {})", out.display(), out.with_extension("json").display(), cfg.channels(), cfg.dtype);
+            println!(
+                "wrote {} and {} ({n} parameters, {} input channels, {})",
+                out.display(),
+                out.with_extension("json").display(),
+                cfg.channels(),
+                cfg.dtype
+            );
             Ok(())
         }
         Cmd::Run { condition, suite, agent, learned, weathers, no_shadows, repeats, jobs, out, tasks, episodes_limit, shard, check } => {
             let spec = learned.agent(&agent)?;
-            bench_run(&condition, &suite, &spec, learned.options()?, weathers, !no_shadows, repeats, jobs, out, tasks, episodes_limit, shard, check)
+            bench_run(
+                &condition,
+                &suite,
+                &spec,
+                learned.options()?,
+                weathers,
+                !no_shadows,
+                repeats,
+                jobs,
+                out,
+                tasks,
+                episodes_limit,
+                shard,
+                check,
+            )
         }
         Cmd::Merge { shards, out } => {
             let (all, missing) = runner::merge(&shards, &out)?;
             match missing.first() {
-                Some(first) => println!("merged {} episodes into {}; {} still missing (first: {first}), so the result is partial", all.len(), out.display(), missing.len()),
+                Some(first) => println!(
+                    "merged {} episodes into {}; {} still missing (first: {first}), so the result is partial",
+                    all.len(),
+                    out.display(),
+                    missing.len()
+                ),
                 None => println!("merged {} episodes from {} shards into {}", all.len(), shards.len(), out.display()),
             }
             Ok(())
         }
-        Cmd::Report { runs, paper, models, verify, allow_mixed_suites } => bench_report(&runs, paper.as_deref(), &models, verify, allow_mixed_suites),
+        Cmd::Report { runs, paper, models, verify, allow_mixed_suites } => {
+            bench_report(&runs, paper.as_deref(), &models, verify, allow_mixed_suites)
+        }
         Cmd::Experiment { config, out, stages, only, status, report } => experiment(&config, &out, stages, only, status, report),
         Cmd::Perf { town, steps, learned_episodes, data, train_iters, json } => {
             anyhow::ensure!(steps > 0, "--steps must be at least 1");
-            let p = mjdrive::perf::run(std::sync::Arc::new(Town::resolve(&town)?), steps, learned_episodes, &mjdrive::perf::LearnPerf { data: data.as_deref(), train_iters, variants: vec![] })?;
+            let p = mjdrive::perf::run(
+                std::sync::Arc::new(Town::resolve(&town)?),
+                steps,
+                learned_episodes,
+                &mjdrive::perf::LearnPerf { data: data.as_deref(), train_iters, variants: vec![] },
+            )?;
             if json {
                 println!("{}", serde_json::to_string(&p)?);
             } else {
@@ -950,7 +1099,9 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::ExpertBar { at, routes, jobs, json, noise, vehicles, pedestrians } => expert_bar(&at, routes, jobs, json, noise.into(), vehicles, pedestrians),
+        Cmd::ExpertBar { at, routes, jobs, json, noise, vehicles, pedestrians } => {
+            expert_bar(&at, routes, jobs, json, noise.into(), vehicles, pedestrians)
+        }
         Cmd::Look { towns, pose, from, out } => {
             let files = mjdrive::world::look::write_sheets(&towns, pose, from.as_deref(), &out)?;
             for f in files {
@@ -972,7 +1123,24 @@ fn run(cli: Cli) -> Result<()> {
             println!("wrote {} cameras ({} files) to {}", mounts.len(), files.len(), out.display());
             Ok(())
         }
-        Cmd::Drive { at, agent, learned, route, traffic, vehicles, pedestrians, seed, noise, record, frames_every, steps, steer, throttle, brake, pose } => {
+        Cmd::Drive {
+            at,
+            agent,
+            learned,
+            route,
+            traffic,
+            vehicles,
+            pedestrians,
+            seed,
+            noise,
+            record,
+            frames_every,
+            steps,
+            steer,
+            throttle,
+            brake,
+            pose,
+        } => {
             if agent == "constant" {
                 return drive_constant(&at, pose, steps, mjdrive::world::Control { steer, throttle, brake });
             }
@@ -984,7 +1152,10 @@ fn run(cli: Cli) -> Result<()> {
                 town: at.town.clone(),
                 weather: at.weather,
                 route,
-                traffic: TrafficCounts { vehicles: vehicles.unwrap_or(base.vehicles), pedestrians: pedestrians.unwrap_or(base.pedestrians) },
+                traffic: TrafficCounts {
+                    vehicles: vehicles.unwrap_or(base.vehicles),
+                    pedestrians: pedestrians.unwrap_or(base.pedestrians),
+                },
                 seed: seed.unwrap_or(route),
                 noise: noise.into(),
                 agent: learned.agent(&agent).context("(or constant)")?,
@@ -995,15 +1166,24 @@ fn run(cli: Cli) -> Result<()> {
             let o = drive::drive(&req)?;
             let r = &o.result;
             println!("town {} weather {} route {route} seed {} agent {}: {:?}", o.town, at.weather, o.spec.seed, req.agent, r.ending);
-            println!("route {:.0} m, budget {:.0} s, driven {:.3} km in {:.1} s, {} frames, {} re-plans", r.route_length, r.time_budget, o.km, r.duration, r.frames, r.replans);
+            println!(
+                "route {:.0} m, budget {:.0} s, driven {:.3} km in {:.1} s, {} frames, {} re-plans",
+                r.route_length, r.time_budget, o.km, r.duration, r.frames, r.replans
+            );
             println!("traffic placed: {} cars, {} pedestrians", r.placed.vehicles, r.placed.pedestrians);
             if r.placed != req.traffic {
                 // Random placement keeps 12 m between cars and clear of the start: near the
                 // town's capacity it finds room for fewer than asked.
-                println!("note: {} cars and {} pedestrians were asked; the seeded placement found room for the numbers above", req.traffic.vehicles, req.traffic.pedestrians);
+                println!(
+                    "note: {} cars and {} pedestrians were asked; the seeded placement found room for the numbers above",
+                    req.traffic.vehicles, req.traffic.pedestrians
+                );
             }
             if let Some(l) = r.log.last() {
-                println!("collision impulse (kg m/s): vehicles {:.0}, pedestrians {:.0}, other {:.0}", l.collision_vehicles, l.collision_pedestrians, l.collision_other);
+                println!(
+                    "collision impulse (kg m/s): vehicles {:.0}, pedestrians {:.0}, other {:.0}",
+                    l.collision_vehicles, l.collision_pedestrians, l.collision_other
+                );
             }
             if let Some(dir) = &req.record {
                 println!("wrote {}", dir.display());
@@ -1066,12 +1246,25 @@ fn experiment(config: &Path, out: &Path, stages: Option<usize>, only: Option<Str
     let done = experiment::run(&cfg, config, out, &plan, &RunLimit { stages, only }, &obs)?;
     obs.bar.finish_and_clear();
     let left = plan.stages.iter().filter(|s| !matches!(experiment::state(s), Ok(State::Done(_)))).count();
-    println!("{} stage(s) done now in {:.1} min, {left} of {} left; report in {}; on {}", done.len(), t0.elapsed().as_secs_f64() / 60.0, plan.stages.len(), cfg.report.dir.join("README.md").display(), mjdrive::perf::machine());
+    println!(
+        "{} stage(s) done now in {:.1} min, {left} of {} left; report in {}; on {}",
+        done.len(),
+        t0.elapsed().as_secs_f64() / 60.0,
+        plan.stages.len(),
+        cfg.report.dir.join("README.md").display(),
+        mjdrive::perf::machine()
+    );
     Ok(())
 }
 
 fn drive_constant(at: &WorldArgs, pose: usize, steps: u64, c: mjdrive::world::Control) -> Result<()> {
-    anyhow::ensure!(c.sanitised() == Some(c), "controls out of range: steer {} must be in [-1, 1], throttle {} and brake {} in [0, 1]", c.steer, c.throttle, c.brake);
+    anyhow::ensure!(
+        c.sanitised() == Some(c),
+        "controls out of range: steer {} must be in [-1, 1], throttle {} and brake {} in [0, 1]",
+        c.steer,
+        c.throttle,
+        c.brake
+    );
     let mut world = at.world_at(vec![], pose)?;
     println!("frame\ttime_s\tx_m\ty_m\tyaw_deg\tspeed_kmh");
     for _ in 0..steps {
@@ -1086,9 +1279,24 @@ fn drive_constant(at: &WorldArgs, pose: usize, steps: u64, c: mjdrive::world::Co
 }
 
 #[allow(clippy::too_many_arguments)]
-fn bench_run(condition: &str, suite_name: &str, agent: &AgentSpec, opts: AgentOptions, weathers: Option<Vec<u32>>, shadows: bool, repeats: u32, jobs: Option<usize>, out: Option<PathBuf>, tasks: Option<Vec<String>>, episodes_limit: Option<usize>, shard: Option<String>, check: Option<PathBuf>) -> Result<()> {
+fn bench_run(
+    condition: &str,
+    suite_name: &str,
+    agent: &AgentSpec,
+    opts: AgentOptions,
+    weathers: Option<Vec<u32>>,
+    shadows: bool,
+    repeats: u32,
+    jobs: Option<usize>,
+    out: Option<PathBuf>,
+    tasks: Option<Vec<String>>,
+    episodes_limit: Option<usize>,
+    shard: Option<String>,
+    check: Option<PathBuf>,
+) -> Result<()> {
     let s = suite::Suite::resolve(suite_name)?;
-    let mut cfg = runner::RunConfig::new(&s, suite_name, condition, tasks.as_deref(), repeats, &agent.to_string(), episodes_limit, shard.as_deref())?;
+    let mut cfg =
+        runner::RunConfig::new(&s, suite_name, condition, tasks.as_deref(), repeats, &agent.to_string(), episodes_limit, shard.as_deref())?;
     if let Some(w) = weathers {
         cfg = cfg.with_weathers(&s, &w)?;
     }
@@ -1116,14 +1324,25 @@ fn bench_run(condition: &str, suite_name: &str, agent: &AgentSpec, opts: AgentOp
         mjdrive::perf::machine(),
         out.display()
     );
-    anyhow::ensure!(res.failed() == 0 || res.failed() < res.episodes_done, "every one of the {} episodes failed (e.g. {}): the driver is broken; see {}/episodes.jsonl", res.episodes_done, res.failed_examples.join("; "), out.display());
+    anyhow::ensure!(
+        res.failed() == 0 || res.failed() < res.episodes_done,
+        "every one of the {} episodes failed (e.g. {}): the driver is broken; see {}/episodes.jsonl",
+        res.episodes_done,
+        res.failed_examples.join("; "),
+        out.display()
+    );
     if let Some(g) = check {
         let d = report::check_golden(&g, &res)?;
         if !d.is_empty() {
             for l in &d {
                 eprintln!("  {l}");
             }
-            anyhow::bail!("{} metric(s) differ from {}; if the change is intended, copy {}/results.json there in the same commit", d.len(), g.display(), out.display());
+            anyhow::bail!(
+                "{} metric(s) differ from {}; if the change is intended, copy {}/results.json there in the same commit",
+                d.len(),
+                g.display(),
+                out.display()
+            );
         }
         println!("check: every metric matches {}", g.display());
     }
@@ -1139,7 +1358,13 @@ fn bench_report(runs: &[PathBuf], paper: Option<&Path>, models: &[String], verif
     if verify {
         for (d, r) in &all {
             let s = suite::Suite::resolve(&r.config.suite)?;
-            anyhow::ensure!(s.fingerprint() == r.config.suite_hash, "{d}: run under suite fingerprint {}, but {} is now {}; cannot verify against another suite", r.config.suite_hash, r.config.suite, s.fingerprint());
+            anyhow::ensure!(
+                s.fingerprint() == r.config.suite_hash,
+                "{d}: run under suite fingerprint {}, but {} is now {}; cannot verify against another suite",
+                r.config.suite_hash,
+                r.config.suite,
+                s.fingerprint()
+            );
             let diffs = report::verify(Path::new(d), &s)?;
             if !diffs.is_empty() {
                 for l in diffs.iter().take(50) {
@@ -1156,7 +1381,15 @@ fn bench_report(runs: &[PathBuf], paper: Option<&Path>, models: &[String], verif
 }
 
 #[allow(clippy::too_many_arguments)]
-fn expert_bar(at: &WorldArgs, routes: u64, jobs: usize, json: bool, noise: NoiseKind, vehicles: Option<usize>, pedestrians: Option<usize>) -> Result<()> {
+fn expert_bar(
+    at: &WorldArgs,
+    routes: u64,
+    jobs: usize,
+    json: bool,
+    noise: NoiseKind,
+    vehicles: Option<usize>,
+    pedestrians: Option<usize>,
+) -> Result<()> {
     anyhow::ensure!(routes > 0, "--routes must be at least 1");
     anyhow::ensure!(jobs > 0, "--jobs must be at least 1");
     let town = std::sync::Arc::new(Town::resolve(&at.town)?);
@@ -1171,17 +1404,35 @@ fn expert_bar(at: &WorldArgs, routes: u64, jobs: usize, json: bool, noise: Noise
     let frames: usize = eps.iter().map(|e| e.result.frames).sum();
     if json {
         for e in &eps {
-            println!("{}", serde_json::json!({"route": e.route, "ending": e.result.ending, "km": e.km, "events": e.events, "caused_collisions": e.caused_collisions, "route_length": e.result.route_length, "duration": e.result.duration, "dropped_by_collect": e.dropped}));
+            println!(
+                "{}",
+                serde_json::json!({"route": e.route, "ending": e.result.ending, "km": e.km, "events": e.events, "caused_collisions": e.caused_collisions, "route_length": e.result.route_length, "duration": e.result.duration, "dropped_by_collect": e.dropped})
+            );
         }
     } else {
         print!("{}", bar::table(&eps));
     }
-    println!("{}; {frames} frames in {wall:.1} s wall = {:.0} frames/s ({jobs} jobs) on {}", bar::summary(&town.name, noise, traffic, &eps), frames as f64 / wall, mjdrive::perf::machine());
+    println!(
+        "{}; {frames} frames in {wall:.1} s wall = {:.0} frames/s ({jobs} jobs) on {}",
+        bar::summary(&town.name, noise, traffic, &eps),
+        frames as f64 / wall,
+        mjdrive::perf::machine()
+    );
     bar::verdict(&eps, noise).map_err(|e| anyhow::anyhow!(e))
 }
 
 #[allow(clippy::too_many_arguments)]
-fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &Path, agent: &str, jobs: usize, seed: u64, traffic: TrafficCounts, shadows: bool) -> Result<()> {
+fn collect(
+    town: &str,
+    weathers: Vec<u32>,
+    hours: f64,
+    out: &Path,
+    agent: &str,
+    jobs: usize,
+    seed: u64,
+    traffic: TrafficCounts,
+    shadows: bool,
+) -> Result<()> {
     use mjdrive::dataset::collect::{CollectConfig, collect};
     anyhow::ensure!(hours.is_finite() && hours > 0.0, "--hours must be > 0, got {hours}");
     anyhow::ensure!(!weathers.is_empty(), "--weathers is empty");
@@ -1215,12 +1466,20 @@ fn collect(town: &str, weathers: Vec<u32>, hours: f64, out: &Path, agent: &str, 
     if !s.episodes_per_noise.is_empty() {
         println!("episodes kept per noise kind: {}", kept_per_noise(&s));
     }
-    println!("recorded {:.1} kept frames/s ({driven} frames driven by this dataset's episodes) on {}", frames as f64 / wall.max(1e-9), mjdrive::perf::machine());
+    println!(
+        "recorded {:.1} kept frames/s ({driven} frames driven by this dataset's episodes) on {}",
+        frames as f64 / wall.max(1e-9),
+        mjdrive::perf::machine()
+    );
     Ok(())
 }
 
 fn kept_per_noise(s: &mjdrive::dataset::Stats) -> String {
-    s.episodes_per_noise.iter().map(|(k, v)| format!("{k}: {}/{} ({:.0}%)", v.kept, v.episodes, 100.0 * v.share)).collect::<Vec<_>>().join(", ")
+    s.episodes_per_noise
+        .iter()
+        .map(|(k, v)| format!("{k}: {}/{} ({:.0}%)", v.kept, v.episodes, 100.0 * v.share))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 fn dataset(cmd: DatasetCmd) -> Result<()> {
@@ -1231,16 +1490,41 @@ fn dataset(cmd: DatasetCmd) -> Result<()> {
             if json {
                 println!("{}", serde_json::to_string(&s)?);
             } else {
-                println!("{}: {} files, {} rows, {} frames = {:.3} h, {:.1} MB", path.display(), s.files, s.rows, s.frames, s.hours, s.bytes as f64 / 1e6);
-                println!("frames per command: {}", s.frames_per_command.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", "));
-                println!("frames per weather: {}", s.frames_per_weather.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", "));
+                println!(
+                    "{}: {} files, {} rows, {} frames = {:.3} h, {:.1} MB",
+                    path.display(),
+                    s.files,
+                    s.rows,
+                    s.frames,
+                    s.hours,
+                    s.bytes as f64 / 1e6
+                );
+                println!(
+                    "frames per command: {}",
+                    s.frames_per_command.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", ")
+                );
+                println!(
+                    "frames per weather: {}",
+                    s.frames_per_weather.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", ")
+                );
                 println!("noise on in {:.1}% of frames", 100.0 * s.noise_share);
                 if !s.episodes_per_noise.is_empty() {
                     println!("episodes kept per noise kind: {}", kept_per_noise(&s));
                 }
-                println!("labels per speed band (m/s): frames, waiting (left out by skip_waiting); over the rest: mean throttle, mean brake, braking (brake > {})", mjdrive::learn::net::BRAKE_DEADBAND);
+                println!(
+                    "labels per speed band (m/s): frames, waiting (left out by skip_waiting); over the rest: mean throttle, mean brake, braking (brake > {})",
+                    mjdrive::learn::net::BRAKE_DEADBAND
+                );
                 for b in &s.frames_per_speed {
-                    println!("  {:>7}: {:>7} frames, {:>6} waiting; throttle {:.3}, brake {:.3}, braking {:.0}%", b.band, b.frames, b.waiting, b.kept_throttle_mean, b.kept_brake_mean, 100.0 * b.kept_braking_share);
+                    println!(
+                        "  {:>7}: {:>7} frames, {:>6} waiting; throttle {:.3}, brake {:.3}, braking {:.0}%",
+                        b.band,
+                        b.frames,
+                        b.waiting,
+                        b.kept_throttle_mean,
+                        b.kept_brake_mean,
+                        100.0 * b.kept_braking_share
+                    );
                 }
                 println!("pull-away frames (standing still, the expert on the throttle): {}", s.pull_away);
                 for b in &s.bad_files {
@@ -1264,7 +1548,13 @@ fn suite_cmd(cmd: SuiteCmd) -> Result<()> {
             anyhow::ensure!(count > 0, "--count must be at least 1");
             let t = Town::resolve(&town)?;
             let other = match &avoid {
-                Some(name) => Some(suite::Suite::resolve(name)?.towns.get(&t.name).cloned().ok_or_else(|| anyhow::anyhow!("--avoid {name}: the suite has no pairs for {}", t.name))?),
+                Some(name) => Some(
+                    suite::Suite::resolve(name)?
+                        .towns
+                        .get(&t.name)
+                        .cloned()
+                        .ok_or_else(|| anyhow::anyhow!("--avoid {name}: the suite has no pairs for {}", t.name))?,
+                ),
                 None => None,
             };
             let p = suite::generate_pairs(&t, seed, count, other.as_ref());
@@ -1300,7 +1590,10 @@ fn town(cmd: TownCmd) -> Result<()> {
                 println!("roads / lanes   {} / {}", s.roads, s.lanes);
                 println!("traffic lights  {}", s.traffic_lights);
                 println!("buildings       {}, vegetation {}", s.buildings, s.trees);
-                println!("furniture       {} lamps, {} bins and hydrants, {} walls or fences, {} parked cars", s.lamps, s.kerb_items, s.boundaries, s.parked_cars);
+                println!(
+                    "furniture       {} lamps, {} bins and hydrants, {} walls or fences, {} parked cars",
+                    s.lamps, s.kerb_items, s.boundaries, s.parked_cars
+                );
                 println!("geoms           {}", s.geoms);
             }
         }
@@ -1327,7 +1620,13 @@ fn town(cmd: TownCmd) -> Result<()> {
             for (name, bytes) in &files {
                 mjdrive::store::write_atomic(&dir.join(name), bytes)?;
             }
-            println!("wrote {} and {} textures beside it ({} geoms, compiled: ngeom = {})", out.display(), files.len(), geoms, model.ffi().ngeom);
+            println!(
+                "wrote {} and {} textures beside it ({} geoms, compiled: ngeom = {})",
+                out.display(),
+                files.len(),
+                geoms,
+                model.ffi().ngeom
+            );
         }
     }
     Ok(())

@@ -95,7 +95,8 @@ fn control(i: usize) -> Control {
 pub fn machine() -> String {
     let (cpu, isa) = cpu_and_isa();
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let pins: Vec<(&str, String)> = KERNEL_PINS.iter().filter_map(|&k| std::env::var(k).ok().filter(|v| !v.is_empty()).map(|v| (k, v))).collect();
+    let pins: Vec<(&str, String)> =
+        KERNEL_PINS.iter().filter_map(|&k| std::env::var(k).ok().filter(|v| !v.is_empty()).map(|v| (k, v))).collect();
     describe(&cpu, isa, &pins, cores)
 }
 
@@ -103,7 +104,11 @@ pub fn machine() -> String {
 /// /proc/cpuinfo.
 fn cpu_and_isa() -> (String, Option<&'static str>) {
     let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
-    let field = |name: &str| info.lines().find(|l| l.split(':').next().is_some_and(|k| k.trim() == name)).map(|l| l.split_once(':').map_or("", |x| x.1).trim().to_string());
+    let field = |name: &str| {
+        info.lines()
+            .find(|l| l.split(':').next().is_some_and(|k| k.trim() == name))
+            .map(|l| l.split_once(':').map_or("", |x| x.1).trim().to_string())
+    };
     let cpu = field("model name").unwrap_or_else(|| "unknown CPU".into());
     let flags = field("flags").unwrap_or_default();
     (cpu, vector_isa(&flags.split_whitespace().collect::<Vec<_>>()))
@@ -297,7 +302,15 @@ pub fn learning(lp: &LearnPerf) -> Result<Learning, PerfError> {
         Some(d) => (d.to_path_buf(), crate::store::repo_relative(d)),
         None => {
             // Town 1, seed 209: a 117 m route, 134 frames of three cameras (402 rows).
-            let cfg = crate::dataset::collect::CollectConfig { town: "town1".into(), weathers: vec![1, 3, 6, 8], hours: 0.003, seed: 209, traffic: crate::actors::TrafficCounts::NONE, agent: "expert".into(), shadows: true };
+            let cfg = crate::dataset::collect::CollectConfig {
+                town: "town1".into(),
+                weathers: vec![1, 3, 6, 8],
+                hours: 0.003,
+                seed: 209,
+                traffic: crate::actors::TrafficCounts::NONE,
+                agent: "expert".into(),
+                shadows: true,
+            };
             crate::dataset::collect::collect(&cfg, &tmp, 1, &|_, _| {})?;
             (tmp.clone(), "bench collect --town town1 --hours 0.003 --seed 209 (no traffic)".to_string())
         }
@@ -305,7 +318,8 @@ pub fn learning(lp: &LearnPerf) -> Result<Learning, PerfError> {
     let files = crate::dataset::files(&dir)?;
     let mut training = std::collections::BTreeMap::new();
     let mut inference_ms = std::collections::BTreeMap::new();
-    let names: Vec<String> = if lp.variants.is_empty() { Variant::NAMES.iter().map(|s| s.to_string()).collect() } else { lp.variants.clone() };
+    let names: Vec<String> =
+        if lp.variants.is_empty() { Variant::NAMES.iter().map(|s| s.to_string()).collect() } else { lp.variants.clone() };
     for name in &names {
         let v = Variant::parse(name).map_err(|e| PerfError::Train(crate::learn::train::TrainError::Config(e)))?;
         training.insert(name.clone(), crate::learn::train::time_training(&v, &files, 120, 2, lp.train_iters.max(1))?);
@@ -336,7 +350,9 @@ fn learned_loop(town: &Arc<Town>, cams: &[CameraMount], steps: usize, episodes: 
     use crate::agents::torchscript::{ExampleNet, TorchScriptAgent, TsConfig, example_module};
     use crate::bench::{runner, suite::Suite};
     let dir = std::env::temp_dir().join(format!("mjdrive-perf-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| crate::store::StoreError { path: dir.display().to_string(), msg: e.to_string() }).map_err(runner::RunError::from)?;
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| crate::store::StoreError { path: dir.display().to_string(), msg: e.to_string() })
+        .map_err(runner::RunError::from)?;
     let model = dir.join("cil_sized_ef.pt");
     let cfg = TsConfig { images: vec!["rgb".into(), "active_depth".into()], dtype: "uint8".into() };
     let parameters = example_module(ExampleNet::CilSized, &cfg, 0, &model)?;
@@ -345,7 +361,16 @@ fn learned_loop(town: &Arc<Town>, cams: &[CameraMount], steps: usize, episodes: 
     let mut fps = std::collections::BTreeMap::new();
     for (jobs, threads) in [(1, 1), (2, 1), (1, 2), (2, 2)] {
         let opts = AgentOptions { torch_threads: threads, ..Default::default() };
-        let rc = runner::RunConfig::new(&suite, "corl2017", "new-town-weather", Some(&["straight".to_string()]), 1, &spec.to_string(), Some(episodes), None)?;
+        let rc = runner::RunConfig::new(
+            &suite,
+            "corl2017",
+            "new-town-weather",
+            Some(&["straight".to_string()]),
+            1,
+            &spec.to_string(),
+            Some(episodes),
+            None,
+        )?;
         let out = dir.join(format!("run-j{jobs}-t{threads}"));
         let _ = std::fs::remove_dir_all(&out);
         let rd = runner::RunDir::open(&out, &rc)?;
@@ -374,13 +399,21 @@ fn learned_loop(town: &Arc<Town>, cams: &[CameraMount], steps: usize, episodes: 
         active += t.elapsed().as_secs_f64();
         let cam = crate::sensors::rig::CameraImages { camera: "center".into(), images, active_depth: ad };
         let m = w.measurements();
-        let obs = crate::agents::Observation { measurements: &m, command: crate::plan::Command::FollowLane, cameras: std::slice::from_ref(&cam), privileged: None };
+        let obs = crate::agents::Observation {
+            measurements: &m,
+            command: crate::plan::Command::FollowLane,
+            cameras: std::slice::from_ref(&cam),
+            privileged: None,
+        };
         let t = Instant::now();
         let _ = agent.act(&obs);
         infer += t.elapsed().as_secs_f64();
     }
     let ms = |x: f64| 1000.0 * x / n as f64;
-    let split = [("physics", ms(physics)), ("render_rgbd", ms(render)), ("active_depth", ms(active)), ("inference", ms(infer))].into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+    let split = [("physics", ms(physics)), ("render_rgbd", ms(render)), ("active_depth", ms(active)), ("inference", ms(infer))]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
     let _ = std::fs::remove_dir_all(&dir);
     Ok(Learned { fps, split, parameters })
 }
@@ -392,13 +425,19 @@ impl PerfReport {
         s.push_str(&format!("machine                          {}\n", self.machine));
         s.push_str(&format!("town / steps                     {} / {}\n", self.town, self.steps));
         s.push_str(&format!("physics only                     {:8.0} control steps/s (10 physics steps each)\n", self.physics_steps_per_s));
-        s.push_str(&format!("centre RGB+depth 200x88          {:8.1} frames/s (physics included; clear noon, shadows on)\n", self.center_rgbd_200x88_fps));
+        s.push_str(&format!(
+            "centre RGB+depth 200x88          {:8.1} frames/s (physics included; clear noon, shadows on)\n",
+            self.center_rgbd_200x88_fps
+        ));
         s.push_str(&format!("  the same without shadows       {:8.1} frames/s\n", self.center_rgbd_200x88_no_shadows_fps));
         s.push_str(&format!("  the same in heavy rain         {:8.1} frames/s\n", self.center_rgbd_200x88_heavy_rain_fps));
         s.push_str(&format!("3 cameras RGB+depth 200x88       {:8.1} frames/s\n", self.three_cams_rgbd_200x88_fps));
         s.push_str(&format!("3 cameras RGB+depth+seg 200x88   {:8.1} frames/s\n", self.three_cams_all_200x88_fps));
         s.push_str(&format!("centre RGB+depth 800x600         {:8.1} frames/s\n", self.center_rgbd_800x600_fps));
-        s.push_str(&format!("learned closed loop, 1 job       {:8.1} frames/s (bench run, CIL-sized EF TorchScript, {} parameters)\n", self.learned_closed_loop_fps_1_job, self.cil_sized_parameters));
+        s.push_str(&format!(
+            "learned closed loop, 1 job       {:8.1} frames/s (bench run, CIL-sized EF TorchScript, {} parameters)\n",
+            self.learned_closed_loop_fps_1_job, self.cil_sized_parameters
+        ));
         s.push_str(&format!("learned closed loop, 2 jobs      {:8.1} frames/s\n", self.learned_closed_loop_fps_2_jobs));
         for (k, v) in &self.torch_threads_fps {
             s.push_str(&format!("  {k:30} {v:8.1} frames/s\n"));
@@ -408,9 +447,15 @@ impl PerfReport {
         s.push('\n');
         s.push_str(&format!("CIL training, batch 120, {} torch threads ({}):\n", self.learn_threads, self.train_data));
         for (k, t) in &self.training {
-            s.push_str(&format!("  {k:4} {:8.1} samples/s (loader alone {:8.1} samples/s), batch-1 inference {:6.2} ms\n", t.samples_per_s, t.loader_samples_per_s, self.inference_ms[k]));
+            s.push_str(&format!(
+                "  {k:4} {:8.1} samples/s (loader alone {:8.1} samples/s), batch-1 inference {:6.2} ms\n",
+                t.samples_per_s, t.loader_samples_per_s, self.inference_ms[k]
+            ));
         }
-        s.push_str(&format!("depth estimator ({} parameters): training {:.1} samples/s at batch 32, batch-1 inference {:.2} ms\n", self.depth_parameters, self.depth_train_samples_per_s, self.depth_infer_ms));
+        s.push_str(&format!(
+            "depth estimator ({} parameters): training {:.1} samples/s at batch 32, batch-1 inference {:.2} ms\n",
+            self.depth_parameters, self.depth_train_samples_per_s, self.depth_infer_ms
+        ));
         s
     }
 }
@@ -435,8 +480,14 @@ mod tests {
     fn a_machine_with_pinned_kernels_is_another_kind_than_its_cpu() {
         let arch = std::env::consts::ARCH;
         assert_eq!(describe("AMD EPYC", Some("AVX-512"), &[], 2), format!("AMD EPYC (AVX-512), 2 cores available, {arch}"));
-        assert_eq!(describe("AMD EPYC", Some("AVX-512"), &[("ONEDNN_MAX_CPU_ISA", "AVX2".into()), ("MKL_CBWR", "AVX2".into())], 2), format!("AMD EPYC (AVX-512; ONEDNN_MAX_CPU_ISA=AVX2; MKL_CBWR=AVX2), 2 cores available, {arch}"));
+        assert_eq!(
+            describe("AMD EPYC", Some("AVX-512"), &[("ONEDNN_MAX_CPU_ISA", "AVX2".into()), ("MKL_CBWR", "AVX2".into())], 2),
+            format!("AMD EPYC (AVX-512; ONEDNN_MAX_CPU_ISA=AVX2; MKL_CBWR=AVX2), 2 cores available, {arch}")
+        );
         assert_eq!(describe("Some CPU", None, &[], 16), format!("Some CPU, 16 cores available, {arch}"));
-        assert_eq!(describe("Some CPU", None, &[("MKL_CBWR", "COMPATIBLE".into())], 1), format!("Some CPU (MKL_CBWR=COMPATIBLE), 1 cores available, {arch}"));
+        assert_eq!(
+            describe("Some CPU", None, &[("MKL_CBWR", "COMPATIBLE".into())], 1),
+            format!("Some CPU (MKL_CBWR=COMPATIBLE), 1 cores available, {arch}")
+        );
     }
 }

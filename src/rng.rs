@@ -39,9 +39,24 @@ mod tests {
 
     #[test]
     fn streams_are_reproducible_and_distinct() {
-        let a: Vec<f64> = (0..4).map({ let mut r = Rng::new(7, 1); move |_| r.unit() }).collect();
-        let b: Vec<f64> = (0..4).map({ let mut r = Rng::new(7, 1); move |_| r.unit() }).collect();
-        let c: Vec<f64> = (0..4).map({ let mut r = Rng::new(7, 2); move |_| r.unit() }).collect();
+        let a: Vec<f64> = (0..4)
+            .map({
+                let mut r = Rng::new(7, 1);
+                move |_| r.unit()
+            })
+            .collect();
+        let b: Vec<f64> = (0..4)
+            .map({
+                let mut r = Rng::new(7, 1);
+                move |_| r.unit()
+            })
+            .collect();
+        let c: Vec<f64> = (0..4)
+            .map({
+                let mut r = Rng::new(7, 2);
+                move |_| r.unit()
+            })
+            .collect();
         assert_eq!(a, b);
         assert_ne!(a, c);
         assert!(a.iter().all(|x| (0.0..1.0).contains(x)));

@@ -64,7 +64,19 @@ fn jobs_1_and_2_give_identical_results_and_the_golden_check_passes() {
     let (a, b) = (tmp("jobs1"), tmp("jobs2"));
     let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/regression.json");
     ok(&bench(&["run", "--condition", "all", "--episodes-limit", "1", "--jobs", "1", "--out", a.to_str().unwrap()]));
-    let out = bench(&["run", "--condition", "all", "--episodes-limit", "1", "--jobs", "2", "--out", b.to_str().unwrap(), "--check", golden.to_str().unwrap()]);
+    let out = bench(&[
+        "run",
+        "--condition",
+        "all",
+        "--episodes-limit",
+        "1",
+        "--jobs",
+        "2",
+        "--out",
+        b.to_str().unwrap(),
+        "--check",
+        golden.to_str().unwrap(),
+    ]);
     ok(&out);
     assert!(String::from_utf8_lossy(&out.stdout).contains("every metric matches"));
     let (ra, rb) = (results(&a), results(&b));
@@ -97,7 +109,17 @@ fn the_golden_check_fails_and_names_what_moved() {
     std::fs::create_dir_all(&d).unwrap();
     let moved = d.join("golden.json");
     std::fs::write(&moved, serde_json::to_string(&g).unwrap()).unwrap();
-    let out = bench(&["run", "--condition", "training", "--episodes-limit", "1", "--out", d.join("run").to_str().unwrap(), "--check", moved.to_str().unwrap()]);
+    let out = bench(&[
+        "run",
+        "--condition",
+        "training",
+        "--episodes-limit",
+        "1",
+        "--out",
+        d.join("run").to_str().unwrap(),
+        "--check",
+        moved.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("training/straight/km_driven") && err.contains("successes") && err.contains("metric(s) differ"), "{err}");
@@ -106,9 +128,26 @@ fn the_golden_check_fails_and_names_what_moved() {
 #[test]
 fn a_killed_run_resumes_to_the_same_results() {
     let (full, killed) = (tmp("full"), tmp("killed"));
-    let args = |d: &Path| vec!["run".to_string(), "--condition".into(), "new-town-weather".into(), "--episodes-limit".into(), "6".into(), "--jobs".into(), "2".into(), "--out".into(), d.to_str().unwrap().into()];
+    let args = |d: &Path| {
+        vec![
+            "run".to_string(),
+            "--condition".into(),
+            "new-town-weather".into(),
+            "--episodes-limit".into(),
+            "6".into(),
+            "--jobs".into(),
+            "2".into(),
+            "--out".into(),
+            d.to_str().unwrap().into(),
+        ]
+    };
     ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&full)).output().unwrap());
-    let mut child = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&killed)).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_bench"))
+        .args(args(&killed))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
     let log = killed.join("episodes.jsonl");
     let t0 = std::time::Instant::now();
     while std::fs::read_to_string(&log).map_or(0, |t| t.lines().count()) < 5 && t0.elapsed().as_secs() < 120 {
@@ -177,14 +216,23 @@ fn bad_run_input_is_one_clear_line() {
     let out = bench(&["run", "--condition", "training", "--episodes-limit", "1", "--tasks", "straight", "--out", ds]);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("holds a different run") && err.contains(r#"suite_version: "corl2017-mjdrive-0" here, "corl2017-mjdrive-2" asked"#), "{err}");
+    assert!(
+        err.contains("holds a different run") && err.contains(r#"suite_version: "corl2017-mjdrive-0" here, "corl2017-mjdrive-2" asked"#),
+        "{err}"
+    );
     assert_eq!(std::fs::read(d.join("episodes.jsonl")).unwrap(), before);
     // Other options: each differing field is named with both values, nothing else.
     std::fs::write(&manifest, text.replace("corl2017-mjdrive-0", "corl2017-mjdrive-2")).unwrap();
     let out = bench(&["run", "--condition", "training", "--episodes-limit", "2", "--tasks", "straight", "--repeats", "2", "--out", ds]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1));
-    assert!(err.contains("repeats: 1 here, 2 asked") && err.contains("episodes_limit: 1 here, 2 asked") && !err.contains("RunConfig") && err.trim().lines().count() == 1, "{err}");
+    assert!(
+        err.contains("repeats: 1 here, 2 asked")
+            && err.contains("episodes_limit: 1 here, 2 asked")
+            && !err.contains("RunConfig")
+            && err.trim().lines().count() == 1,
+        "{err}"
+    );
     // Shadows are on by default and recorded; a run with them off is another run.
     assert!(std::fs::read_to_string(&manifest).unwrap().contains("\"shadows\": true"));
     let out = bench(&["run", "--condition", "training", "--episodes-limit", "1", "--tasks", "straight", "--no-shadows", "--out", ds]);
@@ -208,14 +256,26 @@ fn every_scoring_value_is_fingerprinted() {
     for (name, from, to) in [
         ("radius", "success_radius = 2.0", "success_radius = 5.0"),
         ("budget", "budget_extra_s = 10.0", "budget_extra_s = 20.0"),
-        ("tasks", r#"tasks = ["straight", "one-turn", "navigation", "navigation-dynamic"]"#, r#"tasks = ["straight", "one-turn", "navigation"]"#),
+        (
+            "tasks",
+            r#"tasks = ["straight", "one-turn", "navigation", "navigation-dynamic"]"#,
+            r#"tasks = ["straight", "one-turn", "navigation"]"#,
+        ),
         ("weathers", "weathers = [4, 14]", "weathers = [4]"),
         ("traffic", "vehicles = 15", "vehicles = 10"),
     ] {
         let p = edited_suite(name, from, to);
         let err = Suite::resolve(p.to_str().unwrap()).unwrap_err().to_string();
         assert!(err.contains("scoring_hash") && err.contains("new suite version"), "{name}: {err}");
-        let out = bench(&["run", "--condition", "training", "--suite", p.to_str().unwrap(), "--out", tmp(&format!("{name}-run")).to_str().unwrap()]);
+        let out = bench(&[
+            "run",
+            "--condition",
+            "training",
+            "--suite",
+            p.to_str().unwrap(),
+            "--out",
+            tmp(&format!("{name}-run")).to_str().unwrap(),
+        ]);
         assert_eq!(out.status.code(), Some(1), "{name}");
     }
     // A comment is not a score.
@@ -229,7 +289,10 @@ fn a_suite_syntax_error_names_the_line_and_the_reason() {
     let out = bench(&["suite", "check", "--suite", p.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("suite.toml") && err.contains("line ") && err.contains("`budget_extra_s = 10.0.5`") && err.trim().lines().count() == 1, "{err}");
+    assert!(
+        err.contains("suite.toml") && err.contains("line ") && err.contains("`budget_extra_s = 10.0.5`") && err.trim().lines().count() == 1,
+        "{err}"
+    );
     assert!(!err.contains("TOML parse error"), "the parser's reason, not its heading: {err}");
 }
 

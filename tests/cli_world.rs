@@ -34,7 +34,10 @@ fn drive_rejects_bad_input_in_one_line() {
         assert!(err.contains(needle) && err.trim().lines().count() == 1, "{args:?}: {err}");
     }
     // Enumerated flags are checked by the parser, which names the value and the choices.
-    for (args, needle) in [(vec!["drive", "--town", "town1", "--traffic", "heavy"], "[possible values: none, dynamic]"), (vec!["drive", "--town", "town1", "--noise", "spiky"], "[possible values: none, lateral, longitudinal]")] {
+    for (args, needle) in [
+        (vec!["drive", "--town", "town1", "--traffic", "heavy"], "[possible values: none, dynamic]"),
+        (vec!["drive", "--town", "town1", "--noise", "spiky"], "[possible values: none, lateral, longitudinal]"),
+    ] {
         let out = bench(&args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
@@ -45,7 +48,23 @@ fn drive_rejects_bad_input_in_one_line() {
 #[test]
 fn drive_expert_records_an_episode_log_and_map() {
     let dir = std::env::temp_dir().join(format!("mjdrive-drive-{}", std::process::id()));
-    let out = bench(&["drive", "--town", "town2", "--weather", "1", "--route", "3", "--agent", "expert", "--traffic", "dynamic", "--record", dir.to_str().unwrap(), "--frames-every", "100"]);
+    let out = bench(&[
+        "drive",
+        "--town",
+        "town2",
+        "--weather",
+        "1",
+        "--route",
+        "3",
+        "--agent",
+        "expert",
+        "--traffic",
+        "dynamic",
+        "--record",
+        dir.to_str().unwrap(),
+        "--frames-every",
+        "100",
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("Success") && text.contains("15 cars, 50 pedestrians"), "{text}");

@@ -21,7 +21,11 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn h5_files(d: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().to_string()).filter(|n| n.ends_with(".h5")).collect();
+    let mut v: Vec<String> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .filter(|n| n.ends_with(".h5"))
+        .collect();
     v.sort();
     v
 }
@@ -37,7 +41,8 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
     assert!(s.bad_files.is_empty(), "{:?}", s.bad_files);
     assert!(s.frames >= 600 && s.files >= 9, "{s:?}");
     assert_eq!(s.rows, s.files * dataset::ROWS_PER_FILE);
-    let entries: Vec<serde_json::Value> = std::fs::read_to_string(a.join("episodes.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let entries: Vec<serde_json::Value> =
+        std::fs::read_to_string(a.join("episodes.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     let noise_of = |ep: u32| entries.iter().find(|e| e["episode"] == ep).unwrap()["noise"].as_str().unwrap().to_string();
     let (mut side_checked, mut noisy_rows) = (0, 0);
     for f in dataset::files(&a).unwrap() {
@@ -90,7 +95,10 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
     assert!(!first.is_empty());
     for (ep, (frame, speed, gas, brake)) in &first {
         assert_eq!(*frame as u64, mjdrive::dataset::collect::SETTLE_FRAMES, "episode {ep}");
-        assert!(speed.abs() < 0.1 && dataset::pulls_away(*speed, *gas, *brake), "episode {ep}: first frame at {speed} m/s, throttle {gas}, brake {brake}");
+        assert!(
+            speed.abs() < 0.1 && dataset::pulls_away(*speed, *gas, *brake),
+            "episode {ep}: first frame at {speed} m/s, throttle {gas}, brake {brake}"
+        );
     }
     assert!(s.pull_away >= first.len(), "{} pull-away frames", s.pull_away);
     assert!(noisy_rows > 0 && s.noise_share > 0.0, "the seed's first episode has lateral noise");
@@ -101,7 +109,10 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
     let b = tmp("b");
     let mut child = collect_cmd(&b).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     let t0 = std::time::Instant::now();
-    while std::fs::read_dir(&b).map_or(0, |d| d.filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with(".partial")).count()) < 3 && t0.elapsed().as_secs() < 120 {
+    while std::fs::read_dir(&b).map_or(0, |d| d.filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with(".partial")).count())
+        < 3
+        && t0.elapsed().as_secs() < 120
+    {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     child.kill().unwrap();
@@ -137,10 +148,16 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
     assert_eq!(bands.iter().map(|b| b["frames"].as_u64().unwrap()).sum::<u64>() as usize, s.frames, "{bands:?}");
     assert!(bands[1..].iter().all(|b| b["waiting"] == 0), "{bands:?}");
     let sheet = a.join("sheet.png");
-    let v = Command::new(env!("CARGO_BIN_EXE_bench")).args(["dataset", "view", a.to_str().unwrap(), "--index", "300", "-o", sheet.to_str().unwrap()]).output().unwrap();
+    let v = Command::new(env!("CARGO_BIN_EXE_bench"))
+        .args(["dataset", "view", a.to_str().unwrap(), "--index", "300", "-o", sheet.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
     assert!(image::open(&sheet).unwrap().width() >= 600);
-    let other = Command::new(env!("CARGO_BIN_EXE_bench")).args(["collect", "--town", "town2", "--hours", "0.1", "--seed", "3", "--out", a.to_str().unwrap()]).output().unwrap();
+    let other = Command::new(env!("CARGO_BIN_EXE_bench"))
+        .args(["collect", "--town", "town2", "--hours", "0.1", "--seed", "3", "--out", a.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert_eq!(other.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&other.stderr).contains("holds another collection"));
 
@@ -156,7 +173,10 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
     assert_eq!(s2.files, s.files - 1);
     let stats = |args: &[&str]| Command::new(env!("CARGO_BIN_EXE_bench")).arg("dataset").arg("stats").args(args).output().unwrap();
     let lenient = stats(&[a.to_str().unwrap()]);
-    assert!(lenient.status.success() && String::from_utf8_lossy(&lenient.stdout).contains("BAD FILE"), "damaged files are listed, the rest counted");
+    assert!(
+        lenient.status.success() && String::from_utf8_lossy(&lenient.stdout).contains("BAD FILE"),
+        "damaged files are listed, the rest counted"
+    );
     let strict = stats(&[a.to_str().unwrap(), "--strict"]);
     assert_eq!(strict.status.code(), Some(1), "--strict fails on a damaged file");
     assert!(String::from_utf8_lossy(&strict.stderr).contains("2 damaged data file(s)"), "{}", String::from_utf8_lossy(&strict.stderr));
@@ -178,7 +198,25 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
 fn a_collection_without_shadows_says_so_and_is_not_resumed_with_them() {
     let d = tmp("no-shadows");
     let args = |extra: &[&str]| -> Vec<String> {
-        ["collect", "--town", "town1", "--hours", "0.003", "--seed", "209", "--vehicles", "0", "--pedestrians", "0", "--out", d.to_str().unwrap()].iter().chain(extra).map(|s| s.to_string()).collect()
+        [
+            "collect",
+            "--town",
+            "town1",
+            "--hours",
+            "0.003",
+            "--seed",
+            "209",
+            "--vehicles",
+            "0",
+            "--pedestrians",
+            "0",
+            "--out",
+            d.to_str().unwrap(),
+        ]
+        .iter()
+        .chain(extra)
+        .map(|s| s.to_string())
+        .collect()
     };
     let out = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&["--no-shadows"])).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

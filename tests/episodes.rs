@@ -5,10 +5,10 @@ mod common;
 
 use mjdrive::actors::TrafficCounts;
 use mjdrive::agents::{Agent, AgentError, Observation};
-use mjdrive::sensors::rig::Rig;
-use mjdrive::episode::{self, Ending, EpisodeSpec, FrameRecord};
 use mjdrive::episode::metrics::{EventCounts, EventKind, kind_events};
+use mjdrive::episode::{self, Ending, EpisodeSpec, FrameRecord};
 use mjdrive::plan::Command;
+use mjdrive::sensors::rig::Rig;
 use mjdrive::town::Town;
 use mjdrive::town::geom::v2;
 use mjdrive::world::{Control, Pose2, Weather, World};
@@ -31,14 +31,19 @@ fn drive_into(w: &mut World, kmh: f64, frames: usize) -> Vec<FrameRecord> {
             break;
         }
         let err = kmh / 3.6 - m.forward_speed;
-        let c = if hit { Control { steer: 0.0, throttle: 0.0, brake: 1.0 } } else { Control { steer: 0.0, throttle: (0.5 * err + 0.15).clamp(0.0, 1.0) as f32, brake: 0.0 } };
+        let c = if hit {
+            Control { steer: 0.0, throttle: 0.0, brake: 1.0 }
+        } else {
+            Control { steer: 0.0, throttle: (0.5 * err + 0.15).clamp(0.0, 1.0) as f32, brake: 0.0 }
+        };
         w.step(c).unwrap();
     }
     log
 }
 
 fn speed_at_first_contact(log: &[FrameRecord]) -> f64 {
-    let i = log.iter().position(|f| f.collision_vehicles + f.collision_pedestrians + f.collision_other > 0.0).expect("a collision happened");
+    let i =
+        log.iter().position(|f| f.collision_vehicles + f.collision_pedestrians + f.collision_other > 0.0).expect("a collision happened");
     log[i - 1].speed * 3.6
 }
 
@@ -93,7 +98,14 @@ fn running_into_a_parked_car_is_one_vehicle_collision() {
 fn driving_into_a_building_is_a_collision_with_other_and_a_sidewalk_event() {
     let mut w = track(TrafficCounts::NONE);
     // A building south of the southern road, and the car north of it, facing it.
-    let b = w.town.props.buildings.iter().find(|b| b.centre.y < -8.0 && b.centre.y > -30.0 && b.centre.x > 200.0 && b.centre.x < 1400.0).expect("a building by the south road").clone();
+    let b = w
+        .town
+        .props
+        .buildings
+        .iter()
+        .find(|b| b.centre.y < -8.0 && b.centre.y > -30.0 && b.centre.x > 200.0 && b.centre.x < 1400.0)
+        .expect("a building by the south road")
+        .clone();
     // From the far lane, so the car has a run-up to the kerb.
     w.reset(Pose2 { x: b.centre.x, y: 1.75, yaw: -std::f64::consts::FRAC_PI_2 });
     let log = drive_into(&mut w, 20.0, 300);
@@ -157,13 +169,38 @@ fn the_expert_meets_its_bar_on_seeded_routes_with_full_traffic() {
         let t = Arc::new(Town::resolve(name).unwrap());
         let traffic = TrafficCounts { vehicles: if name == "town2" { 15 } else { 20 }, pedestrians: 50 };
         let ids: Vec<u64> = routes.collect();
-        let eps = mjdrive::bench::bar::run(t.clone(), Weather::by_id(1).unwrap(), traffic, mjdrive::agents::noise::NoiseKind::None, &ids, 2, &|_| {}).unwrap();
+        let eps = mjdrive::bench::bar::run(
+            t.clone(),
+            Weather::by_id(1).unwrap(),
+            traffic,
+            mjdrive::agents::noise::NoiseKind::None,
+            &ids,
+            2,
+            &|_| {},
+        )
+        .unwrap();
         for e in &eps {
-            assert!(e.clean(), "{name} route {}: {:?}, events {:?}, caused collisions {}", e.route, e.result.ending, e.events, e.caused_collisions);
+            assert!(
+                e.clean(),
+                "{name} route {}: {:?}, events {:?}, caused collisions {}",
+                e.route,
+                e.result.ending,
+                e.events,
+                e.caused_collisions
+            );
             assert_eq!(e.result.placed, traffic);
         }
         // One worker gives the same episodes as two.
-        let one = mjdrive::bench::bar::run(t, Weather::by_id(1).unwrap(), traffic, mjdrive::agents::noise::NoiseKind::None, &ids[..2], 1, &|_| {}).unwrap();
+        let one = mjdrive::bench::bar::run(
+            t,
+            Weather::by_id(1).unwrap(),
+            traffic,
+            mjdrive::agents::noise::NoiseKind::None,
+            &ids[..2],
+            1,
+            &|_| {},
+        )
+        .unwrap();
         for (a, b) in one.iter().zip(&eps) {
             assert_eq!(a.result.log, b.result.log, "{name} route {}", a.route);
         }
@@ -180,10 +217,24 @@ fn the_experts_labels_do_not_alternate_throttle_and_brake() {
     let t = Arc::new(Town::resolve("town2").unwrap());
     let traffic = TrafficCounts { vehicles: 15, pedestrians: 50 };
     let ids: Vec<u64> = (0..8).collect();
-    let eps = mjdrive::bench::bar::run(t, Weather::by_id(1).unwrap(), traffic, mjdrive::agents::noise::NoiseKind::None, &ids, 2, &|_| {}).unwrap();
+    let eps = mjdrive::bench::bar::run(t, Weather::by_id(1).unwrap(), traffic, mjdrive::agents::noise::NoiseKind::None, &ids, 2, &|_| {})
+        .unwrap();
     let (mut frames, mut switches) = (0usize, 0usize);
     for e in &eps {
-        let kind: Vec<u8> = e.result.log.iter().map(|r| if r.brake > 0.0 { b'b' } else if r.throttle > 0.0 { b't' } else { b'0' }).collect();
+        let kind: Vec<u8> = e
+            .result
+            .log
+            .iter()
+            .map(|r| {
+                if r.brake > 0.0 {
+                    b'b'
+                } else if r.throttle > 0.0 {
+                    b't'
+                } else {
+                    b'0'
+                }
+            })
+            .collect();
         frames += kind.len();
         switches += kind.windows(2).filter(|w| w[0] != w[1] && w[0] != b'0' && w[1] != b'0').count();
     }

@@ -35,7 +35,11 @@ fn fails_with(out: &std::process::Output, parts: &[&str]) {
 /// episode per set, benchmarked on one straight episode of the short-budget suite.
 fn tiny(d: &Path, iters: u64) -> PathBuf {
     let suite = short_suite(d);
-    std::fs::write(d.join("depth.toml"), "lr = 1e-3\nlr_halve_every = 1000\nbatch = 4\niters = 6\nvalidate_every = 6\ncheckpoint_every = 3\nvalidation_rows = 4\nseed = 1\n").unwrap();
+    std::fs::write(
+        d.join("depth.toml"),
+        "lr = 1e-3\nlr_halve_every = 1000\nbatch = 4\niters = 6\nvalidate_every = 6\ncheckpoint_every = 3\nvalidation_rows = 4\nseed = 1\n",
+    )
+    .unwrap();
     std::fs::write(
         d.join("train.toml"),
         format!("lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = {iters}\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 5\ncheckpoint_every = 5\nvalidation_rows = 8\nseed = 2\nskip_waiting = true\n\n[driving]\nsuite = \"{s}\"\ntask = \"straight\"\nepisodes = 1\n", s = suite.display()),
@@ -107,10 +111,14 @@ models = ["ef"]
 }
 
 fn status(cfg: &Path, out: &Path) -> Vec<(String, String)> {
-    ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--status"])).lines().filter(|l| !l.contains(": restored from ")).map(|l| {
-        let f: Vec<&str> = l.split_whitespace().collect();
-        (f[0].to_string(), f[1].to_string())
-    }).collect()
+    ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--status"]))
+        .lines()
+        .filter(|l| !l.contains(": restored from "))
+        .map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            (f[0].to_string(), f[1].to_string())
+        })
+        .collect()
 }
 
 #[test]
@@ -122,17 +130,39 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     // Each model's headline benchmark right after its training; the depth estimator
     // right before the first estimated-depth model; further conditions and repeats last.
     let names: Vec<String> = status(&cfg, &out).into_iter().map(|s| s.0).collect();
-    assert_eq!(names, ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "depth", "train/est-d/run0", "bench/est-d/new-town-weather/r0", "bench/ef/training/r0", "bench/ef/training/r1", "bench/ef+avoid-stopping/training/r1", "bench/expert/training/r0/straight", "bench/expert/training/r0/one-turn"]);
+    assert_eq!(
+        names,
+        [
+            "collect",
+            "bench/expert/new-town-weather/r0",
+            "train/ef/run0",
+            "bench/ef/new-town-weather/r0",
+            "depth",
+            "train/est-d/run0",
+            "bench/est-d/new-town-weather/r0",
+            "bench/ef/training/r0",
+            "bench/ef/training/r1",
+            "bench/ef+avoid-stopping/training/r1",
+            "bench/expert/training/r0/straight",
+            "bench/expert/training/r0/one-turn"
+        ]
+    );
     assert!(status(&cfg, &out).iter().all(|s| s.1 == "pending"));
 
     // A stage whose input is not done is refused, not run on nothing.
-    fails_with(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--only", "train/ef"]), &["stage train/ef/run0", "needs stage collect first"]);
+    fails_with(
+        &bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--only", "train/ef"]),
+        &["stage train/ef/run0", "needs stage collect first"],
+    );
 
     // Two stages, then the rest.
     let first = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--stages", "2"]));
     assert!(first.contains("2 stage(s) done now"), "{first}");
     let st = status(&cfg, &out);
-    assert_eq!(st.iter().filter(|s| s.1 == "done").map(|s| s.0.as_str()).collect::<Vec<_>>(), ["collect", "bench/expert/new-town-weather/r0"]);
+    assert_eq!(
+        st.iter().filter(|s| s.1 == "done").map(|s| s.0.as_str()).collect::<Vec<_>>(),
+        ["collect", "bench/expert/new-town-weather/r0"]
+    );
     let report = std::fs::read_to_string(d.join("report/README.md")).unwrap();
     assert!(report.contains("PARTIAL: 2 of 12 stages are done"), "{report}");
     ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]));
@@ -140,7 +170,8 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
 
     // What each stage made: V_P-selected models, run folders driven by the selected
     // checkpoint, repeats as folders of their own, the depth estimator feeding est-d.
-    let best: mjdrive::learn::train::Best = serde_json::from_str(&std::fs::read_to_string(out.join("train/ef/run0/best.json")).unwrap()).unwrap();
+    let best: mjdrive::learn::train::Best =
+        serde_json::from_str(&std::fs::read_to_string(out.join("train/ef/run0/best.json")).unwrap()).unwrap();
     assert!([5, 10].contains(&best.iteration));
     let res = mjdrive::bench::report::load(&out.join("bench/ef/new-town-weather/r0")).unwrap();
     assert_eq!(res.config.agent, format!("cil:{}", out.join("train/ef/run0").display()));
@@ -156,7 +187,10 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     assert_eq!(restart.config.agent, format!("cil:{}+avoid-stopping", out.join("train/ef/run0").display()));
     assert_eq!(restart.agent.models, res.agent.models);
     let restart_recs = mjdrive::bench::runner::read_records(&out.join("bench/ef+avoid-stopping/training/r1/episodes.jsonl")).unwrap();
-    assert_eq!(restart_recs.iter().map(|r| (r.id.clone(), r.seed)).collect::<Vec<_>>(), recs.iter().map(|r| (r.id.clone(), r.seed)).collect::<Vec<_>>());
+    assert_eq!(
+        restart_recs.iter().map(|r| (r.id.clone(), r.seed)).collect::<Vec<_>>(),
+        recs.iter().map(|r| (r.id.clone(), r.seed)).collect::<Vec<_>>()
+    );
     let est: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("train/est-d/run0/model.json")).unwrap()).unwrap();
     assert!(est["depth_model"]["source"].to_string().contains("depth"), "{est}");
     let expert = mjdrive::bench::report::load(&out.join("bench/expert/new-town-weather/r0")).unwrap();
@@ -167,11 +201,49 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     // The report: tables next to the paper's numbers, provenance copied, plots.
     let rd = d.join("report");
     let report = std::fs::read_to_string(rd.join("README.md")).unwrap();
-    for part in ["## Table II", "## Table III", "## Table IV", "## Table V", "### new-town-weather", "### training", "| EF | 1 |", "(paper 97.3 ± 2.3)", "| Expert | 1 | ", "## The released agent's restart rule", "| EF | training | protocol | r1 |", "| EF | training | + avoid_stopping | r1 |", "| all tasks | difference (two s.e.) |", "### Success per weather", " of 1) |", "1 episode per task and repeat: one run", "## Discussion", "**From training to new-town-weather**", "| model | ours, training | ours, new-town-weather |", "## Provenance", "(`skip_waiting`)", "stall (time out under 10% of the route) in ", "of their 2 new-town-weather episodes."] {
+    for part in [
+        "## Table II",
+        "## Table III",
+        "## Table IV",
+        "## Table V",
+        "### new-town-weather",
+        "### training",
+        "| EF | 1 |",
+        "(paper 97.3 ± 2.3)",
+        "| Expert | 1 | ",
+        "## The released agent's restart rule",
+        "| EF | training | protocol | r1 |",
+        "| EF | training | + avoid_stopping | r1 |",
+        "| all tasks | difference (two s.e.) |",
+        "### Success per weather",
+        " of 1) |",
+        "1 episode per task and repeat: one run",
+        "## Discussion",
+        "**From training to new-town-weather**",
+        "| model | ours, training | ours, new-town-weather |",
+        "## Provenance",
+        "(`skip_waiting`)",
+        "stall (time out under 10% of the route) in ",
+        "of their 2 new-town-weather episodes.",
+    ] {
         assert!(report.contains(part), "no '{part}' in\n{report}");
     }
     assert!(!report.contains("PARTIAL"), "{report}");
-    for f in ["experiment.toml", "stages.csv", "bench/ef/new-town-weather/r0/results.json", "bench/ef/training/r1/results.json", "bench/ef+avoid-stopping/training/r1/results.json", "train/ef/run0/validation.csv", "train/ef/run0/log.csv", "train/est-d/run0/stage.json", "data/collect.json", "success-new-town-weather.png", "curves-loss.png", "curves-vp.png", "trajectories/ef.png"] {
+    for f in [
+        "experiment.toml",
+        "stages.csv",
+        "bench/ef/new-town-weather/r0/results.json",
+        "bench/ef/training/r1/results.json",
+        "bench/ef+avoid-stopping/training/r1/results.json",
+        "train/ef/run0/validation.csv",
+        "train/ef/run0/log.csv",
+        "train/est-d/run0/stage.json",
+        "data/collect.json",
+        "success-new-town-weather.png",
+        "curves-loss.png",
+        "curves-vp.png",
+        "trajectories/ef.png",
+    ] {
         assert!(rd.join(f).exists(), "report lacks {f}");
     }
     let copied = mjdrive::bench::report::load(&rd.join("bench/ef/new-town-weather/r0")).unwrap();
@@ -197,7 +269,21 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     let half = std::fs::metadata(rd.join("models/ef/best.ot")).unwrap().len();
     assert!(half * 10 < full * 6, "{half} bytes in half precision, {full} in float32");
     let suite = d.join("short.toml");
-    ok(&bench(&["run", "--suite", suite.to_str().unwrap(), "--condition", "new-town-weather", "--tasks", "straight", "--episodes-limit", "1", "--agent", &format!("cil:{}", rd.join("models/ef").display()), "--out", d.join("kept").to_str().unwrap()]));
+    ok(&bench(&[
+        "run",
+        "--suite",
+        suite.to_str().unwrap(),
+        "--condition",
+        "new-town-weather",
+        "--tasks",
+        "straight",
+        "--episodes-limit",
+        "1",
+        "--agent",
+        &format!("cil:{}", rd.join("models/ef").display()),
+        "--out",
+        d.join("kept").to_str().unwrap(),
+    ]));
 
     // Everything done: a re-run does nothing.
     let again = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]));
@@ -230,7 +316,10 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     std::fs::write(&sj, serde_json::to_string_pretty(&rec).unwrap()).unwrap();
     ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--report"]));
     let two = std::fs::read_to_string(rd.join("README.md")).unwrap();
-    assert!(two.contains("| stage | state | wall time | hash | machine |") && two.contains("2 = Another CPU, 2 cores available, x86_64"), "{two}");
+    assert!(
+        two.contains("| stage | state | wall time | hash | machine |") && two.contains("2 = Another CPU, 2 cores available, x86_64"),
+        "{two}"
+    );
     let row = two.lines().find(|l| l.starts_with("| `bench/ef/training/r1`")).unwrap();
     assert!(row.ends_with(" 2 |"), "{row}");
 
@@ -247,13 +336,20 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     assert!(back.contains("train/ef/run0: restored") && !out.join("train/ef/run0/best.ot").exists(), "{back}");
     assert!(status(&cfg, &out).iter().all(|s| s.1 == "done"));
     let unkept = std::fs::read_to_string(rd.join("README.md")).unwrap();
-    assert!(unkept.contains("- EF: not kept (over the 0.001 MB limit in half precision); ") && unkept.contains("driving it again means training it again"), "{unkept}");
+    assert!(
+        unkept.contains("- EF: not kept (over the 0.001 MB limit in half precision); ")
+            && unkept.contains("driving it again means training it again"),
+        "{unkept}"
+    );
     std::fs::write(&cfg, text).unwrap();
 
     // More iterations change the training stages' keys and every stage after them: the
     // first one is refused by name, with the field.
     tiny(&d, 15);
-    fails_with(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]), &["stage train/ef/run0", "config.iters", "move the folder away"]);
+    fails_with(
+        &bench(&["experiment", cfg.to_str().unwrap(), "--out", o]),
+        &["stage train/ef/run0", "config.iters", "move the folder away"],
+    );
 }
 
 /// A stage's `stage.wall` found under the experiment's folder: the stage's name, the
@@ -330,12 +426,18 @@ fn bad_experiment_configs_are_one_line_errors_naming_the_file_and_field() {
         (text.replace("condition = \"training\"", "condition = \"moon\""), "benchmark[1].condition"),
         (text.replace("models = [\"ef\"]\ntasks", "models = [\"lf\"]\ntasks"), "benchmark[1].models: 'lf'"),
         (text.replace("hours = 0.003", "hours = -1.0"), "data.hours"),
-        (text.replace("tasks = [\"straight\"]\nepisodes_limit = 1\nrepeats", "tasks = [\"flying\"]\nepisodes_limit = 1\nrepeats"), "benchmark[1]"),
+        (
+            text.replace("tasks = [\"straight\"]\nepisodes_limit = 1\nrepeats", "tasks = [\"flying\"]\nepisodes_limit = 1\nrepeats"),
+            "benchmark[1]",
+        ),
     ];
     for (i, (t, field)) in cases.iter().enumerate() {
         let p = d.join(format!("bad{i}.toml"));
         std::fs::write(&p, t).unwrap();
-        fails_with(&bench(&["experiment", p.to_str().unwrap(), "--out", d.join("x").to_str().unwrap(), "--status"]), &[p.to_str().unwrap(), field]);
+        fails_with(
+            &bench(&["experiment", p.to_str().unwrap(), "--out", d.join("x").to_str().unwrap(), "--status"]),
+            &[p.to_str().unwrap(), field],
+        );
     }
     // Estimated depth without a [depth] table.
     let p = d.join("nodepth.toml");
@@ -344,7 +446,10 @@ fn bad_experiment_configs_are_one_line_errors_naming_the_file_and_field() {
     let b = t.find("[train]").unwrap();
     t.replace_range(a..b, "");
     std::fs::write(&p, t).unwrap();
-    fails_with(&bench(&["experiment", p.to_str().unwrap(), "--out", d.join("x").to_str().unwrap(), "--status"]), &["train.models", "'est-d' needs a depth estimator"]);
+    fails_with(
+        &bench(&["experiment", p.to_str().unwrap(), "--out", d.join("x").to_str().unwrap(), "--status"]),
+        &["train.models", "'est-d' needs a depth estimator"],
+    );
 }
 
 #[test]
@@ -389,7 +494,10 @@ fn a_benchmark_stage_cut_off_with_its_machine_finishes_on_the_next_from_the_repo
     let a = rd.join("partial").join(stage);
     assert_eq!(std::fs::read_to_string(a.join("episodes.jsonl")).unwrap(), format!("{first}\n"));
     let carried: mjdrive::experiment::Carried = serde_json::from_str(&std::fs::read_to_string(a.join("carried.json")).unwrap()).unwrap();
-    assert_eq!((carried.wall_s, carried.episodes(), carried.parts[0].by.machine.as_str()), (40.0, 1, "Lost CPU, 2 cores available, x86_64"));
+    assert_eq!(
+        (carried.wall_s, carried.episodes(), carried.parts[0].by.machine.as_str()),
+        (40.0, 1, "Lost CPU, 2 cores available, x86_64")
+    );
     // The running command's half line is left as it is, for it to finish.
     assert_eq!(std::fs::read_to_string(sd.join("episodes.jsonl")).unwrap(), torn);
     assert!(std::fs::read_to_string(rd.join("README.md")).unwrap().contains(&format!("- `partial/<stage>/`")));
@@ -410,7 +518,10 @@ fn a_benchmark_stage_cut_off_with_its_machine_finishes_on_the_next_from_the_repo
     assert!(!rd.join("partial").exists(), "the finished stage's partial archive stays");
     assert!(rd.join(stage).join("carried.json").exists());
     let report = std::fs::read_to_string(rd.join("README.md")).unwrap();
-    assert!(report.contains(&format!("`{stage}` (1 episode by mjdrive `0123456` on Lost CPU, 2 cores available, x86_64 first)")), "{report}");
+    assert!(
+        report.contains(&format!("`{stage}` (1 episode by mjdrive `0123456` on Lost CPU, 2 cores available, x86_64 first)")),
+        "{report}"
+    );
     assert!(report.contains(&format!("; `{stage}` mixed CPU kinds, and a learned driver's episodes depend on the kind")), "{report}");
     assert!(!report.contains("`partial/<stage>/`"), "{report}");
 

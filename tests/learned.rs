@@ -159,7 +159,26 @@ fn a_torchscript_driver_runs_the_benchmark_with_images_deterministically() {
     let suite = short_suite(&d);
     let agent = format!("torchscript:{}", model.display());
     let args = |out: &Path, jobs: &str| -> Vec<String> {
-        ["run", "--suite", suite.to_str().unwrap(), "--condition", "new-town-weather", "--tasks", "straight,navigation-dynamic", "--episodes-limit", "2", "--jobs", jobs, "--agent", &agent, "--out", out.to_str().unwrap()].iter().map(|s| s.to_string()).collect()
+        [
+            "run",
+            "--suite",
+            suite.to_str().unwrap(),
+            "--condition",
+            "new-town-weather",
+            "--tasks",
+            "straight,navigation-dynamic",
+            "--episodes-limit",
+            "2",
+            "--jobs",
+            jobs,
+            "--agent",
+            &agent,
+            "--out",
+            out.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
     };
     let (a, b) = (d.join("a"), d.join("b"));
     ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&a, "1")).output().unwrap());
@@ -229,7 +248,19 @@ fn the_rust_module_and_its_torchscript_file_agree() {
 fn bad_torchscript_files_are_one_line_errors_naming_the_file() {
     let d = tmp("bad");
     let run = |agent: &str| {
-        let out = bench(&["run", "--condition", "new-town", "--episodes-limit", "1", "--tasks", "straight", "--agent", agent, "--out", d.join("run").to_str().unwrap()]);
+        let out = bench(&[
+            "run",
+            "--condition",
+            "new-town",
+            "--episodes-limit",
+            "1",
+            "--tasks",
+            "straight",
+            "--agent",
+            agent,
+            "--out",
+            d.join("run").to_str().unwrap(),
+        ]);
         assert_eq!(out.status.code(), Some(1), "{agent}");
         let err = String::from_utf8_lossy(&out.stderr).to_string();
         assert_eq!(err.trim().lines().count(), 1, "{err}");
@@ -250,7 +281,15 @@ fn bad_torchscript_files_are_one_line_errors_naming_the_file() {
     // The right format, the wrong signature: forward takes one tensor.
     let one = d.join("one_input.pt");
     let mut f = |x: &[tch::Tensor]| vec![x[0].to_kind(tch::Kind::Float).mean(tch::Kind::Float).view([1, 1]).repeat([1, 3])];
-    tch::CModule::create_by_tracing("OneInput", "forward", &[tch::Tensor::zeros([1, 3, 88, 200], (tch::Kind::Uint8, tch::Device::Cpu))], &mut f).unwrap().save(&one).unwrap();
+    tch::CModule::create_by_tracing(
+        "OneInput",
+        "forward",
+        &[tch::Tensor::zeros([1, 3, 88, 200], (tch::Kind::Uint8, tch::Device::Cpu))],
+        &mut f,
+    )
+    .unwrap()
+    .save(&one)
+    .unwrap();
     let e = run(&format!("torchscript:{}", one.display()));
     assert!(e.contains("one_input.pt") && e.contains("wrong signature"), "{e}");
     // A config asking for what no rig serves.
@@ -273,7 +312,11 @@ fn the_traffic_sees_every_ego_by_its_pose_and_speed_not_its_driver() {
     let t = Arc::new(Town::resolve("town1").unwrap());
     let net = &t.network;
     let lane = (0..net.lanes.len())
-        .find(|&l| !matches!(net.lanes[l].kind, mjdrive::town::network::LaneKind::Connector { .. }) && net.lanes[l].length > 60.0 && net.lanes[l].next.iter().any(|&c| mjdrive::actors::vehicles::junction_entry(net, c).is_some()))
+        .find(|&l| {
+            !matches!(net.lanes[l].kind, mjdrive::town::network::LaneKind::Connector { .. })
+                && net.lanes[l].length > 60.0
+                && net.lanes[l].next.iter().any(|&c| mjdrive::actors::vehicles::junction_entry(net, c).is_some())
+        })
         .expect("a road lane into a T-junction");
     let mut w = World::new(t.clone(), Weather::by_id(1).unwrap(), vec![]).unwrap();
     let start = mjdrive::plan::LanePos { lane, s: net.lanes[lane].length - 45.0 };
@@ -300,9 +343,26 @@ fn the_reference_driver_regression_slice_matches_its_golden_results() {
     let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/reference.json");
     let text = std::fs::read_to_string(&golden).unwrap();
     let g: mjdrive::bench::report::Results = serde_json::from_str(&text).unwrap();
-    assert!(g.results.iter().all(|r| r.success_rate > 0.0 && r.success_rate < 100.0), "the slice must be able to catch a change of success either way");
+    assert!(
+        g.results.iter().all(|r| r.success_rate > 0.0 && r.success_rate < 100.0),
+        "the slice must be able to catch a change of success either way"
+    );
     let d = tmp("reference");
-    let out = bench(&["run", "--condition", "new-town-weather", "--tasks", "one-turn,navigation,navigation-dynamic", "--episodes-limit", "4", "--agent", "reference", "--out", d.to_str().unwrap(), "--check", golden.to_str().unwrap()]);
+    let out = bench(&[
+        "run",
+        "--condition",
+        "new-town-weather",
+        "--tasks",
+        "one-turn,navigation,navigation-dynamic",
+        "--episodes-limit",
+        "4",
+        "--agent",
+        "reference",
+        "--out",
+        d.to_str().unwrap(),
+        "--check",
+        golden.to_str().unwrap(),
+    ]);
     ok(&out);
     assert!(String::from_utf8_lossy(&out.stdout).contains("every metric matches"));
 }
@@ -315,10 +375,32 @@ fn bench_train_killed_and_resumed_writes_the_same_log_as_an_uninterrupted_run() 
     learnable_dataset(&data, 11);
     let cfg = d.join("tiny.toml");
     std::fs::write(&cfg, "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 30\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 10\ncheckpoint_every = 5\nvalidation_rows = 8\nseed = 1\n").unwrap();
-    let args = |out: &Path| -> Vec<String> { ["train", "--model", "ef", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "1"].iter().map(|s| s.to_string()).collect() };
+    let args = |out: &Path| -> Vec<String> {
+        [
+            "train",
+            "--model",
+            "ef",
+            "--data",
+            data.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--threads",
+            "1",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
     let (whole, killed) = (d.join("whole"), d.join("killed"));
     ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&whole)).output().unwrap());
-    let mut child = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&killed)).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_bench"))
+        .args(args(&killed))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
     let state = killed.join("state.json");
     let t0 = std::time::Instant::now();
     while !std::fs::read_to_string(&state).is_ok_and(|s| s.contains("\"iter\":10")) && t0.elapsed().as_secs() < 120 {
@@ -330,11 +412,15 @@ fn bench_train_killed_and_resumed_writes_the_same_log_as_an_uninterrupted_run() 
     assert!(at_kill < 30, "killed before the end (checkpoint at {at_kill})");
     ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&killed)).output().unwrap());
     // Same rows but the samples/s column: the same curve, bit for bit.
-    let strip = |p: &Path| std::fs::read_to_string(p.join("log.csv")).unwrap().lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect::<Vec<_>>();
+    let strip = |p: &Path| {
+        std::fs::read_to_string(p.join("log.csv")).unwrap().lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect::<Vec<_>>()
+    };
     assert_eq!(strip(&whole), strip(&killed));
     assert_eq!(strip(&whole).len(), 31);
     // The same weights (the file's tensor order follows a hash map, so compare by name).
-    let load = |p: &Path| -> std::collections::BTreeMap<String, tch::Tensor> { tch::Tensor::load_multi(p.join("last.ot")).unwrap().into_iter().collect() };
+    let load = |p: &Path| -> std::collections::BTreeMap<String, tch::Tensor> {
+        tch::Tensor::load_multi(p.join("last.ot")).unwrap().into_iter().collect()
+    };
     let (a, b) = (load(&whole), load(&killed));
     assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
     for (k, t) in &a {
@@ -349,7 +435,21 @@ fn bench_train_killed_and_resumed_writes_the_same_log_as_an_uninterrupted_run() 
 }
 
 fn train_cfg(iters: u64) -> TrainConfig {
-    TrainConfig { lr: 2e-4, lr_halve_every: 1000, batch: 8, iters, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 5, checkpoint_every: 5, validation_rows: 8, seed: 3, skip_waiting: false, speed_dropout: mjdrive::learn::net::SPEED_DROPOUT, driving: None }
+    TrainConfig {
+        lr: 2e-4,
+        lr_halve_every: 1000,
+        batch: 8,
+        iters,
+        loss_weights: [0.5, 0.45, 0.05],
+        beta: 0.95,
+        validate_every: 5,
+        checkpoint_every: 5,
+        validation_rows: 8,
+        seed: 3,
+        skip_waiting: false,
+        speed_dropout: mjdrive::learn::net::SPEED_DROPOUT,
+        driving: None,
+    }
 }
 
 #[test]
@@ -376,7 +476,18 @@ fn training_lowers_the_loss_and_a_resumed_run_follows_the_same_curve() {
     let log = std::fs::read_to_string(d.join("resumed").join("log.csv")).unwrap();
     assert_eq!(log.lines().count(), 31, "a header and one row per iteration");
     // Another model in the same folder, a corrupt checkpoint: clear errors.
-    let e = train(&mjdrive::learn::net::Variant::parse("d").unwrap(), &data, &train_cfg(30), &d.join("whole"), tch::Device::Cpu, None, &mut |_| {}, None).unwrap_err().to_string();
+    let e = train(
+        &mjdrive::learn::net::Variant::parse("d").unwrap(),
+        &data,
+        &train_cfg(30),
+        &d.join("whole"),
+        tch::Device::Cpu,
+        None,
+        &mut |_| {},
+        None,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("holds another model") && e.contains("variant"), "{e}");
     let w = d.join("whole").join("last.ot");
     std::fs::write(&w, b"not a checkpoint").unwrap();
@@ -437,7 +548,21 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     let d = tmp("cil");
     let data = d.join("data");
     // Seed 209's first route is one of town 1's shortest (117 m): 134 frames, 2 files.
-    ok(&bench(&["collect", "--town", "town1", "--hours", "0.003", "--seed", "209", "--vehicles", "0", "--pedestrians", "0", "--out", data.to_str().unwrap()]));
+    ok(&bench(&[
+        "collect",
+        "--town",
+        "town1",
+        "--hours",
+        "0.003",
+        "--seed",
+        "209",
+        "--vehicles",
+        "0",
+        "--pedestrians",
+        "0",
+        "--out",
+        data.to_str().unwrap(),
+    ]));
     let suite = short_suite(&d);
     let cfg = d.join("tiny.toml");
     std::fs::write(
@@ -446,7 +571,21 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     )
     .unwrap();
     let model = d.join("ef");
-    let train = || bench(&["train", "--model", "ef", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap(), "--out", model.to_str().unwrap(), "--threads", "2"]);
+    let train = || {
+        bench(&[
+            "train",
+            "--model",
+            "ef",
+            "--data",
+            data.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            model.to_str().unwrap(),
+            "--threads",
+            "2",
+        ])
+    };
     ok(&train());
     // The loss falls on real images.
     let log = std::fs::read_to_string(model.join("log.csv")).unwrap();
@@ -472,7 +611,11 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     // Among checkpoints of equal V_P, the lowest validation loss (then the earliest).
     let vl = mjdrive::learn::train::validation_losses(&model);
     let tied: Vec<u64> = rows.iter().filter(|r| r.score.vp == top).map(|r| r.iter).collect();
-    assert_eq!(best.iteration, mjdrive::learn::train::best_row(&rows, &vl).unwrap().iter, "V_P ties {tied:?} with validation losses {vl:?}");
+    assert_eq!(
+        best.iteration,
+        mjdrive::learn::train::best_row(&rows, &vl).unwrap().iter,
+        "V_P ties {tied:?} with validation losses {vl:?}"
+    );
     assert_eq!(std::fs::read(model.join("best.ot")).unwrap(), std::fs::read(model.join(&best.checkpoint)).unwrap());
     // Running the command again trains and drives nothing more.
     let again = train();
@@ -489,7 +632,18 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     // Offline scoring: `bench cil-eval` gives the figures of the driver run frame by frame
     // on the recorded camera images (batch 1, through the closed loop's input path), and
     // its speed bands count what `dataset stats` counts.
-    let eval = bench(&["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap(), "--rows", "all", "--threads", "1", "--json"]);
+    let eval = bench(&[
+        "cil-eval",
+        "--model",
+        model.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--rows",
+        "all",
+        "--threads",
+        "1",
+        "--json",
+    ]);
     ok(&eval);
     let e: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
     let stats = bench(&["dataset", "stats", data.to_str().unwrap(), "--json"]);
@@ -497,16 +651,36 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     let s: serde_json::Value = serde_json::from_slice(&stats.stdout).unwrap();
     assert_eq!(e["frames"], s["frames"]);
     assert_eq!(e["checkpoint"].as_str().map(|c| c.ends_with("best.ot")), Some(true), "{}", e["checkpoint"]);
-    assert_eq!(e["per_branch"].as_array().unwrap().iter().map(|b| b["frames"].as_u64().unwrap()).sum::<u64>(), s["frames"].as_u64().unwrap());
+    assert_eq!(
+        e["per_branch"].as_array().unwrap().iter().map(|b| b["frames"].as_u64().unwrap()).sum::<u64>(),
+        s["frames"].as_u64().unwrap()
+    );
     // The speed input's health: both measurement layers and the controls at four speeds
     // for every command.
-    let layers: Vec<(String, u64, u64)> = e["speed_path"].as_array().unwrap().iter().map(|l| (l["layer"].as_str().unwrap().to_string(), l["live"].as_u64().unwrap(), l["units"].as_u64().unwrap())).collect();
+    let layers: Vec<(String, u64, u64)> = e["speed_path"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| (l["layer"].as_str().unwrap().to_string(), l["live"].as_u64().unwrap(), l["units"].as_u64().unwrap()))
+        .collect();
     assert_eq!(layers.iter().map(|l| (l.0.as_str(), l.2)).collect::<Vec<_>>(), [("measurements.fc0", 128), ("measurements.fc1", 128)]);
     assert!(layers.iter().all(|l| l.1 <= l.2));
     // Every fully connected ReLU layer's live units: towers, speed path, joint, branches.
-    let act: Vec<(String, u64, u64)> = e["unit_activity"].as_array().unwrap().iter().map(|l| (l["layer"].as_str().unwrap().to_string(), l["live"].as_u64().unwrap(), l["units"].as_u64().unwrap())).collect();
+    let act: Vec<(String, u64, u64)> = e["unit_activity"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| (l["layer"].as_str().unwrap().to_string(), l["live"].as_u64().unwrap(), l["units"].as_u64().unwrap()))
+        .collect();
     let names: Vec<&str> = act.iter().map(|l| l.0.as_str()).collect();
-    for (name, units) in [("perception0.fc1", 512), ("perception0.fc2", 512), ("measurements.fc1", 128), ("joint", 512), ("branch3.fc1", 256), ("speed_branch.fc0", 256)] {
+    for (name, units) in [
+        ("perception0.fc1", 512),
+        ("perception0.fc2", 512),
+        ("measurements.fc1", 128),
+        ("joint", 512),
+        ("branch3.fc1", 256),
+        ("speed_branch.fc0", 256),
+    ] {
         assert_eq!(act.iter().find(|l| l.0 == name).map(|l| l.2), Some(units), "{name} in {names:?}");
     }
     assert_eq!(act.len(), 2 + 2 + 1 + 4 * 2 + 2, "{names:?}");
@@ -516,7 +690,17 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     assert_eq!(resp["per_branch"].as_array().unwrap().iter().map(|b| b[1].as_array().unwrap().len()).collect::<Vec<_>>(), [4, 4, 4, 4]);
     // The committed D of the CPU experiment: its speed input is dead (0 of 128 units of
     // the last measurement layer answer any speed in 0-12 m/s), and cil-eval says so.
-    let dead = bench(&["cil-eval", "--model", Path::new(env!("CARGO_MANIFEST_DIR")).join("results/paper-cpu/models/d").to_str().unwrap(), "--data", data.to_str().unwrap(), "--rows", "all", "--threads", "1"]);
+    let dead = bench(&[
+        "cil-eval",
+        "--model",
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("results/paper-cpu/models/d").to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--rows",
+        "all",
+        "--threads",
+        "1",
+    ]);
     ok(&dead);
     let said = String::from_utf8_lossy(&dead.stdout);
     assert!(said.contains("measurements.fc1 0/128") && said.contains("DEAD"), "{said}");
@@ -532,8 +716,18 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
         let c = Chunk::read(&f).unwrap();
         let px = H * W;
         for r in (0..c.rows()).filter(|&r| c.camera[r] == 0) {
-            let images = mjdrive::sensors::render::Images { width: W as u32, height: H as u32, rgb: c.rgb[r * px * 3..(r + 1) * px * 3].to_vec(), depth: vec![], seg: c.seg[r * px..(r + 1) * px].to_vec() };
-            let cam = mjdrive::sensors::rig::CameraImages { camera: "centre".into(), images, active_depth: c.depth[r * px..(r + 1) * px].to_vec() };
+            let images = mjdrive::sensors::render::Images {
+                width: W as u32,
+                height: H as u32,
+                rgb: c.rgb[r * px * 3..(r + 1) * px * 3].to_vec(),
+                depth: vec![],
+                seg: c.seg[r * px..(r + 1) * px].to_vec(),
+            };
+            let cam = mjdrive::sensors::rig::CameraImages {
+                camera: "centre".into(),
+                images,
+                active_depth: c.depth[r * px..(r + 1) * px].to_vec(),
+            };
             let speed = tch::Tensor::from_slice(&[c.target(r, col::SPEED)]).view([1, 1]);
             let a = t.act(&t.images(&cam).unwrap(), &speed, &tch::Tensor::from_slice(&[c.target(r, col::COMMAND) as i64]), false);
             for (k, label) in [col::STEER, col::GAS, col::BRAKE].into_iter().enumerate() {
@@ -550,9 +744,18 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
         assert!((got - sums[k] / n as f64).abs() < tol, "{name} MAE {got} vs {} frame by frame", sums[k] / n as f64);
     }
     // This tiny set has no held-out episode; a bad --rows is refused.
-    fails_with(&bench(&["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap()]), &["no held-out episodes", data.file_name().unwrap().to_str().unwrap()]);
-    fails_with(&bench(&["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap(), "--rows", "some"]), &["--rows", "unknown rows 'some'"]);
-    fails_with(&bench(&["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap(), "--rows", "all", "--threads", "0"]), &["--threads must be at least 1"]);
+    fails_with(
+        &bench(&["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap()]),
+        &["no held-out episodes", data.file_name().unwrap().to_str().unwrap()],
+    );
+    fails_with(
+        &bench(&["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap(), "--rows", "some"]),
+        &["--rows", "unknown rows 'some'"],
+    );
+    fails_with(
+        &bench(&["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap(), "--rows", "all", "--threads", "0"]),
+        &["--threads must be at least 1"],
+    );
     let missing = d.join("no-such.ot");
     for cmd in ["cil-eval", "export"] {
         let mut args = vec![cmd, "--model", model.to_str().unwrap(), "--checkpoint", missing.to_str().unwrap()];
@@ -578,13 +781,34 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
         let diff = (&a - &b).abs().max().double_value(&[]);
         assert!(diff < 1e-5, "the TorchScript export differs by {diff} (command {command})");
     }
-    assert_eq!(std::fs::read_to_string(pt.with_extension("json")).unwrap().replace([' ', '\n'], ""), r#"{"images":["rgb","active_depth"],"dtype":"uint8"}"#);
+    assert_eq!(
+        std::fs::read_to_string(pt.with_extension("json")).unwrap().replace([' ', '\n'], ""),
+        r#"{"images":["rgb","active_depth"],"dtype":"uint8"}"#
+    );
 
     // Both drive an episode in `bench run`, and cil: with the released agent's restart
     // rule too; the results name the driver and the checkpoint it drove.
-    for (k, agent) in [format!("cil:{}", model.display()), format!("torchscript:{}", pt.display()), format!("cil:{}+avoid-stopping", model.display())].into_iter().enumerate() {
+    for (k, agent) in
+        [format!("cil:{}", model.display()), format!("torchscript:{}", pt.display()), format!("cil:{}+avoid-stopping", model.display())]
+            .into_iter()
+            .enumerate()
+    {
         let out = d.join(format!("drive{k}"));
-        ok(&bench(&["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--agent", &agent, "--out", out.to_str().unwrap()]));
+        ok(&bench(&[
+            "run",
+            "--suite",
+            suite.to_str().unwrap(),
+            "--condition",
+            "training",
+            "--tasks",
+            "straight",
+            "--episodes-limit",
+            "1",
+            "--agent",
+            &agent,
+            "--out",
+            out.to_str().unwrap(),
+        ]));
         let recs = mjdrive::bench::runner::read_records(&out.join("episodes.jsonl")).unwrap();
         assert_eq!(recs.len(), 1);
         assert!(!recs[0].ending.starts_with("failed"), "{agent}: {}", recs[0].ending);
@@ -598,7 +822,22 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
 
     // A TorchScript module has no speed branch for the restart rule to read.
     let (never, ts) = (d.join("never"), format!("torchscript:{}", pt.display()));
-    let args = ["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--out", never.to_str().unwrap(), "--avoid-stopping", "--agent", &ts];
+    let args = [
+        "run",
+        "--suite",
+        suite.to_str().unwrap(),
+        "--condition",
+        "training",
+        "--tasks",
+        "straight",
+        "--episodes-limit",
+        "1",
+        "--out",
+        never.to_str().unwrap(),
+        "--avoid-stopping",
+        "--agent",
+        &ts,
+    ];
     fails_with(&bench(&args), &["--avoid-stopping", "no speed branch"]);
 
     // A checkpoint of another variant, a truncated one: one-line errors naming the file.
@@ -615,7 +854,21 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     std::fs::copy(model.join("model.json"), cut.join("model.json")).unwrap();
     std::fs::write(cut.join("last.ot"), &bytes[..bytes.len() / 2]).unwrap();
     for (dir, what) in [(&rgb, "variant 'rgb' needs"), (&cut, "not a checkpoint")] {
-        let out = bench(&["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--agent", &format!("cil:{}", dir.display()), "--out", d.join("never").to_str().unwrap()]);
+        let out = bench(&[
+            "run",
+            "--suite",
+            suite.to_str().unwrap(),
+            "--condition",
+            "training",
+            "--tasks",
+            "straight",
+            "--episodes-limit",
+            "1",
+            "--agent",
+            &format!("cil:{}", dir.display()),
+            "--out",
+            d.join("never").to_str().unwrap(),
+        ]);
         assert_eq!(out.status.code(), Some(1));
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains("last.ot") && err.contains(what) && err.trim().lines().count() == 1, "{err}");
@@ -664,7 +917,13 @@ fn a_d_fine_model_reads_unrounded_active_depth_in_training_and_driving_alike() {
     fine_depth_dataset(&data, 4);
     let files = mjdrive::dataset::files(&data).unwrap();
     let chunk = Chunk::read(&files[0]).unwrap();
-    let fine_of = |r: usize| mjdrive::sensors::depth::active_fine_channel(&chunk.depth_m[r * H * W..(r + 1) * H * W].iter().map(|&mm| mm as f32 / 1000.0).collect::<Vec<_>>(), W, H);
+    let fine_of = |r: usize| {
+        mjdrive::sensors::depth::active_fine_channel(
+            &chunk.depth_m[r * H * W..(r + 1) * H * W].iter().map(|&mm| mm as f32 / 1000.0).collect::<Vec<_>>(),
+            W,
+            H,
+        )
+    };
 
     // The loader's depth is the float fine channel of the row its label came from.
     let mut l = Loader::open(&files[..1], Needs { depth_fine: true, ..Needs::default() }, 5).unwrap();
@@ -693,13 +952,22 @@ fn a_d_fine_model_reads_unrounded_active_depth_in_training_and_driving_alike() {
     let cam = mjdrive::sensors::rig::CameraImages { camera: "centre".into(), images, active_depth: vec![] };
     let from_camera = t.images(&cam).unwrap();
     let empty = tch::Tensor::zeros([1, H as i64, W as i64], (tch::Kind::Uint8, tch::Device::Cpu));
-    let from_rows = t.rows_input(&tch::Tensor::zeros([1, H as i64, W as i64, 3], (tch::Kind::Uint8, tch::Device::Cpu)), &tch::Tensor::from_slice(&fine_of(0)).view([1, H as i64, W as i64]), &empty).unwrap();
+    let from_rows = t
+        .rows_input(
+            &tch::Tensor::zeros([1, H as i64, W as i64, 3], (tch::Kind::Uint8, tch::Device::Cpu)),
+            &tch::Tensor::from_slice(&fine_of(0)).view([1, H as i64, W as i64]),
+            &empty,
+        )
+        .unwrap();
     assert!(from_camera.equal(&from_rows), "camera and dataset paths disagree");
 
     // The export takes float images scaled to [0, 1] and agrees with the model.
     let pt = d.join("d-fine.pt");
     ok(&bench(&["export", "--model", model.to_str().unwrap(), "-o", pt.to_str().unwrap()]));
-    assert_eq!(std::fs::read_to_string(pt.with_extension("json")).unwrap().replace([' ', '\n'], ""), r#"{"images":["active_depth_fine"],"dtype":"float32"}"#);
+    assert_eq!(
+        std::fs::read_to_string(pt.with_extension("json")).unwrap().replace([' ', '\n'], ""),
+        r#"{"images":["active_depth_fine"],"dtype":"float32"}"#
+    );
     let module = tch::CModule::load(&pt).unwrap();
     let (speed, cmd) = (tch::Tensor::from_slice(&[3.0f32]).view([1, 1]), tch::Tensor::from_slice(&[2i64]));
     let a = t.act(&from_camera, &speed, &cmd, false);
@@ -710,7 +978,21 @@ fn a_d_fine_model_reads_unrounded_active_depth_in_training_and_driving_alike() {
     let suite = short_suite(&d);
     for (k, agent) in [format!("cil:{}", model.display()), format!("torchscript:{}", pt.display())].into_iter().enumerate() {
         let out = d.join(format!("drive{k}"));
-        ok(&bench(&["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--agent", &agent, "--out", out.to_str().unwrap()]));
+        ok(&bench(&[
+            "run",
+            "--suite",
+            suite.to_str().unwrap(),
+            "--condition",
+            "training",
+            "--tasks",
+            "straight",
+            "--episodes-limit",
+            "1",
+            "--agent",
+            &agent,
+            "--out",
+            out.to_str().unwrap(),
+        ]));
         let recs = mjdrive::bench::runner::read_records(&out.join("episodes.jsonl")).unwrap();
         assert!(recs.len() == 1 && !recs[0].ending.starts_with("failed"), "{agent}: {}", recs[0].ending);
         let res = mjdrive::bench::report::load(&out).unwrap();
@@ -734,21 +1016,51 @@ fn fails_with(out: &std::process::Output, parts: &[&str]) {
 fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     let d = tmp("depth");
     let data = d.join("data");
-    ok(&bench(&["collect", "--town", "town1", "--hours", "0.003", "--seed", "209", "--vehicles", "0", "--pedestrians", "0", "--out", data.to_str().unwrap()]));
+    ok(&bench(&[
+        "collect",
+        "--town",
+        "town1",
+        "--hours",
+        "0.003",
+        "--seed",
+        "209",
+        "--vehicles",
+        "0",
+        "--pedestrians",
+        "0",
+        "--out",
+        data.to_str().unwrap(),
+    ]));
     // The split holds out episodes by file name: name the second file an episode-9
     // file, so the one route gives training rows and held-out rows.
     std::fs::rename(data.join("data_00000_001.h5"), data.join("data_00009_000.h5")).unwrap();
     let cfg = d.join("depth.toml");
     std::fs::write(&cfg, "lr = 1e-3\nlr_halve_every = 1000\nbatch = 8\niters = 40\nvalidate_every = 20\ncheckpoint_every = 10\nvalidation_rows = 16\nseed = 1\n").unwrap();
     let depth = d.join("depth");
-    let train_into = |out: &Path, iters: &str| bench(&["train-depth", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "1", "--iters", iters]);
+    let train_into = |out: &Path, iters: &str| {
+        bench(&[
+            "train-depth",
+            "--data",
+            data.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--threads",
+            "1",
+            "--iters",
+            iters,
+        ])
+    };
     let train_depth = |iters: &str| train_into(&depth, iters);
     ok(&train_depth("40"));
     // Stopped at 20 and resumed: the same curve, as `bench train`'s.
     let halves = d.join("halves");
     ok(&train_into(&halves, "20"));
     ok(&train_into(&halves, "40"));
-    let losses = |dir: &Path| std::fs::read_to_string(dir.join("log.csv")).unwrap().lines().map(|l| l.split(',').nth(1).unwrap().to_string()).collect::<Vec<_>>();
+    let losses = |dir: &Path| {
+        std::fs::read_to_string(dir.join("log.csv")).unwrap().lines().map(|l| l.split(',').nth(1).unwrap().to_string()).collect::<Vec<_>>()
+    };
     assert_eq!(losses(&halves), losses(&depth), "a resumed depth run follows the same curve");
     let log = std::fs::read_to_string(depth.join("log.csv")).unwrap();
     let rows: Vec<Vec<String>> = log.lines().skip(1).map(|l| l.split(',').map(String::from).collect()).collect();
@@ -774,17 +1086,48 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     assert!(e["test_weathers"].is_null() && !e["train_weathers"].is_null());
     assert!(depth.join("contact.png").exists() && depth.join("depth-eval.json").exists());
     // --all scores every row (for data the model never trained on, another town).
-    let out = bench(&["depth-eval", "--model", depth.to_str().unwrap(), "--data", data.to_str().unwrap(), "--all", "--json", "--out", d.join("all").to_str().unwrap()]);
+    let out = bench(&[
+        "depth-eval",
+        "--model",
+        depth.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--all",
+        "--json",
+        "--out",
+        d.join("all").to_str().unwrap(),
+    ]);
     ok(&out);
     let every: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let rows_all: usize = mjdrive::dataset::files(&data).unwrap().iter().map(|f| mjdrive::dataset::Chunk::read(f).unwrap().camera.len()).sum();
+    let rows_all: usize =
+        mjdrive::dataset::files(&data).unwrap().iter().map(|f| mjdrive::dataset::Chunk::read(f).unwrap().camera.len()).sum();
     assert_eq!((every["episodes"].as_str(), every["overall"]["rows"].as_u64()), (Some("all"), Some(rows_all as u64)));
 
     // est-ef: trained on the estimate (no depth model: refused), recorded with it.
     let tcfg = d.join("tiny.toml");
     std::fs::write(&tcfg, "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 10\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 10\ncheckpoint_every = 10\nvalidation_rows = 8\nseed = 2\n").unwrap();
     let est = d.join("est-ef");
-    let train = |extra: &[&str]| bench(&[&["train", "--model", "est-ef", "--data", data.to_str().unwrap(), "--config", tcfg.to_str().unwrap(), "--out", est.to_str().unwrap(), "--threads", "2"], extra].concat());
+    let train = |extra: &[&str]| {
+        bench(
+            &[
+                &[
+                    "train",
+                    "--model",
+                    "est-ef",
+                    "--data",
+                    data.to_str().unwrap(),
+                    "--config",
+                    tcfg.to_str().unwrap(),
+                    "--out",
+                    est.to_str().unwrap(),
+                    "--threads",
+                    "2",
+                ],
+                extra,
+            ]
+            .concat(),
+        )
+    };
     fails_with(&train(&[]), &["est-ef", "--depth-model"]);
     ok(&train(&["--depth-model", depth.to_str().unwrap()]));
     let spec: mjdrive::learn::train::ModelSpec = serde_json::from_str(&std::fs::read_to_string(est.join("model.json")).unwrap()).unwrap();
@@ -793,7 +1136,10 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     // The export carries the estimator: it reads rgb only and matches the Rust model.
     let pt = d.join("est-ef.pt");
     ok(&bench(&["export", "--model", est.to_str().unwrap(), "-o", pt.to_str().unwrap()]));
-    assert_eq!(std::fs::read_to_string(pt.with_extension("json")).unwrap().replace([' ', '\n'], ""), r#"{"images":["rgb"],"dtype":"uint8"}"#);
+    assert_eq!(
+        std::fs::read_to_string(pt.with_extension("json")).unwrap().replace([' ', '\n'], ""),
+        r#"{"images":["rgb"],"dtype":"uint8"}"#
+    );
     {
         let _g = torch_rng();
         let t = mjdrive::agents::cil::Trained::open(&est).unwrap();
@@ -813,14 +1159,38 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     let suite = short_suite(&d);
     let run = |out: &str, extra: &[&str]| {
         let agent = format!("cil:{}", est.display());
-        bench(&[&["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--agent", &agent, "--out", d.join(out).to_str().unwrap()], extra].concat())
+        bench(
+            &[
+                &[
+                    "run",
+                    "--suite",
+                    suite.to_str().unwrap(),
+                    "--condition",
+                    "training",
+                    "--tasks",
+                    "straight",
+                    "--episodes-limit",
+                    "1",
+                    "--agent",
+                    &agent,
+                    "--out",
+                    d.join(out).to_str().unwrap(),
+                ],
+                extra,
+            ]
+            .concat(),
+        )
     };
     let ts_depth = format!("torchscript:{}", depth_pt.display());
     for (out, extra) in [("own", vec![]), ("exported", vec!["--depth-model", ts_depth.as_str()])] {
         ok(&run(out, &extra));
         let res = mjdrive::bench::report::load(&d.join(out)).unwrap();
         assert!(res.agent.rig.images.rgb && !res.agent.rig.images.active_depth && !res.agent.rig.images.depth, "{out}");
-        assert!(res.agent.models.iter().any(|m| m.path.ends_with(if out == "own" { "depth/last.ot" } else { "depth.pt" })), "{out}: {:?}", res.agent.models);
+        assert!(
+            res.agent.models.iter().any(|m| m.path.ends_with(if out == "own" { "depth/last.ot" } else { "depth.pt" })),
+            "{out}: {:?}",
+            res.agent.models
+        );
         let recs = mjdrive::bench::runner::read_records(&d.join(out).join("episodes.jsonl")).unwrap();
         assert!(recs.len() == 1 && !recs[0].ending.starts_with("failed"), "{out}");
     }
@@ -834,8 +1204,24 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
         let ins = [tch::Tensor::zeros([1, 3, 88, 200], (tch::Kind::Uint8, tch::Device::Cpu))];
         tch::CModule::create_by_tracing("Wrong", "forward", &ins, &mut f).unwrap().save(&wrong).unwrap();
     }
-    fails_with(&run("never", &["--depth-model", &format!("torchscript:{}", wrong.display())]), &["wrong.pt", "wrong signature", "[1, 3, 88, 200]"]);
-    fails_with(&bench(&["run", "--condition", "training", "--agent", "expert", "--depth-model", depth.to_str().unwrap(), "--out", d.join("never").to_str().unwrap()]), &["--depth-model", "expert"]);
+    fails_with(
+        &run("never", &["--depth-model", &format!("torchscript:{}", wrong.display())]),
+        &["wrong.pt", "wrong signature", "[1, 3, 88, 200]"],
+    );
+    fails_with(
+        &bench(&[
+            "run",
+            "--condition",
+            "training",
+            "--agent",
+            "expert",
+            "--depth-model",
+            depth.to_str().unwrap(),
+            "--out",
+            d.join("never").to_str().unwrap(),
+        ]),
+        &["--depth-model", "expert"],
+    );
     ok(&train_depth("41"));
     fails_with(&run("never", &[]), &["changed since training"]);
     std::fs::remove_dir_all(&d).ok();
@@ -843,7 +1229,19 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
 
 /// The arguments of the golden EF runs: four new-town-weather episodes, two jobs.
 fn golden_run(model: &Path, out: &Path) -> Vec<String> {
-    let args = ["run", "--condition", "new-town-weather", "--tasks", "straight,one-turn", "--episodes-limit", "2", "--jobs", "2", "--torch-threads", "1"];
+    let args = [
+        "run",
+        "--condition",
+        "new-town-weather",
+        "--tasks",
+        "straight,one-turn",
+        "--episodes-limit",
+        "2",
+        "--jobs",
+        "2",
+        "--torch-threads",
+        "1",
+    ];
     let mut v: Vec<String> = args.iter().map(|a| a.to_string()).collect();
     v.extend(["--agent".into(), format!("cil:{}", model.display()), "--out".into(), out.display().to_string()]);
     v
@@ -888,7 +1286,13 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     }
     let gold = mjdrive::bench::report::load_file(&dir.join("pinned.json")).unwrap();
     assert_eq!(gold.config.agent, "cil:results/paper-cpu/models/ef", "pinned.json: made with another model");
-    let verified: Vec<String> = std::fs::read_to_string(dir.join("verified-on.txt")).unwrap().lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).map(String::from).collect();
+    let verified: Vec<String> = std::fs::read_to_string(dir.join("verified-on.txt"))
+        .unwrap()
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .map(String::from)
+        .collect();
     assert!(!verified.is_empty());
     let kind = mjdrive::perf::cpu_kind();
     let diff = mjdrive::bench::report::diff(&gold.results, &res.results);
@@ -897,7 +1301,12 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
             eprintln!("note: the pinned golden holds on {kind} too; add that line to {}", dir.join("verified-on.txt").display());
         }
     } else if verified.contains(&kind) {
-        panic!("the pinned run on {machine} differs from pinned.json (made on {}, reproduced on this kind before) in {} metrics, first {}", gold.provenance.machine, diff.len(), diff[0]);
+        panic!(
+            "the pinned run on {machine} differs from pinned.json (made on {}, reproduced on this kind before) in {} metrics, first {}",
+            gold.provenance.machine,
+            diff.len(),
+            diff[0]
+        );
     } else {
         eprintln!(
             "note: {kind} is a CPU kind the pinned golden was never checked on ({}), and its pinned run differs in {} metrics (first {}): the AVX2 pins do not make this kind drive as those; not a failure of the code under test. The run is kept in {}",

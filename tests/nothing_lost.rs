@@ -40,7 +40,22 @@ fn fails_with(out: &Output, parts: &[&str]) -> String {
 const TINY: &str = "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 12\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 4\ncheckpoint_every = 4\nvalidation_rows = 8\nseed = 5\n";
 
 fn train_args(data: &Path, cfg: &Path, out: &Path) -> Vec<String> {
-    ["train", "--model", "rgb", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "1"].iter().map(|s| s.to_string()).collect()
+    [
+        "train",
+        "--model",
+        "rgb",
+        "--data",
+        data.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--threads",
+        "1",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
 }
 
 /// The tensors of a .ot file by name (the file's order follows a hash map).
@@ -75,10 +90,23 @@ fn a_training_run_killed_at_any_point_of_a_checkpoint_resumes_to_the_uninterrupt
     // Every step of the checkpoint sequence, at the second checkpoint (iteration 8).
     // Before the journal, a kill after log.csv and before state.json left the new
     // weights with the old iteration, and the resumed run trained a different model.
-    let points = ["checkpoint:weights", "checkpoint:adam", "checkpoint:log", "checkpoint:state", "checkpoint:apply:last.ot", "checkpoint:apply:adam.ot", "checkpoint:apply:log.csv", "checkpoint:curves"];
+    let points = [
+        "checkpoint:weights",
+        "checkpoint:adam",
+        "checkpoint:log",
+        "checkpoint:state",
+        "checkpoint:apply:last.ot",
+        "checkpoint:apply:adam.ot",
+        "checkpoint:apply:log.csv",
+        "checkpoint:curves",
+    ];
     for p in points {
         let out = d.join(p.replace(':', "-"));
-        let killed = Command::new(env!("CARGO_BIN_EXE_bench")).args(train_args(&data, &cfg, &out)).env("MJDRIVE_FAILPOINT", format!("{p}@2")).output().unwrap();
+        let killed = Command::new(env!("CARGO_BIN_EXE_bench"))
+            .args(train_args(&data, &cfg, &out))
+            .env("MJDRIVE_FAILPOINT", format!("{p}@2"))
+            .output()
+            .unwrap();
         assert!(!killed.status.success(), "{p}: the failpoint aborts the run");
         assert!(String::from_utf8_lossy(&killed.stderr).contains(&format!("failpoint {p}@2")), "{p}");
         let resumed = Command::new(env!("CARGO_BIN_EXE_bench")).args(train_args(&data, &cfg, &out)).output().unwrap();
@@ -121,9 +149,13 @@ fn bench_export_never_overwrites_the_model_folder_or_its_own_output() {
     let spec = std::fs::read(m.join("model.json")).unwrap();
     // -o M/model.pt: its sidecar M/model.json was the folder's model.json.
     let inside = m.join("model.pt");
-    fails_with(&bench(&["export", "--model", m.to_str().unwrap(), "-o", inside.to_str().unwrap()]), &["would overwrite the model folder's own file", "model.json"]);
+    fails_with(
+        &bench(&["export", "--model", m.to_str().unwrap(), "-o", inside.to_str().unwrap()]),
+        &["would overwrite the model folder's own file", "model.json"],
+    );
     // --model . from inside the folder.
-    let out = Command::new(env!("CARGO_BIN_EXE_bench")).args(["export", "--model", ".", "-o", "model.pt"]).current_dir(&m).output().unwrap();
+    let out =
+        Command::new(env!("CARGO_BIN_EXE_bench")).args(["export", "--model", ".", "-o", "model.pt"]).current_dir(&m).output().unwrap();
     fails_with(&out, &["would overwrite the model folder's own file"]);
     // -o M/last.ot: the weights themselves.
     fails_with(&bench(&["export", "--model", m.to_str().unwrap(), "-o", m.join("last.ot").to_str().unwrap()]), &["would overwrite"]);
@@ -166,7 +198,22 @@ fn a_model_json_whose_variant_does_not_match_its_name_is_one_line_naming_the_fie
         let model_json = bad.join("model.json").display().to_string();
         fails_with(&bench(&["export", "--model", bad.to_str().unwrap(), "-o", d.join("x.pt").to_str().unwrap()]), &[&model_json, needle]);
         let agent = format!("cil:{}", bad.display());
-        fails_with(&bench(&["run", "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--agent", &agent, "--out", d.join("run").to_str().unwrap()]), &[&model_json, needle]);
+        fails_with(
+            &bench(&[
+                "run",
+                "--condition",
+                "training",
+                "--tasks",
+                "straight",
+                "--episodes-limit",
+                "1",
+                "--agent",
+                &agent,
+                "--out",
+                d.join("run").to_str().unwrap(),
+            ]),
+            &[&model_json, needle],
+        );
         fails_with(&bench(&["cil-eval", "--model", bad.to_str().unwrap(), "--data", data.to_str().unwrap()]), &[&model_json, needle]);
     }
     // The wrong kind of folder is named as such, not as a missing field.
@@ -174,9 +221,27 @@ fn a_model_json_whose_variant_does_not_match_its_name_is_one_line_naming_the_fie
     std::fs::create_dir_all(&depth).unwrap();
     std::fs::write(depth.join("model.json"), r#"{"arch": "mjdrive-depth-unet-1", "config": {}, "data": "x"}"#).unwrap();
     std::fs::write(depth.join("last.ot"), b"x").unwrap();
-    fails_with(&bench(&["cil-eval", "--model", depth.to_str().unwrap(), "--data", data.to_str().unwrap()]), &["a depth-model folder (bench train-depth), not a CIL model folder"]);
+    fails_with(
+        &bench(&["cil-eval", "--model", depth.to_str().unwrap(), "--data", data.to_str().unwrap()]),
+        &["a depth-model folder (bench train-depth), not a CIL model folder"],
+    );
     let est = d.join("est");
-    fails_with(&bench(&["train", "--model", "est-d", "--depth-model", m.to_str().unwrap(), "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap(), "--out", est.to_str().unwrap()]), &["a CIL model folder (bench train), not a depth model"]);
+    fails_with(
+        &bench(&[
+            "train",
+            "--model",
+            "est-d",
+            "--depth-model",
+            m.to_str().unwrap(),
+            "--data",
+            data.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            est.to_str().unwrap(),
+        ]),
+        &["a CIL model folder (bench train), not a depth model"],
+    );
     std::fs::remove_dir_all(&d).ok();
 }
 
@@ -218,7 +283,11 @@ fn training_names_what_is_wrong_with_its_data_folder_and_its_iterations() {
 /// A traced TorchScript driver over rgb: (0, 1, 0) at rest and, when `nan_moving`, NaN
 /// once the car moves; NaN always otherwise.
 fn nan_driver(path: &Path, nan_moving: bool) {
-    let ins = [Tensor::zeros([1, 3, 88, 200], (Kind::Uint8, tch::Device::Cpu)), Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)), Tensor::from_slice(&[2i64])];
+    let ins = [
+        Tensor::zeros([1, 3, 88, 200], (Kind::Uint8, tch::Device::Cpu)),
+        Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)),
+        Tensor::from_slice(&[2i64]),
+    ];
     let mut f = |inp: &[Tensor]| {
         // Built from the input: a constant made with from_slice traces as zeros.
         let z = inp[1].zeros_like();
@@ -239,13 +308,40 @@ fn a_nan_driver_is_refused_at_load_and_a_run_whose_every_episode_failed_says_so(
     let always = d.join("always.pt");
     nan_driver(&always, false);
     let agent = format!("torchscript:{}", always.display());
-    fails_with(&bench(&["run", "--condition", "training", "--tasks", "straight", "--episodes-limit", "1", "--agent", &agent, "--out", d.join("r0").to_str().unwrap()]), &["always.pt", "non-finite controls [NaN, NaN, NaN]"]);
+    fails_with(
+        &bench(&[
+            "run",
+            "--condition",
+            "training",
+            "--tasks",
+            "straight",
+            "--episodes-limit",
+            "1",
+            "--agent",
+            &agent,
+            "--out",
+            d.join("r0").to_str().unwrap(),
+        ]),
+        &["always.pt", "non-finite controls [NaN, NaN, NaN]"],
+    );
     // Finite at rest, NaN once moving: it loads, and every episode fails.
     let moving = d.join("moving.pt");
     nan_driver(&moving, true);
     let agent = format!("torchscript:{}", moving.display());
     let run = d.join("r1");
-    let out = bench(&["run", "--condition", "training", "--tasks", "straight", "--episodes-limit", "2", "--agent", &agent, "--out", run.to_str().unwrap()]);
+    let out = bench(&[
+        "run",
+        "--condition",
+        "training",
+        "--tasks",
+        "straight",
+        "--episodes-limit",
+        "2",
+        "--agent",
+        &agent,
+        "--out",
+        run.to_str().unwrap(),
+    ]);
     let err = fails_with(&out, &["every one of the 2 episodes failed", "non-finite control"]);
     assert!(err.contains("episodes.jsonl"), "{err}");
     let said = String::from_utf8_lossy(&out.stdout);
@@ -301,8 +397,22 @@ fn a_finished_episode_whose_frame_log_was_deleted_is_driven_again_and_unrelated_
     // Another driver's run of the same episodes: named as another run, not as an
     // episode that differs.
     let other = d.join("other");
-    ok(&bench(&["run", "--condition", "training", "--tasks", "straight", "--episodes-limit", "2", "--agent", "reference", "--out", other.to_str().unwrap()]));
-    fails_with(&bench(&["merge", run.to_str().unwrap(), other.to_str().unwrap(), "-o", d.join("m").to_str().unwrap()]), &["is a shard of another run than", "agent"]);
+    ok(&bench(&[
+        "run",
+        "--condition",
+        "training",
+        "--tasks",
+        "straight",
+        "--episodes-limit",
+        "2",
+        "--agent",
+        "reference",
+        "--out",
+        other.to_str().unwrap(),
+    ]));
+    fails_with(
+        &bench(&["merge", run.to_str().unwrap(), other.to_str().unwrap(), "-o", d.join("m").to_str().unwrap()]),
+        &["is a shard of another run than", "agent"],
+    );
     std::fs::remove_dir_all(&d).ok();
 }
-

@@ -100,7 +100,8 @@ fn network_view_fast_path_matches_crop_and_resize() {
         assert!(rgb < 8.0, "{}: mean |RGB difference| {rgb}", cam.name);
         let seg_agree = fast.seg.iter().zip(&slow.seg).filter(|(a, b)| a == b).count() as f64 / fast.seg.len() as f64;
         assert!(seg_agree > 0.97, "{}: segmentation agrees on {seg_agree}", cam.name);
-        let mut rel: Vec<f64> = fast.depth.iter().zip(&slow.depth).filter(|(_, s)| **s < 100.0).map(|(f, s)| ((f - s) / s).abs() as f64).collect();
+        let mut rel: Vec<f64> =
+            fast.depth.iter().zip(&slow.depth).filter(|(_, s)| **s < 100.0).map(|(f, s)| ((f - s) / s).abs() as f64).collect();
         rel.sort_by(f64::total_cmp);
         let med = rel[rel.len() / 2];
         assert!(med < 0.02, "{}: median relative depth error {med}", cam.name);
@@ -127,7 +128,8 @@ fn every_pair_of_weathers_looks_different_and_drives_the_same() {
         let mut w = world(wid, vec![mount.clone()]);
         let mut r = Renderer::new(&w.model, weather.fog_end > 0.0).unwrap();
         let im = r.render(&mut w.data, 0, View::Network, Want::RGBD, &mount).unwrap();
-        let mean_rgb: Vec<f64> = (0..3).map(|c| im.rgb.iter().skip(c).step_by(3).map(|&v| v as f64).sum::<f64>() / (200.0 * 88.0)).collect();
+        let mean_rgb: Vec<f64> =
+            (0..3).map(|c| im.rgb.iter().skip(c).step_by(3).map(|&v| v as f64).sum::<f64>() / (200.0 * 88.0)).collect();
         looks.push((wid, mean_rgb, stats(&im)));
         for i in 0..30 {
             w.step(Control { steer: 0.1 * ((i % 7) as f32 - 3.0) / 3.0, throttle: 0.6, brake: 0.0 }).unwrap();
@@ -139,7 +141,12 @@ fn every_pair_of_weathers_looks_different_and_drives_the_same() {
             let (a, b) = (&looks[i], &looks[j]);
             let colour: f64 = (0..3).map(|c| (a.1[c] - b.1[c]).abs()).sum();
             let contrast = (a.2.1 - b.2.1).abs();
-            assert!(colour > 6.0 || contrast > 4.0, "weathers {} and {} look alike: colour diff {colour:.1}, contrast diff {contrast:.1}", a.0, b.0);
+            assert!(
+                colour > 6.0 || contrast > 4.0,
+                "weathers {} and {} look alike: colour diff {colour:.1}, contrast diff {contrast:.1}",
+                a.0,
+                b.0
+            );
         }
         assert!(states[i] == states[0], "weather {} changed the physics", looks[i].0);
     }
@@ -245,7 +252,8 @@ fn the_sun_casts_shadows_in_the_sun_weathers_and_depth_and_classes_do_not_change
     };
     let noon = Weather::by_id(1).unwrap();
     let (lit, unlit) = (grab(noon), grab(noon.shadowed(false)));
-    let ground: Vec<usize> = (0..lit.seg.len()).filter(|&i| lit.seg[i] == SegClass::Road as u8 || lit.seg[i] == SegClass::LaneLimit as u8).collect();
+    let ground: Vec<usize> =
+        (0..lit.seg.len()).filter(|&i| lit.seg[i] == SegClass::Road as u8 || lit.seg[i] == SegClass::LaneLimit as u8).collect();
     let darker = ground.iter().filter(|&&i| lum(&unlit.rgb[3 * i..3 * i + 3]) - lum(&lit.rgb[3 * i..3 * i + 3]) > 15.0).count();
     assert!(darker * 10 > ground.len(), "{darker} of {} ground pixels in shadow", ground.len());
     assert!(lit.seg == unlit.seg && lit.depth == unlit.depth, "shadows changed the classes or the depth");
@@ -259,7 +267,11 @@ fn the_sun_casts_shadows_in_the_sun_weathers_and_depth_and_classes_do_not_change
 #[test]
 fn furniture_and_parked_cars_are_drawn_solid_and_count_as_other() {
     let t = town1();
-    assert!(t.props.lamps.len() > 50 && t.props.kerb_items.len() > 20 && t.props.boundaries.len() > 20 && t.props.parked.len() > 10, "{:?}", t.stats());
+    assert!(
+        t.props.lamps.len() > 50 && t.props.kerb_items.len() > 20 && t.props.boundaries.len() > 20 && t.props.parked.len() > 10,
+        "{:?}",
+        t.stats()
+    );
     // The same town with the furniture taken away: buildings and trees stay where they are.
     let mut bare = (*t).clone();
     bare.props.lamps.clear();

@@ -174,14 +174,29 @@ fn sidewalk_furniture_stands_clear_of_the_walkers_paths_and_the_lanes() {
         let g = mjdrive::actors::WalkGraph::build(&t.network);
         // Distance from a point to the nearest sidewalk path a walker can wander along.
         let clearance = |p: mjdrive::town::geom::V2| {
-            g.edges.iter().filter(|e| !e.crossing).map(|e| e.pts.windows(2).map(|s| mjdrive::town::geom::seg_point_dist(s[0], s[1], p)).fold(f64::INFINITY, f64::min)).fold(f64::INFINITY, f64::min)
+            g.edges
+                .iter()
+                .filter(|e| !e.crossing)
+                .map(|e| e.pts.windows(2).map(|s| mjdrive::town::geom::seg_point_dist(s[0], s[1], p)).fold(f64::INFINITY, f64::min))
+                .fold(f64::INFINITY, f64::min)
         };
         let reach = WANDER + WALKER_RADIUS;
-        let items = t.props.lamps.iter().map(|l| (l.pos, 0.08)).chain(t.props.kerb_items.iter().map(|k| (k.pos, if k.kind == KerbKind::Bin { BIN_HALF[1] } else { HYDRANT_R })));
+        let items = t
+            .props
+            .lamps
+            .iter()
+            .map(|l| (l.pos, 0.08))
+            .chain(t.props.kerb_items.iter().map(|k| (k.pos, if k.kind == KerbKind::Bin { BIN_HALF[1] } else { HYDRANT_R })));
         let mut n = 0;
         for (p, r) in items {
             n += 1;
-            assert!(clearance(p) >= reach + r - 1e-9, "{name}: furniture at ({:.1}, {:.1}) is {:.2} m from a walker path", p.x, p.y, clearance(p));
+            assert!(
+                clearance(p) >= reach + r - 1e-9,
+                "{name}: furniture at ({:.1}, {:.1}) is {:.2} m from a walker path",
+                p.x,
+                p.y,
+                clearance(p)
+            );
             assert!(matches!(t.network.area_at(p, 0.0), Area::Sidewalk | Area::OffRoad), "{name}: furniture on the road at {p:?}");
         }
         assert!(n > 50, "{name}: {n} items");

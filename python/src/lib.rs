@@ -11,7 +11,7 @@ use mjdrive::agents::{Agent, AgentError, Observation};
 use mjdrive::bench::runner::{self, AgentInfo, RunConfig, RunDir};
 use mjdrive::bench::{report, suite::Suite};
 use mjdrive::episode::metrics::EventCounts;
-use mjdrive::episode::{EpisodeSpec, EpisodeState, Ending, FrameRecord};
+use mjdrive::episode::{Ending, EpisodeSpec, EpisodeState, FrameRecord};
 use mjdrive::sensors::camera::CameraMount;
 use mjdrive::sensors::render::{Renderer, View, Want};
 use mjdrive::sensors::rig::{CameraImages, ImageKinds, Rig};
@@ -195,7 +195,17 @@ impl EnvCore {
 
 impl EnvCore {
     #[allow(clippy::too_many_arguments)]
-    fn new(town: &str, weather: u32, cameras: Vec<String>, images: Vec<String>, traffic: &str, vehicles: Option<usize>, pedestrians: Option<usize>, privileged: bool, shadows: bool) -> PyResult<EnvCore> {
+    fn new(
+        town: &str,
+        weather: u32,
+        cameras: Vec<String>,
+        images: Vec<String>,
+        traffic: &str,
+        vehicles: Option<usize>,
+        pedestrians: Option<usize>,
+        privileged: bool,
+        shadows: bool,
+    ) -> PyResult<EnvCore> {
         let town = Arc::new(Town::resolve(town).map_err(value_err)?);
         let rig = rig_of(&cameras, &images)?;
         let base = match traffic {
@@ -205,13 +215,34 @@ impl EnvCore {
         };
         let traffic = TrafficCounts { vehicles: vehicles.unwrap_or(base.vehicles), pedestrians: pedestrians.unwrap_or(base.pedestrians) };
         Weather::by_id(weather).map_err(value_err)?;
-        Ok(EnvCore { town, weather, shadows, rig, traffic, privileged, world: None, renderer: None, state: None, expert: Expert::new(), events: EventCounts::default(), closed: false })
+        Ok(EnvCore {
+            town,
+            weather,
+            shadows,
+            rig,
+            traffic,
+            privileged,
+            world: None,
+            renderer: None,
+            state: None,
+            expert: Expert::new(),
+            events: EventCounts::default(),
+            closed: false,
+        })
     }
 
     /// Starts an episode: route `route` (a seeded random route; default: the seed) or
     /// the pair `start`/`goal` ([x, y, heading degrees] on lane centrelines). Returns
     /// (observation, info).
-    fn reset<'py>(&mut self, py: Python<'py>, seed: u64, route: Option<u64>, start: Option<[f64; 3]>, goal: Option<[f64; 3]>, weather: Option<u32>) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: u64,
+        route: Option<u64>,
+        start: Option<[f64; 3]>,
+        goal: Option<[f64; 3]>,
+        weather: Option<u32>,
+    ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
         self.live()?;
         if route.is_some() && (start.is_some() || goal.is_some()) {
             return Err(PyValueError::new_err("give a route or a start and goal, not both"));
@@ -244,7 +275,10 @@ impl EnvCore {
         let state = state.map_err(PyValueError::new_err)?.0;
         if let Some(end) = state.done() {
             // A start at the goal (or within its radius) would hand back an ended episode.
-            return Err(PyValueError::new_err(format!("the episode ended at reset ({}): the start is within the goal's radius; choose a goal farther away", ending_name(end))));
+            return Err(PyValueError::new_err(format!(
+                "the episode ended at reset ({}): the start is within the goal's radius; choose a goal farther away",
+                ending_name(end)
+            )));
         }
         self.state = Some(state);
         let obs = self.observation(py)?;
@@ -256,7 +290,13 @@ impl EnvCore {
     /// Applies (steer, throttle, brake) for 100 ms. Returns (observation, reward,
     /// terminated, truncated, info).
     #[allow(clippy::type_complexity)]
-    fn step<'py>(&mut self, py: Python<'py>, steer: f32, throttle: f32, brake: f32) -> PyResult<(Bound<'py, PyDict>, f64, bool, bool, Bound<'py, PyDict>)> {
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        steer: f32,
+        throttle: f32,
+        brake: f32,
+    ) -> PyResult<(Bound<'py, PyDict>, f64, bool, bool, Bound<'py, PyDict>)> {
         self.live()?;
         let c = Control { steer, throttle, brake };
         if c.sanitised().is_none() {
@@ -366,7 +406,17 @@ impl Env {
     #[new]
     #[pyo3(signature = (town, weather = 1, cameras = vec!["center".to_string()], images = vec!["rgb".to_string()], traffic = "none", vehicles = None, pedestrians = None, privileged = false, shadows = true))]
     #[allow(clippy::too_many_arguments)]
-    fn new(town: &str, weather: u32, cameras: Vec<String>, images: Vec<String>, traffic: &str, vehicles: Option<usize>, pedestrians: Option<usize>, privileged: bool, shadows: bool) -> PyResult<Env> {
+    fn new(
+        town: &str,
+        weather: u32,
+        cameras: Vec<String>,
+        images: Vec<String>,
+        traffic: &str,
+        vehicles: Option<usize>,
+        pedestrians: Option<usize>,
+        privileged: bool,
+        shadows: bool,
+    ) -> PyResult<Env> {
         let core = EnvCore::new(town, weather, cameras, images, traffic, vehicles, pedestrians, privileged, shadows)?;
         Ok(Env { town: core.town.name.clone(), core: ThreadBound::new(core) })
     }
@@ -375,14 +425,28 @@ impl Env {
     /// the pair `start`/`goal` ([x, y, heading degrees] on lane centrelines). Returns
     /// (observation, info).
     #[pyo3(signature = (seed, route = None, start = None, goal = None, weather = None))]
-    fn reset<'py>(&mut self, py: Python<'py>, seed: u64, route: Option<u64>, start: Option<[f64; 3]>, goal: Option<[f64; 3]>, weather: Option<u32>) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: u64,
+        route: Option<u64>,
+        start: Option<[f64; 3]>,
+        goal: Option<[f64; 3]>,
+        weather: Option<u32>,
+    ) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
         self.core.get()?.reset(py, seed, route, start, goal, weather)
     }
 
     /// Applies (steer, throttle, brake) for 100 ms. Returns (observation, reward,
     /// terminated, truncated, info).
     #[allow(clippy::type_complexity)]
-    fn step<'py>(&mut self, py: Python<'py>, steer: f32, throttle: f32, brake: f32) -> PyResult<(Bound<'py, PyDict>, f64, bool, bool, Bound<'py, PyDict>)> {
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        steer: f32,
+        throttle: f32,
+        brake: f32,
+    ) -> PyResult<(Bound<'py, PyDict>, f64, bool, bool, Bound<'py, PyDict>)> {
         self.core.get()?.step(py, steer, throttle, brake)
     }
 
@@ -449,7 +513,21 @@ impl Agent for PyPolicy {
 #[pyfunction]
 #[pyo3(signature = (policy, condition, out, jobs = 1, suite = "corl2017", tasks = None, episodes_limit = None, repeats = 1, cameras = vec!["center".to_string()], images = vec!["rgb".to_string()], name = "policy", shadows = true))]
 #[allow(clippy::too_many_arguments)]
-fn run_benchmark(py: Python<'_>, policy: Py<PyAny>, condition: &str, out: &str, jobs: usize, suite: &str, tasks: Option<Vec<String>>, episodes_limit: Option<usize>, repeats: u32, cameras: Vec<String>, images: Vec<String>, name: &str, shadows: bool) -> PyResult<String> {
+fn run_benchmark(
+    py: Python<'_>,
+    policy: Py<PyAny>,
+    condition: &str,
+    out: &str,
+    jobs: usize,
+    suite: &str,
+    tasks: Option<Vec<String>>,
+    episodes_limit: Option<usize>,
+    repeats: u32,
+    cameras: Vec<String>,
+    images: Vec<String>,
+    name: &str,
+    shadows: bool,
+) -> PyResult<String> {
     if jobs == 0 {
         return Err(PyValueError::new_err("jobs must be at least 1"));
     }
@@ -462,9 +540,24 @@ fn run_benchmark(py: Python<'_>, policy: Py<PyAny>, condition: &str, out: &str, 
     let rd = RunDir::open(dir, &cfg).map_err(value_err)?;
     let planned = runner::plan(&s, &cfg).map_err(value_err)?.len();
     let error = Arc::new(Mutex::new(None));
-    let make = || -> Result<Box<dyn Agent>, runner::RunError> { Ok(Box::new(PyPolicy { policy: Python::attach(|py| policy.clone_ref(py)), rig: rig.clone(), name: agent_name.clone(), error: error.clone() })) };
-    let recs = py.detach(|| runner::run_with(&s, &cfg, &rd, jobs, &make, &|_, _, _| {})).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-    let info = AgentInfo { name: agent_name.clone(), privileged: false, rig: rig.clone(), models: vec![], device: mjdrive::agents::spec::Device::Cpu, torch_threads: 1 };
+    let make = || -> Result<Box<dyn Agent>, runner::RunError> {
+        Ok(Box::new(PyPolicy {
+            policy: Python::attach(|py| policy.clone_ref(py)),
+            rig: rig.clone(),
+            name: agent_name.clone(),
+            error: error.clone(),
+        }))
+    };
+    let recs =
+        py.detach(|| runner::run_with(&s, &cfg, &rd, jobs, &make, &|_, _, _| {})).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let info = AgentInfo {
+        name: agent_name.clone(),
+        privileged: false,
+        rig: rig.clone(),
+        models: vec![],
+        device: mjdrive::agents::spec::Device::Cpu,
+        torch_threads: 1,
+    };
     let res = report::finish(dir, &s, &cfg, planned, &recs, &info).map_err(value_err)?;
     serde_json::to_string(&res).map_err(value_err)
 }

@@ -50,7 +50,8 @@ impl Lights {
         let mut by_approach = BTreeMap::new();
         for (k, tl) in town.props.lights.iter().enumerate() {
             let j = &net.junctions[tl.junction];
-            let arm = net.nodes[j.node].arms.iter().find(|a| a.0 == tl.road).map(|a| a.1).expect("a light's road is an arm of its junction");
+            let arm =
+                net.nodes[j.node].arms.iter().find(|a| a.0 == tl.road).map(|a| a.1).expect("a light's road is an arm of its junction");
             lights.push((tl.junction, arm.dot(j.stem) > 0.5));
             by_approach.insert((tl.junction, tl.road), k);
         }

@@ -9,9 +9,9 @@ pub mod walkers;
 
 use crate::rng::Rng;
 use crate::town::Town;
+use crate::town::geom::Pose2;
 use crate::town::geom::{V2, v2};
 use crate::town::network::{LaneKind, Network};
-use crate::town::geom::Pose2;
 pub use lights::{LightState, Lights};
 use std::fmt::Write;
 pub use vehicles::Npc;
@@ -111,7 +111,15 @@ impl Actors {
     pub fn new(town: &Town, capacity: TrafficCounts) -> Actors {
         let net = &town.network;
         let parked = town.props.parked.iter().map(|p| Body2::car(p.pos, p.yaw, 0.0)).collect();
-        Actors { capacity, lights: Lights::new(town, 0), npcs: vec![], walkers: vec![], walk: WalkGraph::build(net), conflicts: vehicles::conflicts(net), parked }
+        Actors {
+            capacity,
+            lights: Lights::new(town, 0),
+            npcs: vec![],
+            walkers: vec![],
+            walk: WalkGraph::build(net),
+            conflicts: vehicles::conflicts(net),
+            parked,
+        }
     }
 
     /// Places `counts` actors (at most the capacity) from `seed`, away from the ego
@@ -123,7 +131,8 @@ impl Actors {
         self.walkers.clear();
         let ego = crate::town::geom::v2(ego.x, ego.y);
         let mut rng = Rng::new(seed, 0x73_7061_776e);
-        let lanes: Vec<usize> = (0..net.lanes.len()).filter(|&l| matches!(net.lanes[l].kind, LaneKind::Road { .. }) && net.lanes[l].length > 10.0).collect();
+        let lanes: Vec<usize> =
+            (0..net.lanes.len()).filter(|&l| matches!(net.lanes[l].kind, LaneKind::Road { .. }) && net.lanes[l].length > 10.0).collect();
         let want = counts.vehicles.min(self.capacity.vehicles);
         let mut tries = 0;
         while self.npcs.len() < want && tries < 5000 && !lanes.is_empty() {
@@ -200,7 +209,15 @@ impl Actors {
         let walkers: Vec<Body2> = self.walkers.iter().map(|w| w.body).collect();
         let crossings = self.crossings();
         let mut taken = self.taken(net, ego_taken);
-        let scene = vehicles::Scene { net, lights: &self.lights, time, cars: &cars, walkers: &walkers, crossings: &crossings, conflicts: &self.conflicts };
+        let scene = vehicles::Scene {
+            net,
+            lights: &self.lights,
+            time,
+            cars: &cars,
+            walkers: &walkers,
+            crossings: &crossings,
+            conflicts: &self.conflicts,
+        };
         for (i, n) in self.npcs.iter_mut().enumerate() {
             n.step(&scene, i, &mut taken, dt);
         }
@@ -247,7 +264,8 @@ fn actor_meshes() -> String {
 /// segmentation class. Collision shapes are hidden (group 3); meshes are drawn.
 pub fn actors_mjcf(capacity: TrafficCounts) -> (String, String) {
     use crate::town::mjcf::{CAR_BOXES, CAR_PAINT};
-    const CLOTHES: [[f64; 3]; 6] = [[0.2, 0.2, 0.5], [0.5, 0.1, 0.1], [0.15, 0.15, 0.15], [0.6, 0.55, 0.4], [0.1, 0.4, 0.3], [0.7, 0.7, 0.7]];
+    const CLOTHES: [[f64; 3]; 6] =
+        [[0.2, 0.2, 0.5], [0.5, 0.1, 0.1], [0.15, 0.15, 0.15], [0.6, 0.55, 0.4], [0.1, 0.4, 0.3], [0.7, 0.7, 0.7]];
     let rgb = |c: [f64; 3]| format!("{:.2} {:.2} {:.2} 1", c[0], c[1], c[2]);
     // Collide with the ego chassis (contype 3 conaffinity 2), never with the town.
     let col = "contype=\"2\" conaffinity=\"2\"";
@@ -257,9 +275,17 @@ pub fn actors_mjcf(capacity: TrafficCounts) -> (String, String) {
         let n = npc_body(i);
         let _ = writeln!(s, "    <body name=\"{n}\" mocap=\"true\" pos=\"{} 0 {PARKED_Z}\">", 6.0 * i as f64);
         for (part, (c, h)) in ["body", "cabin"].iter().zip(CAR_BOXES) {
-            let _ = writeln!(s, "      <geom name=\"{n}_{part}\" type=\"box\" pos=\"{} {} {}\" size=\"{} {} {}\" group=\"3\" {col}/>", c[0], c[1], c[2], h[0], h[1], h[2]);
+            let _ = writeln!(
+                s,
+                "      <geom name=\"{n}_{part}\" type=\"box\" pos=\"{} {} {}\" size=\"{} {} {}\" group=\"3\" {col}/>",
+                c[0], c[1], c[2], h[0], h[1], h[2]
+            );
         }
-        let _ = writeln!(s, "      <geom name=\"{n}_shell\" type=\"mesh\" mesh=\"npc_shell\" rgba=\"{}\" {vis}/>", rgb(CAR_PAINT[i % CAR_PAINT.len()]));
+        let _ = writeln!(
+            s,
+            "      <geom name=\"{n}_shell\" type=\"mesh\" mesh=\"npc_shell\" rgba=\"{}\" {vis}/>",
+            rgb(CAR_PAINT[i % CAR_PAINT.len()])
+        );
         let _ = writeln!(s, "      <geom name=\"{n}_wheels\" type=\"mesh\" mesh=\"npc_wheels\" rgba=\"0.05 0.05 0.05 1\" {vis}/>");
         s.push_str("    </body>\n");
     }
@@ -267,7 +293,11 @@ pub fn actors_mjcf(capacity: TrafficCounts) -> (String, String) {
         let n = ped_body(i);
         let _ = writeln!(s, "    <body name=\"{n}\" mocap=\"true\" pos=\"{} 10 {PARKED_Z}\">", 2.0 * i as f64);
         let _ = writeln!(s, "      <geom name=\"{n}_body\" type=\"capsule\" fromto=\"0 0 0.45 0 0 1.3\" size=\"0.22\" group=\"3\" {col}/>");
-        let _ = writeln!(s, "      <geom name=\"{n}_figure\" type=\"mesh\" mesh=\"ped_figure\" rgba=\"{}\" {vis}/>", rgb(CLOTHES[i % CLOTHES.len()]));
+        let _ = writeln!(
+            s,
+            "      <geom name=\"{n}_figure\" type=\"mesh\" mesh=\"ped_figure\" rgba=\"{}\" {vis}/>",
+            rgb(CLOTHES[i % CLOTHES.len()])
+        );
         s.push_str("    </body>\n");
     }
     let assets = if capacity.vehicles + capacity.pedestrians > 0 { actor_meshes() } else { String::new() };

@@ -105,7 +105,17 @@ impl Npc {
     pub fn new(net: &Network, lane: usize, s: f64, seed: u64, index: u64) -> Npc {
         let mut rng = Rng::new(seed ^ 0x6e70_6373, index);
         let eager = rng.uniform(0.85, 1.05);
-        let mut n = Npc { path: vec![lane], s, speed: 0.0, eager, claim: None, hit: false, body: Body2::car(V2::default(), 0.0, 0.0), prev_lane: None, rng };
+        let mut n = Npc {
+            path: vec![lane],
+            s,
+            speed: 0.0,
+            eager,
+            claim: None,
+            hit: false,
+            body: Body2::car(V2::default(), 0.0, 0.0),
+            prev_lane: None,
+            rng,
+        };
         n.extend(net);
         n.body = n.pose(net);
         n
@@ -163,7 +173,8 @@ impl Npc {
     /// the path, for the nearest car or walker on the path within `LOOKAHEAD`.
     fn leader(&self, sc: &Scene, me: usize) -> Option<(f64, f64)> {
         let here = self.body.pos;
-        let near_cars: Vec<&Body2> = sc.cars.iter().enumerate().filter(|&(j, c)| j != me && c.pos.dist(here) < LOOKAHEAD + 6.0).map(|(_, c)| c).collect();
+        let near_cars: Vec<&Body2> =
+            sc.cars.iter().enumerate().filter(|&(j, c)| j != me && c.pos.dist(here) < LOOKAHEAD + 6.0).map(|(_, c)| c).collect();
         let near_walkers: Vec<&Body2> = sc.walkers.iter().filter(|w| w.pos.dist(here) < LOOKAHEAD + 6.0).collect();
         let near_crossings: Vec<&(V2, V2)> = sc.crossings.iter().filter(|c| seg_point_dist(c.0, c.1, here) < LOOKAHEAD + 6.0).collect();
         if near_cars.is_empty() && near_walkers.is_empty() && near_crossings.is_empty() {

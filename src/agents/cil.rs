@@ -58,12 +58,19 @@ pub fn image_names(v: &Variant) -> Vec<String> {
 /// and the estimator's depth channel, in the variant's input order.
 fn with_estimate(v: &Variant, rgb: &Tensor, depth: &DepthModel) -> Result<Tensor, String> {
     let est = depth.channel(rgb)?;
-    Ok(Tensor::cat(&v.inputs().iter().map(|i| if *i == Input::Depth { est.shallow_clone() } else { rgb.shallow_clone() }).collect::<Vec<_>>(), 1))
+    Ok(Tensor::cat(
+        &v.inputs().iter().map(|i| if *i == Input::Depth { est.shallow_clone() } else { rgb.shallow_clone() }).collect::<Vec<_>>(),
+        1,
+    ))
 }
 
 /// The checkpoint `cil:DIR` drives: `best.ot` (best by V_P) when present, else `last.ot`.
 pub fn driving_checkpoint(dir: &Path) -> Result<PathBuf, ModelError> {
-    ["best.ot", "last.ot"].iter().map(|f| dir.join(f)).find(|p| p.exists()).ok_or_else(|| me(dir, "no checkpoint (best.ot or last.ot): not a trained model folder (bench train --out)"))
+    ["best.ot", "last.ot"]
+        .iter()
+        .map(|f| dir.join(f))
+        .find(|p| p.exists())
+        .ok_or_else(|| me(dir, "no checkpoint (best.ot or last.ot): not a trained model folder (bench train --out)"))
 }
 
 /// A trained CIL network in evaluation mode.
@@ -104,7 +111,10 @@ impl Trained {
         let spec_path = dir.join("model.json");
         let text = std::fs::read(&spec_path).map_err(|e| me(&spec_path, format!("cannot read: {e} (not a trained model folder?)")))?;
         if crate::learn::folder_kind(&text) == Some(crate::learn::FolderKind::Depth) {
-            return Err(me(dir, "a depth-model folder (bench train-depth), not a CIL model folder (bench train): give it as --depth-model"));
+            return Err(me(
+                dir,
+                "a depth-model folder (bench train-depth), not a CIL model folder (bench train): give it as --depth-model",
+            ));
         }
         let spec: ModelSpec = serde_json::from_slice(&text).map_err(|e| me(&spec_path, format!("not a model description: {e}")))?;
         spec.variant.check().map_err(|e| me(&spec_path, e))?;
@@ -114,7 +124,12 @@ impl Trained {
         vs.freeze();
         let mut files = vec![ModelFile::of(&spec_path, &text), ModelFile::of(weights, &bytes)];
         let depth = match (spec.variant.estimated, depth, &spec.depth_model) {
-            (false, Some(_), _) => return Err(me(dir, format!("model '{}' reads the sensor's depth: a depth model is for est-d and est-ef", spec.variant.name))),
+            (false, Some(_), _) => {
+                return Err(me(
+                    dir,
+                    format!("model '{}' reads the sensor's depth: a depth model is for est-d and est-ef", spec.variant.name),
+                ));
+            }
             (false, None, _) => None,
             (true, Some(src), _) => Some(DepthModel::load(src).map_err(|e| me(dir, e.to_string()))?),
             (true, None, None) => return Err(me(&spec_path, "an estimated-depth model without the depth model it was trained with")),
@@ -122,7 +137,15 @@ impl Trained {
                 let m = DepthModel::load(&r.source.resolved()).map_err(|e| me(dir, format!("its depth model: {e}")))?;
                 let hashes = |f: &[ModelFile]| f.iter().map(|f| f.fnv1a64.clone()).collect::<Vec<_>>();
                 if hashes(m.files()) != hashes(&r.files) {
-                    return Err(me(dir, format!("its depth model {} changed since training (files {:?}, trained with {:?}): retrain, or drive with --depth-model", r.source, hashes(m.files()), hashes(&r.files))));
+                    return Err(me(
+                        dir,
+                        format!(
+                            "its depth model {} changed since training (files {:?}, trained with {:?}): retrain, or drive with --depth-model",
+                            r.source,
+                            hashes(m.files()),
+                            hashes(&r.files)
+                        ),
+                    ));
                 }
                 Some(m)
             }
@@ -210,10 +233,17 @@ impl Trained {
         let float = v.inputs().contains(&Input::DepthFine);
         let cfg = TsConfig { images: image_names(v), dtype: if float { "float32" } else { "uint8" }.into() };
         if self.depth.as_ref().is_some_and(|d| matches!(d.source, DepthSource::TorchScript(_))) {
-            return Err(me(out, "an estimated-depth model exports with a bench train-depth estimator only (this one drives on a TorchScript depth model)"));
+            return Err(me(
+                out,
+                "an estimated-depth model exports with a bench train-depth estimator only (this one drives on a TorchScript depth model)",
+            ));
         }
         let c = if v.estimated { 3 } else { v.raw_channels() };
-        let ins = [Tensor::zeros([1, c, 88, 200], (if float { Kind::Float } else { Kind::Uint8 }, tch::Device::Cpu)), Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)), Tensor::from_slice(&[2i64])];
+        let ins = [
+            Tensor::zeros([1, c, 88, 200], (if float { Kind::Float } else { Kind::Uint8 }, tch::Device::Cpu)),
+            Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)),
+            Tensor::from_slice(&[2i64]),
+        ];
         let mut f = |inp: &[Tensor]| {
             let x = match &self.depth {
                 Some(d) => with_estimate(v, &inp[0], d).expect("our estimator traces"),
@@ -222,11 +252,13 @@ impl Trained {
             };
             vec![self.net.act(v, &x, &inp[1].to_kind(Kind::Float), &inp[2], false)]
         };
-        let m = tch::no_grad(|| tch::CModule::create_by_tracing("MjdriveCil", "forward", &ins, &mut f)).map_err(|e| me(out, torch_msg(&e)))?;
+        let m =
+            tch::no_grad(|| tch::CModule::create_by_tracing("MjdriveCil", "forward", &ins, &mut f)).map_err(|e| me(out, torch_msg(&e)))?;
         let tmp = out.with_extension("pt.partial");
         m.save(&tmp).map_err(|e| me(out, torch_msg(&e)))?;
         std::fs::rename(&tmp, out).map_err(|e| me(out, e.to_string()))?;
-        crate::store::write_atomic(&out.with_extension("json"), serde_json::to_string_pretty(&cfg).unwrap_or_default().as_bytes()).map_err(|e| me(out, e.to_string()))?;
+        crate::store::write_atomic(&out.with_extension("json"), serde_json::to_string_pretty(&cfg).unwrap_or_default().as_bytes())
+            .map_err(|e| me(out, e.to_string()))?;
         Ok(cfg)
     }
 }
@@ -262,7 +294,8 @@ impl CilAgent {
 
     fn infer(&mut self, cam: &CameraImages, speed: f64, command: u8) -> Result<Control, String> {
         let x = self.model.images(cam)?;
-        let out = self.model.act(&x, &Tensor::from_slice(&[speed as f32]).view([1, 1]), &Tensor::from_slice(&[command as i64]), self.restart);
+        let out =
+            self.model.act(&x, &Tensor::from_slice(&[speed as f32]).view([1, 1]), &Tensor::from_slice(&[command as i64]), self.restart);
         let v: Vec<f32> = Vec::try_from(out.flatten(0, -1)).map_err(|e| torch_msg(&e))?;
         Ok(Control { steer: v[0], throttle: v[1], brake: v[2] })
     }

@@ -61,7 +61,11 @@ pub struct ModelFile {
 
 impl ModelFile {
     pub fn of(path: &std::path::Path, bytes: &[u8]) -> ModelFile {
-        ModelFile { path: crate::store::repo_relative(path), fnv1a64: format!("{:016x}", crate::store::fnv_bytes(bytes)), bytes: bytes.len() as u64 }
+        ModelFile {
+            path: crate::store::repo_relative(path),
+            fnv1a64: format!("{:016x}", crate::store::fnv_bytes(bytes)),
+            bytes: bytes.len() as u64,
+        }
     }
 }
 

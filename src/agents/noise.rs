@@ -18,8 +18,8 @@
 //! - The noise flag (the dataset's `noise` column) is on only while the noise grows.
 
 use super::{Agent, AgentError, Label, Observation};
-use crate::sensors::rig::Rig;
 use crate::rng::Rng;
+use crate::sensors::rig::Rig;
 use crate::world::Control;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
@@ -312,7 +312,11 @@ mod tests {
                 }
             }
             let p = starts as f64 / idle_ticks as f64;
-            assert!((p - chance / 61.0).abs() < 0.03, "{kind:?}: {starts} starts in {idle_ticks} idle ticks = {p:.3}, expected {:.3}", chance / 61.0);
+            assert!(
+                (p - chance / 61.0).abs() < 0.03,
+                "{kind:?}: {starts} starts in {idle_ticks} idle ticks = {p:.3}, expected {:.3}",
+                chance / 61.0
+            );
         }
     }
 

@@ -51,13 +51,18 @@ impl Agent for Reference {
         self.tracker = None;
     }
     fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
-        let p = obs.privileged.as_ref().ok_or_else(|| AgentError("the reference driver is privileged: the episode gave it no world".into()))?;
+        let p =
+            obs.privileged.as_ref().ok_or_else(|| AgentError("the reference driver is privileged: the episode gave it no world".into()))?;
         let net = &p.world.town.network;
         let m = obs.measurements;
         let pos = crate::town::geom::v2(m.pos[0], m.pos[1]);
         let short = self.tracker.as_ref().is_none_or(|t| t.remaining(net) < PATH / 4.0);
         if short {
-            let start = self.tracker.as_ref().map(|t| LanePos { lane: t.route.lanes[t.idx], s: t.s }).or_else(|| crate::plan::locate(net, pos, m.yaw).map(|(lp, _)| lp));
+            let start = self
+                .tracker
+                .as_ref()
+                .map(|t| LanePos { lane: t.route.lanes[t.idx], s: t.s })
+                .or_else(|| crate::plan::locate(net, pos, m.yaw).map(|(lp, _)| lp));
             let Some(start) = start else { return Ok(Control { steer: 0.0, throttle: 0.0, brake: 1.0 }) };
             self.tracker = Some(RouteTracker::new(Reference::path(net, start)));
         }

@@ -119,8 +119,12 @@ impl AgentSpec {
         Ok(match self {
             AgentSpec::Expert => Box::new(super::expert::Expert::new()),
             AgentSpec::Reference => Box::new(super::reference::Reference::new()),
-            AgentSpec::TorchScript(p) => Box::new(super::torchscript::TorchScriptAgent::load(p, opts).map_err(|e| AgentSpecError::Load(e.to_string()))?),
-            AgentSpec::Cil { dir, depth, avoid_stopping } => Box::new(super::cil::CilAgent::load(dir, depth.as_ref(), *avoid_stopping, opts).map_err(|e| AgentSpecError::Load(e.to_string()))?),
+            AgentSpec::TorchScript(p) => {
+                Box::new(super::torchscript::TorchScriptAgent::load(p, opts).map_err(|e| AgentSpecError::Load(e.to_string()))?)
+            }
+            AgentSpec::Cil { dir, depth, avoid_stopping } => Box::new(
+                super::cil::CilAgent::load(dir, depth.as_ref(), *avoid_stopping, opts).map_err(|e| AgentSpecError::Load(e.to_string()))?,
+            ),
         })
     }
 
@@ -134,7 +138,9 @@ impl AgentSpec {
         match (self, depth) {
             (s, None) => Ok(s),
             (AgentSpec::Cil { dir, avoid_stopping, .. }, Some(d)) => Ok(AgentSpec::Cil { dir, depth: Some(d), avoid_stopping }),
-            (s, Some(_)) => Err(AgentSpecError::Load(format!("--depth-model: agent '{s}' takes none (a cil: driver of an est-d or est-ef model does)"))),
+            (s, Some(_)) => {
+                Err(AgentSpecError::Load(format!("--depth-model: agent '{s}' takes none (a cil: driver of an est-d or est-ef model does)")))
+            }
         }
     }
 
@@ -144,7 +150,9 @@ impl AgentSpec {
         match (self, on) {
             (s, false) => Ok(s),
             (AgentSpec::Cil { dir, depth, .. }, true) => Ok(AgentSpec::Cil { dir, depth, avoid_stopping: true }),
-            (s, true) => Err(AgentSpecError::Load(format!("--avoid-stopping: agent '{s}' has no speed branch to read (a cil: driver has)"))),
+            (s, true) => {
+                Err(AgentSpecError::Load(format!("--avoid-stopping: agent '{s}' has no speed branch to read (a cil: driver has)")))
+            }
         }
     }
 }
@@ -155,7 +163,16 @@ mod tests {
 
     #[test]
     fn specs_parse_once_and_print_back() {
-        for s in ["expert", "reference", "torchscript:models/m.pt", "cil:models/ef", "cil:models/est-ef+depth=torchscript:their.pt", "cil:models/est-d+depth=models/depth", "cil:models/ef+avoid-stopping", "cil:models/est-d+avoid-stopping+depth=models/depth"] {
+        for s in [
+            "expert",
+            "reference",
+            "torchscript:models/m.pt",
+            "cil:models/ef",
+            "cil:models/est-ef+depth=torchscript:their.pt",
+            "cil:models/est-d+depth=models/depth",
+            "cil:models/ef+avoid-stopping",
+            "cil:models/est-d+avoid-stopping+depth=models/depth",
+        ] {
             assert_eq!(s.parse::<AgentSpec>().unwrap().to_string(), s);
         }
         let AgentSpec::Cil { dir, avoid_stopping, .. } = "cil:models/ef+avoid-stopping".parse().unwrap() else { panic!("not cil") };

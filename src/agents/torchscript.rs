@@ -87,7 +87,8 @@ pub(crate) fn torch_msg(e: &tch::TchError) -> String {
 fn one_line_torch(text: &str) -> String {
     let lines: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
     let first = lines.first().copied().unwrap_or("unknown torch error");
-    let raised = |l: &&&str| l.split_once(": ").is_some_and(|(k, _)| !k.contains(' ') && (k.ends_with("Error") || k.ends_with("Exception")));
+    let raised =
+        |l: &&&str| l.split_once(": ").is_some_and(|(k, _)| !k.contains(' ') && (k.ends_with("Error") || k.ends_with("Exception")));
     match lines.iter().skip(1).rev().find(raised) {
         Some(own) if text.contains("TorchScript interpreter") => format!("{first} {own}"),
         _ => first.to_string(),
@@ -97,7 +98,12 @@ fn one_line_torch(text: &str) -> String {
 /// The JSON config of a TorchScript file: its sidecar (`model.pt` -> `model.json`), else
 /// what a method `mjdrive_config() -> str` returns, else `default`. Errors name the file
 /// at fault; `what` names the kind of config in them.
-pub(crate) fn module_config<T: serde::de::DeserializeOwned>(path: &Path, module: &CModule, default: T, what: &str) -> Result<T, (PathBuf, String)> {
+pub(crate) fn module_config<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    module: &CModule,
+    default: T,
+    what: &str,
+) -> Result<T, (PathBuf, String)> {
     let sidecar = path.with_extension("json");
     if sidecar.exists() {
         let text = std::fs::read_to_string(&sidecar).map_err(|e| (sidecar.clone(), e.to_string()))?;
@@ -128,9 +134,11 @@ impl TorchScriptAgent {
         if device != tch::Device::Cpu && !tch::Cuda::is_available() {
             return Err(err("--device cuda: this libtorch sees no CUDA device (point LIBTORCH at a CUDA build; README, GPU)".into()));
         }
-        let mut module = CModule::load_data_on_device(&mut bytes.as_slice(), device).map_err(|e| err(format!("not a TorchScript module: {}", torch_msg(&e))))?;
+        let mut module = CModule::load_data_on_device(&mut bytes.as_slice(), device)
+            .map_err(|e| err(format!("not a TorchScript module: {}", torch_msg(&e))))?;
         module.set_eval();
-        let cfg: TsConfig = module_config(path, &module, TsConfig::default(), "TorchScript driver config").map_err(|(p, msg)| LoadError { path: p.display().to_string(), msg })?;
+        let cfg: TsConfig = module_config(path, &module, TsConfig::default(), "TorchScript driver config")
+            .map_err(|(p, msg)| LoadError { path: p.display().to_string(), msg })?;
         let kinds = cfg.kinds().map_err(|m| err(format!("config: {m}")))?;
         let mut agent = TorchScriptAgent { path: path.to_path_buf(), module, cfg, kinds, device, model: ModelFile::of(path, &bytes) };
         // The signature check: zeros in, [1, 3] finite out.
@@ -169,14 +177,27 @@ impl TorchScriptAgent {
 pub(crate) fn finite_at_rest(c: Control) -> Result<(), String> {
     match c.sanitised() {
         Some(_) => Ok(()),
-        None => Err(format!("non-finite controls [{}, {}, {}] (steer, throttle, brake) for a blank frame at rest: the model's weights or its arithmetic are broken", c.steer, c.throttle, c.brake)),
+        None => Err(format!(
+            "non-finite controls [{}, {}, {}] (steer, throttle, brake) for a blank frame at rest: the model's weights or its arithmetic are broken",
+            c.steer, c.throttle, c.brake
+        )),
     }
 }
 
 /// A centre camera of zeros at the network view: the load-time signature check.
 pub fn blank_camera() -> CameraImages {
     let px = (NET_W * NET_H) as usize;
-    CameraImages { camera: "center".into(), images: crate::sensors::render::Images { width: NET_W, height: NET_H, rgb: vec![0; px * 3], depth: vec![0.0; px], seg: vec![0; px] }, active_depth: vec![0; px] }
+    CameraImages {
+        camera: "center".into(),
+        images: crate::sensors::render::Images {
+            width: NET_W,
+            height: NET_H,
+            rgb: vec![0; px * 3],
+            depth: vec![0.0; px],
+            seg: vec![0; px],
+        },
+        active_depth: vec![0; px],
+    }
 }
 
 /// One camera's images stacked as channels [1, C, 88, 200] in the order `names` lists
@@ -189,7 +210,9 @@ pub fn stacked_images(cam: &CameraImages, names: &[String], float: bool) -> Resu
         let t = match k.as_str() {
             "rgb" if cam.images.rgb.len() == (h * w * 3) as usize => Tensor::from_slice(&cam.images.rgb).view([h, w, 3]).permute([2, 0, 1]),
             "active_depth" if cam.active_depth.len() == (h * w) as usize => Tensor::from_slice(&cam.active_depth).view([1, h, w]),
-            "active_depth_fine" if cam.images.depth.len() == (h * w) as usize => Tensor::from_slice(&crate::sensors::depth::active_fine_channel(&cam.images.depth, w as usize, h as usize)).view([1, h, w]),
+            "active_depth_fine" if cam.images.depth.len() == (h * w) as usize => {
+                Tensor::from_slice(&crate::sensors::depth::active_fine_channel(&cam.images.depth, w as usize, h as usize)).view([1, h, w])
+            }
             "depth" if cam.images.depth.len() == (h * w) as usize => Tensor::from_slice(&cam.images.depth).view([1, h, w]),
             "seg" if cam.images.seg.len() == (h * w) as usize => Tensor::from_slice(&cam.images.seg).view([1, h, w]),
             k => return Err(format!("camera '{}' has no {k} image at 200x88", cam.camera)),
@@ -256,7 +279,14 @@ pub fn example_module(net: ExampleNet, cfg: &TsConfig, seed: i64, path: &Path) -
     let c_in = cfg.channels();
     let float_in = cfg.dtype == "float32";
     let (h, w) = (NET_H as i64, NET_W as i64);
-    let branch = |p: nn::Path, i: i64| nn::seq().add(nn::linear(&p / "fc1", i, 256, Default::default())).add_fn(|x| x.relu()).add(nn::linear(&p / "fc2", 256, 256, Default::default())).add_fn(|x| x.relu()).add(nn::linear(&p / "out", 256, 3, Default::default()));
+    let branch = |p: nn::Path, i: i64| {
+        nn::seq()
+            .add(nn::linear(&p / "fc1", i, 256, Default::default()))
+            .add_fn(|x| x.relu())
+            .add(nn::linear(&p / "fc2", 256, 256, Default::default()))
+            .add_fn(|x| x.relu())
+            .add(nn::linear(&p / "out", 256, 3, Default::default()))
+    };
     let scale = |x: &Tensor| if float_in { x.to_kind(Kind::Float) } else { x.to_kind(Kind::Float) / 255.0 };
     let module = match net {
         ExampleNet::Tiny => {
@@ -270,22 +300,43 @@ pub fn example_module(net: ExampleNet, cfg: &TsConfig, seed: i64, path: &Path) -
                 let idx = (&inp[2] - 2).clamp(0, 3).view([1, 1, 1]).expand([1, 1, 3], false);
                 vec![outs.gather(1, &idx, false).view([1, 3])]
             };
-            let ins = [Tensor::zeros([1, c_in, h, w], (if float_in { Kind::Float } else { Kind::Uint8 }, tch::Device::Cpu)), Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)), Tensor::from_slice(&[2i64])];
+            let ins = [
+                Tensor::zeros([1, c_in, h, w], (if float_in { Kind::Float } else { Kind::Uint8 }, tch::Device::Cpu)),
+                Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)),
+                Tensor::from_slice(&[2i64]),
+            ];
             CModule::create_by_tracing("MjdriveTiny", "forward", &ins, &mut f).map_err(|e| err(torch_msg(&e)))?
         }
         ExampleNet::CilSized => {
-            let spec: [(i64, i64, i64); 8] = [(5, 2, 32), (3, 1, 32), (3, 2, 64), (3, 1, 64), (3, 2, 128), (3, 1, 128), (3, 1, 256), (3, 1, 256)];
+            let spec: [(i64, i64, i64); 8] =
+                [(5, 2, 32), (3, 1, 32), (3, 2, 64), (3, 1, 64), (3, 2, 128), (3, 1, 128), (3, 1, 256), (3, 1, 256)];
             let mut convs = vec![];
             let mut c = c_in;
             for (k, (ks, st, co)) in spec.iter().enumerate() {
-                convs.push((nn::conv2d(&root / format!("conv{k}"), c, *co, *ks, nn::ConvConfig { stride: *st, ..Default::default() }), nn::batch_norm2d(&root / format!("bn{k}"), *co, Default::default())));
+                convs.push((
+                    nn::conv2d(&root / format!("conv{k}"), c, *co, *ks, nn::ConvConfig { stride: *st, ..Default::default() }),
+                    nn::batch_norm2d(&root / format!("bn{k}"), *co, Default::default()),
+                ));
                 c = *co;
             }
-            let img_fc = nn::seq().add(nn::linear(&root / "img_fc1", 8192, 512, Default::default())).add_fn(|x| x.relu()).add(nn::linear(&root / "img_fc2", 512, 512, Default::default())).add_fn(|x| x.relu());
-            let spd_fc = nn::seq().add(nn::linear(&root / "speed_fc1", 1, 128, Default::default())).add_fn(|x| x.relu()).add(nn::linear(&root / "speed_fc2", 128, 128, Default::default())).add_fn(|x| x.relu());
+            let img_fc = nn::seq()
+                .add(nn::linear(&root / "img_fc1", 8192, 512, Default::default()))
+                .add_fn(|x| x.relu())
+                .add(nn::linear(&root / "img_fc2", 512, 512, Default::default()))
+                .add_fn(|x| x.relu());
+            let spd_fc = nn::seq()
+                .add(nn::linear(&root / "speed_fc1", 1, 128, Default::default()))
+                .add_fn(|x| x.relu())
+                .add(nn::linear(&root / "speed_fc2", 128, 128, Default::default()))
+                .add_fn(|x| x.relu());
             let joint = nn::linear(&root / "joint", 640, 512, Default::default());
             let branches: Vec<nn::Sequential> = (0..4).map(|b| branch(&root / format!("branch{b}"), 512)).collect();
-            let speed_branch = nn::seq().add(nn::linear(&root / "speed_branch1", 512, 256, Default::default())).add_fn(|x| x.relu()).add(nn::linear(&root / "speed_branch2", 256, 256, Default::default())).add_fn(|x| x.relu()).add(nn::linear(&root / "speed_branch3", 256, 1, Default::default()));
+            let speed_branch = nn::seq()
+                .add(nn::linear(&root / "speed_branch1", 512, 256, Default::default()))
+                .add_fn(|x| x.relu())
+                .add(nn::linear(&root / "speed_branch2", 256, 256, Default::default()))
+                .add_fn(|x| x.relu())
+                .add(nn::linear(&root / "speed_branch3", 256, 1, Default::default()));
             let _ = &speed_branch; // trained only; kept so the parameter count is the CIL's
             // Traced weights become constants of the graph: they must not require grad.
             vs.freeze();
@@ -301,13 +352,18 @@ pub fn example_module(net: ExampleNet, cfg: &TsConfig, seed: i64, path: &Path) -
                 let idx = (&inp[2] - 2).clamp(0, 3).view([1, 1, 1]).expand([1, 1, 3], false);
                 vec![outs.gather(1, &idx, false).view([1, 3])]
             };
-            let ins = [Tensor::zeros([1, c_in, h, w], (if float_in { Kind::Float } else { Kind::Uint8 }, tch::Device::Cpu)), Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)), Tensor::from_slice(&[2i64])];
+            let ins = [
+                Tensor::zeros([1, c_in, h, w], (if float_in { Kind::Float } else { Kind::Uint8 }, tch::Device::Cpu)),
+                Tensor::zeros([1, 1], (Kind::Float, tch::Device::Cpu)),
+                Tensor::from_slice(&[2i64]),
+            ];
             tch::no_grad(|| CModule::create_by_tracing("MjdriveCilSized", "forward", &ins, &mut f)).map_err(|e| err(torch_msg(&e)))?
         }
     };
     module.save(path).map_err(|e| err(torch_msg(&e)))?;
     let sidecar = path.with_extension("json");
-    crate::store::write_atomic(&sidecar, serde_json::to_string_pretty(cfg).unwrap_or_default().as_bytes()).map_err(|e| err(e.to_string()))?;
+    crate::store::write_atomic(&sidecar, serde_json::to_string_pretty(cfg).unwrap_or_default().as_bytes())
+        .map_err(|e| err(e.to_string()))?;
     Ok(vs.variables().values().map(|t| t.numel()).sum())
 }
 

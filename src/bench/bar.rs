@@ -3,11 +3,11 @@
 //! collision it caused. Episodes are independent, so they run on worker threads (one
 //! world each); results come back in route order whatever the number of workers.
 
-use crate::episode::{self, EpisodeResult, EpisodeSpec};
-use crate::episode::metrics::{EventCounts, km_driven, moving_collisions};
 use crate::actors::TrafficCounts;
 use crate::agents::expert::Expert;
 use crate::agents::noise::{NoiseKind, Noiser, Noisy};
+use crate::episode::metrics::{EventCounts, km_driven, moving_collisions};
+use crate::episode::{self, EpisodeResult, EpisodeSpec};
 use crate::town::Town;
 use crate::world::{Weather, World, WorldError};
 use std::sync::Arc;
@@ -55,7 +55,15 @@ pub fn verdict(eps: &[BarEpisode], noise: NoiseKind) -> Result<(), String> {
 
 /// Drives the expert on routes `routes` (each seeded by its number) of `town`, with
 /// `noise` injected (seeded by the route number too).
-pub fn run(town: Arc<Town>, weather: Weather, traffic: TrafficCounts, noise: NoiseKind, routes: &[u64], jobs: usize, progress: &(dyn Fn(usize) + Sync)) -> Result<Vec<BarEpisode>, WorldError> {
+pub fn run(
+    town: Arc<Town>,
+    weather: Weather,
+    traffic: TrafficCounts,
+    noise: NoiseKind,
+    routes: &[u64],
+    jobs: usize,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<Vec<BarEpisode>, WorldError> {
     let mut out: Vec<Option<BarEpisode>> = vec![None; routes.len()];
     let mut finished = 0;
     super::pool::for_each(
@@ -66,9 +74,17 @@ pub fn run(town: Arc<Town>, weather: Weather, traffic: TrafficCounts, noise: Noi
             let r = crate::plan::random_route(&town, route, MIN_ROUTE);
             let spec = EpisodeSpec::new(r.start, r.goal, traffic, route);
             let mut agent = Noisy::new(Expert::new(), Noiser::new(noise, spec.seed));
-            let result = episode::run(world, &mut agent, &spec, None, &crate::sensors::rig::Rig::none(), None).expect("random routes are routable");
+            let result =
+                episode::run(world, &mut agent, &spec, None, &crate::sensors::rig::Rig::none(), None).expect("random routes are routable");
             let dropped = crate::dataset::collect::drop_reason(&result.log, &result.ending);
-            Ok(BarEpisode { route, km: km_driven(&result.log), events: EventCounts::of(&result.log), caused_collisions: moving_collisions(&result.log, 0.5), dropped, result })
+            Ok(BarEpisode {
+                route,
+                km: km_driven(&result.log),
+                events: EventCounts::of(&result.log),
+                caused_collisions: moving_collisions(&result.log, 0.5),
+                dropped,
+                result,
+            })
         },
         |k, ep| {
             out[k] = Some(ep);

@@ -3,9 +3,9 @@
 
 pub mod bar;
 pub mod drive;
-pub mod suite;
-pub mod runner;
-pub mod report;
 pub mod plot;
 pub mod pool;
+pub mod report;
+pub mod runner;
 pub mod select;
+pub mod suite;

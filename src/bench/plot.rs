@@ -1,13 +1,13 @@
 //! `report.png`: success per task and condition as bars, and under it each town of the
 //! run with every episode's trajectory and the places its infraction events happened.
 
-use crate::episode::{FrameRecord, parse_frames_csv};
-use crate::episode::metrics::{EventKind, kind_events};
 use super::runner::{EpisodeRecord, RunConfig, RunError};
 use super::suite::Suite;
+use crate::draw::MapCanvas;
+use crate::episode::metrics::{EventKind, kind_events};
+use crate::episode::{FrameRecord, parse_frames_csv};
 use crate::town::Town;
 use crate::town::geom::v2;
-use crate::draw::MapCanvas;
 use image::{Rgb, RgbImage};
 use std::path::Path;
 
@@ -21,11 +21,23 @@ fn bars(cfg: &RunConfig, recs: &[EpisodeRecord], width: u32) -> Result<RgbImage,
         .enumerate()
         .map(|(ci, c)| {
             // Successes over all the episodes of the cell (a cell without any: no bar).
-            let rates = cfg.tasks.iter().map(|t| results.iter().find(|r| &r.condition == c && r.task == *t).map(|r| 100.0 * r.successes as f64 / r.episodes as f64)).collect();
+            let rates = cfg
+                .tasks
+                .iter()
+                .map(|t| results.iter().find(|r| &r.condition == c && r.task == *t).map(|r| 100.0 * r.successes as f64 / r.episodes as f64))
+                .collect();
             (c.clone(), crate::chart::PALETTE[ci % crate::chart::PALETTE.len()], rates)
         })
         .collect();
-    crate::chart::bars(&format!("Success rate by task and condition ({})", cfg.agent), &groups, &series, "success rate (%)", 100.0, (width, 300)).map_err(|e| RunError::Invalid(e.to_string()))
+    crate::chart::bars(
+        &format!("Success rate by task and condition ({})", cfg.agent),
+        &groups,
+        &series,
+        "success rate (%)",
+        100.0,
+        (width, 300),
+    )
+    .map_err(|e| RunError::Invalid(e.to_string()))
 }
 
 /// An episode's path in `colour`, with a dot of radius `dot` (m) at every event by the
@@ -90,5 +102,6 @@ pub fn write_report_png(dir: &Path, suite: &Suite, cfg: &RunConfig, recs: &[Epis
         image::imageops::overlay(&mut img, m, x, chart.height() as i64 + 10);
         x += m.width() as i64 + 10;
     }
-    crate::chart::save(&img, &dir.join("report.png")).map_err(|e| RunError::Io { path: dir.join("report.png").display().to_string(), msg: e.to_string() })
+    crate::chart::save(&img, &dir.join("report.png"))
+        .map_err(|e| RunError::Io { path: dir.join("report.png").display().to_string(), msg: e.to_string() })
 }

@@ -3,10 +3,10 @@
 //! Tables III and IV, `report.png`, comparisons between runs and with the paper, and
 //! the regression check against a golden file.
 
-use crate::episode::metrics::{EventCounts, EventKind, km_per};
 use super::runner::{AgentInfo, EpisodeRecord, RunConfig, RunError};
-use crate::store::write_atomic;
 use super::suite::{Suite, Task};
+use crate::episode::metrics::{EventCounts, EventKind, km_per};
+use crate::store::write_atomic;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -145,7 +145,12 @@ pub fn make_results(suite: &Suite, cfg: &RunConfig, planned: usize, recs: &[Epis
         episodes_done: recs.len(),
         results: results(cfg, recs),
         provenance: Provenance::now(suite, cfg),
-        failed_examples: recs.iter().filter(|r| r.ending.starts_with("failed")).take(FAILED_EXAMPLES).map(|r| format!("{}: {}", r.id.key(), r.ending)).collect(),
+        failed_examples: recs
+            .iter()
+            .filter(|r| r.ending.starts_with("failed"))
+            .take(FAILED_EXAMPLES)
+            .map(|r| format!("{}: {}", r.id.key(), r.ending))
+            .collect(),
     }
 }
 
@@ -167,11 +172,20 @@ pub fn summary_md(r: &Results) -> String {
             (_, Some(k)) => format!("at most {k} episodes per condition and task (--episodes-limit)"),
             _ => "the run was interrupted".into(),
         };
-        let _ = writeln!(s, "**PARTIAL: {} of {} planned episodes; {why}. These are not suite results.**\n", r.episodes_done, r.episodes_planned);
+        let _ = writeln!(
+            s,
+            "**PARTIAL: {} of {} planned episodes; {why}. These are not suite results.**\n",
+            r.episodes_done, r.episodes_planned
+        );
     }
     let failed = r.failed();
     if failed > 0 {
-        let _ = writeln!(s, "**FAILED: {failed} of {} episodes failed (not timeouts), e.g. {}. Their rows count as unsuccessful; `episodes.jsonl` has every reason.**\n", r.episodes_done, r.failed_examples.join("; "));
+        let _ = writeln!(
+            s,
+            "**FAILED: {failed} of {} episodes failed (not timeouts), e.g. {}. Their rows count as unsuccessful; `episodes.jsonl` has every reason.**\n",
+            r.episodes_done,
+            r.failed_examples.join("; ")
+        );
     }
     let conds: Vec<&String> = r.config.conditions.iter().collect();
     let _ = writeln!(s, "## Success rate (%), mean +- std over {} repeat(s)\n", r.config.repeats);
@@ -180,7 +194,12 @@ pub fn summary_md(r: &Results) -> String {
     for t in &r.config.tasks {
         let cells: Vec<String> = conds
             .iter()
-            .map(|c| r.results.iter().find(|x| &&x.condition == c && x.task == *t).map_or("-".into(), |x| format!("{:.1} +- {:.1} ({}/{})", x.success_rate, x.success_std, x.successes, x.episodes)))
+            .map(|c| {
+                r.results
+                    .iter()
+                    .find(|x| &&x.condition == c && x.task == *t)
+                    .map_or("-".into(), |x| format!("{:.1} +- {:.1} ({}/{})", x.success_rate, x.success_std, x.successes, x.episodes))
+            })
             .collect();
         let _ = writeln!(s, "| {} | {} |", t.name(), cells.join(" | "));
     }
@@ -255,8 +274,8 @@ pub fn write_reports(dir: &Path, r: &Results) -> Result<(), RunError> {
 /// `episodes.jsonl`, then every metric of `results.json` from the recomputed records.
 /// Returns the differences (empty: the folder is consistent).
 pub fn verify(dir: &Path, suite: &Suite) -> Result<Vec<String>, RunError> {
-    use crate::episode::parse_frames_csv;
     use crate::episode::metrics::km_driven;
+    use crate::episode::parse_frames_csv;
     let rd = |p: &Path| std::fs::read_to_string(p).map_err(|e| RunError::Io { path: p.display().to_string(), msg: e.to_string() });
     let stored = load(dir)?;
     let mut recs = super::runner::read_records(&dir.join("episodes.jsonl"))?;
@@ -290,7 +309,14 @@ pub fn verify(dir: &Path, suite: &Suite) -> Result<Vec<String>, RunError> {
 
 /// Writes a run's reports (results.json, summary.md, README.md, report.png) from its
 /// records, and returns the results.
-pub fn finish(dir: &Path, suite: &Suite, cfg: &RunConfig, planned: usize, recs: &[EpisodeRecord], agent: &AgentInfo) -> Result<Results, RunError> {
+pub fn finish(
+    dir: &Path,
+    suite: &Suite,
+    cfg: &RunConfig,
+    planned: usize,
+    recs: &[EpisodeRecord],
+    agent: &AgentInfo,
+) -> Result<Results, RunError> {
     let res = make_results(suite, cfg, planned, recs, agent);
     write_reports(dir, &res)?;
     super::plot::write_report_png(dir, suite, cfg, recs)?;
@@ -354,12 +380,17 @@ pub fn compare_table(runs: &[(String, Results)], paper: Option<&PaperTable>, mod
     for (c, t) in &keys {
         let mut line = format!("{:18} {:19}", c, t.name());
         for (_, r) in runs {
-            let cell = r.results.iter().find(|x| &x.condition == c && x.task == *t).map_or("-".to_string(), |x| format!("{:.1} +- {:.1}", x.success_rate, x.success_std));
+            let cell = r
+                .results
+                .iter()
+                .find(|x| &x.condition == c && x.task == *t)
+                .map_or("-".to_string(), |x| format!("{:.1} +- {:.1}", x.success_rate, x.success_std));
             line.push_str(&format!(" {cell:>22}"));
         }
         if let Some(p) = paper {
             for m in models {
-                let cell = p.get(&(c.clone(), t.name().to_string(), m.clone())).map_or("-".to_string(), |(a, b)| format!("{a:.1} +- {b:.1}"));
+                let cell =
+                    p.get(&(c.clone(), t.name().to_string(), m.clone())).map_or("-".to_string(), |(a, b)| format!("{a:.1} +- {b:.1}"));
                 line.push_str(&format!(" {cell:>14}"));
             }
         }

@@ -4,18 +4,18 @@
 //! stopped. Results never depend on the number of workers or on interruptions: every
 //! episode is a pure function of its id, and reports sort episodes by their plan index.
 
-use crate::episode::{self, EpisodeResult, EpisodeSpec, FrameRecord};
-use crate::episode::metrics::{EventCounts, km_driven};
 use super::suite::{Suite, SuiteError, Task, pair_route};
 use crate::actors::TrafficCounts;
 use crate::agents::Agent;
 use crate::agents::spec::{AgentOptions, AgentSpec};
+use crate::episode::metrics::{EventCounts, km_driven};
+use crate::episode::{self, EpisodeResult, EpisodeSpec, FrameRecord};
 use crate::sensors::render::Renderer;
 use crate::sensors::rig::Rig;
+use crate::store::{append_jsonl, fnv, read_jsonl, write_atomic};
 use crate::town::Town;
 use crate::world::{Weather, World};
 use std::collections::{BTreeMap, BTreeSet};
-use crate::store::{append_jsonl, fnv, read_jsonl, write_atomic};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -92,8 +92,21 @@ impl RunConfig {
     /// the suite's), repeats, the driver's name (an `AgentSpec`, or `python:NAME` for a
     /// driver outside the registry), an episode limit and a shard ("I/N").
     #[allow(clippy::too_many_arguments)]
-    pub fn new(suite: &Suite, suite_name: &str, condition: &str, tasks: Option<&[String]>, repeats: u32, agent: &str, episodes_limit: Option<usize>, shard: Option<&str>) -> Result<RunConfig, RunError> {
-        let conditions: Vec<String> = if condition == "all" { suite.conditions.iter().map(|c| c.name.clone()).collect() } else { vec![suite.condition(condition)?.name.clone()] };
+    pub fn new(
+        suite: &Suite,
+        suite_name: &str,
+        condition: &str,
+        tasks: Option<&[String]>,
+        repeats: u32,
+        agent: &str,
+        episodes_limit: Option<usize>,
+        shard: Option<&str>,
+    ) -> Result<RunConfig, RunError> {
+        let conditions: Vec<String> = if condition == "all" {
+            suite.conditions.iter().map(|c| c.name.clone()).collect()
+        } else {
+            vec![suite.condition(condition)?.name.clone()]
+        };
         let tasks: Vec<Task> = match tasks {
             Some(v) => v.iter().map(|t| Task::parse(t).ok_or(SuiteError::UnknownTask { name: t.clone() })).collect::<Result<_, _>>()?,
             None => suite.tasks.clone(),
@@ -105,7 +118,21 @@ impl RunConfig {
             return Err(RunError::Invalid("--episodes-limit must be at least 1".into()));
         }
         let shard = shard.map(parse_shard).transpose()?;
-        Ok(RunConfig { suite: suite_name.to_string(), suite_version: suite.version.clone(), suite_hash: suite.fingerprint(), conditions, tasks, repeats, agent: agent.to_string(), episodes_limit, shard, weathers: None, shadows: true, first_repeat: 0, model_hashes: vec![] })
+        Ok(RunConfig {
+            suite: suite_name.to_string(),
+            suite_version: suite.version.clone(),
+            suite_hash: suite.fingerprint(),
+            conditions,
+            tasks,
+            repeats,
+            agent: agent.to_string(),
+            episodes_limit,
+            shard,
+            weathers: None,
+            shadows: true,
+            first_repeat: 0,
+            model_hashes: vec![],
+        })
     }
 
     /// Restricts the run to `weathers`, each of which every condition of the run must have.
@@ -154,7 +181,12 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<(Vec<EpisodeRecord>, Vec<
         let mut c2 = c.clone();
         c2.shard = None;
         if c2 != whole {
-            return Err(RunError::Invalid(format!("{} is a shard of another run than {}: {}", d.display(), first_dir.display(), crate::store::field_differences(&whole, &c2).join("; "))));
+            return Err(RunError::Invalid(format!(
+                "{} is a shard of another run than {}: {}",
+                d.display(),
+                first_dir.display(),
+                crate::store::field_differences(&whole, &c2).join("; ")
+            )));
         }
     }
     for (d, _) in &cfgs {
@@ -162,7 +194,11 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<(Vec<EpisodeRecord>, Vec<
             if let Some(old) = recs.get(&r.index)
                 && old != &r
             {
-                return Err(RunError::Invalid(format!("{}: episode {} differs from the same episode in another shard", d.display(), r.id.key())));
+                return Err(RunError::Invalid(format!(
+                    "{}: episode {} differs from the same episode in another shard",
+                    d.display(),
+                    r.id.key()
+                )));
             }
             recs.insert(r.index, r);
         }
@@ -175,7 +211,14 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<(Vec<EpisodeRecord>, Vec<
     }
     let suite = Suite::resolve(&whole.suite)?;
     if suite.fingerprint() != whole.suite_hash {
-        return Err(RunError::Invalid(format!("the suite {} is now fingerprint {} ({}), the shards were run with {} ({})", whole.suite, suite.fingerprint(), suite.version, whole.suite_hash, whole.suite_version)));
+        return Err(RunError::Invalid(format!(
+            "the suite {} is now fingerprint {} ({}), the shards were run with {} ({})",
+            whole.suite,
+            suite.fingerprint(),
+            suite.version,
+            whole.suite_hash,
+            whole.suite_version
+        )));
     }
     let planned = plan(&suite, &whole)?;
     let missing: Vec<String> = planned.iter().filter(|(k, _)| !recs.contains_key(k)).map(|(_, id)| id.key()).collect();
@@ -342,7 +385,14 @@ pub struct AgentInfo {
 
 impl AgentInfo {
     pub fn of(agent: &dyn Agent, opts: &AgentOptions) -> AgentInfo {
-        AgentInfo { name: agent.name(), privileged: agent.privileged(), rig: agent.rig(), models: agent.models(), device: opts.device, torch_threads: opts.torch_threads }
+        AgentInfo {
+            name: agent.name(),
+            privileged: agent.privileged(),
+            rig: agent.rig(),
+            models: agent.models(),
+            device: opts.device,
+            torch_threads: opts.torch_threads,
+        }
     }
 }
 
@@ -406,11 +456,14 @@ impl RunDir {
     pub fn kept_records(&self) -> Result<Vec<EpisodeRecord>, RunError> {
         let have = self.records()?;
         let absent_file = self.dir.join(FRAMES_ABSENT);
-        let absent: BTreeSet<String> = std::fs::read_to_string(&absent_file).map(|t| t.lines().map(str::to_string).collect()).unwrap_or_default();
-        let (keep, lost): (Vec<EpisodeRecord>, Vec<EpisodeRecord>) = have.into_iter().partition(|r| absent.contains(&r.id.key()) || self.frames_path(&r.id).exists());
+        let absent: BTreeSet<String> =
+            std::fs::read_to_string(&absent_file).map(|t| t.lines().map(str::to_string).collect()).unwrap_or_default();
+        let (keep, lost): (Vec<EpisodeRecord>, Vec<EpisodeRecord>) =
+            have.into_iter().partition(|r| absent.contains(&r.id.key()) || self.frames_path(&r.id).exists());
         if !lost.is_empty() {
             let path = self.dir.join("episodes.jsonl");
-            let text: String = keep.iter().map(|r| serde_json::to_string(r).map(|l| l + "\n")).collect::<Result<_, _>>().map_err(|e| io(&path, e))?;
+            let text: String =
+                keep.iter().map(|r| serde_json::to_string(r).map(|l| l + "\n")).collect::<Result<_, _>>().map_err(|e| io(&path, e))?;
             write_atomic(&path, text.as_bytes())?;
         }
         Ok(keep)
@@ -430,7 +483,14 @@ impl RunDir {
 
 /// Runs what is left of the plan into `run`; `progress(done, total, successes)` after
 /// each episode. Returns every record of the run, in plan order.
-pub fn run(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, opts: &AgentOptions, progress: &(dyn Fn(usize, usize, usize) + Sync)) -> Result<Vec<EpisodeRecord>, RunError> {
+pub fn run(
+    suite: &Suite,
+    cfg: &RunConfig,
+    run: &RunDir,
+    jobs: usize,
+    opts: &AgentOptions,
+    progress: &(dyn Fn(usize, usize, usize) + Sync),
+) -> Result<Vec<EpisodeRecord>, RunError> {
     let spec: AgentSpec = cfg.agent.parse()?;
     make_agent(&spec, opts)?;
     run_with(suite, cfg, run, jobs, &|| make_agent(&spec, opts), progress)
@@ -439,7 +499,14 @@ pub fn run(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, opts: &Age
 /// `run` with drivers from `factory` (called once per worker, on the worker's thread):
 /// for drivers that are not in the registry, such as a Python policy. `cfg.agent` names
 /// the driver in the run folder.
-pub fn run_with(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, factory: &(dyn Fn() -> Result<Box<dyn Agent>, RunError> + Sync), progress: &(dyn Fn(usize, usize, usize) + Sync)) -> Result<Vec<EpisodeRecord>, RunError> {
+pub fn run_with(
+    suite: &Suite,
+    cfg: &RunConfig,
+    run: &RunDir,
+    jobs: usize,
+    factory: &(dyn Fn() -> Result<Box<dyn Agent>, RunError> + Sync),
+    progress: &(dyn Fn(usize, usize, usize) + Sync),
+) -> Result<Vec<EpisodeRecord>, RunError> {
     let planned = plan(suite, cfg)?;
     let have = run.kept_records()?;
     let done: BTreeSet<usize> = have.iter().map(|r| r.index).collect();
@@ -485,7 +552,15 @@ pub fn run_with(suite: &Suite, cfg: &RunConfig, run: &RunDir, jobs: usize, facto
 /// OSMesa crash this guards against).
 type Worlds = BTreeMap<(String, u32), (World, Option<Renderer>)>;
 
-fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut Worlds, agent: &mut dyn Agent, index: usize, id: &EpisodeId, shadows: bool) -> Result<(EpisodeRecord, Vec<FrameRecord>), RunError> {
+fn run_one(
+    suite: &Suite,
+    towns: &BTreeMap<String, Arc<Town>>,
+    worlds: &mut Worlds,
+    agent: &mut dyn Agent,
+    index: usize,
+    id: &EpisodeId,
+    shadows: bool,
+) -> Result<(EpisodeRecord, Vec<FrameRecord>), RunError> {
     let cond = suite.condition(&id.condition)?;
     let town = towns[&cond.town].clone();
     let capacity = suite.traffic[&cond.town];
@@ -495,7 +570,12 @@ fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut Worl
         // Every world of a town has room for the dynamic task's traffic, so all its
         // episodes run on the same model whichever worker takes them.
         let mounts = rig.mounts().map_err(|e| RunError::Rig { agent: agent.name(), msg: e.to_string() })?;
-        let w = World::with_traffic(town.clone(), Weather::by_id(id.weather).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?.shadowed(shadows), mounts, capacity)?;
+        let w = World::with_traffic(
+            town.clone(),
+            Weather::by_id(id.weather).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?.shadowed(shadows),
+            mounts,
+            capacity,
+        )?;
         worlds.insert(key.clone(), (w, None));
     }
     if !rig.is_empty() && worlds[&key].1.is_none() {
@@ -511,12 +591,23 @@ fn run_one(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, worlds: &mut Worl
     }
     let (world, renderer) = worlds.get_mut(&key).expect("just inserted");
     let pairs = suite.towns[&cond.town].for_task(id.task);
-    let pair = pairs.get(id.pair).ok_or_else(|| RunError::Episode { key: id.key(), msg: format!("pair {} is out of range: {} has {} {} pairs", id.pair, cond.town, pairs.len(), id.task.name()) })?;
+    let pair = pairs.get(id.pair).ok_or_else(|| RunError::Episode {
+        key: id.key(),
+        msg: format!("pair {} is out of range: {} has {} {} pairs", id.pair, cond.town, pairs.len(), id.task.name()),
+    })?;
     let route = pair_route(&town.network, pair).map_err(|msg| RunError::Episode { key: id.key(), msg })?;
     let seed = episode_seed(&suite.version, &cond.town, id);
     let traffic = if id.task.has_traffic() { capacity } else { TrafficCounts::NONE };
-    let spec = EpisodeSpec { start: route.start, goal: route.goal, traffic, seed, success_radius: suite.success_radius, time_budget: Some(suite.time_budget(route.length)) };
-    let res = episode::run(world, agent, &spec, renderer.as_mut(), &Rig::none(), None).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?;
+    let spec = EpisodeSpec {
+        start: route.start,
+        goal: route.goal,
+        traffic,
+        seed,
+        success_radius: suite.success_radius,
+        time_budget: Some(suite.time_budget(route.length)),
+    };
+    let res = episode::run(world, agent, &spec, renderer.as_mut(), &Rig::none(), None)
+        .map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?;
     let rec = EpisodeRecord::new(index, id.clone(), &cond.town, seed, &res);
     Ok((rec, res.log))
 }
@@ -533,7 +624,14 @@ pub struct FolderRun {
     pub frames_now: usize,
 }
 
-pub fn run_folder(suite: &Suite, cfg: &RunConfig, out: &Path, jobs: usize, opts: &AgentOptions, progress: &(dyn Fn(usize, usize, usize) + Sync)) -> Result<FolderRun, RunError> {
+pub fn run_folder(
+    suite: &Suite,
+    cfg: &RunConfig,
+    out: &Path,
+    jobs: usize,
+    opts: &AgentOptions,
+    progress: &(dyn Fn(usize, usize, usize) + Sync),
+) -> Result<FolderRun, RunError> {
     let spec: AgentSpec = cfg.agent.parse()?;
     // The probe that checks the driver before the folder is made also describes it.
     let info = AgentInfo::of(make_agent(&spec, opts)?.as_ref(), opts);

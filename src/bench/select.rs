@@ -39,7 +39,14 @@ pub const SETS: [ValidationSet; 3] = [
 
 /// Drives the checkpoint `weights` of the model folder `model` (iteration `iter`) on
 /// every set and returns its score. `progress(set, done, total)` after each episode.
-pub fn drive_checkpoint(model: &Path, weights: &Path, iter: u64, dv: &DrivingValidation, opts: &AgentOptions, progress: &(dyn Fn(&str, usize, usize) + Sync)) -> Result<DrivingScore, RunError> {
+pub fn drive_checkpoint(
+    model: &Path,
+    weights: &Path,
+    iter: u64,
+    dv: &DrivingValidation,
+    opts: &AgentOptions,
+    progress: &(dyn Fn(&str, usize, usize) + Sync),
+) -> Result<DrivingScore, RunError> {
     let suite = Suite::resolve(&dv.suite)?;
     let name = format!("cil:{}@iter_{iter:07}", model.display());
     let make = || -> Result<Box<dyn Agent>, RunError> {
@@ -56,7 +63,9 @@ pub fn drive_checkpoint(model: &Path, weights: &Path, iter: u64, dv: &DrivingVal
     let mut sets = vec![];
     let mut vp = 0.0;
     for set in &SETS {
-        let cfg = RunConfig::new(&suite, &dv.suite, set.condition, Some(std::slice::from_ref(&dv.task)), 1, &name, Some(dv.episodes), None)?.with_weathers(&suite, &[set.weather])?;
+        let cfg =
+            RunConfig::new(&suite, &dv.suite, set.condition, Some(std::slice::from_ref(&dv.task)), 1, &name, Some(dv.episodes), None)?
+                .with_weathers(&suite, &[set.weather])?;
         let dir = model.join("validation").join(format!("iter_{iter:07}")).join(set.name);
         let run = RunDir::open(&dir, &cfg)?;
         let planned = runner::plan(&suite, &cfg)?.len();
@@ -91,7 +100,11 @@ mod tests {
             let bp = &bench.towns[town];
             for t in [Task::Straight, Task::OneTurn, Task::Navigation] {
                 for p in vp.for_task(t) {
-                    assert!(!bp.for_task(t).iter().any(|q| crate::bench::suite::near_pair(p, q)), "{town} {}: a validation pair is a benchmark pair: {p:?}", t.name());
+                    assert!(
+                        !bp.for_task(t).iter().any(|q| crate::bench::suite::near_pair(p, q)),
+                        "{town} {}: a validation pair is a benchmark pair: {p:?}",
+                        t.name()
+                    );
                 }
             }
         }

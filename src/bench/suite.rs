@@ -187,10 +187,15 @@ impl Suite {
     /// A suite by name (`corl2017` is `configs/corl2017.toml`) or path.
     pub fn resolve(name_or_path: &str) -> Result<Suite, SuiteError> {
         let p = Path::new(name_or_path);
-        let path = if p.extension().is_some() || p.components().count() > 1 { p.to_path_buf() } else { suites_dir().join(format!("{name_or_path}.toml")) };
+        let path = if p.extension().is_some() || p.components().count() > 1 {
+            p.to_path_buf()
+        } else {
+            suites_dir().join(format!("{name_or_path}.toml"))
+        };
         let file = path.display().to_string();
         let text = std::fs::read_to_string(&path).map_err(|e| SuiteError::Io { file: file.clone(), msg: e.to_string() })?;
-        let mut s: Suite = toml::from_str(&text).map_err(|e| SuiteError::Parse { file: file.clone(), msg: crate::store::toml_error(&text, &e) })?;
+        let mut s: Suite =
+            toml::from_str(&text).map_err(|e| SuiteError::Parse { file: file.clone(), msg: crate::store::toml_error(&text, &e) })?;
         s.source = path;
         s.validate()?;
         Ok(s)
@@ -239,7 +244,10 @@ impl Suite {
             if h != p.pairs_hash {
                 return Err(self.invalid(
                     format!("towns.{name}.pairs_hash"),
-                    format!("the pairs changed (fingerprint {h}, file says {}); changed pairs need a new suite version and hash", p.pairs_hash),
+                    format!(
+                        "the pairs changed (fingerprint {h}, file says {}); changed pairs need a new suite version and hash",
+                        p.pairs_hash
+                    ),
                 ));
             }
             for t in [Task::Straight, Task::OneTurn, Task::Navigation] {
@@ -252,7 +260,10 @@ impl Suite {
     }
 
     pub fn condition(&self, name: &str) -> Result<&ConditionSpec, SuiteError> {
-        self.conditions.iter().find(|c| c.name == name).ok_or_else(|| SuiteError::UnknownCondition { name: name.into(), known: self.conditions.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ") })
+        self.conditions.iter().find(|c| c.name == name).ok_or_else(|| SuiteError::UnknownCondition {
+            name: name.into(),
+            known: self.conditions.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", "),
+        })
     }
 
     /// The dynamic-task traffic of a town (protocol section 5: Town 1 20 cars and 50
@@ -280,7 +291,12 @@ pub fn check_pairs(s: &Suite) -> Result<Vec<String>, SuiteError> {
                 }
             }
         }
-        out.push(format!("{town}: {} straight, {} one-turn, {} navigation pairs fit their tasks", pairs.straight.len(), pairs.one_turn.len(), pairs.navigation.len()));
+        out.push(format!(
+            "{town}: {} straight, {} one-turn, {} navigation pairs fit their tasks",
+            pairs.straight.len(),
+            pairs.one_turn.len(),
+            pairs.navigation.len()
+        ));
     }
     Ok(out)
 }
@@ -370,7 +386,12 @@ pub fn generate_pairs(town: &Town, seed: u64, n: usize, avoid: Option<&TownPairs
         }
         lists.push(out);
     }
-    let mut p = TownPairs { pairs_hash: String::new(), navigation: lists.pop().unwrap_or_default(), one_turn: lists.pop().unwrap_or_default(), straight: lists.pop().unwrap_or_default() };
+    let mut p = TownPairs {
+        pairs_hash: String::new(),
+        navigation: lists.pop().unwrap_or_default(),
+        one_turn: lists.pop().unwrap_or_default(),
+        straight: lists.pop().unwrap_or_default(),
+    };
     p.pairs_hash = pairs_fingerprint(&p);
     p
 }
@@ -381,7 +402,10 @@ pub fn pairs_toml(name: &str, p: &TownPairs) -> String {
     for (key, list) in [("straight", &p.straight), ("one_turn", &p.one_turn), ("navigation", &p.navigation)] {
         s.push_str(&format!("{key} = [\n"));
         for q in list {
-            s.push_str(&format!("  {{ start = [{:?}, {:?}, {:?}], goal = [{:?}, {:?}, {:?}] }},\n", q.start[0], q.start[1], q.start[2], q.goal[0], q.goal[1], q.goal[2]));
+            s.push_str(&format!(
+                "  {{ start = [{:?}, {:?}, {:?}], goal = [{:?}, {:?}, {:?}] }},\n",
+                q.start[0], q.start[1], q.start[2], q.goal[0], q.goal[1], q.goal[2]
+            ));
         }
         s.push_str("]\n");
     }

@@ -12,13 +12,13 @@
 use super::{Chunk, DatasetError, H, ROWS_PER_FILE, TARGETS, W, col, side_correction};
 use crate::actors::TrafficCounts;
 use crate::agents::noise::{NoiseKind, Noiser, Noisy};
-use crate::episode::{self, EpisodeSpec, FrameSample};
 use crate::episode::metrics::EventCounts;
-use crate::store::{append_jsonl, fnv, read_jsonl, write_atomic};
+use crate::episode::{self, EpisodeSpec, FrameSample};
 use crate::rng::Rng;
 use crate::sensors::camera::CameraMount;
-use crate::sensors::rig::{ImageKinds, Rig};
 use crate::sensors::render::Renderer;
+use crate::sensors::rig::{ImageKinds, Rig};
+use crate::store::{append_jsonl, fnv, read_jsonl, write_atomic};
 use crate::town::Town;
 use crate::world::{Weather, World};
 use std::collections::BTreeMap;
@@ -201,7 +201,13 @@ pub fn episode_plan(cfg: &CollectConfig, town: &Town, e: u64) -> (u32, crate::pl
     let route_seed = rng.below(1 << 30) as u64;
     let route = crate::plan::random_route(town, route_seed, 100.0);
     let u = rng.unit();
-    let noise = if u < 0.2 { NoiseKind::Lateral } else if u < 0.4 { NoiseKind::Longitudinal } else { NoiseKind::None };
+    let noise = if u < 0.2 {
+        NoiseKind::Lateral
+    } else if u < 0.4 {
+        NoiseKind::Longitudinal
+    } else {
+        NoiseKind::None
+    };
     let seed = rng.below(1 << 30) as u64;
     (weather, route, route_seed, noise, seed)
 }
@@ -276,7 +282,12 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
     if w.world.as_ref().is_none_or(|x| x.0 != weather) {
         // One GL context per worker: drop the old renderer before making a new one.
         w.world = None;
-        let world = World::with_traffic(town.clone(), Weather::by_id(weather).map_err(|x| io(out, x))?.shadowed(cfg.shadows), cams.clone(), cfg.traffic)?;
+        let world = World::with_traffic(
+            town.clone(),
+            Weather::by_id(weather).map_err(|x| io(out, x))?.shadowed(cfg.shadows),
+            cams.clone(),
+            cfg.traffic,
+        )?;
         let r = world.renderer()?;
         w.world = Some((weather, world, r));
     }
@@ -316,7 +327,8 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
         ControlFlow::Continue(())
     };
     let net = town.network.clone();
-    let res = episode::run(world, &mut agent, &spec, Some(renderer), &Rig::protocol(ImageKinds::ALL), Some(&mut sink)).map_err(|x| io(out, x))?;
+    let res =
+        episode::run(world, &mut agent, &spec, Some(renderer), &Rig::protocol(ImageKinds::ALL), Some(&mut sink)).map_err(|x| io(out, x))?;
     if let Some(x) = err {
         return Err(x);
     }
@@ -368,17 +380,26 @@ fn split_off(c: &mut Chunk, at: usize) -> Chunk {
 }
 
 /// Collects into `out` until the kept frames reach `cfg.hours`; `progress(frames, target)`.
-pub fn collect(cfg: &CollectConfig, out: &Path, jobs: usize, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<Vec<EpisodeEntry>, CollectError> {
+pub fn collect(
+    cfg: &CollectConfig,
+    out: &Path,
+    jobs: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Vec<EpisodeEntry>, CollectError> {
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
     let manifest = out.join("collect.json");
     match std::fs::read_to_string(&manifest) {
         Ok(t) => {
             let old: CollectConfig = serde_json::from_str(&t).map_err(|e| io(&manifest, e))?;
             if &old != cfg {
-                return Err(CollectError::Mismatch { path: out.display().to_string(), what: crate::store::field_differences(&old, cfg).join("; ") });
+                return Err(CollectError::Mismatch {
+                    path: out.display().to_string(),
+                    what: crate::store::field_differences(&old, cfg).join("; "),
+                });
             }
         }
-        Err(_) => write_atomic(&manifest, serde_json::to_string_pretty(cfg).map_err(|e| io(&manifest, e))?.as_bytes()).map_err(|e| io(&manifest, e))?,
+        Err(_) => write_atomic(&manifest, serde_json::to_string_pretty(cfg).map_err(|e| io(&manifest, e))?.as_bytes())
+            .map_err(|e| io(&manifest, e))?,
     }
     // Leftovers of a killed run: temporary files and files of unrecorded episodes.
     let index = out.join("episodes.jsonl");
@@ -411,10 +432,18 @@ pub fn collect(cfg: &CollectConfig, out: &Path, jobs: usize, progress: &(dyn Fn(
     std::thread::scope(|sc| {
         for _ in 0..jobs.max(1) {
             sc.spawn(|| {
-                let agent = match cfg.agent.parse::<crate::agents::spec::AgentSpec>().map_err(|e| e.to_string()).and_then(|a| a.build(&Default::default()).map_err(|e| e.to_string())) {
+                let agent = match cfg
+                    .agent
+                    .parse::<crate::agents::spec::AgentSpec>()
+                    .map_err(|e| e.to_string())
+                    .and_then(|a| a.build(&Default::default()).map_err(|e| e.to_string()))
+                {
                     Ok(a) => a,
                     Err(msg) => {
-                        failure.lock().expect("no worker panicked").get_or_insert(CollectError::Io { path: out.display().to_string(), msg });
+                        failure
+                            .lock()
+                            .expect("no worker panicked")
+                            .get_or_insert(CollectError::Io { path: out.display().to_string(), msg });
                         return;
                     }
                 };
@@ -433,7 +462,10 @@ pub fn collect(cfg: &CollectConfig, out: &Path, jobs: usize, progress: &(dyn Fn(
                             *n += 1;
                         }
                         if *n >= MAX_EPISODES {
-                            failure.lock().expect("no worker panicked").get_or_insert(CollectError::Io { path: out.display().to_string(), msg: format!("{MAX_EPISODES} episodes did not reach {target} frames (are most episodes dropped?)") });
+                            failure.lock().expect("no worker panicked").get_or_insert(CollectError::Io {
+                                path: out.display().to_string(),
+                                msg: format!("{MAX_EPISODES} episodes did not reach {target} frames (are most episodes dropped?)"),
+                            });
                             return;
                         }
                         *n += 1;

@@ -103,7 +103,16 @@ impl Chunk {
             // with no plugin); a reader of one row decompresses one image.
             ($name:expr, $data:expr, $shape:expr, $chunk:expr) => {{
                 let a = ndarray::ArrayView::from_shape($shape, &$data[..]).map_err(|e| fe(path, e))?;
-                put($name, f.new_dataset_builder().obj_track_times(false).chunk($chunk).shuffle().deflate(DEFLATE_LEVEL).with_data(&a).create($name))?;
+                put(
+                    $name,
+                    f.new_dataset_builder()
+                        .obj_track_times(false)
+                        .chunk($chunk)
+                        .shuffle()
+                        .deflate(DEFLATE_LEVEL)
+                        .with_data(&a)
+                        .create($name),
+                )?;
             }};
         }
         ds!("rgb", self.rgb, (n, H, W, 3), (1, H, W, 3));
@@ -127,11 +136,21 @@ impl Chunk {
                 let d = f.dataset($name).map_err(|e| fe(path, format!("dataset '{}': {e}", $name)))?;
                 let shape: Vec<usize> = $shape;
                 if d.shape() != shape {
-                    return Err(DatasetError::Shape { path: path.display().to_string(), name: $name.into(), found: d.shape(), expected: shape });
+                    return Err(DatasetError::Shape {
+                        path: path.display().to_string(),
+                        name: $name.into(),
+                        found: d.shape(),
+                        expected: shape,
+                    });
                 }
                 let dt = d.dtype().map_err(|e| fe(path, e))?;
                 if !dt.is::<$t>() {
-                    return Err(DatasetError::Dtype { path: path.display().to_string(), name: $name.into(), found: format!("{:?}", dt.to_descriptor().ok()), expected: $tn });
+                    return Err(DatasetError::Dtype {
+                        path: path.display().to_string(),
+                        name: $name.into(),
+                        found: format!("{:?}", dt.to_descriptor().ok()),
+                        expected: $tn,
+                    });
                 }
                 d.read_raw::<$t>().map_err(|e| fe(path, format!("reading '{}': {e}", $name)))?
             }};
@@ -285,7 +304,11 @@ impl Stats {
     pub fn check(&self, dir: &Path, strict: bool) -> Result<(), DatasetError> {
         let first = || self.bad_files.first().cloned().unwrap_or_default();
         if self.files == 0 {
-            let msg = if self.bad_files.is_empty() { "no data files (*.h5)".to_string() } else { format!("no readable data file; {} damaged, first: {}", self.bad_files.len(), first()) };
+            let msg = if self.bad_files.is_empty() {
+                "no data files (*.h5)".to_string()
+            } else {
+                format!("no readable data file; {} damaged, first: {}", self.bad_files.len(), first())
+            };
             return Err(fe(dir, msg));
         }
         if strict && !self.bad_files.is_empty() {
@@ -427,7 +450,11 @@ pub fn split(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), DatasetError> {
     let (mut train, mut val) = (vec![], vec![]);
     for f in files(dir)? {
         let name = f.file_name().and_then(|n| n.to_str()).unwrap_or("");
-        let e: u64 = name.strip_prefix("data_").and_then(|r| r.split('_').next()).and_then(|e| e.parse().ok()).ok_or_else(|| fe(&f, "not a data_EEEEE_KKK.h5 file: cannot tell its episode"))?;
+        let e: u64 = name
+            .strip_prefix("data_")
+            .and_then(|r| r.split('_').next())
+            .and_then(|e| e.parse().ok())
+            .ok_or_else(|| fe(&f, "not a data_EEEEE_KKK.h5 file: cannot tell its episode"))?;
         if is_validation_episode(e) { val.push(f) } else { train.push(f) }
     }
     Ok((train, val))
@@ -441,7 +468,13 @@ pub fn training_split(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), Datase
         return Err(fe(dir, "no dataset files (data_EEEEE_KKK.h5, as bench collect --out writes them)"));
     }
     if train.is_empty() {
-        return Err(fe(dir, format!("no training files: its {} files are all of held-out episodes (every {VALIDATION_EVERY}th episode is held out for validation)", val.len())));
+        return Err(fe(
+            dir,
+            format!(
+                "no training files: its {} files are all of held-out episodes (every {VALIDATION_EVERY}th episode is held out for validation)",
+                val.len()
+            ),
+        ));
     }
     Ok((train, val))
 }
@@ -494,12 +527,29 @@ mod tests {
         // (speed, throttle, brake) per row: 0-2 wait, 3 pulls away, 4 slows to a stop,
         // 5 brakes lightly while moving (not braking: below the deadband), 6 cruises, 7 is a
         // lateral camera that would wait.
-        let labels = [(0.0, 0.0, 1.0), (0.05, 0.0, 0.5), (0.09, 0.1, 0.2), (0.0, 0.8, 0.0), (0.3, 0.0, 0.6), (3.0, 0.2, 0.05), (9.0, 0.4, 0.0), (0.0, 0.0, 1.0)];
+        let labels = [
+            (0.0, 0.0, 1.0),
+            (0.05, 0.0, 0.5),
+            (0.09, 0.1, 0.2),
+            (0.0, 0.8, 0.0),
+            (0.3, 0.0, 0.6),
+            (3.0, 0.2, 0.05),
+            (9.0, 0.4, 0.0),
+            (0.0, 0.0, 1.0),
+        ];
         let mut targets = vec![0.0; n * TARGETS];
         for (r, &(v, g, b)) in labels.iter().enumerate() {
             (targets[r * TARGETS + col::SPEED], targets[r * TARGETS + col::GAS], targets[r * TARGETS + col::BRAKE]) = (v, g, b);
         }
-        let c = Chunk { rgb: vec![0; n * px * 3], targets, depth: vec![0; n * px], depth_m: vec![0; n * px], seg: vec![0; n * px], camera: vec![0, 0, 0, 0, 0, 0, 0, 1], trace: vec![0; n * 3] };
+        let c = Chunk {
+            rgb: vec![0; n * px * 3],
+            targets,
+            depth: vec![0; n * px],
+            depth_m: vec![0; n * px],
+            seg: vec![0; n * px],
+            camera: vec![0, 0, 0, 0, 0, 0, 0, 1],
+            trace: vec![0; n * 3],
+        };
         let d = std::env::temp_dir().join(format!("mjdrive-speed-bands-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).unwrap();

@@ -21,7 +21,13 @@ pub enum EventKind {
 }
 
 impl EventKind {
-    pub const ALL: [EventKind; 5] = [EventKind::Sidewalk, EventKind::OppositeLane, EventKind::CollisionOther, EventKind::CollisionVehicles, EventKind::CollisionPedestrians];
+    pub const ALL: [EventKind; 5] = [
+        EventKind::Sidewalk,
+        EventKind::OppositeLane,
+        EventKind::CollisionOther,
+        EventKind::CollisionVehicles,
+        EventKind::CollisionPedestrians,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -201,10 +207,30 @@ mod tests {
         // the first event's recount window. CARLA resumes at 120 + 20 + 1 = 141, where the
         // rise against frame 131 is 0: one event. Resuming at 140 would compare 3510 with
         // frame 130's 500 and count a second one.
-        let v: Vec<f64> = (0..200).map(|i| if i >= 131 { 3510.0 } else if i >= 120 { 500.0 } else { 0.0 }).collect();
+        let v: Vec<f64> = (0..200)
+            .map(|i| {
+                if i >= 131 {
+                    3510.0
+                } else if i >= 120 {
+                    500.0
+                } else {
+                    0.0
+                }
+            })
+            .collect();
         assert_eq!(events(&v, 10, 20, 400.0), vec![120]);
         // A rise that is still there at the resume frame is counted there.
-        let w: Vec<f64> = (0..200).map(|i| if i >= 141 { 3510.0 } else if i >= 120 { 500.0 } else { 0.0 }).collect();
+        let w: Vec<f64> = (0..200)
+            .map(|i| {
+                if i >= 141 {
+                    3510.0
+                } else if i >= 120 {
+                    500.0
+                } else {
+                    0.0
+                }
+            })
+            .collect();
         assert_eq!(events(&w, 10, 20, 400.0), vec![120, 141]);
         // recount 0: the next frame is tested.
         assert_eq!(events(&[0.0, 1.0, 2.0, 3.0], 1, 0, 0.5), vec![1, 2, 3]);
@@ -261,10 +287,26 @@ mod tests {
     #[test]
     fn each_kind_reads_its_own_value_with_its_own_rule() {
         // Two pedestrian hits 60 frames apart: recount 100 merges them into one.
-        let l = log(300, |i, r| r.collision_pedestrians = if i >= 200 { 1000.0 } else if i >= 140 { 500.0 } else { 0.0 });
+        let l = log(300, |i, r| {
+            r.collision_pedestrians = if i >= 200 {
+                1000.0
+            } else if i >= 140 {
+                500.0
+            } else {
+                0.0
+            }
+        });
         assert_eq!(kind_events(&l, EventKind::CollisionPedestrians), vec![140]);
         // The same series as vehicle impulse: recount 30 keeps them apart.
-        let l = log(300, |i, r| r.collision_vehicles = if i >= 200 { 1000.0 } else if i >= 140 { 500.0 } else { 0.0 });
+        let l = log(300, |i, r| {
+            r.collision_vehicles = if i >= 200 {
+                1000.0
+            } else if i >= 140 {
+                500.0
+            } else {
+                0.0
+            }
+        });
         assert_eq!(kind_events(&l, EventKind::CollisionVehicles), vec![140, 200]);
         // 350 kg m/s: over the pedestrian threshold (300), under the others (400).
         let l = log(50, |i, r| {

@@ -182,9 +182,13 @@ pub enum Ending {
     Success,
     Timeout,
     /// The simulation diverged or the agent returned an invalid control.
-    Failed { reason: String },
+    Failed {
+        reason: String,
+    },
     /// The caller's frame sink ended the episode.
-    Stopped { reason: String },
+    Stopped {
+        reason: String,
+    },
 }
 
 #[derive(Debug, Clone, serde::Serialize)]
@@ -257,7 +261,13 @@ impl EpisodeState {
     /// Resets `world` to the spec's start and takes the first frame. `rig` is what to
     /// render each frame; `privileged` whether observations carry the world and route.
     /// A rig the world or renderer cannot serve is an error before anything is driven.
-    pub fn reset(world: &mut World, renderer: Option<&mut Renderer>, spec: &EpisodeSpec, rig: &Rig, privileged: bool) -> Result<EpisodeState, EpisodeError> {
+    pub fn reset(
+        world: &mut World,
+        renderer: Option<&mut Renderer>,
+        spec: &EpisodeSpec,
+        rig: &Rig,
+        privileged: bool,
+    ) -> Result<EpisodeState, EpisodeError> {
         let cams = rig.indices(&world.cameras)?;
         if !cams.is_empty() && renderer.is_none() {
             return Err(RigError::NoRenderer.into());
@@ -305,7 +315,11 @@ impl EpisodeState {
             for (k, &ci) in self.cams.iter().enumerate() {
                 match world.render(r, ci, View::Network, want) {
                     Ok(mut images) => {
-                        let active_depth = if self.rig.images.active_depth { crate::sensors::depth::active_channel(&images.depth, images.width as usize, images.height as usize) } else { vec![] };
+                        let active_depth = if self.rig.images.active_depth {
+                            crate::sensors::depth::active_channel(&images.depth, images.width as usize, images.height as usize)
+                        } else {
+                            vec![]
+                        };
                         // Raw depth was rendered for active depth only: hand out what was asked.
                         if !self.rig.images.depth {
                             images.depth = vec![];
@@ -333,7 +347,12 @@ impl EpisodeState {
 
     /// What a driver sees now (`world` must be the one the episode runs on).
     pub fn obs<'s>(&'s self, world: &'s World) -> Observation<'s> {
-        Observation { measurements: &self.m, command: self.command, cameras: &self.images, privileged: self.privileged.then_some(Privileged { world, route: &self.tracker }) }
+        Observation {
+            measurements: &self.m,
+            command: self.command,
+            cameras: &self.images,
+            privileged: self.privileged.then_some(Privileged { world, route: &self.tracker }),
+        }
     }
 
     pub fn done(&self) -> Option<&Ending> {
@@ -419,7 +438,13 @@ pub struct Episode<'a> {
 
 impl<'a> Episode<'a> {
     /// See `EpisodeState::reset`.
-    pub fn reset(world: &'a mut World, mut renderer: Option<&'a mut Renderer>, spec: &EpisodeSpec, rig: &Rig, privileged: bool) -> Result<Episode<'a>, EpisodeError> {
+    pub fn reset(
+        world: &'a mut World,
+        mut renderer: Option<&'a mut Renderer>,
+        spec: &EpisodeSpec,
+        rig: &Rig,
+        privileged: bool,
+    ) -> Result<Episode<'a>, EpisodeError> {
         let state = EpisodeState::reset(world, renderer.as_deref_mut(), spec, rig, privileged)?;
         Ok(Episode { world, renderer, state })
     }
@@ -474,7 +499,14 @@ pub type FrameSink<'a> = dyn FnMut(&FrameSample) -> std::ops::ControlFlow<String
 /// Runs one episode with `agent`: the loop over `Episode`. The episode renders the
 /// agent's rig together with `sink_rig` (what the sink wants to see); `renderer` must be
 /// given when either sees anything, and the world must have their cameras.
-pub fn run(world: &mut World, agent: &mut dyn Agent, spec: &EpisodeSpec, renderer: Option<&mut Renderer>, sink_rig: &Rig, sink: Option<&mut FrameSink>) -> Result<EpisodeResult, EpisodeError> {
+pub fn run(
+    world: &mut World,
+    agent: &mut dyn Agent,
+    spec: &EpisodeSpec,
+    renderer: Option<&mut Renderer>,
+    sink_rig: &Rig,
+    sink: Option<&mut FrameSink>,
+) -> Result<EpisodeResult, EpisodeError> {
     let rig = agent.rig().union(sink_rig);
     let privileged = agent.privileged();
     agent.reset();
@@ -496,7 +528,8 @@ pub fn run(world: &mut World, agent: &mut dyn Agent, spec: &EpisodeSpec, rendere
         };
         if let Some(s) = sink.as_deref_mut() {
             let obs = ep.obs();
-            let sample = FrameSample { record: ep.info(), measurements: obs.measurements, cameras: obs.cameras, applied, label: agent.label() };
+            let sample =
+                FrameSample { record: ep.info(), measurements: obs.measurements, cameras: obs.cameras, applied, label: agent.label() };
             if let std::ops::ControlFlow::Break(reason) = s(&sample) {
                 ep.stop(reason);
                 break;

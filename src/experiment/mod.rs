@@ -32,7 +32,9 @@ pub enum ExperimentError {
     Config(String),
     #[error("stage {stage}: {msg}")]
     Stage { stage: String, msg: String },
-    #[error("stage {stage}: {dir} holds the output of another config (stage.json differs in {fields}); move the folder away to redo the stage")]
+    #[error(
+        "stage {stage}: {dir} holds the output of another config (stage.json differs in {fields}); move the folder away to redo the stage"
+    )]
     Changed { stage: String, dir: String, fields: String },
     #[error(transparent)]
     Store(#[from] crate::store::StoreError),
@@ -246,10 +248,12 @@ impl ExperimentConfig {
             return Err(format!("report.models: '{m}' is not trained (train.models)"));
         }
         let suite = Suite::resolve(&self.suite).map_err(|e| format!("suite: {e}"))?;
-        let mut split: std::collections::BTreeMap<(&str, &str, bool, u32), (usize, &Option<Vec<String>>, Option<usize>, bool)> = std::collections::BTreeMap::new();
+        let mut split: std::collections::BTreeMap<(&str, &str, bool, u32), (usize, &Option<Vec<String>>, Option<usize>, bool)> =
+            std::collections::BTreeMap::new();
         for (i, b) in self.benchmark.iter().enumerate() {
             suite.condition(&b.condition).map_err(|e| format!("benchmark[{i}].condition: {e}"))?;
-            RunConfig::new(&suite, &self.suite, &b.condition, b.tasks.as_deref(), 1, EXPERT, b.episodes_limit, None).map_err(|e| format!("benchmark[{i}]: {e}"))?;
+            RunConfig::new(&suite, &self.suite, &b.condition, b.tasks.as_deref(), 1, EXPERT, b.episodes_limit, None)
+                .map_err(|e| format!("benchmark[{i}]: {e}"))?;
             if b.repeats == 0 {
                 return Err(format!("benchmark[{i}].repeats must be at least 1"));
             }
@@ -257,7 +261,9 @@ impl ExperimentConfig {
                 return Err(format!("benchmark[{i}].models: '{m}' is neither trained (train.models) nor '{EXPERT}'"));
             }
             if b.avoid_stopping && b.models.iter().any(|m| m == EXPERT) {
-                return Err(format!("benchmark[{i}].avoid_stopping: '{EXPERT}' has no speed branch for the rule to read (list learned models only)"));
+                return Err(format!(
+                    "benchmark[{i}].avoid_stopping: '{EXPERT}' has no speed branch for the rule to read (list learned models only)"
+                ));
             }
             if b.first_repeat > 0 && i == 0 {
                 return Err("benchmark[0].first_repeat: the headline starts at repeat 0, which its trajectory pages read (start a later block further on)".into());
@@ -269,9 +275,22 @@ impl ExperimentConfig {
                     let k = (m.as_str(), b.condition.as_str(), b.avoid_stopping, r);
                     let here = (i, &b.tasks, b.episodes_limit, b.stage_per_task);
                     if let Some(&(j, tasks, limit, per_task)) = split.get(&k) {
-                        let differs: Vec<&str> = [("tasks", *tasks != b.tasks), ("episodes_limit", limit != b.episodes_limit), ("stage_per_task", per_task != b.stage_per_task)].iter().filter(|x| x.1).map(|x| x.0).collect();
+                        let differs: Vec<&str> = [
+                            ("tasks", *tasks != b.tasks),
+                            ("episodes_limit", limit != b.episodes_limit),
+                            ("stage_per_task", per_task != b.stage_per_task),
+                        ]
+                        .iter()
+                        .filter(|x| x.1)
+                        .map(|x| x.0)
+                        .collect();
                         if !differs.is_empty() {
-                            return Err(format!("benchmark[{i}]: '{m}' on {} repeat {r}{} is already planned by benchmark[{j}] with other {}; a run is planned once (drop one block or give it other repeats)", b.condition, if b.avoid_stopping { " with avoid_stopping" } else { "" }, differs.join(" and ")));
+                            return Err(format!(
+                                "benchmark[{i}]: '{m}' on {} repeat {r}{} is already planned by benchmark[{j}] with other {}; a run is planned once (drop one block or give it other repeats)",
+                                b.condition,
+                                if b.avoid_stopping { " with avoid_stopping" } else { "" },
+                                differs.join(" and ")
+                            ));
                         }
                     } else {
                         split.insert(k, here);
@@ -279,7 +298,10 @@ impl ExperimentConfig {
                 }
             }
             if b.stage_per_task && i == 0 {
-                return Err("benchmark[0].stage_per_task: the headline's trajectory pages read one run folder per repeat (split a later block)".into());
+                return Err(
+                    "benchmark[0].stage_per_task: the headline's trajectory pages read one run folder per repeat (split a later block)"
+                        .into(),
+                );
             }
         }
         Ok(())
@@ -350,8 +372,19 @@ impl Plan {
         let mut stages = vec![];
         let data_key = serde_json::json!({ "collect": collect });
         let data_hash = hash_of(&data_key);
-        stages.push(Stage { name: "collect".into(), rel: "data".into(), dir: out.join("data"), work: Work::Collect, key: data_key, hash: data_hash.clone() });
-        let depth = cfg.depth.as_ref().map(|d| DepthConfig::load(&d.config).map_err(|e| ExperimentError::Config(format!("depth.config: {e}")))).transpose()?;
+        stages.push(Stage {
+            name: "collect".into(),
+            rel: "data".into(),
+            dir: out.join("data"),
+            work: Work::Collect,
+            key: data_key,
+            hash: data_hash.clone(),
+        });
+        let depth = cfg
+            .depth
+            .as_ref()
+            .map(|d| DepthConfig::load(&d.config).map_err(|e| ExperimentError::Config(format!("depth.config: {e}"))))
+            .transpose()?;
         let depth_stage = depth.as_ref().map(|d| {
             let key = serde_json::json!({ "config": d, "data": data_hash });
             Stage { name: "depth".into(), rel: "depth".into(), dir: out.join("depth"), work: Work::Depth, hash: hash_of(&key), key }
@@ -391,7 +424,14 @@ impl Plan {
                         rel = rel.join(t);
                         name = format!("{name}/{t}");
                     }
-                    let work = Work::Bench { model: model.into(), condition: condition.clone(), repeat, tasks, episodes_limit: b.episodes_limit, avoid_stopping: b.avoid_stopping };
+                    let work = Work::Bench {
+                        model: model.into(),
+                        condition: condition.clone(),
+                        repeat,
+                        tasks,
+                        episodes_limit: b.episodes_limit,
+                        avoid_stopping: b.avoid_stopping,
+                    };
                     Stage { name, dir: out.join(&rel), rel, work, hash: hash_of(&key), key }
                 })
                 .collect()
@@ -422,7 +462,14 @@ impl Plan {
                 let hash = hash_of(&key);
                 hashes.push(hash.clone());
                 let rel = Path::new("train").join(m).join(format!("run{run}"));
-                stages.push(Stage { name: format!("train/{m}/run{run}"), dir: out.join(&rel), rel, work: Work::Train { model: m.clone(), run }, key, hash });
+                stages.push(Stage {
+                    name: format!("train/{m}/run{run}"),
+                    dir: out.join(&rel),
+                    rel,
+                    work: Work::Train { model: m.clone(), run },
+                    key,
+                    hash,
+                });
                 train_cfgs.push((m.clone(), run, tc));
             }
             if let Some(h) = headline.filter(|h| h.models.contains(m)) {
@@ -578,7 +625,10 @@ pub(crate) fn whole_lines(path: &Path) -> Result<String, ExperimentError> {
 /// stages, a part-restored one with how much of it.
 pub fn restore(cfg: &ExperimentConfig, plan: &Plan) -> Result<Vec<String>, ExperimentError> {
     let archived = |s: &Stage| -> bool {
-        std::fs::read_to_string(cfg.report.dir.join(&s.rel).join("stage.json")).ok().and_then(|t| serde_json::from_str::<StageRecord>(&t).ok()).is_some_and(|r| r.hash == s.hash)
+        std::fs::read_to_string(cfg.report.dir.join(&s.rel).join("stage.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<StageRecord>(&t).ok())
+            .is_some_and(|r| r.hash == s.hash)
     };
     let mut restored = vec![];
     let mut bring = |s: &Stage, extra: &[(PathBuf, &str)]| -> Result<(), ExperimentError> {
@@ -616,7 +666,8 @@ pub fn restore(cfg: &ExperimentConfig, plan: &Plan) -> Result<Vec<String>, Exper
             continue;
         }
         let kept = cfg.report.dir.join("models").join(model).join("best.ot");
-        let drivers_done = plan.stages.iter().filter(|b| matches!(&b.work, Work::Bench { model: m, .. } if m == model)).all(|b| done.contains(&b.name));
+        let drivers_done =
+            plan.stages.iter().filter(|b| matches!(&b.work, Work::Bench { model: m, .. } if m == model)).all(|b| done.contains(&b.name));
         // The kept checkpoint is the benchmarked run's; with several runs only that one
         // comes back with weights.
         let is_best = best_run(&cfg.report.dir, model, cfg.train.runs).0 == *run;
@@ -652,7 +703,10 @@ fn carry_partial(cfg: &ExperimentConfig, s: &Stage) -> Result<Option<usize>, Exp
     }
     let recs = runner::read_records(&a.join("episodes.jsonl")).map_err(|e| stage_err(&s.name, e))?;
     if recs.len() != c.episodes() {
-        return Err(stage_err(&s.name, format!("{} has {} episodes, {} says {}", a.join("episodes.jsonl").display(), recs.len(), p.display(), c.episodes())));
+        return Err(stage_err(
+            &s.name,
+            format!("{} has {} episodes, {} says {}", a.join("episodes.jsonl").display(), recs.len(), p.display(), c.episodes()),
+        ));
     }
     std::fs::create_dir_all(&s.dir).map_err(|e| stage_err(&s.name, format!("{}: {e}", s.dir.display())))?;
     report::copy_into(&a.join("run.json"), &s.dir.join("run.json"))?;
@@ -682,7 +736,11 @@ pub fn state(s: &Stage) -> Result<State, ExperimentError> {
             let r: StageRecord = serde_json::from_str(&t).map_err(|e| stage_err(&s.name, format!("{}: {e}", p.display())))?;
             if r.hash != s.hash {
                 let fields = crate::store::field_differences(&r.key, &s.key);
-                return Err(ExperimentError::Changed { stage: s.name.clone(), dir: s.dir.display().to_string(), fields: if fields.is_empty() { "its hash".into() } else { fields.join(", ") } });
+                return Err(ExperimentError::Changed {
+                    stage: s.name.clone(),
+                    dir: s.dir.display().to_string(),
+                    fields: if fields.is_empty() { "its hash".into() } else { fields.join(", ") },
+                });
             }
             Ok(State::Done(r))
         }
@@ -726,12 +784,21 @@ pub fn best_run(out: &Path, model: &str, runs: u32) -> (u32, Option<f64>) {
 
 /// The `best.json` of training run `run` of `model` under `out`, if it has one.
 pub fn best_of(out: &Path, model: &str, run: u32) -> Option<train::Best> {
-    std::fs::read_to_string(out.join("train").join(model).join(format!("run{run}")).join("best.json")).ok().and_then(|t| serde_json::from_str(&t).ok())
+    std::fs::read_to_string(out.join("train").join(model).join(format!("run{run}")).join("best.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
 }
 
 /// Runs the stages of `plan` that are not done (within `limit`), then rewrites the
 /// report. Returns the names of the stages this call finished.
-pub fn run(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan, limit: &RunLimit, obs: &dyn Observer) -> Result<Vec<String>, ExperimentError> {
+pub fn run(
+    cfg: &ExperimentConfig,
+    config_path: &Path,
+    out: &Path,
+    plan: &Plan,
+    limit: &RunLimit,
+    obs: &dyn Observer,
+) -> Result<Vec<String>, ExperimentError> {
     std::fs::create_dir_all(out).map_err(|e| ExperimentError::Config(format!("{}: {e}", out.display())))?;
     for name in restore(cfg, plan)? {
         obs.line(&format!("{name}: restored from {}", cfg.report.dir.display()));
@@ -762,7 +829,15 @@ pub fn run(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan, 
         let wall = base + t0.elapsed().as_secs_f64();
         match r {
             Ok(()) => {
-                let rec = StageRecord { stage: s.name.clone(), hash: s.hash.clone(), key: s.key.clone(), wall_s: wall, finished_unix_s: now(), git_revision: env!("MJDRIVE_GIT_REV").into(), machine: crate::perf::machine() };
+                let rec = StageRecord {
+                    stage: s.name.clone(),
+                    hash: s.hash.clone(),
+                    key: s.key.clone(),
+                    wall_s: wall,
+                    finished_unix_s: now(),
+                    git_revision: env!("MJDRIVE_GIT_REV").into(),
+                    machine: crate::perf::machine(),
+                };
                 write_atomic(&s.dir.join("stage.json"), serde_json::to_string_pretty(&rec).unwrap_or_default().as_bytes())?;
                 let _ = std::fs::remove_file(s.dir.join("stage.wall"));
                 let _ = std::fs::remove_file(s.dir.join("stage.by"));
@@ -804,7 +879,9 @@ fn with_wall_heartbeat<T>(s: &Stage, base: f64, t0: std::time::Instant, f: impl 
                 if s.dir.exists() {
                     let _ = write_atomic(&s.dir.join("stage.wall"), format!("{}", base + t0.elapsed().as_secs_f64()).as_bytes());
                     if !by_written {
-                        by_written = write_atomic(&s.dir.join("stage.by"), serde_json::to_string(&RunningBy::this()).unwrap_or_default().as_bytes()).is_ok();
+                        by_written =
+                            write_atomic(&s.dir.join("stage.by"), serde_json::to_string(&RunningBy::this()).unwrap_or_default().as_bytes())
+                                .is_ok();
                     }
                 }
             }
@@ -846,7 +923,8 @@ fn now() -> u64 {
 /// The `bench run` config of a benchmark stage, driven by `agent`.
 fn run_config(cfg: &ExperimentConfig, suite: &Suite, w: &Work, agent: &str) -> Result<RunConfig, String> {
     let Work::Bench { condition, repeat, tasks, episodes_limit, .. } = w else { return Err("not a benchmark stage".into()) };
-    let mut rc = RunConfig::new(suite, &cfg.suite, condition, tasks.as_deref(), 1, agent, *episodes_limit, None).map_err(|e| e.to_string())?;
+    let mut rc =
+        RunConfig::new(suite, &cfg.suite, condition, tasks.as_deref(), 1, agent, *episodes_limit, None).map_err(|e| e.to_string())?;
     rc.shadows = cfg.shadows;
     rc.first_repeat = *repeat;
     Ok(rc)
@@ -870,21 +948,30 @@ fn run_stage(cfg: &ExperimentConfig, out: &Path, plan: &Plan, s: &Stage, obs: &d
         Work::Collect => {
             let town = crate::town::Town::resolve(&cfg.data.town).map_err(|x| e(&x))?;
             let cc = collect_config(cfg, &town.source);
-            let entries = crate::dataset::collect::collect(&cc, &s.dir, cfg.data.jobs, &|done, total| obs.progress(done as u64, total as u64, "frames kept")).map_err(|x| e(&x))?;
+            let entries = crate::dataset::collect::collect(&cc, &s.dir, cfg.data.jobs, &|done, total| {
+                obs.progress(done as u64, total as u64, "frames kept")
+            })
+            .map_err(|x| e(&x))?;
             let st = crate::dataset::stats(&s.dir).map_err(|x| e(&x))?;
             write_atomic(&s.dir.join("stats.json"), serde_json::to_string_pretty(&st).unwrap_or_default().as_bytes())?;
             obs.line(&format!("collect: {} episodes, {} frames = {:.3} h", entries.len(), st.frames, st.frames as f64 / 36_000.0));
         }
         Work::Depth => {
             let dc = plan.depth.as_ref().ok_or_else(|| e(&"no [depth] table"))?;
-            crate::learn::depth::train_depth(plan.data_dir(), dc, &s.dir, tch::Device::Cpu, &mut |r| obs.progress(r.iter, dc.iters, &format!("L1 log-depth {:.4}", r.loss))).map_err(|x| e(&x))?;
+            crate::learn::depth::train_depth(plan.data_dir(), dc, &s.dir, tch::Device::Cpu, &mut |r| {
+                obs.progress(r.iter, dc.iters, &format!("L1 log-depth {:.4}", r.loss))
+            })
+            .map_err(|x| e(&x))?;
             let (_, held_out) = crate::dataset::split(plan.data_dir()).map_err(|x| e(&x))?;
             if held_out.is_empty() {
                 obs.line("depth: no held-out episodes (every tenth) to score the estimator on");
                 return Ok(());
             }
             let m = DepthModel::load(&DepthSource::Folder(s.dir.clone())).map_err(|x| e(&x))?;
-            let ev = crate::learn::depth::evaluate(&m, &[plan.data_dir().to_path_buf()], false, &mut |d, t| obs.progress(d as u64, t as u64, "held-out files")).map_err(|x| e(&x))?;
+            let ev = crate::learn::depth::evaluate(&m, &[plan.data_dir().to_path_buf()], false, &mut |d, t| {
+                obs.progress(d as u64, t as u64, "held-out files")
+            })
+            .map_err(|x| e(&x))?;
             write_atomic(&s.dir.join("depth-eval.json"), serde_json::to_string_pretty(&ev).unwrap_or_default().as_bytes())?;
             obs.line(&format!("depth: held-out abs-rel {:.3}", ev.overall.abs_rel));
         }
@@ -903,13 +990,26 @@ fn run_stage(cfg: &ExperimentConfig, out: &Path, plan: &Plan, s: &Stage, obs: &d
             let iters = tc.iters;
             let mut drive = |iter: u64, weights: &Path| -> Result<train::DrivingScore, String> {
                 let dv = tc.driving.as_ref().ok_or("no driving validation")?;
-                let show = |set: &str, done: usize, total: usize| obs.progress(done as u64, total as u64, &format!("iteration {iter}: driving {set}"));
-                let score = crate::bench::select::drive_checkpoint(&s.dir, weights, iter, dv, &AgentOptions::default(), &show).map_err(|x| x.to_string())?;
+                let show = |set: &str, done: usize, total: usize| {
+                    obs.progress(done as u64, total as u64, &format!("iteration {iter}: driving {set}"))
+                };
+                let score = crate::bench::select::drive_checkpoint(&s.dir, weights, iter, dv, &AgentOptions::default(), &show)
+                    .map_err(|x| x.to_string())?;
                 obs.line(&format!("{}: iteration {iter}: {}", s.name, crate::bench::select::score_line(&score)));
                 Ok(score)
             };
             let validate: Option<train::Validate> = if tc.driving.is_some() { Some(&mut drive) } else { None };
-            train::train(&v, plan.data_dir(), tc, &s.dir, tch::Device::Cpu, depth.as_ref(), &mut |r| obs.progress(r.iter, iters, &format!("loss {:.4}, {:.0} samples/s", r.loss, r.samples_per_s)), validate).map_err(|x| e(&x))?;
+            train::train(
+                &v,
+                plan.data_dir(),
+                tc,
+                &s.dir,
+                tch::Device::Cpu,
+                depth.as_ref(),
+                &mut |r| obs.progress(r.iter, iters, &format!("loss {:.4}, {:.0} samples/s", r.loss, r.samples_per_s)),
+                validate,
+            )
+            .map_err(|x| e(&x))?;
         }
         Work::Bench { model, avoid_stopping, .. } => {
             let suite = Suite::resolve(&cfg.suite).map_err(|x| e(&x))?;
@@ -921,7 +1021,10 @@ fn run_stage(cfg: &ExperimentConfig, out: &Path, plan: &Plan, s: &Stage, obs: &d
             };
             let rc = run_config(cfg, &suite, &s.work, &spec.to_string()).map_err(|x| e(&x))?;
             let jobs = if cfg.jobs == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { cfg.jobs };
-            let r = runner::run_folder(&suite, &rc, &s.dir, jobs, &AgentOptions::default(), &|done, total, ok| obs.progress(done as u64, total as u64, &format!("episodes, {ok} succeeded"))).map_err(|x| e(&x))?;
+            let r = runner::run_folder(&suite, &rc, &s.dir, jobs, &AgentOptions::default(), &|done, total, ok| {
+                obs.progress(done as u64, total as u64, &format!("episodes, {ok} succeeded"))
+            })
+            .map_err(|x| e(&x))?;
             let line: Vec<String> = r.results.results.iter().map(|t| format!("{} {:.0}%", t.task.name(), t.success_rate)).collect();
             obs.line(&format!("{}: {}", s.name, line.join(", ")));
         }
@@ -946,12 +1049,18 @@ mod tests {
         let p = Plan::new(&paper_cpu(), Path::new("x")).unwrap();
         let names: Vec<&str> = p.stages.iter().map(|s| s.name.as_str()).collect();
         assert_eq!(names.len(), 32);
-        assert_eq!(names[..5], ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "train/rgb/run0"]);
+        assert_eq!(
+            names[..5],
+            ["collect", "bench/expert/new-town-weather/r0", "train/ef/run0", "bench/ef/new-town-weather/r0", "train/rgb/run0"]
+        );
         let depth = names.iter().position(|n| *n == "depth").unwrap();
         assert_eq!(names[depth + 1], "train/est-d/run0");
         // The headline's repeats come before the ablation outside the protocol, so a run
         // cut short loses the ablation first.
-        assert_eq!(names[names.len() - 6..names.len() - 3], ["bench/ef/new-town-weather/r1", "bench/rgb/new-town-weather/r1", "bench/d/new-town-weather/r1"]);
+        assert_eq!(
+            names[names.len() - 6..names.len() - 3],
+            ["bench/ef/new-town-weather/r1", "bench/rgb/new-town-weather/r1", "bench/d/new-town-weather/r1"]
+        );
         // Every stage's folder and hash are its own.
         let mut hashes: Vec<&str> = p.stages.iter().map(|s| s.hash.as_str()).collect();
         hashes.sort();
@@ -967,7 +1076,14 @@ mod tests {
         // config must not make stale.
         // It runs repeat 1's episodes (`first_repeat`), paired with the protocol's r1.
         let at = names.iter().position(|n| *n == "bench/ef+avoid-stopping/new-town-weather/r1").unwrap();
-        assert_eq!(names[at..], ["bench/ef+avoid-stopping/new-town-weather/r1", "bench/rgb+avoid-stopping/new-town-weather/r1", "bench/d+avoid-stopping/new-town-weather/r1"]);
+        assert_eq!(
+            names[at..],
+            [
+                "bench/ef+avoid-stopping/new-town-weather/r1",
+                "bench/rgb+avoid-stopping/new-town-weather/r1",
+                "bench/d+avoid-stopping/new-town-weather/r1"
+            ]
+        );
         assert_eq!(p.stages[at].rel, Path::new("bench/ef+avoid-stopping/new-town-weather/r1"));
         assert_eq!(p.stages[at].key["repeat"], 1);
         assert_eq!(p.stages[at].key["avoid_stopping"], serde_json::json!(true));
@@ -983,13 +1099,27 @@ mod tests {
         // ef's training-condition run is a stage per task, each with the task in its key
         // and folder; rgb's and d's, run whole before stages could be split, keep their
         // hashes.
-        assert_eq!((p.stage("bench/rgb/training/r0").unwrap().hash.as_str(), p.stage("bench/d/training/r0").unwrap().hash.as_str()), ("bb91e089cad75b03", "2c6aae8d3f6d2749"));
+        assert_eq!(
+            (p.stage("bench/rgb/training/r0").unwrap().hash.as_str(), p.stage("bench/d/training/r0").unwrap().hash.as_str()),
+            ("bb91e089cad75b03", "2c6aae8d3f6d2749")
+        );
         assert!(p.stage("bench/d/training/r0").unwrap().key.get("tasks").is_none());
         let at = names.iter().position(|n| *n == "bench/ef/training/r0/straight").unwrap();
-        assert_eq!(names[at..at + 4], ["bench/ef/training/r0/straight", "bench/ef/training/r0/one-turn", "bench/ef/training/r0/navigation", "bench/ef/training/r0/navigation-dynamic"]);
+        assert_eq!(
+            names[at..at + 4],
+            [
+                "bench/ef/training/r0/straight",
+                "bench/ef/training/r0/one-turn",
+                "bench/ef/training/r0/navigation",
+                "bench/ef/training/r0/navigation-dynamic"
+            ]
+        );
         assert_eq!(names[at - 1], "bench/d/training/r0");
         let piece = p.stage("bench/ef/training/r0/navigation").unwrap();
-        assert_eq!((&piece.rel, &piece.key["tasks"]), (&Path::new("bench/ef/training/r0/navigation").to_path_buf(), &serde_json::json!(["navigation"])));
+        assert_eq!(
+            (&piece.rel, &piece.key["tasks"]),
+            (&Path::new("bench/ef/training/r0/navigation").to_path_buf(), &serde_json::json!(["navigation"]))
+        );
         assert!(matches!(&piece.work, Work::Bench { tasks: Some(t), repeat: 0, .. } if t == &["navigation"]));
     }
 
@@ -1000,9 +1130,24 @@ mod tests {
         let e = c.validate().unwrap_err();
         assert!(e.starts_with("benchmark[0].stage_per_task") && e.contains("trajectory"), "{e}");
         let mut c = paper_cpu();
-        c.benchmark.push(BenchPlan { condition: "training".into(), models: vec!["rgb".into()], repeats: 2, first_repeat: 0, tasks: None, episodes_limit: None, avoid_stopping: false, stage_per_task: true });
+        c.benchmark.push(BenchPlan {
+            condition: "training".into(),
+            models: vec!["rgb".into()],
+            repeats: 2,
+            first_repeat: 0,
+            tasks: None,
+            episodes_limit: None,
+            avoid_stopping: false,
+            stage_per_task: true,
+        });
         let e = c.validate().unwrap_err();
-        assert!(e.contains(&format!("benchmark[{}]: 'rgb' on training repeat 0 is already planned by benchmark[1] with other stage_per_task", c.benchmark.len() - 1)), "{e}");
+        assert!(
+            e.contains(&format!(
+                "benchmark[{}]: 'rgb' on training repeat 0 is already planned by benchmark[1] with other stage_per_task",
+                c.benchmark.len() - 1
+            )),
+            "{e}"
+        );
         assert!(paper_cpu().validate().is_ok());
     }
 
@@ -1010,13 +1155,37 @@ mod tests {
     fn a_second_block_for_the_same_run_with_other_tasks_or_limit_is_refused_not_dropped() {
         // It used to be dropped without a word: the stage of the first block won.
         let mut c = paper_cpu();
-        c.benchmark.push(BenchPlan { condition: "new-town-weather".into(), models: vec!["ef".into()], repeats: 1, first_repeat: 0, tasks: Some(vec!["straight".into()]), episodes_limit: Some(3), avoid_stopping: false, stage_per_task: false });
+        c.benchmark.push(BenchPlan {
+            condition: "new-town-weather".into(),
+            models: vec!["ef".into()],
+            repeats: 1,
+            first_repeat: 0,
+            tasks: Some(vec!["straight".into()]),
+            episodes_limit: Some(3),
+            avoid_stopping: false,
+            stage_per_task: false,
+        });
         let e = c.validate().unwrap_err();
-        assert!(e.contains(&format!("benchmark[{}]: 'ef' on new-town-weather repeat 0 is already planned by benchmark[0] with other tasks and episodes_limit", c.benchmark.len() - 1)), "{e}");
+        assert!(
+            e.contains(&format!(
+                "benchmark[{}]: 'ef' on new-town-weather repeat 0 is already planned by benchmark[0] with other tasks and episodes_limit",
+                c.benchmark.len() - 1
+            )),
+            "{e}"
+        );
         // The same run planned twice alike is one stage (paper-cpu's repeats = 2 block
         // repeats the headline's r0).
         let mut c = paper_cpu();
-        c.benchmark.push(BenchPlan { condition: "new-town-weather".into(), models: vec!["ef".into()], repeats: 1, first_repeat: 0, tasks: None, episodes_limit: None, avoid_stopping: false, stage_per_task: false });
+        c.benchmark.push(BenchPlan {
+            condition: "new-town-weather".into(),
+            models: vec!["ef".into()],
+            repeats: 1,
+            first_repeat: 0,
+            tasks: None,
+            episodes_limit: None,
+            avoid_stopping: false,
+            stage_per_task: false,
+        });
         assert!(c.validate().is_ok());
     }
 
@@ -1027,16 +1196,40 @@ mod tests {
         let e = c.validate().unwrap_err();
         assert!(e.starts_with("benchmark[0].first_repeat"), "{e}");
         let mut c = paper_cpu();
-        c.benchmark.push(BenchPlan { condition: "training".into(), models: vec!["rgb".into()], repeats: 2, first_repeat: 3, tasks: None, episodes_limit: None, avoid_stopping: false, stage_per_task: false });
+        c.benchmark.push(BenchPlan {
+            condition: "training".into(),
+            models: vec!["rgb".into()],
+            repeats: 2,
+            first_repeat: 3,
+            tasks: None,
+            episodes_limit: None,
+            avoid_stopping: false,
+            stage_per_task: false,
+        });
         let p = Plan::new(&c, Path::new("x")).unwrap();
         assert!(p.stage("bench/rgb/training/r2").is_none());
-        assert_eq!((p.stage("bench/rgb/training/r3").unwrap().key["repeat"].clone(), p.stage("bench/rgb/training/r4").unwrap().key["repeat"].clone()), (serde_json::json!(3), serde_json::json!(4)));
+        assert_eq!(
+            (
+                p.stage("bench/rgb/training/r3").unwrap().key["repeat"].clone(),
+                p.stage("bench/rgb/training/r4").unwrap().key["repeat"].clone()
+            ),
+            (serde_json::json!(3), serde_json::json!(4))
+        );
     }
 
     #[test]
     fn the_restart_rule_is_refused_for_the_expert() {
         let mut c = paper_cpu();
-        c.benchmark.push(BenchPlan { condition: "training".into(), models: vec!["expert".into()], repeats: 1, first_repeat: 0, tasks: None, episodes_limit: None, avoid_stopping: true, stage_per_task: false });
+        c.benchmark.push(BenchPlan {
+            condition: "training".into(),
+            models: vec!["expert".into()],
+            repeats: 1,
+            first_repeat: 0,
+            tasks: None,
+            episodes_limit: None,
+            avoid_stopping: true,
+            stage_per_task: false,
+        });
         let e = c.validate().unwrap_err();
         assert!(e.contains(&format!("benchmark[{}].avoid_stopping", c.benchmark.len() - 1)) && e.contains("no speed branch"), "{e}");
     }
@@ -1057,7 +1250,11 @@ mod tests {
         let best = |run: u32, vp: f64| {
             let d = out.join("train/ef").join(format!("run{run}"));
             std::fs::create_dir_all(&d).unwrap();
-            std::fs::write(d.join("best.json"), serde_json::to_string(&train::Best { iteration: 400, vp, checkpoint: "checkpoints/iter_400.ot".into() }).unwrap()).unwrap();
+            std::fs::write(
+                d.join("best.json"),
+                serde_json::to_string(&train::Best { iteration: 400, vp, checkpoint: "checkpoints/iter_400.ot".into() }).unwrap(),
+            )
+            .unwrap();
         };
         assert_eq!(best_run(&out, "ef", 2), (0, None), "no validation yet: run 0");
         best(0, 40.0);

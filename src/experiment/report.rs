@@ -146,7 +146,18 @@ fn pooled(model: &str, condition: &str, restart: bool, only: Option<&[u32]>, pla
         w.0 += 1;
         w.1 += usize::from(r.success);
     }
-    Ok(Some(Pooled { repeats, tasks, per_repeat_mean, episodes: recs.len(), stalled, completion, per_weather, se: 100.0 * clustered_se(&recs), alike: alike(&recs), terms: pair_terms(&recs) }))
+    Ok(Some(Pooled {
+        repeats,
+        tasks,
+        per_repeat_mean,
+        episodes: recs.len(),
+        stalled,
+        completion,
+        per_weather,
+        se: 100.0 * clustered_se(&recs),
+        alike: alike(&recs),
+        terms: pair_terms(&recs),
+    }))
 }
 
 /// Standard error (a fraction) of the mean over tasks of the per-task success rates,
@@ -189,7 +200,8 @@ fn pair_terms(recs: &[EpisodeRecord]) -> BTreeMap<(Task, usize), f64> {
     let mut clusters: BTreeMap<(Task, usize), f64> = BTreeMap::new();
     for r in recs {
         let (n, k) = per_task[&r.id.task];
-        *clusters.entry((r.id.task.pair_task(), r.id.pair)).or_default() += (f64::from(u8::from(r.success)) - k as f64 / n as f64) / (tasks * n as f64);
+        *clusters.entry((r.id.task.pair_task(), r.id.pair)).or_default() +=
+            (f64::from(u8::from(r.success)) - k as f64 / n as f64) / (tasks * n as f64);
     }
     clusters
 }
@@ -223,7 +235,10 @@ fn difference_se(a: &BTreeMap<(Task, usize), f64>, b: &BTreeMap<(Task, usize), f
 /// ending, frames, km, route covered and events), in another weather or repeat: the
 /// same drive, not another draw.
 fn alike(recs: &[EpisodeRecord]) -> usize {
-    let distinct: std::collections::BTreeSet<_> = recs.iter().map(|r| (r.id.task, r.id.pair, r.ending.as_str(), r.frames, r.km.to_bits(), r.completion.to_bits(), r.events)).collect();
+    let distinct: std::collections::BTreeSet<_> = recs
+        .iter()
+        .map(|r| (r.id.task, r.id.pair, r.ending.as_str(), r.frames, r.km.to_bits(), r.completion.to_bits(), r.events))
+        .collect();
     recs.len() - distinct.len()
 }
 
@@ -239,7 +254,13 @@ fn read_csv(path: &Path) -> Result<Vec<BTreeMap<String, String>>, ExperimentErro
         }
         let v: Vec<&str> = l.split(',').collect();
         if v.len() != head.len() {
-            return Err(ExperimentError::Config(format!("{}: line {}: {} fields, the header has {}", path.display(), i + 2, v.len(), head.len())));
+            return Err(ExperimentError::Config(format!(
+                "{}: line {}: {} fields, the header has {}",
+                path.display(),
+                i + 2,
+                v.len(),
+                head.len()
+            )));
         }
         rows.push(head.iter().cloned().zip(v.iter().map(|s| s.trim().to_string())).collect());
     }
@@ -277,7 +298,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let paper_vp = read_csv(&cfg.report.paper.join("validation_vp.csv"))?;
     let paper_km = read_csv(&cfg.report.paper.join("infractions_new_town_weather_dynamic.csv"))?;
     let suite = Suite::resolve(&cfg.suite).map_err(|e| ExperimentError::Config(format!("suite: {e}")))?;
-    let config_text = std::fs::read_to_string(config_path).map_err(|e| ExperimentError::Config(format!("{}: {e}", config_path.display())))?;
+    let config_text =
+        std::fs::read_to_string(config_path).map_err(|e| ExperimentError::Config(format!("{}: {e}", config_path.display())))?;
     let config_hash = format!("{:016x}", crate::store::fnv(&config_text));
     write_atomic(&dir.join("experiment.toml"), config_text.as_bytes())?;
 
@@ -312,39 +334,89 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     }
     write_atomic(&dir.join("stages.csv"), stages_csv.as_bytes())?;
     let done = |name: &str| plan.stages.iter().zip(&states).any(|(s, st)| s.name == name && matches!(st, State::Done(_)));
-    let walls: Vec<(&super::Stage, f64)> = plan.stages.iter().zip(&states).filter_map(|(s, st)| if let State::Done(r) = st { Some((s, r.wall_s)) } else { None }).collect();
+    let walls: Vec<(&super::Stage, f64)> =
+        plan.stages.iter().zip(&states).filter_map(|(s, st)| if let State::Done(r) = st { Some((s, r.wall_s)) } else { None }).collect();
     let spent_h: f64 = walls.iter().map(|w| w.1).sum::<f64>() / 3600.0;
 
     let mut md = String::new();
     let _ = writeln!(md, "# {}: the paper's experiment at CPU scale\n", cfg.name);
-    let _ = writeln!(md, "Written by `bench experiment {} --out {}` (do not edit: the next run rewrites it). Config hash `{config_hash}`, written by mjdrive `{}`, MuJoCo {}, libtorch {}, on {}.\n", crate::store::repo_relative(config_path), out.display(), env!("MJDRIVE_GIT_REV"), crate::sim::MUJOCO_VERSION, crate::sim::libtorch_version(), crate::perf::machine());
+    let _ = writeln!(
+        md,
+        "Written by `bench experiment {} --out {}` (do not edit: the next run rewrites it). Config hash `{config_hash}`, written by mjdrive `{}`, MuJoCo {}, libtorch {}, on {}.\n",
+        crate::store::repo_relative(config_path),
+        out.display(),
+        env!("MJDRIVE_GIT_REV"),
+        crate::sim::MUJOCO_VERSION,
+        crate::sim::libtorch_version(),
+        crate::perf::machine()
+    );
     let n_done = states.iter().filter(|s| matches!(s, State::Done(_))).count();
     let complete = n_done == plan.stages.len();
     if !complete {
-        let _ = writeln!(md, "**PARTIAL: {n_done} of {} stages are done** ({spent_h:.1} h of compute so far); the tables show what exists and mark the rest `–`. The same command continues the experiment (see `stages.csv`).\n", plan.stages.len());
+        let _ = writeln!(
+            md,
+            "**PARTIAL: {n_done} of {} stages are done** ({spent_h:.1} h of compute so far); the tables show what exists and mark the rest `–`. The same command continues the experiment (see `stages.csv`).\n",
+            plan.stages.len()
+        );
     }
 
     // Setup and scale.
     let tc = &plan.train.first().map(|t| t.2.clone());
     let _ = writeln!(md, "## Setup and how it differs from the paper's scale\n");
     let _ = writeln!(md, "| | this experiment | the paper |\n|---|---|---|");
-    let _ = writeln!(md, "| training data | {} h of expert driving with noise injection, Town 1, weathers {:?}, {} cars, {} pedestrians, seed {} | {PAPER_HOURS} h, Town 1, the same four weathers |", cfg.data.hours, cfg.data.weathers, cfg.data.vehicles, cfg.data.pedestrians, cfg.data.seed);
+    let _ = writeln!(
+        md,
+        "| training data | {} h of expert driving with noise injection, Town 1, weathers {:?}, {} cars, {} pedestrians, seed {} | {PAPER_HOURS} h, Town 1, the same four weathers |",
+        cfg.data.hours, cfg.data.weathers, cfg.data.vehicles, cfg.data.pedestrians, cfg.data.seed
+    );
     if let Some(t) = tc {
-        let _ = writeln!(md, "| training per model | {} iterations of batch {} ({:.0}k samples, {:.2}% of the paper's), lr {} halved every {} | {}k iterations of batch {PAPER_BATCH} |", t.iters, t.batch, (t.iters as f64 * t.batch as f64) / 1000.0, 100.0 * (t.iters as f64 * t.batch as f64) / (PAPER_ITERS as f64 * PAPER_BATCH as f64), t.lr, t.lr_halve_every, PAPER_ITERS / 1000);
+        let _ = writeln!(
+            md,
+            "| training per model | {} iterations of batch {} ({:.0}k samples, {:.2}% of the paper's), lr {} halved every {} | {}k iterations of batch {PAPER_BATCH} |",
+            t.iters,
+            t.batch,
+            (t.iters as f64 * t.batch as f64) / 1000.0,
+            100.0 * (t.iters as f64 * t.batch as f64) / (PAPER_ITERS as f64 * PAPER_BATCH as f64),
+            t.lr,
+            t.lr_halve_every,
+            PAPER_ITERS / 1000
+        );
         if t.skip_waiting {
-            let _ = writeln!(md, "| training rows | all but those where the expert stands still (below {} m/s) with the brake held: waiting at lights and behind traffic (`skip_waiting`) | all |", crate::dataset::WAITING_SPEED);
+            let _ = writeln!(
+                md,
+                "| training rows | all but those where the expert stands still (below {} m/s) with the brake held: waiting at lights and behind traffic (`skip_waiting`) | all |",
+                crate::dataset::WAITING_SPEED
+            );
         }
         if let Some(d) = &t.driving {
-            let _ = writeln!(md, "| model selection (V_P) | every {} iterations, {} {} episodes per validation set | every 100k iterations, {PAPER_VP_EPISODES} episodes per set |", t.validate_every, d.episodes, d.task);
+            let _ = writeln!(
+                md,
+                "| model selection (V_P) | every {} iterations, {} {} episodes per validation set | every 100k iterations, {PAPER_VP_EPISODES} episodes per set |",
+                t.validate_every, d.episodes, d.task
+            );
         }
     }
-    let _ = writeln!(md, "| training runs per model | {} (the best V_P is benchmarked) | {PAPER_RUNS} (the best is benchmarked) |", cfg.train.runs);
+    let _ = writeln!(
+        md,
+        "| training runs per model | {} (the best V_P is benchmarked) | {PAPER_RUNS} (the best is benchmarked) |",
+        cfg.train.runs
+    );
     let max_rep = cfg.benchmark.iter().map(|b| b.repeats).max().unwrap_or(0);
     let _ = writeln!(md, "| benchmark repeats | up to {max_rep} per condition (see each table for how many are done) | {PAPER_REPEATS} |");
     if let Some(d) = &plan.depth {
-        let _ = writeln!(md, "| depth estimator | our `unet-s` (401k parameters), {} iterations of batch {}, L1 on log depth | not specified beyond \"a monocular depth network trained on the training set\" |", d.iters, d.batch);
+        let _ = writeln!(
+            md,
+            "| depth estimator | our `unet-s` (401k parameters), {} iterations of batch {}, L1 on log depth | not specified beyond \"a monocular depth network trained on the training set\" |",
+            d.iters, d.batch
+        );
     }
-    let _ = writeln!(md, "| simulator | mjdrive (MuJoCo 3.17.0), suite `{}` (fingerprint {}), shadows {} | CARLA 0.8 |", suite.version, suite.fingerprint(), if cfg.shadows { "on" } else { "off" });
+    let _ = writeln!(
+        md,
+        "| simulator | mjdrive (MuJoCo 3.17.0), suite `{}` (fingerprint {}), shadows {} | CARLA 0.8 |",
+        suite.version,
+        suite.fingerprint(),
+        if cfg.shadows { "on" } else { "off" }
+    );
     let _ = writeln!(md);
 
     // Stage table with costs.
@@ -356,34 +428,70 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let drove = drives(plan, &states, dir, &machines)?;
     let drove_words = |m: &str, c: &str, restart: bool, only: Option<&[u32]>| drive_words(&drove, m, c, restart, only, machines.len());
     let machine_cell = |cell: &str| if several { format!(" {cell} |") } else { String::new() };
-    let _ = writeln!(md, "## Stages\n\n| stage | state | wall time | hash |{}\n|---|---|---|---|{}", machine_cell("machine"), machine_cell("---"));
+    let _ = writeln!(
+        md,
+        "## Stages\n\n| stage | state | wall time | hash |{}\n|---|---|---|---|{}",
+        machine_cell("machine"),
+        machine_cell("---")
+    );
     for (s, st) in plan.stages.iter().zip(&states) {
         let (label, wall, machine) = match st {
-            State::Done(r) => ("done".to_string(), format!("{:.1} min", r.wall_s / 60.0), machine_number(machines.as_slice(), &r.machine).map_or(String::new(), |n| n.to_string())),
-            State::Started => (match super::bench_progress(cfg, s)? {
-                Some((done, total)) => format!("started ({done} of {total} episodes)"),
-                None => "started".into(),
-            }, String::new(), String::new()),
+            State::Done(r) => (
+                "done".to_string(),
+                format!("{:.1} min", r.wall_s / 60.0),
+                machine_number(machines.as_slice(), &r.machine).map_or(String::new(), |n| n.to_string()),
+            ),
+            State::Started => (
+                match super::bench_progress(cfg, s)? {
+                    Some((done, total)) => format!("started ({done} of {total} episodes)"),
+                    None => "started".into(),
+                },
+                String::new(),
+                String::new(),
+            ),
             State::Pending => ("pending".into(), String::new(), String::new()),
         };
         let _ = writeln!(md, "| `{}` | {label} | {wall} | `{}` |{}", s.name, s.hash, machine_cell(&machine));
     }
     let _ = writeln!(md);
     if several {
-        let _ = writeln!(md, "Machines: {}. The simulator, the renderer and the expert give the same episodes on the machines seen so far (the expert's golden slices pass on each, and the collected data deflate to the same byte count); a learned driver does not, since libtorch's kernels differ by CPU and the closed loop amplifies the last bit (README, \"The benchmark\"), so a learned driver's benchmark stage is reproducible on its own machine's CPU kind. A model trained on one machine and benchmarked on another is still scored under the same rules.\n", machines.iter().enumerate().map(|(i, m)| format!("{} = {m}", i + 1)).collect::<Vec<_>>().join("; "));
+        let _ = writeln!(
+            md,
+            "Machines: {}. The simulator, the renderer and the expert give the same episodes on the machines seen so far (the expert's golden slices pass on each, and the collected data deflate to the same byte count); a learned driver does not, since libtorch's kernels differ by CPU and the closed loop amplifies the last bit (README, \"The benchmark\"), so a learned driver's benchmark stage is reproducible on its own machine's CPU kind. A model trained on one machine and benchmarked on another is still scored under the same rules.\n",
+            machines.iter().enumerate().map(|(i, m)| format!("{} = {m}", i + 1)).collect::<Vec<_>>().join("; ")
+        );
     }
-    let left: Vec<(&Work, f64)> = plan.stages.iter().zip(&states).filter(|(_, st)| !matches!(st, State::Done(_))).map(|(s, st)| (&s.work, if matches!(st, State::Started) { super::spent(s) } else { 0.0 })).collect();
+    let left: Vec<(&Work, f64)> = plan
+        .stages
+        .iter()
+        .zip(&states)
+        .filter(|(_, st)| !matches!(st, State::Done(_)))
+        .map(|(s, st)| (&s.work, if matches!(st, State::Started) { super::spent(s) } else { 0.0 }))
+        .collect();
     let done_walls: Vec<(&Work, f64)> = walls.iter().map(|(s, w)| (&s.work, *w)).collect();
     let (left_h, unpriced) = price_left(&left, &done_walls, suite.tasks.len());
     if !complete {
-        let _ = writeln!(md, "Left: {} stages, about {left_h:.1} h at the mean cost of finished stages of the same kind (a benchmark: of the same driver kind and condition where one is done; a stage of one task: of that task, else its share of a whole run), less what a started one has spent{}.\n", plan.stages.len() - n_done, if unpriced > 0 { format!(", plus {unpriced} of a kind not yet measured") } else { String::new() });
+        let _ = writeln!(
+            md,
+            "Left: {} stages, about {left_h:.1} h at the mean cost of finished stages of the same kind (a benchmark: of the same driver kind and condition where one is done; a stage of one task: of that task, else its share of a whole run), less what a started one has spent{}.\n",
+            plan.stages.len() - n_done,
+            if unpriced > 0 { format!(", plus {unpriced} of a kind not yet measured") } else { String::new() }
+        );
     }
 
     // Table II: V_P.
     let _ = writeln!(md, "## Table II: validation V_P (%) per training run\n");
-    let _ = writeln!(md, "V_P = 0.25 V_w + 0.25 V_t + 0.50 V_wt at the selected checkpoint (`best.json`). The paper's five runs are from `configs/paper/validation_vp.csv`.\n");
+    let _ = writeln!(
+        md,
+        "V_P = 0.25 V_w + 0.25 V_t + 0.50 V_wt at the selected checkpoint (`best.json`). The paper's five runs are from `configs/paper/validation_vp.csv`.\n"
+    );
     let runs = cfg.train.runs;
-    let _ = writeln!(md, "| model | {} | selected | paper runs 1-5 | paper best |\n|---|{}---|---|---|", (0..runs).map(|r| format!("ours run {r}")).collect::<Vec<_>>().join(" | "), "---|".repeat(runs as usize));
+    let _ = writeln!(
+        md,
+        "| model | {} | selected | paper runs 1-5 | paper best |\n|---|{}---|---|---|",
+        (0..runs).map(|r| format!("ours run {r}")).collect::<Vec<_>>().join(" | "),
+        "---|".repeat(runs as usize)
+    );
     for m in &cfg.train.models {
         let pn = paper_name(m);
         let mut ours = vec![];
@@ -396,13 +504,20 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         }
         let (sel, _) = best_run(out, m, runs);
         let pv: Vec<f64> = paper_vp.iter().filter_map(|r| r.get(&pn)?.parse().ok()).collect();
-        let _ = writeln!(md, "| {pn} | {} | run {sel} | {} | {} |", ours.join(" | "), if pv.is_empty() { "–".into() } else { pv.iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", ") }, pv.iter().cloned().fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v)))).map_or("–".into(), |v| format!("{v:.0}")));
+        let _ = writeln!(
+            md,
+            "| {pn} | {} | run {sel} | {} | {} |",
+            ours.join(" | "),
+            if pv.is_empty() { "–".into() } else { pv.iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", ") },
+            pv.iter().cloned().fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v)))).map_or("–".into(), |v| format!("{v:.0}"))
+        );
     }
     let _ = writeln!(md);
 
     // Table III: success per condition and task.
     let conditions: Vec<String> = unique(cfg.benchmark.iter().map(|b| b.condition.clone()));
-    let models_of = |c: &str| -> Vec<String> { unique(cfg.benchmark.iter().filter(|b| b.condition == c).flat_map(|b| b.models.iter().cloned())) };
+    let models_of =
+        |c: &str| -> Vec<String> { unique(cfg.benchmark.iter().filter(|b| b.condition == c).flat_map(|b| b.models.iter().cloned())) };
     let mut pooled_all: BTreeMap<(String, String), Pooled> = BTreeMap::new();
     for c in &conditions {
         for m in models_of(c) {
@@ -412,14 +527,31 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         }
     }
     let _ = writeln!(md, "## Table III: success rate (%) per task and condition\n");
-    let _ = writeln!(md, "Ours: mean ± standard deviation over the benchmark repeats done (no ± with one repeat); paper: mean ± std over its three runs. Each cell of ours is the suite's pairs of one task times the condition's weathers per repeat (the count is under each condition), so one run has a binomial standard error of up to 50/sqrt(n) points per task if its episodes are independent draws (for a driver that drives a pair alike in every weather they are not: see Success per weather).\n");
+    let _ = writeln!(
+        md,
+        "Ours: mean ± standard deviation over the benchmark repeats done (no ± with one repeat); paper: mean ± std over its three runs. Each cell of ours is the suite's pairs of one task times the condition's weathers per repeat (the count is under each condition), so one run has a binomial standard error of up to 50/sqrt(n) points per task if its episodes are independent draws (for a driver that drives a pair alike in every weather they are not: see Success per weather).\n"
+    );
     for c in &conditions {
         let _ = writeln!(md, "### {c}\n");
-        let per_cell = models_of(c).iter().filter_map(|m| pooled_all.get(&(m.clone(), c.clone()))).flat_map(|p| p.tasks.iter().map(|t| t.episodes / p.repeats.len().max(1))).max();
+        let per_cell = models_of(c)
+            .iter()
+            .filter_map(|m| pooled_all.get(&(m.clone(), c.clone())))
+            .flat_map(|p| p.tasks.iter().map(|t| t.episodes / p.repeats.len().max(1)))
+            .max();
         if let Some(n) = per_cell.filter(|&n| n > 0) {
-            let _ = writeln!(md, "{} per task and repeat: one run's binomial standard error is up to {:.0} points per task.\n", count(n, "episode"), 50.0 / (n as f64).sqrt());
+            let _ = writeln!(
+                md,
+                "{} per task and repeat: one run's binomial standard error is up to {:.0} points per task.\n",
+                count(n, "episode"),
+                50.0 / (n as f64).sqrt()
+            );
         }
-        let _ = writeln!(md, "| model | repeats | {} | all tasks |\n|---|---|{}---|", Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "), "---|".repeat(Task::ALL.len()));
+        let _ = writeln!(
+            md,
+            "| model | repeats | {} | all tasks |\n|---|---|{}---|",
+            Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "),
+            "---|".repeat(Task::ALL.len())
+        );
         for m in models_of(c) {
             let pn = paper_name(&m);
             let p = pooled_all.get(&(m.clone(), c.clone()));
@@ -438,13 +570,28 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
             let _ = writeln!(md, "| {pn} | {reps} | {} | {all} |", cells.join(" | "));
         }
         let _ = writeln!(md);
-        let mixed: Vec<String> = models_of(c).iter().filter(|m| drive_kinds(&drove, m, c, false, None).len() > 1).map(|m| format!("{}: {}", paper_name(m), drove_words(m, c, false, None))).collect();
+        let mixed: Vec<String> = models_of(c)
+            .iter()
+            .filter(|m| drive_kinds(&drove, m, c, false, None).len() > 1)
+            .map(|m| format!("{}: {}", paper_name(m), drove_words(m, c, false, None)))
+            .collect();
         if !mixed.is_empty() {
-            let _ = writeln!(md, "Repeats driven from different copies of the weights or on different CPU kinds, so their spread holds the rounding and kernel differences as well as the traffic's: {}.\n", mixed.join("; "));
+            let _ = writeln!(
+                md,
+                "Repeats driven from different copies of the weights or on different CPU kinds, so their spread holds the rounding and kernel differences as well as the traffic's: {}.\n",
+                mixed.join("; ")
+            );
         }
     }
 
-    let by_weather: Vec<(String, String, &BTreeMap<u32, (usize, usize)>)> = conditions.iter().flat_map(|c| models_of(c).into_iter().filter_map(|m| pooled_all.get(&(m.clone(), c.clone())).map(|p| (c.clone(), paper_name(&m), &p.per_weather)))).collect();
+    let by_weather: Vec<(String, String, &BTreeMap<u32, (usize, usize)>)> = conditions
+        .iter()
+        .flat_map(|c| {
+            models_of(c)
+                .into_iter()
+                .filter_map(|m| pooled_all.get(&(m.clone(), c.clone())).map(|p| (c.clone(), paper_name(&m), &p.per_weather)))
+        })
+        .collect();
     md.push_str(&weather_table(&by_weather));
     let mut repeated = vec![];
     for c in &conditions {
@@ -455,32 +602,54 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         }
     }
     if !repeated.is_empty() {
-        let _ = writeln!(md, "Episodes that repeat another of the same task and pair bit for bit (ending, frames, km, route covered and events), in another weather or repeat: {}. A driver whose input does not show the weather (depth, segmentation) drives a pair alike in every weather when nothing else moves (the tasks without traffic), so its rates are equal across weathers by construction, not by robustness; repeats differ only in light phases and traffic, which a driver that cannot see a light's colour does not react to; the others repeat a drive where they stall the same way from the start. The discussion's standard errors take the pair, not the episode, as the unit (`clustered_se`).\n", repeated.join("; "));
+        let _ = writeln!(
+            md,
+            "Episodes that repeat another of the same task and pair bit for bit (ending, frames, km, route covered and events), in another weather or repeat: {}. A driver whose input does not show the weather (depth, segmentation) drives a pair alike in every weather when nothing else moves (the tasks without traffic), so its rates are equal across weathers by construction, not by robustness; repeats differ only in light phases and traffic, which a driver that cannot see a light's colour does not react to; the others repeat a drive where they stall the same way from the start. The discussion's standard errors take the pair, not the episode, as the unit (`clustered_se`).\n",
+            repeated.join("; ")
+        );
     }
 
     // Table IV: infractions, new town and weather, dynamic navigation.
     let headline = cfg.benchmark.first().map(|b| b.condition.clone()).unwrap_or_default();
     let _ = writeln!(md, "## Table IV: km per infraction, {headline}, navigation with dynamic obstacles\n");
-    let _ = writeln!(md, "Ours pooled over the repeats done (\"> X\": none in X km); paper: mean ± std (`configs/paper/infractions_new_town_weather_dynamic.csv`). The paper's table has the two incursions and km driven; our collisions are listed as well.\n");
+    let _ = writeln!(
+        md,
+        "Ours pooled over the repeats done (\"> X\": none in X km); paper: mean ± std (`configs/paper/infractions_new_town_weather_dynamic.csv`). The paper's table has the two incursions and km driven; our collisions are listed as well.\n"
+    );
     let t4: Vec<String> = models_of(&headline).into_iter().filter(|m| ["rgb", "d", "ef", EXPERT].contains(&m.as_str())).collect();
-    let _ = writeln!(md, "| metric | {} |\n|---|{}", t4.iter().map(|m| paper_name(m)).collect::<Vec<_>>().join(" | "), "---|".repeat(t4.len()));
-    let rows = [("km per sidewalk incursion", Some("sidewalk"), "km_per_sidewalk_incursion"), ("km per opposite-lane incursion", Some("opposite_lane"), "km_per_opposite_lane_incursion"), ("km per collision with cars", Some("collision_vehicles"), ""), ("km per collision with pedestrians", Some("collision_pedestrians"), ""), ("km per collision with other objects", Some("collision_other"), ""), ("km driven", None, "km_driven")];
+    let _ =
+        writeln!(md, "| metric | {} |\n|---|{}", t4.iter().map(|m| paper_name(m)).collect::<Vec<_>>().join(" | "), "---|".repeat(t4.len()));
+    let rows = [
+        ("km per sidewalk incursion", Some("sidewalk"), "km_per_sidewalk_incursion"),
+        ("km per opposite-lane incursion", Some("opposite_lane"), "km_per_opposite_lane_incursion"),
+        ("km per collision with cars", Some("collision_vehicles"), ""),
+        ("km per collision with pedestrians", Some("collision_pedestrians"), ""),
+        ("km per collision with other objects", Some("collision_other"), ""),
+        ("km driven", None, "km_driven"),
+    ];
     for (label, kind, pkey) in rows {
-        let cells: Vec<String> = t4
-            .iter()
-            .map(|m| {
-                let ours = pooled_all.get(&(m.clone(), headline.clone())).and_then(|p| p.task(Task::NavigationDynamic)).map_or("–".into(), |t| match kind {
-                    Some(k) => km_cell(t, k),
-                    None => format!("{:.2}", t.km_driven),
-                });
-                let pn = paper_name(m);
-                let pv = paper_km.iter().find(|r| r.get("metric").map(String::as_str) == Some(pkey)).and_then(|r| Some((r.get(&format!("{pn}_mean"))?.clone(), r.get(&format!("{pn}_std")).cloned().unwrap_or_default())));
-                match pv {
-                    Some((a, b)) if !a.is_empty() => format!("{ours} (paper {a}{})", if b.is_empty() { String::new() } else { format!(" ± {b}") }),
-                    _ => ours,
-                }
-            })
-            .collect();
+        let cells: Vec<String> =
+            t4.iter()
+                .map(|m| {
+                    let ours = pooled_all.get(&(m.clone(), headline.clone())).and_then(|p| p.task(Task::NavigationDynamic)).map_or(
+                        "–".into(),
+                        |t| match kind {
+                            Some(k) => km_cell(t, k),
+                            None => format!("{:.2}", t.km_driven),
+                        },
+                    );
+                    let pn = paper_name(m);
+                    let pv = paper_km.iter().find(|r| r.get("metric").map(String::as_str) == Some(pkey)).and_then(|r| {
+                        Some((r.get(&format!("{pn}_mean"))?.clone(), r.get(&format!("{pn}_std")).cloned().unwrap_or_default()))
+                    });
+                    match pv {
+                        Some((a, b)) if !a.is_empty() => {
+                            format!("{ours} (paper {a}{})", if b.is_empty() { String::new() } else { format!(" ± {b}") })
+                        }
+                        _ => ours,
+                    }
+                })
+                .collect();
         let _ = writeln!(md, "| {label} | {} |", cells.join(" | "));
     }
     let _ = writeln!(md);
@@ -500,44 +669,92 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     }
     if !ablation.is_empty() {
         let _ = writeln!(md, "## The released agent's restart rule (`avoid_stopping`), an ablation\n");
-        let _ = writeln!(md, "The released CIL agent also had, on by default, a rule the protocol leaves out: below {RESTART_BELOW} m/s, when the speed branch reads more than {RESTART_PREDICTED} m/s from the image, no brake and ({RESTART_TARGET} m/s - speed) / {SPEED_NORM} more throttle (`--avoid-stopping`, README). The same checkpoints on the same episodes (the repeats named), with the protocol's rules only and with the restart rule as well; stalled: episodes that ran out of time with under 10% of the route covered; the difference of the all-task means with two standard errors, pair by pair (`paired_se`).\n");
-        let _ = writeln!(md, "| model | condition | rules | repeats | {} | all tasks | difference (two s.e.) | stalled | route covered |\n|---|---|---|---|{}---|---|---|---|", Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "), "---|".repeat(Task::ALL.len()));
+        let _ = writeln!(
+            md,
+            "The released CIL agent also had, on by default, a rule the protocol leaves out: below {RESTART_BELOW} m/s, when the speed branch reads more than {RESTART_PREDICTED} m/s from the image, no brake and ({RESTART_TARGET} m/s - speed) / {SPEED_NORM} more throttle (`--avoid-stopping`, README). The same checkpoints on the same episodes (the repeats named), with the protocol's rules only and with the restart rule as well; stalled: episodes that ran out of time with under 10% of the route covered; the difference of the all-task means with two standard errors, pair by pair (`paired_se`).\n"
+        );
+        let _ = writeln!(
+            md,
+            "| model | condition | rules | repeats | {} | all tasks | difference (two s.e.) | stalled | route covered |\n|---|---|---|---|{}---|---|---|---|",
+            Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "),
+            "---|".repeat(Task::ALL.len())
+        );
         let mut unlike = vec![];
         for ((m, c), repeats) in &ablation {
             let rows = [pooled(m, c, false, Some(repeats), plan)?, pooled(m, c, true, Some(repeats), plan)?];
             for (restart, p) in [false, true].into_iter().zip(&rows) {
-                let reps = p.as_ref().map_or(String::from("–"), |p| p.repeats.iter().map(|r| format!("r{r}")).collect::<Vec<_>>().join(", "));
-                let cells: Vec<String> = Task::ALL.iter().map(|&t| cell(p.as_ref().and_then(|p| p.task(t)).map(|x| (x.success_rate, x.success_std)), p.as_ref().map_or(0, |p| p.repeats.len()))).collect();
-                let (all, stalled, covered) = p.as_ref().map_or(("–".into(), "–".into(), "–".into()), |p| (format!("{:.1}", p.overall().0), format!("{} of {}", p.stalled, p.episodes), format!("{:.0}%", 100.0 * p.completion)));
+                let reps =
+                    p.as_ref().map_or(String::from("–"), |p| p.repeats.iter().map(|r| format!("r{r}")).collect::<Vec<_>>().join(", "));
+                let cells: Vec<String> = Task::ALL
+                    .iter()
+                    .map(|&t| {
+                        cell(
+                            p.as_ref().and_then(|p| p.task(t)).map(|x| (x.success_rate, x.success_std)),
+                            p.as_ref().map_or(0, |p| p.repeats.len()),
+                        )
+                    })
+                    .collect();
+                let (all, stalled, covered) = p.as_ref().map_or(("–".into(), "–".into(), "–".into()), |p| {
+                    (format!("{:.1}", p.overall().0), format!("{} of {}", p.stalled, p.episodes), format!("{:.0}%", 100.0 * p.completion))
+                });
                 let diff = match (restart, &rows) {
-                    (true, [Some(a), Some(b)]) if a.repeats == b.repeats => format!("{:+.1} ({:.1})", b.overall().0 - a.overall().0, 2.0 * paired_se(b, a)),
+                    (true, [Some(a), Some(b)]) if a.repeats == b.repeats => {
+                        format!("{:+.1} ({:.1})", b.overall().0 - a.overall().0, 2.0 * paired_se(b, a))
+                    }
                     _ => String::new(),
                 };
-                let _ = writeln!(md, "| {} | {c} | {} | {reps} | {} | {all} | {diff} | {stalled} | {covered} |", paper_name(m), if restart { "+ avoid_stopping" } else { "protocol" }, cells.join(" | "));
+                let _ = writeln!(
+                    md,
+                    "| {} | {c} | {} | {reps} | {} | {all} | {diff} | {stalled} | {covered} |",
+                    paper_name(m),
+                    if restart { "+ avoid_stopping" } else { "protocol" },
+                    cells.join(" | ")
+                );
             }
             if rows.iter().all(Option::is_some) {
                 let (mut a, mut b) = (drive_kinds(&drove, m, c, false, Some(repeats)), drive_kinds(&drove, m, c, true, Some(repeats)));
                 a.sort();
                 b.sort();
                 if a != b {
-                    unlike.push(format!("{} in {c} (protocol: {}; + avoid_stopping: {})", paper_name(m), drove_words(m, c, false, Some(repeats)), drove_words(m, c, true, Some(repeats))));
+                    unlike.push(format!(
+                        "{} in {c} (protocol: {}; + avoid_stopping: {})",
+                        paper_name(m),
+                        drove_words(m, c, false, Some(repeats)),
+                        drove_words(m, c, true, Some(repeats))
+                    ));
                 }
             }
         }
         let _ = writeln!(md);
         if !unlike.is_empty() {
-            let _ = writeln!(md, "The two rows differ in more than the rule for {}: a difference there holds the copies' rounding or the CPU kinds' kernels as well.\n", prose_list(&unlike));
+            let _ = writeln!(
+                md,
+                "The two rows differ in more than the rule for {}: a difference there holds the copies' rounding or the CPU kinds' kernels as well.\n",
+                prose_list(&unlike)
+            );
         }
     }
 
     // Table V: estimated depth against active depth.
     let _ = writeln!(md, "## Table V: estimated depth, success rate (%) over all four tasks\n");
-    let depth_eval: Option<serde_json::Value> = plan.depth_dir().and_then(|d| std::fs::read_to_string(d.join("depth-eval.json")).ok()).and_then(|t| serde_json::from_str(&t).ok());
+    let depth_eval: Option<serde_json::Value> =
+        plan.depth_dir().and_then(|d| std::fs::read_to_string(d.join("depth-eval.json")).ok()).and_then(|t| serde_json::from_str(&t).ok());
     if let Some(e) = &depth_eval {
-        let _ = writeln!(md, "The depth estimator on the held-out Town 1 episodes: abs-rel {:.3}, RMSE {:.2} m, delta < 1.25 {:.3} (`depth/depth-eval.json`).\n", e["overall"]["abs_rel"].as_f64().unwrap_or(f64::NAN), e["overall"]["rmse"].as_f64().unwrap_or(f64::NAN), e["overall"]["delta1"].as_f64().unwrap_or(f64::NAN));
+        let _ = writeln!(
+            md,
+            "The depth estimator on the held-out Town 1 episodes: abs-rel {:.3}, RMSE {:.2} m, delta < 1.25 {:.3} (`depth/depth-eval.json`).\n",
+            e["overall"]["abs_rel"].as_f64().unwrap_or(f64::NAN),
+            e["overall"]["rmse"].as_f64().unwrap_or(f64::NAN),
+            e["overall"]["delta1"].as_f64().unwrap_or(f64::NAN)
+        );
     }
     let t5 = ["d", "est-d", "ef", "est-ef"];
-    let _ = writeln!(md, "| condition | {} |\n|---|{}", t5.iter().map(|m| paper_name(m)).collect::<Vec<_>>().join(" | "), "---|".repeat(t5.len()));
+    let _ = writeln!(
+        md,
+        "| condition | {} |\n|---|{}",
+        t5.iter().map(|m| paper_name(m)).collect::<Vec<_>>().join(" | "),
+        "---|".repeat(t5.len())
+    );
     for c in &conditions {
         let cells: Vec<String> = t5
             .iter()
@@ -569,13 +786,24 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
             continue;
         }
         let groups: Vec<String> = Task::ALL.iter().map(|t| t.name().to_string()).collect();
-        let img = chart::bars_with_errors(&format!("{}: success rate per task (error bars: std over repeats)", c), &groups, &series, "success %", 100.0, (1000, 420)).map_err(|e| ExperimentError::Config(e.to_string()))?;
+        let img = chart::bars_with_errors(
+            &format!("{}: success rate per task (error bars: std over repeats)", c),
+            &groups,
+            &series,
+            "success %",
+            100.0,
+            (1000, 420),
+        )
+        .map_err(|e| ExperimentError::Config(e.to_string()))?;
         let f = format!("success-{c}.png");
         chart::save(&img, &dir.join(&f)).map_err(|e| ExperimentError::Config(e.to_string()))?;
         let _ = writeln!(md, "![success, {c}]({f})\n");
     }
     if curves(cfg, out, dir)? {
-        let _ = writeln!(md, "Training curves of the benchmarked run of every model (loss, 20-iteration mean) and its V_P at each validation point:\n\n![training loss](curves-loss.png)\n\n![V_P](curves-vp.png)\n");
+        let _ = writeln!(
+            md,
+            "Training curves of the benchmarked run of every model (loss, 20-iteration mean) and its V_P at each validation point:\n\n![training loss](curves-loss.png)\n\n![V_P](curves-vp.png)\n"
+        );
     }
     let mut traj = vec![];
     for m in models_of(&headline) {
@@ -590,39 +818,71 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         }
     }
     if !traj.is_empty() {
-        let _ = writeln!(md, "Every trajectory of the first {headline} repeat per model (blue: success, grey: not, with events): {}.\n", traj.join(", "));
+        let _ = writeln!(
+            md,
+            "Every trajectory of the first {headline} repeat per model (blue: success, grey: not, with events): {}.\n",
+            traj.join(", ")
+        );
     }
 
     let kept = keep_models(cfg, out, dir)?;
     if !kept.is_empty() {
-        let _ = writeln!(md, "## Models kept with the report
+        let _ = writeln!(
+            md,
+            "## Models kept with the report
 
 {}
-", kept.join("\n"));
+",
+            kept.join("\n")
+        );
     }
 
     // Discussion, from the numbers.
     let _ = writeln!(md, "## Discussion\n");
     let _ = writeln!(md, "{}", discussion(&headline, &pooled_all, &paper));
     let overall: BTreeMap<(String, String), (f64, f64)> = pooled_all.iter().map(|(k, p)| (k.clone(), p.overall())).collect();
-    let runs: BTreeMap<(String, String), String> = pooled_all.keys().map(|(m, c)| ((m.clone(), c.clone()), drove_words(m, c, false, None))).collect();
+    let runs: BTreeMap<(String, String), String> =
+        pooled_all.keys().map(|(m, c)| ((m.clone(), c.clone()), drove_words(m, c, false, None))).collect();
     let _ = write!(md, "{}", generalisation(&headline, &overall, &runs, &paper));
     let _ = writeln!(md, "### What the CPU scale may hide\n");
-    let _ = writeln!(md, "- The models saw {:.1}% of the paper's training samples and {:.0}% of its driving hours; the paper's gaps between fusion schemes may only open with more data and iterations, and under-trained models rank by how fast they learn, not by what they can learn.", tc.as_ref().map_or(0.0, |t| 100.0 * (t.iters as f64 * t.batch as f64) / (PAPER_ITERS as f64 * PAPER_BATCH as f64)), 100.0 * cfg.data.hours / PAPER_HOURS);
-    let _ = writeln!(md, "- One training run per model (the paper keeps the best of {PAPER_RUNS}): the run-to-run spread of training, which the paper's Table II shows is large (RGB 36-48, EF 71-91), is not sampled, so a ranking can flip with the seed alone.");
+    let _ = writeln!(
+        md,
+        "- The models saw {:.1}% of the paper's training samples and {:.0}% of its driving hours; the paper's gaps between fusion schemes may only open with more data and iterations, and under-trained models rank by how fast they learn, not by what they can learn.",
+        tc.as_ref().map_or(0.0, |t| 100.0 * (t.iters as f64 * t.batch as f64) / (PAPER_ITERS as f64 * PAPER_BATCH as f64)),
+        100.0 * cfg.data.hours / PAPER_HOURS
+    );
+    let _ = writeln!(
+        md,
+        "- One training run per model (the paper keeps the best of {PAPER_RUNS}): the run-to-run spread of training, which the paper's Table II shows is large (RGB 36-48, EF 71-91), is not sampled, so a ranking can flip with the seed alone."
+    );
     if let Some(t) = tc.as_ref().filter(|t| t.lr_halve_every * 4 < t.iters) {
-        let _ = writeln!(md, "- The learning rate is halved every {} iterations, the paper's schedule compressed with the iterations: only the first {} of {} iterations run at a quarter of the initial rate or more (the paper: 100k of 500k), so the models get few effective updates; a slower decay is the first thing to try at this scale.", t.lr_halve_every, 2 * t.lr_halve_every, t.iters);
+        let _ = writeln!(
+            md,
+            "- The learning rate is halved every {} iterations, the paper's schedule compressed with the iterations: only the first {} of {} iterations run at a quarter of the initial rate or more (the paper: 100k of 500k), so the models get few effective updates; a slower decay is the first thing to try at this scale.",
+            t.lr_halve_every,
+            2 * t.lr_halve_every,
+            t.iters
+        );
     }
     if tc.as_ref().is_some_and(|t| t.skip_waiting) {
-        let _ = writeln!(md, "- The training rows leave out the expert waiting at a standstill (`skip_waiting`). At this scale a network that cannot yet read a red light or the car ahead learns from those rows that standing still means braking, and then never pulls away from its start (the inertia problem of Codevilla et al., 2019). Our drivers learn to stop only from the rows where the expert slows down, not from those where it waits; where that shows, it is in the collisions of Table IV, since CoRL 2017 success does not depend on obeying lights.");
+        let _ = writeln!(
+            md,
+            "- The training rows leave out the expert waiting at a standstill (`skip_waiting`). At this scale a network that cannot yet read a red light or the car ahead learns from those rows that standing still means braking, and then never pulls away from its start (the inertia problem of Codevilla et al., 2019). Our drivers learn to stop only from the rows where the expert slows down, not from those where it waits; where that shows, it is in the collisions of Table IV, since CoRL 2017 success does not depend on obeying lights."
+        );
         // What the rule was meant to prevent, measured: the stalls that remain.
         let learned: Vec<&Pooled> = pooled_all.iter().filter(|((m, c), _)| c == &headline && m != EXPERT).map(|(_, p)| p).collect();
         if !learned.is_empty() {
             let (stalled, episodes) = learned.iter().fold((0, 0), |(s, e), p| (s + p.stalled, e + p.episodes));
             if stalled > 0 {
-                let _ = writeln!(md, "  Leaving those rows out did not stop the stalls: the learned drivers stall (time out under 10% of the route) in {stalled} of their {episodes} {headline} episodes.");
+                let _ = writeln!(
+                    md,
+                    "  Leaving those rows out did not stop the stalls: the learned drivers stall (time out under 10% of the route) in {stalled} of their {episodes} {headline} episodes."
+                );
             } else {
-                let _ = writeln!(md, "  With those rows left out, the learned drivers stall (time out under 10% of the route) in none of their {episodes} {headline} episodes.");
+                let _ = writeln!(
+                    md,
+                    "  With those rows left out, the learned drivers stall (time out under 10% of the route) in none of their {episodes} {headline} episodes."
+                );
             }
         }
     }
@@ -630,17 +890,39 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         let _ = writeln!(md, "- The learning rate is {} instead of the paper's {PAPER_LR:e}, chosen for the short run.", t.lr);
     }
     if tc.as_ref().is_some_and(|t| t.skip_waiting || t.lr != PAPER_LR) {
-        let _ = writeln!(md, "  The measurements behind these changes are in the comments of the training config, `{}`.", cfg.train.config.display());
+        let _ = writeln!(
+            md,
+            "  The measurements behind these changes are in the comments of the training config, `{}`.",
+            cfg.train.config.display()
+        );
     }
-    let _ = writeln!(md, "- V_P is scored on a few one-turn episodes per set instead of 25 navigation episodes, so the selected checkpoint is a noisier choice.");
-    let _ = writeln!(md, "- Benchmark repeats differ only in traffic-light phases and traffic (the simulator is deterministic), so their spread is smaller than CARLA's run-to-run spread.\n");
+    let _ = writeln!(
+        md,
+        "- V_P is scored on a few one-turn episodes per set instead of 25 navigation episodes, so the selected checkpoint is a noisier choice."
+    );
+    let _ = writeln!(
+        md,
+        "- Benchmark repeats differ only in traffic-light phases and traffic (the simulator is deterministic), so their spread is smaller than CARLA's run-to-run spread.\n"
+    );
     if dir.join(ATTEMPTS).exists() {
-        let _ = writeln!(md, "Earlier attempts and the checks behind the training config are in [`{ATTEMPTS}`]({ATTEMPTS}) (written by hand).\n");
+        let _ = writeln!(
+            md,
+            "Earlier attempts and the checks behind the training config are in [`{ATTEMPTS}`]({ATTEMPTS}) (written by hand).\n"
+        );
     }
     let _ = writeln!(md, "## Provenance\n");
-    let _ = writeln!(md, "- `experiment.toml`: the config (hash `{config_hash}`); `stages.csv`: every stage's key hash, wall time, git revision and machine; `<stage>/stage.json`: the full key of each finished stage.");
-    let _ = writeln!(md, "- `bench/<model>/<condition>/r<k>/results.json`: each benchmark run's results with its provenance (git revision, suite fingerprint, MuJoCo, libtorch, machine, model file hashes); the frame logs stay in the experiment folder.");
-    let _ = writeln!(md, "- `train/<model>/run<k>/`: `model.json` (variant, config, data), `log.csv`, `validation.csv`, `best.json`, `loss.png`; `data/`: `collect.json` and `stats.json`; `depth/`: the estimator's log and evaluation.");
+    let _ = writeln!(
+        md,
+        "- `experiment.toml`: the config (hash `{config_hash}`); `stages.csv`: every stage's key hash, wall time, git revision and machine; `<stage>/stage.json`: the full key of each finished stage."
+    );
+    let _ = writeln!(
+        md,
+        "- `bench/<model>/<condition>/r<k>/results.json`: each benchmark run's results with its provenance (git revision, suite fingerprint, MuJoCo, libtorch, machine, model file hashes); the frame logs stay in the experiment folder."
+    );
+    let _ = writeln!(
+        md,
+        "- `train/<model>/run<k>/`: `model.json` (variant, config, data), `log.csv`, `validation.csv`, `best.json`, `loss.png`; `data/`: `collect.json` and `stats.json`; `depth/`: the estimator's log and evaluation."
+    );
     let carried = carried_stages(plan)?;
     if !carried.is_empty() {
         let list: Vec<&str> = carried.iter().map(|c| c.text.as_str()).collect();
@@ -648,16 +930,30 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         let kinds = if mixed.is_empty() {
             "each was carried between machines of one CPU kind".to_string()
         } else {
-            format!("{} mixed CPU kinds, and a learned driver's episodes depend on the kind (README, \"The benchmark\"), so such a run is not what one machine would have driven, though every episode in it is scored under the same rules", prose_list(&mixed))
+            format!(
+                "{} mixed CPU kinds, and a learned driver's episodes depend on the kind (README, \"The benchmark\"), so such a run is not what one machine would have driven, though every episode in it is scored under the same rules",
+                prose_list(&mixed)
+            )
         };
-        let _ = writeln!(md, "- Stages finished after a machine was cut off mid-stage (a session's end), from the episodes it had finished, kept in the report (`partial/`) and carried to the next machine: {}; the stage table names the machine that finished each. Every episode is seeded by itself, so on one CPU kind the carried episodes are those the finishing machine would have driven; {kinds}. Their frame logs stayed on the lost machine, so these runs' trajectory pages lack the carried episodes.", list.join("; "));
+        let _ = writeln!(
+            md,
+            "- Stages finished after a machine was cut off mid-stage (a session's end), from the episodes it had finished, kept in the report (`partial/`) and carried to the next machine: {}; the stage table names the machine that finished each. Every episode is seeded by itself, so on one CPU kind the carried episodes are those the finishing machine would have driven; {kinds}. Their frame logs stayed on the lost machine, so these runs' trajectory pages lack the carried episodes.",
+            list.join("; ")
+        );
     }
     if dir.join("partial").exists() {
-        let _ = writeln!(md, "- `partial/<stage>/`: the finished episodes of a benchmark stage still running when this report was written, which `bench experiment` carries to a machine without the experiment folder.");
+        let _ = writeln!(
+            md,
+            "- `partial/<stage>/`: the finished episodes of a benchmark stage still running when this report was written, which `bench experiment` carries to a machine without the experiment folder."
+        );
     }
     let half: Vec<String> = drove.iter().filter(|d| d.half).map(|d| format!("`{}`", d.stage)).collect();
     if !half.is_empty() {
-        let _ = writeln!(md, "- Weights: each benchmark of a trained model drove its training run's float32 `best.ot`, except {}, which drove the half-precision copy kept in `models/` (restored on a machine without the training folder, `experiment::restore`). The two copies round the network's outputs differently and the closed loop amplifies that, so such a run differs from one of the float32 checkpoint by more than its traffic. The FNV-1a of the file each run drove is in its `results.json`.", prose_list(&half));
+        let _ = writeln!(
+            md,
+            "- Weights: each benchmark of a trained model drove its training run's float32 `best.ot`, except {}, which drove the half-precision copy kept in `models/` (restored on a machine without the training folder, `experiment::restore`). The two copies round the network's outputs differently and the closed loop amplifies that, so such a run differs from one of the float32 checkpoint by more than its traffic. The FNV-1a of the file each run drove is in its `results.json`.",
+            prose_list(&half)
+        );
     }
     write_atomic(&dir.join("README.md"), md.as_bytes())?;
     Ok(())
@@ -673,11 +969,29 @@ fn weather_table(rows: &[(String, String, &BTreeMap<u32, (usize, usize)>)]) -> S
     }
     let _ = writeln!(s, "### Success per weather\n\nOver the four tasks and the repeats done (%, successes of episodes).\n");
     for c in unique(rows.iter().map(|r| r.0.as_str())) {
-        let weathers: Vec<u32> = rows.iter().filter(|r| r.0 == c).flat_map(|r| r.2.keys().copied()).collect::<std::collections::BTreeSet<u32>>().into_iter().collect();
+        let weathers: Vec<u32> = rows
+            .iter()
+            .filter(|r| r.0 == c)
+            .flat_map(|r| r.2.keys().copied())
+            .collect::<std::collections::BTreeSet<u32>>()
+            .into_iter()
+            .collect();
         let name = |w: u32| crate::world::weather::Weather::by_id(w).map_or(format!("weather {w}"), |x| format!("{w} {}", x.name));
-        let _ = writeln!(s, "| {c} | {} |\n|---|{}", weathers.iter().map(|&w| name(w)).collect::<Vec<_>>().join(" | "), "---|".repeat(weathers.len()));
+        let _ = writeln!(
+            s,
+            "| {c} | {} |\n|---|{}",
+            weathers.iter().map(|&w| name(w)).collect::<Vec<_>>().join(" | "),
+            "---|".repeat(weathers.len())
+        );
         for (_, model, per) in rows.iter().filter(|r| r.0 == c) {
-            let cells: Vec<String> = weathers.iter().map(|w| per.get(w).filter(|x| x.0 > 0).map_or("–".into(), |&(n, k)| format!("{:.1} ({k} of {n})", 100.0 * k as f64 / n as f64))).collect();
+            let cells: Vec<String> = weathers
+                .iter()
+                .map(|w| {
+                    per.get(w)
+                        .filter(|x| x.0 > 0)
+                        .map_or("–".into(), |&(n, k)| format!("{:.1} ({k} of {n})", 100.0 * k as f64 / n as f64))
+                })
+                .collect();
             let _ = writeln!(s, "| {model} | {} |", cells.join(" | "));
         }
         let _ = writeln!(s);
@@ -715,7 +1029,8 @@ fn price_left(left: &[(&Work, f64)], done: &[(&Work, f64)], tasks: usize) -> (f6
     let mut unpriced = 0;
     for (w, spent) in left {
         let price = classes(w).iter().find_map(|(c, share)| {
-            let same: Vec<f64> = done.iter().filter_map(|(x, wall)| classes(x).into_iter().find(|(xc, _)| xc == c).map(|(_, s)| wall / s)).collect();
+            let same: Vec<f64> =
+                done.iter().filter_map(|(x, wall)| classes(x).into_iter().find(|(xc, _)| xc == c).map(|(_, s)| wall / s)).collect();
             (!same.is_empty()).then(|| share * same.iter().sum::<f64>() / same.len() as f64)
         });
         match price {
@@ -753,13 +1068,28 @@ fn drives(plan: &Plan, states: &[State], dir: &Path, machines: &[String]) -> Res
         if model == EXPERT {
             continue;
         }
-        let half = kept.entry(model.as_str()).or_insert_with(|| std::fs::read(dir.join("models").join(model).join("best.ot")).ok().map(|b| format!("{:016x}", crate::store::fnv_bytes(&b))));
+        let half = kept.entry(model.as_str()).or_insert_with(|| {
+            std::fs::read(dir.join("models").join(model).join("best.ot")).ok().map(|b| format!("{:016x}", crate::store::fnv_bytes(&b)))
+        });
         let drove_half = match half {
-            Some(half) => crate::bench::report::load(&s.dir).map_err(|e| super::stage_err(&s.name, e))?.agent.models.iter().any(|f| f.path.ends_with("best.ot") && f.fnv1a64 == *half),
+            Some(half) => crate::bench::report::load(&s.dir)
+                .map_err(|e| super::stage_err(&s.name, e))?
+                .agent
+                .models
+                .iter()
+                .any(|f| f.path.ends_with("best.ot") && f.fnv1a64 == *half),
             None => false,
         };
         let machine = machine_number(machines, &done.machine).unwrap_or(0);
-        out.push(Drive { stage: s.name.clone(), model: model.clone(), condition: condition.clone(), repeat: *repeat, restart: *avoid_stopping, half: drove_half, machine });
+        out.push(Drive {
+            stage: s.name.clone(),
+            model: model.clone(),
+            condition: condition.clone(),
+            repeat: *repeat,
+            restart: *avoid_stopping,
+            half: drove_half,
+            machine,
+        });
     }
     Ok(out)
 }
@@ -769,8 +1099,16 @@ fn machine_number(machines: &[String], machine: &str) -> Option<usize> {
     machines.iter().position(|m| m == machine).map(|i| i + 1)
 }
 
-fn select<'a>(drives: &'a [Drive], model: &'a str, condition: &'a str, restart: bool, only: Option<&'a [u32]>) -> impl Iterator<Item = &'a Drive> {
-    drives.iter().filter(move |d| d.model == model && d.condition == condition && d.restart == restart && only.is_none_or(|o| o.contains(&d.repeat)))
+fn select<'a>(
+    drives: &'a [Drive],
+    model: &'a str,
+    condition: &'a str,
+    restart: bool,
+    only: Option<&'a [u32]>,
+) -> impl Iterator<Item = &'a Drive> {
+    drives
+        .iter()
+        .filter(move |d| d.model == model && d.condition == condition && d.restart == restart && only.is_none_or(|o| o.contains(&d.repeat)))
 }
 
 /// The distinct (half-precision copy, machine) of those runs.
@@ -789,11 +1127,21 @@ fn drive_words(drives: &[Drive], model: &str, condition: &str, restart: bool, on
             v.push((d.half, d.machine));
         }
     }
-    let one = |&(half, machine): &(bool, usize)| format!("{}{}", if half { "the half-precision copy" } else { "the float32 checkpoint" }, if machines > 1 { format!(" on machine {machine}") } else { String::new() });
+    let one = |&(half, machine): &(bool, usize)| {
+        format!(
+            "{}{}",
+            if half { "the half-precision copy" } else { "the float32 checkpoint" },
+            if machines > 1 { format!(" on machine {machine}") } else { String::new() }
+        )
+    };
     match drive_kinds(drives, model, condition, restart, only).as_slice() {
         [] => String::new(),
         [x] => one(x),
-        _ => per_repeat.iter().map(|(r, v)| format!("r{r} {}", v.iter().map(one).collect::<Vec<_>>().join(" and "))).collect::<Vec<_>>().join(", "),
+        _ => per_repeat
+            .iter()
+            .map(|(r, v)| format!("r{r} {}", v.iter().map(one).collect::<Vec<_>>().join(" and ")))
+            .collect::<Vec<_>>()
+            .join(", "),
     }
 }
 
@@ -812,7 +1160,11 @@ fn archive_partial(cfg: &ExperimentConfig, s: &super::Stage) -> Result<(), Exper
     }
     let n = lines.lines().count();
     let mut parts = match std::fs::read_to_string(s.dir.join(super::CARRIED)) {
-        Ok(t) => serde_json::from_str::<super::Carried>(&t).map_err(|e| super::stage_err(&s.name, format!("{}: {e}", s.dir.join(super::CARRIED).display())))?.parts,
+        Ok(t) => {
+            serde_json::from_str::<super::Carried>(&t)
+                .map_err(|e| super::stage_err(&s.name, format!("{}: {e}", s.dir.join(super::CARRIED).display())))?
+                .parts
+        }
         Err(_) => vec![],
     };
     let before: usize = parts.iter().map(|p| p.episodes).sum();
@@ -862,7 +1214,11 @@ fn carried_stages(plan: &Plan) -> Result<Vec<CarriedStage>, ExperimentError> {
         }
         let t = std::fs::read_to_string(&p).map_err(|e| ExperimentError::Config(format!("{}: {e}", p.display())))?;
         let c: super::Carried = serde_json::from_str(&t).map_err(|e| super::stage_err(&s.name, format!("{}: {e}", p.display())))?;
-        let parts: Vec<String> = c.parts.iter().map(|p| format!("{} by mjdrive `{}` on {}", count(p.episodes, "episode"), short_rev(&p.by.git_revision), p.by.machine)).collect();
+        let parts: Vec<String> = c
+            .parts
+            .iter()
+            .map(|p| format!("{} by mjdrive `{}` on {}", count(p.episodes, "episode"), short_rev(&p.by.git_revision), p.by.machine))
+            .collect();
         let mixed = c.parts.iter().any(|p| p.by.machine != finished.machine);
         v.push(CarriedStage { text: format!("`{}` ({} first)", s.name, prose_list(&parts)), stage: s.name.clone(), mixed });
     }
@@ -930,13 +1286,21 @@ fn keep_models(cfg: &ExperimentConfig, out: &Path, dir: &Path) -> Result<Vec<Str
         let source = if kept_now.as_deref() == Some(source.as_str()) { stamped.clone().unwrap_or(source) } else { source };
         if stamped.as_deref() != Some(source.as_str()) {
             std::fs::create_dir_all(&dst).map_err(|e| ExperimentError::Config(format!("{}: {e}", dst.display())))?;
-            let size = crate::learn::train::write_half(&ck, &dst.join("best.ot.tmp")).map_err(|e| ExperimentError::Config(e.to_string()))?;
+            let size =
+                crate::learn::train::write_half(&ck, &dst.join("best.ot.tmp")).map_err(|e| ExperimentError::Config(e.to_string()))?;
             if size as f64 > cfg.report.max_model_mb * 1e6 {
                 let _ = std::fs::remove_dir_all(&dst);
-                lines.push(format!("- {}: {:.1} MB in half precision, over the {} MB limit: not kept; `bench experiment` rebuilds it from `{}`.", paper_name(m), size as f64 / 1e6, cfg.report.max_model_mb, src.display()));
+                lines.push(format!(
+                    "- {}: {:.1} MB in half precision, over the {} MB limit: not kept; `bench experiment` rebuilds it from `{}`.",
+                    paper_name(m),
+                    size as f64 / 1e6,
+                    cfg.report.max_model_mb,
+                    src.display()
+                ));
                 continue;
             }
-            std::fs::rename(dst.join("best.ot.tmp"), dst.join("best.ot")).map_err(|e| ExperimentError::Config(format!("{}: {e}", dst.display())))?;
+            std::fs::rename(dst.join("best.ot.tmp"), dst.join("best.ot"))
+                .map_err(|e| ExperimentError::Config(format!("{}: {e}", dst.display())))?;
             copy_into(&src.join("model.json"), &dst.join("model.json"))?;
             if src.join("best.json").exists() {
                 copy_into(&src.join("best.json"), &dst.join("best.json"))?;
@@ -962,12 +1326,19 @@ fn curves(cfg: &ExperimentConfig, out: &Path, dir: &Path) -> Result<bool, Experi
         let (r, _) = best_run(out, m, cfg.train.runs);
         let md = out.join("train").join(m).join(format!("run{r}"));
         let Ok(rows) = read_csv(&md.join("log.csv")) else { continue };
-        let pts: Vec<(f64, f64)> = rows.iter().filter_map(|r| Some((r.get("iteration")?.parse().ok()?, r.get("loss")?.parse().ok()?))).collect();
-        let smooth: Vec<(f64, f64)> = pts.chunks(20).map(|c| (c[c.len() - 1].0, c.iter().map(|p| p.1).sum::<f64>() / c.len() as f64)).collect();
+        let pts: Vec<(f64, f64)> =
+            rows.iter().filter_map(|r| Some((r.get("iteration")?.parse().ok()?, r.get("loss")?.parse().ok()?))).collect();
+        let smooth: Vec<(f64, f64)> =
+            pts.chunks(20).map(|c| (c[c.len() - 1].0, c.iter().map(|p| p.1).sum::<f64>() / c.len() as f64)).collect();
         loss.push(chart::Series { name: paper_name(m), colour: colour(i), points: smooth, dots: false });
         if let Ok(v) = crate::learn::train::validation_rows(&md) {
             if !v.is_empty() {
-                vp.push(chart::Series { name: paper_name(m), colour: colour(i), points: v.iter().map(|r| (r.iter as f64, r.score.vp)).collect(), dots: false });
+                vp.push(chart::Series {
+                    name: paper_name(m),
+                    colour: colour(i),
+                    points: v.iter().map(|r| (r.iter as f64, r.score.vp)).collect(),
+                    dots: false,
+                });
             }
         }
     }
@@ -975,15 +1346,27 @@ fn curves(cfg: &ExperimentConfig, out: &Path, dir: &Path) -> Result<bool, Experi
         return Ok(false);
     }
     let e = |x: chart::ChartError| ExperimentError::Config(x.to_string());
-    chart::save(&chart::lines("training loss of every model", "iteration", "loss", &loss, chart::YAxis::Log, (1000, 450)).map_err(e)?, &dir.join("curves-loss.png")).map_err(e)?;
-    chart::save(&chart::lines("V_P at each validation point", "iteration", "V_P %", &vp, chart::YAxis::Fixed(0.0, 100.0), (1000, 450)).map_err(e)?, &dir.join("curves-vp.png")).map_err(e)?;
+    chart::save(
+        &chart::lines("training loss of every model", "iteration", "loss", &loss, chart::YAxis::Log, (1000, 450)).map_err(e)?,
+        &dir.join("curves-loss.png"),
+    )
+    .map_err(e)?;
+    chart::save(
+        &chart::lines("V_P at each validation point", "iteration", "V_P %", &vp, chart::YAxis::Fixed(0.0, 100.0), (1000, 450))
+            .map_err(e)?,
+        &dir.join("curves-vp.png"),
+    )
+    .map_err(e)?;
     Ok(true)
 }
 
 /// The paper's success rate of `model` in `condition`, the mean over the four tasks
 /// (None unless the paper has all four).
 fn paper_mean(paper: &crate::bench::report::PaperTable, condition: &str, model: &str) -> Option<f64> {
-    let v: Vec<f64> = Task::ALL.iter().filter_map(|t| paper.get(&(condition.to_string(), t.name().to_string(), paper_name(model))).map(|x| x.0)).collect();
+    let v: Vec<f64> = Task::ALL
+        .iter()
+        .filter_map(|t| paper.get(&(condition.to_string(), t.name().to_string(), paper_name(model))).map(|x| x.0))
+        .collect();
     (v.len() == Task::ALL.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
 
@@ -993,9 +1376,21 @@ fn discussion(headline: &str, pooled: &BTreeMap<(String, String), Pooled>, paper
     let mut s = String::new();
     let paper_overall = |m: &str| paper_mean(paper, headline, m);
     let trio = ["ef", "rgb", "d"];
-    let ours: Vec<(&str, f64, f64)> = trio.iter().filter_map(|m| pooled.get(&(m.to_string(), headline.to_string())).map(|p| (*m, p.overall().0, p.overall().1))).collect();
+    let ours: Vec<(&str, f64, f64)> = trio
+        .iter()
+        .filter_map(|m| pooled.get(&(m.to_string(), headline.to_string())).map(|p| (*m, p.overall().0, p.overall().1)))
+        .collect();
     if ours.len() < trio.len() {
-        let _ = writeln!(s, "The headline comparison (EF vs RGB vs D in {headline}) needs all three models benchmarked; {} of 3 so far{}.\n", ours.len(), if ours.is_empty() { String::new() } else { format!(" ({})", ours.iter().map(|(m, v, _)| format!("{} {v:.1}%", paper_name(m))).collect::<Vec<_>>().join(", ")) });
+        let _ = writeln!(
+            s,
+            "The headline comparison (EF vs RGB vs D in {headline}) needs all three models benchmarked; {} of 3 so far{}.\n",
+            ours.len(),
+            if ours.is_empty() {
+                String::new()
+            } else {
+                format!(" ({})", ours.iter().map(|(m, v, _)| format!("{} {v:.1}%", paper_name(m))).collect::<Vec<_>>().join(", "))
+            }
+        );
     } else {
         let mut ranked = ours.clone();
         ranked.sort_by(|a, b| b.1.total_cmp(&a.1));
@@ -1008,19 +1403,39 @@ fn discussion(headline: &str, pooled: &BTreeMap<(String, String), Pooled>, paper
             s,
             "**Headline ({headline}, mean success over the four tasks).** Ours: {} ({}). The paper: {} ({}). The rankings {}.\n",
             order(&ours_order),
-            ranked.iter().map(|(m, v, e)| format!("{} {v:.1} ± {e:.1} s.e.{}", paper_name(m), pooled[&(m.to_string(), headline.to_string())].repeat_std().map_or(String::new(), |x| format!(", std over repeats {x:.1}")))).collect::<Vec<_>>().join(", "),
+            ranked
+                .iter()
+                .map(|(m, v, e)| format!(
+                    "{} {v:.1} ± {e:.1} s.e.{}",
+                    paper_name(m),
+                    pooled[&(m.to_string(), headline.to_string())]
+                        .repeat_std()
+                        .map_or(String::new(), |x| format!(", std over repeats {x:.1}"))
+                ))
+                .collect::<Vec<_>>()
+                .join(", "),
             order(&paper_order),
             pr.iter().map(|(m, v)| format!("{} {v:.1}", paper_name(m))).collect::<Vec<_>>().join(", "),
             if ours_order == paper_order { "agree" } else { "disagree" }
         );
-        let _ = writeln!(s, "s.e.: the standard error of the all-task mean from the benchmark's episodes alone, the trained network fixed, with the start/goal pair as the unit, since a pair's weathers, repeats and two navigation tasks are not independent draws (the cluster-robust estimate over the suite's pairs, tasks weighted equally as in the mean). The error of a difference between two models is taken pair by pair, since both drive the same pairs.\n");
+        let _ = writeln!(
+            s,
+            "s.e.: the standard error of the all-task mean from the benchmark's episodes alone, the trained network fixed, with the start/goal pair as the unit, since a pair's weathers, repeats and two navigation tasks are not independent draws (the cluster-robust estimate over the suite's pairs, tasks weighted equally as in the mean). The error of a difference between two models is taken pair by pair, since both drive the same pairs.\n"
+        );
         for i in 0..ranked.len() {
             for j in i + 1..ranked.len() {
                 let (a, b) = (ranked[i], ranked[j]);
                 let d = a.1 - b.1;
                 let key = |m: &str| (m.to_string(), headline.to_string());
                 let se = paired_se(&pooled[&key(a.0)], &pooled[&key(b.0)]);
-                let _ = writeln!(s, "- {} - {} = {d:+.1} points, {} (two standard errors of the difference: {:.1}).", paper_name(a.0), paper_name(b.0), if d > 2.0 * se { "larger than the run-to-run spread of one benchmark run" } else { "within the run-to-run spread" }, 2.0 * se);
+                let _ = writeln!(
+                    s,
+                    "- {} - {} = {d:+.1} points, {} (two standard errors of the difference: {:.1}).",
+                    paper_name(a.0),
+                    paper_name(b.0),
+                    if d > 2.0 * se { "larger than the run-to-run spread of one benchmark run" } else { "within the run-to-run spread" },
+                    2.0 * se
+                );
             }
         }
         let _ = writeln!(s);
@@ -1039,14 +1454,26 @@ fn discussion(headline: &str, pooled: &BTreeMap<(String, String), Pooled>, paper
     let how: Vec<String> = pooled
         .iter()
         .filter(|((m, c), _)| c == headline && m != EXPERT)
-        .map(|((m, _), p)| format!("{} covers {:.0}% of its routes on average and stalls (times out under 10% of the route) in {} of {} episodes", paper_name(m), 100.0 * p.completion, p.stalled, p.episodes))
+        .map(|((m, _), p)| {
+            format!(
+                "{} covers {:.0}% of its routes on average and stalls (times out under 10% of the route) in {} of {} episodes",
+                paper_name(m),
+                100.0 * p.completion,
+                p.stalled,
+                p.episodes
+            )
+        })
         .collect();
     if !how.is_empty() {
         let _ = writeln!(s, "How the learned drivers fail in {headline}: {}.\n", how.join("; "));
     }
     if let Some(p) = pooled.get(&(EXPERT.to_string(), headline.to_string())) {
         let (v, _) = p.overall();
-        let _ = writeln!(s, "The expert, the reference row, succeeds in {v:.1}% of these {headline} episodes{}.\n", if v >= 95.0 { ": the routes and budgets can be driven, so the learned drivers' failures are theirs" } else { "" });
+        let _ = writeln!(
+            s,
+            "The expert, the reference row, succeeds in {v:.1}% of these {headline} episodes{}.\n",
+            if v >= 95.0 { ": the routes and budgets can be driven, so the learned drivers' failures are theirs" } else { "" }
+        );
     }
     s
 }
@@ -1057,19 +1484,32 @@ fn discussion(headline: &str, pooled: &BTreeMap<(String, String), Pooled>, paper
 /// paper's. `overall`: (model, condition) -> (success over the four tasks, its
 /// standard error); `runs`: (model, condition) -> how its runs were driven
 /// (`drive_words`), named where the two conditions' differ.
-fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64)>, runs: &BTreeMap<(String, String), String>, paper: &crate::bench::report::PaperTable) -> String {
+fn generalisation(
+    headline: &str,
+    overall: &BTreeMap<(String, String), (f64, f64)>,
+    runs: &BTreeMap<(String, String), String>,
+    paper: &crate::bench::report::PaperTable,
+) -> String {
     let mut s = String::new();
     let conditions = unique(overall.keys().map(|(_, c)| c.as_str()).filter(|c| *c != headline));
     for c in conditions {
-        let mut models: Vec<&str> = ["ef", "rgb", "d"].into_iter().filter(|m| overall.contains_key(&(m.to_string(), c.to_string()))).collect();
-        let others = unique(overall.keys().filter(|(m, k)| k == c && m != EXPERT && !models.contains(&m.as_str())).map(|(m, _)| m.as_str()));
+        let mut models: Vec<&str> =
+            ["ef", "rgb", "d"].into_iter().filter(|m| overall.contains_key(&(m.to_string(), c.to_string()))).collect();
+        let others =
+            unique(overall.keys().filter(|(m, k)| k == c && m != EXPERT && !models.contains(&m.as_str())).map(|(m, _)| m.as_str()));
         models.extend(others);
         models.retain(|m| overall.contains_key(&(m.to_string(), headline.to_string())));
         if models.is_empty() {
             continue;
         }
-        let _ = writeln!(s, "**From {c} to {headline}** (success over the four tasks, %): how much each model loses in the new town and weather.\n");
-        let _ = writeln!(s, "| model | ours, {c} | ours, {headline} | ours, lost (two s.e.) | paper, {c} | paper, {headline} | paper, lost |\n|---|---|---|---|---|---|---|");
+        let _ = writeln!(
+            s,
+            "**From {c} to {headline}** (success over the four tasks, %): how much each model loses in the new town and weather.\n"
+        );
+        let _ = writeln!(
+            s,
+            "| model | ours, {c} | ours, {headline} | ours, lost (two s.e.) | paper, {c} | paper, {headline} | paper, lost |\n|---|---|---|---|---|---|---|"
+        );
         let mut ours_drop = vec![];
         let mut paper_drop = vec![];
         for m in &models {
@@ -1085,7 +1525,15 @@ fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64
                 }
                 _ => "–".into(),
             };
-            let _ = writeln!(s, "| {} | {a:.1} | {b:.1} | {:.1} ({:.1}) | {} | {} | {lost} |", paper_name(m), a - b, 2.0 * (ea * ea + eb * eb).sqrt(), fmt(pa), fmt(pb));
+            let _ = writeln!(
+                s,
+                "| {} | {a:.1} | {b:.1} | {:.1} ({:.1}) | {} | {} | {lost} |",
+                paper_name(m),
+                a - b,
+                2.0 * (ea * ea + eb * eb).sqrt(),
+                fmt(pa),
+                fmt(pb)
+            );
         }
         let _ = writeln!(s);
         let how = |m: &str, k: &str| runs.get(&(m.to_string(), k.to_string())).filter(|w| !w.is_empty());
@@ -1097,7 +1545,11 @@ fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64
             })
             .collect();
         if !unlike.is_empty() {
-            let _ = writeln!(s, "The two columns' runs differ in more than the town and weather for {}: the copies round the network's outputs differently and libtorch's kernels differ by CPU kind, which the closed loop amplifies, so part of that loss is not the new town's and weather's.\n", prose_list(&unlike));
+            let _ = writeln!(
+                s,
+                "The two columns' runs differ in more than the town and weather for {}: the copies round the network's outputs differently and libtorch's kernels differ by CPU kind, which the closed loop amplifies, so part of that loss is not the new town's and weather's.\n",
+                prose_list(&unlike)
+            );
         }
         fn extremes<'a>(v: &[(&'a str, f64)]) -> (&'a str, &'a str) {
             let most = v.iter().max_by(|x, y| x.1.total_cmp(&y.1)).map_or("", |x| x.0);
@@ -1109,9 +1561,18 @@ fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64
             let mut line = format!("Ours: {} loses the most, {} the least", paper_name(om), paper_name(ol));
             if paper_drop.len() == models.len() {
                 let (pm, pl) = extremes(&paper_drop);
-                let _ = write!(line, "; the paper's: {} the most, {} the least ({})", paper_name(pm), paper_name(pl), if (om, ol) == (pm, pl) { "the same" } else { "not the same" });
+                let _ = write!(
+                    line,
+                    "; the paper's: {} the most, {} the least ({})",
+                    paper_name(pm),
+                    paper_name(pl),
+                    if (om, ol) == (pm, pl) { "the same" } else { "not the same" }
+                );
             }
-            let _ = writeln!(s, "{line}. A model that already fails in {c} has little left to lose, so a small loss from a low start is no sign that it generalises.\n");
+            let _ = writeln!(
+                s,
+                "{line}. A model that already fails in {c} has little left to lose, so a small loss from a low start is no sign that it generalises.\n"
+            );
         }
     }
     s
@@ -1119,7 +1580,10 @@ fn generalisation(headline: &str, overall: &BTreeMap<(String, String), (f64, f64
 
 #[cfg(test)]
 mod tests {
-    use super::{Drive, alike, clustered_se, difference_se, drive_kinds, drive_words, generalisation, pair_terms, price_left, prose_list, weather_table};
+    use super::{
+        Drive, alike, clustered_se, difference_se, drive_kinds, drive_words, generalisation, pair_terms, price_left, prose_list,
+        weather_table,
+    };
     use crate::bench::runner::EpisodeRecord;
     use crate::bench::suite::Task;
     use crate::experiment::Work;
@@ -1168,11 +1632,25 @@ mod tests {
 
     #[test]
     fn what_is_left_is_priced_by_the_same_driver_kind_and_condition() {
-        let bench = |model: &str, condition: &str| Work::Bench { model: model.into(), condition: condition.into(), repeat: 0, tasks: None, episodes_limit: None, avoid_stopping: false };
+        let bench = |model: &str, condition: &str| Work::Bench {
+            model: model.into(),
+            condition: condition.into(),
+            repeat: 0,
+            tasks: None,
+            episodes_limit: None,
+            avoid_stopping: false,
+        };
         let train = Work::Train { model: "rgb".into(), run: 0 };
-        let (nw_ef, nw_rgb, tr_rgb, tr_expert) = (bench("ef", "new-town-weather"), bench("rgb", "new-town-weather"), bench("rgb", "training"), bench("expert", "training"));
+        let (nw_ef, nw_rgb, tr_rgb, tr_expert) =
+            (bench("ef", "new-town-weather"), bench("rgb", "new-town-weather"), bench("rgb", "training"), bench("expert", "training"));
         let done = [(&nw_ef, 1800.0), (&nw_rgb, 3600.0), (&tr_rgb, 3.0 * 3600.0), (&tr_expert, 360.0), (&train, 7200.0)];
-        let (d_nw, d_tr, d_nt, expert_nw, collect) = (bench("d", "new-town-weather"), bench("d", "training"), bench("d", "new-town"), bench("expert", "new-town-weather"), Work::Collect);
+        let (d_nw, d_tr, d_nt, expert_nw, collect) = (
+            bench("d", "new-town-weather"),
+            bench("d", "training"),
+            bench("d", "new-town"),
+            bench("expert", "new-town-weather"),
+            Work::Collect,
+        );
         // A network's benchmark in a measured condition: that condition's mean.
         assert_eq!(price_left(&[(&d_nw, 0.0)], &done, 4), (0.75, 0));
         assert_eq!(price_left(&[(&d_tr, 0.0)], &done, 4), (3.0, 0));
@@ -1186,7 +1664,14 @@ mod tests {
         // A stage of one task: a quarter of a whole run of its kind and condition, until
         // a stage of the same task is done; a finished one counts in the coarser classes
         // at its whole-run equivalent (its wall time over its share).
-        let piece = |task: &str| Work::Bench { model: "ef".into(), condition: "training".into(), repeat: 0, tasks: Some(vec![task.into()]), episodes_limit: None, avoid_stopping: false };
+        let piece = |task: &str| Work::Bench {
+            model: "ef".into(),
+            condition: "training".into(),
+            repeat: 0,
+            tasks: Some(vec![task.into()]),
+            episodes_limit: None,
+            avoid_stopping: false,
+        };
         let (straight, navigation) = (piece("straight"), piece("navigation"));
         assert_eq!(price_left(&[(&straight, 0.0), (&navigation, 0.0)], &done, 4), (1.5, 0));
         let with_piece = [(&tr_rgb, 3.0 * 3600.0), (&straight, 900.0)];
@@ -1211,27 +1696,35 @@ mod tests {
     fn the_standard_error_takes_the_pair_not_the_episode_as_the_unit() {
         // A driver that drives each of 25 pairs alike in both weathers (D without
         // traffic): 50 episodes, 25 draws. Its error is that of 25 episodes.
-        let twice: Vec<EpisodeRecord> = (0..25).flat_map(|p| [4, 14].map(|w| record(Task::Straight, w, p, p < 10, 0.01 * p as f64))).collect();
+        let twice: Vec<EpisodeRecord> =
+            (0..25).flat_map(|p| [4, 14].map(|w| record(Task::Straight, w, p, p < 10, 0.01 * p as f64))).collect();
         let (p, n) = (0.4_f64, 25.0);
         assert!((clustered_se(&twice) - (p * (1.0 - p) / n * n / (n - 1.0)).sqrt()).abs() < 1e-12, "{}", clustered_se(&twice));
         assert!(clustered_se(&twice) > (p * (1.0 - p) / 50.0_f64).sqrt());
         assert_eq!(alike(&twice), 25);
         // The same rate from 50 different drives: no episode repeats another.
-        let apart: Vec<EpisodeRecord> = (0..25).flat_map(|p| [4, 14].map(|w| record(Task::Straight, w, p, p < 10, 0.01 * p as f64 + f64::from(w)))).collect();
+        let apart: Vec<EpisodeRecord> =
+            (0..25).flat_map(|p| [4, 14].map(|w| record(Task::Straight, w, p, p < 10, 0.01 * p as f64 + f64::from(w)))).collect();
         assert_eq!(alike(&apart), 0);
         // Tasks are strata: every straight drive succeeds and every one-turn one fails, so
         // the all-task mean (50%) has no spread over episodes, where the pooled binomial
         // error would say 5 points.
-        let strata: Vec<EpisodeRecord> = (0..25).flat_map(|p| [record(Task::Straight, 4, p, true, 0.1), record(Task::OneTurn, 4, p, false, 0.01 * p as f64)]).collect();
+        let strata: Vec<EpisodeRecord> =
+            (0..25).flat_map(|p| [record(Task::Straight, 4, p, true, 0.1), record(Task::OneTurn, 4, p, false, 0.01 * p as f64)]).collect();
         assert!(clustered_se(&strata) < 1e-12, "{}", clustered_se(&strata));
         // The two navigation tasks share their pairs: a pair driven alike in both counts
         // once, as a pair driven twice alike in one task does.
-        let nav: Vec<EpisodeRecord> = (0..25).flat_map(|p| [Task::Navigation, Task::NavigationDynamic].map(|t| record(t, 4, p, p < 10, 0.01 * p as f64))).collect();
+        let nav: Vec<EpisodeRecord> =
+            (0..25).flat_map(|p| [Task::Navigation, Task::NavigationDynamic].map(|t| record(t, 4, p, p < 10, 0.01 * p as f64))).collect();
         let nav_once: Vec<EpisodeRecord> = (0..25).map(|p| record(Task::Navigation, 4, p, p < 10, 0.0)).collect();
         assert!((clustered_se(&nav) - clustered_se(&nav_once)).abs() < 1e-12, "{} {}", clustered_se(&nav), clustered_se(&nav_once));
         // One pair: no spread over pairs to estimate; the per-task binomial error.
         assert_eq!(clustered_se(&[record(Task::Straight, 4, 0, true, 0.1)]), 0.0);
-        assert!((clustered_se(&[record(Task::Straight, 4, 0, true, 0.1), record(Task::Straight, 14, 0, false, 0.0)]) - 0.5 / 2.0_f64.sqrt()).abs() < 1e-12);
+        assert!(
+            (clustered_se(&[record(Task::Straight, 4, 0, true, 0.1), record(Task::Straight, 14, 0, false, 0.0)]) - 0.5 / 2.0_f64.sqrt())
+                .abs()
+                < 1e-12
+        );
     }
 
     #[test]
@@ -1240,9 +1733,17 @@ mod tests {
         let expert_tr = BTreeMap::from([(1, (100, 100)), (3, (100, 100)), (6, (100, 100)), (8, (100, 100))]);
         let rgb_nw = BTreeMap::from([(4, (100, 34)), (14, (100, 28))]);
         let d_nw = BTreeMap::from([(4, (100, 0))]);
-        let rows = vec![("training".to_string(), "Expert".to_string(), &expert_tr), ("training".to_string(), "RGB".to_string(), &rgb_tr), ("new-town-weather".to_string(), "RGB".to_string(), &rgb_nw), ("new-town-weather".to_string(), "D".to_string(), &d_nw)];
+        let rows = vec![
+            ("training".to_string(), "Expert".to_string(), &expert_tr),
+            ("training".to_string(), "RGB".to_string(), &rgb_tr),
+            ("new-town-weather".to_string(), "RGB".to_string(), &rgb_nw),
+            ("new-town-weather".to_string(), "D".to_string(), &d_nw),
+        ];
         let s = weather_table(&rows);
-        assert!(s.contains("| training | 1 clear noon | 3 clear after rain | 6 heavy rain noon | 8 clear sunset |\n|---|---|---|---|---|"), "{s}");
+        assert!(
+            s.contains("| training | 1 clear noon | 3 clear after rain | 6 heavy rain noon | 8 clear sunset |\n|---|---|---|---|---|"),
+            "{s}"
+        );
         assert!(s.contains("| RGB | 28.0 (28 of 100) | 29.0 (29 of 100) | 11.0 (11 of 100) | 28.0 (28 of 100) |"), "{s}");
         assert!(s.contains("| Expert | 100.0 (100 of 100) |"), "{s}");
         // The conditions in their first order; a weather a model has no episodes in: a dash.
@@ -1273,16 +1774,35 @@ mod tests {
     }
 
     fn drive(model: &str, condition: &str, repeat: u32, restart: bool, half: bool, machine: usize) -> Drive {
-        Drive { stage: format!("bench/{model}/{condition}/r{repeat}"), model: model.into(), condition: condition.into(), repeat, restart, half, machine }
+        Drive {
+            stage: format!("bench/{model}/{condition}/r{repeat}"),
+            model: model.into(),
+            condition: condition.into(),
+            repeat,
+            restart,
+            half,
+            machine,
+        }
     }
 
     #[test]
     fn runs_driven_from_another_copy_of_the_weights_or_machine_are_named_beside_a_comparison() {
-        let drives = [drive("rgb", "new-town-weather", 0, false, false, 2), drive("rgb", "new-town-weather", 1, false, true, 3), drive("rgb", "training", 0, false, true, 3), drive("rgb", "new-town-weather", 1, true, true, 3)];
+        let drives = [
+            drive("rgb", "new-town-weather", 0, false, false, 2),
+            drive("rgb", "new-town-weather", 1, false, true, 3),
+            drive("rgb", "training", 0, false, true, 3),
+            drive("rgb", "new-town-weather", 1, true, true, 3),
+        ];
         assert_eq!(drive_words(&drives, "rgb", "training", false, None, 3), "the half-precision copy on machine 3");
-        assert_eq!(drive_words(&drives, "rgb", "new-town-weather", false, None, 3), "r0 the float32 checkpoint on machine 2, r1 the half-precision copy on machine 3");
+        assert_eq!(
+            drive_words(&drives, "rgb", "new-town-weather", false, None, 3),
+            "r0 the float32 checkpoint on machine 2, r1 the half-precision copy on machine 3"
+        );
         // The ablation's repeat alone: the same copy and machine as the rule's run.
-        assert_eq!(drive_words(&drives, "rgb", "new-town-weather", false, Some(&[1]), 3), drive_words(&drives, "rgb", "new-town-weather", true, Some(&[1]), 3));
+        assert_eq!(
+            drive_words(&drives, "rgb", "new-town-weather", false, Some(&[1]), 3),
+            drive_words(&drives, "rgb", "new-town-weather", true, Some(&[1]), 3)
+        );
         assert_eq!(drive_kinds(&drives, "rgb", "new-town-weather", false, None).len(), 2);
         // One machine in the stage table: it goes unsaid; nothing driven: nothing said.
         assert_eq!(drive_words(&drives, "rgb", "training", false, None, 1), "the half-precision copy");
@@ -1292,7 +1812,10 @@ mod tests {
         let mut runs = BTreeMap::new();
         for (m, c) in [("rgb", "training"), ("rgb", "new-town-weather"), ("d", "training"), ("d", "new-town-weather")] {
             ours.insert((m.to_string(), c.to_string()), (20.0, 2.0));
-            runs.insert((m.to_string(), c.to_string()), if m == "rgb" { drive_words(&drives, m, c, false, None, 3) } else { "the float32 checkpoint on machine 1".to_string() });
+            runs.insert(
+                (m.to_string(), c.to_string()),
+                if m == "rgb" { drive_words(&drives, m, c, false, None, 3) } else { "the float32 checkpoint on machine 1".to_string() },
+            );
         }
         let s = generalisation("new-town-weather", &ours, &runs, &BTreeMap::new());
         assert!(s.contains("differ in more than the town and weather for RGB (training: the half-precision copy on machine 3; new-town-weather: r0 the float32 checkpoint on machine 2, r1 the half-precision copy on machine 3)"), "{s}");

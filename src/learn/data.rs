@@ -41,7 +41,14 @@ impl Batch {
             return self;
         }
         let mv = |t: Option<Tensor>| t.map(|t| t.to_device(device));
-        Batch { rgb: mv(self.rgb), depth: mv(self.depth), seg: mv(self.seg), speed: self.speed.to_device(device), targets: self.targets.to_device(device), branch: self.branch.to_device(device) }
+        Batch {
+            rgb: mv(self.rgb),
+            depth: mv(self.depth),
+            seg: mv(self.seg),
+            speed: self.speed.to_device(device),
+            targets: self.targets.to_device(device),
+            branch: self.branch.to_device(device),
+        }
     }
 }
 
@@ -77,7 +84,12 @@ impl Loader {
             let f = hdf5::File::open(p).map_err(|e| fe(p, e))?;
             let t = f.dataset("targets").map_err(|e| fe(p, format!("dataset 'targets': {e}")))?;
             if t.shape().len() != 2 || t.shape()[1] != TARGETS {
-                return Err(DatasetError::Shape { path: p.display().to_string(), name: "targets".into(), found: t.shape(), expected: vec![t.shape().first().copied().unwrap_or(0), TARGETS] });
+                return Err(DatasetError::Shape {
+                    path: p.display().to_string(),
+                    name: "targets".into(),
+                    found: t.shape(),
+                    expected: vec![t.shape().first().copied().unwrap_or(0), TARGETS],
+                });
             }
             let v: Vec<f32> = t.read_raw().map_err(|e| fe(p, format!("reading 'targets': {e}")))?;
             let mut ls = vec![];
@@ -89,7 +101,10 @@ impl Loader {
             labels.push(ls);
         }
         if index.iter().all(|b| b.is_empty()) {
-            return Err(DatasetError::File { path: files.first().map_or("(no files)".into(), |p| p.display().to_string()), msg: "no rows to train on".into() });
+            return Err(DatasetError::File {
+                path: files.first().map_or("(no files)".into(), |p| p.display().to_string()),
+                msg: "no rows to train on".into(),
+            });
         }
         Ok(Loader { files: files.to_vec(), index, labels, needs, rng: Rng::new(seed, 0x6c6f_6164), open: BTreeMap::new(), uniform: false })
     }
@@ -105,7 +120,10 @@ impl Loader {
             });
         }
         if self.index.iter().all(|b| b.is_empty()) {
-            return Err(DatasetError::File { path: self.files.first().map_or("(no files)".into(), |p| p.display().to_string()), msg: "no rows to train on: the expert waits in every row (skip_waiting)".into() });
+            return Err(DatasetError::File {
+                path: self.files.first().map_or("(no files)".into(), |p| p.display().to_string()),
+                msg: "no rows to train on: the expert waits in every row (skip_waiting)".into(),
+            });
         }
         Ok(self)
     }
@@ -155,9 +173,18 @@ impl Loader {
         let f = self.file(fi)?;
         let d = f.dataset("depth_m").map_err(|e| fe(&p, format!("dataset 'depth_m': {e}")))?;
         let r = r as usize;
-        let mm: Vec<u16> = d.read_slice::<u16, _, ndarray::Ix3>(ndarray::s![r..r + 1, .., ..]).map_err(|e| fe(&p, format!("reading 'depth_m' row {r}: {e}")))?.into_raw_vec_and_offset().0;
+        let mm: Vec<u16> = d
+            .read_slice::<u16, _, ndarray::Ix3>(ndarray::s![r..r + 1, .., ..])
+            .map_err(|e| fe(&p, format!("reading 'depth_m' row {r}: {e}")))?
+            .into_raw_vec_and_offset()
+            .0;
         if mm.len() != H * W {
-            return Err(DatasetError::Shape { path: p.display().to_string(), name: "depth_m".into(), found: vec![mm.len()], expected: vec![H * W] });
+            return Err(DatasetError::Shape {
+                path: p.display().to_string(),
+                name: "depth_m".into(),
+                found: vec![mm.len()],
+                expected: vec![H * W],
+            });
         }
         let raw: Vec<f32> = mm.iter().map(|&v| v as f32 / 1000.0).collect();
         Ok(crate::sensors::depth::active_fine_channel(&raw, W, H))
@@ -169,12 +196,23 @@ impl Loader {
         let d = f.dataset(name).map_err(|e| fe(&p, format!("dataset '{name}': {e}")))?;
         let r = r as usize;
         let v: Vec<u8> = if px == 3 {
-            d.read_slice::<u8, _, ndarray::Ix4>(ndarray::s![r..r + 1, .., .., ..]).map_err(|e| fe(&p, format!("reading '{name}' row {r}: {e}")))?.into_raw_vec_and_offset().0
+            d.read_slice::<u8, _, ndarray::Ix4>(ndarray::s![r..r + 1, .., .., ..])
+                .map_err(|e| fe(&p, format!("reading '{name}' row {r}: {e}")))?
+                .into_raw_vec_and_offset()
+                .0
         } else {
-            d.read_slice::<u8, _, ndarray::Ix3>(ndarray::s![r..r + 1, .., ..]).map_err(|e| fe(&p, format!("reading '{name}' row {r}: {e}")))?.into_raw_vec_and_offset().0
+            d.read_slice::<u8, _, ndarray::Ix3>(ndarray::s![r..r + 1, .., ..])
+                .map_err(|e| fe(&p, format!("reading '{name}' row {r}: {e}")))?
+                .into_raw_vec_and_offset()
+                .0
         };
         if v.len() != H * W * px {
-            return Err(DatasetError::Shape { path: p.display().to_string(), name: name.into(), found: vec![v.len()], expected: vec![H * W * px] });
+            return Err(DatasetError::Shape {
+                path: p.display().to_string(),
+                name: name.into(),
+                found: vec![v.len()],
+                expected: vec![H * W * px],
+            });
         }
         Ok(v)
     }
@@ -223,10 +261,20 @@ impl Loader {
             branch.push(b as i64);
         }
         let n = n as i64;
-        let img = |v: Vec<u8>, c: i64| if c == 3 { Tensor::from_slice(&v).view([n, H as i64, W as i64, 3]) } else { Tensor::from_slice(&v).view([n, H as i64, W as i64]) };
+        let img = |v: Vec<u8>, c: i64| {
+            if c == 3 {
+                Tensor::from_slice(&v).view([n, H as i64, W as i64, 3])
+            } else {
+                Tensor::from_slice(&v).view([n, H as i64, W as i64])
+            }
+        };
         Ok(Batch {
             rgb: self.needs.rgb.then(|| img(rgb, 3)),
-            depth: if self.needs.depth_fine { Some(Tensor::from_slice(&fine).view([n, H as i64, W as i64])) } else { self.needs.depth.then(|| img(depth, 1)) },
+            depth: if self.needs.depth_fine {
+                Some(Tensor::from_slice(&fine).view([n, H as i64, W as i64]))
+            } else {
+                self.needs.depth.then(|| img(depth, 1))
+            },
             seg: self.needs.seg.then(|| img(seg, 1)),
             speed: Tensor::from_slice(&speed).view([n, 1]),
             targets: Tensor::from_slice(&targets).view([n, 3]).to_kind(Kind::Float),
@@ -331,7 +379,8 @@ mod tests {
         // A dataset of waiting only has nothing left: an error naming the file.
         let only = file(&d, "data_00001_000.h5", 3, &[2.0]);
         relabel(&only, &|_| (0.0, 0.0, 1.0));
-        let e = Loader::open(std::slice::from_ref(&only), Needs::default(), 0).unwrap().without_waiting().err().expect("refused").to_string();
+        let e =
+            Loader::open(std::slice::from_ref(&only), Needs::default(), 0).unwrap().without_waiting().err().expect("refused").to_string();
         assert!(e.contains("data_00001_000.h5") && e.contains("skip_waiting"), "{e}");
         std::fs::remove_dir_all(&d).ok();
     }

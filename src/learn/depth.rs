@@ -133,7 +133,17 @@ impl DepthConfig {
     }
 
     pub fn validate(&self) -> Result<(), String> {
-        check_schedule(self.lr, &[("lr_halve_every", self.lr_halve_every), ("batch", self.batch as u64), ("iters", self.iters), ("validate_every", self.validate_every), ("checkpoint_every", self.checkpoint_every), ("validation_rows", self.validation_rows as u64)])
+        check_schedule(
+            self.lr,
+            &[
+                ("lr_halve_every", self.lr_halve_every),
+                ("batch", self.batch as u64),
+                ("iters", self.iters),
+                ("validate_every", self.validate_every),
+                ("checkpoint_every", self.checkpoint_every),
+                ("validation_rows", self.validation_rows as u64),
+            ],
+        )
     }
 
     fn lr_at(&self, iter: u64) -> f64 {
@@ -192,12 +202,20 @@ pub fn load_depth_weights(vs: &nn::VarStore, path: &Path) -> Result<Vec<u8>, Str
 /// `state.json`, `log.csv` and `loss.png`, written atomically at each checkpoint, every
 /// draw seeded by (seed, iteration). Rows are drawn uniformly (no branch balance: depth
 /// does not depend on the command). Returns the rows this call logged.
-pub fn train_depth(data: &Path, cfg: &DepthConfig, out: &Path, device: tch::Device, progress: &mut dyn FnMut(&DepthLogRow)) -> Result<Vec<DepthLogRow>, TrainError> {
+pub fn train_depth(
+    data: &Path,
+    cfg: &DepthConfig,
+    out: &Path,
+    device: tch::Device,
+    progress: &mut dyn FnMut(&DepthLogRow),
+) -> Result<Vec<DepthLogRow>, TrainError> {
     cfg.validate().map_err(TrainError::Config)?;
     let spec = DepthSpec { arch: ARCH.into(), config: cfg.clone(), data: crate::store::repo_relative(data) };
     let (train_files, val_files) = crate::dataset::training_split(data)?;
     if device != tch::Device::Cpu && !tch::Cuda::is_available() {
-        return Err(TrainError::Config("--device cuda: this libtorch sees no CUDA device (point LIBTORCH at a CUDA build; README, GPU)".into()));
+        return Err(TrainError::Config(
+            "--device cuda: this libtorch sees no CUDA device (point LIBTORCH at a CUDA build; README, GPU)".into(),
+        ));
     }
     let needs = Needs { rgb: true, depth: true, ..Needs::default() };
     let mut loader = Prefetch::new(Loader::open(&train_files, needs, cfg.seed)?.uniform(), cfg.seed, cfg.batch);
@@ -207,7 +225,8 @@ pub fn train_depth(data: &Path, cfg: &DepthConfig, out: &Path, device: tch::Devi
     let net = DepthNet::new(&vs.root());
     let mut vars = vs.trainable_variables();
     let mut adam = Adam::new(&vars);
-    let mut folder = Folder::open(out, &spec, DEPTH_LOG_HEADER, |old: &mut DepthSpec| old.config.iters = cfg.iters, &vs, &mut adam, load_depth_weights)?;
+    let mut folder =
+        Folder::open(out, &spec, DEPTH_LOG_HEADER, |old: &mut DepthSpec| old.config.iters = cfg.iters, &vs, &mut adam, load_depth_weights)?;
     let mut iter = folder.iter;
     let mut rows = vec![];
     while iter < cfg.iters {
@@ -220,7 +239,14 @@ pub fn train_depth(data: &Path, cfg: &DepthConfig, out: &Path, device: tch::Devi
         iter += 1;
         let lr = cfg.lr_at(iter - 1);
         adam.step(&mut vars, iter, lr);
-        let mut row = DepthLogRow { iter, loss: l.double_value(&[]), val_loss: None, val_abs_rel: None, lr, samples_per_s: cfg.batch as f64 / t0.elapsed().as_secs_f64() };
+        let mut row = DepthLogRow {
+            iter,
+            loss: l.double_value(&[]),
+            val_loss: None,
+            val_abs_rel: None,
+            lr,
+            samples_per_s: cfg.batch as f64 / t0.elapsed().as_secs_f64(),
+        };
         if !row.loss.is_finite() {
             return Err(TrainError::Torch(format!("iteration {iter}: the loss is {} (diverged; lower lr in the config)", row.loss)));
         }
@@ -249,7 +275,12 @@ pub fn train_depth(data: &Path, cfg: &DepthConfig, out: &Path, device: tch::Devi
 pub fn write_depth_curves(out: &Path) -> Result<(), TrainError> {
     use crate::chart::{PALETTE, Series, YAxis, lines};
     let log = std::fs::read_to_string(out.join("log.csv")).unwrap_or_default();
-    let rows: Vec<Vec<f64>> = log.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).filter(|r: &Vec<f64>| r.len() >= 6).collect();
+    let rows: Vec<Vec<f64>> = log
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect())
+        .filter(|r: &Vec<f64>| r.len() >= 6)
+        .collect();
     let smooth: Vec<(f64, f64)> = (0..rows.len())
         .map(|k| {
             let w = &rows[k.saturating_sub(19)..=k];
@@ -264,7 +295,8 @@ pub fn write_depth_curves(out: &Path) -> Result<(), TrainError> {
     ];
     let path = out.join("loss.png");
     let name = out.file_name().and_then(|n| n.to_str()).unwrap_or("depth");
-    let img = lines(&format!("{name}: depth estimator loss (20-iteration mean)"), "iteration", "loss", &series, YAxis::Log, (900, 420)).map_err(|e| TrainError::Checkpoint { path: path.display().to_string(), msg: e.to_string() })?;
+    let img = lines(&format!("{name}: depth estimator loss (20-iteration mean)"), "iteration", "loss", &series, YAxis::Log, (900, 420))
+        .map_err(|e| TrainError::Checkpoint { path: path.display().to_string(), msg: e.to_string() })?;
     crate::chart::save(&img, &path).map_err(|e| TrainError::Checkpoint { path: path.display().to_string(), msg: e.to_string() })
 }
 
@@ -289,7 +321,9 @@ pub fn time_depth(files: &[PathBuf], batch: usize, warmup: usize, iters: usize) 
     let x = Tensor::zeros([1, 3, H as i64, W as i64], (Kind::Uint8, tch::Device::Cpu));
     let infer_ms = tch::no_grad(|| mean_ms(50, || drop(metres_of(&net, &x))));
     let loader = Loader::open(files, Needs { rgb: true, depth: true, ..Needs::default() }, 0)?.uniform();
-    let train = timed_steps(loader, &vs, 1e-3, batch, warmup, iters, |b| Ok(depth_loss(&net, b.rgb.as_ref().expect("rgb"), b.depth.as_ref().expect("depth"), true).0))?;
+    let train = timed_steps(loader, &vs, 1e-3, batch, warmup, iters, |b| {
+        Ok(depth_loss(&net, b.rgb.as_ref().expect("rgb"), b.depth.as_ref().expect("depth"), true).0)
+    })?;
     Ok(DepthSpeed { train_samples_per_s: train, batch, infer_ms, parameters: vs.variables().values().map(|t| t.numel()).sum() })
 }
 
@@ -400,11 +434,13 @@ impl DepthModel {
         let (backend, files) = match source {
             DepthSource::Folder(dir) => {
                 let spec_path = dir.join("model.json");
-                let text = std::fs::read(&spec_path).map_err(|e| dme(&spec_path, format!("cannot read: {e} (not a bench train-depth folder?)")))?;
+                let text = std::fs::read(&spec_path)
+                    .map_err(|e| dme(&spec_path, format!("cannot read: {e} (not a bench train-depth folder?)")))?;
                 if super::folder_kind(&text) == Some(super::FolderKind::Cil) {
                     return Err(dme(dir, "a CIL model folder (bench train), not a depth model (bench train-depth)"));
                 }
-                let spec: DepthSpec = serde_json::from_slice(&text).map_err(|e| dme(&spec_path, format!("not a depth model description: {e}")))?;
+                let spec: DepthSpec =
+                    serde_json::from_slice(&text).map_err(|e| dme(&spec_path, format!("not a depth model description: {e}")))?;
                 if spec.arch != ARCH {
                     return Err(dme(&spec_path, format!("architecture '{}' is not {ARCH}", spec.arch)));
                 }
@@ -417,16 +453,25 @@ impl DepthModel {
             }
             DepthSource::TorchScript(path) => {
                 let bytes = std::fs::read(path).map_err(|e| dme(path, format!("cannot read: {e}")))?;
-                let mut module = tch::CModule::load_data_on_device(&mut bytes.as_slice(), tch::Device::Cpu).map_err(|e| dme(path, format!("not a TorchScript module: {}", crate::agents::torchscript::torch_msg(&e))))?;
+                let mut module = tch::CModule::load_data_on_device(&mut bytes.as_slice(), tch::Device::Cpu)
+                    .map_err(|e| dme(path, format!("not a TorchScript module: {}", crate::agents::torchscript::torch_msg(&e))))?;
                 module.set_eval();
-                let cfg: DepthTsConfig = crate::agents::torchscript::module_config(path, &module, DepthTsConfig { output: DepthOutput::Metres }, "depth model config").map_err(|(p, m)| dme(&p, m))?;
+                let cfg: DepthTsConfig = crate::agents::torchscript::module_config(
+                    path,
+                    &module,
+                    DepthTsConfig { output: DepthOutput::Metres },
+                    "depth model config",
+                )
+                .map_err(|(p, m)| dme(&p, m))?;
                 (Backend::Script { module, output: cfg.output }, vec![ModelFile::of(path, &bytes)])
             }
         };
         let m = DepthModel { source: source.clone(), backend, files };
         // The signature check: a blank frame in, one finite depth map of the right shape out.
         let path = source.path();
-        let probe = m.metres(&Tensor::zeros([1, 3, H as i64, W as i64], (Kind::Uint8, tch::Device::Cpu))).map_err(|msg| dme(path, format!("wrong signature: {msg}")))?;
+        let probe = m
+            .metres(&Tensor::zeros([1, 3, H as i64, W as i64], (Kind::Uint8, tch::Device::Cpu)))
+            .map_err(|msg| dme(path, format!("wrong signature: {msg}")))?;
         if probe.isnan().any().int64_value(&[]) != 0 {
             return Err(dme(path, "wrong signature: the depth of a blank frame is NaN"));
         }
@@ -482,11 +527,16 @@ impl DepthModel {
         };
         let ins = [Tensor::zeros([1, 3, H as i64, W as i64], (Kind::Uint8, tch::Device::Cpu))];
         let mut f = |inp: &[Tensor]| vec![metres_of(net, &inp[0])];
-        let m = tch::no_grad(|| tch::CModule::create_by_tracing("MjdriveDepth", "forward", &ins, &mut f)).map_err(|e| dme(out, crate::agents::torchscript::torch_msg(&e)))?;
+        let m = tch::no_grad(|| tch::CModule::create_by_tracing("MjdriveDepth", "forward", &ins, &mut f))
+            .map_err(|e| dme(out, crate::agents::torchscript::torch_msg(&e)))?;
         let tmp = out.with_extension("pt.partial");
         m.save(&tmp).map_err(|e| dme(out, crate::agents::torchscript::torch_msg(&e)))?;
         std::fs::rename(&tmp, out).map_err(|e| dme(out, e.to_string()))?;
-        write_atomic(&out.with_extension("json"), serde_json::to_string_pretty(&DepthTsConfig { output: DepthOutput::Metres }).unwrap_or_default().as_bytes()).map_err(|e| dme(out, e.to_string()))
+        write_atomic(
+            &out.with_extension("json"),
+            serde_json::to_string_pretty(&DepthTsConfig { output: DepthOutput::Metres }).unwrap_or_default().as_bytes(),
+        )
+        .map_err(|e| dme(out, e.to_string()))
     }
 }
 
@@ -632,7 +682,10 @@ pub fn evaluate(model: &DepthModel, data: &[PathBuf], all: bool, progress: &mut 
         let (train, val) = crate::dataset::split(d).map_err(|e| e.to_string())?;
         let scored = if all { train.into_iter().chain(val).collect() } else { val };
         if scored.is_empty() {
-            return Err(format!("{}: no held-out episodes (the split holds out every 10th episode, from episode 9: collect more, or --all for data the model never trained on)", d.display()));
+            return Err(format!(
+                "{}: no held-out episodes (the split holds out every 10th episode, from episode 9: collect more, or --all for data the model never trained on)",
+                d.display()
+            ));
         }
         files.extend(scored.into_iter().map(|f| (town.clone(), f)));
     }
@@ -684,7 +737,8 @@ pub fn evaluate(model: &DepthModel, data: &[PathBuf], all: bool, progress: &mut 
 /// at 2x (depth as grey, near is bright).
 pub fn contact_sheet(model: &DepthModel, data: &Path, rows: usize, all: bool, out: &Path) -> Result<(), String> {
     let (train, val) = crate::dataset::split(data).map_err(|e| e.to_string())?;
-    let f = if all { train.first().or(val.first()) } else { val.first() }.ok_or_else(|| format!("{}: no held-out episodes", data.display()))?;
+    let f =
+        if all { train.first().or(val.first()) } else { val.first() }.ok_or_else(|| format!("{}: no held-out episodes", data.display()))?;
     let (rgb, mm, ch, _) = read_eval_file(f).map_err(|e| e.to_string())?;
     let n = rgb.size()[0] as usize;
     let picks: Vec<i64> = (0..rows.min(n)).map(|k| (k * n / rows.min(n).max(1)) as i64).collect();
@@ -708,7 +762,12 @@ pub fn contact_sheet(model: &DepthModel, data: &Path, rows: usize, all: bool, ou
             for xx in 0..w {
                 let k = (yy * w + xx) as usize;
                 let err = ((p[k].clamp(1.0, MAX_M) - t[k]).abs() / t[k].max(1.0)).min(1.0);
-                let cells = [image::Rgb([px[3 * k], px[3 * k + 1], px[3 * k + 2]]), grey(t[k]), grey(p[k]), image::Rgb([(err * 255.0) as u8, (64.0 * (1.0 - err)) as u8, 0])];
+                let cells = [
+                    image::Rgb([px[3 * k], px[3 * k + 1], px[3 * k + 2]]),
+                    grey(t[k]),
+                    grey(p[k]),
+                    image::Rgb([(err * 255.0) as u8, (64.0 * (1.0 - err)) as u8, 0]),
+                ];
                 for (c, colour) in cells.iter().enumerate() {
                     for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
                         sheet.put_pixel(c as u32 * w * 2 + 2 * xx + dx, row as u32 * h * 2 + 2 * yy + dy, *colour);
@@ -738,7 +797,19 @@ mod tests {
         let n: i64 = vs.trainable_variables().iter().map(|t| t.numel() as i64).sum();
         // Convolutions without bias (batch norm follows) and the 1x1 head with one.
         let conv = |ci: i64, co: i64| 9 * ci * co + 2 * co;
-        let expected = conv(3, 16) + conv(16, 16) + conv(16, 32) + conv(32, 32) + conv(32, 64) + conv(64, 64) + conv(64, 128) + conv(128, 128) + conv(128 + 64, 48) + conv(48 + 32, 24) + conv(24 + 16, 16) + 16 + 1;
+        let expected = conv(3, 16)
+            + conv(16, 16)
+            + conv(16, 32)
+            + conv(32, 32)
+            + conv(32, 64)
+            + conv(64, 64)
+            + conv(64, 128)
+            + conv(128, 128)
+            + conv(128 + 64, 48)
+            + conv(48 + 32, 24)
+            + conv(24 + 16, 16)
+            + 16
+            + 1;
         assert_eq!(n, expected);
     }
 

@@ -101,7 +101,12 @@ impl Variant {
         let want = Variant::parse(&self.name).map_err(|e| format!("variant.name: {e}"))?;
         let towers = |t: &[Vec<Input>]| serde_json::to_string(t).unwrap_or_default();
         if self.towers != want.towers {
-            return Err(format!("variant.towers: {} is not what variant '{}' has ({})", towers(&self.towers), self.name, towers(&want.towers)));
+            return Err(format!(
+                "variant.towers: {} is not what variant '{}' has ({})",
+                towers(&self.towers),
+                self.name,
+                towers(&want.towers)
+            ));
         }
         if self.fusion != want.fusion {
             return Err(format!("variant.fusion: {:?} is not what variant '{}' has ({:?})", self.fusion, self.name, want.fusion));
@@ -119,7 +124,8 @@ impl Variant {
 }
 
 /// The protocol's convolutions: (kernel, stride, channels).
-pub const CONVS: [(i64, i64, i64); 8] = [(5, 2, 32), (3, 1, 32), (3, 2, 64), (3, 1, 64), (3, 2, 128), (3, 1, 128), (3, 1, 256), (3, 1, 256)];
+pub const CONVS: [(i64, i64, i64); 8] =
+    [(5, 2, 32), (3, 1, 32), (3, 2, 64), (3, 1, 64), (3, 2, 128), (3, 1, 128), (3, 1, 256), (3, 1, 256)];
 /// The flattened feature map of an 88 x 200 input (2 x 16 x 256).
 pub const FEATURES: i64 = 8192;
 /// The protocol's dropout after each layer of the speed-measurement path (keep 0.5).
@@ -149,10 +155,17 @@ impl Perception {
         let mut convs = vec![];
         let mut c = c_in;
         for (k, &(ks, st, co)) in CONVS.iter().enumerate() {
-            convs.push((nn::conv2d(p / format!("conv{k}"), c, co, ks, nn::ConvConfig { stride: st, ..Default::default() }), nn::batch_norm2d(p / format!("bn{k}"), co, Default::default())));
+            convs.push((
+                nn::conv2d(p / format!("conv{k}"), c, co, ks, nn::ConvConfig { stride: st, ..Default::default() }),
+                nn::batch_norm2d(p / format!("bn{k}"), co, Default::default()),
+            ));
             c = co;
         }
-        Perception { convs, fc1: nn::linear(p / "fc1", FEATURES, 512, Default::default()), fc2: nn::linear(p / "fc2", 512, 512, Default::default()) }
+        Perception {
+            convs,
+            fc1: nn::linear(p / "fc1", FEATURES, 512, Default::default()),
+            fc2: nn::linear(p / "fc2", 512, 512, Default::default()),
+        }
     }
 
     /// The feature map before flattening, [N, 256, 2, 16] for 88 x 200.
@@ -216,7 +229,8 @@ pub struct Cil {
 
 impl Cil {
     pub fn new(p: &nn::Path, channels: &[i64], meas_drop: f64) -> Cil {
-        let towers: Vec<Perception> = channels.iter().enumerate().map(|(k, &c)| Perception::new(&(p / format!("perception{k}")), c)).collect();
+        let towers: Vec<Perception> =
+            channels.iter().enumerate().map(|(k, &c)| Perception::new(&(p / format!("perception{k}")), c)).collect();
         let pdim = 512 * towers.len() as i64;
         Cil {
             meas: mlp(&(p / "measurements"), &[1, 128, 128]),
@@ -236,13 +250,30 @@ impl Cil {
     /// `forward_t`, handing every fully connected ReLU output to `rec` under its
     /// parameter path (`perception0.fc1`, `measurements.fc1`, `joint`, `branch2.fc0`, ...).
     fn forward_rec(&self, images: &[Tensor], speed: &Tensor, train: bool, prefix: &str, rec: &mut Recorder) -> (Tensor, Tensor) {
-        let p = Tensor::cat(&self.towers.iter().zip(images).enumerate().map(|(k, (t, x))| t.forward_rec(x, train, &format!("{prefix}perception{k}."), rec)).collect::<Vec<_>>(), 1);
+        let p = Tensor::cat(
+            &self
+                .towers
+                .iter()
+                .zip(images)
+                .enumerate()
+                .map(|(k, (t, x))| t.forward_rec(x, train, &format!("{prefix}perception{k}."), rec))
+                .collect::<Vec<_>>(),
+            1,
+        );
         let m = run_mlp_rec(&self.meas, &(speed / SPEED_NORM), &[self.meas_drop], train, &format!("{prefix}measurements."), rec).relu();
         rec(&format!("{prefix}measurements.fc1"), &m);
         let j = self.joint.forward(&Tensor::cat(&[&p, &m.dropout(self.meas_drop, train)], 1)).relu();
         rec(&format!("{prefix}joint"), &j);
         let j = j.dropout(0.5, train);
-        let actions = Tensor::stack(&self.branches.iter().enumerate().map(|(b, l)| run_mlp_rec(l, &j, &[0.5, 0.0], train, &format!("{prefix}branch{b}."), rec)).collect::<Vec<_>>(), 1);
+        let actions = Tensor::stack(
+            &self
+                .branches
+                .iter()
+                .enumerate()
+                .map(|(b, l)| run_mlp_rec(l, &j, &[0.5, 0.0], train, &format!("{prefix}branch{b}."), rec))
+                .collect::<Vec<_>>(),
+            1,
+        );
         let sp = run_mlp_rec(&self.speed, &p, &[0.5, 0.0], train, &format!("{prefix}speed_branch."), rec);
         (actions, sp)
     }
@@ -279,7 +310,10 @@ impl Cil {
 pub enum Net {
     Cil(Cil),
     /// Late fusion: whole networks, and per branch FC 32, 3 over their stacked outputs.
-    Late { nets: Vec<Cil>, mix: Vec<Vec<nn::Linear>> },
+    Late {
+        nets: Vec<Cil>,
+        mix: Vec<Vec<nn::Linear>>,
+    },
 }
 
 impl Net {
@@ -339,10 +373,25 @@ impl Net {
         match self {
             Net::Cil(c) => c.forward_rec(images, speed, train, "", rec),
             Net::Late { nets, mix } => {
-                let outs: Vec<(Tensor, Tensor)> = nets.iter().zip(images).enumerate().map(|(k, (n, x))| n.forward_rec(std::slice::from_ref(x), speed, train, &format!("cil{k}."), rec)).collect();
+                let outs: Vec<(Tensor, Tensor)> = nets
+                    .iter()
+                    .zip(images)
+                    .enumerate()
+                    .map(|(k, (n, x))| n.forward_rec(std::slice::from_ref(x), speed, train, &format!("cil{k}."), rec))
+                    .collect();
                 let stacked = Tensor::cat(&outs.iter().map(|o| o.0.shallow_clone()).collect::<Vec<_>>(), 2);
-                let actions = Tensor::stack(&mix.iter().enumerate().map(|(b, m)| run_mlp_rec(m, &stacked.select(1, b as i64), &[0.0], train, &format!("mix{b}."), rec)).collect::<Vec<_>>(), 1);
-                let sp = Tensor::stack(&outs.iter().map(|o| o.1.shallow_clone()).collect::<Vec<_>>(), 0).mean_dim([0i64].as_slice(), false, Kind::Float);
+                let actions = Tensor::stack(
+                    &mix.iter()
+                        .enumerate()
+                        .map(|(b, m)| run_mlp_rec(m, &stacked.select(1, b as i64), &[0.0], train, &format!("mix{b}."), rec))
+                        .collect::<Vec<_>>(),
+                    1,
+                );
+                let sp = Tensor::stack(&outs.iter().map(|o| o.1.shallow_clone()).collect::<Vec<_>>(), 0).mean_dim(
+                    [0i64].as_slice(),
+                    false,
+                    Kind::Float,
+                );
                 (actions, sp)
             }
         }
@@ -412,7 +461,17 @@ impl Variant {
             parts.push((i, scale(i, &x.narrow(1, at, c))));
             at += c;
         }
-        self.towers.iter().map(|t| Tensor::cat(&t.iter().map(|i| parts.iter().find(|p| p.0 == *i).expect("every input is stacked").1.shallow_clone()).collect::<Vec<_>>(), 1)).collect()
+        self.towers
+            .iter()
+            .map(|t| {
+                Tensor::cat(
+                    &t.iter()
+                        .map(|i| parts.iter().find(|p| p.0 == *i).expect("every input is stacked").1.shallow_clone())
+                        .collect::<Vec<_>>(),
+                    1,
+                )
+            })
+            .collect()
     }
 }
 
@@ -514,7 +573,13 @@ mod tests {
         let cil = |chs: &[i64]| {
             let p: i64 = chs.iter().map(|&c| tower(c)).sum();
             let pdim = 512 * chs.len() as i64;
-            p + fc(1, 128) + fc(128, 128) + fc(pdim + 128, 512) + 4 * (fc(512, 256) + fc(256, 256) + fc(256, 3)) + fc(pdim, 256) + fc(256, 256) + fc(256, 1)
+            p + fc(1, 128)
+                + fc(128, 128)
+                + fc(pdim + 128, 512)
+                + 4 * (fc(512, 256) + fc(256, 256) + fc(256, 3))
+                + fc(pdim, 256)
+                + fc(256, 256)
+                + fc(256, 1)
         };
         let ch = v.channels();
         match v.fusion {
@@ -531,7 +596,8 @@ mod tests {
             let net = Net::new(&vs.root(), &v);
             assert_eq!(trainable(&vs), expected(&v), "{name}");
             // A forward pass of two frames: every branch's action and a speed.
-            let images: Vec<Tensor> = v.channels().iter().map(|&c| Tensor::rand([2, c, 88, 200], (Kind::Float, tch::Device::Cpu))).collect();
+            let images: Vec<Tensor> =
+                v.channels().iter().map(|&c| Tensor::rand([2, c, 88, 200], (Kind::Float, tch::Device::Cpu))).collect();
             let (a, s) = net.forward_t(&images, &Tensor::from_slice(&[3.0f32, 8.0]).view([2, 1]), false);
             assert_eq!(a.size(), vec![2, 4, 3], "{name}");
             assert_eq!(s.size(), vec![2, 1], "{name}");
@@ -571,7 +637,8 @@ mod tests {
             // Above 10 m/s with no brake, no throttle, restart or not.
             (12.0, 9.0, [0.0, 0.5, 0.0], [0.0, 0.0, 0.0]),
         ];
-        let col = |f: &dyn Fn(&(f32, f32, [f32; 3], [f32; 3])) -> f32| Tensor::from_slice(&rows.iter().map(f).collect::<Vec<f32>>()).view([5, 1]);
+        let col =
+            |f: &dyn Fn(&(f32, f32, [f32; 3], [f32; 3])) -> f32| Tensor::from_slice(&rows.iter().map(f).collect::<Vec<f32>>()).view([5, 1]);
         let speed = col(&|r| r.0);
         let predicted = col(&|r| r.1 / SPEED_NORM as f32);
         let a = Tensor::from_slice(&rows.iter().flat_map(|r| r.2).collect::<Vec<f32>>()).view([5, 3]);

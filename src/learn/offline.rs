@@ -136,7 +136,10 @@ pub struct SpeedResponse {
 impl SpeedResponse {
     /// The largest change of throttle across the speeds, over the branches.
     pub fn throttle_span(&self) -> f32 {
-        self.per_branch.iter().map(|(_, c)| c.iter().map(|x| x[1]).fold(f32::MIN, f32::max) - c.iter().map(|x| x[1]).fold(f32::MAX, f32::min)).fold(0.0, f32::max)
+        self.per_branch
+            .iter()
+            .map(|(_, c)| c.iter().map(|x| x[1]).fold(f32::MIN, f32::max) - c.iter().map(|x| x[1]).fold(f32::MAX, f32::min))
+            .fold(0.0, f32::max)
     }
 }
 
@@ -152,7 +155,8 @@ pub fn speed_response(model: &Trained, p: &Path) -> Result<SpeedResponse, String
     let mut per_branch = vec![];
     for (b, name) in BRANCH_NAMES.iter().enumerate() {
         let command = Tensor::from_slice(&vec![b as i64 + 2; n as usize]);
-        let a: Vec<f32> = Vec::try_from(model.act(&x, &speed, &command, false).flatten(0, -1)).map_err(|e| format!("{}: reading the controls: {e}", p.display()))?;
+        let a: Vec<f32> = Vec::try_from(model.act(&x, &speed, &command, false).flatten(0, -1))
+            .map_err(|e| format!("{}: reading the controls: {e}", p.display()))?;
         per_branch.push((name.to_string(), a.chunks(3).map(|x| [x[0], x[1], x[2]]).collect()));
     }
     Ok(SpeedResponse { frame: format!("{} row {r}", crate::store::repo_relative(p)), speeds: RESPONSE_SPEEDS.to_vec(), per_branch })
@@ -185,7 +189,16 @@ fn gather_rows(c: &Chunk, rows: &[usize], fine: bool) -> (Tensor, Tensor, Tensor
     let gather = |v: &[u8], k: usize| -> Vec<u8> { rows.iter().flat_map(|&r| v[r * px * k..(r + 1) * px * k].iter().copied()).collect() };
     let rgb = Tensor::from_slice(&gather(&c.rgb, 3)).view([n, H as i64, W as i64, 3]);
     let depth = if fine {
-        let v: Vec<f32> = rows.iter().flat_map(|&r| crate::sensors::depth::active_fine_channel(&c.depth_m[r * px..(r + 1) * px].iter().map(|&mm| mm as f32 / 1000.0).collect::<Vec<_>>(), W, H)).collect();
+        let v: Vec<f32> = rows
+            .iter()
+            .flat_map(|&r| {
+                crate::sensors::depth::active_fine_channel(
+                    &c.depth_m[r * px..(r + 1) * px].iter().map(|&mm| mm as f32 / 1000.0).collect::<Vec<_>>(),
+                    W,
+                    H,
+                )
+            })
+            .collect();
         Tensor::from_slice(&v).view([n, H as i64, W as i64])
     } else {
         Tensor::from_slice(&gather(&c.depth, 1)).view([n, H as i64, W as i64])
@@ -225,7 +238,8 @@ pub fn tally(frames: &[Scored]) -> (Errors, Vec<BranchEval>, Vec<BandEval>) {
     let label_brakes = |f: &Scored| dataset::brakes(f.label[2]);
     let per_speed = (0..=dataset::SPEED_BANDS.len())
         .map(|i| {
-            let (waiting, kept): (Vec<&Scored>, Vec<&Scored>) = frames.iter().filter(|f| dataset::speed_band(f.speed) == i).partition(|f| dataset::waits(f.speed, f.label[1], f.label[2]));
+            let (waiting, kept): (Vec<&Scored>, Vec<&Scored>) =
+                frames.iter().filter(|f| dataset::speed_band(f.speed) == i).partition(|f| dataset::waits(f.speed, f.label[1], f.label[2]));
             let share = |of: &[&Scored], p: &dyn Fn(&Scored) -> bool| of.iter().filter(|f| p(f)).count() as f64 / of.len().max(1) as f64;
             let mean = |of: &[&Scored], v: &dyn Fn(&Scored) -> f32| of.iter().map(|f| v(f) as f64).sum::<f64>() / of.len().max(1) as f64;
             BandEval {
@@ -264,7 +278,12 @@ fn score_file(model: &Trained, p: &Path, restart: bool) -> Result<Vec<Scored>, S
             if control.iter().any(|v| !v.is_finite()) {
                 return Err(format!("{}: row {r}: the network gave a non-finite control {control:?}", p.display()));
             }
-            out.push(Scored { command: c.target(r, col::COMMAND) as u8, speed: speed[k], label: [c.target(r, col::STEER), c.target(r, col::GAS), c.target(r, col::BRAKE)], control });
+            out.push(Scored {
+                command: c.target(r, col::COMMAND) as u8,
+                speed: speed[k],
+                label: [c.target(r, col::STEER), c.target(r, col::GAS), c.target(r, col::BRAKE)],
+                control,
+            });
         }
     }
     Ok(out)
@@ -272,7 +291,13 @@ fn score_file(model: &Trained, p: &Path, restart: bool) -> Result<Vec<Scored>, S
 
 /// Scores `model` on the `rows` episodes of dataset `data`; `progress` gets (files done,
 /// files). No file to score is an error naming the folder.
-pub fn evaluate(model: &Trained, data: &Path, rows: Rows, restart: bool, progress: &mut dyn FnMut(usize, usize)) -> Result<CilEval, String> {
+pub fn evaluate(
+    model: &Trained,
+    data: &Path,
+    rows: Rows,
+    restart: bool,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<CilEval, String> {
     let (train, val) = dataset::split(data).map_err(|e| e.to_string())?;
     let files: Vec<PathBuf> = match rows {
         Rows::HeldOut => val,
@@ -338,7 +363,10 @@ mod tests {
         let close = |a: f64, b: f64| (a - b).abs() < 1e-6;
         assert!(close(mae.steer, (0.0 + 0.0 + 0.0 + 0.1 + 0.2) / 5.0), "{mae:?}");
         assert!(close(mae.brake, (0.8 + 0.0 + 0.4 + 0.05 + 0.0) / 5.0), "{mae:?}");
-        assert_eq!(branches.iter().map(|b| (b.branch.as_str(), b.frames)).collect::<Vec<_>>(), vec![("follow", 2), ("left", 1), ("right", 1), ("straight", 1)]);
+        assert_eq!(
+            branches.iter().map(|b| (b.branch.as_str(), b.frames)).collect::<Vec<_>>(),
+            vec![("follow", 2), ("left", 1), ("right", 1), ("straight", 1)]
+        );
         assert!(close(branches[3].mae.steer, 0.2));
         assert_eq!(bands.len(), dataset::SPEED_BANDS.len() + 1);
         assert_eq!(bands.iter().map(|b| b.frames).sum::<usize>(), frames.len());
@@ -353,6 +381,8 @@ mod tests {
         // An empty band reads zeros, not NaN.
         let empty = &bands[dataset::speed_band(3.0)];
         assert_eq!(empty.frames, 0);
-        assert!([empty.label_throttle_mean, empty.throttle_mean, empty.braking_share, empty.waiting_braking_share].iter().all(|&v| v == 0.0));
+        assert!(
+            [empty.label_throttle_mean, empty.throttle_mean, empty.braking_share, empty.waiting_braking_share].iter().all(|&v| v == 0.0)
+        );
     }
 }

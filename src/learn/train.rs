@@ -98,7 +98,17 @@ impl TrainConfig {
     }
 
     pub fn validate(&self) -> Result<(), String> {
-        check_schedule(self.lr, &[("lr_halve_every", self.lr_halve_every), ("batch", self.batch as u64), ("iters", self.iters), ("validate_every", self.validate_every), ("checkpoint_every", self.checkpoint_every), ("validation_rows", self.validation_rows as u64)])?;
+        check_schedule(
+            self.lr,
+            &[
+                ("lr_halve_every", self.lr_halve_every),
+                ("batch", self.batch as u64),
+                ("iters", self.iters),
+                ("validate_every", self.validate_every),
+                ("checkpoint_every", self.checkpoint_every),
+                ("validation_rows", self.validation_rows as u64),
+            ],
+        )?;
         let pos = |name: &str, ok: bool| if ok { Ok(()) } else { Err(format!("{name} must be > 0")) };
         if !(0.0..1.0).contains(&self.speed_dropout) {
             return Err(format!("speed_dropout must be in [0, 1), got {}", self.speed_dropout));
@@ -141,7 +151,10 @@ pub(crate) fn halved(lr: f64, every: u64, iter: u64) -> f64 {
 }
 
 /// A TOML config file checked by `validate`; errors name the file and the field.
-pub(crate) fn load_config<T: serde::de::DeserializeOwned>(path: &Path, validate: impl Fn(&T) -> Result<(), String>) -> Result<T, TrainError> {
+pub(crate) fn load_config<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    validate: impl Fn(&T) -> Result<(), String>,
+) -> Result<T, TrainError> {
     crate::store::load_toml(path, validate).map_err(TrainError::Config)
 }
 
@@ -201,7 +214,8 @@ const CHECKPOINT_FILES: [&str; 3] = ["last.ot", "adam.ot", "log.csv"];
 
 /// The files a trainer writes into a model folder (for commands that write beside them,
 /// such as `bench export`, which must not overwrite any).
-pub const FOLDER_FILES: [&str; 9] = ["model.json", "state.json", "last.ot", "adam.ot", "log.csv", "loss.png", "best.ot", "best.json", "validation.csv"];
+pub const FOLDER_FILES: [&str; 9] =
+    ["model.json", "state.json", "last.ot", "adam.ot", "log.csv", "loss.png", "best.ot", "best.json", "validation.csv"];
 
 /// Where `bench export` may write: the TorchScript file `out` and its config sidecar
 /// (`out` with `.json`) must be two files, and neither may replace a file of the model
@@ -221,7 +235,12 @@ pub fn check_export_target(model: &Path, out: &Path) -> Result<(), String> {
         let r = real(p);
         let own = r.parent() == Some(folder.as_path()) && r.file_name().and_then(|n| n.to_str()).is_some_and(|n| FOLDER_FILES.contains(&n));
         if own || r.starts_with(folder.join("checkpoints")) {
-            return Err(format!("-o {}: {what} {} would overwrite the model folder's own file; write the export elsewhere or under another name (e.g. {})", out.display(), p.display(), model.join("export.pt").display()));
+            return Err(format!(
+                "-o {}: {what} {} would overwrite the model folder's own file; write the export elsewhere or under another name (e.g. {})",
+                out.display(),
+                p.display(),
+                model.join("export.pt").display()
+            ));
         }
     }
     Ok(())
@@ -237,7 +256,8 @@ fn staged(out: &Path, name: &str) -> std::path::PathBuf {
 }
 
 fn file_hash(path: &Path) -> Result<String, TrainError> {
-    let bytes = std::fs::read(path).map_err(|e| TrainError::Checkpoint { path: path.display().to_string(), msg: format!("cannot read: {e}") })?;
+    let bytes =
+        std::fs::read(path).map_err(|e| TrainError::Checkpoint { path: path.display().to_string(), msg: format!("cannot read: {e}") })?;
     Ok(format!("{:016x}", crate::store::fnv_bytes(&bytes)))
 }
 
@@ -260,28 +280,57 @@ pub const LOG_HEADER: &str = "iteration,loss,loss_steer,loss_throttle,loss_brake
 
 impl LogRow {
     fn csv(&self) -> String {
-        format!("{},{},{},{},{},{},{},{},{:.1}", self.iter, self.loss, self.steer, self.throttle, self.brake, self.speed, self.val_loss.map_or(String::new(), |v| v.to_string()), self.lr, self.samples_per_s)
+        format!(
+            "{},{},{},{},{},{},{},{},{:.1}",
+            self.iter,
+            self.loss,
+            self.steer,
+            self.throttle,
+            self.brake,
+            self.speed,
+            self.val_loss.map_or(String::new(), |v| v.to_string()),
+            self.lr,
+            self.samples_per_s
+        )
     }
 }
 
 fn needs(v: &Variant) -> Needs {
     let all = v.inputs();
     // Estimated depth is computed from the RGB rows, never read from the sensor's.
-    Needs { rgb: all.contains(&Input::Rgb) || v.estimated, depth: all.contains(&Input::Depth) && !v.estimated, depth_fine: all.contains(&Input::DepthFine), seg: all.contains(&Input::Seg) }
+    Needs {
+        rgb: all.contains(&Input::Rgb) || v.estimated,
+        depth: all.contains(&Input::Depth) && !v.estimated,
+        depth_fine: all.contains(&Input::DepthFine),
+        seg: all.contains(&Input::Seg),
+    }
 }
 
 /// Loss terms of a batch: (total, steer, throttle, brake, speed).
-fn loss(net: &Net, v: &Variant, cfg: &TrainConfig, b: &super::data::Batch, depth: Option<&DepthModel>, train: bool) -> Result<(Tensor, [f64; 4]), TrainError> {
+fn loss(
+    net: &Net,
+    v: &Variant,
+    cfg: &TrainConfig,
+    b: &super::data::Batch,
+    depth: Option<&DepthModel>,
+    train: bool,
+) -> Result<(Tensor, [f64; 4]), TrainError> {
     let n = b.speed.size()[0];
     let estimated = match depth {
         Some(m) => {
-            let rgb = b.rgb.as_ref().ok_or_else(|| TrainError::Torch("estimated depth needs the rgb rows".into()))?.permute([0, 3, 1, 2]).to_device(tch::Device::Cpu);
+            let rgb = b
+                .rgb
+                .as_ref()
+                .ok_or_else(|| TrainError::Torch("estimated depth needs the rgb rows".into()))?
+                .permute([0, 3, 1, 2])
+                .to_device(tch::Device::Cpu);
             Some(m.channel(&rgb).map_err(TrainError::Torch)?.to_device(b.speed.device()))
         }
         None => None,
     };
     let d = estimated.as_ref().or(b.depth.as_ref());
-    let images: Vec<Tensor> = v.towers.iter().map(|t| to_input(t, n, b.rgb.as_ref(), d, b.seg.as_ref())).collect::<Result<_, _>>().map_err(TrainError::Torch)?;
+    let images: Vec<Tensor> =
+        v.towers.iter().map(|t| to_input(t, n, b.rgb.as_ref(), d, b.seg.as_ref())).collect::<Result<_, _>>().map_err(TrainError::Torch)?;
     let (actions, speed) = net.forward_t(&images, &b.speed, train);
     let a = select(&actions, &b.branch);
     let err = (a - &b.targets).abs().mean_dim([0i64].as_slice(), false, Kind::Float);
@@ -304,7 +353,11 @@ pub fn load_weights(vs: &nn::VarStore, path: &Path, variant: &str) -> Result<Vec
 /// `foreign` says what a file with other tensor names is.
 pub(crate) fn load_checked(vs: &nn::VarStore, path: &Path, net: &str, foreign: &str) -> Result<Vec<u8>, String> {
     let bytes = std::fs::read(path).map_err(|e| format!("cannot read: {e}"))?;
-    let saved: std::collections::BTreeMap<String, Tensor> = Tensor::load_multi_from_stream_with_device(std::io::Cursor::new(&bytes), tch::Device::Cpu).map_err(|e| format!("not a checkpoint: {}", e.to_string().lines().next().unwrap_or("")))?.into_iter().collect();
+    let saved: std::collections::BTreeMap<String, Tensor> =
+        Tensor::load_multi_from_stream_with_device(std::io::Cursor::new(&bytes), tch::Device::Cpu)
+            .map_err(|e| format!("not a checkpoint: {}", e.to_string().lines().next().unwrap_or("")))?
+            .into_iter()
+            .collect();
     let mut vars = vs.variables();
     copy_named(
         &saved,
@@ -332,7 +385,15 @@ impl Folder {
     /// naming the fields; `same_run` first makes the old spec comparable (more or fewer
     /// iterations continue the same run). If the folder holds a checkpoint, `load` reads
     /// its weights into `vs` and the optimiser's moments are restored.
-    pub fn open<S>(out: &Path, spec: &S, header: &str, same_run: impl Fn(&mut S), vs: &nn::VarStore, adam: &mut Adam, load: impl Fn(&nn::VarStore, &Path) -> Result<Vec<u8>, String>) -> Result<Folder, TrainError>
+    pub fn open<S>(
+        out: &Path,
+        spec: &S,
+        header: &str,
+        same_run: impl Fn(&mut S),
+        vs: &nn::VarStore,
+        adam: &mut Adam,
+        load: impl Fn(&nn::VarStore, &Path) -> Result<Vec<u8>, String>,
+    ) -> Result<Folder, TrainError>
     where
         S: serde::Serialize + serde::de::DeserializeOwned + PartialEq,
     {
@@ -343,7 +404,11 @@ impl Folder {
             let mut old: S = serde_json::from_str(&t).map_err(|e| ck(&spec_path, format!("not a model description of this kind: {e}")))?;
             same_run(&mut old);
             if &old != spec {
-                return Err(TrainError::Config(format!("{} holds another model ({}); use another --out", out.display(), crate::store::field_differences(&old, spec).join("; "))));
+                return Err(TrainError::Config(format!(
+                    "{} holds another model ({}); use another --out",
+                    out.display(),
+                    crate::store::field_differences(&old, spec).join("; ")
+                )));
             }
         }
         write_atomic(&spec_path, serde_json::to_string_pretty(spec).unwrap_or_default().as_bytes())?;
@@ -377,14 +442,23 @@ impl Folder {
                 let p = out.join(name);
                 let got = file_hash(&p)?;
                 if &got != want {
-                    return Err(ck(&p, format!("not the file of the checkpoint state.json records (iteration {}, fnv1a64 {want}; this one {got}): the folder was changed by hand; restore it or train into a new --out", st.iter)));
+                    return Err(ck(
+                        &p,
+                        format!(
+                            "not the file of the checkpoint state.json records (iteration {}, fnv1a64 {want}; this one {got}): the folder was changed by hand; restore it or train into a new --out",
+                            st.iter
+                        ),
+                    ));
                 }
             }
             iter = st.iter;
         }
         // Rows past the last checkpoint were not saved with it: drop them before going on.
         let log_text = std::fs::read_to_string(out.join("log.csv")).unwrap_or_else(|_| format!("{header}\n"));
-        let kept: Vec<&str> = log_text.lines().filter(|l| l.starts_with("iteration") || l.split(',').next().and_then(|x| x.parse::<u64>().ok()).is_some_and(|i| i <= iter)).collect();
+        let kept: Vec<&str> = log_text
+            .lines()
+            .filter(|l| l.starts_with("iteration") || l.split(',').next().and_then(|x| x.parse::<u64>().ok()).is_some_and(|i| i <= iter))
+            .collect();
         Ok(Folder { out: out.to_path_buf(), log_text: kept.join("\n") + "\n", iter })
     }
 
@@ -407,12 +481,17 @@ impl Folder {
         failpoint("checkpoint:adam");
         write_atomic(&staged(&self.out, "log.csv"), self.log_text.as_bytes())?;
         failpoint("checkpoint:log");
-        let files = CHECKPOINT_FILES.iter().map(|n| Ok((n.to_string(), file_hash(&staged(&self.out, n))?))).collect::<Result<_, TrainError>>()?;
-        write_atomic(&self.out.join("state.json"), serde_json::to_string(&State { iter: self.iter, files }).unwrap_or_default().as_bytes())?;
+        let files =
+            CHECKPOINT_FILES.iter().map(|n| Ok((n.to_string(), file_hash(&staged(&self.out, n))?))).collect::<Result<_, TrainError>>()?;
+        write_atomic(
+            &self.out.join("state.json"),
+            serde_json::to_string(&State { iter: self.iter, files }).unwrap_or_default().as_bytes(),
+        )?;
         failpoint("checkpoint:state");
         for name in CHECKPOINT_FILES {
             let next = staged(&self.out, name);
-            std::fs::rename(&next, self.out.join(name)).map_err(|e| TrainError::Checkpoint { path: next.display().to_string(), msg: e.to_string() })?;
+            std::fs::rename(&next, self.out.join(name))
+                .map_err(|e| TrainError::Checkpoint { path: next.display().to_string(), msg: e.to_string() })?;
             failpoint(&format!("checkpoint:apply:{name}"));
         }
         curves(&self.out)?;
@@ -477,7 +556,12 @@ impl Drop for Prefetch {
 
 /// Copies the tensors of `saved` into `dst` by name, checking each name and shape;
 /// `missing` and `shape` word the errors (name; name, shape found, shape needed).
-pub(crate) fn copy_named<'a>(saved: &std::collections::BTreeMap<String, Tensor>, dst: impl IntoIterator<Item = (String, &'a mut Tensor)>, missing: impl Fn(&str) -> String, shape: impl Fn(&str, &[i64], &[i64]) -> String) -> Result<(), String> {
+pub(crate) fn copy_named<'a>(
+    saved: &std::collections::BTreeMap<String, Tensor>,
+    dst: impl IntoIterator<Item = (String, &'a mut Tensor)>,
+    missing: impl Fn(&str) -> String,
+    shape: impl Fn(&str, &[i64], &[i64]) -> String,
+) -> Result<(), String> {
     for (name, dst) in dst {
         let src = saved.get(&name).ok_or_else(|| missing(&name))?;
         if src.size() != dst.size() {
@@ -533,17 +617,28 @@ impl Adam {
     }
 
     pub(crate) fn save(&self, path: &Path) -> Result<(), TrainError> {
-        let named: Vec<(String, &Tensor)> = self.m.iter().enumerate().map(|(k, t)| (format!("m{k}"), t)).chain(self.v.iter().enumerate().map(|(k, t)| (format!("v{k}"), t))).collect();
+        let named: Vec<(String, &Tensor)> = self
+            .m
+            .iter()
+            .enumerate()
+            .map(|(k, t)| (format!("m{k}"), t))
+            .chain(self.v.iter().enumerate().map(|(k, t)| (format!("v{k}"), t)))
+            .collect();
         save_tensors(&named, path)
     }
 
     pub(crate) fn load(&mut self, path: &Path) -> Result<(), TrainError> {
         let ck = |msg: String| TrainError::Checkpoint { path: path.display().to_string(), msg };
-        let all = Tensor::load_multi(path).map_err(|e| ck(format!("not an optimiser checkpoint: {}", e.to_string().lines().next().unwrap_or(""))))?;
+        let all = Tensor::load_multi(path)
+            .map_err(|e| ck(format!("not an optimiser checkpoint: {}", e.to_string().lines().next().unwrap_or(""))))?;
         let map: std::collections::BTreeMap<String, Tensor> = all.into_iter().collect();
         copy_named(
             &map,
-            self.m.iter_mut().enumerate().map(|(k, t)| (format!("m{k}"), t)).chain(self.v.iter_mut().enumerate().map(|(k, t)| (format!("v{k}"), t))),
+            self.m
+                .iter_mut()
+                .enumerate()
+                .map(|(k, t)| (format!("m{k}"), t))
+                .chain(self.v.iter_mut().enumerate().map(|(k, t)| (format!("v{k}"), t))),
             |name| format!("no tensor {name}: another model's checkpoint"),
             |name, found, need| format!("tensor {name} has shape {found:?}, the model needs {need:?}"),
         )
@@ -560,18 +655,39 @@ impl Adam {
 /// needs a CUDA libtorch, see the README).
 /// An estimated-depth variant (est-d, est-ef) needs `depth`, the model whose estimate
 /// replaces the depth channel; the others refuse one.
-pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, device: tch::Device, depth: Option<&DepthModel>, progress: &mut dyn FnMut(&LogRow), mut validate: Option<Validate>) -> Result<Vec<LogRow>, TrainError> {
+pub fn train(
+    variant: &Variant,
+    data: &Path,
+    cfg: &TrainConfig,
+    out: &Path,
+    device: tch::Device,
+    depth: Option<&DepthModel>,
+    progress: &mut dyn FnMut(&LogRow),
+    mut validate: Option<Validate>,
+) -> Result<Vec<LogRow>, TrainError> {
     cfg.validate().map_err(TrainError::Config)?;
     match (variant.estimated, depth) {
-        (true, None) => return Err(TrainError::Config(format!("model '{}' estimates depth from RGB: name the depth model (--depth-model DIR or torchscript:FILE)", variant.name))),
-        (false, Some(_)) => return Err(TrainError::Config(format!("model '{}' reads the sensor's depth: --depth-model is for est-d and est-ef", variant.name))),
+        (true, None) => {
+            return Err(TrainError::Config(format!(
+                "model '{}' estimates depth from RGB: name the depth model (--depth-model DIR or torchscript:FILE)",
+                variant.name
+            )));
+        }
+        (false, Some(_)) => {
+            return Err(TrainError::Config(format!(
+                "model '{}' reads the sensor's depth: --depth-model is for est-d and est-ef",
+                variant.name
+            )));
+        }
         _ => {}
     }
     let depth_model = depth.map(|m| DepthRef { source: m.source.recorded(), files: m.files().to_vec() });
     let spec = ModelSpec { variant: variant.clone(), config: cfg.clone(), data: crate::store::repo_relative(data), depth_model };
     let (train_files, val_files) = crate::dataset::training_split(data)?;
     if device != tch::Device::Cpu && !tch::Cuda::is_available() {
-        return Err(TrainError::Config("--device cuda: this libtorch sees no CUDA device (point LIBTORCH at a CUDA build; README, GPU)".into()));
+        return Err(TrainError::Config(
+            "--device cuda: this libtorch sees no CUDA device (point LIBTORCH at a CUDA build; README, GPU)".into(),
+        ));
     }
     let nd = needs(variant);
     let open = |files: &[std::path::PathBuf], seed: u64| -> Result<Loader, TrainError> {
@@ -585,7 +701,15 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
     let net = Net::with_speed_dropout(&vs.root(), variant, cfg.speed_dropout);
     let mut vars = vs.trainable_variables();
     let mut adam = Adam::new(&vars);
-    let mut folder = Folder::open(out, &spec, LOG_HEADER, |old: &mut ModelSpec| old.config.iters = cfg.iters, &vs, &mut adam, |vs, w| load_weights(vs, w, &variant.name))?;
+    let mut folder = Folder::open(
+        out,
+        &spec,
+        LOG_HEADER,
+        |old: &mut ModelSpec| old.config.iters = cfg.iters,
+        &vs,
+        &mut adam,
+        |vs, w| load_weights(vs, w, &variant.name),
+    )?;
     let mut iter = folder.iter;
     if cfg.driving.is_none() {
         // Without a driving config there is nothing to select by.
@@ -610,14 +734,22 @@ pub fn train(variant: &Variant, data: &Path, cfg: &TrainConfig, out: &Path, devi
         iter += 1;
         let lr = cfg.lr_at(iter - 1);
         adam.step(&mut vars, iter, lr);
-        let mut row = LogRow { iter, loss: l.double_value(&[]), steer: parts[0], throttle: parts[1], brake: parts[2], speed: parts[3], val_loss: None, lr, samples_per_s: cfg.batch as f64 / t0.elapsed().as_secs_f64() };
+        let mut row = LogRow {
+            iter,
+            loss: l.double_value(&[]),
+            steer: parts[0],
+            throttle: parts[1],
+            brake: parts[2],
+            speed: parts[3],
+            val_loss: None,
+            lr,
+            samples_per_s: cfg.batch as f64 / t0.elapsed().as_secs_f64(),
+        };
         if !row.loss.is_finite() {
             return Err(TrainError::Torch(format!("iteration {iter}: the loss is {} (diverged; lower lr in the config)", row.loss)));
         }
         let validation_point = iter.is_multiple_of(cfg.validate_every);
-        if validation_point
-            && let Some(v) = val.as_mut()
-        {
+        if validation_point && let Some(v) = val.as_mut() {
             v.reseed(cfg.seed ^ 0x76616c, 0);
             let vb = v.batch(cfg.validation_rows)?.to_device(device);
             let (vl, _) = tch::no_grad(|| loss(&net, variant, cfg, &vb, depth, false))?;
@@ -646,25 +778,62 @@ pub fn write_curves(out: &Path) -> Result<(), TrainError> {
     use crate::chart::{PALETTE, Series, YAxis, lines};
     let rows = log_rows(out);
     let smooth = |col: usize| -> Vec<(f64, f64)> {
-        rows.iter().enumerate().map(|(k, _)| {
-            let w = &rows[k.saturating_sub(19)..=k];
-            (rows[k][0], w.iter().map(|r| r[col]).sum::<f64>() / w.len() as f64)
-        }).collect()
+        rows.iter()
+            .enumerate()
+            .map(|(k, _)| {
+                let w = &rows[k.saturating_sub(19)..=k];
+                (rows[k][0], w.iter().map(|r| r[col]).sum::<f64>() / w.len() as f64)
+            })
+            .collect()
     };
     let names = ["loss", "steer", "throttle", "brake", "speed"];
-    let mut series: Vec<Series> = names.iter().enumerate().map(|(k, n)| Series { name: if k == 0 { "training loss".into() } else { format!("L1 {n}") }, colour: PALETTE[k % PALETTE.len()], points: smooth(k + 1), dots: false }).collect();
-    series.push(Series { name: "validation loss".into(), colour: [0, 0, 0], points: rows.iter().filter(|r| r[VAL_LOSS].is_finite()).map(|r| (r[0], r[VAL_LOSS])).collect(), dots: true });
-    let chart = |e: crate::chart::ChartError| TrainError::Checkpoint { path: out.join("loss.png").display().to_string(), msg: e.to_string() };
-    let top = lines(&format!("{}: loss (20-iteration mean)", out.file_name().and_then(|n| n.to_str()).unwrap_or("model")), "iteration", "loss", &series, YAxis::Log, (900, 420)).map_err(chart)?;
+    let mut series: Vec<Series> = names
+        .iter()
+        .enumerate()
+        .map(|(k, n)| Series {
+            name: if k == 0 { "training loss".into() } else { format!("L1 {n}") },
+            colour: PALETTE[k % PALETTE.len()],
+            points: smooth(k + 1),
+            dots: false,
+        })
+        .collect();
+    series.push(Series {
+        name: "validation loss".into(),
+        colour: [0, 0, 0],
+        points: rows.iter().filter(|r| r[VAL_LOSS].is_finite()).map(|r| (r[0], r[VAL_LOSS])).collect(),
+        dots: true,
+    });
+    let chart =
+        |e: crate::chart::ChartError| TrainError::Checkpoint { path: out.join("loss.png").display().to_string(), msg: e.to_string() };
+    let top = lines(
+        &format!("{}: loss (20-iteration mean)", out.file_name().and_then(|n| n.to_str()).unwrap_or("model")),
+        "iteration",
+        "loss",
+        &series,
+        YAxis::Log,
+        (900, 420),
+    )
+    .map_err(chart)?;
     let vrows = validation_rows(out)?;
     let img = if vrows.is_empty() {
         top
     } else {
-        let mut vs: Vec<Series> = vec![Series { name: "V_P".into(), colour: [0, 0, 0], points: vrows.iter().map(|r| (r.iter as f64, r.score.vp)).collect(), dots: false }];
+        let mut vs: Vec<Series> = vec![Series {
+            name: "V_P".into(),
+            colour: [0, 0, 0],
+            points: vrows.iter().map(|r| (r.iter as f64, r.score.vp)).collect(),
+            dots: false,
+        }];
         for (k, (name, _, _)) in vrows[0].score.sets.iter().enumerate() {
-            vs.push(Series { name: name.clone(), colour: PALETTE[k % PALETTE.len()], points: vrows.iter().filter_map(|r| r.score.sets.get(k).map(|s| (r.iter as f64, s.1))).collect(), dots: true });
+            vs.push(Series {
+                name: name.clone(),
+                colour: PALETTE[k % PALETTE.len()],
+                points: vrows.iter().filter_map(|r| r.score.sets.get(k).map(|s| (r.iter as f64, s.1))).collect(),
+                dots: true,
+            });
         }
-        let bottom = lines("driving validation: success rate (%)", "iteration", "success (%)", &vs, YAxis::Fixed(-2.0, 102.0), (900, 300)).map_err(chart)?;
+        let bottom = lines("driving validation: success rate (%)", "iteration", "success (%)", &vs, YAxis::Fixed(-2.0, 102.0), (900, 300))
+            .map_err(chart)?;
         let mut img = image::RgbImage::from_pixel(900, top.height() + bottom.height(), image::Rgb([255, 255, 255]));
         image::imageops::overlay(&mut img, &top, 0, 0);
         image::imageops::overlay(&mut img, &bottom, 0, top.height() as i64);
@@ -771,7 +940,11 @@ fn drive_pending(out: &Path, validate: &mut dyn FnMut(u64, &Path) -> Result<Driv
 /// The rows of `log.csv` as numbers (an empty field is NaN), in `LOG_HEADER`'s columns.
 fn log_rows(out: &Path) -> Vec<Vec<f64>> {
     let log = std::fs::read_to_string(out.join("log.csv")).unwrap_or_default();
-    log.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).filter(|r: &Vec<f64>| r.len() >= LOG_HEADER.split(',').count()).collect()
+    log.lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect())
+        .filter(|r: &Vec<f64>| r.len() >= LOG_HEADER.split(',').count())
+        .collect()
 }
 
 /// `val_loss`'s column in `LOG_HEADER`.
@@ -787,7 +960,9 @@ pub fn validation_losses(out: &Path) -> std::collections::BTreeMap<u64, f64> {
 /// the least trained checkpoint), then the earliest.
 pub fn best_row<'a>(rows: &'a [ValidationRow], val_loss: &std::collections::BTreeMap<u64, f64>) -> Option<&'a ValidationRow> {
     let vl = |r: &ValidationRow| val_loss.get(&r.iter).copied().unwrap_or(f64::INFINITY);
-    rows.iter().fold(None::<&ValidationRow>, |b, r| if b.is_none_or(|b| r.score.vp > b.score.vp || (r.score.vp == b.score.vp && vl(r) < vl(b))) { Some(r) } else { b })
+    rows.iter().fold(None::<&ValidationRow>, |b, r| {
+        if b.is_none_or(|b| r.score.vp > b.score.vp || (r.score.vp == b.score.vp && vl(r) < vl(b))) { Some(r) } else { b }
+    })
 }
 
 /// `best.ot` and `best.json` for `best_row`.
@@ -817,7 +992,15 @@ pub struct TrainSpeed {
 /// Samples/s of `iters` training iterations of batch `batch` after `warmup` untimed
 /// ones: batches from `loader` on its thread, `loss` of each, backward, an Adam step at
 /// `lr` over the trainable variables of `vs`.
-pub(crate) fn timed_steps(loader: Loader, vs: &nn::VarStore, lr: f64, batch: usize, warmup: usize, iters: usize, loss: impl Fn(&super::data::Batch) -> Result<Tensor, TrainError>) -> Result<f64, TrainError> {
+pub(crate) fn timed_steps(
+    loader: Loader,
+    vs: &nn::VarStore,
+    lr: f64,
+    batch: usize,
+    warmup: usize,
+    iters: usize,
+    loss: impl Fn(&super::data::Batch) -> Result<Tensor, TrainError>,
+) -> Result<f64, TrainError> {
     let mut loader = Prefetch::new(loader, 0, batch);
     let mut vars = vs.trainable_variables();
     let mut adam = Adam::new(&vars);
@@ -849,11 +1032,33 @@ pub(crate) fn mean_ms(n: usize, f: impl Fn()) -> f64 {
 /// Times `iters` iterations of batch `batch` on `files` after `warmup` untimed ones, with
 /// the real loader (on its thread), loss and optimiser of `train`, and the loader alone on as many
 /// batches. Uses torch's current thread count.
-pub fn time_training(variant: &Variant, files: &[std::path::PathBuf], batch: usize, warmup: usize, iters: usize) -> Result<TrainSpeed, TrainError> {
-    let cfg = TrainConfig { lr: 2e-4, lr_halve_every: 50_000, batch, iters: iters as u64, loss_weights: [0.5, 0.45, 0.05], beta: 0.95, validate_every: 100_000, checkpoint_every: 100_000, validation_rows: batch, seed: 0, skip_waiting: false, speed_dropout: super::net::SPEED_DROPOUT, driving: None };
+pub fn time_training(
+    variant: &Variant,
+    files: &[std::path::PathBuf],
+    batch: usize,
+    warmup: usize,
+    iters: usize,
+) -> Result<TrainSpeed, TrainError> {
+    let cfg = TrainConfig {
+        lr: 2e-4,
+        lr_halve_every: 50_000,
+        batch,
+        iters: iters as u64,
+        loss_weights: [0.5, 0.45, 0.05],
+        beta: 0.95,
+        validate_every: 100_000,
+        checkpoint_every: 100_000,
+        validation_rows: batch,
+        seed: 0,
+        skip_waiting: false,
+        speed_dropout: super::net::SPEED_DROPOUT,
+        driving: None,
+    };
     let vs = nn::VarStore::new(tch::Device::Cpu);
     let net = Net::with_speed_dropout(&vs.root(), variant, cfg.speed_dropout);
-    let train = timed_steps(Loader::open(files, needs(variant), 0)?, &vs, cfg.lr, batch, warmup, iters, |b| Ok(loss(&net, variant, &cfg, b, None, true)?.0))?;
+    let train = timed_steps(Loader::open(files, needs(variant), 0)?, &vs, cfg.lr, batch, warmup, iters, |b| {
+        Ok(loss(&net, variant, &cfg, b, None, true)?.0)
+    })?;
     let mut alone = Loader::open(files, needs(variant), 1)?;
     let t1 = std::time::Instant::now();
     for _ in 0..iters {
@@ -868,11 +1073,15 @@ pub fn time_training(variant: &Variant, files: &[std::path::PathBuf], batch: usi
 /// Returns the size of `dst` in bytes.
 pub fn write_half(src: &Path, dst: &Path) -> Result<u64, TrainError> {
     let ck = |p: &Path, msg: String| TrainError::Checkpoint { path: p.display().to_string(), msg };
-    let saved = Tensor::load_multi(src).map_err(|e| ck(src, format!("not a checkpoint: {}", e.to_string().lines().next().unwrap_or(""))))?;
-    let half: Vec<(String, Tensor)> = saved.into_iter().map(|(n, t)| {
-        let t = if t.is_floating_point() { t.to_kind(Kind::Half) } else { t };
-        (n, t)
-    }).collect();
+    let saved =
+        Tensor::load_multi(src).map_err(|e| ck(src, format!("not a checkpoint: {}", e.to_string().lines().next().unwrap_or(""))))?;
+    let half: Vec<(String, Tensor)> = saved
+        .into_iter()
+        .map(|(n, t)| {
+            let t = if t.is_floating_point() { t.to_kind(Kind::Half) } else { t };
+            (n, t)
+        })
+        .collect();
     let named: Vec<(String, &Tensor)> = half.iter().map(|(n, t)| (n.clone(), t)).collect();
     save_tensors(&named, dst)?;
     std::fs::metadata(dst).map(|m| m.len()).map_err(|e| ck(dst, e.to_string()))
@@ -884,7 +1093,9 @@ mod tests {
 
     #[test]
     fn ties_of_v_p_go_to_the_lowest_validation_loss_then_the_earliest() {
-        let rows = |vps: &[(u64, f64)]| vps.iter().map(|&(iter, vp)| ValidationRow { iter, score: DrivingScore { sets: vec![], vp } }).collect::<Vec<_>>();
+        let rows = |vps: &[(u64, f64)]| {
+            vps.iter().map(|&(iter, vp)| ValidationRow { iter, score: DrivingScore { sets: vec![], vp } }).collect::<Vec<_>>()
+        };
         let vl: std::collections::BTreeMap<u64, f64> = [(400, 0.136), (800, 0.115), (1200, 0.112), (1600, 0.089), (2000, 0.094)].into();
         // Every checkpoint failed every episode (train/d/run0 of paper-cpu): the best fit.
         let all_zero = rows(&[(400, 0.0), (800, 0.0), (1200, 0.0), (1600, 0.0), (2000, 0.0)]);

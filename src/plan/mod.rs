@@ -8,9 +8,9 @@
 
 use crate::rng::Rng;
 use crate::town::Town;
+use crate::town::geom::Pose2;
 use crate::town::geom::{V2, point_at, project, wrap_angle};
 use crate::town::network::{LaneKind, Network, NodeKind, Turn};
-use crate::town::geom::Pose2;
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
@@ -292,7 +292,9 @@ impl RouteTracker {
 
 /// A seeded random position on a road lane, at least `margin` m from its ends.
 pub fn random_lane_pos(net: &Network, rng: &mut Rng, margin: f64) -> LanePos {
-    let road_lanes: Vec<usize> = (0..net.lanes.len()).filter(|&l| matches!(net.lanes[l].kind, LaneKind::Road { .. }) && net.lanes[l].length > 2.0 * margin).collect();
+    let road_lanes: Vec<usize> = (0..net.lanes.len())
+        .filter(|&l| matches!(net.lanes[l].kind, LaneKind::Road { .. }) && net.lanes[l].length > 2.0 * margin)
+        .collect();
     let lane = road_lanes[rng.below(road_lanes.len())];
     let s = rng.uniform(margin, net.lanes[lane].length - margin);
     LanePos { lane, s }

@@ -13,10 +13,8 @@ pub const MEDIAN: usize = 5;
 pub fn active_depth(raw: &[f32], w: usize, h: usize) -> Vec<f32> {
     assert_eq!(raw.len(), w * h);
     // 1. Range gate and quantisation; NaN marks a hole.
-    let mut d: Vec<f32> = raw
-        .iter()
-        .map(|&v| if v.is_finite() && (MIN_M..=MAX_M).contains(&v) { (v / STEP_M).round() * STEP_M } else { f32::NAN })
-        .collect();
+    let mut d: Vec<f32> =
+        raw.iter().map(|&v| if v.is_finite() && (MIN_M..=MAX_M).contains(&v) { (v / STEP_M).round() * STEP_M } else { f32::NAN }).collect();
     inpaint(&mut d, w, h);
     median(&d, w, h, MEDIAN)
 }
@@ -122,7 +120,8 @@ mod tests {
         // 3x3: centre too near (0.5 m) and one corner too far (500 m) become holes and are
         // filled from their neighbours; values snap to 4 cm.
         let raw = [10.01, 10.01, 10.01, 10.01, 0.5, 10.01, 10.01, 10.01, 500.0];
-        let mut d: Vec<f32> = raw.iter().map(|&v| if (MIN_M..=MAX_M).contains(&v) { (v / STEP_M).round() * STEP_M } else { f32::NAN }).collect();
+        let mut d: Vec<f32> =
+            raw.iter().map(|&v| if (MIN_M..=MAX_M).contains(&v) { (v / STEP_M).round() * STEP_M } else { f32::NAN }).collect();
         assert!(d[4].is_nan() && d[8].is_nan());
         inpaint(&mut d, 3, 3);
         assert!(d.iter().all(|v| (v - 10.0).abs() < 1e-4), "{d:?}");

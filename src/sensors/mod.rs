@@ -4,10 +4,10 @@
 pub mod camera;
 pub mod depth;
 pub mod gl;
+pub mod png;
 pub mod render;
 pub mod rig;
 pub mod seg;
-pub mod png;
 
 /// The MJCF geom group of weather effects (rain streaks): drawn in RGB, left out of
 /// segmentation, since they are not objects.

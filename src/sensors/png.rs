@@ -13,7 +13,10 @@ pub struct PngError {
     pub msg: String,
 }
 
-fn save<P: image::Pixel<Subpixel = S> + image::PixelWithColorType, S: image::Primitive>(img: &ImageBuffer<P, Vec<S>>, path: &Path) -> Result<(), PngError>
+fn save<P: image::Pixel<Subpixel = S> + image::PixelWithColorType, S: image::Primitive>(
+    img: &ImageBuffer<P, Vec<S>>,
+    path: &Path,
+) -> Result<(), PngError>
 where
     [S]: image::EncodableLayout,
 {

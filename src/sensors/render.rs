@@ -144,7 +144,14 @@ impl Renderer {
         self.set_geom_colours(&s.colours);
     }
 
-    pub fn render<M: ModelType>(&mut self, data: &mut MjData<M>, camera: usize, view: View, want: Want, mount: &CameraMount) -> Result<Images, SensorError> {
+    pub fn render<M: ModelType>(
+        &mut self,
+        data: &mut MjData<M>,
+        camera: usize,
+        view: View,
+        want: Want,
+        mount: &CameraMount,
+    ) -> Result<Images, SensorError> {
         // One render at a time in the process (see `sensors::gl::OSMESA`).
         let g = super::gl::lock();
         self.gl.make_current(&g)?;

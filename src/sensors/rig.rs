@@ -32,7 +32,12 @@ impl ImageKinds {
     }
 
     pub fn union(self, o: ImageKinds) -> ImageKinds {
-        ImageKinds { rgb: self.rgb || o.rgb, active_depth: self.active_depth || o.active_depth, depth: self.depth || o.depth, seg: self.seg || o.seg }
+        ImageKinds {
+            rgb: self.rgb || o.rgb,
+            active_depth: self.active_depth || o.active_depth,
+            depth: self.depth || o.depth,
+            seg: self.seg || o.seg,
+        }
     }
 
     /// What the renderer must produce for these kinds.
@@ -103,7 +108,8 @@ impl Rig {
         if o.is_empty() {
             return self.clone();
         }
-        let cameras = CameraMount::protocol_set().into_iter().map(|m| m.name).filter(|n| self.cameras.contains(n) || o.cameras.contains(n)).collect();
+        let cameras =
+            CameraMount::protocol_set().into_iter().map(|m| m.name).filter(|n| self.cameras.contains(n) || o.cameras.contains(n)).collect();
         Rig { cameras, images: self.images.union(o.images) }
     }
 
@@ -126,7 +132,11 @@ impl Rig {
             .map(|n| {
                 world_cameras.iter().position(|m| &m.name == n).ok_or_else(|| RigError::NotInWorld {
                     camera: n.clone(),
-                    have: if world_cameras.is_empty() { "none".into() } else { world_cameras.iter().map(|m| m.name.as_str()).collect::<Vec<_>>().join(", ") },
+                    have: if world_cameras.is_empty() {
+                        "none".into()
+                    } else {
+                        world_cameras.iter().map(|m| m.name.as_str()).collect::<Vec<_>>().join(", ")
+                    },
                 })
             })
             .collect()

@@ -95,10 +95,7 @@ impl Aabb {
         b
     }
     pub fn union(self, o: Aabb) -> Aabb {
-        Aabb {
-            min: v2(self.min.x.min(o.min.x), self.min.y.min(o.min.y)),
-            max: v2(self.max.x.max(o.max.x), self.max.y.max(o.max.y)),
-        }
+        Aabb { min: v2(self.min.x.min(o.min.x), self.min.y.min(o.min.y)), max: v2(self.max.x.max(o.max.x), self.max.y.max(o.max.y)) }
     }
     pub fn overlaps(&self, o: &Aabb) -> bool {
         self.min.x <= o.max.x && o.min.x <= self.max.x && self.min.y <= o.max.y && o.min.y <= self.max.y
@@ -433,6 +430,9 @@ mod tests {
         assert!(q.dist(v2(10.0, 5.0)) < 1e-12 && d.dist(v2(0.0, 1.0)) < 1e-12);
         assert_eq!(point_at(&pts, 99.0).0, v2(10.0, 10.0));
         let off = offset_polyline(&pts, -1.0);
-        assert!(off[0].dist(v2(0.0, -1.0)) < 1e-12 && off[1].dist(v2(11.0, -1.0)) < 1e-12 && off[2].dist(v2(11.0, 10.0)) < 1e-12, "{off:?}");
+        assert!(
+            off[0].dist(v2(0.0, -1.0)) < 1e-12 && off[1].dist(v2(11.0, -1.0)) < 1e-12 && off[2].dist(v2(11.0, 10.0)) < 1e-12,
+            "{off:?}"
+        );
     }
 }

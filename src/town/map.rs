@@ -4,8 +4,8 @@
 //! (`crate::draw::MapCanvas`).
 
 use super::Town;
-use crate::draw::MapCanvas;
 use super::network::{MarkingKind, PieceKind};
+use crate::draw::MapCanvas;
 use image::Rgb;
 
 fn c8(c: [f64; 3]) -> Rgb<u8> {

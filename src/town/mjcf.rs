@@ -114,7 +114,12 @@ impl Mesh {
     /// wall texel of the tile.
     fn textured_box(&mut self, ground: &mut Mesh, c: V2, dir: V2, half_len: f64, half_depth: f64, height: f64, repeat: f64) {
         let n = dir.left();
-        let corners = [c - dir * half_len - n * half_depth, c + dir * half_len - n * half_depth, c + dir * half_len + n * half_depth, c - dir * half_len + n * half_depth];
+        let corners = [
+            c - dir * half_len - n * half_depth,
+            c + dir * half_len - n * half_depth,
+            c + dir * half_len + n * half_depth,
+            c - dir * half_len + n * half_depth,
+        ];
         let storey = (1.0 / repeat).min(height);
         for i in 0..4 {
             let (a, b) = (corners[i], corners[(i + 1) % 4]);
@@ -334,7 +339,10 @@ impl Town {
         }
         for k in 0..st.facades.len() {
             for part in ["", "_ground"] {
-                let _ = writeln!(e.assets, "    <material name=\"facade{k}{part}\" texture=\"tex_facade{k}{part}\" texrepeat=\"1 1\" specular=\"0.05\"/>");
+                let _ = writeln!(
+                    e.assets,
+                    "    <material name=\"facade{k}{part}\" texture=\"tex_facade{k}{part}\" texrepeat=\"1 1\" specular=\"0.05\"/>"
+                );
             }
         }
         let files: Vec<(String, Vec<u8>)> = textures.into_iter().map(|t| (t.file, t.png)).collect();
@@ -421,7 +429,15 @@ impl Town {
         let mut facades: Vec<Mesh> = st.facades.iter().map(|_| Mesh::default()).collect();
         let mut grounds: Vec<Mesh> = st.facades.iter().map(|_| Mesh::default()).collect();
         for (i, bd) in props.buildings.iter().enumerate() {
-            facades[bd.facade].textured_box(&mut grounds[bd.facade], bd.centre, bd.dir, bd.half_len, bd.half_depth, bd.height, st.facades[bd.facade].repeat);
+            facades[bd.facade].textured_box(
+                &mut grounds[bd.facade],
+                bd.centre,
+                bd.dir,
+                bd.half_len,
+                bd.half_depth,
+                bd.height,
+                st.facades[bd.facade].repeat,
+            );
             e.geom(&format!(
                 "name=\"bldg_{i}\" type=\"box\" pos=\"{} {} {}\" size=\"{} {} {}\" quat=\"{}\" {hidden}",
                 f(bd.centre.x),
@@ -440,12 +456,24 @@ impl Town {
             let (x, y, h) = (t.pos.x, t.pos.y, t.height);
             if t.bush {
                 crowns.ellipsoid([x, y, h / 2.0], [1.0, 1.0, h / 2.0]);
-                e.geom(&format!("name=\"bush_{i}\" type=\"ellipsoid\" pos=\"{} {} {}\" size=\"1 1 {}\" {hidden}", f(x), f(y), f(h / 2.0), f(h / 2.0)));
+                e.geom(&format!(
+                    "name=\"bush_{i}\" type=\"ellipsoid\" pos=\"{} {} {}\" size=\"1 1 {}\" {hidden}",
+                    f(x),
+                    f(y),
+                    f(h / 2.0),
+                    f(h / 2.0)
+                ));
                 continue;
             }
             // Texture coordinates from x, y only: the bark streaks run up the trunk.
             trunks.prism_uv(&octagon(t.pos, 0.15), 0.0, h * 0.6, 1.0 / super::textures::BARK_M);
-            e.geom(&format!("name=\"tree_{i}_trunk\" type=\"cylinder\" pos=\"{} {} {}\" size=\"0.15 {}\" {hidden}", f(x), f(y), f(h * 0.3), f(h * 0.3)));
+            e.geom(&format!(
+                "name=\"tree_{i}_trunk\" type=\"cylinder\" pos=\"{} {} {}\" size=\"0.15 {}\" {hidden}",
+                f(x),
+                f(y),
+                f(h * 0.3),
+                f(h * 0.3)
+            ));
             match kind {
                 TreeKind::Round => crowns.ellipsoid([x, y, h * 0.7], [h * 0.3; 3]),
                 TreeKind::Conifer => crowns.ellipsoid([x, y, h * 0.58], [h * 0.16, h * 0.16, h * 0.42]),
@@ -497,7 +525,11 @@ impl Town {
         let mut merged: Vec<(String, Mesh, String)> = vec![];
         if let Some(fu) = &self.spec.furniture {
             let boundary_tex = if fu.boundary == super::spec::BoundaryKind::Hedge { " texture=\"tex_foliage\"" } else { "" };
-            let _ = writeln!(e.assets, "    <material name=\"furn_boundary\"{boundary_tex} rgba=\"{} 1\" specular=\"0.05\"/>", rgb(fu.boundary_colour));
+            let _ = writeln!(
+                e.assets,
+                "    <material name=\"furn_boundary\"{boundary_tex} rgba=\"{} 1\" specular=\"0.05\"/>",
+                rgb(fu.boundary_colour)
+            );
             let _ = writeln!(e.assets, "    <material name=\"furn_lamp\" rgba=\"{} 1\" specular=\"0.3\" shininess=\"0.5\"/>", rgb(fu.lamp));
             e.assets.push_str("    <material name=\"furn_lamp_head\" rgba=\"0.92 0.9 0.8 1\" emission=\"0.4\"/>\n");
             e.assets.push_str("    <material name=\"furn_bin\" rgba=\"0.12 0.3 0.16 1\" specular=\"0.2\"/>\n");
@@ -506,7 +538,8 @@ impl Town {
         }
         if !props.parked.is_empty() {
             for (k, c) in CAR_PAINT.iter().enumerate() {
-                let _ = writeln!(e.assets, "    <material name=\"park_paint{k}\" rgba=\"{} 1\" specular=\"0.5\" shininess=\"0.6\"/>", rgb(*c));
+                let _ =
+                    writeln!(e.assets, "    <material name=\"park_paint{k}\" rgba=\"{} 1\" specular=\"0.5\" shininess=\"0.6\"/>", rgb(*c));
             }
             e.assets.push_str("    <material name=\"park_tyre\" rgba=\"0.05 0.05 0.05 1\"/>\n");
         }
@@ -541,7 +574,13 @@ impl Town {
 
     /// Lamps, bins, hydrants and boundaries: collision primitives now, drawn meshes into
     /// `merged`.
-    fn emit_sidewalk_furniture(&self, e: &mut Emitter, props: &Props, fu: &super::spec::FurnitureSpec, merged: &mut Vec<(String, Mesh, String)>) {
+    fn emit_sidewalk_furniture(
+        &self,
+        e: &mut Emitter,
+        props: &Props,
+        fu: &super::spec::FurnitureSpec,
+        merged: &mut Vec<(String, Mesh, String)>,
+    ) {
         let hidden = hidden();
         let h = fu.lamp_height;
         let (mut lamps, mut heads) = (Mesh::default(), Mesh::default());
@@ -549,7 +588,13 @@ impl Town {
             lamps.prism(&octagon(l.pos, 0.08), 0.0, h);
             lamps.prism(&ConvexPoly::rect(l.pos + l.arm * 0.8, l.arm, 0.8, 0.04), h - 0.12, h - 0.04);
             heads.prism(&ConvexPoly::rect(l.pos + l.arm * 1.5, l.arm, 0.3, 0.14), h - 0.22, h - 0.08);
-            e.geom(&format!("name=\"furn_lamp{i}\" type=\"cylinder\" pos=\"{} {} {}\" size=\"0.08 {}\" {hidden}", f(l.pos.x), f(l.pos.y), f(h / 2.0), f(h / 2.0)));
+            e.geom(&format!(
+                "name=\"furn_lamp{i}\" type=\"cylinder\" pos=\"{} {} {}\" size=\"0.08 {}\" {hidden}",
+                f(l.pos.x),
+                f(l.pos.y),
+                f(h / 2.0),
+                f(h / 2.0)
+            ));
         }
         let (mut bins, mut hydrants) = (Mesh::default(), Mesh::default());
         for (i, k) in props.kerb_items.iter().enumerate() {
@@ -558,13 +603,19 @@ impl Town {
                 super::props::KerbKind::Bin => {
                     let [hl, hw] = super::props::BIN_HALF;
                     bins.prism(&ConvexPoly::rect(k.pos, k.dir, hl, hw), 0.0, 1.0);
-                    e.geom(&format!("name=\"furn_bin{i}\" type=\"box\" pos=\"{x} {y} 0.5\" size=\"{hl} {hw} 0.5\" quat=\"{}\" {hidden}", yaw_quat(k.dir.angle())));
+                    e.geom(&format!(
+                        "name=\"furn_bin{i}\" type=\"box\" pos=\"{x} {y} 0.5\" size=\"{hl} {hw} 0.5\" quat=\"{}\" {hidden}",
+                        yaw_quat(k.dir.angle())
+                    ));
                 }
                 super::props::KerbKind::Hydrant => {
                     hydrants.prism(&octagon(k.pos, super::props::HYDRANT_R), 0.0, 0.6);
                     hydrants.prism(&octagon(k.pos, 0.09), 0.6, 0.78);
                     hydrants.prism(&ConvexPoly::rect(k.pos, k.dir, 0.22, 0.05), 0.38, 0.48);
-                    e.geom(&format!("name=\"furn_hydrant{i}\" type=\"cylinder\" pos=\"{x} {y} 0.39\" size=\"{} 0.39\" {hidden}", super::props::HYDRANT_R));
+                    e.geom(&format!(
+                        "name=\"furn_hydrant{i}\" type=\"cylinder\" pos=\"{x} {y} 0.39\" size=\"{} 0.39\" {hidden}",
+                        super::props::HYDRANT_R
+                    ));
                 }
             }
         }

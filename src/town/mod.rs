@@ -70,9 +70,7 @@ pub struct TownStats {
 /// The folder of the shipped town files: `MJDRIVE_TOWNS` if set, else `towns/` in the
 /// crate this binary was built from.
 pub fn towns_dir() -> PathBuf {
-    std::env::var_os("MJDRIVE_TOWNS")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("towns"))
+    std::env::var_os("MJDRIVE_TOWNS").map(PathBuf::from).unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("towns"))
 }
 
 impl Town {
@@ -154,4 +152,3 @@ impl Town {
         }
     }
 }
-

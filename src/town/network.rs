@@ -90,9 +90,13 @@ pub struct Lane {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum PieceKind {
     /// Half a road: the lane whose direction of travel is `dir` (unit) here.
-    Lane { dir: V2 },
+    Lane {
+        dir: V2,
+    },
     /// Road surface of a T-junction zone: no lane direction.
-    Junction { junction: usize },
+    Junction {
+        junction: usize,
+    },
     Sidewalk,
 }
 
@@ -190,10 +194,7 @@ impl Network {
             let field = format!("nodes[{k}]");
             for (x, &(ri, di)) in n.arms.iter().enumerate() {
                 if let Some(&(rj, _)) = n.arms[..x].iter().find(|(_, dj)| dj.dot(di) > 0.99) {
-                    return Err(fe(
-                        field,
-                        format!("roads[{rj}] and roads[{ri}] leave node '{}' in the same direction and overlap", n.id),
-                    ));
+                    return Err(fe(field, format!("roads[{rj}] and roads[{ri}] leave node '{}' in the same direction and overlap", n.id)));
                 }
             }
             match n.arms.len() {
@@ -201,10 +202,7 @@ impl Network {
                 1 => return Err(fe(field, format!("node '{}' is a dead end (one road); every node needs 2 or 3 roads", n.id))),
                 2 => {
                     if n.arms[0].1.dot(n.arms[1].1).abs() > 1e-6 {
-                        return Err(fe(
-                            field,
-                            format!("node '{}' joins two collinear roads; merge them into one road", n.id),
-                        ));
+                        return Err(fe(field, format!("node '{}' joins two collinear roads; merge them into one road", n.id)));
                     }
                     n.kind = NodeKind::Corner;
                     n.extent = r.corner_radius;
@@ -220,10 +218,7 @@ impl Network {
                     junctions.push(Junction { node: k, pos: n.pos, through, stem, extent: n.extent });
                 }
                 m => {
-                    return Err(fe(
-                        field,
-                        format!("node '{}' joins {m} roads; only corners (2) and T-junctions (3) are supported", n.id),
-                    ));
+                    return Err(fe(field, format!("node '{}' joins {m} roads; only corners (2) and T-junctions (3) are supported", n.id)));
                 }
             }
         }
@@ -256,7 +251,11 @@ impl Network {
                 }
                 let d = seg_seg_dist(nodes[p.a].pos, nodes[p.b].pos, nodes[q.a].pos, nodes[q.b].pos);
                 if d < min_gap - 1e-9 {
-                    let what = if d < 1e-9 { "cross without a junction node".to_string() } else { format!("overlap: their centrelines are {d:.1} m apart, at least {min_gap:.1} m needed") };
+                    let what = if d < 1e-9 {
+                        "cross without a junction node".to_string()
+                    } else {
+                        format!("overlap: their centrelines are {d:.1} m apart, at least {min_gap:.1} m needed")
+                    };
                     return Err(fe(format!("roads[{j}]"), format!("roads[{i}] and roads[{j}] {what}")));
                 }
             }
@@ -326,7 +325,13 @@ impl Network {
             let o = road.dir.right() * (lw / 2.0);
             for forward in [true, false] {
                 let pts = if forward { vec![road.s0 + o, road.s1 + o] } else { vec![road.s1 - o, road.s0 - o] };
-                self.lanes.push(Lane { kind: LaneKind::Road { road: ri, forward }, length: polyline_length(&pts), pts, next: vec![], prev: vec![] });
+                self.lanes.push(Lane {
+                    kind: LaneKind::Road { road: ri, forward },
+                    length: polyline_length(&pts),
+                    pts,
+                    next: vec![],
+                    prev: vec![],
+                });
             }
         }
         // Connectors: every ordered pair of distinct arms of each node (no U-turns).

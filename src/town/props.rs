@@ -176,7 +176,15 @@ impl Props {
                         t += 2.0;
                         continue;
                     }
-                    props.buildings.push(Building { centre, dir: road.dir, half_len: w / 2.0, half_depth: depth / 2.0, height, facade, poly });
+                    props.buildings.push(Building {
+                        centre,
+                        dir: road.dir,
+                        half_len: w / 2.0,
+                        half_depth: depth / 2.0,
+                        height,
+                        facade,
+                        poly,
+                    });
                     let gap = rng.uniform(1.0, 6.0);
                     let trees = props.trees.len();
                     if gap > 3.0 && rng.chance(st.vegetation_density) {

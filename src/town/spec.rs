@@ -146,7 +146,14 @@ fn default_all_red() -> f64 {
 
 impl Default for LightsSpec {
     fn default() -> Self {
-        LightsSpec { enabled: true, pole_height: 4.0, setback: 1.0, green: default_green(), yellow: default_yellow(), all_red: default_all_red() }
+        LightsSpec {
+            enabled: true,
+            pole_height: 4.0,
+            setback: 1.0,
+            green: default_green(),
+            yellow: default_yellow(),
+            all_red: default_all_red(),
+        }
     }
 }
 

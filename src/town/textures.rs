@@ -146,7 +146,8 @@ fn asphalt(base: Rgb, wet: f64, rng: &mut Rng) -> RgbImage {
     let coarse = Noise::new(rng, 6);
     let fine = Noise::new(rng, 64);
     let puddles = Noise::new(rng, 5);
-    let patches: Vec<[f64; 5]> = (0..3).map(|_| [rng.unit(), rng.unit(), rng.uniform(0.08, 0.25), rng.uniform(0.06, 0.18), rng.uniform(0.85, 1.12)]).collect();
+    let patches: Vec<[f64; 5]> =
+        (0..3).map(|_| [rng.unit(), rng.unit(), rng.uniform(0.08, 0.25), rng.uniform(0.06, 0.18), rng.uniform(0.85, 1.12)]).collect();
     let mut img = tile(N, |_, _, u, v| {
         let mut k = 0.9 + 0.16 * coarse.at(u, v) + 0.14 * (fine.at(u, v) - 0.5);
         for p in &patches {
@@ -214,9 +215,7 @@ fn foliage(base: Rgb, rng: &mut Rng) -> RgbImage {
 fn bark(base: Rgb, rng: &mut Rng) -> RgbImage {
     const N: u32 = 64;
     let streaks: Vec<f64> = (0..N).map(|_| rng.uniform(0.7, 1.2)).collect();
-    tile(N, |x, y, _, _| {
-        scale(base, streaks[x as usize] * streaks[y as usize].sqrt())
-    })
+    tile(N, |x, y, _, _| scale(base, streaks[x as usize] * streaks[y as usize].sqrt()))
 }
 
 /// Every texture of a town with its surfaces `wet` (0 dry .. 1 soaked).

@@ -42,7 +42,10 @@ fn render(town: &Arc<Town>, id: u32, pose: usize) -> Result<(RgbImage, RgbImage)
         w.step(Control::default())?;
     }
     let mut r = w.renderer()?;
-    let to_img = |im: crate::sensors::render::Images| RgbImage::from_raw(im.width, im.height, im.rgb).ok_or_else(|| LookError::File { path: town.source.clone(), msg: "image size".into() });
+    let to_img = |im: crate::sensors::render::Images| {
+        RgbImage::from_raw(im.width, im.height, im.rgb)
+            .ok_or_else(|| LookError::File { path: town.source.clone(), msg: "image size".into() })
+    };
     let full = to_img(w.render(&mut r, 0, View::Full { width: 800, height: 600 }, Want::RGBD)?)?;
     let net = to_img(w.render(&mut r, 0, View::Network, Want::RGBD)?)?;
     Ok((full, net))

@@ -4,8 +4,8 @@
 //! kind) and divergence checks. Deterministic: the same town, weather, episode seed and
 //! controls give bitwise-identical states.
 
-pub mod vehicle;
 pub mod look;
+pub mod vehicle;
 pub mod weather;
 
 use crate::actors::{self, Actors, Body2, LightState, TrafficCounts};
@@ -155,13 +155,18 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], cap
     let _ = writeln!(s, "<mujoco model=\"{}-w{}\">", town.name, w.id);
     s.push_str("  <compiler angle=\"radian\"/>\n");
     let _ = writeln!(s, "  <option timestep=\"{PHYSICS_DT}\" integrator=\"implicitfast\"/>");
-    let _ = writeln!(s, "  <statistic extent=\"{EXTENT}\" center=\"{:.1} {:.1} 0\"/>", 0.5 * (b.min.x + b.max.x), 0.5 * (b.min.y + b.max.y));
+    let _ =
+        writeln!(s, "  <statistic extent=\"{EXTENT}\" center=\"{:.1} {:.1} 0\"/>", 0.5 * (b.min.x + b.max.x), 0.5 * (b.min.y + b.max.y));
     s.push_str("  <visual>\n");
     let _ = writeln!(s, "    <global offwidth=\"{}\" offheight=\"{}\"/>", crate::sensors::camera::FULL_W, crate::sensors::camera::FULL_H);
     // Fewer slices on the few remaining primitives (wheels): llvmpipe pays per triangle.
     // Shadows only in the weathers with sun (`Weather::shadows`): one directional light's
     // shadow map, which follows the ego car (the sun is in its body, see the vehicle).
-    let _ = writeln!(s, "    <quality shadowsize=\"{}\" offsamples=\"0\" numslices=\"16\" numstacks=\"8\"/>", if w.shadows { SHADOW_SIZE } else { 0 });
+    let _ = writeln!(
+        s,
+        "    <quality shadowsize=\"{}\" offsamples=\"0\" numslices=\"16\" numstacks=\"8\"/>",
+        if w.shadows { SHADOW_SIZE } else { 0 }
+    );
     // shadowclip: the sun's shadow map covers +-35 m around the car (extent 100 m x 0.35).
     let _ = writeln!(s, "    <map znear=\"0.001\" zfar=\"10\" shadowclip=\"0.35\"{fog}/>");
     let _ = writeln!(s, "    <headlight ambient=\"{}\" diffuse=\"0 0 0\" specular=\"0 0 0\"/>", rgb(w.ambient));
@@ -220,12 +225,21 @@ fn rain_mjcf(w: &Weather) -> (String, String) {
     let mut mesh = crate::town::mjcf::Mesh::default();
     let thin = 0.006;
     for _ in 0..n {
-        let (x, y, z) = (rng.uniform(-RAIN_BOX[0] / 2.0, RAIN_BOX[0] / 2.0), rng.uniform(-RAIN_BOX[1] / 2.0, RAIN_BOX[1] / 2.0), rng.uniform(0.0, RAIN_BOX[2]));
+        let (x, y, z) = (
+            rng.uniform(-RAIN_BOX[0] / 2.0, RAIN_BOX[0] / 2.0),
+            rng.uniform(-RAIN_BOX[1] / 2.0, RAIN_BOX[1] / 2.0),
+            rng.uniform(0.0, RAIN_BOX[2]),
+        );
         // None right at the cameras, where one streak would be a bar across the image.
         if x.hypot(y) < RAIN_CLEAR {
             continue;
         }
-        let streak = crate::town::geom::ConvexPoly::new(vec![v2(x - thin, y - thin), v2(x + thin, y - thin), v2(x + thin, y + thin), v2(x - thin, y + thin)]);
+        let streak = crate::town::geom::ConvexPoly::new(vec![
+            v2(x - thin, y - thin),
+            v2(x + thin, y - thin),
+            v2(x + thin, y + thin),
+            v2(x - thin, y + thin),
+        ]);
         mesh.prism(&streak, z, z + rng.uniform(0.35, 0.6));
     }
     let mut asset = String::new();
@@ -298,11 +312,28 @@ impl World {
 
     /// A world with room for `capacity` NPC cars and pedestrians; `reset_episode`
     /// places them.
-    pub fn with_traffic(town: Arc<Town>, weather: Weather, cameras: Vec<CameraMount>, capacity: TrafficCounts) -> Result<World, WorldError> {
+    pub fn with_traffic(
+        town: Arc<Town>,
+        weather: Weather,
+        cameras: Vec<CameraMount>,
+        capacity: TrafficCounts,
+    ) -> Result<World, WorldError> {
         if capacity.vehicles > 0 || capacity.pedestrians > 0 {
             let most = actors::town_capacity(&town);
-            let too_many = |kind, asked: usize, most: usize, rule: String| (asked > most).then(|| WorldError::TooMuchTraffic { kind, asked, town: town.name.clone(), most, rule });
-            if let Some(e) = too_many("vehicles", capacity.vehicles, most.vehicles, format!("cars on its road lanes, {} m apart", actors::SPAWN_GAP)).or_else(|| too_many("pedestrians", capacity.pedestrians, most.pedestrians, format!("one per {} m of sidewalk", actors::SIDEWALK_PER_PEDESTRIAN))) {
+            let too_many = |kind, asked: usize, most: usize, rule: String| {
+                (asked > most).then(|| WorldError::TooMuchTraffic { kind, asked, town: town.name.clone(), most, rule })
+            };
+            if let Some(e) =
+                too_many("vehicles", capacity.vehicles, most.vehicles, format!("cars on its road lanes, {} m apart", actors::SPAWN_GAP))
+                    .or_else(|| {
+                        too_many(
+                            "pedestrians",
+                            capacity.pedestrians,
+                            most.pedestrians,
+                            format!("one per {} m of sidewalk", actors::SIDEWALK_PER_PEDESTRIAN),
+                        )
+                    })
+            {
                 return Err(e);
             }
         }
@@ -320,7 +351,10 @@ impl World {
             spin_dof[i] = m.jnt_dofadr()[j] as usize;
             torque_act[i] = id(m, MjtObjBase::mjOBJ_ACTUATOR, "actuator", &format!("ego_torque_{w}"))?;
         }
-        let steer_act = [id(m, MjtObjBase::mjOBJ_ACTUATOR, "actuator", "ego_steer_fl")?, id(m, MjtObjBase::mjOBJ_ACTUATOR, "actuator", "ego_steer_fr")?];
+        let steer_act = [
+            id(m, MjtObjBase::mjOBJ_ACTUATOR, "actuator", "ego_steer_fl")?,
+            id(m, MjtObjBase::mjOBJ_ACTUATOR, "actuator", "ego_steer_fr")?,
+        ];
         for c in &cameras {
             id(m, MjtObjBase::mjOBJ_CAMERA, "camera", &format!("cam_{}", c.name))?;
         }
@@ -356,7 +390,19 @@ impl World {
                 ])
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let ids = EgoIds { body, qpos: m.jnt_qposadr()[root] as usize, qvel: m.jnt_dofadr()[root] as usize, steer_act, torque_act, spin_dof, rain, npc_mocap, ped_mocap, owner, lamps };
+        let ids = EgoIds {
+            body,
+            qpos: m.jnt_qposadr()[root] as usize,
+            qvel: m.jnt_dofadr()[root] as usize,
+            steer_act,
+            torque_act,
+            spin_dof,
+            rain,
+            npc_mocap,
+            ped_mocap,
+            owner,
+            lamps,
+        };
         let data = MjData::new(model.clone());
         let actors = Actors::new(&town, capacity);
         let mut w = World {
@@ -443,7 +489,13 @@ impl World {
     pub fn ego_body(&self) -> Body2 {
         let fp = self.footprint();
         let v = self.velocity();
-        Body2 { pos: fp.centre, yaw: fp.yaw, speed: v2(v[0], v[1]).dot(V2::from_angle(fp.yaw)), half_len: EGO_LENGTH / 2.0, half_wid: EGO_WIDTH / 2.0 }
+        Body2 {
+            pos: fp.centre,
+            yaw: fp.yaw,
+            speed: v2(v[0], v[1]).dot(V2::from_angle(fp.yaw)),
+            half_len: EGO_LENGTH / 2.0,
+            half_wid: EGO_WIDTH / 2.0,
+        }
     }
 
     /// The T-junction connectors the traffic treats as taken by the ego car, from what
@@ -475,7 +527,9 @@ impl World {
     /// The T-junction connectors the car's body is on.
     fn connectors_under_ego(&self, ego: &Body2) -> Vec<usize> {
         let net = &self.town.network;
-        let Some(j) = net.junctions.iter().position(|j| (ego.pos - j.pos).x.abs() < j.extent + 2.0 && (ego.pos - j.pos).y.abs() < j.extent + 2.0) else {
+        let Some(j) =
+            net.junctions.iter().position(|j| (ego.pos - j.pos).x.abs() < j.extent + 2.0 && (ego.pos - j.pos).y.abs() < j.extent + 2.0)
+        else {
             return vec![];
         };
         let node = net.junctions[j].node;
@@ -525,7 +579,13 @@ impl World {
     }
 
     /// Renders world camera `camera` with the world's current fog and lamp state.
-    pub fn render(&mut self, r: &mut crate::sensors::render::Renderer, camera: usize, view: crate::sensors::render::View, want: crate::sensors::render::Want) -> Result<crate::sensors::render::Images, crate::sensors::render::SensorError> {
+    pub fn render(
+        &mut self,
+        r: &mut crate::sensors::render::Renderer,
+        camera: usize,
+        view: crate::sensors::render::View,
+        want: crate::sensors::render::Want,
+    ) -> Result<crate::sensors::render::Images, crate::sensors::render::SensorError> {
         r.set_state(&self.scene_state());
         let mount = self.cameras.get(camera).cloned().ok_or(crate::sensors::render::SensorError::NoCamera(camera))?;
         r.render(&mut self.data, camera, view, want, &mount)
@@ -534,7 +594,11 @@ impl World {
     /// Every camera of the world as PNGs in `out` (`bench render`): the full 800x600
     /// RGB, depth (16-bit mm and an 8-bit preview) and segmentation, and the 200x88
     /// network views with active depth. Returns the files written.
-    pub fn save_views(&mut self, r: &mut crate::sensors::render::Renderer, out: &std::path::Path) -> Result<Vec<std::path::PathBuf>, crate::sensors::render::SensorError> {
+    pub fn save_views(
+        &mut self,
+        r: &mut crate::sensors::render::Renderer,
+        out: &std::path::Path,
+    ) -> Result<Vec<std::path::PathBuf>, crate::sensors::render::SensorError> {
         use crate::sensors::render::{View, Want};
         use crate::sensors::{depth, png};
         let mut files = vec![];
@@ -553,7 +617,12 @@ impl World {
             let net = self.render(r, i, View::Network, Want::ALL)?;
             png::save_rgb(&net, &put(format!("{n}_net_rgb.png")))?;
             png::save_depth_mm(&net.depth, net.width, net.height, &put(format!("{n}_net_depth_mm.png")))?;
-            png::save_gray(&depth::active_channel(&net.depth, net.width as usize, net.height as usize), net.width, net.height, &put(format!("{n}_net_active_depth.png")))?;
+            png::save_gray(
+                &depth::active_channel(&net.depth, net.width as usize, net.height as usize),
+                net.width,
+                net.height,
+                &put(format!("{n}_net_active_depth.png")),
+            )?;
             png::save_seg(&net.seg, net.width, net.height, &put(format!("{n}_net_seg.png")))?;
         }
         Ok(files)

@@ -128,6 +128,9 @@ mod tests {
         let t = p.wheel_torques(&Control { steer: 0.0, throttle: 0.0, brake: 1.0 }, [w; 4]);
         assert!(t.iter().all(|x| *x < 0.0));
         assert!(Control { steer: f32::NAN, throttle: 0.0, brake: 0.0 }.sanitised().is_none());
-        assert_eq!(Control { steer: 3.0, throttle: -1.0, brake: 2.0 }.sanitised().unwrap(), Control { steer: 1.0, throttle: 0.0, brake: 1.0 });
+        assert_eq!(
+            Control { steer: 3.0, throttle: -1.0, brake: 2.0 }.sanitised().unwrap(),
+            Control { steer: 1.0, throttle: 0.0, brake: 1.0 }
+        );
     }
 }

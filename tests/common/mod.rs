@@ -83,7 +83,10 @@ setback = 1.0
 /// its whole budget), re-fingerprinted as a new suite version must be.
 pub fn short_suite(dir: &Path) -> PathBuf {
     let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/corl2017.toml")).unwrap();
-    let text = text.replace("version = \"corl2017-mjdrive-2\"", "version = \"short-budget-test\"").replace("budget_speed_kmh = 10.0", "budget_speed_kmh = 60.0").replace("budget_extra_s = 10.0", "budget_extra_s = 2.0");
+    let text = text
+        .replace("version = \"corl2017-mjdrive-2\"", "version = \"short-budget-test\"")
+        .replace("budget_speed_kmh = 10.0", "budget_speed_kmh = 60.0")
+        .replace("budget_extra_s = 10.0", "budget_extra_s = 2.0");
     let s: mjdrive::bench::suite::Suite = toml::from_str(&text).unwrap();
     let old = format!("scoring_hash = \"{}\"", s.scoring_hash);
     let text = text.replace(&old, &format!("scoring_hash = \"{}\"", mjdrive::bench::suite::scoring_fingerprint(&s)));
