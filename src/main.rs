@@ -952,7 +952,8 @@ fn run(cli: Cli) -> Result<()> {
                 println!("{:<10} {:>7} {:>10.4} {:>10.4} {:>10.4}", b.branch, b.frames, b.mae.steer, b.mae.throttle, b.mae.brake);
             }
             println!(
-                "per speed band (m/s); throttle and braking over the frames where the expert does not wait, then the network's braking where it waits:"
+                "per speed band (m/s); throttle and braking over the frames where the expert does not wait, then the network's braking where it \
+                    waits:"
             );
             println!(
                 "{:<8} {:>7} {:>7} {:>10} {:>10} {:>10} {:>10} {:>12}",
@@ -1512,7 +1513,8 @@ fn dataset(cmd: DatasetCmd) -> Result<()> {
                     println!("episodes kept per noise kind: {}", kept_per_noise(&s));
                 }
                 println!(
-                    "labels per speed band (m/s): frames, waiting (left out by skip_waiting); over the rest: mean throttle, mean brake, braking (brake > {})",
+                    "labels per speed band (m/s): frames, waiting (left out by skip_waiting); over the rest: mean throttle, mean brake, braking \
+                        (brake > {})",
                     mjdrive::learn::net::BRAKE_DEADBAND
                 );
                 for b in &s.frames_per_speed {

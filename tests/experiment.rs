@@ -42,7 +42,12 @@ fn tiny(d: &Path, iters: u64) -> PathBuf {
     .unwrap();
     std::fs::write(
         d.join("train.toml"),
-        format!("lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = {iters}\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 5\ncheckpoint_every = 5\nvalidation_rows = 8\nseed = 2\nskip_waiting = true\n\n[driving]\nsuite = \"{s}\"\ntask = \"straight\"\nepisodes = 1\n", s = suite.display()),
+        format!(
+            "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = {iters}\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = \
+            5\ncheckpoint_every = 5\nvalidation_rows = 8\nseed = 2\nskip_waiting = true\n\n[driving]\nsuite = \"{s}\"\ntask = \
+            \"straight\"\nepisodes = 1\n",
+            s = suite.display()
+        ),
     )
     .unwrap();
     let p = d.join("tiny.toml");

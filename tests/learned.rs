@@ -374,7 +374,12 @@ fn bench_train_killed_and_resumed_writes_the_same_log_as_an_uninterrupted_run() 
     std::fs::create_dir_all(&data).unwrap();
     learnable_dataset(&data, 11);
     let cfg = d.join("tiny.toml");
-    std::fs::write(&cfg, "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 30\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 10\ncheckpoint_every = 5\nvalidation_rows = 8\nseed = 1\n").unwrap();
+    std::fs::write(
+        &cfg,
+        "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 30\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = \
+        10\ncheckpoint_every = 5\nvalidation_rows = 8\nseed = 1\n",
+    )
+    .unwrap();
     let args = |out: &Path| -> Vec<String> {
         [
             "train",
@@ -567,7 +572,11 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     let cfg = d.join("tiny.toml");
     std::fs::write(
         &cfg,
-        format!("lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 40\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 20\ncheckpoint_every = 10\nvalidation_rows = 8\nseed = 2\n\n[driving]\nsuite = \"{}\"\ntask = \"straight\"\nepisodes = 1\n", suite.display()),
+        format!(
+            "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 40\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = \
+            20\ncheckpoint_every = 10\nvalidation_rows = 8\nseed = 2\n\n[driving]\nsuite = \"{}\"\ntask = \"straight\"\nepisodes = 1\n",
+            suite.display()
+        ),
     )
     .unwrap();
     let model = d.join("ef");
@@ -1035,7 +1044,12 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     // file, so the one route gives training rows and held-out rows.
     std::fs::rename(data.join("data_00000_001.h5"), data.join("data_00009_000.h5")).unwrap();
     let cfg = d.join("depth.toml");
-    std::fs::write(&cfg, "lr = 1e-3\nlr_halve_every = 1000\nbatch = 8\niters = 40\nvalidate_every = 20\ncheckpoint_every = 10\nvalidation_rows = 16\nseed = 1\n").unwrap();
+    std::fs::write(
+        &cfg,
+        "lr = 1e-3\nlr_halve_every = 1000\nbatch = 8\niters = 40\nvalidate_every = 20\ncheckpoint_every = 10\nvalidation_rows = \
+        16\nseed = 1\n",
+    )
+    .unwrap();
     let depth = d.join("depth");
     let train_into = |out: &Path, iters: &str| {
         bench(&[
@@ -1105,7 +1119,12 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
 
     // est-ef: trained on the estimate (no depth model: refused), recorded with it.
     let tcfg = d.join("tiny.toml");
-    std::fs::write(&tcfg, "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 10\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 10\ncheckpoint_every = 10\nvalidation_rows = 8\nseed = 2\n").unwrap();
+    std::fs::write(
+        &tcfg,
+        "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 10\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = \
+        10\ncheckpoint_every = 10\nvalidation_rows = 8\nseed = 2\n",
+    )
+    .unwrap();
     let est = d.join("est-ef");
     let train = |extra: &[&str]| {
         bench(
@@ -1309,7 +1328,8 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
         );
     } else {
         eprintln!(
-            "note: {kind} is a CPU kind the pinned golden was never checked on ({}), and its pinned run differs in {} metrics (first {}): the AVX2 pins do not make this kind drive as those; not a failure of the code under test. The run is kept in {}",
+            "note: {kind} is a CPU kind the pinned golden was never checked on ({}), and its pinned run differs in {} metrics (first {}): the AVX2 \
+                pins do not make this kind drive as those; not a failure of the code under test. The run is kept in {}",
             verified.join(", "),
             diff.len(),
             diff[0],

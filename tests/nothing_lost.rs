@@ -37,7 +37,8 @@ fn fails_with(out: &Output, parts: &[&str]) -> String {
     err
 }
 
-const TINY: &str = "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 12\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 4\ncheckpoint_every = 4\nvalidation_rows = 8\nseed = 5\n";
+const TINY: &str = "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 12\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = \
+    4\ncheckpoint_every = 4\nvalidation_rows = 8\nseed = 5\n";
 
 fn train_args(data: &Path, cfg: &Path, out: &Path) -> Vec<String> {
     [

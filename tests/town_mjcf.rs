@@ -14,7 +14,8 @@ fn with_probes(t: &Town, probes: &[(V2, f64)]) -> String {
     let mut bodies = String::new();
     for (i, (p, z)) in probes.iter().enumerate() {
         bodies += &format!(
-            "    <body name=\"probe{i}\" pos=\"{} {} {z}\"><freejoint/><geom type=\"box\" size=\"{HALF} {HALF} {HALF}\" mass=\"10\" contype=\"{STATIC_AFFINITY}\" conaffinity=\"0\"/></body>\n",
+            "    <body name=\"probe{i}\" pos=\"{} {} {z}\"><freejoint/><geom type=\"box\" size=\"{HALF} {HALF} {HALF}\" mass=\"10\" \
+                contype=\"{STATIC_AFFINITY}\" conaffinity=\"0\"/></body>\n",
             p.x, p.y
         );
     }

@@ -46,11 +46,13 @@ fn malformed_toml_and_wrong_types() {
 fn disconnected_road_network() {
     let msg = reject(&edit(
         "{ from = \"s\", to = \"n\" },",
-        "{ from = \"s\", to = \"n\" },\n  { from = \"x1\", to = \"x2\" }, { from = \"x2\", to = \"x3\" }, { from = \"x3\", to = \"x4\" }, { from = \"x4\", to = \"x1\" },",
+        "{ from = \"s\", to = \"n\" },\n  { from = \"x1\", to = \"x2\" }, { from = \"x2\", to = \"x3\" }, { from = \"x3\", to = \"x4\" }, { from = \
+            \"x4\", to = \"x1\" },",
     )
     .replacen(
         "nodes = [",
-        "nodes = [\n  { id = \"x1\", x = 500.0, y = 0.0 }, { id = \"x2\", x = 600.0, y = 0.0 }, { id = \"x3\", x = 600.0, y = 100.0 }, { id = \"x4\", x = 500.0, y = 100.0 },",
+        "nodes = [\n  { id = \"x1\", x = 500.0, y = 0.0 }, { id = \"x2\", x = 600.0, y = 0.0 }, { id = \"x3\", x = 600.0, y = 100.0 }, { id = \
+            \"x4\", x = 500.0, y = 100.0 },",
         1,
     ));
     assert!(msg.contains("disconnected") && msg.contains("nodes["), "{msg}");
@@ -59,13 +61,31 @@ fn disconnected_road_network() {
 #[test]
 fn crossing_and_overlapping_roads() {
     // A second north-south street crossing the loop's south road without a node.
-    let crossing = edit("{ id = \"n\", x = 100.0, y = 100.0 },", "{ id = \"n\", x = 100.0, y = 100.0 },\n  { id = \"p\", x = 130.0, y = -50.0 }, { id = \"q\", x = 130.0, y = 50.0 }, { id = \"r\", x = 190.0, y = 50.0 }, { id = \"t\", x = 190.0, y = -50.0 },")
-        .replacen("{ from = \"s\", to = \"n\" },", "{ from = \"s\", to = \"n\" },\n  { from = \"p\", to = \"q\" }, { from = \"q\", to = \"r\" }, { from = \"r\", to = \"t\" }, { from = \"t\", to = \"p\" },", 1);
+    let crossing = edit(
+        "{ id = \"n\", x = 100.0, y = 100.0 },",
+        "{ id = \"n\", x = 100.0, y = 100.0 },\n  { id = \"p\", x = 130.0, y = -50.0 }, { \
+        id = \"q\", x = 130.0, y = 50.0 }, { id = \"r\", x = 190.0, y = 50.0 }, { id = \"t\", x = 190.0, y = -50.0 },",
+    )
+    .replacen(
+        "{ from = \"s\", to = \"n\" },",
+        "{ from = \"s\", to = \"n\" },\n  { from = \"p\", to = \"q\" }, { from = \"q\", to = \"r\" }, { \
+            from = \"r\", to = \"t\" }, { from = \"t\", to = \"p\" },",
+        1,
+    );
     let msg = reject(&crossing);
     assert!(msg.contains("roads[") && msg.contains("cross without a junction node"), "{msg}");
     // A road parallel to the south road, 8 m away: their sidewalks would overlap.
-    let close = edit("{ id = \"n\", x = 100.0, y = 100.0 },", "{ id = \"n\", x = 100.0, y = 100.0 },\n  { id = \"p\", x = 30.0, y = 8.0 }, { id = \"q\", x = 70.0, y = 8.0 }, { id = \"r\", x = 70.0, y = 60.0 }, { id = \"t\", x = 30.0, y = 60.0 },")
-        .replacen("{ from = \"s\", to = \"n\" },", "{ from = \"s\", to = \"n\" },\n  { from = \"p\", to = \"q\" }, { from = \"q\", to = \"r\" }, { from = \"r\", to = \"t\" }, { from = \"t\", to = \"p\" },", 1);
+    let close = edit(
+        "{ id = \"n\", x = 100.0, y = 100.0 },",
+        "{ id = \"n\", x = 100.0, y = 100.0 },\n  { id = \"p\", x = 30.0, y = 8.0 }, { id = \
+        \"q\", x = 70.0, y = 8.0 }, { id = \"r\", x = 70.0, y = 60.0 }, { id = \"t\", x = 30.0, y = 60.0 },",
+    )
+    .replacen(
+        "{ from = \"s\", to = \"n\" },",
+        "{ from = \"s\", to = \"n\" },\n  { from = \"p\", to = \"q\" }, { from = \"q\", to = \"r\" }, { \
+            from = \"r\", to = \"t\" }, { from = \"t\", to = \"p\" },",
+        1,
+    );
     let msg = reject(&close);
     assert!(msg.contains("overlap") && msg.contains("8.0 m apart"), "{msg}");
     // The same road twice.

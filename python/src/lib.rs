@@ -356,7 +356,8 @@ impl EnvCore {
 
 /// The rule an environment's thread follows: its world, renderer and GL context live on
 /// the thread that created it.
-const THREAD_RULE: &str = "an mjdrive environment is bound to the thread that created it (its GL context and world live there): create one environment per thread and use it only there";
+const THREAD_RULE: &str = "an mjdrive environment is bound to the thread that created it (its GL context and world live there): create one \
+    environment per thread and use it only there";
 
 /// A value reached only from the thread that made it; from any other thread `get`
 /// raises RuntimeError (not a panic). Dropped elsewhere (a garbage collection on

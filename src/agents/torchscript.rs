@@ -371,7 +371,8 @@ pub fn example_module(net: ExampleNet, cfg: &TsConfig, seed: i64, path: &Path) -
 mod msg_tests {
     #[test]
     fn a_torchscript_modules_own_exception_message_is_kept_in_the_one_line_error() {
-        let text = "The following operation failed in the TorchScript interpreter.\nTraceback of TorchScript (most recent call last):\n  File \"x.py\", line 3, in forward\n    raise RuntimeError(\"weights missing\")\nRuntimeError: weights missing\n";
+        let text = "The following operation failed in the TorchScript interpreter.\nTraceback of TorchScript (most recent call last):\n  File \
+            \"x.py\", line 3, in forward\n    raise RuntimeError(\"weights missing\")\nRuntimeError: weights missing\n";
         let m = super::one_line_torch(text);
         assert_eq!(m, "The following operation failed in the TorchScript interpreter. RuntimeError: weights missing");
         assert_eq!(super::one_line_torch("shape mismatch\n  frame #0: c10::Error"), "shape mismatch");

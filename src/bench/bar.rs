@@ -130,7 +130,8 @@ pub fn summary(town: &str, noise: NoiseKind, traffic: TrafficCounts, eps: &[BarE
     let kept = eps.iter().filter(|e| e.dropped.is_none()).count();
     let km: f64 = eps.iter().map(|e| e.km).sum();
     format!(
-        "{town}: noise {}: {success}/{} reached the goal, {clean} clean ({:.1}%), {kept} kept by collect's rule ({:.1}%), {km:.2} km; {} cars, {} pedestrians",
+        "{town}: noise {}: {success}/{} reached the goal, {clean} clean ({:.1}%), {kept} kept by collect's rule ({:.1}%), {km:.2} km; {} cars, {} \
+            pedestrians",
         noise.name(),
         eps.len(),
         100.0 * clean as f64 / n,

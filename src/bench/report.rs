@@ -182,7 +182,8 @@ pub fn summary_md(r: &Results) -> String {
     if failed > 0 {
         let _ = writeln!(
             s,
-            "**FAILED: {failed} of {} episodes failed (not timeouts), e.g. {}. Their rows count as unsuccessful; `episodes.jsonl` has every reason.**\n",
+            "**FAILED: {failed} of {} episodes failed (not timeouts), e.g. {}. Their rows count as unsuccessful; `episodes.jsonl` has every \
+                reason.**\n",
             r.episodes_done,
             r.failed_examples.join("; ")
         );
@@ -239,7 +240,8 @@ pub fn summary_md(r: &Results) -> String {
     let models: Vec<String> = a.models.iter().map(|m| format!("{} (fnv1a64 {}, {} bytes)", m.path, m.fnv1a64, m.bytes)).collect();
     let _ = writeln!(
         s,
-        "\n## Provenance\n\n- agent: {} ({}); sees: {}\n- models: {}\n- git revision: {}\n- suite: {} (hash {})\n- seeds: {}\n- MuJoCo {}; libtorch {} on {:?} with {} torch thread(s) per worker\n- machine: {}",
+        "\n## Provenance\n\n- agent: {} ({}); sees: {}\n- models: {}\n- git revision: {}\n- suite: {} (hash {})\n- seeds: {}\n- MuJoCo {}; libtorch \
+            {} on {:?} with {} torch thread(s) per worker\n- machine: {}",
         a.name,
         if a.privileged { "privileged: reads the world and route" } else { "not privileged: sees only its sensors, speed and command" },
         if a.rig.is_empty() { "no cameras".to_string() } else { format!("{} ({:?})", a.rig.cameras.join(", "), a.rig.images) },
@@ -263,7 +265,12 @@ pub fn write_reports(dir: &Path, r: &Results) -> Result<(), RunError> {
     write_atomic(&dir.join("results.json"), json.as_bytes())?;
     write_atomic(&dir.join("summary.md"), summary_md(r).as_bytes())?;
     let readme = format!(
-        "# mjdrive run\n\nMade by `bench run` ({} on {}, agent {}).\n\n- `run.json`: what the run covers (compared when it resumes).\n- `episodes.jsonl`: one JSON record per finished episode, appended as they finish.\n- `frames/<episode>.csv`: each episode's per-frame log (columns in the mjdrive README).\n- `results.json`: metrics per condition and task, with provenance, aggregated from the records in `episodes.jsonl`; `bench report --verify DIR` recomputes every metric from `frames/` and fails on any difference.\n- `summary.md`: the tables.\n- `report.png`: success per task and condition; every trajectory on its town map with its events.\n",
+        "# mjdrive run\n\nMade by `bench run` ({} on {}, agent {}).\n\n- `run.json`: what the run covers (compared when it resumes).\n- \
+            `episodes.jsonl`: one JSON record per finished episode, appended as they finish.\n- `frames/<episode>.csv`: each episode's \
+            per-frame log (columns in the mjdrive README).\n- `results.json`: metrics per condition and task, with provenance, aggregated \
+            from the records in `episodes.jsonl`; `bench report --verify DIR` recomputes every metric from `frames/` and fails on any \
+            difference.\n- `summary.md`: the tables.\n- `report.png`: success per task and condition; every trajectory on its town map with \
+            its events.\n",
         r.suite_version, r.provenance.machine, r.config.agent
     );
     Ok(write_atomic(&dir.join("README.md"), readme.as_bytes())?)
@@ -346,7 +353,8 @@ pub fn check_comparable(runs: &[(String, Results)], allow: bool) -> Result<(), R
         for (n, r) in &runs[1..] {
             if r.config.suite_hash != r0.config.suite_hash && !allow {
                 return Err(RunError::Invalid(format!(
-                    "{n} was scored under suite {} (fingerprint {}), {n0} under {} ({}): not comparable; pass --allow-mixed-suites to show them anyway",
+                    "{n} was scored under suite {} (fingerprint {}), {n0} under {} ({}): not comparable; pass --allow-mixed-suites to show them \
+                        anyway",
                     r.suite_version, r.config.suite_hash, r0.suite_version, r0.config.suite_hash
                 )));
             }

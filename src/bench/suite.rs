@@ -234,7 +234,9 @@ impl Suite {
             return Err(self.invalid(
                 "scoring_hash",
                 format!(
-                    "the scoring values changed (fingerprint {h}, file says {}): one of success_radius, budget_speed_kmh, budget_extra_s, tasks, conditions (towns, weathers), traffic, or this build's metric rules; a changed score needs a new suite version and scoring_hash = \"{h}\"",
+                    "the scoring values changed (fingerprint {h}, file says {}): one of success_radius, budget_speed_kmh, budget_extra_s, tasks, \
+                        conditions (towns, weathers), traffic, or this build's metric rules; a changed score needs a new suite version and \
+                        scoring_hash = \"{h}\"",
                     self.scoring_hash
                 ),
             ));

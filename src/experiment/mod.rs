@@ -266,7 +266,11 @@ impl ExperimentConfig {
                 ));
             }
             if b.first_repeat > 0 && i == 0 {
-                return Err("benchmark[0].first_repeat: the headline starts at repeat 0, which its trajectory pages read (start a later block further on)".into());
+                return Err(
+                    "benchmark[0].first_repeat: the headline starts at repeat 0, which its trajectory pages read (start a later block \
+                    further on)"
+                        .into(),
+                );
             }
             // Blocks may overlap (a repeats = 2 block repeats the headline's r0), but only
             // where they plan the same stage: one run folder cannot hold two slices.
@@ -286,7 +290,8 @@ impl ExperimentConfig {
                         .collect();
                         if !differs.is_empty() {
                             return Err(format!(
-                                "benchmark[{i}]: '{m}' on {} repeat {r}{} is already planned by benchmark[{j}] with other {}; a run is planned once (drop one block or give it other repeats)",
+                                "benchmark[{i}]: '{m}' on {} repeat {r}{} is already planned by benchmark[{j}] with other {}; a run is planned once \
+                                    (drop one block or give it other repeats)",
                                 b.condition,
                                 if b.avoid_stopping { " with avoid_stopping" } else { "" },
                                 differs.join(" and ")

@@ -342,7 +342,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "# {}: the paper's experiment at CPU scale\n", cfg.name);
     let _ = writeln!(
         md,
-        "Written by `bench experiment {} --out {}` (do not edit: the next run rewrites it). Config hash `{config_hash}`, written by mjdrive `{}`, MuJoCo {}, libtorch {}, on {}.\n",
+        "Written by `bench experiment {} --out {}` (do not edit: the next run rewrites it). Config hash `{config_hash}`, written by mjdrive `{}`, \
+            MuJoCo {}, libtorch {}, on {}.\n",
         crate::store::repo_relative(config_path),
         out.display(),
         env!("MJDRIVE_GIT_REV"),
@@ -355,7 +356,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     if !complete {
         let _ = writeln!(
             md,
-            "**PARTIAL: {n_done} of {} stages are done** ({spent_h:.1} h of compute so far); the tables show what exists and mark the rest `–`. The same command continues the experiment (see `stages.csv`).\n",
+            "**PARTIAL: {n_done} of {} stages are done** ({spent_h:.1} h of compute so far); the tables show what exists and mark the rest `–`. The \
+                same command continues the experiment (see `stages.csv`).\n",
             plan.stages.len()
         );
     }
@@ -366,13 +368,15 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "| | this experiment | the paper |\n|---|---|---|");
     let _ = writeln!(
         md,
-        "| training data | {} h of expert driving with noise injection, Town 1, weathers {:?}, {} cars, {} pedestrians, seed {} | {PAPER_HOURS} h, Town 1, the same four weathers |",
+        "| training data | {} h of expert driving with noise injection, Town 1, weathers {:?}, {} cars, {} pedestrians, seed {} | {PAPER_HOURS} h, \
+            Town 1, the same four weathers |",
         cfg.data.hours, cfg.data.weathers, cfg.data.vehicles, cfg.data.pedestrians, cfg.data.seed
     );
     if let Some(t) = tc {
         let _ = writeln!(
             md,
-            "| training per model | {} iterations of batch {} ({:.0}k samples, {:.2}% of the paper's), lr {} halved every {} | {}k iterations of batch {PAPER_BATCH} |",
+            "| training per model | {} iterations of batch {} ({:.0}k samples, {:.2}% of the paper's), lr {} halved every {} | {}k iterations of \
+                batch {PAPER_BATCH} |",
             t.iters,
             t.batch,
             (t.iters as f64 * t.batch as f64) / 1000.0,
@@ -384,14 +388,16 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         if t.skip_waiting {
             let _ = writeln!(
                 md,
-                "| training rows | all but those where the expert stands still (below {} m/s) with the brake held: waiting at lights and behind traffic (`skip_waiting`) | all |",
+                "| training rows | all but those where the expert stands still (below {} m/s) with the brake held: waiting at lights and behind \
+                    traffic (`skip_waiting`) | all |",
                 crate::dataset::WAITING_SPEED
             );
         }
         if let Some(d) = &t.driving {
             let _ = writeln!(
                 md,
-                "| model selection (V_P) | every {} iterations, {} {} episodes per validation set | every 100k iterations, {PAPER_VP_EPISODES} episodes per set |",
+                "| model selection (V_P) | every {} iterations, {} {} episodes per validation set | every 100k iterations, {PAPER_VP_EPISODES} \
+                    episodes per set |",
                 t.validate_every, d.episodes, d.task
             );
         }
@@ -406,7 +412,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     if let Some(d) = &plan.depth {
         let _ = writeln!(
             md,
-            "| depth estimator | our `unet-s` (401k parameters), {} iterations of batch {}, L1 on log depth | not specified beyond \"a monocular depth network trained on the training set\" |",
+            "| depth estimator | our `unet-s` (401k parameters), {} iterations of batch {}, L1 on log depth | not specified beyond \"a monocular \
+                depth network trained on the training set\" |",
             d.iters, d.batch
         );
     }
@@ -457,7 +464,11 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     if several {
         let _ = writeln!(
             md,
-            "Machines: {}. The simulator, the renderer and the expert give the same episodes on the machines seen so far (the expert's golden slices pass on each, and the collected data deflate to the same byte count); a learned driver does not, since libtorch's kernels differ by CPU and the closed loop amplifies the last bit (README, \"The benchmark\"), so a learned driver's benchmark stage is reproducible on its own machine's CPU kind. A model trained on one machine and benchmarked on another is still scored under the same rules.\n",
+            "Machines: {}. The simulator, the renderer and the expert give the same episodes on the machines seen so far (the expert's golden \
+                slices pass on each, and the collected data deflate to the same byte count); a learned driver does not, since libtorch's \
+                kernels differ by CPU and the closed loop amplifies the last bit (README, \"The benchmark\"), so a learned driver's \
+                benchmark stage is reproducible on its own machine's CPU kind. A model trained on one machine and benchmarked on another is \
+                still scored under the same rules.\n",
             machines.iter().enumerate().map(|(i, m)| format!("{} = {m}", i + 1)).collect::<Vec<_>>().join("; ")
         );
     }
@@ -473,7 +484,9 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     if !complete {
         let _ = writeln!(
             md,
-            "Left: {} stages, about {left_h:.1} h at the mean cost of finished stages of the same kind (a benchmark: of the same driver kind and condition where one is done; a stage of one task: of that task, else its share of a whole run), less what a started one has spent{}.\n",
+            "Left: {} stages, about {left_h:.1} h at the mean cost of finished stages of the same kind (a benchmark: of the same driver kind and \
+                condition where one is done; a stage of one task: of that task, else its share of a whole run), less what a started one has \
+                spent{}.\n",
             plan.stages.len() - n_done,
             if unpriced > 0 { format!(", plus {unpriced} of a kind not yet measured") } else { String::new() }
         );
@@ -483,7 +496,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "## Table II: validation V_P (%) per training run\n");
     let _ = writeln!(
         md,
-        "V_P = 0.25 V_w + 0.25 V_t + 0.50 V_wt at the selected checkpoint (`best.json`). The paper's five runs are from `configs/paper/validation_vp.csv`.\n"
+        "V_P = 0.25 V_w + 0.25 V_t + 0.50 V_wt at the selected checkpoint (`best.json`). The paper's five runs are from \
+            `configs/paper/validation_vp.csv`.\n"
     );
     let runs = cfg.train.runs;
     let _ = writeln!(
@@ -529,7 +543,10 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "## Table III: success rate (%) per task and condition\n");
     let _ = writeln!(
         md,
-        "Ours: mean ± standard deviation over the benchmark repeats done (no ± with one repeat); paper: mean ± std over its three runs. Each cell of ours is the suite's pairs of one task times the condition's weathers per repeat (the count is under each condition), so one run has a binomial standard error of up to 50/sqrt(n) points per task if its episodes are independent draws (for a driver that drives a pair alike in every weather they are not: see Success per weather).\n"
+        "Ours: mean ± standard deviation over the benchmark repeats done (no ± with one repeat); paper: mean ± std over its three runs. Each cell \
+            of ours is the suite's pairs of one task times the condition's weathers per repeat (the count is under each condition), so one \
+            run has a binomial standard error of up to 50/sqrt(n) points per task if its episodes are independent draws (for a driver that \
+            drives a pair alike in every weather they are not: see Success per weather).\n"
     );
     for c in &conditions {
         let _ = writeln!(md, "### {c}\n");
@@ -578,7 +595,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         if !mixed.is_empty() {
             let _ = writeln!(
                 md,
-                "Repeats driven from different copies of the weights or on different CPU kinds, so their spread holds the rounding and kernel differences as well as the traffic's: {}.\n",
+                "Repeats driven from different copies of the weights or on different CPU kinds, so their spread holds the rounding and kernel \
+                    differences as well as the traffic's: {}.\n",
                 mixed.join("; ")
             );
         }
@@ -604,7 +622,12 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     if !repeated.is_empty() {
         let _ = writeln!(
             md,
-            "Episodes that repeat another of the same task and pair bit for bit (ending, frames, km, route covered and events), in another weather or repeat: {}. A driver whose input does not show the weather (depth, segmentation) drives a pair alike in every weather when nothing else moves (the tasks without traffic), so its rates are equal across weathers by construction, not by robustness; repeats differ only in light phases and traffic, which a driver that cannot see a light's colour does not react to; the others repeat a drive where they stall the same way from the start. The discussion's standard errors take the pair, not the episode, as the unit (`clustered_se`).\n",
+            "Episodes that repeat another of the same task and pair bit for bit (ending, frames, km, route covered and events), in another weather \
+                or repeat: {}. A driver whose input does not show the weather (depth, segmentation) drives a pair alike in every weather \
+                when nothing else moves (the tasks without traffic), so its rates are equal across weathers by construction, not by \
+                robustness; repeats differ only in light phases and traffic, which a driver that cannot see a light's colour does not react \
+                to; the others repeat a drive where they stall the same way from the start. The discussion's standard errors take the pair, \
+                not the episode, as the unit (`clustered_se`).\n",
             repeated.join("; ")
         );
     }
@@ -614,7 +637,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "## Table IV: km per infraction, {headline}, navigation with dynamic obstacles\n");
     let _ = writeln!(
         md,
-        "Ours pooled over the repeats done (\"> X\": none in X km); paper: mean ± std (`configs/paper/infractions_new_town_weather_dynamic.csv`). The paper's table has the two incursions and km driven; our collisions are listed as well.\n"
+        "Ours pooled over the repeats done (\"> X\": none in X km); paper: mean ± std (`configs/paper/infractions_new_town_weather_dynamic.csv`). \
+            The paper's table has the two incursions and km driven; our collisions are listed as well.\n"
     );
     let t4: Vec<String> = models_of(&headline).into_iter().filter(|m| ["rgb", "d", "ef", EXPERT].contains(&m.as_str())).collect();
     let _ =
@@ -671,11 +695,16 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         let _ = writeln!(md, "## The released agent's restart rule (`avoid_stopping`), an ablation\n");
         let _ = writeln!(
             md,
-            "The released CIL agent also had, on by default, a rule the protocol leaves out: below {RESTART_BELOW} m/s, when the speed branch reads more than {RESTART_PREDICTED} m/s from the image, no brake and ({RESTART_TARGET} m/s - speed) / {SPEED_NORM} more throttle (`--avoid-stopping`, README). The same checkpoints on the same episodes (the repeats named), with the protocol's rules only and with the restart rule as well; stalled: episodes that ran out of time with under 10% of the route covered; the difference of the all-task means with two standard errors, pair by pair (`paired_se`).\n"
+            "The released CIL agent also had, on by default, a rule the protocol leaves out: below {RESTART_BELOW} m/s, when the speed branch reads \
+                more than {RESTART_PREDICTED} m/s from the image, no brake and ({RESTART_TARGET} m/s - speed) / {SPEED_NORM} more throttle \
+                (`--avoid-stopping`, README). The same checkpoints on the same episodes (the repeats named), with the protocol's rules only \
+                and with the restart rule as well; stalled: episodes that ran out of time with under 10% of the route covered; the \
+                difference of the all-task means with two standard errors, pair by pair (`paired_se`).\n"
         );
         let _ = writeln!(
             md,
-            "| model | condition | rules | repeats | {} | all tasks | difference (two s.e.) | stalled | route covered |\n|---|---|---|---|{}---|---|---|---|",
+            "| model | condition | rules | repeats | {} | all tasks | difference (two s.e.) | stalled | route covered \
+                |\n|---|---|---|---|{}---|---|---|---|",
             Task::ALL.iter().map(|t| t.name()).collect::<Vec<_>>().join(" | "),
             "---|".repeat(Task::ALL.len())
         );
@@ -729,7 +758,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         if !unlike.is_empty() {
             let _ = writeln!(
                 md,
-                "The two rows differ in more than the rule for {}: a difference there holds the copies' rounding or the CPU kinds' kernels as well.\n",
+                "The two rows differ in more than the rule for {}: a difference there holds the copies' rounding or the CPU kinds' kernels as \
+                    well.\n",
                 prose_list(&unlike)
             );
         }
@@ -802,7 +832,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     if curves(cfg, out, dir)? {
         let _ = writeln!(
             md,
-            "Training curves of the benchmarked run of every model (loss, 20-iteration mean) and its V_P at each validation point:\n\n![training loss](curves-loss.png)\n\n![V_P](curves-vp.png)\n"
+            "Training curves of the benchmarked run of every model (loss, 20-iteration mean) and its V_P at each validation point:\n\n![training \
+                loss](curves-loss.png)\n\n![V_P](curves-vp.png)\n"
         );
     }
     let mut traj = vec![];
@@ -847,18 +878,22 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "### What the CPU scale may hide\n");
     let _ = writeln!(
         md,
-        "- The models saw {:.1}% of the paper's training samples and {:.0}% of its driving hours; the paper's gaps between fusion schemes may only open with more data and iterations, and under-trained models rank by how fast they learn, not by what they can learn.",
+        "- The models saw {:.1}% of the paper's training samples and {:.0}% of its driving hours; the paper's gaps between fusion schemes may only \
+            open with more data and iterations, and under-trained models rank by how fast they learn, not by what they can learn.",
         tc.as_ref().map_or(0.0, |t| 100.0 * (t.iters as f64 * t.batch as f64) / (PAPER_ITERS as f64 * PAPER_BATCH as f64)),
         100.0 * cfg.data.hours / PAPER_HOURS
     );
     let _ = writeln!(
         md,
-        "- One training run per model (the paper keeps the best of {PAPER_RUNS}): the run-to-run spread of training, which the paper's Table II shows is large (RGB 36-48, EF 71-91), is not sampled, so a ranking can flip with the seed alone."
+        "- One training run per model (the paper keeps the best of {PAPER_RUNS}): the run-to-run spread of training, which the paper's Table II \
+            shows is large (RGB 36-48, EF 71-91), is not sampled, so a ranking can flip with the seed alone."
     );
     if let Some(t) = tc.as_ref().filter(|t| t.lr_halve_every * 4 < t.iters) {
         let _ = writeln!(
             md,
-            "- The learning rate is halved every {} iterations, the paper's schedule compressed with the iterations: only the first {} of {} iterations run at a quarter of the initial rate or more (the paper: 100k of 500k), so the models get few effective updates; a slower decay is the first thing to try at this scale.",
+            "- The learning rate is halved every {} iterations, the paper's schedule compressed with the iterations: only the first {} of {} \
+                iterations run at a quarter of the initial rate or more (the paper: 100k of 500k), so the models get few effective updates; \
+                a slower decay is the first thing to try at this scale.",
             t.lr_halve_every,
             2 * t.lr_halve_every,
             t.iters
@@ -867,7 +902,11 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     if tc.as_ref().is_some_and(|t| t.skip_waiting) {
         let _ = writeln!(
             md,
-            "- The training rows leave out the expert waiting at a standstill (`skip_waiting`). At this scale a network that cannot yet read a red light or the car ahead learns from those rows that standing still means braking, and then never pulls away from its start (the inertia problem of Codevilla et al., 2019). Our drivers learn to stop only from the rows where the expert slows down, not from those where it waits; where that shows, it is in the collisions of Table IV, since CoRL 2017 success does not depend on obeying lights."
+            "- The training rows leave out the expert waiting at a standstill (`skip_waiting`). At this scale a network that cannot yet read a red \
+                light or the car ahead learns from those rows that standing still means braking, and then never pulls away from its start \
+                (the inertia problem of Codevilla et al., 2019). Our drivers learn to stop only from the rows where the expert slows down, \
+                not from those where it waits; where that shows, it is in the collisions of Table IV, since CoRL 2017 success does not \
+                depend on obeying lights."
         );
         // What the rule was meant to prevent, measured: the stalls that remain.
         let learned: Vec<&Pooled> = pooled_all.iter().filter(|((m, c), _)| c == &headline && m != EXPERT).map(|(_, p)| p).collect();
@@ -876,12 +915,14 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
             if stalled > 0 {
                 let _ = writeln!(
                     md,
-                    "  Leaving those rows out did not stop the stalls: the learned drivers stall (time out under 10% of the route) in {stalled} of their {episodes} {headline} episodes."
+                    "  Leaving those rows out did not stop the stalls: the learned drivers stall (time out under 10% of the route) in {stalled} of \
+                        their {episodes} {headline} episodes."
                 );
             } else {
                 let _ = writeln!(
                     md,
-                    "  With those rows left out, the learned drivers stall (time out under 10% of the route) in none of their {episodes} {headline} episodes."
+                    "  With those rows left out, the learned drivers stall (time out under 10% of the route) in none of their {episodes} {headline} \
+                        episodes."
                 );
             }
         }
@@ -902,7 +943,8 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     );
     let _ = writeln!(
         md,
-        "- Benchmark repeats differ only in traffic-light phases and traffic (the simulator is deterministic), so their spread is smaller than CARLA's run-to-run spread.\n"
+        "- Benchmark repeats differ only in traffic-light phases and traffic (the simulator is deterministic), so their spread is smaller than \
+            CARLA's run-to-run spread.\n"
     );
     if dir.join(ATTEMPTS).exists() {
         let _ = writeln!(
@@ -913,15 +955,18 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "## Provenance\n");
     let _ = writeln!(
         md,
-        "- `experiment.toml`: the config (hash `{config_hash}`); `stages.csv`: every stage's key hash, wall time, git revision and machine; `<stage>/stage.json`: the full key of each finished stage."
+        "- `experiment.toml`: the config (hash `{config_hash}`); `stages.csv`: every stage's key hash, wall time, git revision and machine; \
+            `<stage>/stage.json`: the full key of each finished stage."
     );
     let _ = writeln!(
         md,
-        "- `bench/<model>/<condition>/r<k>/results.json`: each benchmark run's results with its provenance (git revision, suite fingerprint, MuJoCo, libtorch, machine, model file hashes); the frame logs stay in the experiment folder."
+        "- `bench/<model>/<condition>/r<k>/results.json`: each benchmark run's results with its provenance (git revision, suite fingerprint, \
+            MuJoCo, libtorch, machine, model file hashes); the frame logs stay in the experiment folder."
     );
     let _ = writeln!(
         md,
-        "- `train/<model>/run<k>/`: `model.json` (variant, config, data), `log.csv`, `validation.csv`, `best.json`, `loss.png`; `data/`: `collect.json` and `stats.json`; `depth/`: the estimator's log and evaluation."
+        "- `train/<model>/run<k>/`: `model.json` (variant, config, data), `log.csv`, `validation.csv`, `best.json`, `loss.png`; `data/`: \
+            `collect.json` and `stats.json`; `depth/`: the estimator's log and evaluation."
     );
     let carried = carried_stages(plan)?;
     if !carried.is_empty() {
@@ -931,27 +976,35 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
             "each was carried between machines of one CPU kind".to_string()
         } else {
             format!(
-                "{} mixed CPU kinds, and a learned driver's episodes depend on the kind (README, \"The benchmark\"), so such a run is not what one machine would have driven, though every episode in it is scored under the same rules",
+                "{} mixed CPU kinds, and a learned driver's episodes depend on the kind (README, \"The benchmark\"), so such a run is not what one \
+                    machine would have driven, though every episode in it is scored under the same rules",
                 prose_list(&mixed)
             )
         };
         let _ = writeln!(
             md,
-            "- Stages finished after a machine was cut off mid-stage (a session's end), from the episodes it had finished, kept in the report (`partial/`) and carried to the next machine: {}; the stage table names the machine that finished each. Every episode is seeded by itself, so on one CPU kind the carried episodes are those the finishing machine would have driven; {kinds}. Their frame logs stayed on the lost machine, so these runs' trajectory pages lack the carried episodes.",
+            "- Stages finished after a machine was cut off mid-stage (a session's end), from the episodes it had finished, kept in the report \
+                (`partial/`) and carried to the next machine: {}; the stage table names the machine that finished each. Every episode is \
+                seeded by itself, so on one CPU kind the carried episodes are those the finishing machine would have driven; {kinds}. Their \
+                frame logs stayed on the lost machine, so these runs' trajectory pages lack the carried episodes.",
             list.join("; ")
         );
     }
     if dir.join("partial").exists() {
         let _ = writeln!(
             md,
-            "- `partial/<stage>/`: the finished episodes of a benchmark stage still running when this report was written, which `bench experiment` carries to a machine without the experiment folder."
+            "- `partial/<stage>/`: the finished episodes of a benchmark stage still running when this report was written, which `bench experiment` \
+                carries to a machine without the experiment folder."
         );
     }
     let half: Vec<String> = drove.iter().filter(|d| d.half).map(|d| format!("`{}`", d.stage)).collect();
     if !half.is_empty() {
         let _ = writeln!(
             md,
-            "- Weights: each benchmark of a trained model drove its training run's float32 `best.ot`, except {}, which drove the half-precision copy kept in `models/` (restored on a machine without the training folder, `experiment::restore`). The two copies round the network's outputs differently and the closed loop amplifies that, so such a run differs from one of the float32 checkpoint by more than its traffic. The FNV-1a of the file each run drove is in its `results.json`.",
+            "- Weights: each benchmark of a trained model drove its training run's float32 `best.ot`, except {}, which drove the half-precision \
+                copy kept in `models/` (restored on a machine without the training folder, `experiment::restore`). The two copies round the \
+                network's outputs differently and the closed loop amplifies that, so such a run differs from one of the float32 checkpoint \
+                by more than its traffic. The FNV-1a of the file each run drove is in its `results.json`.",
             prose_list(&half)
         );
     }
@@ -1274,7 +1327,13 @@ fn keep_models(cfg: &ExperimentConfig, out: &Path, dir: &Path) -> Result<Vec<Str
         // its model was not kept and every benchmark driving it is done) has nothing to
         // keep; the report says so instead of failing on the missing checkpoint.
         let Ok(ck) = crate::agents::cil::driving_checkpoint(&src) else {
-            lines.push(format!("- {}: not kept (over the {} MB limit in half precision); `{}` came back from the report without its weights, as every benchmark that drives it is done, so driving it again means training it again.", paper_name(m), cfg.report.max_model_mb, src.display()));
+            lines.push(format!(
+                "- {}: not kept (over the {} MB limit in half precision); `{}` came back from the report without its weights, as \
+                every benchmark that drives it is done, so driving it again means training it again.",
+                paper_name(m),
+                cfg.report.max_model_mb,
+                src.display()
+            ));
             continue;
         };
         let bytes = std::fs::read(&ck).map_err(|e| ExperimentError::Config(format!("{}: {e}", ck.display())))?;
@@ -1308,7 +1367,14 @@ fn keep_models(cfg: &ExperimentConfig, out: &Path, dir: &Path) -> Result<Vec<Str
             write_atomic(&stamp, source.as_bytes())?;
         }
         let size = std::fs::metadata(dst.join("best.ot")).map(|x| x.len()).unwrap_or(0);
-        lines.push(format!("- {}: `models/{m}/` ({:.1} MB, half precision of `{}` with FNV-1a `{source}`): drive it with `bench run --agent cil:{}/models/{m}`.", paper_name(m), size as f64 / 1e6, ck.display(), crate::store::repo_relative(dir)));
+        lines.push(format!(
+            "- {}: `models/{m}/` ({:.1} MB, half precision of `{}` with FNV-1a `{source}`): drive it with `bench run --agent \
+            cil:{}/models/{m}`.",
+            paper_name(m),
+            size as f64 / 1e6,
+            ck.display(),
+            crate::store::repo_relative(dir)
+        ));
     }
     Ok(lines)
 }
@@ -1420,7 +1486,10 @@ fn discussion(headline: &str, pooled: &BTreeMap<(String, String), Pooled>, paper
         );
         let _ = writeln!(
             s,
-            "s.e.: the standard error of the all-task mean from the benchmark's episodes alone, the trained network fixed, with the start/goal pair as the unit, since a pair's weathers, repeats and two navigation tasks are not independent draws (the cluster-robust estimate over the suite's pairs, tasks weighted equally as in the mean). The error of a difference between two models is taken pair by pair, since both drive the same pairs.\n"
+            "s.e.: the standard error of the all-task mean from the benchmark's episodes alone, the trained network fixed, with the start/goal pair \
+                as the unit, since a pair's weathers, repeats and two navigation tasks are not independent draws (the cluster-robust \
+                estimate over the suite's pairs, tasks weighted equally as in the mean). The error of a difference between two models is \
+                taken pair by pair, since both drive the same pairs.\n"
         );
         for i in 0..ranked.len() {
             for j in i + 1..ranked.len() {
@@ -1508,7 +1577,8 @@ fn generalisation(
         );
         let _ = writeln!(
             s,
-            "| model | ours, {c} | ours, {headline} | ours, lost (two s.e.) | paper, {c} | paper, {headline} | paper, lost |\n|---|---|---|---|---|---|---|"
+            "| model | ours, {c} | ours, {headline} | ours, lost (two s.e.) | paper, {c} | paper, {headline} | paper, lost \
+                |\n|---|---|---|---|---|---|---|"
         );
         let mut ours_drop = vec![];
         let mut paper_drop = vec![];
@@ -1547,7 +1617,9 @@ fn generalisation(
         if !unlike.is_empty() {
             let _ = writeln!(
                 s,
-                "The two columns' runs differ in more than the town and weather for {}: the copies round the network's outputs differently and libtorch's kernels differ by CPU kind, which the closed loop amplifies, so part of that loss is not the new town's and weather's.\n",
+                "The two columns' runs differ in more than the town and weather for {}: the copies round the network's outputs differently and \
+                    libtorch's kernels differ by CPU kind, which the closed loop amplifies, so part of that loss is not the new town's and \
+                    weather's.\n",
                 prose_list(&unlike)
             );
         }
@@ -1571,7 +1643,8 @@ fn generalisation(
             }
             let _ = writeln!(
                 s,
-                "{line}. A model that already fails in {c} has little left to lose, so a small loss from a low start is no sign that it generalises.\n"
+                "{line}. A model that already fails in {c} has little left to lose, so a small loss from a low start is no sign that it \
+                    generalises.\n"
             );
         }
     }
@@ -1818,7 +1891,13 @@ mod tests {
             );
         }
         let s = generalisation("new-town-weather", &ours, &runs, &BTreeMap::new());
-        assert!(s.contains("differ in more than the town and weather for RGB (training: the half-precision copy on machine 3; new-town-weather: r0 the float32 checkpoint on machine 2, r1 the half-precision copy on machine 3)"), "{s}");
+        assert!(
+            s.contains(
+                "differ in more than the town and weather for RGB (training: the half-precision copy on machine 3; new-town-weather: r0 \
+            the float32 checkpoint on machine 2, r1 the half-precision copy on machine 3)"
+            ),
+            "{s}"
+        );
         assert!(!s.contains("D (training"), "{s}");
         let same: BTreeMap<_, _> = runs.keys().map(|k| (k.clone(), "the float32 checkpoint".to_string())).collect();
         assert!(!generalisation("new-town-weather", &ours, &same, &BTreeMap::new()).contains("differ in more than"));

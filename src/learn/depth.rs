@@ -683,7 +683,8 @@ pub fn evaluate(model: &DepthModel, data: &[PathBuf], all: bool, progress: &mut 
         let scored = if all { train.into_iter().chain(val).collect() } else { val };
         if scored.is_empty() {
             return Err(format!(
-                "{}: no held-out episodes (the split holds out every 10th episode, from episode 9: collect more, or --all for data the model never trained on)",
+                "{}: no held-out episodes (the split holds out every 10th episode, from episode 9: collect more, or --all for data the model never \
+                    trained on)",
                 d.display()
             ));
         }

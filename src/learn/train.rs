@@ -445,7 +445,8 @@ impl Folder {
                     return Err(ck(
                         &p,
                         format!(
-                            "not the file of the checkpoint state.json records (iteration {}, fnv1a64 {want}; this one {got}): the folder was changed by hand; restore it or train into a new --out",
+                            "not the file of the checkpoint state.json records (iteration {}, fnv1a64 {want}; this one {got}): the folder was \
+                                changed by hand; restore it or train into a new --out",
                             st.iter
                         ),
                     ));

@@ -127,7 +127,8 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], cap
     let back = w.sun_dir.map(|d| -d / n * SUN_DISTANCE);
     let _ = writeln!(
         cams,
-        "      <light name=\"sun\" mode=\"track\" directional=\"true\" pos=\"{:.2} {:.2} {:.2}\" dir=\"{:.3} {:.3} {:.3}\" diffuse=\"{:.3} {:.3} {:.3}\" specular=\"{s:.2} {s:.2} {s:.2}\" castshadow=\"{}\"/>",
+        "      <light name=\"sun\" mode=\"track\" directional=\"true\" pos=\"{:.2} {:.2} {:.2}\" dir=\"{:.3} {:.3} {:.3}\" diffuse=\"{:.3} {:.3} \
+            {:.3}\" specular=\"{s:.2} {s:.2} {s:.2}\" castshadow=\"{}\"/>",
         back[0],
         back[1],
         back[2],
@@ -246,7 +247,8 @@ fn rain_mjcf(w: &Weather) -> (String, String) {
     mesh.write_asset(&mut asset, "rain_streaks");
     let _ = writeln!(asset, "    <material name=\"rain\" rgba=\"0.75 0.78 0.85 0.35\" specular=\"0.5\"/>");
     let body = format!(
-        "    <body name=\"rain\" mocap=\"true\">\n      <geom name=\"rain_streaks\" type=\"mesh\" mesh=\"rain_streaks\" material=\"rain\" contype=\"0\" conaffinity=\"0\" group=\"{WEATHER_GROUP}\"/>\n    </body>\n"
+        "    <body name=\"rain\" mocap=\"true\">\n      <geom name=\"rain_streaks\" type=\"mesh\" mesh=\"rain_streaks\" material=\"rain\" \
+            contype=\"0\" conaffinity=\"0\" group=\"{WEATHER_GROUP}\"/>\n    </body>\n"
     );
     (asset, body)
 }

@@ -136,7 +136,8 @@ pub const PRESETS: [Weather; 6] = [
 
 #[derive(Debug, thiserror::Error)]
 #[error(
-    "unknown weather id {0}: the presets are 1 clear noon, 3 clear after rain, 6 heavy rain noon, 8 clear sunset, 4 wet cloudy noon, 14 soft rainy sunset"
+    "unknown weather id {0}: the presets are 1 clear noon, 3 clear after rain, 6 heavy rain noon, 8 clear sunset, 4 wet cloudy noon, 14 soft rainy \
+        sunset"
 )]
 pub struct UnknownWeather(pub u32);
 
