@@ -38,6 +38,15 @@ if [ "${#missing[@]}" -gt 0 ]; then
     DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null
 fi
 
+# --- rustfmt and clippy (the test command checks formatting and lints) -------
+for c in rustfmt clippy; do
+    sub=$([ "$c" = rustfmt ] && echo fmt || echo clippy)
+    if ! cargo "$sub" --version >/dev/null 2>&1; then
+        log "adding the $c component"
+        rustup component add "$c" >&2 || { log "error: cargo $sub is missing and rustup could not add $c"; exit 1; }
+    fi
+done
+
 # --- MuJoCo C library from the PyPI wheel ----------------------------------
 MJ_LIB_DIR="$DEPS/mujoco/lib"
 MJ_SO="$MJ_LIB_DIR/libmujoco.so.$MUJOCO_VERSION"

@@ -55,16 +55,18 @@ pub fn bars(
     y_max: f64,
     size: (u32, u32),
 ) -> Result<RgbImage, ChartError> {
-    let with: Vec<(String, Colour, Vec<Option<(f64, f64)>>)> =
-        series.iter().map(|(n, c, v)| (n.clone(), *c, v.iter().map(|x| x.map(|x| (x, 0.0))).collect())).collect();
+    let with: Vec<ErrorSeries> = series.iter().map(|(n, c, v)| (n.clone(), *c, v.iter().map(|x| x.map(|x| (x, 0.0))).collect())).collect();
     bars_with_errors(title, groups, &with, y_label, y_max, size)
 }
+
+/// One series of `bars_with_errors`: its name, colour and per group (value, error).
+pub type ErrorSeries = (String, Colour, Vec<Option<(f64, f64)>>);
 
 /// `bars` with an error bar of +- the second value on each bar (none when it is 0).
 pub fn bars_with_errors(
     title: &str,
     groups: &[String],
-    series: &[(String, Colour, Vec<Option<(f64, f64)>>)],
+    series: &[ErrorSeries],
     y_label: &str,
     y_max: f64,
     (w, h): (u32, u32),

@@ -371,12 +371,12 @@ fn walls(root: &Path, dir: &Path, found: &mut Vec<Wall>) {
         let p = e.path();
         if p.is_dir() {
             walls(root, &p, found);
-        } else if p.file_name().is_some_and(|n| n == "stage.wall") {
-            if let Some(secs) = std::fs::read_to_string(&p).ok().and_then(|t| t.trim().parse().ok()) {
-                let folder = p.parent().unwrap().to_path_buf();
-                let rel = folder.strip_prefix(root).unwrap().to_string_lossy().to_string();
-                found.push(Wall { stage: if rel == "data" { "collect".into() } else { rel }, folder, secs });
-            }
+        } else if p.file_name().is_some_and(|n| n == "stage.wall")
+            && let Some(secs) = std::fs::read_to_string(&p).ok().and_then(|t| t.trim().parse().ok())
+        {
+            let folder = p.parent().unwrap().to_path_buf();
+            let rel = folder.strip_prefix(root).unwrap().to_string_lossy().to_string();
+            found.push(Wall { stage: if rel == "data" { "collect".into() } else { rel }, folder, secs });
         }
     }
 }
@@ -505,7 +505,7 @@ fn a_benchmark_stage_cut_off_with_its_machine_finishes_on_the_next_from_the_repo
     );
     // The running command's half line is left as it is, for it to finish.
     assert_eq!(std::fs::read_to_string(sd.join("episodes.jsonl")).unwrap(), torn);
-    assert!(std::fs::read_to_string(rd.join("README.md")).unwrap().contains(&format!("- `partial/<stage>/`")));
+    assert!(std::fs::read_to_string(rd.join("README.md")).unwrap().contains(&"- `partial/<stage>/`".to_string()));
     // How far it is, in whole episodes of the three it runs, in the status and the report.
     assert!(std::fs::read_to_string(rd.join("README.md")).unwrap().contains(&format!("| `{stage}` | started (1 of 3 episodes) |")));
     let st = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o, "--status"]));

@@ -248,8 +248,10 @@ impl ExperimentConfig {
             return Err(format!("report.models: '{m}' is not trained (train.models)"));
         }
         let suite = Suite::resolve(&self.suite).map_err(|e| format!("suite: {e}"))?;
-        let mut split: std::collections::BTreeMap<(&str, &str, bool, u32), (usize, &Option<Vec<String>>, Option<usize>, bool)> =
-            std::collections::BTreeMap::new();
+        // (model, condition, avoid_stopping, repeat) -> (block, tasks, episodes_limit,
+        // stage_per_task) of the first block that plans that run.
+        type Planned<'a> = (usize, &'a Option<Vec<String>>, Option<usize>, bool);
+        let mut split: std::collections::BTreeMap<(&str, &str, bool, u32), Planned> = std::collections::BTreeMap::new();
         for (i, b) in self.benchmark.iter().enumerate() {
             suite.condition(&b.condition).map_err(|e| format!("benchmark[{i}].condition: {e}"))?;
             RunConfig::new(&suite, &self.suite, &b.condition, b.tasks.as_deref(), 1, EXPERT, b.episodes_limit, None)
@@ -451,10 +453,10 @@ impl Plan {
         let mut depth_pending = depth_stage;
         for m in &cfg.train.models {
             let v = Variant::parse(m).map_err(ExperimentError::Config)?;
-            if v.estimated {
-                if let Some(d) = depth_pending.take() {
-                    stages.push(d);
-                }
+            if v.estimated
+                && let Some(d) = depth_pending.take()
+            {
+                stages.push(d);
             }
             let mut hashes = vec![];
             for run in 0..cfg.train.runs {
@@ -659,10 +661,12 @@ pub fn restore(cfg: &ExperimentConfig, plan: &Plan) -> Result<Vec<String>, Exper
         if !local(s) && archived(s) {
             bring(s, &[])?;
             done.push(s.name.clone());
-        } else if !local(s) && matches!(s.work, Work::Bench { .. }) && !s.dir.join("episodes.jsonl").exists() {
-            if let Some(n) = carry_partial(cfg, s)? {
-                carried.push(format!("{} ({n} finished episodes of a machine cut off mid-stage)", s.name));
-            }
+        } else if !local(s)
+            && matches!(s.work, Work::Bench { .. })
+            && !s.dir.join("episodes.jsonl").exists()
+            && let Some(n) = carry_partial(cfg, s)?
+        {
+            carried.push(format!("{} ({n} finished episodes of a machine cut off mid-stage)", s.name));
         }
     }
     for s in &plan.stages {
@@ -778,10 +782,10 @@ pub struct RunLimit {
 pub fn best_run(out: &Path, model: &str, runs: u32) -> (u32, Option<f64>) {
     let mut best = (0, None::<f64>);
     for r in 0..runs {
-        if let Some(b) = best_of(out, model, r) {
-            if best.1.is_none_or(|v| b.vp > v) {
-                best = (r, Some(b.vp));
-            }
+        if let Some(b) = best_of(out, model, r)
+            && best.1.is_none_or(|v| b.vp > v)
+        {
+            best = (r, Some(b.vp));
         }
     }
     best

@@ -94,10 +94,13 @@ impl Pooled {
 fn pooled(model: &str, condition: &str, restart: bool, only: Option<&[u32]>, plan: &Plan) -> Result<Option<Pooled>, ExperimentError> {
     let mut per_repeat: BTreeMap<u32, Vec<&super::Stage>> = BTreeMap::new();
     for s in &plan.stages {
-        if let Work::Bench { model: m, condition: c, repeat, avoid_stopping, .. } = &s.work {
-            if m == model && c == condition && *avoid_stopping == restart && only.is_none_or(|o| o.contains(repeat)) {
-                per_repeat.entry(*repeat).or_default().push(s);
-            }
+        if let Work::Bench { model: m, condition: c, repeat, avoid_stopping, .. } = &s.work
+            && m == model
+            && c == condition
+            && *avoid_stopping == restart
+            && only.is_none_or(|o| o.contains(repeat))
+        {
+            per_repeat.entry(*repeat).or_default().push(s);
         }
     }
     let mut recs: Vec<EpisodeRecord> = vec![];
@@ -602,7 +605,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         }
     }
 
-    let by_weather: Vec<(String, String, &BTreeMap<u32, (usize, usize)>)> = conditions
+    let by_weather: Vec<WeatherRow> = conditions
         .iter()
         .flat_map(|c| {
             models_of(c)
@@ -804,7 +807,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     let _ = writeln!(md, "## Plots\n");
     for c in &conditions {
         let ms = models_of(c);
-        let series: Vec<(String, Colour, Vec<Option<(f64, f64)>>)> = ms
+        let series: Vec<crate::chart::ErrorSeries> = ms
             .iter()
             .enumerate()
             .filter_map(|(i, m)| {
@@ -1015,7 +1018,10 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
 /// Success per weather (%, over the tasks and repeats done), a table per condition:
 /// a weather that one model fails in shows here and is averaged away in Table III. Rows:
 /// (condition, model name, episodes and successes per weather id).
-fn weather_table(rows: &[(String, String, &BTreeMap<u32, (usize, usize)>)]) -> String {
+/// A row of `weather_table`: model, condition, and per weather (successes, episodes).
+type WeatherRow<'a> = (String, String, &'a BTreeMap<u32, (usize, usize)>);
+
+fn weather_table(rows: &[WeatherRow]) -> String {
     let mut s = String::new();
     if rows.is_empty() {
         return s;
@@ -1397,15 +1403,15 @@ fn curves(cfg: &ExperimentConfig, out: &Path, dir: &Path) -> Result<bool, Experi
         let smooth: Vec<(f64, f64)> =
             pts.chunks(20).map(|c| (c[c.len() - 1].0, c.iter().map(|p| p.1).sum::<f64>() / c.len() as f64)).collect();
         loss.push(chart::Series { name: paper_name(m), colour: colour(i), points: smooth, dots: false });
-        if let Ok(v) = crate::learn::train::validation_rows(&md) {
-            if !v.is_empty() {
-                vp.push(chart::Series {
-                    name: paper_name(m),
-                    colour: colour(i),
-                    points: v.iter().map(|r| (r.iter as f64, r.score.vp)).collect(),
-                    dots: false,
-                });
-            }
+        if let Ok(v) = crate::learn::train::validation_rows(&md)
+            && !v.is_empty()
+        {
+            vp.push(chart::Series {
+                name: paper_name(m),
+                colour: colour(i),
+                points: v.iter().map(|r| (r.iter as f64, r.score.vp)).collect(),
+                dots: false,
+            });
         }
     }
     if loss.is_empty() {

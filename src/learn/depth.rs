@@ -418,7 +418,7 @@ fn dme(path: &Path, msg: impl Into<String>) -> DepthModelError {
 }
 
 enum Backend {
-    Ours { _vs: nn::VarStore, net: DepthNet },
+    Ours { _vs: nn::VarStore, net: Box<DepthNet> },
     Script { module: tch::CModule, output: DepthOutput },
 }
 
@@ -449,7 +449,7 @@ impl DepthModel {
                 let net = DepthNet::new(&vs.root());
                 let bytes = load_depth_weights(&vs, &w).map_err(|m| dme(&w, m))?;
                 vs.freeze();
-                (Backend::Ours { _vs: vs, net }, vec![ModelFile::of(&spec_path, &text), ModelFile::of(&w, &bytes)])
+                (Backend::Ours { _vs: vs, net: Box::new(net) }, vec![ModelFile::of(&spec_path, &text), ModelFile::of(&w, &bytes)])
             }
             DepthSource::TorchScript(path) => {
                 let bytes = std::fs::read(path).map_err(|e| dme(path, format!("cannot read: {e}")))?;

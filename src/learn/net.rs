@@ -637,8 +637,8 @@ mod tests {
             // Above 10 m/s with no brake, no throttle, restart or not.
             (12.0, 9.0, [0.0, 0.5, 0.0], [0.0, 0.0, 0.0]),
         ];
-        let col =
-            |f: &dyn Fn(&(f32, f32, [f32; 3], [f32; 3])) -> f32| Tensor::from_slice(&rows.iter().map(f).collect::<Vec<f32>>()).view([5, 1]);
+        type Row = (f32, f32, [f32; 3], [f32; 3]);
+        let col = |f: &dyn Fn(&Row) -> f32| Tensor::from_slice(&rows.iter().map(f).collect::<Vec<f32>>()).view([5, 1]);
         let speed = col(&|r| r.0);
         let predicted = col(&|r| r.1 / SPEED_NORM as f32);
         let a = Tensor::from_slice(&rows.iter().flat_map(|r| r.2).collect::<Vec<f32>>()).view([5, 3]);

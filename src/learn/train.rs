@@ -880,7 +880,7 @@ pub fn validation_rows(out: &Path) -> Result<Vec<ValidationRow>, TrainError> {
     for (k, l) in lines.enumerate() {
         let f: Vec<&str> = l.split(',').collect();
         // iteration, then (rate, episodes) per set, then V_P.
-        if f.len() != header.len() || f.len() < 4 || f.len() % 2 != 0 {
+        if f.len() != header.len() || f.len() < 4 || !f.len().is_multiple_of(2) {
             return Err(bad(k + 2, "wrong number of fields"));
         }
         let num = |s: &str| s.parse::<f64>().map_err(|_| bad(k + 2, &format!("'{s}' is not a number")));
