@@ -14,6 +14,7 @@ pub mod experiment;
 pub mod learn;
 pub mod perf;
 pub mod plan;
+pub mod provenance;
 pub mod rng;
 pub mod sensors;
 pub mod sim;

@@ -733,7 +733,7 @@ enum TownCmd {
 
 fn main() {
     // Before anything can run a libtorch kernel.
-    mjdrive::perf::pin_kernels();
+    mjdrive::provenance::pin_kernels();
     if let Err(e) = run(Cli::parse()) {
         // One line: the chain of contexts, outermost first.
         let msg: Vec<String> = e.chain().map(|c| c.to_string()).collect();
@@ -823,7 +823,7 @@ fn run(cli: Cli) -> Result<()> {
                     rows.len(),
                     r.loss,
                     rows.iter().rev().find_map(|x| x.val_loss).map_or(String::new(), |v| format!(", validation loss {v:.4}")),
-                    mjdrive::perf::machine()
+                    mjdrive::provenance::machine()
                 ),
                 None => println!(
                     "{}: already trained to {} iterations (asked {}): nothing to do",
@@ -853,7 +853,7 @@ fn run(cli: Cli) -> Result<()> {
                     rows.len(),
                     r.loss,
                     rows.iter().rev().find_map(|x| x.val_abs_rel).map_or(String::new(), |v| format!(", validation abs-rel {v:.3}")),
-                    mjdrive::perf::machine()
+                    mjdrive::provenance::machine()
                 ),
                 None => println!(
                     "{}: already trained to {} iterations (asked {}): nothing to do",
@@ -1253,7 +1253,7 @@ fn experiment(config: &Path, out: &Path, stages: Option<usize>, only: Option<Str
         t0.elapsed().as_secs_f64() / 60.0,
         plan.stages.len(),
         cfg.report.dir.join("README.md").display(),
-        mjdrive::perf::machine()
+        mjdrive::provenance::machine()
     );
     Ok(())
 }
@@ -1322,7 +1322,7 @@ fn bench_run(
         run.records.len() - run.before,
         run.frames_now,
         run.frames_now as f64 / wall.max(1e-9),
-        mjdrive::perf::machine(),
+        mjdrive::provenance::machine(),
         out.display()
     );
     anyhow::ensure!(
@@ -1417,7 +1417,7 @@ fn expert_bar(
         "{}; {frames} frames in {wall:.1} s wall = {:.0} frames/s ({jobs} jobs) on {}",
         bar::summary(&town.name, noise, traffic, &eps),
         frames as f64 / wall,
-        mjdrive::perf::machine()
+        mjdrive::provenance::machine()
     );
     bar::verdict(&eps, noise).map_err(|e| anyhow::anyhow!(e))
 }
@@ -1470,7 +1470,7 @@ fn collect(
     println!(
         "recorded {:.1} kept frames/s ({driven} frames driven by this dataset's episodes) on {}",
         frames as f64 / wall.max(1e-9),
-        mjdrive::perf::machine()
+        mjdrive::provenance::machine()
     );
     Ok(())
 }

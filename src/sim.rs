@@ -40,7 +40,3 @@ pub fn compile_with_files(xml: &str, files: &[(&str, &[u8])], what: &str) -> Res
     MjModel::from_xml_vfs("main.xml", &vfs).map_err(|e| err(&e))
 }
 
-/// The libtorch this build links (its `build-version`, read by build.rs).
-pub fn libtorch_version() -> String {
-    env!("MJDRIVE_LIBTORCH_VERSION").to_string()
-}

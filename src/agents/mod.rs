@@ -50,24 +50,7 @@ impl Observation<'_> {
 #[error("{0}")]
 pub struct AgentError(pub String);
 
-/// A model file a driver loaded, for provenance.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct ModelFile {
-    pub path: String,
-    /// FNV-1a 64 of the file's bytes.
-    pub fnv1a64: String,
-    pub bytes: u64,
-}
-
-impl ModelFile {
-    pub fn of(path: &std::path::Path, bytes: &[u8]) -> ModelFile {
-        ModelFile {
-            path: crate::store::repo_relative(path),
-            fnv1a64: format!("{:016x}", crate::store::fnv_bytes(bytes)),
-            bytes: bytes.len() as u64,
-        }
-    }
-}
+pub use crate::provenance::ModelFile;
 
 pub trait Agent {
     /// A short name for logs and results ("expert", "torchscript:PATH").

@@ -5,6 +5,7 @@ pub mod bar;
 pub mod drive;
 pub mod plot;
 pub mod pool;
+pub mod record;
 pub mod report;
 pub mod runner;
 pub mod select;

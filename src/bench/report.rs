@@ -3,7 +3,7 @@
 //! Tables III and IV, `report.png`, comparisons between runs and with the paper, and
 //! the regression check against a golden file.
 
-use super::runner::{AgentInfo, EpisodeRecord, RunConfig, RunError};
+use super::record::{AgentInfo, EpisodeRecord, RunConfig, RunError, read_records};
 use super::suite::{Suite, Task};
 use crate::episode::metrics::{EventCounts, EventKind, km_per};
 use crate::store::write_atomic;
@@ -95,13 +95,13 @@ pub struct Provenance {
 impl Provenance {
     pub fn now(suite: &Suite, cfg: &RunConfig) -> Provenance {
         Provenance {
-            git_revision: env!("MJDRIVE_GIT_REV").to_string(),
+            git_revision: crate::provenance::GIT_REVISION.to_string(),
             suite_file: crate::store::repo_relative(&suite.source),
             suite_hash: cfg.suite_hash.clone(),
             seed_rule: "fnv1a(\"{version}/{town}/{task}/w{weather}/p{pair}/r{repeat}\")".into(),
             mujoco: crate::sim::MUJOCO_VERSION.into(),
-            libtorch: crate::sim::libtorch_version(),
-            machine: crate::perf::machine(),
+            libtorch: crate::provenance::libtorch_version(),
+            machine: crate::provenance::machine(),
             written_unix_s: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
         }
     }
@@ -285,7 +285,7 @@ pub fn verify(dir: &Path, suite: &Suite) -> Result<Vec<String>, RunError> {
     use crate::episode::parse_frames_csv;
     let rd = |p: &Path| std::fs::read_to_string(p).map_err(|e| RunError::Io { path: p.display().to_string(), msg: e.to_string() });
     let stored = load(dir)?;
-    let mut recs = super::runner::read_records(&dir.join("episodes.jsonl"))?;
+    let mut recs = read_records(&dir.join("episodes.jsonl"))?;
     recs.sort_by_key(|r| r.index);
     let mut out = Vec::new();
     let mut again = Vec::new();

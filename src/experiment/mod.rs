@@ -844,8 +844,8 @@ pub fn run(
                     key: s.key.clone(),
                     wall_s: wall,
                     finished_unix_s: now(),
-                    git_revision: env!("MJDRIVE_GIT_REV").into(),
-                    machine: crate::perf::machine(),
+                    git_revision: crate::provenance::GIT_REVISION.into(),
+                    machine: crate::provenance::machine(),
                 };
                 write_atomic(&s.dir.join("stage.json"), serde_json::to_string_pretty(&rec).unwrap_or_default().as_bytes())?;
                 let _ = std::fs::remove_file(s.dir.join("stage.wall"));
@@ -911,7 +911,7 @@ pub struct RunningBy {
 
 impl RunningBy {
     fn this() -> RunningBy {
-        RunningBy { git_revision: env!("MJDRIVE_GIT_REV").into(), machine: crate::perf::machine() }
+        RunningBy { git_revision: crate::provenance::GIT_REVISION.into(), machine: crate::provenance::machine() }
     }
 }
 

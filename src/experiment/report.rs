@@ -349,10 +349,10 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
             MuJoCo {}, libtorch {}, on {}.\n",
         crate::store::repo_relative(config_path),
         out.display(),
-        env!("MJDRIVE_GIT_REV"),
+        crate::provenance::GIT_REVISION,
         crate::sim::MUJOCO_VERSION,
-        crate::sim::libtorch_version(),
-        crate::perf::machine()
+        crate::provenance::libtorch_version(),
+        crate::provenance::machine()
     );
     let n_done = states.iter().filter(|s| matches!(s, State::Done(_))).count();
     let complete = n_done == plan.stages.len();

@@ -727,9 +727,9 @@ pub fn evaluate(model: &DepthModel, data: &[PathBuf], all: bool, progress: &mut 
         weathers: by_w.into_iter().map(|(w, s)| (format!("w{w}"), s.metrics())).collect(),
         towns: by_t.into_iter().map(|(t, s)| (t, s.metrics())).collect(),
         models: model.files().to_vec(),
-        git_revision: env!("MJDRIVE_GIT_REV").to_string(),
-        libtorch: crate::sim::libtorch_version(),
-        machine: crate::perf::machine(),
+        git_revision: crate::provenance::GIT_REVISION.to_string(),
+        libtorch: crate::provenance::libtorch_version(),
+        machine: crate::provenance::machine(),
     })
 }
 

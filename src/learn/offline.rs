@@ -332,9 +332,9 @@ pub fn evaluate(
         speed_response,
         unit_activity,
         models: model.files().to_vec(),
-        git_revision: env!("MJDRIVE_GIT_REV").to_string(),
-        libtorch: crate::sim::libtorch_version(),
-        machine: crate::perf::machine(),
+        git_revision: crate::provenance::GIT_REVISION.to_string(),
+        libtorch: crate::provenance::libtorch_version(),
+        machine: crate::provenance::machine(),
     })
 }
 

@@ -1,7 +1,6 @@
 //! Writing sensor images as PNG files: RGB, depth as 16-bit millimetres plus an 8-bit
 //! preview, and segmentation colour-coded with the class palette.
 
-use super::render::Images;
 use super::seg::PALETTE;
 use image::{GrayImage, ImageBuffer, Luma, RgbImage};
 use std::path::Path;
@@ -23,8 +22,9 @@ where
     img.save(path).map_err(|e| PngError { path: path.display().to_string(), msg: e.to_string() })
 }
 
-pub fn save_rgb(im: &Images, path: &Path) -> Result<(), PngError> {
-    let img = RgbImage::from_raw(im.width, im.height, im.rgb.clone()).expect("rgb buffer matches its size");
+/// RGB (row-major, 3 bytes a pixel) of a w x h image.
+pub fn save_rgb(rgb: &[u8], w: u32, h: u32, path: &Path) -> Result<(), PngError> {
+    let img = RgbImage::from_raw(w, h, rgb.to_vec()).expect("rgb buffer matches its size");
     save(&img, path)
 }
 

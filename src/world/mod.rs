@@ -612,12 +612,12 @@ impl World {
                 p
             };
             let full = self.render(r, i, View::Full { width: 800, height: 600 }, Want::ALL)?;
-            png::save_rgb(&full, &put(format!("{n}_rgb.png")))?;
+            png::save_rgb(&full.rgb, full.width, full.height, &put(format!("{n}_rgb.png")))?;
             png::save_depth_mm(&full.depth, 800, 600, &put(format!("{n}_depth_mm.png")))?;
             png::save_depth_preview(&full.depth, 800, 600, &put(format!("{n}_depth_preview.png")))?;
             png::save_seg(&full.seg, 800, 600, &put(format!("{n}_seg.png")))?;
             let net = self.render(r, i, View::Network, Want::ALL)?;
-            png::save_rgb(&net, &put(format!("{n}_net_rgb.png")))?;
+            png::save_rgb(&net.rgb, net.width, net.height, &put(format!("{n}_net_rgb.png")))?;
             png::save_depth_mm(&net.depth, net.width, net.height, &put(format!("{n}_net_depth_mm.png")))?;
             png::save_gray(
                 &depth::active_channel(&net.depth, net.width as usize, net.height as usize),

@@ -1,0 +1,281 @@
+//! The records of a run: what it covers (`RunConfig`, `run.json`), each finished
+//! episode (`EpisodeRecord`, one line of `episodes.jsonl`), what drove it (`AgentInfo`)
+//! and the errors of running one. Below both the runner, which writes them, and the
+//! report, which reads them.
+
+use super::suite::{Suite, SuiteError, Task};
+use crate::actors::TrafficCounts;
+use crate::agents::Agent;
+use crate::agents::spec::AgentOptions;
+use crate::episode::metrics::{EventCounts, km_driven};
+use crate::episode::{self, EpisodeResult};
+use crate::store::{fnv, read_jsonl};
+use std::path::{Path, PathBuf};
+
+/// The whole identity of an episode within a suite version.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+pub struct EpisodeId {
+    pub condition: String,
+    pub task: Task,
+    pub weather: u32,
+    pub pair: usize,
+    pub repeat: u32,
+}
+
+impl EpisodeId {
+    /// A file-name-safe key: `new-town-weather.navigation.w14.p03.r0`.
+    pub fn key(&self) -> String {
+        format!("{}.{}.w{}.p{:02}.r{}", self.condition, self.task.name(), self.weather, self.pair, self.repeat)
+    }
+}
+
+/// The seed of an episode: from the suite version, town, task, weather, pair and repeat
+/// only (not the condition's name: the same episode in two conditions is the same).
+pub fn episode_seed(version: &str, town: &str, id: &EpisodeId) -> u64 {
+    fnv(&format!("{version}/{town}/{}/w{}/p{}/r{}", id.task.name(), id.weather, id.pair, id.repeat))
+}
+
+/// What a run covers; stored as `run.json` and compared when a run resumes.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunConfig {
+    /// The suite as named on the command line (`corl2017` or a path).
+    pub suite: String,
+    pub suite_version: String,
+    /// Fingerprint of the suite file's text.
+    pub suite_hash: String,
+    pub conditions: Vec<String>,
+    pub tasks: Vec<Task>,
+    pub repeats: u32,
+    pub agent: String,
+    /// At most this many episodes per condition and task (pairs first, then weathers).
+    pub episodes_limit: Option<usize>,
+    /// Shard (index, count) of the plan, or None for the whole plan.
+    pub shard: Option<(usize, usize)>,
+    /// Only these of each condition's weathers (model selection drives one weather of a
+    /// condition); None: all of them. Absent from run.json when None.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weathers: Option<Vec<u32>>,
+    /// The sun weathers' shadows (`Weather::shadowed`); a run.json from before the
+    /// field had them on.
+    #[serde(default = "yes")]
+    pub shadows: bool,
+    /// The first repeat index: the run covers repeats `first_repeat..first_repeat +
+    /// repeats`, so further repeats of a condition can be run (and resumed) as folders
+    /// of their own (`bench experiment` does). Absent from run.json when 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub first_repeat: u32,
+    /// The FNV-1a 64 of each file the driver loads (`AgentInfo::models`), filled in by
+    /// `run_folder`: a `cil:DIR` name stays the same when its `best.ot` is replaced, so
+    /// without these a resumed run could mix two checkpoints. Absent when the driver
+    /// loads no file.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub model_hashes: Vec<String>,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn is_zero(x: &u32) -> bool {
+    *x == 0
+}
+
+impl RunConfig {
+    /// The run a command line asks for: `condition` (a name or `all`), tasks (default:
+    /// the suite's), repeats, the driver's name (an `AgentSpec`, or `python:NAME` for a
+    /// driver outside the registry), an episode limit and a shard ("I/N").
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        suite: &Suite,
+        suite_name: &str,
+        condition: &str,
+        tasks: Option<&[String]>,
+        repeats: u32,
+        agent: &str,
+        episodes_limit: Option<usize>,
+        shard: Option<&str>,
+    ) -> Result<RunConfig, RunError> {
+        let conditions: Vec<String> = if condition == "all" {
+            suite.conditions.iter().map(|c| c.name.clone()).collect()
+        } else {
+            vec![suite.condition(condition)?.name.clone()]
+        };
+        let tasks: Vec<Task> = match tasks {
+            Some(v) => v.iter().map(|t| Task::parse(t).ok_or(SuiteError::UnknownTask { name: t.clone() })).collect::<Result<_, _>>()?,
+            None => suite.tasks.clone(),
+        };
+        if repeats == 0 {
+            return Err(RunError::Invalid("--repeats must be at least 1".into()));
+        }
+        if episodes_limit == Some(0) {
+            return Err(RunError::Invalid("--episodes-limit must be at least 1".into()));
+        }
+        let shard = shard.map(parse_shard).transpose()?;
+        Ok(RunConfig {
+            suite: suite_name.to_string(),
+            suite_version: suite.version.clone(),
+            suite_hash: suite.fingerprint(),
+            conditions,
+            tasks,
+            repeats,
+            agent: agent.to_string(),
+            episodes_limit,
+            shard,
+            weathers: None,
+            shadows: true,
+            first_repeat: 0,
+            model_hashes: vec![],
+        })
+    }
+
+    /// Restricts the run to `weathers`, each of which every condition of the run must have.
+    pub fn with_weathers(mut self, suite: &Suite, weathers: &[u32]) -> Result<RunConfig, RunError> {
+        if weathers.is_empty() {
+            return Err(RunError::Invalid("--weathers lists no weather".into()));
+        }
+        for c in &self.conditions {
+            let cond = suite.condition(c)?;
+            if let Some(w) = weathers.iter().find(|w| !cond.weathers.contains(w)) {
+                return Err(RunError::Invalid(format!("--weathers: condition '{c}' has no weather {w} (it has {:?})", cond.weathers)));
+            }
+        }
+        self.weathers = Some(weathers.to_vec());
+        Ok(self)
+    }
+
+    /// `runs/CONDITION-AGENT` (with `-shardI-N` for a shard).
+    pub fn default_out(&self, condition: &str) -> PathBuf {
+        let mut name = format!("{condition}-{}", self.agent.replace([':', '/'], "_"));
+        if let Some((i, n)) = self.shard {
+            name.push_str(&format!("-shard{i}-{n}"));
+        }
+        PathBuf::from("runs").join(name)
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("{0}")]
+    Invalid(String),
+    #[error(transparent)]
+    Suite(#[from] SuiteError),
+    #[error("{0}")]
+    Town(#[from] crate::town::TownError),
+    #[error("{0}")]
+    World(#[from] crate::world::WorldError),
+    #[error(transparent)]
+    Agent(#[from] crate::agents::spec::AgentSpecError),
+    #[error("agent '{agent}': {msg}")]
+    Rig { agent: String, msg: String },
+    #[error("{0}")]
+    Sensor(#[from] crate::sensors::render::SensorError),
+    #[error("{path}: {msg}")]
+    Io { path: String, msg: String },
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
+    #[error("{path} holds a different run ({what}); use another --out or the same options")]
+    Mismatch { path: String, what: String },
+    #[error("episode {key}: {msg}")]
+    Episode { key: String, msg: String },
+    #[error("--shard {0}: expected I/N with 0 <= I < N")]
+    BadShard(String),
+}
+
+pub(crate) fn io(path: &Path, e: impl std::fmt::Display) -> RunError {
+    RunError::Io { path: path.display().to_string(), msg: e.to_string() }
+}
+
+/// One line of `episodes.jsonl`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EpisodeRecord {
+    /// Position in the whole (unsharded) plan.
+    pub index: usize,
+    pub id: EpisodeId,
+    pub town: String,
+    pub seed: u64,
+    pub success: bool,
+    /// "success", "timeout" or "failed: reason".
+    pub ending: String,
+    pub route_length: f64,
+    pub time_budget: f64,
+    pub duration: f64,
+    pub frames: usize,
+    pub km: f64,
+    /// Share of the route covered when the episode ended, in [0, 1].
+    pub completion: f64,
+    pub events: EventCounts,
+    pub clamped_controls: u32,
+    pub replans: u32,
+    pub placed: TrafficCounts,
+}
+
+impl EpisodeRecord {
+    pub(crate) fn new(index: usize, id: EpisodeId, town: &str, seed: u64, r: &EpisodeResult) -> EpisodeRecord {
+        let ending = match &r.ending {
+            episode::Ending::Success => "success".to_string(),
+            episode::Ending::Timeout => "timeout".to_string(),
+            episode::Ending::Failed { reason } => format!("failed: {reason}"),
+            episode::Ending::Stopped { reason } => format!("stopped: {reason}"),
+        };
+        let remaining = r.log.last().map_or(r.route_length, |f| f.remaining);
+        let completion = if r.success() { 1.0 } else { (1.0 - remaining / r.route_length.max(1e-9)).clamp(0.0, 1.0) };
+        EpisodeRecord {
+            index,
+            id,
+            town: town.to_string(),
+            seed,
+            success: r.success(),
+            ending,
+            route_length: r.route_length,
+            time_budget: r.time_budget,
+            duration: r.duration,
+            frames: r.frames,
+            km: km_driven(&r.log),
+            completion,
+            events: EventCounts::of(&r.log),
+            clamped_controls: r.clamped_controls,
+            replans: r.replans,
+            placed: r.placed,
+        }
+    }
+}
+
+/// What drove a run, for its provenance: the driver, whether it was privileged, the
+/// model files it loaded (hashed), and where learned drivers ran.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AgentInfo {
+    pub name: String,
+    pub privileged: bool,
+    pub rig: crate::sensors::rig::Rig,
+    pub models: Vec<crate::agents::ModelFile>,
+    pub device: crate::agents::spec::Device,
+    pub torch_threads: usize,
+}
+
+impl AgentInfo {
+    pub fn of(agent: &dyn Agent, opts: &AgentOptions) -> AgentInfo {
+        AgentInfo {
+            name: agent.name(),
+            privileged: agent.privileged(),
+            rig: agent.rig(),
+            models: agent.models(),
+            device: opts.device,
+            torch_threads: opts.torch_threads,
+        }
+    }
+}
+
+/// The episode records of a run's `episodes.jsonl`.
+pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>, RunError> {
+    Ok(read_jsonl(path)?)
+}
+
+pub fn parse_shard(s: &str) -> Result<(usize, usize), RunError> {
+    let bad = || RunError::BadShard(s.to_string());
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+    if n == 0 || i >= n {
+        return Err(bad());
+    }
+    Ok((i, n))
+}
