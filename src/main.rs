@@ -787,7 +787,7 @@ fn run(cli: Cli) -> Result<()> {
                 Some(d) => Some(mjdrive::learn::depth::DepthModel::load(&d.parse().map_err(|e| anyhow::anyhow!("--depth-model: {e}"))?)?),
                 None => None,
             };
-            let mut cfg = train::TrainConfig::load(&config)?;
+            let mut cfg = mjdrive::bench::select::load_train_config(&config)?;
             note_held_out(&data);
             let device = run.apply(&mut cfg.iters, &mut cfg.batch, &mut cfg.seed)?;
             let bar = progress_bar(cfg.iters, "{bar:40} {pos}/{len} iterations, {msg}, ETA {eta}");
@@ -1434,7 +1434,7 @@ fn collect(
     traffic: TrafficCounts,
     shadows: bool,
 ) -> Result<()> {
-    use mjdrive::dataset::collect::{CollectConfig, collect};
+    use mjdrive::collect::{CollectConfig, collect};
     anyhow::ensure!(hours.is_finite() && hours > 0.0, "--hours must be > 0, got {hours}");
     anyhow::ensure!(!weathers.is_empty(), "--weathers is empty");
     anyhow::ensure!(jobs > 0, "--jobs must be at least 1");

@@ -75,7 +75,7 @@ pub enum PerfError {
     #[error(transparent)]
     Train(#[from] crate::learn::train::TrainError),
     #[error(transparent)]
-    Collect(#[from] crate::dataset::collect::CollectError),
+    Collect(#[from] crate::collect::CollectError),
     #[error(transparent)]
     Data(#[from] crate::dataset::DatasetError),
 }
@@ -84,7 +84,6 @@ pub enum PerfError {
 fn control(i: usize) -> Control {
     Control { steer: 0.05 * ((i as f32) * 0.2).sin(), throttle: 0.4, brake: 0.0 }
 }
-
 
 /// Options of the learning figures.
 pub struct LearnPerf<'a> {
@@ -202,7 +201,7 @@ pub fn learning(lp: &LearnPerf) -> Result<Learning, PerfError> {
         Some(d) => (d.to_path_buf(), crate::store::repo_relative(d)),
         None => {
             // Town 1, seed 209: a 117 m route, 134 frames of three cameras (402 rows).
-            let cfg = crate::dataset::collect::CollectConfig {
+            let cfg = crate::collect::CollectConfig {
                 town: "town1".into(),
                 weathers: vec![1, 3, 6, 8],
                 hours: 0.003,
@@ -211,7 +210,7 @@ pub fn learning(lp: &LearnPerf) -> Result<Learning, PerfError> {
                 agent: "expert".into(),
                 shadows: true,
             };
-            crate::dataset::collect::collect(&cfg, &tmp, 1, &|_, _| {})?;
+            crate::collect::collect(&cfg, &tmp, 1, &|_, _| {})?;
             (tmp.clone(), "bench collect --town town1 --hours 0.003 --seed 209 (no traffic)".to_string())
         }
     };
@@ -227,7 +226,7 @@ pub fn learning(lp: &LearnPerf) -> Result<Learning, PerfError> {
         let net = Net::new(&vs.root(), &v);
         let x = Tensor::zeros([1, v.raw_channels(), 88, 200], (Kind::Uint8, tch::Device::Cpu));
         let (sp, cmd) = (Tensor::from_slice(&[5.0f32]).view([1, 1]), Tensor::from_slice(&[2i64]));
-        let ms = tch::no_grad(|| crate::learn::train::mean_ms(50, || drop(net.act(&v, &x, &sp, &cmd, false))));
+        let ms = tch::no_grad(|| crate::learn::fit::mean_ms(50, || drop(net.act(&v, &x, &sp, &cmd, false))));
         inference_ms.insert(name.clone(), ms);
     }
     let depth = crate::learn::depth::time_depth(&files, 32, 2, lp.train_iters.max(1) * 4)?;

@@ -39,4 +39,3 @@ pub fn compile_with_files(xml: &str, files: &[(&str, &[u8])], what: &str) -> Res
     }
     MjModel::from_xml_vfs("main.xml", &vfs).map_err(|e| err(&e))
 }
-

@@ -94,7 +94,7 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
     }
     assert!(!first.is_empty());
     for (ep, (frame, speed, gas, brake)) in &first {
-        assert_eq!(*frame as u64, mjdrive::dataset::collect::SETTLE_FRAMES, "episode {ep}");
+        assert_eq!(*frame as u64, mjdrive::collect::SETTLE_FRAMES, "episode {ep}");
         assert!(
             speed.abs() < 0.1 && dataset::pulls_away(*speed, *gas, *brake),
             "episode {ep}: first frame at {speed} m/s, throttle {gas}, brake {brake}"

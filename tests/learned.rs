@@ -1288,7 +1288,7 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     let args = golden_run(&model, &d.join("run"));
     // Whatever pins or opt-out the caller's environment has: the defaults.
     let clean = |c: &mut Command| {
-        for k in mjdrive::perf::KERNEL_PINS.iter().chain([&mjdrive::perf::NATIVE_KERNELS]) {
+        for k in mjdrive::provenance::KERNEL_PINS.iter().chain([&mjdrive::provenance::NATIVE_KERNELS]) {
             c.env_remove(k);
         }
     };
@@ -1300,7 +1300,7 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     assert!(!res.agent.privileged);
     assert_eq!(res.episodes_done, 4);
     let machine = &res.provenance.machine;
-    for (k, v) in mjdrive::perf::PINNED {
+    for (k, v) in mjdrive::provenance::PINNED {
         assert!(machine.contains(&format!("{k}={v}")), "the run is not pinned ({k}={v}): {machine}");
     }
     let gold = mjdrive::bench::report::load_file(&dir.join("pinned.json")).unwrap();
@@ -1313,7 +1313,7 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
         .map(String::from)
         .collect();
     assert!(!verified.is_empty());
-    let kind = mjdrive::perf::cpu_kind();
+    let kind = mjdrive::provenance::cpu_kind();
     let diff = mjdrive::bench::report::diff(&gold.results, &res.results);
     if diff.is_empty() {
         if !verified.contains(&kind) {
@@ -1340,9 +1340,9 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     // MJDRIVE_NATIVE_KERNELS=1 leaves the kernels to the CPU and the provenance says so.
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_bench"));
     clean(&mut cmd);
-    let native = cmd.args(golden_run(&model, &d.join("native"))).env(mjdrive::perf::NATIVE_KERNELS, "1").output().expect("run bench");
+    let native = cmd.args(golden_run(&model, &d.join("native"))).env(mjdrive::provenance::NATIVE_KERNELS, "1").output().expect("run bench");
     ok(&native);
     let machine = mjdrive::bench::report::load(&d.join("native")).unwrap().provenance.machine;
-    assert!(mjdrive::perf::KERNEL_PINS.iter().all(|k| !machine.contains(k)), "{machine}");
+    assert!(mjdrive::provenance::KERNEL_PINS.iter().all(|k| !machine.contains(k)), "{machine}");
     std::fs::remove_dir_all(&d).ok();
 }

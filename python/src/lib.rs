@@ -598,14 +598,14 @@ fn rust_step_fps(py: Python<'_>, town: &str, frames: usize, weather: u32) -> PyR
 /// The versions this build links.
 #[pyfunction]
 fn versions() -> (String, String) {
-    (mjdrive::sim::MUJOCO_VERSION.to_string(), mjdrive::sim::libtorch_version())
+    (mjdrive::sim::MUJOCO_VERSION.to_string(), mjdrive::provenance::libtorch_version())
 }
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // As `bench` does: learned drivers on the same kernels on every AVX2 CPU (a process
     // whose libtorch already ran, e.g. torch imported and used first, keeps its own).
-    mjdrive::perf::pin_kernels();
+    mjdrive::provenance::pin_kernels();
     m.add_class::<Env>()?;
     m.add_function(wrap_pyfunction!(run_benchmark, m)?)?;
     m.add_function(wrap_pyfunction!(rust_step_fps, m)?)?;

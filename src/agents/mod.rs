@@ -52,6 +52,41 @@ pub struct AgentError(pub String);
 
 pub use crate::provenance::ModelFile;
 
+/// Where and how learned drivers run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct AgentOptions {
+    pub device: Device,
+    /// Torch intra-op threads per worker (each worker also renders; 1 keeps them from
+    /// fighting over the cores).
+    pub torch_threads: usize,
+}
+
+impl Default for AgentOptions {
+    fn default() -> Self {
+        AgentOptions { device: Device::Cpu, torch_threads: 1 }
+    }
+}
+
+/// `--device`: cpu, cuda (the first GPU; needs a CUDA libtorch), or auto (cuda when
+/// available).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Device {
+    Cpu,
+    Cuda,
+    Auto,
+}
+
+impl Device {
+    pub fn tch(self) -> tch::Device {
+        match self {
+            Device::Cpu => tch::Device::Cpu,
+            Device::Cuda => tch::Device::Cuda(0),
+            Device::Auto => tch::Device::cuda_if_available(),
+        }
+    }
+}
+
 pub trait Agent {
     /// A short name for logs and results ("expert", "torchscript:PATH").
     fn name(&self) -> String;

@@ -18,27 +18,10 @@
 //! - The noise flag (the dataset's `noise` column) is on only while the noise grows.
 
 use super::{Agent, AgentError, Label, Observation};
+pub use crate::dataset::NoiseKind;
 use crate::rng::Rng;
 use crate::sensors::rig::Rig;
 use crate::world::Control;
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum NoiseKind {
-    None,
-    Lateral,
-    Longitudinal,
-}
-
-impl NoiseKind {
-    pub fn name(self) -> &'static str {
-        match self {
-            NoiseKind::None => "none",
-            NoiseKind::Lateral => "lateral",
-            NoiseKind::Longitudinal => "longitudinal",
-        }
-    }
-}
 
 /// The cap of both kinds (CARLA's 0.55).
 pub const CAP: f64 = 0.55;

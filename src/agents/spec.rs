@@ -3,6 +3,7 @@
 //! `collect`, and the options every learned driver takes.
 
 use super::Agent;
+pub use super::{AgentOptions, Device};
 use std::path::PathBuf;
 
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -33,41 +34,6 @@ pub enum AgentSpecError {
     NoPath(String),
     #[error("{0}")]
     Load(String),
-}
-
-/// Where and how learned drivers run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct AgentOptions {
-    pub device: Device,
-    /// Torch intra-op threads per worker (each worker also renders; 1 keeps them from
-    /// fighting over the cores).
-    pub torch_threads: usize,
-}
-
-impl Default for AgentOptions {
-    fn default() -> Self {
-        AgentOptions { device: Device::Cpu, torch_threads: 1 }
-    }
-}
-
-/// `--device`: cpu, cuda (the first GPU; needs a CUDA libtorch), or auto (cuda when
-/// available).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Device {
-    Cpu,
-    Cuda,
-    Auto,
-}
-
-impl Device {
-    pub fn tch(self) -> tch::Device {
-        match self {
-            Device::Cpu => tch::Device::Cpu,
-            Device::Cuda => tch::Device::Cuda(0),
-            Device::Auto => tch::Device::cuda_if_available(),
-        }
-    }
 }
 
 impl std::str::FromStr for AgentSpec {
@@ -123,7 +89,8 @@ impl AgentSpec {
                 Box::new(super::torchscript::TorchScriptAgent::load(p, opts).map_err(|e| AgentSpecError::Load(e.to_string()))?)
             }
             AgentSpec::Cil { dir, depth, avoid_stopping } => Box::new(
-                super::cil::CilAgent::load(dir, depth.as_ref(), *avoid_stopping, opts).map_err(|e| AgentSpecError::Load(e.to_string()))?,
+                super::cil::CilAgent::load(self.to_string(), dir, depth.as_ref(), *avoid_stopping, opts)
+                    .map_err(|e| AgentSpecError::Load(e.to_string()))?,
             ),
         })
     }

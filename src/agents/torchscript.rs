@@ -20,100 +20,22 @@
 //! The module is checked by a forward pass on zeros when it loads: a wrong signature is
 //! a one-line error naming the file, before any episode runs.
 
-use super::spec::AgentOptions;
+use super::AgentOptions;
 use super::{Agent, AgentError, ModelFile, Observation};
+pub use crate::learn::model::{cat_promoted, stacked_images};
+pub use crate::learn::script::TsConfig;
+pub(crate) use crate::learn::script::{module_config, torch_msg};
 use crate::sensors::camera::{NET_H, NET_W};
 use crate::sensors::rig::{CameraImages, ImageKinds, Rig};
 use crate::world::Control;
 use std::path::{Path, PathBuf};
 use tch::{CModule, Kind, Tensor};
 
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TsConfig {
-    /// Channels, in order: rgb, active_depth, depth, seg.
-    #[serde(default = "default_images")]
-    pub images: Vec<String>,
-    /// "uint8" or "float32".
-    #[serde(default = "default_dtype")]
-    pub dtype: String,
-}
-
-fn default_images() -> Vec<String> {
-    vec!["rgb".into()]
-}
-fn default_dtype() -> String {
-    "uint8".into()
-}
-
-impl Default for TsConfig {
-    fn default() -> Self {
-        TsConfig { images: default_images(), dtype: default_dtype() }
-    }
-}
-
-impl TsConfig {
-    pub fn channels(&self) -> i64 {
-        self.images.iter().map(|k| if k == "rgb" { 3 } else { 1 }).sum()
-    }
-
-    fn kinds(&self) -> Result<ImageKinds, String> {
-        if self.images.is_empty() {
-            return Err("images: lists no image".into());
-        }
-        let k = ImageKinds::parse(&self.images.join(",")).map_err(|e| format!("images: {e}"))?;
-        match self.dtype.as_str() {
-            "uint8" if k.depth => Err("dtype uint8 cannot carry depth in metres: use float32 or active_depth".into()),
-            "uint8" | "float32" => Ok(k),
-            d => Err(format!("dtype: '{d}' is not uint8 or float32")),
-        }
-    }
-}
-
 #[derive(Debug, thiserror::Error)]
 #[error("{path}: {msg}")]
 pub struct LoadError {
     pub path: String,
     pub msg: String,
-}
-
-/// A torch error in one line: its first line (the rest is a C++ backtrace), and, when
-/// the TorchScript interpreter reports an exception raised inside the module, the
-/// module's own message ("RuntimeError: ..."), which comes after the script's traceback.
-pub(crate) fn torch_msg(e: &tch::TchError) -> String {
-    one_line_torch(&e.to_string())
-}
-
-fn one_line_torch(text: &str) -> String {
-    let lines: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
-    let first = lines.first().copied().unwrap_or("unknown torch error");
-    let raised =
-        |l: &&&str| l.split_once(": ").is_some_and(|(k, _)| !k.contains(' ') && (k.ends_with("Error") || k.ends_with("Exception")));
-    match lines.iter().skip(1).rev().find(raised) {
-        Some(own) if text.contains("TorchScript interpreter") => format!("{first} {own}"),
-        _ => first.to_string(),
-    }
-}
-
-/// The JSON config of a TorchScript file: its sidecar (`model.pt` -> `model.json`), else
-/// what a method `mjdrive_config() -> str` returns, else `default`. Errors name the file
-/// at fault; `what` names the kind of config in them.
-pub(crate) fn module_config<T: serde::de::DeserializeOwned>(
-    path: &Path,
-    module: &CModule,
-    default: T,
-    what: &str,
-) -> Result<T, (PathBuf, String)> {
-    let sidecar = path.with_extension("json");
-    if sidecar.exists() {
-        let text = std::fs::read_to_string(&sidecar).map_err(|e| (sidecar.clone(), e.to_string()))?;
-        return serde_json::from_str(&text).map_err(|e| (sidecar.clone(), format!("not a {what}: {e}")));
-    }
-    match module.method_is::<tch::IValue>("mjdrive_config", &[]) {
-        Ok(tch::IValue::String(s)) => serde_json::from_str(&s).map_err(|e| (path.to_path_buf(), format!("mjdrive_config(): {e}"))),
-        Ok(_) => Err((path.to_path_buf(), "mjdrive_config() must return a JSON string".into())),
-        Err(_) => Ok(default),
-    }
 }
 
 pub struct TorchScriptAgent {
@@ -198,45 +120,6 @@ pub fn blank_camera() -> CameraImages {
         },
         active_depth: vec![0; px],
     }
-}
-
-/// One camera's images stacked as channels [1, C, 88, 200] in the order `names` lists
-/// them (rgb 3, active_depth 1, depth 1 in metres, seg 1 class id): uint8 as rendered,
-/// or float32 with rgb and active_depth divided by 255. Shared by every learned driver.
-pub fn stacked_images(cam: &CameraImages, names: &[String], float: bool) -> Result<Tensor, String> {
-    let (h, w) = (NET_H as i64, NET_W as i64);
-    let mut parts = Vec::new();
-    for k in names {
-        let t = match k.as_str() {
-            "rgb" if cam.images.rgb.len() == (h * w * 3) as usize => Tensor::from_slice(&cam.images.rgb).view([h, w, 3]).permute([2, 0, 1]),
-            "active_depth" if cam.active_depth.len() == (h * w) as usize => Tensor::from_slice(&cam.active_depth).view([1, h, w]),
-            "active_depth_fine" if cam.images.depth.len() == (h * w) as usize => {
-                Tensor::from_slice(&crate::sensors::depth::active_fine_channel(&cam.images.depth, w as usize, h as usize)).view([1, h, w])
-            }
-            "depth" if cam.images.depth.len() == (h * w) as usize => Tensor::from_slice(&cam.images.depth).view([1, h, w]),
-            "seg" if cam.images.seg.len() == (h * w) as usize => Tensor::from_slice(&cam.images.seg).view([1, h, w]),
-            k => return Err(format!("camera '{}' has no {k} image at 200x88", cam.camera)),
-        };
-        let t = if float {
-            match k.as_str() {
-                "rgb" | "active_depth" | "active_depth_fine" => t.to_kind(Kind::Float) / 255.0,
-                _ => t.to_kind(Kind::Float),
-            }
-        } else {
-            t
-        };
-        parts.push(t);
-    }
-    Ok(cat_promoted(&parts, 0).unsqueeze(0).contiguous())
-}
-
-/// `Tensor::cat` of images of which some may be float (the fine depth channel) and some
-/// uint8: all float then, on the same 0..255 scale.
-pub fn cat_promoted(parts: &[Tensor], dim: i64) -> Tensor {
-    if parts.iter().all(|t| t.kind() == parts[0].kind()) {
-        return Tensor::cat(parts, dim);
-    }
-    Tensor::cat(&parts.iter().map(|t| t.to_kind(Kind::Float)).collect::<Vec<_>>(), dim)
 }
 
 impl Agent for TorchScriptAgent {
@@ -365,16 +248,4 @@ pub fn example_module(net: ExampleNet, cfg: &TsConfig, seed: i64, path: &Path) -
     crate::store::write_atomic(&sidecar, serde_json::to_string_pretty(cfg).unwrap_or_default().as_bytes())
         .map_err(|e| err(e.to_string()))?;
     Ok(vs.variables().values().map(|t| t.numel()).sum())
-}
-
-#[cfg(test)]
-mod msg_tests {
-    #[test]
-    fn a_torchscript_modules_own_exception_message_is_kept_in_the_one_line_error() {
-        let text = "The following operation failed in the TorchScript interpreter.\nTraceback of TorchScript (most recent call last):\n  File \
-            \"x.py\", line 3, in forward\n    raise RuntimeError(\"weights missing\")\nRuntimeError: weights missing\n";
-        let m = super::one_line_torch(text);
-        assert_eq!(m, "The following operation failed in the TorchScript interpreter. RuntimeError: weights missing");
-        assert_eq!(super::one_line_torch("shape mismatch\n  frame #0: c10::Error"), "shape mismatch");
-    }
 }

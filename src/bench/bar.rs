@@ -76,7 +76,7 @@ pub fn run(
             let mut agent = Noisy::new(Expert::new(), Noiser::new(noise, spec.seed));
             let result =
                 episode::run(world, &mut agent, &spec, None, &crate::sensors::rig::Rig::none(), None).expect("random routes are routable");
-            let dropped = crate::dataset::collect::drop_reason(&result.log, &result.ending);
+            let dropped = crate::collect::drop_reason(&result.log, &result.ending);
             Ok(BarEpisode {
                 route,
                 km: km_driven(&result.log),

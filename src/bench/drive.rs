@@ -83,7 +83,12 @@ pub fn drive(req: &DriveRequest) -> Result<DriveOutcome, DriveError> {
     let mut save = |f: &FrameSample| -> std::ops::ControlFlow<String> {
         if let (Some(dir), Some(k), Some(c)) = (&req.record, req.frames_every, f.cameras.iter().find(|c| c.camera == "center"))
             && f.record.frame.is_multiple_of(k)
-            && let Err(e) = crate::sensors::png::save_rgb(&c.images.rgb, c.images.width, c.images.height, &dir.join(format!("frame_{:05}.png", f.record.frame)))
+            && let Err(e) = crate::sensors::png::save_rgb(
+                &c.images.rgb,
+                c.images.width,
+                c.images.height,
+                &dir.join(format!("frame_{:05}.png", f.record.frame)),
+            )
         {
             frame_err.get_or_insert(e.to_string());
         }

@@ -3,10 +3,10 @@
 
 use super::runner::{EpisodeRecord, RunConfig, RunError};
 use super::suite::Suite;
-use crate::draw::MapCanvas;
 use crate::episode::metrics::{EventKind, kind_events};
 use crate::episode::{FrameRecord, parse_frames_csv};
 use crate::town::Town;
+use crate::town::draw::MapCanvas;
 use crate::town::geom::v2;
 use image::{Rgb, RgbImage};
 use std::path::Path;

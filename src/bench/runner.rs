@@ -4,6 +4,8 @@
 //! stopped. Results never depend on the number of workers or on interruptions: every
 //! episode is a pure function of its id, and reports sort episodes by their plan index.
 
+use super::record::io;
+pub use super::record::{AgentInfo, EpisodeId, EpisodeRecord, RunConfig, RunError, episode_seed, read_records};
 use super::suite::{Suite, pair_route};
 use crate::actors::TrafficCounts;
 use crate::agents::Agent;
@@ -17,8 +19,6 @@ use crate::world::{Weather, World};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-pub use super::record::{AgentInfo, EpisodeId, EpisodeRecord, RunConfig, RunError, episode_seed, read_records};
-use super::record::io;
 
 /// Combines shard folders of one run into `out`, identical to a single run. Returns the
 /// merged records and the episode keys still missing (a partial merge).
@@ -106,7 +106,6 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<(Vec<EpisodeRecord>, Vec<
     Ok((all, missing))
 }
 
-
 /// The episodes of a run, in plan order: condition, task, then pair, weather, repeat.
 pub fn plan(suite: &Suite, cfg: &RunConfig) -> Result<Vec<(usize, EpisodeId)>, RunError> {
     let mut out = Vec::new();
@@ -141,7 +140,6 @@ pub fn make_agent(spec: &AgentSpec, opts: &AgentOptions) -> Result<Box<dyn Agent
     a.rig().mounts().map_err(|e| RunError::Rig { agent: spec.to_string(), msg: e.to_string() })?;
     Ok(a)
 }
-
 
 /// In a run folder, the keys (one a line) of finished episodes whose frame logs stayed
 /// behind on purpose (records carried from a machine that was cut off): a resume keeps

@@ -19,8 +19,23 @@ use super::suite::Suite;
 use crate::agents::Agent;
 use crate::agents::cil::{CilAgent, Trained};
 use crate::agents::spec::AgentOptions;
-use crate::learn::train::{DrivingScore, DrivingValidation};
+use crate::learn::train::{DrivingScore, DrivingValidation, TrainConfig, TrainError};
 use std::path::Path;
+
+/// A training config file with its `[driving]` task checked against the benchmark's
+/// tasks as well (`TrainConfig::load` checks the rest): errors name the file and field.
+pub fn load_train_config(path: &Path) -> Result<TrainConfig, TrainError> {
+    crate::store::load_toml(path, |c: &TrainConfig| {
+        c.validate()?;
+        match &c.driving {
+            Some(d) if super::suite::Task::parse(&d.task).is_none() => {
+                Err(format!("driving.task: unknown task '{}' (straight, one-turn, navigation, navigation-dynamic)", d.task))
+            }
+            _ => Ok(()),
+        }
+    })
+    .map_err(TrainError::Config)
+}
 
 /// A validation set: its name, the suite condition (town and weathers) and the one
 /// weather driven, and its weight in V_P.

@@ -8,8 +8,6 @@
 //! A row is one camera image of one frame; each frame gives three rows (centre, left,
 //! right) whose steering labels carry the protocol's side-camera correction.
 
-pub mod collect;
-
 use hdf5_metno as hdf5;
 use std::path::{Path, PathBuf};
 
@@ -193,10 +191,10 @@ pub fn waits(speed: f32, throttle: f32, brake: f32) -> bool {
 }
 
 /// A brake label that reaches the car: above the released agent's
-/// `learn::net::BRAKE_DEADBAND`, below which its post-processing zeroes the brake. In f32,
+/// `BRAKE_DEADBAND`, below which its post-processing zeroes the brake. In f32,
 /// as the agent's tensor comparison casts the scalar to the tensor's dtype.
 pub fn brakes(brake: f32) -> bool {
-    brake > crate::learn::net::BRAKE_DEADBAND as f32
+    brake > BRAKE_DEADBAND as f32
 }
 
 /// Upper edges (m/s) of the speed bands of `Stats::frames_per_speed`; the last band is
@@ -327,7 +325,7 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
         // Read without the resume repair: stats never rewrite a dataset.
         let text = std::fs::read_to_string(&index).map_err(|e| fe(&index, e))?;
         for (i, l) in text.lines().enumerate() {
-            let Ok(e) = serde_json::from_str::<collect::EpisodeEntry>(l) else {
+            let Ok(e) = serde_json::from_str::<EpisodeEntry>(l) else {
                 s.bad_files.push(format!("{}: line {} is not an episode record", index.display(), i + 1));
                 continue;
             };
@@ -400,7 +398,7 @@ pub fn contact_sheet(dir: &Path, index: usize, count: usize) -> Result<image::Rg
     let (tw, th) = (W as u32, H as u32);
     let strip = 16u32;
     let bounds = Aabb { min: v2(0.0, 0.0), max: v2((3 * tw + 20) as f64, (rows.len() as u32 * (th + strip)) as f64) };
-    let mut cv = crate::draw::MapCanvas::new(bounds, 1.0, Rgb([255, 255, 255]));
+    let mut cv = crate::town::draw::MapCanvas::new(bounds, 1.0, Rgb([255, 255, 255]));
     let px = H * W;
     let palette = crate::sensors::seg::PALETTE;
     for (k, (c, r)) in rows.iter().enumerate() {
@@ -478,6 +476,56 @@ pub fn training_split(dir: &Path) -> Result<(Vec<PathBuf>, Vec<PathBuf>), Datase
     }
     Ok((train, val))
 }
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NoiseKind {
+    None,
+    Lateral,
+    Longitudinal,
+}
+
+impl NoiseKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            NoiseKind::None => "none",
+            NoiseKind::Lateral => "lateral",
+            NoiseKind::Longitudinal => "longitudinal",
+        }
+    }
+}
+
+/// One line of `episodes.jsonl`: what an episode was and what it kept.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EpisodeEntry {
+    pub episode: u64,
+    pub town: String,
+    pub weather: u32,
+    pub route_seed: u64,
+    pub start: [f64; 3],
+    pub goal: [f64; 3],
+    pub seed: u64,
+    pub noise: NoiseKind,
+    /// "kept", or why the episode was dropped.
+    pub status: String,
+    pub frames: usize,
+    /// Frames driven and rendered, kept or not.
+    pub driven: usize,
+    pub files: Vec<String>,
+}
+
+/// The town a dataset was collected in: the `town` of its `collect.json` (written by
+/// `bench collect`, `collect::CollectConfig`).
+pub fn collected_town(dir: &Path) -> Result<String, DatasetError> {
+    let manifest = dir.join("collect.json");
+    let text = std::fs::read_to_string(&manifest).map_err(|e| fe(&manifest, format!("{e} (not a bench collect folder?)")))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| fe(&manifest, e))?;
+    v.get("town").and_then(|t| t.as_str()).map(String::from).ok_or_else(|| fe(&manifest, "no town"))
+}
+
+/// The released CIL agent zeroes a brake below this at test time (`learn::net::postprocess`), so a
+/// smaller brake never reaches the car.
+pub const BRAKE_DEADBAND: f64 = 0.1;
 
 #[cfg(test)]
 mod tests {

@@ -396,7 +396,8 @@ impl Plan {
             let key = serde_json::json!({ "config": d, "data": data_hash });
             Stage { name: "depth".into(), rel: "depth".into(), dir: out.join("depth"), work: Work::Depth, hash: hash_of(&key), key }
         });
-        let base = TrainConfig::load(&cfg.train.config).map_err(|e| ExperimentError::Config(format!("train.config: {e}")))?;
+        let base = crate::bench::select::load_train_config(&cfg.train.config)
+            .map_err(|e| ExperimentError::Config(format!("train.config: {e}")))?;
         let mut train_cfgs = vec![];
         let mut trained: std::collections::BTreeMap<String, Vec<String>> = Default::default();
         // One stage per repeat, or per repeat and task (`stage_per_task`). A whole stage's
@@ -516,8 +517,8 @@ impl Plan {
     }
 }
 
-fn collect_config(cfg: &ExperimentConfig, town_source: &str) -> crate::dataset::collect::CollectConfig {
-    crate::dataset::collect::CollectConfig {
+fn collect_config(cfg: &ExperimentConfig, town_source: &str) -> crate::collect::CollectConfig {
+    crate::collect::CollectConfig {
         town: town_source.to_string(),
         weathers: cfg.data.weathers.clone(),
         hours: cfg.data.hours,
@@ -957,10 +958,9 @@ fn run_stage(cfg: &ExperimentConfig, out: &Path, plan: &Plan, s: &Stage, obs: &d
         Work::Collect => {
             let town = crate::town::Town::resolve(&cfg.data.town).map_err(|x| e(&x))?;
             let cc = collect_config(cfg, &town.source);
-            let entries = crate::dataset::collect::collect(&cc, &s.dir, cfg.data.jobs, &|done, total| {
-                obs.progress(done as u64, total as u64, "frames kept")
-            })
-            .map_err(|x| e(&x))?;
+            let entries =
+                crate::collect::collect(&cc, &s.dir, cfg.data.jobs, &|done, total| obs.progress(done as u64, total as u64, "frames kept"))
+                    .map_err(|x| e(&x))?;
             let st = crate::dataset::stats(&s.dir).map_err(|x| e(&x))?;
             write_atomic(&s.dir.join("stats.json"), serde_json::to_string_pretty(&st).unwrap_or_default().as_bytes())?;
             obs.line(&format!("collect: {} episodes, {} frames = {:.3} h", entries.len(), st.frames, st.frames as f64 / 36_000.0));

@@ -21,9 +21,9 @@
 //! `FILE.json` (or a method `mjdrive_config() -> str`) says `{"output": "active_depth"}`.
 
 use super::data::{Loader, Needs};
-use super::train::{Adam, Folder, Prefetch, TrainError, check_schedule, halved, load_checked, load_config, mean_ms, timed_steps};
-use crate::agents::ModelFile;
+use super::fit::{Adam, Folder, Prefetch, TrainError, check_schedule, halved, load_checked, load_config, mean_ms, timed_steps};
 use crate::dataset::{DatasetError, H, W};
+use crate::provenance::ModelFile;
 use crate::sensors::depth::MAX_M;
 use crate::store::write_atomic;
 use std::path::{Path, PathBuf};
@@ -454,15 +454,11 @@ impl DepthModel {
             DepthSource::TorchScript(path) => {
                 let bytes = std::fs::read(path).map_err(|e| dme(path, format!("cannot read: {e}")))?;
                 let mut module = tch::CModule::load_data_on_device(&mut bytes.as_slice(), tch::Device::Cpu)
-                    .map_err(|e| dme(path, format!("not a TorchScript module: {}", crate::agents::torchscript::torch_msg(&e))))?;
+                    .map_err(|e| dme(path, format!("not a TorchScript module: {}", super::script::torch_msg(&e))))?;
                 module.set_eval();
-                let cfg: DepthTsConfig = crate::agents::torchscript::module_config(
-                    path,
-                    &module,
-                    DepthTsConfig { output: DepthOutput::Metres },
-                    "depth model config",
-                )
-                .map_err(|(p, m)| dme(&p, m))?;
+                let cfg: DepthTsConfig =
+                    super::script::module_config(path, &module, DepthTsConfig { output: DepthOutput::Metres }, "depth model config")
+                        .map_err(|(p, m)| dme(&p, m))?;
                 (Backend::Script { module, output: cfg.output }, vec![ModelFile::of(path, &bytes)])
             }
         };
@@ -484,7 +480,7 @@ impl DepthModel {
         let out = tch::no_grad(|| match &self.backend {
             Backend::Ours { net, .. } => Ok(metres_of(net, rgb)),
             Backend::Script { module, output } => {
-                let y = module.forward_ts(&[rgb.shallow_clone()]).map_err(|e| crate::agents::torchscript::torch_msg(&e))?;
+                let y = module.forward_ts(&[rgb.shallow_clone()]).map_err(|e| super::script::torch_msg(&e))?;
                 let size = y.size();
                 let want = [n, 1, H as i64, W as i64];
                 if size != want {
@@ -528,9 +524,9 @@ impl DepthModel {
         let ins = [Tensor::zeros([1, 3, H as i64, W as i64], (Kind::Uint8, tch::Device::Cpu))];
         let mut f = |inp: &[Tensor]| vec![metres_of(net, &inp[0])];
         let m = tch::no_grad(|| tch::CModule::create_by_tracing("MjdriveDepth", "forward", &ins, &mut f))
-            .map_err(|e| dme(out, crate::agents::torchscript::torch_msg(&e)))?;
+            .map_err(|e| dme(out, super::script::torch_msg(&e)))?;
         let tmp = out.with_extension("pt.partial");
-        m.save(&tmp).map_err(|e| dme(out, crate::agents::torchscript::torch_msg(&e)))?;
+        m.save(&tmp).map_err(|e| dme(out, super::script::torch_msg(&e)))?;
         std::fs::rename(&tmp, out).map_err(|e| dme(out, e.to_string()))?;
         write_atomic(
             &out.with_extension("json"),
@@ -676,7 +672,7 @@ pub fn evaluate(model: &DepthModel, data: &[PathBuf], all: bool, progress: &mut 
     use std::collections::BTreeMap;
     let mut files: Vec<(String, PathBuf)> = vec![];
     for d in data {
-        let source = crate::dataset::collect::CollectConfig::of_dataset(d).map_err(|e| e.to_string())?.town;
+        let source = crate::dataset::collected_town(d).map_err(|e| e.to_string())?;
         // The town's short name (the file stem), as everywhere else.
         let town = Path::new(&source).file_stem().and_then(|s| s.to_str()).unwrap_or(&source).to_string();
         let (train, val) = crate::dataset::split(d).map_err(|e| e.to_string())?;

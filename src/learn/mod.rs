@@ -7,8 +7,11 @@
 
 pub mod data;
 pub mod depth;
+pub mod fit;
+pub mod model;
 pub mod net;
 pub mod offline;
+pub mod script;
 pub mod train;
 
 /// What trained a model folder, told from its `model.json`: a CIL driver (`bench

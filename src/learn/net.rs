@@ -492,9 +492,7 @@ pub fn to_input(tower: &[Input], n: i64, rgb: Option<&Tensor>, depth: Option<&Te
     Ok(Tensor::cat(&parts, 1))
 }
 
-/// The released CIL agent zeroes a brake below this at test time (`postprocess`), so a
-/// smaller brake never reaches the car.
-pub const BRAKE_DEADBAND: f64 = 0.1;
+pub use crate::dataset::BRAKE_DEADBAND;
 
 /// The released CIL agent's test-time post-processing (protocol section 8), as tensor
 /// operations so a traced TorchScript export carries it: controls clamped to their

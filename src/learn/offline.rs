@@ -9,10 +9,10 @@
 //! "On offline evaluation of vision-based driving models", 2018): a diagnosis, not a
 //! score of the benchmark.
 
-use crate::agents::ModelFile;
-use crate::agents::cil::Trained;
+use super::model::Trained;
 use crate::dataset::{self, Chunk, H, W, col};
 use crate::learn::net::{LayerUnits, branch_of};
+use crate::provenance::ModelFile;
 use std::path::{Path, PathBuf};
 use tch::Tensor;
 

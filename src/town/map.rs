@@ -1,11 +1,11 @@
 //! The bird-view map picture (`bench town map`): lanes, markings, sidewalks, buildings,
 //! vegetation, traffic lights and junction ids, rasterised from the exact geometry.
 //! North is up. Later stages draw trajectories and events on the same canvas
-//! (`crate::draw::MapCanvas`).
+//! (`town::draw::MapCanvas`).
 
 use super::Town;
+use super::draw::MapCanvas;
 use super::network::{MarkingKind, PieceKind};
-use crate::draw::MapCanvas;
 use image::Rgb;
 
 fn c8(c: [f64; 3]) -> Rgb<u8> {

@@ -4,6 +4,7 @@
 //! `Town::load` is the one way in: it parses, validates and builds, and every failure
 //! names the file and the field at fault.
 
+pub mod draw;
 pub mod geom;
 pub mod map;
 pub mod mjcf;

@@ -1,8 +1,8 @@
 //! Drawing on a metric canvas: filled convex polygons, discs, polylines and a small
-//! bitmap font, in map coordinates (metres, y up). A leaf: the town map, the run report,
-//! trajectories and contact sheets all draw through it; nothing here knows about towns.
+//! bitmap font, in map coordinates (metres, y up), on the town's geometry types: the town
+//! map, the run report, trajectories and contact sheets all draw through it.
 
-use crate::town::geom::{Aabb, ConvexPoly, V2};
+use super::geom::{Aabb, ConvexPoly, V2};
 use image::{Rgb, RgbImage};
 
 pub struct MapCanvas {

@@ -9,9 +9,10 @@
 //! recorded in `episodes.jsonl`. A killed collection resumes: kept episodes are skipped,
 //! temporary files removed, an episode whose record is missing is driven again.
 
-use super::{Chunk, DatasetError, H, ROWS_PER_FILE, TARGETS, W, col, side_correction};
 use crate::actors::TrafficCounts;
 use crate::agents::noise::{NoiseKind, Noiser, Noisy};
+pub use crate::dataset::EpisodeEntry;
+use crate::dataset::{Chunk, DatasetError, H, ROWS_PER_FILE, TARGETS, W, col, side_correction};
 use crate::episode::metrics::EventCounts;
 use crate::episode::{self, EpisodeSpec, FrameSample};
 use crate::rng::Rng;
@@ -155,25 +156,6 @@ impl CollectConfig {
 
 fn expert_name() -> String {
     "expert".into()
-}
-
-/// One line of `episodes.jsonl`: what an episode was and what it kept.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct EpisodeEntry {
-    pub episode: u64,
-    pub town: String,
-    pub weather: u32,
-    pub route_seed: u64,
-    pub start: [f64; 3],
-    pub goal: [f64; 3],
-    pub seed: u64,
-    pub noise: NoiseKind,
-    /// "kept", or why the episode was dropped.
-    pub status: String,
-    pub frames: usize,
-    /// Frames driven and rendered, kept or not.
-    pub driven: usize,
-    pub files: Vec<String>,
 }
 
 #[derive(Debug, thiserror::Error)]
