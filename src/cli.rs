@@ -1,8 +1,7 @@
 //! The command line's flags, documented once, where they are defined: `bench --help`
 //! shows them. `main.rs` holds what each command does with them.
 
-use crate::agent_spec;
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use mjdrive::actors::TrafficCounts;
 use mjdrive::agents::noise::NoiseKind;
@@ -728,4 +727,9 @@ pub(crate) enum TownCmd {
         #[arg(short, long)]
         out: PathBuf,
     },
+}
+
+/// An `--agent`-like flag's value as a driver spec; errors name the flag.
+pub(crate) fn agent_spec(flag: &str, s: &str) -> Result<AgentSpec> {
+    s.parse::<AgentSpec>().with_context(|| format!("--{flag}"))
 }

@@ -25,10 +25,6 @@ fn main() {
     }
 }
 
-fn agent_spec(flag: &str, s: &str) -> Result<AgentSpec> {
-    s.parse::<AgentSpec>().with_context(|| format!("--{flag}"))
-}
-
 fn progress_bar(len: u64, template: &str) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(len);
     bar.set_style(indicatif::ProgressStyle::with_template(template).expect("a valid template"));

@@ -3,6 +3,7 @@
 //! from its own seeded RNG; the world then moves their (kinematic) bodies smoothly over
 //! the physics substeps.
 
+pub mod body;
 pub mod lights;
 pub mod vehicles;
 pub mod walkers;
@@ -12,6 +13,7 @@ use crate::town::Town;
 use crate::town::geom::Pose2;
 use crate::town::geom::{V2, v2};
 use crate::town::network::{LaneKind, Network};
+pub use body::Body2;
 pub use lights::{LightState, Lights};
 use std::fmt::Write;
 pub use vehicles::Npc;
@@ -27,39 +29,6 @@ pub struct TrafficCounts {
 
 impl TrafficCounts {
     pub const NONE: TrafficCounts = TrafficCounts { vehicles: 0, pedestrians: 0 };
-}
-
-/// A moving thing seen from above: a box (cars) or a disc (walkers) with a speed along
-/// its heading.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct Body2 {
-    pub pos: V2,
-    pub yaw: f64,
-    pub speed: f64,
-    pub half_len: f64,
-    pub half_wid: f64,
-}
-
-impl Body2 {
-    pub fn car(pos: V2, yaw: f64, speed: f64) -> Body2 {
-        Body2 { pos, yaw, speed, half_len: vehicles::NPC_HALF_LEN, half_wid: vehicles::NPC_HALF_WID }
-    }
-    pub fn walker(pos: V2, yaw: f64, speed: f64) -> Body2 {
-        let r = walkers::WALKER_RADIUS;
-        Body2 { pos, yaw, speed, half_len: r, half_wid: r }
-    }
-    pub fn dir(&self) -> V2 {
-        V2::from_angle(self.yaw)
-    }
-    pub fn velocity(&self) -> V2 {
-        self.dir() * self.speed
-    }
-    /// Is `q` inside the body grown by `mx` along and `my` across it?
-    pub fn covers(&self, q: V2, mx: f64, my: f64) -> bool {
-        let d = q - self.pos;
-        let f = self.dir();
-        d.dot(f).abs() <= self.half_len + mx && d.cross(f).abs() <= self.half_wid + my
-    }
 }
 
 pub struct Actors {

@@ -13,15 +13,13 @@
 //! is kept until it has left the junction. The ego car takes part through what anyone
 //! could observe of it, whichever driver it has (`World::ego_occupancy`).
 
-use super::Body2;
+use super::body::Body2;
 use super::lights::{LightState, Lights};
 use crate::rng::Rng;
 use crate::town::geom::{V2, point_at, seg_point_dist, seg_seg_dist};
 use crate::town::network::{LaneKind, Network, NodeKind, Turn};
 
-/// Half length and half width of an NPC car (m).
-pub const NPC_HALF_LEN: f64 = 2.2;
-pub const NPC_HALF_WID: f64 = 0.9;
+pub use super::body::{NPC_HALF_LEN, NPC_HALF_WID};
 /// Two connectors of one junction conflict when their centrelines come this close (m).
 const CONFLICT_GAP: f64 = 3.2;
 /// Cruise and turning speeds (m/s): about 30 km/h and 16 km/h.

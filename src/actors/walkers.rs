@@ -8,7 +8,7 @@
 //! long enough also get a crossing in the middle. Walkers wait at the kerb until no car
 //! is near, then cross without stopping; cars must stop for them.
 
-use super::Body2;
+use super::body::Body2;
 use crate::rng::Rng;
 use crate::town::geom::{V2, offset_polyline, point_at, polyline_length, project, v2};
 use crate::town::network::{LaneKind, MIDBLOCK_MIN, Network, NodeKind, Turn};
@@ -20,7 +20,7 @@ const CROSS_CHANCE: f64 = 0.35;
 const MAX_WAIT: f64 = 30.0;
 /// Lateral wander within the sidewalk (m either side of its centreline).
 pub const WANDER: f64 = 0.8;
-pub const WALKER_RADIUS: f64 = 0.3;
+pub use super::body::WALKER_RADIUS;
 
 #[derive(Debug, Clone)]
 pub struct WalkEdge {

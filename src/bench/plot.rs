@@ -1,7 +1,7 @@
 //! `report.png`: success per task and condition as bars, and under it each town of the
 //! run with every episode's trajectory and the places its infraction events happened.
 
-use super::runner::{EpisodeRecord, RunConfig, RunError};
+use super::record::{EpisodeRecord, RunConfig, RunError};
 use super::suite::Suite;
 use crate::episode::metrics::{EventKind, kind_events};
 use crate::episode::{FrameRecord, parse_frames_csv};
@@ -11,21 +11,20 @@ use crate::town::geom::v2;
 use image::{Rgb, RgbImage};
 use std::path::Path;
 
+/// A cell of the run's results: (condition, task, successes, episodes).
+pub type Cell<'a> = (&'a str, super::suite::Task, usize, usize);
+
 /// Success rate (%) per task (groups) and condition (bars).
-fn bars(cfg: &RunConfig, recs: &[EpisodeRecord], width: u32) -> Result<RgbImage, RunError> {
+fn bars(cfg: &RunConfig, results: &[Cell], width: u32) -> Result<RgbImage, RunError> {
     let groups: Vec<String> = cfg.tasks.iter().map(|t| t.name().to_string()).collect();
-    let results = super::report::results(cfg, recs);
     let series: Vec<(String, crate::chart::Colour, Vec<Option<f64>>)> = cfg
         .conditions
         .iter()
         .enumerate()
         .map(|(ci, c)| {
             // Successes over all the episodes of the cell (a cell without any: no bar).
-            let rates = cfg
-                .tasks
-                .iter()
-                .map(|t| results.iter().find(|r| &r.condition == c && r.task == *t).map(|r| 100.0 * r.successes as f64 / r.episodes as f64))
-                .collect();
+            let rates =
+                cfg.tasks.iter().map(|t| results.iter().find(|r| r.0 == c && r.1 == *t).map(|r| 100.0 * r.2 as f64 / r.3 as f64)).collect();
             (c.clone(), crate::chart::PALETTE[ci % crate::chart::PALETTE.len()], rates)
         })
         .collect();
@@ -68,7 +67,8 @@ pub fn draw_episode(cv: &mut MapCanvas, log: &[FrameRecord], colour: Rgb<u8>, wi
 }
 
 /// Writes `report.png` in the run folder from the records and their frame logs.
-pub fn write_report_png(dir: &Path, suite: &Suite, cfg: &RunConfig, recs: &[EpisodeRecord]) -> Result<(), RunError> {
+/// `results`: the run's cells, as `report::results` gives them.
+pub fn write_report_png(dir: &Path, suite: &Suite, cfg: &RunConfig, recs: &[EpisodeRecord], results: &[Cell]) -> Result<(), RunError> {
     let mut maps: Vec<RgbImage> = Vec::new();
     let mut towns: Vec<String> = Vec::new();
     for c in &cfg.conditions {
@@ -93,7 +93,7 @@ pub fn write_report_png(dir: &Path, suite: &Suite, cfg: &RunConfig, recs: &[Epis
     }
     let maps_w: u32 = maps.iter().map(|m| m.width()).sum::<u32>() + 10 * maps.len() as u32;
     let width = maps_w.max(900);
-    let chart = bars(cfg, recs, width)?;
+    let chart = bars(cfg, results, width)?;
     let maps_h = maps.iter().map(|m| m.height()).max().unwrap_or(0);
     let mut img = RgbImage::from_pixel(width, chart.height() + maps_h + 10, Rgb([250, 250, 250]));
     image::imageops::overlay(&mut img, &chart, 0, 0);

@@ -326,7 +326,8 @@ pub fn finish(
 ) -> Result<Results, RunError> {
     let res = make_results(suite, cfg, planned, recs, agent);
     write_reports(dir, &res)?;
-    super::plot::write_report_png(dir, suite, cfg, recs)?;
+    let cells: Vec<super::plot::Cell> = res.results.iter().map(|r| (r.condition.as_str(), r.task, r.successes, r.episodes)).collect();
+    super::plot::write_report_png(dir, suite, cfg, recs, &cells)?;
     Ok(res)
 }
 

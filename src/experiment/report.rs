@@ -5,7 +5,7 @@
 //! plots. It is rewritten from the experiment folder after every command, so it always
 //! shows what exists, and marks what has not been run yet.
 
-use super::{EXPERT, ExperimentConfig, ExperimentError, Plan, State, Work, best_run, kind, state};
+use super::plan::{EXPERT, ExperimentConfig, ExperimentError, Plan, Stage, State, Work, best_run, kind, stage_err, state};
 use crate::bench::report::{TaskResult, task_result};
 use crate::bench::runner::{EpisodeRecord, read_records};
 use crate::bench::suite::{Suite, Task};
@@ -92,7 +92,7 @@ impl Pooled {
 /// `stage_per_task`, one per task), so an all-task mean never stands on some tasks.
 /// `only`: just these repeats (an ablation's, to set beside it the same episodes).
 fn pooled(model: &str, condition: &str, restart: bool, only: Option<&[u32]>, plan: &Plan) -> Result<Option<Pooled>, ExperimentError> {
-    let mut per_repeat: BTreeMap<u32, Vec<&super::Stage>> = BTreeMap::new();
+    let mut per_repeat: BTreeMap<u32, Vec<&Stage>> = BTreeMap::new();
     for s in &plan.stages {
         if let Work::Bench { model: m, condition: c, repeat, avoid_stopping, .. } = &s.work
             && m == model
@@ -114,7 +114,7 @@ fn pooled(model: &str, condition: &str, restart: bool, only: Option<&[u32]>, pla
             continue;
         }
         for s in stages {
-            recs.extend(read_records(&s.dir.join("episodes.jsonl")).map_err(|e| super::stage_err(&s.name, e))?);
+            recs.extend(read_records(&s.dir.join("episodes.jsonl")).map_err(|e| stage_err(&s.name, e))?);
         }
         repeats.push(repeat);
     }
@@ -315,9 +315,9 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         match &st {
             State::Done(r) => {
                 let _ = writeln!(stages_csv, "{},done,{},{:.0},{},\"{}\"", s.name, s.hash, r.wall_s, r.git_revision, r.machine);
-                remove_partial(&super::partial_dir(cfg, s))?;
+                remove_partial(&super::plan::partial_dir(cfg, s))?;
                 copy_into(&s.dir.join("stage.json"), &dir.join(rel).join("stage.json"))?;
-                for f in super::archived_files(&s.work) {
+                for f in super::plan::archived_files(&s.work) {
                     if s.dir.join(f).exists() {
                         copy_into(&s.dir.join(f), &dir.join(rel).join(f))?;
                     }
@@ -337,7 +337,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
     }
     write_atomic(&dir.join("stages.csv"), stages_csv.as_bytes())?;
     let done = |name: &str| plan.stages.iter().zip(&states).any(|(s, st)| s.name == name && matches!(st, State::Done(_)));
-    let walls: Vec<(&super::Stage, f64)> =
+    let walls: Vec<(&Stage, f64)> =
         plan.stages.iter().zip(&states).filter_map(|(s, st)| if let State::Done(r) = st { Some((s, r.wall_s)) } else { None }).collect();
     let spent_h: f64 = walls.iter().map(|w| w.1).sum::<f64>() / 3600.0;
 
@@ -452,7 +452,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
                 machine_number(machines.as_slice(), &r.machine).map_or(String::new(), |n| n.to_string()),
             ),
             State::Started => (
-                match super::bench_progress(cfg, s)? {
+                match super::plan::bench_progress(cfg, s)? {
                     Some((done, total)) => format!("started ({done} of {total} episodes)"),
                     None => "started".into(),
                 },
@@ -480,7 +480,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         .iter()
         .zip(&states)
         .filter(|(_, st)| !matches!(st, State::Done(_)))
-        .map(|(s, st)| (&s.work, if matches!(st, State::Started) { super::spent(s) } else { 0.0 }))
+        .map(|(s, st)| (&s.work, if matches!(st, State::Started) { super::plan::spent(s) } else { 0.0 }))
         .collect();
     let done_walls: Vec<(&Work, f64)> = walls.iter().map(|(s, w)| (&s.work, *w)).collect();
     let (left_h, unpriced) = price_left(&left, &done_walls, suite.tasks.len());
@@ -513,7 +513,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         let pn = paper_name(m);
         let mut ours = vec![];
         for r in 0..runs {
-            ours.push(match (super::best_of(out, m, r), done(&format!("train/{m}/run{r}"))) {
+            ours.push(match (super::plan::best_of(out, m, r), done(&format!("train/{m}/run{r}"))) {
                 (Some(b), true) => format!("{:.1} (iter {})", b.vp, b.iteration),
                 (Some(b), false) => format!("{:.1} (iter {}, training)", b.vp, b.iteration),
                 (None, _) => "–".into(),
@@ -1132,7 +1132,7 @@ fn drives(plan: &Plan, states: &[State], dir: &Path, machines: &[String]) -> Res
         });
         let drove_half = match half {
             Some(half) => crate::bench::report::load(&s.dir)
-                .map_err(|e| super::stage_err(&s.name, e))?
+                .map_err(|e| stage_err(&s.name, e))?
                 .agent
                 .models
                 .iter()
@@ -1204,36 +1204,36 @@ fn drive_words(drives: &[Drive], model: &str, condition: &str, restart: bool, on
     }
 }
 
-/// Archives what a started benchmark stage has finished (`super::partial_dir`), with the
+/// Archives what a started benchmark stage has finished (`super::plan::partial_dir`), with the
 /// revision and machine that ran each part. Reads the episodes as whole lines: the stage
 /// may be running in another process, appending to them.
-fn archive_partial(cfg: &ExperimentConfig, s: &super::Stage) -> Result<(), ExperimentError> {
+fn archive_partial(cfg: &ExperimentConfig, s: &Stage) -> Result<(), ExperimentError> {
     let ep = s.dir.join("episodes.jsonl");
-    let lines = super::whole_lines(&ep)?;
-    let a = super::partial_dir(cfg, s);
+    let lines = super::plan::whole_lines(&ep)?;
+    let a = super::plan::partial_dir(cfg, s);
     if lines.is_empty() || !s.dir.join("run.json").exists() {
         return Ok(());
     }
     for (i, l) in lines.lines().enumerate() {
-        serde_json::from_str::<EpisodeRecord>(l).map_err(|e| super::stage_err(&s.name, format!("{} line {}: {e}", ep.display(), i + 1)))?;
+        serde_json::from_str::<EpisodeRecord>(l).map_err(|e| stage_err(&s.name, format!("{} line {}: {e}", ep.display(), i + 1)))?;
     }
     let n = lines.lines().count();
-    let mut parts = match std::fs::read_to_string(s.dir.join(super::CARRIED)) {
+    let mut parts = match std::fs::read_to_string(s.dir.join(super::plan::CARRIED)) {
         Ok(t) => {
-            serde_json::from_str::<super::Carried>(&t)
-                .map_err(|e| super::stage_err(&s.name, format!("{}: {e}", s.dir.join(super::CARRIED).display())))?
+            serde_json::from_str::<super::plan::Carried>(&t)
+                .map_err(|e| stage_err(&s.name, format!("{}: {e}", s.dir.join(super::plan::CARRIED).display())))?
                 .parts
         }
         Err(_) => vec![],
     };
     let before: usize = parts.iter().map(|p| p.episodes).sum();
     if n > before {
-        parts.push(super::CarriedPart { episodes: n - before, by: super::running_by(s) });
+        parts.push(super::plan::CarriedPart { episodes: n - before, by: super::plan::running_by(s) });
     }
-    let c = super::Carried { stage: s.name.clone(), hash: s.hash.clone(), wall_s: super::spent(s), parts };
+    let c = super::plan::Carried { stage: s.name.clone(), hash: s.hash.clone(), wall_s: super::plan::spent(s), parts };
     copy_into(&s.dir.join("run.json"), &a.join("run.json"))?;
     write_atomic(&a.join("episodes.jsonl"), lines.as_bytes())?;
-    write_atomic(&a.join(super::CARRIED), serde_json::to_string_pretty(&c).unwrap_or_default().as_bytes())?;
+    write_atomic(&a.join(super::plan::CARRIED), serde_json::to_string_pretty(&c).unwrap_or_default().as_bytes())?;
     Ok(())
 }
 
@@ -1266,13 +1266,13 @@ struct CarriedStage {
 fn carried_stages(plan: &Plan) -> Result<Vec<CarriedStage>, ExperimentError> {
     let mut v = vec![];
     for s in &plan.stages {
-        let p = s.dir.join(super::CARRIED);
+        let p = s.dir.join(super::plan::CARRIED);
         let State::Done(finished) = state(s)? else { continue };
         if !p.exists() {
             continue;
         }
         let t = std::fs::read_to_string(&p).map_err(|e| ExperimentError::Config(format!("{}: {e}", p.display())))?;
-        let c: super::Carried = serde_json::from_str(&t).map_err(|e| super::stage_err(&s.name, format!("{}: {e}", p.display())))?;
+        let c: super::plan::Carried = serde_json::from_str(&t).map_err(|e| stage_err(&s.name, format!("{}: {e}", p.display())))?;
         let parts: Vec<String> = c
             .parts
             .iter()
