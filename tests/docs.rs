@@ -53,7 +53,11 @@ fn command_lines(text: &str) -> Vec<String> {
 fn every_bench_command_line_in_the_readme_and_docs_names_real_commands_and_flags() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut pages = vec![root.join("README.md")];
-    let mut docs: Vec<_> = std::fs::read_dir(root.join("docs")).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "md")).collect();
+    let mut docs: Vec<_> = std::fs::read_dir(root.join("docs"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "md"))
+        .collect();
     docs.sort();
     assert!(docs.len() >= 10, "the reference pages are under docs/");
     pages.extend(docs);
@@ -66,7 +70,8 @@ fn every_bench_command_line_in_the_readme_and_docs_names_real_commands_and_flags
         let name = page.strip_prefix(root).unwrap().display().to_string();
         for line in command_lines(&text) {
             let words: Vec<&str> = line.split_whitespace().collect();
-            let Some(&cmd) = words.first() else { continue };
+            // `bench --help`, `bench <command> --help`: the help itself, not a command line.
+            let Some(&cmd) = words.first().filter(|w| !w.starts_with(['-', '<'])) else { continue };
             lines += 1;
             if !commands.iter().any(|c| c == cmd) {
                 bad.push(format!("{name}: `bench {line}`: no command '{cmd}'"));
