@@ -9,7 +9,7 @@ fn main() {
     let iters = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(6);
     let variants = args.get(2).map(|s| s.split(',').map(String::from).collect()).unwrap_or_default();
     match mjdrive::perf::learning(&mjdrive::perf::LearnPerf { data: data.as_deref(), train_iters: iters, variants }) {
-        Ok(l) => println!("{}\nmachine: {}", serde_json::to_string_pretty(&l).unwrap_or_default(), mjdrive::perf::machine()),
+        Ok(l) => println!("{}\nmachine: {}", serde_json::to_string_pretty(&l).unwrap_or_default(), mjdrive::provenance::machine()),
         Err(e) => {
             eprintln!("error: {e}");
             std::process::exit(1);

@@ -35,8 +35,46 @@ def resolve(path):
     return None
 
 def strip_comments(text):
-    text = re.sub(r"//[^\n]*", "", text)
-    return re.sub(r'"(\\.|[^"\\])*"', '""', text)
+    """The code without comments, string and char literals (a small Rust lexer: raw
+    strings, byte strings, escapes, char literals and lifetimes)."""
+    out, i, n = [], 0, len(text)
+    while i < n:
+        c = text[i]
+        if text.startswith("//", i):
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+        elif text.startswith("/*", i):
+            depth, i = 1, i + 2
+            while i < n and depth:
+                if text.startswith("/*", i):
+                    depth, i = depth + 1, i + 2
+                elif text.startswith("*/", i):
+                    depth, i = depth - 1, i + 2
+                else:
+                    i += 1
+        elif c == "r" and re.match(r'r#*"', text[i:]) and (i == 0 or not (text[i - 1].isalnum() or text[i - 1] == "_")):
+            hashes = re.match(r"r(#*)\"", text[i:]).group(1)
+            end = text.find('"' + hashes, i + 2 + len(hashes))
+            out.append('""')
+            i = n if end < 0 else end + 1 + len(hashes)
+        elif c == '"':
+            i += 1
+            while i < n and text[i] != '"':
+                i += 2 if text[i] == "\\" else 1
+            out.append('""')
+            i += 1
+        elif c == "'":
+            m = re.match(r"'(\\.[^']*|[^'\\])'", text[i:])
+            if m:
+                out.append("' '")
+                i += m.end()
+            else:  # a lifetime
+                out.append(c)
+                i += 1
+        else:
+            out.append(c)
+            i += 1
+    return "".join(out)
 
 edges = {m: set() for m in mods}
 for m, f in mods.items():
@@ -72,11 +110,20 @@ for m, f in mods.items():
                 paths.append(prefix + s)
         expand("", body)
     paths += re.findall(r"\b((?:crate|super|mjdrive)(?:::\w+)+)", text)
+    # Paths through a child module declared here (`mod report;` ... `report::write`).
+    children = re.findall(r"^\s*(?:pub(?:\([^)]*\))?\s+)?mod\s+(\w+)\s*;", open(f).read(), re.M)
+    for c in children:
+        if re.search(r"(?<![\w:])" + c + r"::", text):
+            paths.append(("self::" + c))
     own = list(m) if m != ("main",) else []
     for p in paths:
         parts = p.split(" as ")[0].split("::")
         if parts[0] in ("crate", "mjdrive"):
             target = parts[1:]
+        elif parts[0] == "self":
+            target = (own if m != ("main",) else ["main"]) + parts[1:]
+            if m == ("main",):
+                target = parts[1:]
         elif parts[0] == "super":
             base = own[:-1] if not f.endswith("mod.rs") else own[:-1]
             if f.endswith("mod.rs"):
