@@ -1,7 +1,7 @@
 //! What the report keeps: the files finished stages rest on, a started benchmark's finished episodes (restored after a cut-off), the kept models in half precision.
 
 use super::drives::short_rev;
-use super::tables::paper_name;
+use super::words::paper_name;
 use super::words::{count, prose_list};
 use crate::bench::runner::EpisodeRecord;
 use crate::experiment::plan::{ExperimentConfig, ExperimentError, Plan, Stage, State, best_run, stage_err, state};

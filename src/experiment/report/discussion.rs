@@ -1,7 +1,7 @@
 //! The discussion, derived from the numbers: the headline ranking, the loss from training to new conditions beside the paper's, what the CPU scale may hide.
 
 use super::stats::{Pooled, paired_se, paper_mean};
-use super::tables::paper_name;
+use super::words::paper_name;
 use super::words::{prose_list, unique};
 use crate::experiment::plan::EXPERT;
 use std::collections::BTreeMap;

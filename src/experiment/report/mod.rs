@@ -13,7 +13,7 @@ mod stats;
 mod tables;
 mod words;
 
-use super::plan::{EXPERT, ExperimentConfig, ExperimentError, Plan, Stage, State, Work, best_run, kind, state};
+use super::plan::{EXPERT, ExperimentConfig, ExperimentError, Plan, Stage, State, Work, kind, state};
 use crate::bench::suite::{Suite, Task};
 use crate::chart::{self};
 use crate::learn::net::{RESTART_BELOW, RESTART_PREDICTED, RESTART_TARGET, SPEED_NORM};
@@ -22,7 +22,7 @@ use archive::{ATTEMPTS, archive_partial, carried_stages, keep_models, remove_par
 use discussion::{discussion, generalisation};
 use drives::{drive_kinds, drive_words, drives, machine_number};
 use plots::{colour, curves};
-use stats::{Pooled, paired_se, paper_mean, pooled};
+use stats::{Pooled, paired_se, pooled};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -30,7 +30,8 @@ use tables::{WeatherRow, cell, km_cell, read_csv, weather_table};
 use words::{count, prose_list, unique};
 
 pub use archive::copy_into;
-pub use tables::{PAPER_BATCH, PAPER_HOURS, PAPER_ITERS, PAPER_LR, PAPER_REPEATS, PAPER_RUNS, PAPER_VP_EPISODES, paper_name};
+pub use tables::{PAPER_BATCH, PAPER_HOURS, PAPER_ITERS, PAPER_LR, PAPER_REPEATS, PAPER_RUNS, PAPER_VP_EPISODES};
+pub use words::paper_name;
 
 /// Writes the report of the experiment in `out` to `cfg.report.dir`.
 pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan) -> Result<(), ExperimentError> {
@@ -234,41 +235,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         );
     }
 
-    // Table II: V_P.
-    let _ = writeln!(md, "## Table II: validation V_P (%) per training run\n");
-    let _ = writeln!(
-        md,
-        "V_P = 0.25 V_w + 0.25 V_t + 0.50 V_wt at the selected checkpoint (`best.json`). The paper's five runs are from \
-            `configs/paper/validation_vp.csv`.\n"
-    );
-    let runs = cfg.train.runs;
-    let _ = writeln!(
-        md,
-        "| model | {} | selected | paper runs 1-5 | paper best |\n|---|{}---|---|---|",
-        (0..runs).map(|r| format!("ours run {r}")).collect::<Vec<_>>().join(" | "),
-        "---|".repeat(runs as usize)
-    );
-    for m in &cfg.train.models {
-        let pn = paper_name(m);
-        let mut ours = vec![];
-        for r in 0..runs {
-            ours.push(match (super::plan::best_of(out, m, r), done(&format!("train/{m}/run{r}"))) {
-                (Some(b), true) => format!("{:.1} (iter {})", b.vp, b.iteration),
-                (Some(b), false) => format!("{:.1} (iter {}, training)", b.vp, b.iteration),
-                (None, _) => "–".into(),
-            });
-        }
-        let (sel, _) = best_run(out, m, runs);
-        let pv: Vec<f64> = paper_vp.iter().filter_map(|r| r.get(&pn)?.parse().ok()).collect();
-        let _ = writeln!(
-            md,
-            "| {pn} | {} | run {sel} | {} | {} |",
-            ours.join(" | "),
-            if pv.is_empty() { "–".into() } else { pv.iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", ") },
-            pv.iter().cloned().fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v)))).map_or("–".into(), |v| format!("{v:.0}"))
-        );
-    }
-    let _ = writeln!(md);
+    tables::table_ii(&mut md, cfg, out, &paper_vp, &done);
 
     // Table III: success per condition and task.
     let conditions: Vec<String> = unique(cfg.benchmark.iter().map(|b| b.condition.clone()));
@@ -507,40 +474,7 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         }
     }
 
-    // Table V: estimated depth against active depth.
-    let _ = writeln!(md, "## Table V: estimated depth, success rate (%) over all four tasks\n");
-    let depth_eval: Option<serde_json::Value> =
-        plan.depth_dir().and_then(|d| std::fs::read_to_string(d.join("depth-eval.json")).ok()).and_then(|t| serde_json::from_str(&t).ok());
-    if let Some(e) = &depth_eval {
-        let _ = writeln!(
-            md,
-            "The depth estimator on the held-out Town 1 episodes: abs-rel {:.3}, RMSE {:.2} m, delta < 1.25 {:.3} (`depth/depth-eval.json`).\n",
-            e["overall"]["abs_rel"].as_f64().unwrap_or(f64::NAN),
-            e["overall"]["rmse"].as_f64().unwrap_or(f64::NAN),
-            e["overall"]["delta1"].as_f64().unwrap_or(f64::NAN)
-        );
-    }
-    let t5 = ["d", "est-d", "ef", "est-ef"];
-    let _ = writeln!(
-        md,
-        "| condition | {} |\n|---|{}",
-        t5.iter().map(|m| paper_name(m)).collect::<Vec<_>>().join(" | "),
-        "---|".repeat(t5.len())
-    );
-    for c in &conditions {
-        let cells: Vec<String> = t5
-            .iter()
-            .map(|m| {
-                let ours = pooled_all.get(&(m.to_string(), c.clone())).map_or("–".into(), |p| format!("{:.1}", p.overall().0));
-                match paper_mean(&paper, c, m) {
-                    Some(v) => format!("{ours} (paper {v:.1})"),
-                    None => ours,
-                }
-            })
-            .collect();
-        let _ = writeln!(md, "| {c} | {} |", cells.join(" | "));
-    }
-    let _ = writeln!(md);
+    tables::table_v(&mut md, plan, &conditions, &pooled_all, &paper);
 
     // Plots.
     let _ = writeln!(md, "## Plots\n");

@@ -1,6 +1,7 @@
 //! The report's plots: training curves of every model.
 
-use super::tables::{paper_name, read_csv};
+use super::tables::read_csv;
+use super::words::paper_name;
 use crate::chart::{self, Colour, PALETTE};
 use crate::experiment::plan::{ExperimentConfig, ExperimentError, best_run};
 use std::path::Path;

@@ -1,6 +1,6 @@
 //! Statistics of pooled benchmark runs: success per model and condition over the repeats done, and standard errors that take the pair, not the episode, as the unit.
 
-use super::tables::paper_name;
+use super::words::paper_name;
 use crate::bench::report::{TaskResult, task_result};
 use crate::bench::runner::{EpisodeRecord, read_records};
 use crate::bench::suite::Task;

@@ -1,4 +1,7 @@
-//! Small helpers for the report's prose: lists read as sentences, counts, distinct values.
+//! Small helpers for the report's prose: lists read as sentences, counts, distinct values,
+//! our variant names as the paper writes them.
+
+use crate::experiment::plan::EXPERT;
 
 /// `1 episode`, `2 episodes`.
 pub(crate) fn count(n: usize, noun: &str) -> String {
@@ -23,4 +26,21 @@ pub(crate) fn unique<T: PartialEq>(items: impl IntoIterator<Item = T>) -> Vec<T>
         }
     }
     v
+}
+
+/// Our variant name as the paper's tables write it.
+pub fn paper_name(model: &str) -> String {
+    match model {
+        "rgb" => "RGB".into(),
+        "d" => "D".into(),
+        "d-fine" => "D (unrounded depth)".into(),
+        "ss" => "SS".into(),
+        "ef" => "EF".into(),
+        "mf" => "MF".into(),
+        "lf" => "LF".into(),
+        "est-d" => "estD".into(),
+        "est-ef" => "estEF".into(),
+        EXPERT => "Expert".into(),
+        other => other.to_string(),
+    }
 }
