@@ -431,6 +431,27 @@ mod tests {
     }
 
     #[test]
+    fn a_per_model_learning_rate_changes_that_models_training_stages_only() {
+        let base = Plan::new(&paper_cpu(), Path::new("x")).unwrap();
+        let mut c = paper_cpu();
+        c.train.lr.insert("mf".into(), 2e-4);
+        c.validate().unwrap();
+        let p = Plan::new(&c, Path::new("x")).unwrap();
+        let lr = |p: &Plan, m: &str| p.train.iter().find(|t| t.0 == m).unwrap().2.lr;
+        assert_eq!((lr(&p, "mf"), lr(&p, "ef")), (2e-4, lr(&base, "ef")));
+        for (a, b) in base.stages.iter().zip(&p.stages) {
+            assert_eq!(a.name, b.name);
+            // The MF run's key changes, and with it the benchmarks that drive it.
+            assert_eq!(a.hash == b.hash, !a.name.contains("/mf/"), "{}", a.name);
+        }
+        c.train.lr.insert("zz".into(), 1e-3);
+        assert!(c.validate().unwrap_err().contains("train.lr: 'zz' is not trained"));
+        c.train.lr.remove("zz");
+        c.train.lr.insert("mf".into(), 0.0);
+        assert!(c.validate().unwrap_err().contains("train.lr.mf"));
+    }
+
+    #[test]
     fn a_stage_per_task_is_refused_for_the_headline_and_beside_a_whole_run_of_the_same_repeat() {
         let mut c = paper_cpu();
         c.benchmark[0].stage_per_task = true;

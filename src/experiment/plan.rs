@@ -115,6 +115,10 @@ pub struct TrainPlan {
     /// Torch threads while training (default: libtorch's, one per core).
     #[serde(default)]
     pub threads: Option<usize>,
+    /// Learning rates that replace the config's for some models (`lr = { mf = 2e-4 }`):
+    /// at the CPU experiment's 1e-3, MF's joint layer dies (`results/issue36-probes/mf-lf/`).
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub lr: std::collections::BTreeMap<String, f64>,
 }
 
 pub(crate) fn one_u32() -> u32 {
@@ -233,6 +237,14 @@ impl ExperimentConfig {
         }
         if let Some(m) = self.report.models.iter().find(|m| !self.train.models.contains(m)) {
             return Err(format!("report.models: '{m}' is not trained (train.models)"));
+        }
+        for (m, lr) in &self.train.lr {
+            if !self.train.models.contains(m) {
+                return Err(format!("train.lr: '{m}' is not trained (train.models)"));
+            }
+            if !(lr.is_finite() && *lr > 0.0) {
+                return Err(format!("train.lr.{m}: must be a positive number, got {lr}"));
+            }
         }
         let suite = Suite::resolve(&self.suite).map_err(|e| format!("suite: {e}"))?;
         // (model, condition, avoid_stopping, repeat) -> (block, tasks, episodes_limit,
@@ -450,6 +462,9 @@ impl Plan {
             for run in 0..cfg.train.runs {
                 let mut tc = base.clone();
                 tc.seed = base.seed + run as u64;
+                if let Some(&lr) = cfg.train.lr.get(m) {
+                    tc.lr = lr;
+                }
                 let mut key = serde_json::json!({ "variant": m, "config": tc, "data": data_hash });
                 if v.estimated {
                     key["depth"] = serde_json::json!(stages.iter().find(|s| s.work == Work::Depth).map(|s| s.hash.clone()));
