@@ -186,8 +186,7 @@ impl Loader {
                 expected: vec![H * W],
             });
         }
-        let raw: Vec<f32> = mm.iter().map(|&v| v as f32 / 1000.0).collect();
-        Ok(crate::sensors::depth::active_fine_channel(&raw, W, H))
+        Ok(crate::sensors::depth::active_fine_channel_mm(&mm, W, H))
     }
 
     fn read_row(&mut self, fi: u32, r: u32, name: &str, px: usize) -> Result<Vec<u8>, DatasetError> {

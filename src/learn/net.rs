@@ -290,6 +290,14 @@ pub struct LayerUnits {
     pub units: usize,
 }
 
+impl LayerUnits {
+    /// The live units of a ReLU output `h` [N, units] named `layer`.
+    fn of(layer: String, h: &Tensor) -> LayerUnits {
+        let live = h.gt(0.0).any_dim(0, false).sum(Kind::Int64).int64_value(&[]) as usize;
+        LayerUnits { layer, live, units: h.size()[1] as usize }
+    }
+}
+
 impl Cil {
     /// `LayerUnits` of the measurement path (FC 128, 128, each with ReLU) over `speeds`
     /// [N, 1] m/s, in evaluation mode (no dropout).
@@ -298,8 +306,7 @@ impl Cil {
         let mut out = vec![];
         for (k, l) in self.meas.iter().enumerate() {
             h = l.forward(&h).relu();
-            let live = h.gt(0.0).any_dim(0, false).sum(Kind::Int64).int64_value(&[]) as usize;
-            out.push(LayerUnits { layer: format!("{prefix}measurements.fc{k}"), live, units: h.size()[1] as usize });
+            out.push(LayerUnits::of(format!("{prefix}measurements.fc{k}"), &h));
         }
         out
     }
@@ -362,8 +369,7 @@ impl Net {
         let mut out = vec![];
         let _ = tch::no_grad(|| {
             self.forward_rec(images, speed, false, &mut |name, h| {
-                let live = h.gt(0.0).any_dim(0, false).sum(Kind::Int64).int64_value(&[]) as usize;
-                out.push(LayerUnits { layer: name.to_string(), live, units: h.size()[1] as usize });
+                out.push(LayerUnits::of(name.to_string(), h));
             })
         });
         out

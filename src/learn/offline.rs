@@ -189,16 +189,8 @@ fn gather_rows(c: &Chunk, rows: &[usize], fine: bool) -> (Tensor, Tensor, Tensor
     let gather = |v: &[u8], k: usize| -> Vec<u8> { rows.iter().flat_map(|&r| v[r * px * k..(r + 1) * px * k].iter().copied()).collect() };
     let rgb = Tensor::from_slice(&gather(&c.rgb, 3)).view([n, H as i64, W as i64, 3]);
     let depth = if fine {
-        let v: Vec<f32> = rows
-            .iter()
-            .flat_map(|&r| {
-                crate::sensors::depth::active_fine_channel(
-                    &c.depth_m[r * px..(r + 1) * px].iter().map(|&mm| mm as f32 / 1000.0).collect::<Vec<_>>(),
-                    W,
-                    H,
-                )
-            })
-            .collect();
+        let v: Vec<f32> =
+            rows.iter().flat_map(|&r| crate::sensors::depth::active_fine_channel_mm(&c.depth_m[r * px..(r + 1) * px], W, H)).collect();
         Tensor::from_slice(&v).view([n, H as i64, W as i64])
     } else {
         Tensor::from_slice(&gather(&c.depth, 1)).view([n, H as i64, W as i64])

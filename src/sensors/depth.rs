@@ -106,6 +106,12 @@ pub fn active_fine_channel(raw: &[f32], w: usize, h: usize) -> Vec<f32> {
     active_depth(raw, w, h).iter().map(|&v| (v / MAX_M).clamp(0.0, 1.0) * 255.0).collect()
 }
 
+/// `active_fine_channel` of a dataset's raw depth (`depth_m`, uint16 mm), as training and
+/// offline scoring read it.
+pub fn active_fine_channel_mm(mm: &[u16], w: usize, h: usize) -> Vec<f32> {
+    active_fine_channel(&mm.iter().map(|&v| v as f32 / 1000.0).collect::<Vec<_>>(), w, h)
+}
+
 /// The network channel: 0 m -> 0, 100 m -> 255, linear, clamped.
 pub fn to_channel(d: &[f32]) -> Vec<u8> {
     d.iter().map(|&v| ((v / MAX_M).clamp(0.0, 1.0) * 255.0).round() as u8).collect()
