@@ -358,3 +358,52 @@ impl PerfReport {
         s
     }
 }
+
+/// One variant's batched inference figures (`batched_inference`).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct BatchedInference {
+    /// Per batch size K: ms per sample of one forward pass of K samples.
+    pub ms_per_sample: std::collections::BTreeMap<i64, f64>,
+    /// Per batch size K: whether every sample's action has the same bits at batch K as
+    /// alone at batch 1.
+    pub same_bits_as_batch_1: std::collections::BTreeMap<i64, bool>,
+}
+
+/// The CIL networks' forward pass at batch sizes `ks` on `threads` torch threads, at
+/// initialisation (seeded), on seeded random images, speeds and commands.
+pub fn batched_inference(
+    variants: &[String],
+    ks: &[i64],
+    threads: i32,
+) -> Result<std::collections::BTreeMap<String, BatchedInference>, PerfError> {
+    use crate::learn::net::{Net, Variant};
+    use tch::{Kind, Tensor};
+    tch::set_num_threads(threads);
+    let mut out = std::collections::BTreeMap::new();
+    let kmax = ks.iter().copied().max().unwrap_or(1);
+    for name in variants {
+        let v = Variant::parse(name).map_err(|e| PerfError::Train(crate::learn::train::TrainError::Config(e)))?;
+        tch::manual_seed(7);
+        let vs = tch::nn::VarStore::new(tch::Device::Cpu);
+        let net = Net::new(&vs.root(), &v);
+        let x = Tensor::randint(256, [kmax, v.raw_channels(), 88, 200], (Kind::Int64, tch::Device::Cpu)).to_kind(Kind::Uint8);
+        let sp = Tensor::rand([kmax, 1], (Kind::Float, tch::Device::Cpu)) * 12.0;
+        let cmd = Tensor::randint_low(2, 6, [kmax], (Kind::Int64, tch::Device::Cpu));
+        let act = |k: i64, at: i64| net.act(&v, &x.narrow(0, at, k), &sp.narrow(0, at, k), &cmd.narrow(0, at, k), false);
+        let alone: Vec<Vec<f32>> =
+            tch::no_grad(|| (0..kmax).map(|i| Vec::<f32>::try_from(act(1, i).flatten(0, -1)).unwrap_or_default()).collect());
+        let mut ms = std::collections::BTreeMap::new();
+        let mut same = std::collections::BTreeMap::new();
+        for &k in ks {
+            let reps = (64 / k).max(4) as usize;
+            let t = tch::no_grad(|| crate::learn::fit::mean_ms(reps, || drop(act(k, 0))));
+            ms.insert(k, t / k as f64);
+            let rows: Vec<f32> = tch::no_grad(|| Vec::<f32>::try_from(act(k, 0).flatten(0, -1)).unwrap_or_default());
+            let per = rows.len() / k as usize;
+            let eq = (0..k as usize).all(|i| rows[i * per..(i + 1) * per].iter().zip(&alone[i]).all(|(a, b)| a.to_bits() == b.to_bits()));
+            same.insert(k, eq);
+        }
+        out.insert(name.clone(), BatchedInference { ms_per_sample: ms, same_bits_as_batch_1: same });
+    }
+    Ok(out)
+}
