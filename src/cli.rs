@@ -297,6 +297,15 @@ pub(crate) enum Cmd {
         /// Worker threads (default: all cores). Results do not depend on it.
         #[arg(long)]
         jobs: Option<usize>,
+        /// Episodes each worker drives in lockstep for a learned driver that batches
+        /// (cil:, and torchscript: modules that take any batch), their observations
+        /// answered by one forward pass of exactly K rows per frame. A learned driver's
+        /// results depend on K (batch 1 is not bitwise batch K in libtorch) but on
+        /// nothing else: not on --jobs nor on which episodes share a batch. Recorded in
+        /// run.json; ignored (1) for the expert, the reference driver and batch-1
+        /// modules. `bench perf` measures the choice (docs/benchmark.md, Lockstep).
+        #[arg(long, default_value_t = mjdrive::bench::lockstep::DEFAULT_K)]
+        lockstep: usize,
         /// Output folder (default runs/CONDITION-AGENT, with -shardI-N for a shard).
         #[arg(long)]
         out: Option<PathBuf>,

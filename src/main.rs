@@ -329,7 +329,22 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
-        Cmd::Run { condition, suite, agent, learned, weathers, no_shadows, repeats, jobs, out, tasks, episodes_limit, shard, check } => {
+        Cmd::Run {
+            condition,
+            suite,
+            agent,
+            learned,
+            weathers,
+            no_shadows,
+            repeats,
+            jobs,
+            lockstep,
+            out,
+            tasks,
+            episodes_limit,
+            shard,
+            check,
+        } => {
             let spec = learned.agent(&agent)?;
             bench_run(
                 &condition,
@@ -339,7 +354,7 @@ fn run(cli: Cli) -> Result<()> {
                 weathers,
                 !no_shadows,
                 repeats,
-                jobs,
+                (jobs, lockstep),
                 out,
                 tasks,
                 episodes_limit,
@@ -567,7 +582,7 @@ fn bench_run(
     weathers: Option<Vec<u32>>,
     shadows: bool,
     repeats: u32,
-    jobs: Option<usize>,
+    (jobs, lockstep): (Option<usize>, usize),
     out: Option<PathBuf>,
     tasks: Option<Vec<String>>,
     episodes_limit: Option<usize>,
@@ -576,7 +591,8 @@ fn bench_run(
 ) -> Result<()> {
     let s = suite::Suite::resolve(suite_name)?;
     let mut cfg =
-        runner::RunConfig::new(&s, suite_name, condition, tasks.as_deref(), repeats, &agent.to_string(), episodes_limit, shard.as_deref())?;
+        runner::RunConfig::new(&s, suite_name, condition, tasks.as_deref(), repeats, &agent.to_string(), episodes_limit, shard.as_deref())?
+            .with_batch(lockstep)?;
     if let Some(w) = weathers {
         cfg = cfg.with_weathers(&s, &w)?;
     }
@@ -596,9 +612,10 @@ fn bench_run(
     let res = run.results;
     print!("{}", report::summary_md(&res).split("\n## Notes").next().unwrap_or(""));
     println!(
-        "\n{} episodes ({} run now) in {wall:.1} s wall with {jobs} jobs: {} simulated frames, {:.0} frames/s, on {}; wrote {}",
+        "\n{} episodes ({} run now) in {wall:.1} s wall with {jobs} jobs, lockstep {}: {} simulated frames, {:.0} frames/s, on {}; wrote {}",
         run.records.len(),
         run.records.len() - run.before,
+        res.config.batch,
         run.frames_now,
         run.frames_now as f64 / wall.max(1e-9),
         mjdrive::provenance::machine(),

@@ -367,6 +367,12 @@ pub struct BatchedInference {
     /// Per batch size K: whether every sample's action has the same bits at batch K as
     /// alone at batch 1.
     pub same_bits_as_batch_1: std::collections::BTreeMap<i64, bool>,
+    /// Per batch size K: whether a sample's action at a given place in the batch keeps
+    /// its bits when the other samples change.
+    pub independent_of_the_others: std::collections::BTreeMap<i64, bool>,
+    /// Per batch size K: whether a sample's action keeps its bits at every place in the
+    /// batch.
+    pub independent_of_the_place: std::collections::BTreeMap<i64, bool>,
 }
 
 /// The CIL networks' forward pass at batch sizes `ks` on `threads` torch threads, at
@@ -394,6 +400,9 @@ pub fn batched_inference(
             tch::no_grad(|| (0..kmax).map(|i| Vec::<f32>::try_from(act(1, i).flatten(0, -1)).unwrap_or_default()).collect());
         let mut ms = std::collections::BTreeMap::new();
         let mut same = std::collections::BTreeMap::new();
+        let (mut others, mut place) = (std::collections::BTreeMap::new(), std::collections::BTreeMap::new());
+        let bits =
+            |t: Tensor| -> Vec<u32> { Vec::<f32>::try_from(t.flatten(0, -1)).unwrap_or_default().iter().map(|v| v.to_bits()).collect() };
         for &k in ks {
             let reps = (64 / k).max(4) as usize;
             let t = tch::no_grad(|| crate::learn::fit::mean_ms(reps, || drop(act(k, 0))));
@@ -402,8 +411,46 @@ pub fn batched_inference(
             let per = rows.len() / k as usize;
             let eq = (0..k as usize).all(|i| rows[i * per..(i + 1) * per].iter().zip(&alone[i]).all(|(a, b)| a.to_bits() == b.to_bits()));
             same.insert(k, eq);
+            // Sample 0 beside other samples (rolled), and sample 0 at each place.
+            let run = |xs: &Tensor, ss: &Tensor, cs: &Tensor| tch::no_grad(|| bits(net.act(&v, xs, ss, cs, false)));
+            let base = run(&x.narrow(0, 0, k), &sp.narrow(0, 0, k), &cmd.narrow(0, 0, k));
+            let per = base.len() / k as usize;
+            let mut o = true;
+            let mut pl = true;
+            for shift in 1..k.min(4) {
+                let idx: Vec<i64> = (0..k).map(|i| if i == 0 { 0 } else { (i + shift * 3) % kmax }).collect();
+                let ix = Tensor::from_slice(&idx);
+                let r = run(&x.index_select(0, &ix), &sp.index_select(0, &ix), &cmd.index_select(0, &ix));
+                o &= r[..per] == base[..per];
+            }
+            for at in 1..k {
+                let idx: Vec<i64> = (0..k)
+                    .map(|i| {
+                        if i == at {
+                            0
+                        } else if i == 0 {
+                            at
+                        } else {
+                            i
+                        }
+                    })
+                    .collect();
+                let ix = Tensor::from_slice(&idx);
+                let r = run(&x.index_select(0, &ix), &sp.index_select(0, &ix), &cmd.index_select(0, &ix));
+                pl &= r[at as usize * per..(at as usize + 1) * per] == base[..per];
+            }
+            others.insert(k, o);
+            place.insert(k, pl);
         }
-        out.insert(name.clone(), BatchedInference { ms_per_sample: ms, same_bits_as_batch_1: same });
+        out.insert(
+            name.clone(),
+            BatchedInference {
+                ms_per_sample: ms,
+                same_bits_as_batch_1: same,
+                independent_of_the_others: others,
+                independent_of_the_place: place,
+            },
+        );
     }
     Ok(out)
 }

@@ -217,6 +217,73 @@ fn a_torchscript_driver_runs_the_benchmark_with_images_deterministically() {
     assert!(err.contains("model_hashes") && err.contains(&res.agent.models[0].fnv1a64) && err.lines().count() == 1, "{err}");
 }
 
+/// `bench run --lockstep K`: an episode's log is a function of its id and K alone. The
+/// same episodes with 1 or 2 workers, in a batch beside others or alone (padded), and
+/// re-driven in a resumed run beside other partners, give the same bits.
+#[test]
+fn lockstep_episodes_depend_on_the_batch_size_alone() {
+    let d = tmp("lockstep");
+    let model = tiny_model(&d);
+    let suite = short_suite(&d);
+    let agent = format!("torchscript:{}", model.display());
+    let run = |out: &Path, limit: &str, jobs: &str, k: &str, who: &str| {
+        let args = [
+            "run",
+            "--suite",
+            suite.to_str().unwrap(),
+            "--condition",
+            "new-town-weather",
+            "--tasks",
+            "straight",
+            "--episodes-limit",
+            limit,
+            "--jobs",
+            jobs,
+            "--lockstep",
+            k,
+            "--agent",
+            who,
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args).output().unwrap());
+        let recs = mjdrive::bench::runner::read_records(&out.join("episodes.jsonl")).unwrap();
+        let logs: Vec<Vec<u8>> =
+            recs.iter().map(|r| std::fs::read(out.join("frames").join(format!("{}.csv", r.id.key()))).unwrap()).collect();
+        let cfg: mjdrive::bench::runner::RunConfig = serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+        let mut by_index: Vec<_> = recs.into_iter().zip(logs).collect();
+        by_index.sort_by_key(|(r, _)| r.index);
+        (by_index, cfg.batch)
+    };
+    let (three, k) = run(&d.join("three"), "3", "1", "4", &agent);
+    assert_eq!(k, 4, "the tiny module takes any batch, so the run is lockstep");
+    assert_eq!(three.len(), 3);
+    let (two_jobs, _) = run(&d.join("two-jobs"), "3", "2", "4", &agent);
+    assert!(three == two_jobs, "lockstep episodes depend on --jobs");
+    // Episode 0 alone in its batch (three padding rows) drives as it did beside two others.
+    let (alone, _) = run(&d.join("alone"), "1", "1", "4", &agent);
+    assert!(alone[0] == three[0], "an episode's log depends on the episodes beside it in the batch");
+    // A resumed run re-drives the episode whose log is gone (it shared a batch with
+    // episode 0, of the same weather), now alone.
+    let resumed = d.join("two-jobs");
+    let key = three[2].0.id.key();
+    std::fs::remove_file(resumed.join("frames").join(format!("{key}.csv"))).unwrap();
+    let (again, _) = run(&resumed, "3", "2", "4", &agent);
+    assert!(again == three, "episode {key} re-driven in a resumed run differs");
+    // Another batch size is another run: its folder does not resume at this one.
+    let other = Command::new(env!("CARGO_BIN_EXE_bench"))
+        .args(["run", "--suite", suite.to_str().unwrap(), "--condition", "new-town-weather", "--tasks", "straight"])
+        .args(["--episodes-limit", "3", "--lockstep", "2", "--agent", &agent, "--out", d.join("three").to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&other.stderr);
+    assert!(!other.status.success() && err.contains("batch") && err.lines().count() == 1, "{err}");
+    // A driver that does not batch runs one episode at a time, and run.json says so.
+    let (expert, k) = run(&d.join("expert"), "1", "1", "4", "expert");
+    assert_eq!((expert.len(), k), (1, 1));
+    std::fs::remove_dir_all(&d).ok();
+}
+
 #[test]
 fn the_rust_module_and_its_torchscript_file_agree() {
     // The file loaded back gives finite controls from a rendered frame, and the same
@@ -1259,6 +1326,10 @@ fn golden_run(model: &Path, out: &Path) -> Vec<String> {
         "--jobs",
         "2",
         "--torch-threads",
+        "1",
+        // One episode at a time, as the golden was made: the lockstep runner's own
+        // guarantees are tested in `lockstep_episodes_depend_on_the_batch_size_alone`.
+        "--lockstep",
         "1",
     ];
     let mut v: Vec<String> = args.iter().map(|a| a.to_string()).collect();

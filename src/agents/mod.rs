@@ -117,7 +117,25 @@ pub trait Agent {
     fn fatal(&self) -> Option<String> {
         None
     }
+    /// The most observations `act_batch` takes in one call: more than 1 for a driver
+    /// that runs one batched forward pass for several lockstep episodes (the runner's
+    /// `--batch`). Such a driver keeps no state between frames or episodes.
+    fn max_batch(&self) -> usize {
+        1
+    }
+    /// Acts on the observations of several episodes at once, one result each, computed
+    /// as if `rows` observations were given (`rows` >= `obs.len()`): a batching driver
+    /// pads its batch to `rows`, so what an episode gets depends on `rows` alone, never
+    /// on which other episodes share the batch (see `bench::lockstep`). By default, one
+    /// `act` after another.
+    fn act_batch(&mut self, obs: &[Observation], rows: usize) -> Vec<Result<Control, AgentError>> {
+        let _ = rows;
+        obs.iter().map(|o| self.act(o)).collect()
+    }
 }
+
+/// The largest batch the learned drivers take (`Agent::max_batch`).
+pub const MAX_BATCH: usize = 64;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Label {
@@ -153,6 +171,12 @@ macro_rules! forward_agent {
             }
             fn fatal(&self) -> Option<String> {
                 (**self).fatal()
+            }
+            fn max_batch(&self) -> usize {
+                (**self).max_batch()
+            }
+            fn act_batch(&mut self, obs: &[Observation], rows: usize) -> Vec<Result<Control, AgentError>> {
+                (**self).act_batch(obs, rows)
             }
         }
     )*};

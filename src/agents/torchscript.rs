@@ -22,6 +22,7 @@
 
 use super::AgentOptions;
 use super::{Agent, AgentError, ModelFile, Observation};
+use crate::learn::model::padded;
 pub use crate::learn::model::{cat_promoted, stacked_images};
 pub use crate::learn::script::TsConfig;
 pub(crate) use crate::learn::script::{module_config, torch_msg};
@@ -45,6 +46,10 @@ pub struct TorchScriptAgent {
     kinds: ImageKinds,
     device: tch::Device,
     model: ModelFile,
+    /// Whether the module takes a batch of several rows (`Agent::max_batch`): found by a
+    /// forward pass of two rows when it loads, since a module traced at batch 1 may
+    /// have the batch size baked in.
+    batches: bool,
 }
 
 impl TorchScriptAgent {
@@ -62,11 +67,14 @@ impl TorchScriptAgent {
         let cfg: TsConfig = module_config(path, &module, TsConfig::default(), "TorchScript driver config")
             .map_err(|(p, msg)| LoadError { path: p.display().to_string(), msg })?;
         let kinds = cfg.kinds().map_err(|m| err(format!("config: {m}")))?;
-        let mut agent = TorchScriptAgent { path: path.to_path_buf(), module, cfg, kinds, device, model: ModelFile::of(path, &bytes) };
+        let mut agent =
+            TorchScriptAgent { path: path.to_path_buf(), module, cfg, kinds, device, model: ModelFile::of(path, &bytes), batches: false };
         // The signature check: zeros in, [1, 3] finite out.
         let zeros = blank_camera();
         let c = agent.infer(&zeros, 0.0, 2).map_err(|m| err(format!("wrong signature: {m}")))?;
         finite_at_rest(c).map_err(|m| err(format!("forward returned {m}")))?;
+        let two = [&zeros, &zeros];
+        agent.batches = agent.forward_rows(&two, 0.0, 2).is_ok_and(|c| c.len() == 2);
         Ok(agent)
     }
 
@@ -77,6 +85,24 @@ impl TorchScriptAgent {
     /// The image tensor [1, C, 88, 200] of one camera, as the config asks.
     pub fn image_tensor(&self, cam: &CameraImages) -> Result<Tensor, String> {
         Ok(stacked_images(cam, &self.cfg.images, self.cfg.dtype == "float32")?.to_device(self.device))
+    }
+
+    /// One forward pass of `cams` at one speed and command (the load-time probe).
+    fn forward_rows(&mut self, cams: &[&CameraImages], speed: f32, command: i64) -> Result<Vec<Control>, String> {
+        let n = cams.len();
+        let images = padded(&cams.iter().map(|c| self.image_tensor(c)).collect::<Result<Vec<_>, _>>()?, n);
+        let speeds = Tensor::from_slice(&vec![speed; n]).view([n as i64, 1]).to_device(self.device);
+        let commands = Tensor::from_slice(&vec![command; n]).to_device(self.device);
+        self.forward_batch(images, speeds, commands, n)
+    }
+
+    /// The module's forward pass on a batch of `rows`, its shape checked.
+    fn forward_batch(&mut self, images: Tensor, speed: Tensor, command: Tensor, rows: usize) -> Result<Vec<Control>, String> {
+        let out = tch::no_grad(|| self.module.forward_ts(&[images, speed, command])).map_err(|e| torch_msg(&e))?;
+        if out.size() != [rows as i64, 3] {
+            return Err(format!("forward returned a tensor of shape {:?} for a batch of {rows}, expected [{rows}, 3]", out.size()));
+        }
+        super::cil::rows_to_controls(&out, rows)
     }
 
     fn infer(&mut self, cam: &CameraImages, speed: f64, command: u8) -> Result<Control, String> {
@@ -135,6 +161,22 @@ impl Agent for TorchScriptAgent {
     fn models(&self) -> Vec<ModelFile> {
         vec![self.model.clone()]
     }
+    fn max_batch(&self) -> usize {
+        if self.batches { super::MAX_BATCH } else { 1 }
+    }
+    fn act_batch(&mut self, obs: &[Observation], rows: usize) -> Vec<Result<Control, AgentError>> {
+        let controls = (|| -> Result<Vec<Control>, String> {
+            let cams = obs.iter().map(|o| o.centre().map_err(|e| e.0)).collect::<Result<Vec<_>, _>>()?;
+            let images = padded(&cams.iter().map(|c| self.image_tensor(c)).collect::<Result<Vec<_>, _>>()?, rows);
+            let speed: Vec<Tensor> = obs.iter().map(|o| Tensor::from_slice(&[o.measurements.forward_speed as f32]).view([1, 1])).collect();
+            let command: Vec<Tensor> = obs.iter().map(|o| Tensor::from_slice(&[o.command.code() as i64])).collect();
+            let (speed, command) = (padded(&speed, rows).to_device(self.device), padded(&command, rows).to_device(self.device));
+            let mut c = self.forward_batch(images, speed, command, rows)?;
+            c.truncate(obs.len());
+            Ok(c)
+        })();
+        super::cil::batch_results(controls, obs.len())
+    }
 }
 
 /// Networks `example_module` can build, trace and save.
@@ -180,8 +222,9 @@ pub fn example_module(net: ExampleNet, cfg: &TsConfig, seed: i64, path: &Path) -
                 let x = conv.forward(&scale(&inp[0])).relu().mean_dim([2i64, 3].as_slice(), false, Kind::Float);
                 let x = Tensor::cat(&[x, inp[1].to_kind(Kind::Float) / 10.0], 1);
                 let outs = Tensor::stack(&heads.iter().map(|l| l.forward(&x).tanh()).collect::<Vec<_>>(), 1);
-                let idx = (&inp[2] - 2).clamp(0, 3).view([1, 1, 1]).expand([1, 1, 3], false);
-                vec![outs.gather(1, &idx, false).view([1, 3])]
+                // -1, not the traced batch size: the module takes any batch.
+                let idx = (&inp[2] - 2).clamp(0, 3).view([-1, 1, 1]).expand([-1, 1, 3], false);
+                vec![outs.gather(1, &idx, false).view([-1, 3])]
             };
             let ins = [
                 Tensor::zeros([1, c_in, h, w], (if float_in { Kind::Float } else { Kind::Uint8 }, tch::Device::Cpu)),
@@ -232,8 +275,9 @@ pub fn example_module(net: ExampleNet, cfg: &TsConfig, seed: i64, path: &Path) -
                 let m = spd_fc.forward(&(inp[1].to_kind(Kind::Float) / 25.0));
                 let j = joint.forward(&Tensor::cat(&[p, m], 1)).relu();
                 let outs = Tensor::stack(&branches.iter().map(|b| b.forward(&j)).collect::<Vec<_>>(), 1);
-                let idx = (&inp[2] - 2).clamp(0, 3).view([1, 1, 1]).expand([1, 1, 3], false);
-                vec![outs.gather(1, &idx, false).view([1, 3])]
+                // -1, not the traced batch size: the module takes any batch.
+                let idx = (&inp[2] - 2).clamp(0, 3).view([-1, 1, 1]).expand([-1, 1, 3], false);
+                vec![outs.gather(1, &idx, false).view([-1, 3])]
             };
             let ins = [
                 Tensor::zeros([1, c_in, h, w], (if float_in { Kind::Float } else { Kind::Uint8 }, tch::Device::Cpu)),

@@ -3,6 +3,7 @@
 
 pub mod bar;
 pub mod drive;
+pub mod lockstep;
 pub mod plot;
 pub mod pool;
 pub mod record;

@@ -70,6 +70,20 @@ pub struct RunConfig {
     /// loads no file.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub model_hashes: Vec<String>,
+    /// Lockstep episodes per worker, whose observations one batched forward pass of
+    /// exactly this many rows answers (`bench::lockstep`; 1: one episode at a time, as
+    /// every run.json from before the field). A learned driver's controls depend on it,
+    /// so a folder is resumed only with the batch it was started with. Absent when 1.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub batch: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+fn is_one(x: &usize) -> bool {
+    *x == 1
 }
 
 fn yes() -> bool {
@@ -125,7 +139,18 @@ impl RunConfig {
             shadows: true,
             first_repeat: 0,
             model_hashes: vec![],
+            batch: 1,
         })
+    }
+
+    /// The run with `k` lockstep episodes per worker (`bench::lockstep`); `run_folder`
+    /// lowers it to 1 for a driver that does not batch.
+    pub fn with_batch(mut self, k: usize) -> Result<RunConfig, RunError> {
+        if k == 0 {
+            return Err(RunError::Invalid("--lockstep must be at least 1".into()));
+        }
+        self.batch = k;
+        Ok(self)
     }
 
     /// Restricts the run to `weathers`, each of which every condition of the run must have.

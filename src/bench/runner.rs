@@ -208,7 +208,7 @@ impl RunDir {
 
     /// Saves the per-frame log, then appends the record (flushed to disk): a kill
     /// between the two re-runs the episode, never loses it.
-    fn finish(&self, rec: &EpisodeRecord, log: &[FrameRecord]) -> Result<(), RunError> {
+    pub(super) fn finish(&self, rec: &EpisodeRecord, log: &[FrameRecord]) -> Result<(), RunError> {
         write_atomic(&self.frames_path(&rec.id), episode::frames_csv(log).as_bytes())?;
         Ok(append_jsonl(&self.dir.join("episodes.jsonl"), rec)?)
     }
@@ -225,7 +225,8 @@ pub fn run(
     progress: &(dyn Fn(usize, usize, usize) + Sync),
 ) -> Result<Vec<EpisodeRecord>, RunError> {
     let spec: AgentSpec = cfg.agent.parse()?;
-    make_agent(&spec, opts)?;
+    let probe = make_agent(&spec, opts)?;
+    let cfg = &RunConfig { batch: cfg.batch.min(probe.max_batch()), ..cfg.clone() };
     run_with(suite, cfg, run, jobs, &|| make_agent(&spec, opts), progress)
 }
 
@@ -256,6 +257,14 @@ pub fn run_with(
     let mut records = have;
     let successes = |r: &[EpisodeRecord]| r.iter().filter(|x| x.success).count();
     progress(records.len(), total, successes(&records));
+    if cfg.batch > 1 {
+        super::lockstep::run(suite, cfg, run, jobs, factory, &towns, &todo, &mut |rec| {
+            records.push(rec);
+            progress(records.len(), total, successes(&records));
+        })?;
+        records.sort_by_key(|r| r.index);
+        return Ok(records);
+    }
     super::pool::for_each(
         &todo,
         jobs,
@@ -295,21 +304,11 @@ fn run_one(
     shadows: bool,
 ) -> Result<(EpisodeRecord, Vec<FrameRecord>), RunError> {
     let cond = suite.condition(&id.condition)?;
-    let town = towns[&cond.town].clone();
-    let capacity = suite.traffic[&cond.town];
     let key = (cond.town.clone(), id.weather);
     let rig = agent.rig();
     if !worlds.contains_key(&key) {
-        // Every world of a town has room for the dynamic task's traffic, so all its
-        // episodes run on the same model whichever worker takes them.
         let mounts = rig.mounts().map_err(|e| RunError::Rig { agent: agent.name(), msg: e.to_string() })?;
-        let w = World::with_traffic(
-            town.clone(),
-            Weather::by_id(id.weather).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?.shadowed(shadows),
-            mounts,
-            capacity,
-        )?;
-        worlds.insert(key.clone(), (w, None));
+        worlds.insert(key.clone(), (new_world(suite, towns, id, shadows, mounts)?, None));
     }
     if !rig.is_empty() && worlds[&key].1.is_none() {
         // One live renderer (GL context) per worker: the others' are freed before this
@@ -323,6 +322,37 @@ fn run_one(
         e.1 = Some(e.0.renderer()?);
     }
     let (world, renderer) = worlds.get_mut(&key).expect("just inserted");
+    let (spec, seed) = episode_spec(suite, towns, id)?;
+    let res = episode::run(world, agent, &spec, renderer.as_mut(), &Rig::none(), None)
+        .map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?;
+    let rec = EpisodeRecord::new(index, id.clone(), &cond.town, seed, &res);
+    Ok((rec, res.log))
+}
+
+/// A world for the episodes of `id`'s town and weather with cameras `mounts`.
+pub(super) fn new_world(
+    suite: &Suite,
+    towns: &BTreeMap<String, Arc<Town>>,
+    id: &EpisodeId,
+    shadows: bool,
+    mounts: Vec<crate::sensors::camera::CameraMount>,
+) -> Result<World, RunError> {
+    let cond = suite.condition(&id.condition)?;
+    // Every world of a town has room for the dynamic task's traffic, so all its
+    // episodes run on the same model whichever worker takes them.
+    Ok(World::with_traffic(
+        towns[&cond.town].clone(),
+        Weather::by_id(id.weather).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?.shadowed(shadows),
+        mounts,
+        suite.traffic[&cond.town],
+    )?)
+}
+
+/// The episode `id` of the suite and its seed: a pure function of the id.
+pub(super) fn episode_spec(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, id: &EpisodeId) -> Result<(EpisodeSpec, u64), RunError> {
+    let cond = suite.condition(&id.condition)?;
+    let town = &towns[&cond.town];
+    let capacity = suite.traffic[&cond.town];
     let pairs = suite.towns[&cond.town].for_task(id.task);
     let pair = pairs.get(id.pair).ok_or_else(|| RunError::Episode {
         key: id.key(),
@@ -339,10 +369,7 @@ fn run_one(
         success_radius: suite.success_radius,
         time_budget: Some(suite.time_budget(route.length)),
     };
-    let res = episode::run(world, agent, &spec, renderer.as_mut(), &Rig::none(), None)
-        .map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?;
-    let rec = EpisodeRecord::new(index, id.clone(), &cond.town, seed, &res);
-    Ok((rec, res.log))
+    Ok((spec, seed))
 }
 
 /// One run folder, whole: opens (or resumes) `out` for `cfg`, drives what is left of
@@ -367,8 +394,12 @@ pub fn run_folder(
 ) -> Result<FolderRun, RunError> {
     let spec: AgentSpec = cfg.agent.parse()?;
     // The probe that checks the driver before the folder is made also describes it.
-    let info = AgentInfo::of(make_agent(&spec, opts)?.as_ref(), opts);
-    let cfg = &RunConfig { model_hashes: info.models.iter().map(|m| m.fnv1a64.clone()).collect(), ..cfg.clone() };
+    let probe = make_agent(&spec, opts)?;
+    let info = AgentInfo::of(probe.as_ref(), opts);
+    // A driver that acts one observation at a time runs one episode at a time.
+    let batch = cfg.batch.min(probe.max_batch());
+    drop(probe);
+    let cfg = &RunConfig { model_hashes: info.models.iter().map(|m| m.fnv1a64.clone()).collect(), batch, ..cfg.clone() };
     let dir = RunDir::open(out, cfg)?;
     let planned = plan(suite, cfg)?.len();
     let before: BTreeSet<usize> = dir.kept_records()?.iter().map(|r| r.index).collect();

@@ -12,7 +12,7 @@
 pub mod metrics;
 
 use crate::actors::TrafficCounts;
-use crate::agents::{Agent, Label, Observation, Privileged};
+use crate::agents::{Agent, AgentError, Label, Observation, Privileged};
 use crate::plan::{self, Command, LanePos, Route, RouteTracker};
 use crate::sensors::render::{Renderer, View};
 use crate::sensors::rig::{CameraImages, Rig, RigError};
@@ -496,6 +496,17 @@ pub struct FrameSample<'a> {
 /// episode there (`Ending::Stopped`), e.g. a recorder that drops crashed episodes.
 pub type FrameSink<'a> = dyn FnMut(&FrameSample) -> std::ops::ControlFlow<String> + 'a;
 
+/// A driver's answer at `frame` as an episode takes it: the control and its sanitised
+/// form (what is applied), or, for an error or a non-finite control, the reason the
+/// episode fails. The loop here and the lockstep runner (`bench::lockstep`) share it.
+pub fn checked_control(agent: &str, frame: u64, answer: Result<Control, AgentError>) -> Result<(Control, Control), String> {
+    let control = answer.map_err(|e| format!("agent '{agent}' failed at frame {frame}: {e}"))?;
+    match control.sanitised() {
+        Some(applied) => Ok((control, applied)),
+        None => Err(format!("agent '{agent}' returned a non-finite control {control:?} at frame {frame}")),
+    }
+}
+
 /// Runs one episode with `agent`: the loop over `Episode`. The episode renders the
 /// agent's rig together with `sink_rig` (what the sink wants to see); `renderer` must be
 /// given when either sees anything, and the world must have their cameras.
@@ -513,18 +524,13 @@ pub fn run(
     let mut ep = Episode::reset(world, renderer, spec, &rig, privileged)?;
     let mut sink = sink;
     while ep.done().is_none() {
-        let control = match agent.act(&ep.obs()) {
+        let answer = agent.act(&ep.obs());
+        let (control, applied) = match checked_control(&agent.name(), ep.info().frame, answer) {
             Ok(c) => c,
-            Err(e) => {
-                let f = ep.info().frame;
-                ep.fail(format!("agent '{}' failed at frame {f}: {e}", agent.name()));
+            Err(reason) => {
+                ep.fail(reason);
                 break;
             }
-        };
-        let Some(applied) = control.sanitised() else {
-            let f = ep.info().frame;
-            ep.fail(format!("agent '{}' returned a non-finite control {control:?} at frame {f}", agent.name()));
-            break;
         };
         if let Some(s) = sink.as_deref_mut() {
             let obs = ep.obs();

@@ -178,6 +178,19 @@ impl Trained {
         with_estimate(v, &rgb, depth)
     }
 
+    /// The driver's input tensor [rows, C, 88, 200] of several cameras (lockstep
+    /// episodes), padded with copies of the first up to `rows`, so that the estimator
+    /// of an estimated-depth variant runs at the batch the network does.
+    pub fn images_batch(&self, cams: &[&CameraImages], rows: usize) -> Result<Tensor, String> {
+        let v = &self.spec.variant;
+        let Some(depth) = &self.depth else {
+            let each = cams.iter().map(|c| stacked_images(c, &image_names(v), false)).collect::<Result<Vec<_>, _>>()?;
+            return Ok(padded(&each, rows));
+        };
+        let each = cams.iter().map(|c| stacked_images(c, &["rgb".to_string()], false)).collect::<Result<Vec<_>, _>>()?;
+        with_estimate(v, &padded(&each, rows), depth)
+    }
+
     /// The driver's input tensor of N dataset rows, as `images` gives for a camera: `rgb`
     /// [N, 88, 200, 3], active depth and segmentation [N, 88, 200], uint8 as stored (a
     /// `d-fine` model's depth: the float fine channel, `sensors::depth::active_fine_channel`).
@@ -280,6 +293,19 @@ pub fn stacked_images(cam: &CameraImages, names: &[String], float: bool) -> Resu
         parts.push(t);
     }
     Ok(cat_promoted(&parts, 0).unsqueeze(0).contiguous())
+}
+
+/// Tensors of one row each [1, ...] stacked into [rows, ...], the first row repeated
+/// after the last given: a batch whose size is fixed whatever the number of rows in use.
+pub fn padded(each: &[Tensor], rows: usize) -> Tensor {
+    let n = each.len();
+    let x = Tensor::cat(each, 0);
+    if rows <= n {
+        return x;
+    }
+    let mut rep = vec![1i64; x.dim()];
+    rep[0] = (rows - n) as i64;
+    Tensor::cat(&[x.shallow_clone(), x.narrow(0, 0, 1).repeat(rep.as_slice())], 0).contiguous()
 }
 
 /// `Tensor::cat` of images of which some may be float (the fine depth channel) and some

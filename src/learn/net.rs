@@ -417,8 +417,8 @@ pub fn branch_of(command: u8) -> i64 {
 
 /// The active branch's action per row: `actions` [N, 4, 3], `branches` [N] int64.
 pub fn select(actions: &Tensor, branches: &Tensor) -> Tensor {
-    let n = actions.size()[0];
-    actions.gather(1, &branches.view([n, 1, 1]).expand([n, 1, 3], false), false).view([n, 3])
+    // -1, not the batch size: an exported (traced) network keeps it and takes any batch.
+    actions.gather(1, &branches.view([-1, 1, 1]).expand([-1, 1, 3], false), false).view([-1, 3])
 }
 
 /// One input as the network reads it, from its raw uint8 channels [N, C, 88, 200]
