@@ -33,6 +33,10 @@ pub struct PerfReport {
     /// threads 1 per worker.
     pub learned_closed_loop_fps_1_job: f64,
     pub learned_closed_loop_fps_2_jobs: f64,
+    /// Lockstep (`bench run --lockstep`): closed-loop frames/s with 2 jobs and 1 torch
+    /// thread at K = 1 and at the default K, on new-town-weather (no sun) and on the
+    /// training condition (sun shadows), straight task ("new-town-weather_k8", ...).
+    pub lockstep_fps: std::collections::BTreeMap<String, f64>,
     /// Per frame, one worker (ms): physics, rendering (RGB + depth), active depth,
     /// inference (batch 1).
     pub learned_split_ms: std::collections::BTreeMap<String, f64>,
@@ -165,6 +169,7 @@ pub fn run(town: Arc<Town>, steps: usize, learned_episodes: usize, lp: &LearnPer
         learned_closed_loop_fps_1_job: learned.fps["jobs1_threads1"],
         learned_closed_loop_fps_2_jobs: learned.fps["jobs2_threads1"],
         learned_split_ms: learned.split,
+        lockstep_fps: learned.lockstep,
         cil_sized_parameters: learned.parameters,
         torch_threads_fps: learned.fps,
         town: town.name.clone(),
@@ -236,6 +241,7 @@ pub fn learning(lp: &LearnPerf) -> Result<Learning, PerfError> {
 
 struct Learned {
     fps: std::collections::BTreeMap<String, f64>,
+    lockstep: std::collections::BTreeMap<String, f64>,
     split: std::collections::BTreeMap<String, f64>,
     parameters: usize,
 }
@@ -278,6 +284,32 @@ fn learned_loop(town: &Arc<Town>, cams: &[CameraMount], steps: usize, episodes: 
         let frames: usize = recs.iter().map(|r| r.frames).sum();
         fps.insert(format!("jobs{jobs}_threads{threads}"), frames as f64 / t0.elapsed().as_secs_f64());
     }
+    // Lockstep at K = 1 and the default, with and without the sun's shadows. Enough
+    // episodes that the lanes refill: a queue (town and weather) that runs dry drains
+    // its lanes, padding rows the last episodes do not use.
+    let mut lockstep = std::collections::BTreeMap::new();
+    for condition in ["new-town-weather", "training"] {
+        for k in [1, crate::bench::lockstep::DEFAULT_K] {
+            let rc = runner::RunConfig::new(
+                &suite,
+                "corl2017",
+                condition,
+                Some(&["straight".to_string()]),
+                1,
+                &spec.to_string(),
+                Some(episodes.max(4 * k)),
+                None,
+            )?
+            .with_batch(k)?;
+            let out = dir.join(format!("lockstep-{condition}-k{k}"));
+            let _ = std::fs::remove_dir_all(&out);
+            let rd = runner::RunDir::open(&out, &rc)?;
+            let t0 = Instant::now();
+            let recs = runner::run(&suite, &rc, &rd, 2, &AgentOptions::default(), &|_, _, _| {})?;
+            let frames: usize = recs.iter().map(|r| r.frames).sum();
+            lockstep.insert(format!("{condition}_k{k}"), frames as f64 / t0.elapsed().as_secs_f64());
+        }
+    }
     // The split, on one thread: the same work the loop does per frame, timed apart.
     let mut agent = TorchScriptAgent::load(&model, &AgentOptions::default())?;
     let mut w = World::new(town.clone(), Weather::by_id(14).expect("preset 14 exists"), vec![cams[0].clone()])?;
@@ -314,7 +346,7 @@ fn learned_loop(town: &Arc<Town>, cams: &[CameraMount], steps: usize, episodes: 
         .map(|(k, v)| (k.to_string(), v))
         .collect();
     let _ = std::fs::remove_dir_all(&dir);
-    Ok(Learned { fps, split, parameters })
+    Ok(Learned { fps, lockstep, split, parameters })
 }
 
 impl PerfReport {
@@ -340,6 +372,9 @@ impl PerfReport {
         s.push_str(&format!("learned closed loop, 2 jobs      {:8.1} frames/s\n", self.learned_closed_loop_fps_2_jobs));
         for (k, v) in &self.torch_threads_fps {
             s.push_str(&format!("  {k:30} {v:8.1} frames/s\n"));
+        }
+        for (k, v) in &self.lockstep_fps {
+            s.push_str(&format!("  lockstep {k:21} {v:8.1} frames/s (2 jobs)\n"));
         }
         s.push_str("per frame, one worker:           ");
         s.push_str(&self.learned_split_ms.iter().map(|(k, v)| format!("{k} {v:.2} ms")).collect::<Vec<_>>().join(", "));

@@ -80,7 +80,8 @@ pub fn drive_checkpoint(
     for set in &SETS {
         let cfg =
             RunConfig::new(&suite, &dv.suite, set.condition, Some(std::slice::from_ref(&dv.task)), 1, &name, Some(dv.episodes), None)?
-                .with_weathers(&suite, &[set.weather])?;
+                .with_weathers(&suite, &[set.weather])?
+                .with_batch(dv.lockstep)?;
         let dir = model.join("validation").join(format!("iter_{iter:07}")).join(set.name);
         let run = RunDir::open(&dir, &cfg)?;
         let planned = runner::plan(&suite, &cfg)?.len();

@@ -563,6 +563,25 @@ mod tests {
     }
 
     #[test]
+    fn lockstep_keys_the_learned_benchmark_stages_only_and_absent_keeps_the_old_hashes() {
+        let c = paper_cpu();
+        assert_eq!(c.lockstep, 1, "a config without the field drives one episode at a time");
+        let before = Plan::new(&c, Path::new("x")).unwrap();
+        let mut k = c.clone();
+        k.lockstep = 8;
+        let after = Plan::new(&k, Path::new("x")).unwrap();
+        let hash = |p: &Plan, n: &str| p.stage(n).unwrap().hash.clone();
+        assert_eq!(hash(&before, "bench/expert/new-town-weather/r0"), hash(&after, "bench/expert/new-town-weather/r0"));
+        assert_eq!(hash(&before, "train/ef/run0"), hash(&after, "train/ef/run0"));
+        assert_ne!(hash(&before, "bench/ef/new-town-weather/r0"), hash(&after, "bench/ef/new-town-weather/r0"));
+        let w = &after.stage("bench/ef/new-town-weather/r0").unwrap().work;
+        let suite = crate::bench::suite::Suite::resolve(&k.suite).unwrap();
+        assert_eq!(plan::run_config(&k, &suite, w, "cil:x").unwrap().batch, 8);
+        k.lockstep = 0;
+        assert_eq!(k.validate().unwrap_err(), "lockstep must be at least 1");
+    }
+
+    #[test]
     fn training_runs_are_seeded_apart_and_the_benchmark_drives_the_best_v_p() {
         let mut c = paper_cpu();
         c.train.runs = 2;

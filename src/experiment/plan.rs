@@ -45,6 +45,11 @@ pub struct ExperimentConfig {
     /// Worker threads of the benchmark runs; 0 is one per core.
     #[serde(default)]
     pub jobs: usize,
+    /// Lockstep episodes per worker in the learned drivers' benchmark runs (`bench run
+    /// --lockstep`; their controls depend on it). 1 when absent, as configs from before
+    /// the field drove, so their stages keep their hashes.
+    #[serde(default = "one")]
+    pub lockstep: usize,
     pub data: DataPlan,
     /// The monocular depth estimator, needed by the estimated-depth variants.
     #[serde(default)]
@@ -217,6 +222,9 @@ impl ExperimentConfig {
         }
         if self.data.jobs == 0 {
             return Err("data.jobs must be at least 1".into());
+        }
+        if self.lockstep == 0 {
+            return Err("lockstep must be at least 1".into());
         }
         if self.train.runs == 0 {
             return Err("train.runs must be at least 1".into());
@@ -423,6 +431,9 @@ impl Plan {
                     }
                     if b.avoid_stopping {
                         key["avoid_stopping"] = serde_json::json!(true);
+                    }
+                    if cfg.lockstep != 1 && model != EXPERT {
+                        key["lockstep"] = serde_json::json!(cfg.lockstep);
                     }
                     let driver = driver_label(model, b.avoid_stopping);
                     let mut rel = Path::new("bench").join(&driver).join(condition).join(format!("r{repeat}"));
@@ -716,6 +727,8 @@ pub(crate) fn run_config(cfg: &ExperimentConfig, suite: &Suite, w: &Work, agent:
         RunConfig::new(suite, &cfg.suite, condition, tasks.as_deref(), 1, agent, *episodes_limit, None).map_err(|e| e.to_string())?;
     rc.shadows = cfg.shadows;
     rc.first_repeat = *repeat;
+    // `run_folder` lowers it to 1 for the expert, which does not batch.
+    rc.batch = cfg.lockstep;
     Ok(rc)
 }
 

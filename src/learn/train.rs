@@ -68,6 +68,19 @@ pub struct DrivingValidation {
     /// Worker threads of the drives; 0 is one per core.
     #[serde(default)]
     pub jobs: usize,
+    /// Lockstep episodes per worker (`bench run --lockstep`): the validation drives'
+    /// controls depend on it. 1 when absent, as configs from before the field drove,
+    /// so their hashes and selections stay as they were.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub lockstep: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+fn is_one(x: &usize) -> bool {
+    *x == 1
 }
 
 fn protocol_speed_dropout() -> f64 {
@@ -126,6 +139,7 @@ impl TrainConfig {
         // The task's name is the benchmark's to check (`bench::select::load_train_config`).
         if let Some(d) = &self.driving {
             pos("driving.episodes", d.episodes > 0)?;
+            pos("driving.lockstep", d.lockstep > 0)?;
         }
         Ok(())
     }
