@@ -303,7 +303,8 @@ pub(crate) enum Cmd {
         /// results depend on K (batch 1 is not bitwise batch K in libtorch) but on
         /// nothing else: not on --jobs nor on which episodes share a batch. Recorded in
         /// run.json; ignored (1) for the expert, the reference driver and batch-1
-        /// modules. `bench perf` measures the choice (docs/benchmark.md, Lockstep).
+        /// modules. 1 by default: on two CPU cores K = 8 was slower (docs/benchmark.md,
+        /// Lockstep; `bench perf` measures both).
         #[arg(long, default_value_t = mjdrive::bench::lockstep::DEFAULT_K)]
         lockstep: usize,
         /// Output folder (default runs/CONDITION-AGENT, with -shardI-N for a shard).

@@ -34,7 +34,7 @@ pub struct PerfReport {
     pub learned_closed_loop_fps_1_job: f64,
     pub learned_closed_loop_fps_2_jobs: f64,
     /// Lockstep (`bench run --lockstep`): closed-loop frames/s with 2 jobs and 1 torch
-    /// thread at K = 1 and at the default K, on new-town-weather (no sun) and on the
+    /// thread at K = 1 and K = 8, on new-town-weather (no sun) and on the
     /// training condition (sun shadows), straight task ("new-town-weather_k8", ...).
     pub lockstep_fps: std::collections::BTreeMap<String, f64>,
     /// Per frame, one worker (ms): physics, rendering (RGB + depth), active depth,
@@ -289,7 +289,7 @@ fn learned_loop(town: &Arc<Town>, cams: &[CameraMount], steps: usize, episodes: 
     // its lanes, padding rows the last episodes do not use.
     let mut lockstep = std::collections::BTreeMap::new();
     for condition in ["new-town-weather", "training"] {
-        for k in [1, crate::bench::lockstep::DEFAULT_K] {
+        for k in [1, crate::bench::lockstep::PERF_K] {
             let rc = runner::RunConfig::new(
                 &suite,
                 "corl2017",

@@ -27,8 +27,16 @@ use crate::world::World;
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex};
 
-/// `bench run --lockstep`'s default: see `bench perf`'s lockstep figures.
-pub const DEFAULT_K: usize = 8;
+/// `bench run --lockstep`'s default: one episode at a time. On two CPU cores a batch
+/// of 8 costs a CIL network about 0.65 of batch 1's time per row, but the lanes of a
+/// queue that runs dry compute padding rows, and over a 32-episode run that ate the
+/// gain and more: 50 frames/s at K = 8 against 73 at K = 1 (2-core AMD EPYC,
+/// `results/issue38-probes/lockstep/`). On a GPU, where a batch of 8 costs about what
+/// one row does, or for runs of hundreds of episodes per weather, K > 1 pays.
+pub const DEFAULT_K: usize = 1;
+
+/// The K `bench perf` sets against K = 1.
+pub const PERF_K: usize = 8;
 
 /// The plan's episodes left, one queue per (town, weather), in plan order.
 type Queues = Vec<((String, u32), Mutex<VecDeque<(usize, EpisodeId)>>)>;
@@ -46,14 +54,25 @@ pub fn run(
     todo: &[(usize, EpisodeId)],
     done: &mut (dyn FnMut(EpisodeRecord) + Send),
 ) -> Result<(), RunError> {
-    let mut queues: Queues = Vec::new();
+    // Longest time budget first (then plan order): the lanes pad their batch with rows
+    // no episode uses while a queue runs dry, and the long episodes started early leave
+    // the short ones to fill the lanes at the end. The order changes no episode's bits.
+    let mut by_key: Vec<((String, u32), Vec<(f64, usize, EpisodeId)>)> = Vec::new();
     for (index, id) in todo {
         let key = (suite.condition(&id.condition)?.town.clone(), id.weather);
-        match queues.iter().position(|(k, _)| k == &key) {
-            Some(q) => queues[q].1.get_mut().expect("not shared yet").push_back((*index, id.clone())),
-            None => queues.push((key, Mutex::new(VecDeque::from([(*index, id.clone())])))),
+        let budget = episode_spec(suite, towns, id)?.0.time_budget.unwrap_or(f64::INFINITY);
+        match by_key.iter().position(|(k, _)| k == &key) {
+            Some(q) => by_key[q].1.push((budget, *index, id.clone())),
+            None => by_key.push((key, vec![(budget, *index, id.clone())])),
         }
     }
+    let queues: Queues = by_key
+        .into_iter()
+        .map(|(key, mut eps)| {
+            eps.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+            (key, Mutex::new(eps.into_iter().map(|(_, i, id)| (i, id)).collect()))
+        })
+        .collect();
     let failure: Mutex<Option<RunError>> = Mutex::new(None);
     let done = Mutex::new(done);
     let report = |rec: EpisodeRecord| (done.lock().expect("no worker panicked"))(rec);
@@ -139,8 +158,16 @@ impl Worker<'_> {
                 }
                 let Some((index, id)) = self.queues[q].1.lock().expect("no worker panicked").pop_front() else { break };
                 if worlds.len() <= slot {
-                    let mounts = rig.mounts().map_err(|e| RunError::Rig { agent: name.clone(), msg: e.to_string() })?;
-                    worlds.push(new_world(self.suite, self.towns, &id, self.cfg.shadows, mounts)?);
+                    let w = match worlds.first() {
+                        // The town is composed and compiled once a queue; the other lanes
+                        // share its model.
+                        Some(first) => first.sibling()?,
+                        None => {
+                            let mounts = rig.mounts().map_err(|e| RunError::Rig { agent: name.clone(), msg: e.to_string() })?;
+                            new_world(self.suite, self.towns, &id, self.cfg.shadows, mounts)?
+                        }
+                    };
+                    worlds.push(w);
                 }
                 if renderer.is_none() && !rig.is_empty() {
                     // Every lane's world is built from the same model text, so one GL

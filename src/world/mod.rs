@@ -342,6 +342,25 @@ impl World {
         let (xml, files) = compose_mjcf(&town, &weather, &cameras, capacity);
         let files: Vec<(&str, &[u8])> = files.iter().map(|(n, b)| (n.as_str(), b.as_slice())).collect();
         let model = Arc::new(sim::compile_with_files(&xml, &files, &format!("world {} weather {}", town.name, weather.id))?);
+        World::on_model(town, weather, cameras, capacity, model)
+    }
+
+    /// Another world of this one's town, weather, cameras and traffic room, on the same
+    /// compiled model (which nothing changes after compilation), as a fresh
+    /// `with_traffic` would be but without composing and compiling the town again: the
+    /// lockstep runner's lanes (`bench::lockstep`) each drive one.
+    pub fn sibling(&self) -> Result<World, WorldError> {
+        let capacity = TrafficCounts { vehicles: self.ids.npc_mocap.len(), pedestrians: self.ids.ped_mocap.len() };
+        World::on_model(self.town.clone(), self.weather.clone(), self.cameras.clone(), capacity, self.model.clone())
+    }
+
+    fn on_model(
+        town: Arc<Town>,
+        weather: Weather,
+        cameras: Vec<CameraMount>,
+        capacity: TrafficCounts,
+        model: Arc<MjModel>,
+    ) -> Result<World, WorldError> {
         let m = &model;
         let body = id(m, MjtObjBase::mjOBJ_BODY, "body", "ego")?;
         let root = id(m, MjtObjBase::mjOBJ_JOINT, "joint", "ego_root")?;
