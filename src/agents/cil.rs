@@ -93,25 +93,8 @@ impl Agent for CilAgent {
             let speed: Vec<Tensor> = obs.iter().map(|o| Tensor::from_slice(&[o.measurements.forward_speed as f32]).view([1, 1])).collect();
             let command: Vec<Tensor> = obs.iter().map(|o| Tensor::from_slice(&[o.command.code() as i64])).collect();
             let out = self.model.act(&x, &padded(&speed, rows), &padded(&command, rows), self.restart);
-            rows_to_controls(&out, obs.len())
+            super::rows_to_controls(&out, obs.len())
         })();
-        batch_results(controls, obs.len())
-    }
-}
-
-/// The first `n` rows of a [rows, 3] (steer, throttle, brake) tensor.
-pub(crate) fn rows_to_controls(out: &Tensor, n: usize) -> Result<Vec<Control>, String> {
-    let v: Vec<f32> = Vec::try_from(out.to_kind(tch::Kind::Float).to_device(tch::Device::Cpu).flatten(0, -1)).map_err(|e| torch_msg(&e))?;
-    if v.len() < 3 * n {
-        return Err(format!("forward returned {} values for {n} observations, expected [{n}, 3] at least", v.len()));
-    }
-    Ok(v.chunks_exact(3).take(n).map(|c| Control { steer: c[0], throttle: c[1], brake: c[2] }).collect())
-}
-
-/// A batch's controls, or its one error for every observation.
-pub(crate) fn batch_results(r: Result<Vec<Control>, String>, n: usize) -> Vec<Result<Control, AgentError>> {
-    match r {
-        Ok(c) => c.into_iter().map(Ok).collect(),
-        Err(e) => vec![Err(AgentError(e)); n],
+        super::batch_results(controls, obs.len())
     }
 }

@@ -134,6 +134,24 @@ pub trait Agent {
     }
 }
 
+/// The first `n` rows of a [rows, 3] (steer, throttle, brake) tensor.
+pub(crate) fn rows_to_controls(out: &tch::Tensor, n: usize) -> Result<Vec<Control>, String> {
+    let v: Vec<f32> = Vec::try_from(out.to_kind(tch::Kind::Float).to_device(tch::Device::Cpu).flatten(0, -1))
+        .map_err(|e| crate::learn::script::torch_msg(&e))?;
+    if v.len() < 3 * n {
+        return Err(format!("forward returned {} values for {n} observations, expected [{n}, 3] at least", v.len()));
+    }
+    Ok(v.chunks_exact(3).take(n).map(|c| Control { steer: c[0], throttle: c[1], brake: c[2] }).collect())
+}
+
+/// A batch's controls, or its one error for every observation.
+pub(crate) fn batch_results(r: Result<Vec<Control>, String>, n: usize) -> Vec<Result<Control, AgentError>> {
+    match r {
+        Ok(c) => c.into_iter().map(Ok).collect(),
+        Err(e) => vec![Err(AgentError(e)); n],
+    }
+}
+
 /// The largest batch the learned drivers take (`Agent::max_batch`).
 pub const MAX_BATCH: usize = 64;
 

@@ -102,7 +102,7 @@ impl TorchScriptAgent {
         if out.size() != [rows as i64, 3] {
             return Err(format!("forward returned a tensor of shape {:?} for a batch of {rows}, expected [{rows}, 3]", out.size()));
         }
-        super::cil::rows_to_controls(&out, rows)
+        super::rows_to_controls(&out, rows)
     }
 
     fn infer(&mut self, cam: &CameraImages, speed: f64, command: u8) -> Result<Control, String> {
@@ -175,7 +175,7 @@ impl Agent for TorchScriptAgent {
             c.truncate(obs.len());
             Ok(c)
         })();
-        super::cil::batch_results(controls, obs.len())
+        super::batch_results(controls, obs.len())
     }
 }
 

@@ -17,12 +17,16 @@
 //! runner's. K is recorded in run.json and a folder resumes only with its own.
 
 use super::record::{EpisodeId, EpisodeRecord, RunConfig, RunError};
-use super::runner::{RunDir, episode_spec, new_world};
+use super::record::{RunDir, episode_seed};
 use super::suite::Suite;
+use super::suite::pair_route;
+use crate::actors::TrafficCounts;
 use crate::agents::Agent;
+use crate::episode::EpisodeSpec;
 use crate::episode::{EpisodeState, checked_control};
 use crate::sensors::render::Renderer;
 use crate::town::Town;
+use crate::world::Weather;
 use crate::world::World;
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex};
@@ -39,7 +43,13 @@ pub const DEFAULT_K: usize = 1;
 pub const PERF_K: usize = 8;
 
 /// The plan's episodes left, one queue per (town, weather), in plan order.
-type Queues = Vec<((String, u32), Mutex<VecDeque<(usize, EpisodeId)>>)>;
+type Queues = Vec<(WorldKey, Mutex<VecDeque<(usize, EpisodeId)>>)>;
+
+/// A town and weather: the episodes one set of lane worlds can drive.
+type WorldKey = (String, u32);
+
+/// An episode of the plan with its time budget (s).
+type Budgeted = (f64, usize, EpisodeId);
 
 /// Drives `todo` in lockstep batches of `cfg.batch` on `jobs` workers, each with a
 /// driver from `factory`; `done(record)` after each episode is saved.
@@ -57,7 +67,7 @@ pub fn run(
     // Longest time budget first (then plan order): the lanes pad their batch with rows
     // no episode uses while a queue runs dry, and the long episodes started early leave
     // the short ones to fill the lanes at the end. The order changes no episode's bits.
-    let mut by_key: Vec<((String, u32), Vec<(f64, usize, EpisodeId)>)> = Vec::new();
+    let mut by_key: Vec<(WorldKey, Vec<Budgeted>)> = Vec::new();
     for (index, id) in todo {
         let key = (suite.condition(&id.condition)?.town.clone(), id.weather);
         let budget = episode_spec(suite, towns, id)?.0.time_budget.unwrap_or(f64::INFINITY);
@@ -225,4 +235,47 @@ impl Worker<'_> {
         (self.done)(rec);
         Ok(())
     }
+}
+
+/// A world for the episodes of `id`'s town and weather with cameras `mounts`.
+pub(super) fn new_world(
+    suite: &Suite,
+    towns: &BTreeMap<String, Arc<Town>>,
+    id: &EpisodeId,
+    shadows: bool,
+    mounts: Vec<crate::sensors::camera::CameraMount>,
+) -> Result<World, RunError> {
+    let cond = suite.condition(&id.condition)?;
+    // Every world of a town has room for the dynamic task's traffic, so all its
+    // episodes run on the same model whichever worker takes them.
+    Ok(World::with_traffic(
+        towns[&cond.town].clone(),
+        Weather::by_id(id.weather).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?.shadowed(shadows),
+        mounts,
+        suite.traffic[&cond.town],
+    )?)
+}
+
+/// The episode `id` of the suite and its seed: a pure function of the id.
+pub(super) fn episode_spec(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, id: &EpisodeId) -> Result<(EpisodeSpec, u64), RunError> {
+    let cond = suite.condition(&id.condition)?;
+    let town = &towns[&cond.town];
+    let capacity = suite.traffic[&cond.town];
+    let pairs = suite.towns[&cond.town].for_task(id.task);
+    let pair = pairs.get(id.pair).ok_or_else(|| RunError::Episode {
+        key: id.key(),
+        msg: format!("pair {} is out of range: {} has {} {} pairs", id.pair, cond.town, pairs.len(), id.task.name()),
+    })?;
+    let route = pair_route(&town.network, pair).map_err(|msg| RunError::Episode { key: id.key(), msg })?;
+    let seed = episode_seed(&suite.version, &cond.town, id);
+    let traffic = if id.task.has_traffic() { capacity } else { TrafficCounts::NONE };
+    let spec = EpisodeSpec {
+        start: route.start,
+        goal: route.goal,
+        traffic,
+        seed,
+        success_radius: suite.success_radius,
+        time_budget: Some(suite.time_budget(route.length)),
+    };
+    Ok((spec, seed))
 }

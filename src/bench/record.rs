@@ -8,8 +8,9 @@ use crate::actors::TrafficCounts;
 use crate::agents::Agent;
 use crate::agents::spec::AgentOptions;
 use crate::episode::metrics::{EventCounts, km_driven};
-use crate::episode::{self, EpisodeResult};
-use crate::store::{fnv, read_jsonl};
+use crate::episode::{self, EpisodeResult, FrameRecord};
+use crate::store::{append_jsonl, fnv, read_jsonl, write_atomic};
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 /// The whole identity of an episode within a suite version.
@@ -303,4 +304,77 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), RunError> {
         return Err(bad());
     }
     Ok((i, n))
+}
+
+/// In a run folder, the keys (one a line) of finished episodes whose frame logs stayed
+/// behind on purpose (records carried from a machine that was cut off): a resume keeps
+/// them although `frames/` lacks their logs.
+pub const FRAMES_ABSENT: &str = "frames-absent.txt";
+
+/// A run folder: `run.json`, `episodes.jsonl`, `frames/`, and the reports.
+pub struct RunDir {
+    pub dir: PathBuf,
+}
+
+impl RunDir {
+    /// Opens or creates `dir` for `cfg`; a folder made for another run is refused.
+    pub fn open(dir: &Path, cfg: &RunConfig) -> Result<RunDir, RunError> {
+        std::fs::create_dir_all(dir.join("frames")).map_err(|e| io(dir, e))?;
+        let manifest = dir.join("run.json");
+        match std::fs::read_to_string(&manifest) {
+            Ok(text) => {
+                let old: RunConfig = serde_json::from_str(&text).map_err(|e| io(&manifest, e))?;
+                if &old != cfg {
+                    let mut what = crate::store::field_differences(&old, cfg).join("; ");
+                    if old.suite_version == cfg.suite_version && old.suite_hash != cfg.suite_hash {
+                        what.push_str(" (another suite with the same version)");
+                    }
+                    if old.agent == cfg.agent && old.model_hashes != cfg.model_hashes {
+                        what.push_str(" (the same driver name with other weights)");
+                    }
+                    return Err(RunError::Mismatch { path: dir.display().to_string(), what });
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                write_atomic(&manifest, serde_json::to_string_pretty(cfg).map_err(|e| io(&manifest, e))?.as_bytes())?;
+            }
+            Err(e) => return Err(io(&manifest, e)),
+        }
+        Ok(RunDir { dir: dir.to_path_buf() })
+    }
+
+    pub fn records(&self) -> Result<Vec<EpisodeRecord>, RunError> {
+        read_records(&self.dir.join("episodes.jsonl"))
+    }
+
+    /// The finished episodes a resumed run keeps: those whose frame log is in
+    /// `frames/` (or named in `FRAMES_ABSENT`, carried from another machine without
+    /// it). A record whose log was deleted is dropped from `episodes.jsonl`, so its
+    /// episode is driven again (deterministically: the same record and log come back).
+    pub fn kept_records(&self) -> Result<Vec<EpisodeRecord>, RunError> {
+        let have = self.records()?;
+        let absent_file = self.dir.join(FRAMES_ABSENT);
+        let absent: BTreeSet<String> =
+            std::fs::read_to_string(&absent_file).map(|t| t.lines().map(str::to_string).collect()).unwrap_or_default();
+        let (keep, lost): (Vec<EpisodeRecord>, Vec<EpisodeRecord>) =
+            have.into_iter().partition(|r| absent.contains(&r.id.key()) || self.frames_path(&r.id).exists());
+        if !lost.is_empty() {
+            let path = self.dir.join("episodes.jsonl");
+            let text: String =
+                keep.iter().map(|r| serde_json::to_string(r).map(|l| l + "\n")).collect::<Result<_, _>>().map_err(|e| io(&path, e))?;
+            write_atomic(&path, text.as_bytes())?;
+        }
+        Ok(keep)
+    }
+
+    pub fn frames_path(&self, id: &EpisodeId) -> PathBuf {
+        self.dir.join("frames").join(format!("{}.csv", id.key()))
+    }
+
+    /// Saves the per-frame log, then appends the record (flushed to disk): a kill
+    /// between the two re-runs the episode, never loses it.
+    pub(super) fn finish(&self, rec: &EpisodeRecord, log: &[FrameRecord]) -> Result<(), RunError> {
+        write_atomic(&self.frames_path(&rec.id), episode::frames_csv(log).as_bytes())?;
+        Ok(append_jsonl(&self.dir.join("episodes.jsonl"), rec)?)
+    }
 }

@@ -4,18 +4,18 @@
 //! stopped. Results never depend on the number of workers or on interruptions: every
 //! episode is a pure function of its id, and reports sort episodes by their plan index.
 
+use super::lockstep::{episode_spec, new_world};
 use super::record::io;
-pub use super::record::{AgentInfo, EpisodeId, EpisodeRecord, RunConfig, RunError, episode_seed, read_records};
-use super::suite::{Suite, pair_route};
-use crate::actors::TrafficCounts;
+pub use super::record::{AgentInfo, EpisodeId, EpisodeRecord, FRAMES_ABSENT, RunConfig, RunDir, RunError, episode_seed, read_records};
+use super::suite::Suite;
 use crate::agents::Agent;
 use crate::agents::spec::{AgentOptions, AgentSpec};
-use crate::episode::{self, EpisodeSpec, FrameRecord};
+use crate::episode::{self, FrameRecord};
 use crate::sensors::render::Renderer;
 use crate::sensors::rig::Rig;
-use crate::store::{append_jsonl, write_atomic};
+use crate::store::write_atomic;
 use crate::town::Town;
-use crate::world::{Weather, World};
+use crate::world::World;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -141,79 +141,6 @@ pub fn make_agent(spec: &AgentSpec, opts: &AgentOptions) -> Result<Box<dyn Agent
     Ok(a)
 }
 
-/// In a run folder, the keys (one a line) of finished episodes whose frame logs stayed
-/// behind on purpose (records carried from a machine that was cut off): a resume keeps
-/// them although `frames/` lacks their logs.
-pub const FRAMES_ABSENT: &str = "frames-absent.txt";
-
-/// A run folder: `run.json`, `episodes.jsonl`, `frames/`, and the reports.
-pub struct RunDir {
-    pub dir: PathBuf,
-}
-
-impl RunDir {
-    /// Opens or creates `dir` for `cfg`; a folder made for another run is refused.
-    pub fn open(dir: &Path, cfg: &RunConfig) -> Result<RunDir, RunError> {
-        std::fs::create_dir_all(dir.join("frames")).map_err(|e| io(dir, e))?;
-        let manifest = dir.join("run.json");
-        match std::fs::read_to_string(&manifest) {
-            Ok(text) => {
-                let old: RunConfig = serde_json::from_str(&text).map_err(|e| io(&manifest, e))?;
-                if &old != cfg {
-                    let mut what = crate::store::field_differences(&old, cfg).join("; ");
-                    if old.suite_version == cfg.suite_version && old.suite_hash != cfg.suite_hash {
-                        what.push_str(" (another suite with the same version)");
-                    }
-                    if old.agent == cfg.agent && old.model_hashes != cfg.model_hashes {
-                        what.push_str(" (the same driver name with other weights)");
-                    }
-                    return Err(RunError::Mismatch { path: dir.display().to_string(), what });
-                }
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                write_atomic(&manifest, serde_json::to_string_pretty(cfg).map_err(|e| io(&manifest, e))?.as_bytes())?;
-            }
-            Err(e) => return Err(io(&manifest, e)),
-        }
-        Ok(RunDir { dir: dir.to_path_buf() })
-    }
-
-    pub fn records(&self) -> Result<Vec<EpisodeRecord>, RunError> {
-        read_records(&self.dir.join("episodes.jsonl"))
-    }
-
-    /// The finished episodes a resumed run keeps: those whose frame log is in
-    /// `frames/` (or named in `FRAMES_ABSENT`, carried from another machine without
-    /// it). A record whose log was deleted is dropped from `episodes.jsonl`, so its
-    /// episode is driven again (deterministically: the same record and log come back).
-    pub fn kept_records(&self) -> Result<Vec<EpisodeRecord>, RunError> {
-        let have = self.records()?;
-        let absent_file = self.dir.join(FRAMES_ABSENT);
-        let absent: BTreeSet<String> =
-            std::fs::read_to_string(&absent_file).map(|t| t.lines().map(str::to_string).collect()).unwrap_or_default();
-        let (keep, lost): (Vec<EpisodeRecord>, Vec<EpisodeRecord>) =
-            have.into_iter().partition(|r| absent.contains(&r.id.key()) || self.frames_path(&r.id).exists());
-        if !lost.is_empty() {
-            let path = self.dir.join("episodes.jsonl");
-            let text: String =
-                keep.iter().map(|r| serde_json::to_string(r).map(|l| l + "\n")).collect::<Result<_, _>>().map_err(|e| io(&path, e))?;
-            write_atomic(&path, text.as_bytes())?;
-        }
-        Ok(keep)
-    }
-
-    pub fn frames_path(&self, id: &EpisodeId) -> PathBuf {
-        self.dir.join("frames").join(format!("{}.csv", id.key()))
-    }
-
-    /// Saves the per-frame log, then appends the record (flushed to disk): a kill
-    /// between the two re-runs the episode, never loses it.
-    pub(super) fn finish(&self, rec: &EpisodeRecord, log: &[FrameRecord]) -> Result<(), RunError> {
-        write_atomic(&self.frames_path(&rec.id), episode::frames_csv(log).as_bytes())?;
-        Ok(append_jsonl(&self.dir.join("episodes.jsonl"), rec)?)
-    }
-}
-
 /// Runs what is left of the plan into `run`; `progress(done, total, successes)` after
 /// each episode. Returns every record of the run, in plan order.
 pub fn run(
@@ -327,49 +254,6 @@ fn run_one(
         .map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?;
     let rec = EpisodeRecord::new(index, id.clone(), &cond.town, seed, &res);
     Ok((rec, res.log))
-}
-
-/// A world for the episodes of `id`'s town and weather with cameras `mounts`.
-pub(super) fn new_world(
-    suite: &Suite,
-    towns: &BTreeMap<String, Arc<Town>>,
-    id: &EpisodeId,
-    shadows: bool,
-    mounts: Vec<crate::sensors::camera::CameraMount>,
-) -> Result<World, RunError> {
-    let cond = suite.condition(&id.condition)?;
-    // Every world of a town has room for the dynamic task's traffic, so all its
-    // episodes run on the same model whichever worker takes them.
-    Ok(World::with_traffic(
-        towns[&cond.town].clone(),
-        Weather::by_id(id.weather).map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?.shadowed(shadows),
-        mounts,
-        suite.traffic[&cond.town],
-    )?)
-}
-
-/// The episode `id` of the suite and its seed: a pure function of the id.
-pub(super) fn episode_spec(suite: &Suite, towns: &BTreeMap<String, Arc<Town>>, id: &EpisodeId) -> Result<(EpisodeSpec, u64), RunError> {
-    let cond = suite.condition(&id.condition)?;
-    let town = &towns[&cond.town];
-    let capacity = suite.traffic[&cond.town];
-    let pairs = suite.towns[&cond.town].for_task(id.task);
-    let pair = pairs.get(id.pair).ok_or_else(|| RunError::Episode {
-        key: id.key(),
-        msg: format!("pair {} is out of range: {} has {} {} pairs", id.pair, cond.town, pairs.len(), id.task.name()),
-    })?;
-    let route = pair_route(&town.network, pair).map_err(|msg| RunError::Episode { key: id.key(), msg })?;
-    let seed = episode_seed(&suite.version, &cond.town, id);
-    let traffic = if id.task.has_traffic() { capacity } else { TrafficCounts::NONE };
-    let spec = EpisodeSpec {
-        start: route.start,
-        goal: route.goal,
-        traffic,
-        seed,
-        success_radius: suite.success_radius,
-        time_budget: Some(suite.time_budget(route.length)),
-    };
-    Ok((spec, seed))
 }
 
 /// One run folder, whole: opens (or resumes) `out` for `cfg`, drives what is left of

@@ -351,7 +351,7 @@ impl World {
     /// lockstep runner's lanes (`bench::lockstep`) each drive one.
     pub fn sibling(&self) -> Result<World, WorldError> {
         let capacity = TrafficCounts { vehicles: self.ids.npc_mocap.len(), pedestrians: self.ids.ped_mocap.len() };
-        World::on_model(self.town.clone(), self.weather.clone(), self.cameras.clone(), capacity, self.model.clone())
+        World::on_model(self.town.clone(), self.weather, self.cameras.clone(), capacity, self.model.clone())
     }
 
     fn on_model(
