@@ -263,51 +263,40 @@ fn learned_loop(town: &Arc<Town>, cams: &[CameraMount], steps: usize, episodes: 
     let parameters = example_module(ExampleNet::CilSized, &cfg, 0, &model)?;
     let spec = AgentSpec::TorchScript(model.clone());
     let suite = Suite::resolve("corl2017")?;
-    let mut fps = std::collections::BTreeMap::new();
-    for (jobs, threads) in [(1, 1), (2, 1), (1, 2), (2, 2)] {
+    // `bench run` frames/s of the straight task of `condition`: `limit` episodes, K, jobs
+    // and torch threads.
+    let frames_per_s = |condition: &str, limit: usize, k: usize, jobs: usize, threads: usize| -> Result<f64, PerfError> {
         let opts = AgentOptions { torch_threads: threads, ..Default::default() };
         let rc = runner::RunConfig::new(
             &suite,
             "corl2017",
-            "new-town-weather",
+            condition,
             Some(&["straight".to_string()]),
             1,
             &spec.to_string(),
-            Some(episodes),
+            Some(limit),
             None,
-        )?;
-        let out = dir.join(format!("run-j{jobs}-t{threads}"));
+        )?
+        .with_batch(k)?;
+        let out = dir.join(format!("run-{condition}-k{k}-j{jobs}-t{threads}"));
         let _ = std::fs::remove_dir_all(&out);
         let rd = runner::RunDir::open(&out, &rc)?;
         let t0 = Instant::now();
         let recs = runner::run(&suite, &rc, &rd, jobs, &opts, &|_, _, _| {})?;
         let frames: usize = recs.iter().map(|r| r.frames).sum();
-        fps.insert(format!("jobs{jobs}_threads{threads}"), frames as f64 / t0.elapsed().as_secs_f64());
+        Ok(frames as f64 / t0.elapsed().as_secs_f64())
+    };
+    let mut fps = std::collections::BTreeMap::new();
+    for (jobs, threads) in [(1, 1), (2, 1), (1, 2), (2, 2)] {
+        fps.insert(format!("jobs{jobs}_threads{threads}"), frames_per_s("new-town-weather", episodes, 1, jobs, threads)?);
     }
-    // Lockstep at K = 1 and the default, with and without the sun's shadows. Enough
-    // episodes that the lanes refill: a queue (town and weather) that runs dry drains
-    // its lanes, padding rows the last episodes do not use.
+    // Lockstep at K = 1 and 8, with and without the sun's shadows. Enough episodes that
+    // the lanes refill: a queue (town and weather) that runs dry drains its lanes,
+    // padding rows the last episodes do not use.
     let mut lockstep = std::collections::BTreeMap::new();
     for condition in ["new-town-weather", "training"] {
         for k in [1, crate::bench::lockstep::PERF_K] {
-            let rc = runner::RunConfig::new(
-                &suite,
-                "corl2017",
-                condition,
-                Some(&["straight".to_string()]),
-                1,
-                &spec.to_string(),
-                Some(episodes.max(4 * k)),
-                None,
-            )?
-            .with_batch(k)?;
-            let out = dir.join(format!("lockstep-{condition}-k{k}"));
-            let _ = std::fs::remove_dir_all(&out);
-            let rd = runner::RunDir::open(&out, &rc)?;
-            let t0 = Instant::now();
-            let recs = runner::run(&suite, &rc, &rd, 2, &AgentOptions::default(), &|_, _, _| {})?;
-            let frames: usize = recs.iter().map(|r| r.frames).sum();
-            lockstep.insert(format!("{condition}_k{k}"), frames as f64 / t0.elapsed().as_secs_f64());
+            lockstep.insert(format!("{condition}_k{k}"), frames_per_s(condition, episodes.max(4 * k), k, 2, 1)?);
         }
     }
     // The split, on one thread: the same work the loop does per frame, timed apart.

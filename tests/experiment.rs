@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 mod common;
-use common::short_suite;
+use common::{short_run_args, short_suite};
 
 fn bench(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_bench")).args(args).output().expect("run bench")
@@ -274,21 +274,8 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     let half = std::fs::metadata(rd.join("models/ef/best.ot")).unwrap().len();
     assert!(half * 10 < full * 6, "{half} bytes in half precision, {full} in float32");
     let suite = d.join("short.toml");
-    ok(&bench(&[
-        "run",
-        "--suite",
-        suite.to_str().unwrap(),
-        "--condition",
-        "new-town-weather",
-        "--tasks",
-        "straight",
-        "--episodes-limit",
-        "1",
-        "--agent",
-        &format!("cil:{}", rd.join("models/ef").display()),
-        "--out",
-        d.join("kept").to_str().unwrap(),
-    ]));
+    let kept = short_run_args(&suite, "straight", "1", &format!("cil:{}", rd.join("models/ef").display()), &d.join("kept"), &[]);
+    ok(&bench(&kept.iter().map(String::as_str).collect::<Vec<_>>()));
 
     // Everything done: a re-run does nothing.
     let again = ok(&bench(&["experiment", cfg.to_str().unwrap(), "--out", o]));

@@ -19,7 +19,7 @@ use std::process::Command;
 use std::sync::Arc;
 
 mod common;
-use common::{learnable_dataset, short_suite, synthetic_dataset};
+use common::{learnable_dataset, short_run_args, short_suite, synthetic_dataset};
 
 fn bench(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_bench")).args(args).output().expect("run bench")
@@ -158,28 +158,7 @@ fn a_torchscript_driver_runs_the_benchmark_with_images_deterministically() {
     let model = tiny_model(&d);
     let suite = short_suite(&d);
     let agent = format!("torchscript:{}", model.display());
-    let args = |out: &Path, jobs: &str| -> Vec<String> {
-        [
-            "run",
-            "--suite",
-            suite.to_str().unwrap(),
-            "--condition",
-            "new-town-weather",
-            "--tasks",
-            "straight,navigation-dynamic",
-            "--episodes-limit",
-            "2",
-            "--jobs",
-            jobs,
-            "--agent",
-            &agent,
-            "--out",
-            out.to_str().unwrap(),
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect()
-    };
+    let args = |out: &Path, jobs: &str| short_run_args(&suite, "straight,navigation-dynamic", "2", &agent, out, &["--jobs", jobs]);
     let (a, b) = (d.join("a"), d.join("b"));
     ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&a, "1")).output().unwrap());
     ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&b, "2")).output().unwrap());
@@ -227,25 +206,7 @@ fn lockstep_episodes_depend_on_the_batch_size_alone() {
     let suite = short_suite(&d);
     let agent = format!("torchscript:{}", model.display());
     let run = |out: &Path, limit: &str, jobs: &str, k: &str, who: &str| {
-        let args = [
-            "run",
-            "--suite",
-            suite.to_str().unwrap(),
-            "--condition",
-            "new-town-weather",
-            "--tasks",
-            "straight",
-            "--episodes-limit",
-            limit,
-            "--jobs",
-            jobs,
-            "--lockstep",
-            k,
-            "--agent",
-            who,
-            "--out",
-            out.to_str().unwrap(),
-        ];
+        let args = short_run_args(&suite, "straight", limit, who, out, &["--jobs", jobs, "--lockstep", k]);
         ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(args).output().unwrap());
         let recs = mjdrive::bench::runner::read_records(&out.join("episodes.jsonl")).unwrap();
         let logs: Vec<Vec<u8>> =
@@ -272,8 +233,7 @@ fn lockstep_episodes_depend_on_the_batch_size_alone() {
     assert!(again == three, "episode {key} re-driven in a resumed run differs");
     // Another batch size is another run: its folder does not resume at this one.
     let other = Command::new(env!("CARGO_BIN_EXE_bench"))
-        .args(["run", "--suite", suite.to_str().unwrap(), "--condition", "new-town-weather", "--tasks", "straight"])
-        .args(["--episodes-limit", "3", "--lockstep", "2", "--agent", &agent, "--out", d.join("three").to_str().unwrap()])
+        .args(short_run_args(&suite, "straight", "3", &agent, &d.join("three"), &["--lockstep", "2"]))
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&other.stderr);

@@ -19,7 +19,6 @@ use super::torchscript::{blank_camera, finite_at_rest, torch_msg};
 use super::{Agent, AgentError, ModelFile, Observation};
 use crate::learn::depth::DepthSource;
 use crate::learn::model::me;
-use crate::learn::model::padded;
 pub use crate::learn::model::{ModelError, Trained, driving_checkpoint, image_names};
 use crate::sensors::rig::{CameraImages, ImageKinds, Rig};
 use crate::world::Control;
@@ -90,9 +89,8 @@ impl Agent for CilAgent {
         let controls = (|| -> Result<Vec<Control>, String> {
             let cams = obs.iter().map(|o| o.centre().map_err(|e| e.0)).collect::<Result<Vec<_>, _>>()?;
             let x = self.model.images_batch(&cams, rows)?;
-            let speed: Vec<Tensor> = obs.iter().map(|o| Tensor::from_slice(&[o.measurements.forward_speed as f32]).view([1, 1])).collect();
-            let command: Vec<Tensor> = obs.iter().map(|o| Tensor::from_slice(&[o.command.code() as i64])).collect();
-            let out = self.model.act(&x, &padded(&speed, rows), &padded(&command, rows), self.restart);
+            let (speed, command) = super::measurement_rows(obs, rows);
+            let out = self.model.act(&x, &speed, &command, self.restart);
             super::rows_to_controls(&out, obs.len())
         })();
         super::batch_results(controls, obs.len())

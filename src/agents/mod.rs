@@ -118,8 +118,8 @@ pub trait Agent {
         None
     }
     /// The most observations `act_batch` takes in one call: more than 1 for a driver
-    /// that runs one batched forward pass for several lockstep episodes (the runner's
-    /// `--batch`). Such a driver keeps no state between frames or episodes.
+    /// that runs one batched forward pass for several lockstep episodes (`bench run
+    /// --lockstep`). Such a driver keeps no state between frames or episodes.
     fn max_batch(&self) -> usize {
         1
     }
@@ -132,6 +132,21 @@ pub trait Agent {
         let _ = rows;
         obs.iter().map(|o| self.act(o)).collect()
     }
+}
+
+/// The forward speeds [rows, 1] (m/s) and command codes [rows] of a batch's
+/// observations, padded with the first's up to `rows` as `learn::model::padded` pads
+/// their images.
+pub(crate) fn measurement_rows(obs: &[Observation], rows: usize) -> (tch::Tensor, tch::Tensor) {
+    fn pad<T: Copy>(mut v: Vec<T>, rows: usize) -> Vec<T> {
+        if let Some(&first) = v.first() {
+            v.resize(rows.max(v.len()), first);
+        }
+        v
+    }
+    let speeds = pad(obs.iter().map(|o| o.measurements.forward_speed as f32).collect(), rows);
+    let commands = pad(obs.iter().map(|o| o.command.code() as i64).collect(), rows);
+    (tch::Tensor::from_slice(&speeds).view([-1, 1]), tch::Tensor::from_slice(&commands))
 }
 
 /// The first `n` rows of a [rows, 3] (steer, throttle, brake) tensor.

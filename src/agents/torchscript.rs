@@ -73,8 +73,10 @@ impl TorchScriptAgent {
         let zeros = blank_camera();
         let c = agent.infer(&zeros, 0.0, 2).map_err(|m| err(format!("wrong signature: {m}")))?;
         finite_at_rest(c).map_err(|m| err(format!("forward returned {m}")))?;
-        let two = [&zeros, &zeros];
-        agent.batches = agent.forward_rows(&two, 0.0, 2).is_ok_and(|c| c.len() == 2);
+        // The same frame twice at rest, through the batched path.
+        let probe = agent.image_tensor(&zeros);
+        let (speed, command) = (Tensor::zeros([2, 1], (Kind::Float, device)), Tensor::from_slice(&[2i64, 2]).to_device(device));
+        agent.batches = probe.and_then(|x| agent.forward_batch(padded(&[x], 2), speed, command, 2)).is_ok();
         Ok(agent)
     }
 
@@ -85,15 +87,6 @@ impl TorchScriptAgent {
     /// The image tensor [1, C, 88, 200] of one camera, as the config asks.
     pub fn image_tensor(&self, cam: &CameraImages) -> Result<Tensor, String> {
         Ok(stacked_images(cam, &self.cfg.images, self.cfg.dtype == "float32")?.to_device(self.device))
-    }
-
-    /// One forward pass of `cams` at one speed and command (the load-time probe).
-    fn forward_rows(&mut self, cams: &[&CameraImages], speed: f32, command: i64) -> Result<Vec<Control>, String> {
-        let n = cams.len();
-        let images = padded(&cams.iter().map(|c| self.image_tensor(c)).collect::<Result<Vec<_>, _>>()?, n);
-        let speeds = Tensor::from_slice(&vec![speed; n]).view([n as i64, 1]).to_device(self.device);
-        let commands = Tensor::from_slice(&vec![command; n]).to_device(self.device);
-        self.forward_batch(images, speeds, commands, n)
     }
 
     /// The module's forward pass on a batch of `rows`, its shape checked.
@@ -168,9 +161,8 @@ impl Agent for TorchScriptAgent {
         let controls = (|| -> Result<Vec<Control>, String> {
             let cams = obs.iter().map(|o| o.centre().map_err(|e| e.0)).collect::<Result<Vec<_>, _>>()?;
             let images = padded(&cams.iter().map(|c| self.image_tensor(c)).collect::<Result<Vec<_>, _>>()?, rows);
-            let speed: Vec<Tensor> = obs.iter().map(|o| Tensor::from_slice(&[o.measurements.forward_speed as f32]).view([1, 1])).collect();
-            let command: Vec<Tensor> = obs.iter().map(|o| Tensor::from_slice(&[o.command.code() as i64])).collect();
-            let (speed, command) = (padded(&speed, rows).to_device(self.device), padded(&command, rows).to_device(self.device));
+            let (speed, command) = super::measurement_rows(obs, rows);
+            let (speed, command) = (speed.to_device(self.device), command.to_device(self.device));
             let mut c = self.forward_batch(images, speed, command, rows)?;
             c.truncate(obs.len());
             Ok(c)

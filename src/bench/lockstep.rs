@@ -1,4 +1,4 @@
-//! Lockstep episodes (`bench run --batch K`): each worker drives K episodes of one town
+//! Lockstep episodes (`bench run --lockstep K`): each worker drives K episodes of one town
 //! and weather side by side, one world each and one renderer for all of them, and
 //! answers their K observations with one batched forward pass per tick
 //! (`Agent::act_batch`). A lane whose episode ends takes the next episode of that town
@@ -11,7 +11,7 @@
 //! give a row the same bits at batch K as at batch 1, but at a fixed batch size a
 //! row's output depends neither on the other rows nor on its place among them
 //! (measured for every CIL variant, pinned kernels, one torch thread: the bench above
-//! prints both, and `tests/benchmark.rs` checks the consequence). So an episode's log is
+//! prints both, and `tests/learned.rs` checks the consequence). So an episode's log is
 //! a function of its id and K alone: the same whatever `--jobs`, whichever episodes
 //! share its batch, in a resumed run as in a whole one; K = 1 is the one-at-a-time
 //! runner's. K is recorded in run.json and a folder resumes only with its own.
@@ -42,14 +42,25 @@ pub const DEFAULT_K: usize = 1;
 /// The K `bench perf` sets against K = 1.
 pub const PERF_K: usize = 8;
 
-/// The plan's episodes left, one queue per (town, weather), in plan order.
-type Queues = Vec<(WorldKey, Mutex<VecDeque<(usize, EpisodeId)>>)>;
+/// The plan's episodes left, one queue per (town, weather), longest time budget first.
+type Queues = Vec<(WorldKey, Mutex<VecDeque<Planned>>)>;
 
 /// A town and weather: the episodes one set of lane worlds can drive.
 type WorldKey = (String, u32);
 
-/// An episode of the plan with its time budget (s).
-type Budgeted = (f64, usize, EpisodeId);
+/// An episode of the plan: its index, id, spec and seed (`episode_spec`).
+struct Planned {
+    index: usize,
+    id: EpisodeId,
+    spec: EpisodeSpec,
+    seed: u64,
+}
+
+impl Planned {
+    fn budget(&self) -> f64 {
+        self.spec.time_budget.unwrap_or(f64::INFINITY)
+    }
+}
 
 /// Drives `todo` in lockstep batches of `cfg.batch` on `jobs` workers, each with a
 /// driver from `factory`; `done(record)` after each episode is saved.
@@ -67,20 +78,21 @@ pub fn run(
     // Longest time budget first (then plan order): the lanes pad their batch with rows
     // no episode uses while a queue runs dry, and the long episodes started early leave
     // the short ones to fill the lanes at the end. The order changes no episode's bits.
-    let mut by_key: Vec<(WorldKey, Vec<Budgeted>)> = Vec::new();
+    let mut by_key: Vec<(WorldKey, Vec<Planned>)> = Vec::new();
     for (index, id) in todo {
         let key = (suite.condition(&id.condition)?.town.clone(), id.weather);
-        let budget = episode_spec(suite, towns, id)?.0.time_budget.unwrap_or(f64::INFINITY);
+        let (spec, seed) = episode_spec(suite, towns, id)?;
+        let p = Planned { index: *index, id: id.clone(), spec, seed };
         match by_key.iter().position(|(k, _)| k == &key) {
-            Some(q) => by_key[q].1.push((budget, *index, id.clone())),
-            None => by_key.push((key, vec![(budget, *index, id.clone())])),
+            Some(q) => by_key[q].1.push(p),
+            None => by_key.push((key, vec![p])),
         }
     }
     let queues: Queues = by_key
         .into_iter()
         .map(|(key, mut eps)| {
-            eps.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-            (key, Mutex::new(eps.into_iter().map(|(_, i, id)| (i, id)).collect()))
+            eps.sort_by(|a, b| b.budget().total_cmp(&a.budget()).then(a.index.cmp(&b.index)));
+            (key, Mutex::new(eps.into()))
         })
         .collect();
     let failure: Mutex<Option<RunError>> = Mutex::new(None);
@@ -166,7 +178,9 @@ impl Worker<'_> {
                 if lane.is_some() {
                     continue;
                 }
-                let Some((index, id)) = self.queues[q].1.lock().expect("no worker panicked").pop_front() else { break };
+                let Some(Planned { index, id, spec, seed }) = self.queues[q].1.lock().expect("no worker panicked").pop_front() else {
+                    break;
+                };
                 if worlds.len() <= slot {
                     let w = match worlds.first() {
                         // The town is composed and compiled once a queue; the other lanes
@@ -184,7 +198,6 @@ impl Worker<'_> {
                     // context (a worker keeps one, see `runner::Worlds`) draws them all.
                     renderer = Some(worlds[0].renderer()?);
                 }
-                let (spec, seed) = episode_spec(self.suite, self.towns, &id)?;
                 let state = EpisodeState::reset(&mut worlds[slot], renderer.as_mut(), &spec, &rig, privileged)
                     .map_err(|e| RunError::Episode { key: id.key(), msg: e.to_string() })?;
                 agent.reset();

@@ -523,9 +523,10 @@ pub fn run(
     agent.reset();
     let mut ep = Episode::reset(world, renderer, spec, &rig, privileged)?;
     let mut sink = sink;
+    let name = agent.name();
     while ep.done().is_none() {
         let answer = agent.act(&ep.obs());
-        let (control, applied) = match checked_control(&agent.name(), ep.info().frame, answer) {
+        let (control, applied) = match checked_control(&name, ep.info().frame, answer) {
             Ok(c) => c,
             Err(reason) => {
                 ep.fail(reason);

@@ -68,9 +68,11 @@ pub fn median(d: &[f32], w: usize, h: usize, k: usize) -> Vec<f32> {
     // Depths are positive, so their bit patterns order like the values (the selection
     // compares integers), and min/max return one of their inputs' bits exactly.
     debug_assert!(d.iter().all(|v| *v >= 0.0));
-    if k == MEDIAN {
-        return median5(d, w, h);
-    }
+    if k == MEDIAN { median5(d, w, h) } else { median_by_selection(d, w, h, k) }
+}
+
+/// `median` by selecting each pixel's middle value, for any odd `k` up to 7.
+fn median_by_selection(d: &[f32], w: usize, h: usize, k: usize) -> Vec<f32> {
     let r = (k / 2) as i32;
     let mut win = [0u32; 49];
     let n = k * k;
@@ -233,22 +235,6 @@ mod tests {
         assert_eq!(m[4 * w + 7], 20.0);
     }
 
-    /// The selection the network replaces, for k = 5.
-    fn median_by_selection(d: &[f32], w: usize, h: usize) -> Vec<f32> {
-        let cols = clamped(w, 2);
-        let mut out = vec![0.0; w * h];
-        for y in 0..h as i32 {
-            for x in 0..w {
-                let mut win: Vec<u32> = (-2..=2)
-                    .flat_map(|dy| cols[x].iter().map(move |&cx| (y + dy).clamp(0, h as i32 - 1) as usize * w + cx))
-                    .map(|i| d[i].to_bits())
-                    .collect();
-                out[y as usize * w + x] = f32::from_bits(*win.select_nth_unstable(12).1);
-            }
-        }
-        out
-    }
-
     #[test]
     fn batcher_network_sorts() {
         let net = batcher(32);
@@ -287,7 +273,7 @@ mod tests {
                 })
                 .collect();
             let fast = median(&d, w, h, 5);
-            let slow = median_by_selection(&d, w, h);
+            let slow = median_by_selection(&d, w, h, 5);
             assert!(fast.iter().zip(&slow).all(|(a, b)| a.to_bits() == b.to_bits()), "{w} x {h}, {levels} levels");
         }
     }

@@ -96,6 +96,18 @@ pub fn short_suite(dir: &Path) -> PathBuf {
     p
 }
 
+/// `bench run` arguments on `suite`'s new-town-weather: `tasks` (comma-separated), at
+/// most `limit` episodes each, driven by `agent` into `out`, then `extra`.
+pub fn short_run_args(suite: &Path, tasks: &str, limit: &str, agent: &str, out: &Path, extra: &[&str]) -> Vec<String> {
+    let mut v: Vec<String> = ["run", "--suite", suite.to_str().unwrap(), "--condition", "new-town-weather", "--tasks", tasks]
+        .into_iter()
+        .chain(["--episodes-limit", limit, "--agent", agent, "--out", out.to_str().unwrap()])
+        .map(String::from)
+        .collect();
+    v.extend(extra.iter().map(|s| s.to_string()));
+    v
+}
+
 /// Synthetic centre-camera episodes 0..n of 40 rows each: `row(episode, r)` gives a
 /// row's brightness (every pixel of every image) and its targets.
 pub fn synthetic_dataset(dir: &Path, episodes: u64, row: impl Fn(u64, usize) -> (u8, [f32; mjdrive::dataset::TARGETS])) {
