@@ -439,6 +439,40 @@ pub(crate) enum Cmd {
         #[command(flatten)]
         run: TrainRunArgs,
     },
+    /// On-policy training (DAgger): behaviour cloning on --data, then rounds in which the
+    /// model drives the dataset's town, weathers and traffic in a mixture with the expert
+    /// (beta from the config), the expert labels every frame it sees, the frames join the
+    /// data and training goes on; every round's checkpoint is selected by driving the
+    /// validation pairs. Resumable round by round with the same command. Writes a `bench
+    /// train` folder (cil:OUT drives it) with rounds/, dagger.csv and dagger.png.
+    Dagger {
+        /// Variant: rgb, d, ss, ef, mf, lf.
+        #[arg(long)]
+        model: String,
+        /// The expert dataset (`bench collect`) of the warm start; the rounds drive its
+        /// town, weathers and traffic.
+        #[arg(long)]
+        data: PathBuf,
+        /// DAgger config (configs/train/dagger-cpu.toml).
+        #[arg(long, default_value = "configs/train/dagger-cpu.toml")]
+        config: PathBuf,
+        /// Model folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Override the config's rounds (more continue a finished run).
+        #[arg(long)]
+        rounds: Option<u32>,
+        /// Override the training config's seed (the rounds' routes follow it).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Torch threads of training (1 makes it bitwise reproducible).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Where the network trains: cpu, cuda (needs a CUDA libtorch), auto. The
+        /// rounds' drives run on the CPU.
+        #[arg(long, value_enum, default_value = "cpu")]
+        device: DeviceArg,
+    },
     /// Train the monocular depth estimator (RGB network view in, active depth out) on a
     /// dataset; resumable like `bench train`. Writes model.json, last.ot, adam.ot,
     /// state.json, log.csv and loss.png into --out.

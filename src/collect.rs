@@ -8,8 +8,15 @@
 //! fill a file are dropped) under temporary names, renamed when the episode is kept, then
 //! recorded in `episodes.jsonl`. A killed collection resumes: kept episodes are skipped,
 //! temporary files removed, an episode whose record is missing is driven again.
+//!
+//! An on-policy round (`bench dagger`, `CollectConfig::learner`) is a collection too: a
+//! learned driver drives in the DAgger mixture with the expert (`agents::mixture`), the
+//! expert labels every frame, no noise is injected, and an episode that crashes, gets
+//! stuck or runs out of time is kept up to where it stopped (those frames are the point:
+//! states that expert driving never reaches), its last rows in a short file.
 
 use crate::actors::TrafficCounts;
+use crate::agents::mixture::Mixture;
 use crate::agents::noise::{NoiseKind, Noiser, Noisy};
 pub use crate::dataset::EpisodeEntry;
 use crate::dataset::{Chunk, DatasetError, H, ROWS_PER_FILE, TARGETS, W, col, side_correction};
@@ -139,6 +146,29 @@ pub struct CollectConfig {
     /// The sun weathers' shadows (`Weather::shadowed`); `--no-shadows` turns them off.
     #[serde(default = "yes")]
     pub shadows: bool,
+    /// An on-policy round: who drives besides the expert. Absent in `bench collect`'s
+    /// folders, whose manifests stay as they were.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learner: Option<OnPolicy>,
+}
+
+/// The learner of an on-policy round (`bench dagger`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OnPolicy {
+    /// The CIL model folder and the weights file that drive (a copy taken when the round
+    /// began, so the round's data depend on it alone), relative to the collection
+    /// folder, and the weights' fnv1a64.
+    pub model: String,
+    pub weights: String,
+    pub weights_hash: String,
+    /// The probability that the expert's control is applied at a frame.
+    pub beta: f64,
+    pub round: u32,
+    /// Simulated seconds an episode may last at most (below the route's own budget): a
+    /// learner that stalls or wanders gives this much of it, and a round sees more
+    /// starts. None: the route's budget.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episode_s: Option<f64>,
 }
 
 fn yes() -> bool {
@@ -183,7 +213,10 @@ pub fn episode_plan(cfg: &CollectConfig, town: &Town, e: u64) -> (u32, crate::pl
     let route_seed = rng.below(1 << 30) as u64;
     let route = crate::plan::random_route(town, route_seed, 100.0);
     let u = rng.unit();
-    let noise = if u < 0.2 {
+    let noise = if cfg.learner.is_some() {
+        // The learner's own mistakes are the perturbations of an on-policy round.
+        NoiseKind::None
+    } else if u < 0.2 {
         NoiseKind::Lateral
     } else if u < 0.4 {
         NoiseKind::Longitudinal
@@ -195,10 +228,11 @@ pub fn episode_plan(cfg: &CollectConfig, town: &Town, e: u64) -> (u32, crate::pl
 }
 
 /// The rows of one frame: three cameras, labels with the side correction.
-fn frame_rows(chunk: &mut Chunk, f: &FrameSample, episode: u64, weather: u32, cams: &[CameraMount]) {
+fn frame_rows(chunk: &mut Chunk, f: &FrameSample, episode: u64, weather: u32, cams: &[CameraMount], on_policy: bool) {
     let m = f.measurements;
     let clean = f.label.map_or(f.applied, |l| l.clean);
     let noise = f.label.is_some_and(|l| l.noise);
+    let driver = if f.label.is_some_and(|l| l.learner) { crate::dataset::DRIVER_LEARNER } else { crate::dataset::DRIVER_EXPERT };
     let delta = side_correction(m.forward_speed) as f32;
     for (ci, (c, cam)) in f.cameras.iter().zip(cams).enumerate() {
         let img = &c.images;
@@ -249,12 +283,17 @@ fn frame_rows(chunk: &mut Chunk, f: &FrameSample, episode: u64, weather: u32, ca
         chunk.targets.extend_from_slice(&t);
         chunk.camera.push(ci as u8);
         chunk.trace.extend_from_slice(&[episode as u32, m.frame as u32, weather]);
+        if on_policy {
+            chunk.driver.push(driver);
+        }
     }
 }
 
 struct Worker {
     world: Option<(u32, World, Renderer)>,
     agent: Box<dyn crate::agents::Agent>,
+    /// An on-policy round's learned driver.
+    learner: Option<Box<dyn crate::agents::Agent>>,
 }
 
 /// Drives episode `e`, writes its files under temporary names, and returns its entry.
@@ -274,9 +313,24 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
         w.world = Some((weather, world, r));
     }
     let (_, world, renderer) = w.world.as_mut().expect("just made");
-    let spec = EpisodeSpec::new(route.start, route.goal, cfg.traffic, seed);
-    let mut agent = Settled::new(Noisy::new(&mut *w.agent, Noiser::new(noise, seed)));
-    let meta = serde_json::json!({"town": town.name, "collection_seed": cfg.seed, "episode": e, "format": "mjdrive-cil-1"}).to_string();
+    let mut spec = EpisodeSpec::new(route.start, route.goal, cfg.traffic, seed);
+    let on_policy = cfg.learner.as_ref();
+    if let Some(cap) = on_policy.and_then(|op| op.episode_s) {
+        spec.time_budget = Some(episode::time_budget(route.length).min(cap));
+    }
+    let noisy = Noisy::new(&mut *w.agent, Noiser::new(noise, seed));
+    let mut agent: Box<dyn crate::agents::Agent + '_> = match (on_policy, w.learner.as_deref_mut()) {
+        (Some(op), Some(learner)) => Box::new(Settled::new(Mixture::new(noisy, learner, op.beta, seed))),
+        _ => Box::new(Settled::new(noisy)),
+    };
+    let mut meta = serde_json::json!({"town": town.name, "collection_seed": cfg.seed, "episode": e, "format": "mjdrive-cil-1"});
+    if let Some(op) = on_policy {
+        meta["round"] = op.round.into();
+        meta["beta"] = op.beta.into();
+        meta["learner"] = op.weights_hash.clone().into();
+    }
+    let meta = meta.to_string();
+    let mut learner_frames = 0usize;
     let mut chunk = Chunk::default();
     let mut files: Vec<String> = vec![];
     let mut frames = 0usize;
@@ -294,7 +348,10 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
         if r.frame < SETTLE_FRAMES {
             return ControlFlow::Continue(());
         }
-        frame_rows(&mut chunk, f, e, weather, &cams);
+        frame_rows(&mut chunk, f, e, weather, &cams, on_policy.is_some());
+        if f.label.is_some_and(|l| l.learner) {
+            learner_frames += 1;
+        }
         while chunk.rows() >= ROWS_PER_FILE {
             let rest = split_off(&mut chunk, ROWS_PER_FILE);
             let name = format!("data_{e:05}_{:03}.h5", files.len());
@@ -311,14 +368,36 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
     let net = town.network.clone();
     let res =
         episode::run(world, &mut agent, &spec, Some(renderer), &Rig::protocol(ImageKinds::ALL), Some(&mut sink)).map_err(|x| io(out, x))?;
+    drop(agent);
     if let Some(x) = err {
         return Err(x);
     }
-    let status = match &res.ending {
-        episode::Ending::Stopped { reason } => format!("dropped: {reason}"),
-        e => drop_reason(&res.log, e).map_or("kept".to_string(), |r| format!("dropped: {r}")),
+    if let Some(fatal) = w.learner.as_ref().and_then(|l| l.fatal()) {
+        return Err(io(out, format!("episode {e}: the learner failed: {fatal}")));
+    }
+    let (status, kept) = if on_policy.is_some() {
+        // Kept however it ended, up to where it stopped: the rows not yet in a file
+        // too, so a crash after a few seconds still gives its frames.
+        if chunk.rows() > 0 {
+            let name = format!("data_{e:05}_{:03}.h5", files.len());
+            chunk.write(&out.join(format!("{name}.partial")), &meta)?;
+            frames += chunk.camera.iter().filter(|&&c| c == 0).count();
+            files.push(name);
+        }
+        let ended = match &res.ending {
+            episode::Ending::Success => "success".to_string(),
+            episode::Ending::Stopped { reason } => reason.clone(),
+            e => format!("{e:?}").to_lowercase(),
+        };
+        (format!("kept: {ended}"), true)
+    } else {
+        let status = match &res.ending {
+            episode::Ending::Stopped { reason } => format!("dropped: {reason}"),
+            e => drop_reason(&res.log, e).map_or("kept".to_string(), |r| format!("dropped: {r}")),
+        };
+        let kept = status == "kept";
+        (status, kept)
     };
-    let kept = status == "kept";
     for name in &files {
         let tmp = out.join(format!("{name}.partial"));
         if kept {
@@ -344,7 +423,25 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
         driven: res.frames,
         files: if kept { files } else { vec![] },
         status,
+        round: on_policy.map(|op| op.round),
+        learner_frames: on_policy.map(|_| learner_frames),
     })
+}
+
+/// An on-policy round's learned driver: the recorded weights, refused if the file
+/// changed since the round began.
+fn learner_of(op: &OnPolicy, out: &Path) -> Result<Box<dyn crate::agents::Agent>, String> {
+    let w = &out.join(&op.weights);
+    let bytes = std::fs::read(w).map_err(|e| format!("{}: cannot read the round's learner: {e}", w.display()))?;
+    let hash = format!("{:016x}", crate::store::fnv_bytes(&bytes));
+    if hash != op.weights_hash {
+        return Err(format!("{}: fnv1a64 {hash}, but the round began with {} (the file was changed)", w.display(), op.weights_hash));
+    }
+    let model = out.join(&op.model);
+    let t = crate::agents::cil::Trained::with_weights(&model, w).map_err(|e| e.to_string())?;
+    let name = format!("cil:{}@round_{:02}", model.display(), op.round);
+    let a = crate::agents::cil::CilAgent::from_model(name, t, false, &Default::default()).map_err(|e| e.to_string())?;
+    Ok(Box::new(a))
 }
 
 /// Moves rows `at..` of `c` into a new chunk.
@@ -358,6 +455,7 @@ fn split_off(c: &mut Chunk, at: usize) -> Chunk {
         seg: c.seg.split_off(at * img),
         camera: c.camera.split_off(at),
         trace: c.trace.split_off(at * 3),
+        driver: if c.driver.is_empty() { vec![] } else { c.driver.split_off(at) },
     }
 }
 
@@ -429,7 +527,17 @@ pub fn collect(
                         return;
                     }
                 };
-                let mut w = Worker { world: None, agent };
+                let learner = match cfg.learner.as_ref().map(|op| learner_of(op, out)).transpose() {
+                    Ok(l) => l,
+                    Err(msg) => {
+                        failure
+                            .lock()
+                            .expect("no worker panicked")
+                            .get_or_insert(CollectError::Io { path: out.display().to_string(), msg });
+                        return;
+                    }
+                };
+                let mut w = Worker { world: None, agent, learner };
                 loop {
                     if failure.lock().expect("no worker panicked").is_some() {
                         return;

@@ -8,6 +8,7 @@ pub mod agents;
 pub mod bench;
 pub mod chart;
 pub mod collect;
+pub mod dagger;
 pub mod dataset;
 pub mod episode;
 pub mod experiment;

@@ -113,6 +113,50 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
+        Cmd::Dagger { model, data, config, out, rounds, seed, threads, device } => {
+            use mjdrive::dagger::{Dagger, DaggerConfig, Event};
+            let variant = mjdrive::learn::net::Variant::parse(&model).map_err(|e| anyhow::anyhow!("--model: {e}"))?;
+            anyhow::ensure!(!variant.estimated, "--model {model}: bench dagger trains the sensor variants (rgb, d, ss, ef, mf, lf)");
+            let mut cfg = DaggerConfig::load(&config)?;
+            cfg.rounds = rounds.unwrap_or(cfg.rounds);
+            let mut train = mjdrive::bench::select::load_train_config(Path::new(&cfg.train))
+                .map_err(|e| anyhow::anyhow!("{} (the train config of {}): {e}", cfg.train, config.display()))?;
+            train.seed = seed.unwrap_or(train.seed);
+            cli::set_torch_threads(threads)?;
+            note_held_out(&data);
+            let run = Dagger { variant, data, config: cfg, train, out: out.clone(), device: mjdrive::agents::Device::from(device).tch() };
+            let bar = progress_bar(1, "{bar:40} {pos}/{len} {msg}, ETA {eta}");
+            let rows = run.run(&|e| match e {
+                Event::Phase(what, len) => {
+                    bar.reset();
+                    bar.set_length(len);
+                    bar.set_message(what.clone());
+                    bar.suspend(|| println!("{what}"));
+                }
+                Event::Iteration(r) => {
+                    bar.set_position(r.iter);
+                    bar.set_message(format!("iterations, loss {:.4}, {:.0} samples/s", r.loss, r.samples_per_s));
+                }
+                Event::Frames(n) => {
+                    bar.set_position(n as u64);
+                    bar.set_message("frames driven and labelled");
+                }
+                Event::Validating(set, done, total) => bar.set_message(format!("iterations; validation: {set} {done}/{total}")),
+                Event::Done(line) => bar.suspend(|| println!("{line}")),
+            })?;
+            bar.finish_and_clear();
+            let last = rows.last().expect("round 0 is trained before run returns");
+            println!(
+                "{}: round {} done, iteration {}, V_P {}, {:.2} h of compute; dagger.csv, dagger.png; {}",
+                out.display(),
+                last.round,
+                last.iteration,
+                last.vp.map_or("not driven".into(), |v| format!("{v:.1}")),
+                last.compute_h,
+                mjdrive::provenance::machine()
+            );
+            Ok(())
+        }
         Cmd::TrainDepth { data, config, out, run } => {
             use mjdrive::learn::depth;
             let mut cfg = depth::DepthConfig::load(&config)?;
@@ -740,7 +784,7 @@ fn collect(
     let agent = agent_spec("agent", agent)?;
     runner::make_agent(&agent, &AgentOptions::default())?;
     let t = Town::resolve(town)?;
-    let cfg = CollectConfig { town: t.source.clone(), weathers, hours, seed, traffic, agent: agent.to_string(), shadows };
+    let cfg = CollectConfig { town: t.source.clone(), weathers, hours, seed, traffic, agent: agent.to_string(), shadows, learner: None };
     let bar = progress_bar((hours * 36_000.0).ceil() as u64, "{bar:40} {pos}/{len} frames, ETA {eta}");
     let t0 = std::time::Instant::now();
     let entries = collect(&cfg, out, jobs, &|done, _| bar.set_position(done as u64))?;

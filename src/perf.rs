@@ -214,6 +214,7 @@ pub fn learning(lp: &LearnPerf) -> Result<Learning, PerfError> {
                 traffic: crate::actors::TrafficCounts::NONE,
                 agent: "expert".into(),
                 shadows: true,
+                learner: None,
             };
             crate::collect::collect(&cfg, &tmp, 1, &|_, _| {})?;
             (tmp.clone(), "bench collect --town town1 --hours 0.003 --seed 209 (no traffic)".to_string())

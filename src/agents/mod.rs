@@ -8,6 +8,7 @@
 
 pub mod cil;
 pub mod expert;
+pub mod mixture;
 pub mod noise;
 pub mod reference;
 pub mod spec;
@@ -174,6 +175,9 @@ pub const MAX_BATCH: usize = 64;
 pub struct Label {
     pub clean: Control,
     pub noise: bool,
+    /// The learner's control drove this frame, not the labelling driver's (on-policy
+    /// rounds, `mixture::Mixture`).
+    pub learner: bool,
 }
 
 /// A boxed or borrowed driver is a driver (the runner keeps `Box<dyn Agent>`, the

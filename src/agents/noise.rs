@@ -173,7 +173,7 @@ impl<A: Agent> Agent for Noisy<A> {
     fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
         let clean = self.inner.act(obs)?;
         let (noisy, on) = self.noiser.apply(clean, obs.measurements.time, obs.measurements.forward_speed);
-        self.last = Some(Label { clean, noise: on });
+        self.last = Some(Label { clean, noise: on, learner: false });
         Ok(noisy)
     }
     fn rig(&self) -> Rig {

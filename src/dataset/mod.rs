@@ -3,7 +3,9 @@
 //! protocol's column order), plus mjdrive's own datasets in the same files: `depth`
 //! (active depth as the 0..255 network channel), `depth_m` (raw depth, uint16 mm),
 //! `seg` (class ids), `camera` (0 centre, 1 left, 2 right) and `trace` (episode, frame,
-//! weather) so any row leads back to its episode in `episodes.jsonl`.
+//! weather) so any row leads back to its episode in `episodes.jsonl`. On-policy rounds
+//! (`bench dagger`) add `driver` (0: the expert's control drove the frame, 1: the
+//! learner's); the labels are always the expert's.
 //!
 //! A row is one camera image of one frame; each frame gives three rows (centre, left,
 //! right) whose steering labels carry the protocol's side-camera correction.
@@ -79,7 +81,14 @@ pub struct Chunk {
     pub seg: Vec<u8>,
     pub camera: Vec<u8>,
     pub trace: Vec<u32>,
+    /// Who drove each row's frame (`DRIVER_EXPERT`, `DRIVER_LEARNER`): on-policy rounds
+    /// only; empty (and not written) in expert collections, whose files stay as they were.
+    pub driver: Vec<u8>,
 }
+
+/// Values of the `driver` dataset.
+pub const DRIVER_EXPERT: u8 = 0;
+pub const DRIVER_LEARNER: u8 = 1;
 
 impl Chunk {
     pub fn rows(&self) -> usize {
@@ -120,6 +129,9 @@ impl Chunk {
         ds!("seg", self.seg, (n, H, W), (1, H, W));
         ds!("camera", self.camera, (n,));
         ds!("trace", self.trace, (n, 3));
+        if !self.driver.is_empty() {
+            ds!("driver", self.driver, (n,));
+        }
         let m = meta.as_bytes();
         ds!("meta", m, (m.len(),));
         Ok(())
@@ -161,6 +173,7 @@ impl Chunk {
             seg: get!("seg", u8, "uint8", vec![n, H, W]),
             camera: get!("camera", u8, "uint8", vec![n]),
             trace: get!("trace", u32, "uint32", vec![n, 3]),
+            driver: if f.link_exists("driver") { get!("driver", u8, "uint8", vec![n]) } else { vec![] },
         })
     }
 
@@ -512,6 +525,12 @@ pub struct EpisodeEntry {
     /// Frames driven and rendered, kept or not.
     pub driven: usize,
     pub files: Vec<String>,
+    /// On-policy rounds (`bench dagger`): the round, and the kept frames the learner's
+    /// control drove. Absent in expert collections.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub round: Option<u32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learner_frames: Option<usize>,
 }
 
 /// The town a dataset was collected in: the `town` of its `collect.json` (written by
@@ -554,10 +573,17 @@ mod tests {
             seg: (0..n * px).map(|i| (i % 5) as u8).collect(),
             camera: vec![0, 1, 2],
             trace: (0..n * 3).map(|i| i as u32).collect(),
+            driver: vec![DRIVER_EXPERT, DRIVER_LEARNER, DRIVER_LEARNER],
         };
         let p = std::env::temp_dir().join(format!("mjdrive-chunk-{}.h5", std::process::id()));
         c.write(&p, "{}").unwrap();
         assert_eq!(Chunk::read(&p).unwrap(), c);
+        // An expert collection's file has no `driver` dataset and reads back without one.
+        let expert = Chunk { driver: vec![], ..c.clone() };
+        expert.write(&p, "{}").unwrap();
+        assert!(!hdf5::File::open(&p).unwrap().link_exists("driver"));
+        assert_eq!(Chunk::read(&p).unwrap(), expert);
+        c.write(&p, "{}").unwrap();
         let f = hdf5::File::open(&p).unwrap();
         for (name, chunk) in [("rgb", vec![1, H, W, 3]), ("depth", vec![1, H, W]), ("depth_m", vec![1, H, W]), ("seg", vec![1, H, W])] {
             let d = f.dataset(name).unwrap();
@@ -597,6 +623,7 @@ mod tests {
             seg: vec![0; n * px],
             camera: vec![0, 0, 0, 0, 0, 0, 0, 1],
             trace: vec![0; n * 3],
+            driver: vec![],
         };
         let d = std::env::temp_dir().join(format!("mjdrive-speed-bands-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);

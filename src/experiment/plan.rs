@@ -539,6 +539,7 @@ pub(crate) fn collect_config(cfg: &ExperimentConfig, town_source: &str) -> crate
         traffic: TrafficCounts { vehicles: cfg.data.vehicles, pedestrians: cfg.data.pedestrians },
         agent: AgentSpec::Expert.to_string(),
         shadows: cfg.shadows,
+        learner: None,
     }
 }
 

@@ -309,9 +309,15 @@ pub(crate) fn copy_named<'a>(
 }
 
 /// Writes named tensors (a `.ot` file, as `VarStore::save` does) atomically.
+/// Writes `named` in name order: a `VarStore`'s variables come out of a hash map in an
+/// order that differs between processes, and the same weights must give the same file
+/// bytes (their fnv1a64 names them in results, rounds and provenance).
 pub(crate) fn save_tensors(named: &[(String, &Tensor)], path: &Path) -> Result<(), TrainError> {
     let tmp = path.with_extension("ot.partial");
-    Tensor::save_multi(named, &tmp).map_err(torch)?;
+    let mut sorted: Vec<&(String, &Tensor)> = named.iter().collect();
+    sorted.sort_by(|a, b| a.0.cmp(&b.0));
+    let sorted: Vec<(&str, &Tensor)> = sorted.into_iter().map(|(n, t)| (n.as_str(), *t)).collect();
+    Tensor::save_multi(&sorted, &tmp).map_err(torch)?;
     std::fs::rename(&tmp, path).map_err(|e| TrainError::Checkpoint { path: path.display().to_string(), msg: e.to_string() })
 }
 

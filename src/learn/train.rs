@@ -155,6 +155,10 @@ pub struct ModelSpec {
     pub variant: Variant,
     pub config: TrainConfig,
     pub data: String,
+    /// More training folders, every episode of which trains (on-policy rounds of
+    /// `bench dagger`, in round order). A run may add folders at the end and go on.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub extra_data: Vec<String>,
     /// The depth model an estimated-depth variant was trained with, and its files'
     /// hashes: `cil:` drives with the same one (or refuses if it changed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -298,9 +302,29 @@ pub fn load_weights(vs: &nn::VarStore, path: &Path, variant: &str) -> Result<Vec
 /// needs a CUDA libtorch, see the README).
 /// An estimated-depth variant (est-d, est-ef) needs `depth`, the model whose estimate
 /// replaces the depth channel; the others refuse one.
+#[allow(clippy::too_many_arguments)]
 pub fn train(
     variant: &Variant,
     data: &Path,
+    cfg: &TrainConfig,
+    out: &Path,
+    device: tch::Device,
+    depth: Option<&DepthModel>,
+    progress: &mut dyn FnMut(&LogRow),
+    validate: Option<Validate>,
+) -> Result<Vec<LogRow>, TrainError> {
+    train_on(variant, data, &[], cfg, out, device, depth, progress, validate)
+}
+
+/// `train` on the dataset `data` (its split: the held-out episodes give the validation
+/// loss) and every file of the folders `extra` (on-policy rounds, `bench dagger`). The
+/// folder `out` may have been trained on fewer of them: the run goes on from its last
+/// checkpoint with the new files in the batches' draw from then on.
+#[allow(clippy::too_many_arguments)]
+pub fn train_on(
+    variant: &Variant,
+    data: &Path,
+    extra: &[std::path::PathBuf],
     cfg: &TrainConfig,
     out: &Path,
     device: tch::Device,
@@ -325,8 +349,21 @@ pub fn train(
         _ => {}
     }
     let depth_model = depth.map(|m| DepthRef { source: m.source.recorded(), files: m.files().to_vec() });
-    let spec = ModelSpec { variant: variant.clone(), config: cfg.clone(), data: crate::store::repo_relative(data), depth_model };
-    let (train_files, val_files) = crate::dataset::training_split(data)?;
+    let spec = ModelSpec {
+        variant: variant.clone(),
+        config: cfg.clone(),
+        data: crate::store::repo_relative(data),
+        extra_data: extra.iter().map(|d| crate::store::repo_relative(d)).collect(),
+        depth_model,
+    };
+    let (mut train_files, val_files) = crate::dataset::training_split(data)?;
+    for d in extra {
+        let files = crate::dataset::files(d)?;
+        if files.is_empty() {
+            return Err(TrainError::Config(format!("{}: no dataset files (data_EEEEE_KKK.h5) in this on-policy round", d.display())));
+        }
+        train_files.extend(files);
+    }
     if device != tch::Device::Cpu && !tch::Cuda::is_available() {
         return Err(TrainError::Config(
             "--device cuda: this libtorch sees no CUDA device (point LIBTORCH at a CUDA build; README, GPU)".into(),
@@ -348,7 +385,13 @@ pub fn train(
         out,
         &spec,
         LOG_HEADER,
-        |old: &mut ModelSpec| old.config.iters = cfg.iters,
+        |old: &mut ModelSpec| {
+            old.config.iters = cfg.iters;
+            // More rounds' folders after the same ones continue the same run.
+            if spec.extra_data.starts_with(&old.extra_data) {
+                old.extra_data = spec.extra_data.clone();
+            }
+        },
         &vs,
         &mut adam,
         |vs, w| load_weights(vs, w, &variant.name),

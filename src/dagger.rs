@@ -1,0 +1,525 @@
+//! `bench dagger`: on-policy training (DAgger, Ross et al., 2011), the recipe by which
+//! camera students of a privileged teacher drive well (Learning by Cheating, Chen et
+//! al., 2019). Offline behaviour cloning only ever shows the network the expert's own
+//! states; here the network drives, the expert labels every frame of the network's own
+//! trajectory, the frames are aggregated with the data, and training goes on.
+//!
+//! The model folder `--out` is an ordinary `bench train` folder (`cil:OUT` drives its
+//! best checkpoint), trained as one run whose iterations continue across rounds:
+//! - round 0, behaviour cloning: `warm_iters` iterations on the expert dataset;
+//! - round r >= 1: the weights at the end of round r - 1 are copied to
+//!   `rounds/rRR/learner.ot`; that learner drives seeded routes in the dataset's town,
+//!   weathers and traffic in the DAgger mixture with the expert (`agents::mixture`,
+//!   beta from the config's schedule), recorded as an on-policy collection in the CIL
+//!   layout under `rounds/rRR/data/` (`collect`, `CollectConfig::learner`; every frame
+//!   labelled by the expert and marked with its round and who drove); then
+//!   `round_iters` more iterations on the dataset and every round's data so far
+//!   (`learn::train::train_on`).
+//!
+//! Every round ends at a validation point, so the checkpoint of every round is driven
+//! on the validation suite's pairs (never the benchmark's; `bench::select`) and
+//! `best.ot` is the best by V_P. `dagger.csv` has one row per round (data, V_P, the
+//! wall time of driving and of training) and `dagger.png` the curve of V_P against
+//! compute. A killed run resumes with the same command: a round's drive resumes episode
+//! by episode like `bench collect`, its training from the last checkpoint, and a round
+//! is marked done (`round.json`, `trained.json`) only when whole.
+
+use crate::bench::select;
+use crate::collect::{self, CollectConfig, OnPolicy};
+use crate::learn::net::Variant;
+use crate::learn::train::{self, DrivingScore, LogRow, TrainConfig, TrainError};
+use crate::store::write_atomic;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaggerConfig {
+    /// The training config of every round (`configs/train/*.toml`): its `iters` is not
+    /// used (the rounds set the run's length), its `[driving]` table selects.
+    pub train: String,
+    /// Iterations of behaviour cloning on the expert data before the first round.
+    pub warm_iters: u64,
+    /// Rounds after the warm start (`--rounds` overrides; more continue a finished run).
+    pub rounds: u32,
+    /// Iterations of training after each round's drive.
+    pub round_iters: u64,
+    /// Kept frames each round drives, in hours at 10 frames per second.
+    pub round_hours: f64,
+    /// The probability that the expert's control is applied at a frame, per round from
+    /// round 1; the last value holds for the rounds after it.
+    pub beta: Vec<f64>,
+    /// Simulated seconds a round's episode lasts at most (it ends as a timeout), below
+    /// its route's budget; absent: the route's budget.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episode_s: Option<f64>,
+    /// Workers of the rounds' drives; 0 is one per core.
+    #[serde(default)]
+    pub jobs: usize,
+}
+
+impl DaggerConfig {
+    pub fn load(path: &Path) -> Result<DaggerConfig, DaggerError> {
+        crate::store::load_toml(path, DaggerConfig::validate).map_err(DaggerError::Config)
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if self.warm_iters == 0 || self.round_iters == 0 {
+            return Err("warm_iters and round_iters must be > 0".into());
+        }
+        if !(self.round_hours.is_finite() && self.round_hours > 0.0) {
+            return Err(format!("round_hours must be > 0, got {}", self.round_hours));
+        }
+        if let Some(e) = self.episode_s
+            && !(e.is_finite() && e > 0.0)
+        {
+            return Err(format!("episode_s must be > 0, got {e}"));
+        }
+        if self.beta.is_empty() {
+            return Err("beta: give at least one value (the expert's share of the applied controls, per round)".into());
+        }
+        if let Some(b) = self.beta.iter().find(|b| !(0.0..=1.0).contains(*b)) {
+            return Err(format!("beta: {b} is not in [0, 1]"));
+        }
+        Ok(())
+    }
+
+    /// Beta of round `r` (from 1).
+    pub fn beta_of(&self, r: u32) -> f64 {
+        self.beta[(r.max(1) as usize - 1).min(self.beta.len() - 1)]
+    }
+
+    /// The iteration at which round `r` (0: the warm start) ends.
+    pub fn end_of(&self, r: u32) -> u64 {
+        self.warm_iters + r as u64 * self.round_iters
+    }
+
+    /// The training config of a run up to the end of round `r`, checked: every round
+    /// must end at a validation point, so selection sees every round's weights.
+    pub fn train_config(&self, base: &TrainConfig, r: u32) -> Result<TrainConfig, String> {
+        let every = base.validate_every;
+        if !self.warm_iters.is_multiple_of(every) || !self.round_iters.is_multiple_of(every) {
+            return Err(format!(
+                "warm_iters ({}) and round_iters ({}) must be multiples of the training config's validate_every ({every}), so every round's \
+                 checkpoint is validated",
+                self.warm_iters, self.round_iters
+            ));
+        }
+        Ok(TrainConfig { iters: self.end_of(r), ..base.clone() })
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DaggerError {
+    #[error("{0}")]
+    Config(String),
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    #[error(transparent)]
+    Collect(#[from] collect::CollectError),
+    #[error(transparent)]
+    Store(#[from] crate::store::StoreError),
+    #[error("{path}: {msg}")]
+    Io { path: String, msg: String },
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(p: &Path) -> Result<T, String> {
+    let t = std::fs::read_to_string(p).map_err(|e| e.to_string())?;
+    serde_json::from_str(&t).map_err(|e| format!("not a record of this kind: {e}"))
+}
+
+fn io(p: &Path, e: impl std::fmt::Display) -> DaggerError {
+    DaggerError::Io { path: p.display().to_string(), msg: e.to_string() }
+}
+
+/// `dagger.json`: what the folder's rounds were made from; a resume with other settings
+/// is refused (more rounds continue).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DaggerSpec {
+    pub variant: String,
+    pub data: String,
+    pub config: DaggerConfig,
+    pub train: TrainConfig,
+}
+
+/// `rounds/rRR/round.json`: a finished drive.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RoundDrive {
+    pub round: u32,
+    pub beta: f64,
+    /// The iteration of the weights that drove, and their fnv1a64.
+    pub learner_iteration: u64,
+    pub learner_hash: String,
+    pub episodes: usize,
+    /// Kept frames, and those the learner's control drove.
+    pub frames: usize,
+    pub learner_frames: usize,
+    /// Episodes that reached their goal, and how the others ended (collision, stuck,
+    /// timeout).
+    pub successes: usize,
+    pub endings: BTreeMap<String, usize>,
+    /// Wall time of this drive (s), on `machine`.
+    pub drive_s: f64,
+    pub machine: String,
+}
+
+/// `rounds/rRR/trained.json` (`rounds/r00` for the warm start): a finished training.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RoundTrain {
+    pub round: u32,
+    pub iteration: u64,
+    /// Wall time of the training call that finished it, validation drives included (s):
+    /// a segment resumed after a kill counts from its resume.
+    pub train_s: f64,
+    pub vp: Option<f64>,
+}
+
+/// One line of progress for the caller's bar.
+pub enum Event<'a> {
+    /// A new phase: its description and the length of its bar.
+    Phase(String, u64),
+    /// Training: a logged iteration.
+    Iteration(&'a LogRow),
+    /// Driving: kept frames so far.
+    Frames(usize),
+    /// A validation drive: set, episodes done, of total.
+    Validating(&'a str, usize, usize),
+    /// A finished step, to print.
+    Done(String),
+}
+
+/// A `bench dagger` run.
+pub struct Dagger {
+    pub variant: Variant,
+    pub data: PathBuf,
+    pub config: DaggerConfig,
+    /// The training config, its seed and batch already overridden by the caller.
+    pub train: TrainConfig,
+    pub out: PathBuf,
+    pub device: tch::Device,
+}
+
+fn round_dir(out: &Path, r: u32) -> PathBuf {
+    out.join("rounds").join(format!("r{r:02}"))
+}
+
+/// The seed of round `r`'s routes and traffic: another stream per round and training
+/// seed, so no round repeats another's episodes (nor the dataset's: `collect` seeds).
+fn round_seed(seed: u64, r: u32) -> u64 {
+    crate::store::fnv(&format!("dagger/{seed}/{r}")) >> 34
+}
+
+impl Dagger {
+    /// Runs the warm start and every round not yet done; returns `dagger.csv`'s rows.
+    pub fn run(&self, on: &(dyn Fn(Event) + Sync)) -> Result<Vec<CsvRow>, DaggerError> {
+        self.config.validate().map_err(DaggerError::Config)?;
+        self.config.train_config(&self.train, 0).map_err(|m| DaggerError::Config(format!("{}: {m}", self.config.train)))?;
+        let base = CollectConfig::of_dataset(&self.data)?;
+        self.claim()?;
+        let threads = tch::get_num_threads();
+        for r in 0..=self.config.rounds {
+            let rdir = round_dir(&self.out, r);
+            if r > 0 && !rdir.join("round.json").exists() {
+                self.drive(r, &base, on)?;
+                tch::set_num_threads(threads);
+            }
+            if !rdir.join("trained.json").exists() {
+                self.train_round(r, on)?;
+            }
+        }
+        let rows = self.csv()?;
+        self.curve(&rows)?;
+        Ok(rows)
+    }
+
+    fn claim(&self) -> Result<(), DaggerError> {
+        std::fs::create_dir_all(&self.out).map_err(|e| io(&self.out, e))?;
+        let spec = DaggerSpec {
+            variant: self.variant.name.clone(),
+            data: crate::store::repo_relative(&self.data),
+            config: self.config.clone(),
+            train: TrainConfig { iters: 0, ..self.train.clone() },
+        };
+        let path = self.out.join("dagger.json");
+        if path.exists() {
+            let mut old: DaggerSpec = read_json(&path).map_err(|e| io(&path, e))?;
+            old.config.rounds = spec.config.rounds;
+            if old != spec {
+                return Err(DaggerError::Config(format!(
+                    "{} holds another dagger run ({}); use another --out",
+                    self.out.display(),
+                    crate::store::field_differences(&old, &spec).join("; ")
+                )));
+            }
+        }
+        write_atomic(&path, serde_json::to_string_pretty(&spec).unwrap_or_default().as_bytes())?;
+        Ok(())
+    }
+
+    /// Round `r`'s drive: the weights at the end of round r - 1 drive, the expert labels.
+    fn drive(&self, r: u32, base: &CollectConfig, on: &(dyn Fn(Event) + Sync)) -> Result<(), DaggerError> {
+        let t0 = std::time::Instant::now();
+        let rdir = round_dir(&self.out, r);
+        std::fs::create_dir_all(&rdir).map_err(|e| io(&rdir, e))?;
+        let at = self.config.end_of(r - 1);
+        let learner = rdir.join("learner.ot");
+        if !learner.exists() {
+            let have = train::trained_to(&self.out);
+            if have != at {
+                return Err(DaggerError::Config(format!(
+                    "{}: trained to iteration {have}, but round {r} drives the weights of iteration {at} (was the folder trained further by hand?)",
+                    self.out.display()
+                )));
+            }
+            let bytes = std::fs::read(self.out.join("last.ot")).map_err(|e| io(&self.out.join("last.ot"), e))?;
+            write_atomic(&learner, &bytes)?;
+        }
+        let bytes = std::fs::read(&learner).map_err(|e| io(&learner, e))?;
+        let hash = format!("{:016x}", crate::store::fnv_bytes(&bytes));
+        let beta = self.config.beta_of(r);
+        let cfg = CollectConfig {
+            learner: Some(OnPolicy {
+                model: "../../..".into(),
+                weights: "../learner.ot".into(),
+                weights_hash: hash.clone(),
+                beta,
+                round: r,
+                episode_s: self.config.episode_s,
+            }),
+            hours: self.config.round_hours,
+            seed: round_seed(self.train.seed, r),
+            ..base.clone()
+        };
+        let data = rdir.join("data");
+        let target = (self.config.round_hours * 36_000.0).ceil() as u64;
+        on(Event::Phase(format!("round {r}: the learner of iteration {at} drives, beta {beta}"), target));
+        let jobs = if self.config.jobs == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { self.config.jobs };
+        let entries = collect::collect(&cfg, &data, jobs, &|done, _| on(Event::Frames(done)))?;
+        let mut endings = BTreeMap::new();
+        for e in &entries {
+            let how = e.status.strip_prefix("kept: ").unwrap_or(&e.status).to_string();
+            *endings.entry(how).or_insert(0) += 1;
+        }
+        let rec = RoundDrive {
+            round: r,
+            beta,
+            learner_iteration: at,
+            learner_hash: hash,
+            episodes: entries.len(),
+            frames: entries.iter().map(|e| e.frames).sum(),
+            learner_frames: entries.iter().filter_map(|e| e.learner_frames).sum(),
+            successes: endings.get("success").copied().unwrap_or(0),
+            endings,
+            drive_s: t0.elapsed().as_secs_f64(),
+            machine: crate::provenance::machine(),
+        };
+        write_atomic(&rdir.join("round.json"), serde_json::to_string_pretty(&rec).unwrap_or_default().as_bytes())?;
+        on(Event::Done(format!(
+            "round {r}: {} episodes, {} frames ({:.0}% driven by the learner), {} reached the goal, {:?}",
+            rec.episodes,
+            rec.frames,
+            100.0 * rec.learner_frames as f64 / rec.frames.max(1) as f64,
+            rec.successes,
+            rec.endings
+        )));
+        Ok(())
+    }
+
+    /// Training to the end of round `r` on the dataset and rounds 1..=r.
+    fn train_round(&self, r: u32, on: &(dyn Fn(Event) + Sync)) -> Result<(), DaggerError> {
+        let t0 = std::time::Instant::now();
+        let cfg = self.config.train_config(&self.train, r).map_err(DaggerError::Config)?;
+        let extra: Vec<PathBuf> = (1..=r).map(|k| round_dir(&self.out, k).join("data")).collect();
+        on(Event::Phase(
+            if r == 0 { "round 0: behaviour cloning on the expert data".into() } else { format!("round {r}: training on the aggregate") },
+            cfg.iters,
+        ));
+        let out = self.out.clone();
+        let mut drive = |iter: u64, weights: &Path| -> Result<DrivingScore, String> {
+            let dv = cfg.driving.as_ref().expect("validate is passed only with a driving config");
+            let show = |set: &str, done: usize, total: usize| on(Event::Validating(set, done, total));
+            let score = select::drive_checkpoint(&out, weights, iter, dv, &Default::default(), &show).map_err(|e| e.to_string())?;
+            on(Event::Done(format!("iteration {iter}: {}", select::score_line(&score))));
+            Ok(score)
+        };
+        let validate: Option<train::Validate> = if cfg.driving.is_some() { Some(&mut drive) } else { None };
+        train::train_on(
+            &self.variant,
+            &self.data,
+            &extra,
+            &cfg,
+            &self.out,
+            self.device,
+            None,
+            &mut |row| on(Event::Iteration(row)),
+            validate,
+        )?;
+        let vp = train::validation_rows(&self.out)?.iter().find(|v| v.iter == cfg.iters).map(|v| v.score.vp);
+        let rec = RoundTrain { round: r, iteration: cfg.iters, train_s: t0.elapsed().as_secs_f64(), vp };
+        let rdir = round_dir(&self.out, r);
+        std::fs::create_dir_all(&rdir).map_err(|e| io(&rdir, e))?;
+        write_atomic(&rdir.join("trained.json"), serde_json::to_string_pretty(&rec).unwrap_or_default().as_bytes())?;
+        Ok(())
+    }
+
+    /// `dagger.csv` from the rounds' records, written atomically.
+    fn csv(&self) -> Result<Vec<CsvRow>, DaggerError> {
+        let rows = rows(&self.out, self.config.rounds)?;
+        let mut text = String::from(CSV_HEADER);
+        text.push('\n');
+        for r in &rows {
+            text.push_str(&r.csv());
+            text.push('\n');
+        }
+        write_atomic(&self.out.join("dagger.csv"), text.as_bytes())?;
+        Ok(rows)
+    }
+
+    /// `dagger.png`: V_P and the rounds' own success against compute.
+    fn curve(&self, rows: &[CsvRow]) -> Result<(), DaggerError> {
+        use crate::chart::{PALETTE, Series, YAxis};
+        let series = vec![
+            Series {
+                name: "V_P (validation pairs)".into(),
+                colour: PALETTE[0],
+                points: rows.iter().filter_map(|r| r.vp.map(|v| (r.compute_h, v))).collect(),
+                dots: false,
+            },
+            Series {
+                name: "goal reached in the round's own drives".into(),
+                colour: PALETTE[1],
+                points: rows
+                    .iter()
+                    .filter(|r| r.episodes > 0)
+                    .map(|r| (r.compute_h, 100.0 * r.successes as f64 / r.episodes as f64))
+                    .collect(),
+                dots: true,
+            },
+        ];
+        let title = format!("bench dagger: {} ({})", self.variant.name, self.out.display());
+        let img = crate::chart::lines(&title, "compute (wall hours)", "%", &series, YAxis::Fixed(0.0, 100.0), (900, 500))
+            .map_err(|e| DaggerError::Config(e.0))?;
+        crate::chart::save(&img, &self.out.join("dagger.png")).map_err(|e| DaggerError::Config(e.0))?;
+        Ok(())
+    }
+}
+
+pub const CSV_HEADER: &str = "round,beta,iteration,episodes,frames,learner_share,successes,vp,drive_h,train_h,compute_h";
+
+/// One round of `dagger.csv` (round 0: the warm start, no drive).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CsvRow {
+    pub round: u32,
+    pub beta: Option<f64>,
+    pub iteration: u64,
+    pub episodes: usize,
+    pub frames: usize,
+    pub learner_share: Option<f64>,
+    pub successes: usize,
+    pub vp: Option<f64>,
+    pub drive_h: f64,
+    pub train_h: f64,
+    /// Wall hours of every drive and training up to the end of this round.
+    pub compute_h: f64,
+}
+
+impl CsvRow {
+    fn csv(&self) -> String {
+        let opt = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x}"));
+        format!(
+            "{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4}",
+            self.round,
+            opt(self.beta),
+            self.iteration,
+            self.episodes,
+            self.frames,
+            self.learner_share.map_or(String::new(), |x| format!("{x:.4}")),
+            self.successes,
+            opt(self.vp),
+            self.drive_h,
+            self.train_h,
+            self.compute_h
+        )
+    }
+}
+
+/// The finished rounds 0..=rounds of a dagger folder (a round counts once trained).
+pub fn rows(out: &Path, rounds: u32) -> Result<Vec<CsvRow>, DaggerError> {
+    let mut rows = vec![];
+    let mut compute = 0.0;
+    for r in 0..=rounds {
+        let rdir = round_dir(out, r);
+        let tp = rdir.join("trained.json");
+        if !tp.exists() {
+            break;
+        }
+        let t: RoundTrain = read_json(&tp).map_err(|e| io(&tp, e))?;
+        let d: Option<RoundDrive> = if r > 0 {
+            let p = rdir.join("round.json");
+            Some(read_json(&p).map_err(|e| io(&p, e))?)
+        } else {
+            None
+        };
+        let drive_h = d.as_ref().map_or(0.0, |d| d.drive_s / 3600.0);
+        compute += drive_h + t.train_s / 3600.0;
+        rows.push(CsvRow {
+            round: r,
+            beta: d.as_ref().map(|d| d.beta),
+            iteration: t.iteration,
+            episodes: d.as_ref().map_or(0, |d| d.episodes),
+            frames: d.as_ref().map_or(0, |d| d.frames),
+            learner_share: d.as_ref().map(|d| d.learner_frames as f64 / d.frames.max(1) as f64),
+            successes: d.as_ref().map_or(0, |d| d.successes),
+            vp: t.vp,
+            drive_h,
+            train_h: t.train_s / 3600.0,
+            compute_h: compute,
+        });
+    }
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> DaggerConfig {
+        DaggerConfig {
+            train: "t.toml".into(),
+            warm_iters: 400,
+            rounds: 3,
+            round_iters: 200,
+            round_hours: 0.05,
+            beta: vec![0.5, 0.25],
+            episode_s: None,
+            jobs: 0,
+        }
+    }
+
+    #[test]
+    fn rounds_end_at_validation_points_and_beta_holds_its_last_value() {
+        let c = cfg();
+        assert_eq!((c.beta_of(1), c.beta_of(2), c.beta_of(7)), (0.5, 0.25, 0.25));
+        assert_eq!((c.end_of(0), c.end_of(1), c.end_of(3)), (400, 600, 1000));
+        let base: TrainConfig = toml::from_str(
+            "lr = 1e-3\nlr_halve_every = 50000\nbatch = 120\niters = 7\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = \
+             200\ncheckpoint_every = 100\nvalidation_rows = 8\nseed = 0\n",
+        )
+        .unwrap();
+        assert_eq!(c.train_config(&base, 2).unwrap().iters, 800);
+        let odd = DaggerConfig { round_iters: 300, ..cfg() };
+        assert!(odd.train_config(&base, 1).unwrap_err().contains("validate_every (200)"));
+        for (bad, what) in [
+            (DaggerConfig { beta: vec![], ..cfg() }, "beta"),
+            (DaggerConfig { beta: vec![1.5], ..cfg() }, "1.5"),
+            (DaggerConfig { round_hours: 0.0, ..cfg() }, "round_hours"),
+            (DaggerConfig { warm_iters: 0, ..cfg() }, "warm_iters"),
+            (DaggerConfig { episode_s: Some(f64::NAN), ..cfg() }, "episode_s"),
+        ] {
+            assert!(bad.validate().unwrap_err().contains(what), "{what}");
+        }
+        // Rounds draw other episodes than each other.
+        assert_ne!(round_seed(0, 1), round_seed(0, 2));
+        assert_ne!(round_seed(0, 1), round_seed(1, 1));
+    }
+}
