@@ -295,6 +295,7 @@ impl Dagger {
         on(Event::Phase(format!("round {r}: the learner of iteration {at} drives, beta {beta}"), target));
         let jobs = if self.config.jobs == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { self.config.jobs };
         let entries = collect::collect(&cfg, &data, jobs, &|done, _| on(Event::Frames(done)))?;
+        crate::store::failpoint("dagger:drive");
         let mut endings = BTreeMap::new();
         for e in &entries {
             let how = e.status.strip_prefix("kept: ").unwrap_or(&e.status).to_string();

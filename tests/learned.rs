@@ -1377,3 +1377,106 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     assert!(mjdrive::provenance::KERNEL_PINS.iter().all(|k| !machine.contains(k)), "{machine}");
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_bitwise_after_kills() {
+    let d = tmp("dagger");
+    let data = d.join("data");
+    // Town 1, seed 209: one 117 m route, 134 frames of the expert.
+    ok(&bench(&["collect", "--town", "town1", "--hours", "0.003", "--seed", "209", "--vehicles", "0", "--pedestrians", "0", "--out", data.to_str().unwrap()]));
+    let suite = short_suite(&d);
+    let train = "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 1\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 4\n\
+                 checkpoint_every = 2\nvalidation_rows = 8\nseed = 2\n";
+    let selected = d.join("selected.toml");
+    std::fs::write(&selected, format!("{train}\n[driving]\nsuite = \"{}\"\ntask = \"straight\"\nepisodes = 1\n", suite.display())).unwrap();
+    let plain = d.join("plain.toml");
+    std::fs::write(&plain, train).unwrap();
+    // Two rounds of episodes capped at 6 s: the first mostly the expert's, the second half the learner's.
+    let dagger_cfg = |name: &str, train: &Path, beta: &str| {
+        let p = d.join(name);
+        std::fs::write(
+            &p,
+            format!(
+                "train = \"{}\"\nwarm_iters = 4\nrounds = 2\nround_iters = 4\nround_hours = 0.002\nbeta = [{beta}]\nepisode_s = 6.0\njobs = 1\n",
+                train.display()
+            ),
+        )
+        .unwrap();
+        p
+    };
+    let (with_selection, without) = (dagger_cfg("d1.toml", &selected, "0.9, 0.5"), dagger_cfg("d2.toml", &plain, "0.9, 0.5"));
+    let run = |cfg: &Path, out: &Path, extra: &[&str], failpoint: Option<&str>| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_bench"));
+        c.args(["dagger", "--model", "ef", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+            .args(["--out", out.to_str().unwrap(), "--threads", "1"])
+            .args(extra);
+        if let Some(f) = failpoint {
+            c.env("MJDRIVE_FAILPOINT", f);
+        }
+        c.output().unwrap()
+    };
+    // Killed after round 1's drive (before it is marked done), then in round 2's training.
+    let m = d.join("m");
+    let killed = run(&with_selection, &m, &["--rounds", "1"], Some("dagger:drive"));
+    assert!(!killed.status.success());
+    ok(&run(&with_selection, &m, &["--rounds", "1"], None));
+    assert!(!m.join("rounds/r02").exists());
+    assert!(!run(&with_selection, &m, &[], Some("checkpoint:weights")).status.success());
+    ok(&run(&with_selection, &m, &[], None));
+    // The same run uninterrupted, without selection drives: the same weights, learners
+    // and round data, byte for byte (selection never touches training).
+    let a = d.join("a");
+    ok(&run(&without, &a, &[], None));
+    let same = |f: &str| assert!(std::fs::read(m.join(f)).unwrap() == std::fs::read(a.join(f)).unwrap(), "{f} differs");
+    same("last.ot");
+    for r in ["r01", "r02"] {
+        same(&format!("rounds/{r}/learner.ot"));
+        same(&format!("rounds/{r}/data/episodes.jsonl"));
+        for f in mjdrive::dataset::files(&m.join(format!("rounds/{r}/data"))).unwrap() {
+            same(&format!("rounds/{r}/data/{}", f.file_name().unwrap().to_string_lossy()));
+        }
+    }
+    assert_ne!(std::fs::read(m.join("rounds/r01/learner.ot")).unwrap(), std::fs::read(m.join("rounds/r02/learner.ot")).unwrap());
+    // Every round's checkpoint was driven on the validation pairs; the best is kept.
+    let vals: Vec<u64> = mjdrive::learn::train::validation_rows(&m).unwrap().iter().map(|r| r.iter).collect();
+    assert_eq!(vals, vec![4, 8, 12]);
+    assert!(m.join("best.ot").exists() && m.join("dagger.png").exists());
+    let csv = std::fs::read_to_string(m.join("dagger.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.iter().map(|r| (r[0], r[2])).collect::<Vec<_>>(), vec![("0", "4"), ("1", "8"), ("2", "12")], "{csv}");
+    assert!(rows.iter().all(|r| r[7].parse::<f64>().is_ok()), "a round without V_P: {csv}");
+    // Round 2's data: the CIL layout with who drove each frame, labelled by the expert.
+    let entries: Vec<mjdrive::dataset::EpisodeEntry> = mjdrive::store::read_jsonl(&m.join("rounds/r02/data/episodes.jsonl")).unwrap();
+    assert!(!entries.is_empty());
+    for e in &entries {
+        assert_eq!(e.round, Some(2));
+        assert_eq!(e.status, "kept: timeout", "a 6 s episode of a 117 m route times out");
+        assert!(e.frames > 0 && e.learner_frames.unwrap() > 0 && e.learner_frames.unwrap() < e.frames, "{e:?}");
+    }
+    let (mut expert_rows, mut learner_rows, mut learner_differs) = (0, 0, 0);
+    for f in mjdrive::dataset::files(&m.join("rounds/r02/data")).unwrap() {
+        let c = mjdrive::dataset::Chunk::read(&f).unwrap();
+        assert_eq!(c.driver.len(), c.rows(), "{}", f.display());
+        for row in (0..c.rows()).filter(|&r| c.camera[r] == 0) {
+            let (label, applied) = (
+                [0, 1, 2].map(|k| c.target(row, k)),
+                [5, 6, 7].map(|k| c.target(row, k)), // steer, gas, brake as applied
+            );
+            if c.driver[row] == mjdrive::dataset::DRIVER_EXPERT {
+                expert_rows += 1;
+                assert_eq!(label, applied, "the expert drove: its label is what was applied");
+            } else {
+                learner_rows += 1;
+                learner_differs += (label != applied) as usize;
+            }
+        }
+    }
+    assert!(expert_rows > 0 && learner_rows > 0 && learner_differs > 0, "{expert_rows} {learner_rows} {learner_differs}");
+    // The folder refuses another run's settings, naming the field.
+    let other = dagger_cfg("d3.toml", &selected, "0.9, 0.4");
+    let refused = run(&other, &m, &[], None);
+    assert_eq!(refused.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(err.lines().any(|l| l.starts_with("error:") && l.contains("holds another dagger run") && l.contains("config.beta")), "{err}");
+    std::fs::remove_dir_all(&d).ok();
+}
