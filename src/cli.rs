@@ -462,6 +462,11 @@ pub(crate) enum Cmd {
         /// Override the config's rounds (more continue a finished run).
         #[arg(long)]
         rounds: Option<u32>,
+        /// Take round 0 from a finished `bench train` folder of the same variant, data
+        /// and training config trained to warm_iters (a `bench experiment` training
+        /// stage, whose recorded wall time counts as its compute), copied into --out.
+        #[arg(long)]
+        warm_start: Option<PathBuf>,
         /// Override the training config's seed (the rounds' routes follow it).
         #[arg(long)]
         seed: Option<u64>,

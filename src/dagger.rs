@@ -123,6 +123,26 @@ pub enum DaggerError {
     Io { path: String, msg: String },
 }
 
+/// CPU seconds this process has used (user and system, all threads), from
+/// /proc/self/stat; 0 where it cannot be read. Compute is counted in CPU time, halved
+/// to two-core hours, so a run sharing the machine with another job is not charged
+/// for the wait.
+fn cpu_s() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the command name (which is in parentheses and may hold spaces).
+    let rest = stat.rsplit_once(')').map_or("", |x| x.1);
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    // utime and stime are fields 14 and 15 of the line (man 5 proc), the 12th and 13th
+    // after the name (the state is the first), in clock ticks of 100 Hz on Linux.
+    match (f.get(11).and_then(|x| x.parse::<f64>().ok()), f.get(12).and_then(|x| x.parse::<f64>().ok())) {
+        (Some(u), Some(s)) => (u + s) / 100.0,
+        _ => 0.0,
+    }
+}
+
+/// Cores that two-core hours are counted on.
+pub const CORES: f64 = 2.0;
+
 fn read_json<T: serde::de::DeserializeOwned>(p: &Path) -> Result<T, String> {
     let t = std::fs::read_to_string(p).map_err(|e| e.to_string())?;
     serde_json::from_str(&t).map_err(|e| format!("not a record of this kind: {e}"))
@@ -158,8 +178,10 @@ pub struct RoundDrive {
     /// timeout).
     pub successes: usize,
     pub endings: BTreeMap<String, usize>,
-    /// Wall time of this drive (s), on `machine`.
+    /// Wall time and CPU time of this drive (s), on `machine`.
     pub drive_s: f64,
+    #[serde(default)]
+    pub drive_cpu_s: f64,
     pub machine: String,
 }
 
@@ -168,10 +190,23 @@ pub struct RoundDrive {
 pub struct RoundTrain {
     pub round: u32,
     pub iteration: u64,
-    /// Wall time of the training call that finished it, validation drives included (s):
-    /// a segment resumed after a kill counts from its resume.
+    /// Wall time and CPU time of the training call that finished it, validation drives
+    /// included (s): a segment resumed after a kill counts from its resume. A warm start
+    /// taken from another folder (`warm_start`) counts that folder's recorded wall time
+    /// (`stage.wall` of `bench experiment`) as its two-core compute.
     pub train_s: f64,
+    #[serde(default)]
+    pub train_cpu_s: f64,
     pub vp: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warm_start: Option<String>,
+}
+
+impl RoundTrain {
+    /// Two-core hours of this training.
+    fn compute_h(&self) -> f64 {
+        if self.warm_start.is_some() { self.train_s / 3600.0 } else { self.train_cpu_s / CORES / 3600.0 }
+    }
 }
 
 /// One line of progress for the caller's bar.
@@ -197,6 +232,9 @@ pub struct Dagger {
     pub train: TrainConfig,
     pub out: PathBuf,
     pub device: tch::Device,
+    /// A finished `bench train` folder of this run's variant, data and training config,
+    /// trained to `warm_iters`: copied as round 0 instead of training it again.
+    pub warm_start: Option<PathBuf>,
 }
 
 fn round_dir(out: &Path, r: u32) -> PathBuf {
@@ -215,6 +253,9 @@ impl Dagger {
         self.config.validate().map_err(DaggerError::Config)?;
         self.config.train_config(&self.train, 0).map_err(|m| DaggerError::Config(format!("{}: {m}", self.config.train)))?;
         let base = CollectConfig::of_dataset(&self.data)?;
+        if let Some(src) = &self.warm_start {
+            self.adopt(src)?;
+        }
         self.claim()?;
         let threads = tch::get_num_threads();
         for r in 0..=self.config.rounds {
@@ -230,6 +271,81 @@ impl Dagger {
         let rows = self.csv()?;
         self.curve(&rows)?;
         Ok(rows)
+    }
+
+    /// Round 0 from `src`: the folder is checked to be this run's behaviour cloning
+    /// (variant, data, training config, trained to exactly `warm_iters`) and copied
+    /// whole into `out` (weights, optimiser, logs, validated checkpoints), so the rounds
+    /// go on from it as from a warm start trained here. Its compute is its recorded
+    /// wall time. A folder that already has its round 0 from `src` is left as it is.
+    fn adopt(&self, src: &Path) -> Result<(), DaggerError> {
+        let done = round_dir(&self.out, 0).join("trained.json");
+        let name = crate::store::repo_relative(src);
+        if done.exists() {
+            let t: RoundTrain = read_json(&done).map_err(|e| io(&done, e))?;
+            return match t.warm_start {
+                Some(w) if w.starts_with(&name) => Ok(()),
+                _ => {
+                    Err(DaggerError::Config(format!("--warm-start {}: {} has its own round 0 already", src.display(), self.out.display())))
+                }
+            };
+        }
+        if std::fs::read_dir(&self.out).is_ok_and(|mut d| d.next().is_some()) {
+            return Err(DaggerError::Config(format!(
+                "--warm-start {}: {} is not empty; a warm start goes into a new --out",
+                src.display(),
+                self.out.display()
+            )));
+        }
+        let spec_path = src.join("model.json");
+        let mut old: train::ModelSpec = read_json(&spec_path).map_err(|e| io(&spec_path, e))?;
+        let cfg = self.config.train_config(&self.train, 0).map_err(DaggerError::Config)?;
+        old.config.iters = cfg.iters;
+        let want = train::ModelSpec {
+            variant: self.variant.clone(),
+            config: cfg.clone(),
+            data: crate::store::repo_relative(&self.data),
+            extra_data: vec![],
+            depth_model: None,
+        };
+        if old != want {
+            return Err(DaggerError::Config(format!(
+                "--warm-start {}: not this run's behaviour cloning ({})",
+                src.display(),
+                crate::store::field_differences(&old, &want).join("; ")
+            )));
+        }
+        let have = train::trained_to(src);
+        if have != cfg.iters {
+            return Err(DaggerError::Config(format!(
+                "--warm-start {}: trained to iteration {have}, the config's warm_iters is {}",
+                src.display(),
+                cfg.iters
+            )));
+        }
+        let wall_path = src.join("stage.wall");
+        let wall: f64 = std::fs::read_to_string(&wall_path).ok().and_then(|t| t.trim().parse().ok()).ok_or_else(|| {
+            io(&wall_path, "cannot read the folder's training time (bench experiment writes it); train round 0 here instead")
+        })?;
+        let tmp = self.out.with_extension("partial");
+        let _ = std::fs::remove_dir_all(&tmp);
+        copy_tree(src, &tmp)?;
+        if self.out.exists() {
+            std::fs::remove_dir(&self.out).map_err(|e| io(&self.out, e))?;
+        }
+        std::fs::rename(&tmp, &self.out).map_err(|e| io(&self.out, e))?;
+        let vp = train::validation_rows(&self.out)?.iter().find(|v| v.iter == cfg.iters).map(|v| v.score.vp);
+        let rec = RoundTrain {
+            round: 0,
+            iteration: cfg.iters,
+            train_s: wall,
+            train_cpu_s: 0.0,
+            vp,
+            warm_start: Some(format!("{name} (its stage.wall)")),
+        };
+        std::fs::create_dir_all(round_dir(&self.out, 0)).map_err(|e| io(&self.out, e))?;
+        write_atomic(&done, serde_json::to_string_pretty(&rec).unwrap_or_default().as_bytes())?;
+        Ok(())
     }
 
     fn claim(&self) -> Result<(), DaggerError> {
@@ -258,7 +374,7 @@ impl Dagger {
 
     /// Round `r`'s drive: the weights at the end of round r - 1 drive, the expert labels.
     fn drive(&self, r: u32, base: &CollectConfig, on: &(dyn Fn(Event) + Sync)) -> Result<(), DaggerError> {
-        let t0 = std::time::Instant::now();
+        let (t0, c0) = (std::time::Instant::now(), cpu_s());
         let rdir = round_dir(&self.out, r);
         std::fs::create_dir_all(&rdir).map_err(|e| io(&rdir, e))?;
         let at = self.config.end_of(r - 1);
@@ -312,6 +428,7 @@ impl Dagger {
             successes: endings.get("success").copied().unwrap_or(0),
             endings,
             drive_s: t0.elapsed().as_secs_f64(),
+            drive_cpu_s: cpu_s() - c0,
             machine: crate::provenance::machine(),
         };
         write_atomic(&rdir.join("round.json"), serde_json::to_string_pretty(&rec).unwrap_or_default().as_bytes())?;
@@ -328,7 +445,7 @@ impl Dagger {
 
     /// Training to the end of round `r` on the dataset and rounds 1..=r.
     fn train_round(&self, r: u32, on: &(dyn Fn(Event) + Sync)) -> Result<(), DaggerError> {
-        let t0 = std::time::Instant::now();
+        let (t0, c0) = (std::time::Instant::now(), cpu_s());
         let cfg = self.config.train_config(&self.train, r).map_err(DaggerError::Config)?;
         let extra: Vec<PathBuf> = (1..=r).map(|k| round_dir(&self.out, k).join("data")).collect();
         on(Event::Phase(
@@ -356,7 +473,14 @@ impl Dagger {
             validate,
         )?;
         let vp = train::validation_rows(&self.out)?.iter().find(|v| v.iter == cfg.iters).map(|v| v.score.vp);
-        let rec = RoundTrain { round: r, iteration: cfg.iters, train_s: t0.elapsed().as_secs_f64(), vp };
+        let rec = RoundTrain {
+            round: r,
+            iteration: cfg.iters,
+            train_s: t0.elapsed().as_secs_f64(),
+            train_cpu_s: cpu_s() - c0,
+            vp,
+            warm_start: None,
+        };
         let rdir = round_dir(&self.out, r);
         std::fs::create_dir_all(&rdir).map_err(|e| io(&rdir, e))?;
         write_atomic(&rdir.join("trained.json"), serde_json::to_string_pretty(&rec).unwrap_or_default().as_bytes())?;
@@ -398,11 +522,26 @@ impl Dagger {
             },
         ];
         let title = format!("bench dagger: {} ({})", self.variant.name, self.out.display());
-        let img = crate::chart::lines(&title, "compute (wall hours)", "%", &series, YAxis::Fixed(0.0, 100.0), (900, 500))
-            .map_err(|e| DaggerError::Config(e.0))?;
+        let img =
+            crate::chart::lines(&title, "compute (two-core hours: CPU hours / 2)", "%", &series, YAxis::Fixed(0.0, 100.0), (900, 500))
+                .map_err(|e| DaggerError::Config(e.0))?;
         crate::chart::save(&img, &self.out.join("dagger.png")).map_err(|e| DaggerError::Config(e.0))?;
         Ok(())
     }
+}
+
+fn copy_tree(from: &Path, to: &Path) -> Result<(), DaggerError> {
+    std::fs::create_dir_all(to).map_err(|e| io(to, e))?;
+    for e in std::fs::read_dir(from).map_err(|e| io(from, e))? {
+        let p = e.map_err(|e| io(from, e))?.path();
+        let dst = to.join(p.file_name().unwrap_or_default());
+        if p.is_dir() {
+            copy_tree(&p, &dst)?;
+        } else {
+            std::fs::copy(&p, &dst).map_err(|e| io(&p, e))?;
+        }
+    }
+    Ok(())
 }
 
 pub const CSV_HEADER: &str = "round,beta,iteration,episodes,frames,learner_share,successes,vp,drive_h,train_h,compute_h";
@@ -418,9 +557,11 @@ pub struct CsvRow {
     pub learner_share: Option<f64>,
     pub successes: usize,
     pub vp: Option<f64>,
+    /// Wall hours of this round's drive and training.
     pub drive_h: f64,
     pub train_h: f64,
-    /// Wall hours of every drive and training up to the end of this round.
+    /// Two-core hours (CPU hours / 2) of every drive and training up to the end of this
+    /// round, the warm start included.
     pub compute_h: f64,
 }
 
@@ -462,7 +603,7 @@ pub fn rows(out: &Path, rounds: u32) -> Result<Vec<CsvRow>, DaggerError> {
             None
         };
         let drive_h = d.as_ref().map_or(0.0, |d| d.drive_s / 3600.0);
-        compute += drive_h + t.train_s / 3600.0;
+        compute += d.as_ref().map_or(0.0, |d| d.drive_cpu_s / CORES / 3600.0) + t.compute_h();
         rows.push(CsvRow {
             round: r,
             beta: d.as_ref().map(|d| d.beta),

@@ -113,7 +113,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Dagger { model, data, config, out, rounds, seed, threads, device } => {
+        Cmd::Dagger { model, data, config, out, rounds, warm_start, seed, threads, device } => {
             use mjdrive::dagger::{Dagger, DaggerConfig, Event};
             let variant = mjdrive::learn::net::Variant::parse(&model).map_err(|e| anyhow::anyhow!("--model: {e}"))?;
             anyhow::ensure!(!variant.estimated, "--model {model}: bench dagger trains the sensor variants (rgb, d, ss, ef, mf, lf)");
@@ -124,7 +124,15 @@ fn run(cli: Cli) -> Result<()> {
             train.seed = seed.unwrap_or(train.seed);
             cli::set_torch_threads(threads)?;
             note_held_out(&data);
-            let run = Dagger { variant, data, config: cfg, train, out: out.clone(), device: mjdrive::agents::Device::from(device).tch() };
+            let run = Dagger {
+                variant,
+                data,
+                config: cfg,
+                train,
+                out: out.clone(),
+                device: mjdrive::agents::Device::from(device).tch(),
+                warm_start,
+            };
             let bar = progress_bar(1, "{bar:40} {pos}/{len} {msg}, ETA {eta}");
             let rows = run.run(&|e| match e {
                 Event::Phase(what, len) => {

@@ -1383,7 +1383,21 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
     let d = tmp("dagger");
     let data = d.join("data");
     // Town 1, seed 209: one 117 m route, 134 frames of the expert.
-    ok(&bench(&["collect", "--town", "town1", "--hours", "0.003", "--seed", "209", "--vehicles", "0", "--pedestrians", "0", "--out", data.to_str().unwrap()]));
+    ok(&bench(&[
+        "collect",
+        "--town",
+        "town1",
+        "--hours",
+        "0.003",
+        "--seed",
+        "209",
+        "--vehicles",
+        "0",
+        "--pedestrians",
+        "0",
+        "--out",
+        data.to_str().unwrap(),
+    ]));
     let suite = short_suite(&d);
     let train = "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 1\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 4\n\
                  checkpoint_every = 2\nvalidation_rows = 8\nseed = 2\n";

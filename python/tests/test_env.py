@@ -274,3 +274,19 @@ def test_shadows_can_be_left_out_and_only_the_picture_changes():
     # The sun's shadows change the picture (shaded pixels; the Rust tests check where).
     changed = np.abs(lit["rgb"].astype(int) - flat["rgb"].astype(int)).max(axis=2) > 10
     assert changed.mean() > 0.02, changed.mean()
+
+
+def test_the_documented_dagger_loop_labels_the_learners_own_frames():
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).parents[1] / "examples" / "dagger_loop.py"
+    spec = importlib.util.spec_from_file_location("dagger_loop", path)
+    loop = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(loop)
+    weights, x, y, log = loop.dagger(rounds=3, steps=40, betas=(0.5, 0.0), seed=1)
+    assert len(x) == len(y) == 120 and weights.shape == (len(x[0]), 3)
+    # Round 0 is the expert's alone; the last round the learner drives every frame.
+    assert [b for b, _, _ in log] == [1.0, 0.5, 0.0]
+    assert log[0][1] == 0 and log[2][1] == 40 and 0 < log[1][1] < 40
+    assert all(np.isfinite(v).all() for v in y)

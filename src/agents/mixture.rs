@@ -26,7 +26,7 @@ pub struct Mixture<E: Agent, L: Agent> {
 
 impl<E: Agent, L: Agent> Mixture<E, L> {
     pub fn new(expert: E, learner: L, beta: f64, seed: u64) -> Mixture<E, L> {
-        Mixture { expert, learner, beta, rng: Rng::new(seed, 0x6d69_7874_7572_65), last: None }
+        Mixture { expert, learner, beta, rng: Rng::new(seed, 0x006d_6978_7475_7265), last: None }
     }
 }
 
