@@ -1486,6 +1486,24 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
         }
     }
     assert!(expert_rows > 0 && learner_rows > 0 && learner_differs > 0, "{expert_rows} {learner_rows} {learner_differs}");
+    // Round 0 from a finished training of the same recipe, its recorded wall time its compute.
+    let bc = d.join("bc");
+    ok(&bench(
+        &["train", "--model", "ef", "--data", data.to_str().unwrap(), "--config", plain.to_str().unwrap()]
+            .into_iter()
+            .chain(["--iters", "4", "--out", bc.to_str().unwrap(), "--threads", "1"])
+            .collect::<Vec<_>>(),
+    ));
+    let w = d.join("w");
+    let warm = |src: &Path| run(&without, &w, &["--rounds", "0", "--warm-start", src.to_str().unwrap()], None);
+    let no_wall = warm(&bc);
+    assert!(String::from_utf8_lossy(&no_wall.stderr).contains("stage.wall"), "{}", String::from_utf8_lossy(&no_wall.stderr));
+    std::fs::write(bc.join("stage.wall"), "1800").unwrap();
+    assert!(String::from_utf8_lossy(&warm(&a).stderr).contains("not this run's behaviour cloning"), "a dagger folder is no warm start");
+    ok(&warm(&bc));
+    assert_eq!(std::fs::read(w.join("last.ot")).unwrap(), std::fs::read(bc.join("last.ot")).unwrap());
+    let csv = std::fs::read_to_string(w.join("dagger.csv")).unwrap();
+    assert!(csv.lines().nth(1).unwrap().starts_with("0,,4,") && csv.lines().nth(1).unwrap().ends_with(",0.5000"), "{csv}");
     // The folder refuses another run's settings, naming the field.
     let other = dagger_cfg("d3.toml", &selected, "0.9, 0.4");
     let refused = run(&other, &m, &[], None);
