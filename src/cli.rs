@@ -464,7 +464,7 @@ pub(crate) enum Cmd {
         rounds: Option<u32>,
         /// Take round 0 from a finished `bench train` folder of the same variant, data
         /// and training config trained to warm_iters (a `bench experiment` training
-        /// stage, whose recorded wall time counts as its compute), copied into --out.
+        /// stage, whose recorded wall time counts as its compute), copied into a new --out.
         #[arg(long)]
         warm_start: Option<PathBuf>,
         /// Override the training config's seed (the rounds' routes follow it).

@@ -193,7 +193,8 @@ pub struct RoundTrain {
     /// Wall time and CPU time of the training call that finished it, validation drives
     /// included (s): a segment resumed after a kill counts from its resume. A warm start
     /// taken from another folder (`warm_start`) counts that folder's recorded wall time
-    /// (`stage.wall` of `bench experiment`) as its two-core compute.
+    /// (`bench experiment`'s `stage.json`, or `stage.wall` of an unfinished stage) as its
+    /// two-core compute.
     pub train_s: f64,
     #[serde(default)]
     pub train_cpu_s: f64,
@@ -323,10 +324,19 @@ impl Dagger {
                 cfg.iters
             )));
         }
-        let wall_path = src.join("stage.wall");
-        let wall: f64 = std::fs::read_to_string(&wall_path).ok().and_then(|t| t.trim().parse().ok()).ok_or_else(|| {
-            io(&wall_path, "cannot read the folder's training time (bench experiment writes it); train round 0 here instead")
-        })?;
+        // A finished `bench experiment` stage records its wall time in stage.json, a
+        // running or cut-off one in stage.wall.
+        let (record, wall_path) = (src.join("stage.json"), src.join("stage.wall"));
+        let finished = read_json::<serde_json::Value>(&record).ok().and_then(|v| v.get("wall_s").and_then(|w| w.as_f64()));
+        let (wall, from) = match finished {
+            Some(w) => (w, "stage.json"),
+            None => (
+                std::fs::read_to_string(&wall_path).ok().and_then(|t| t.trim().parse().ok()).ok_or_else(|| {
+                    io(&wall_path, "cannot read the folder's training time (stage.json or stage.wall, as bench experiment writes them); train round 0 here instead")
+                })?,
+                "stage.wall",
+            ),
+        };
         let tmp = self.out.with_extension("partial");
         let _ = std::fs::remove_dir_all(&tmp);
         copy_tree(src, &tmp)?;
@@ -341,7 +351,7 @@ impl Dagger {
             train_s: wall,
             train_cpu_s: 0.0,
             vp,
-            warm_start: Some(format!("{name} (its stage.wall)")),
+            warm_start: Some(format!("{name} (wall time from its {from})")),
         };
         std::fs::create_dir_all(round_dir(&self.out, 0)).map_err(|e| io(&self.out, e))?;
         write_atomic(&done, serde_json::to_string_pretty(&rec).unwrap_or_default().as_bytes())?;
