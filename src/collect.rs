@@ -124,6 +124,9 @@ impl<A: crate::agents::Agent> crate::agents::Agent for Settled<A> {
     fn label(&self) -> Option<crate::agents::Label> {
         if self.frame <= SETTLE_FRAMES { None } else { self.inner.label() }
     }
+    fn branch_labels(&self, obs: &crate::agents::Observation) -> Option<crate::agents::BranchLabels> {
+        self.inner.branch_labels(obs)
+    }
     fn models(&self) -> Vec<crate::agents::ModelFile> {
         self.inner.models()
     }
@@ -169,6 +172,10 @@ pub struct OnPolicy {
     /// starts. None: the route's budget.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub episode_s: Option<f64>,
+    /// Label every branch the expert can tell at each frame (`branch_targets`), not
+    /// only the commanded one.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub all_branches: bool,
 }
 
 fn yes() -> bool {
@@ -228,11 +235,12 @@ pub fn episode_plan(cfg: &CollectConfig, town: &Town, e: u64) -> (u32, crate::pl
 }
 
 /// The rows of one frame: three cameras, labels with the side correction.
-fn frame_rows(chunk: &mut Chunk, f: &FrameSample, episode: u64, weather: u32, cams: &[CameraMount], on_policy: bool) {
+fn frame_rows(chunk: &mut Chunk, f: &FrameSample, episode: u64, weather: u32, cams: &[CameraMount], on_policy: bool, all_branches: bool) {
     let m = f.measurements;
     let clean = f.label.map_or(f.applied, |l| l.clean);
     let noise = f.label.is_some_and(|l| l.noise);
     let driver = if f.label.is_some_and(|l| l.learner) { crate::dataset::DRIVER_LEARNER } else { crate::dataset::DRIVER_EXPERT };
+    let branches = if all_branches { Some(f.label.and_then(|l| l.branches).unwrap_or([None; 4])) } else { None };
     let delta = side_correction(m.forward_speed) as f32;
     for (ci, (c, cam)) in f.cameras.iter().zip(cams).enumerate() {
         let img = &c.images;
@@ -286,6 +294,20 @@ fn frame_rows(chunk: &mut Chunk, f: &FrameSample, episode: u64, weather: u32, ca
         if on_policy {
             chunk.driver.push(driver);
         }
+        if let Some(b) = branches {
+            // As the label: the side cameras' steering corrected; NaN where undefined.
+            for c in b {
+                let v = c.map_or([f32::NAN; 3], |c| {
+                    let s = match ci {
+                        1 => (c.steer + delta).clamp(-1.0, 1.0),
+                        2 => (c.steer - delta).clamp(-1.0, 1.0),
+                        _ => c.steer,
+                    };
+                    [s, c.throttle, c.brake]
+                });
+                chunk.branches.extend_from_slice(&v);
+            }
+        }
     }
 }
 
@@ -320,7 +342,7 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
     }
     let noisy = Noisy::new(&mut *w.agent, Noiser::new(noise, seed));
     let mut agent: Box<dyn crate::agents::Agent + '_> = match (on_policy, w.learner.as_deref_mut()) {
-        (Some(op), Some(learner)) => Box::new(Settled::new(Mixture::new(noisy, learner, op.beta, seed))),
+        (Some(op), Some(learner)) => Box::new(Settled::new(Mixture::new(noisy, learner, op.beta, seed).with_all_branches(op.all_branches))),
         _ => Box::new(Settled::new(noisy)),
     };
     let mut meta = serde_json::json!({"town": town.name, "collection_seed": cfg.seed, "episode": e, "format": "mjdrive-cil-1"});
@@ -348,7 +370,7 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
         if r.frame < SETTLE_FRAMES {
             return ControlFlow::Continue(());
         }
-        frame_rows(&mut chunk, f, e, weather, &cams, on_policy.is_some());
+        frame_rows(&mut chunk, f, e, weather, &cams, on_policy.is_some(), on_policy.is_some_and(|op| op.all_branches));
         if f.label.is_some_and(|l| l.learner) {
             learner_frames += 1;
         }
@@ -456,6 +478,7 @@ fn split_off(c: &mut Chunk, at: usize) -> Chunk {
         camera: c.camera.split_off(at),
         trace: c.trace.split_off(at * 3),
         driver: if c.driver.is_empty() { vec![] } else { c.driver.split_off(at) },
+        branches: if c.branches.is_empty() { vec![] } else { c.branches.split_off(at * 12) },
     }
 }
 

@@ -53,6 +53,11 @@ pub struct DaggerConfig {
     /// its route's budget; absent: the route's budget.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub episode_s: Option<f64>,
+    /// Label every branch the expert can tell at each frame (at a junction approach,
+    /// each way through it), not only the commanded one: an image then supervises all
+    /// the branches it can (`branch_targets`; training uses them where present).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub all_branches: bool,
     /// Workers of the rounds' drives; 0 is one per core.
     #[serde(default)]
     pub jobs: usize,
@@ -411,6 +416,7 @@ impl Dagger {
                 beta,
                 round: r,
                 episode_s: self.config.episode_s,
+                all_branches: self.config.all_branches,
             }),
             hours: self.config.round_hours,
             seed: round_seed(self.train.seed, r),
@@ -644,8 +650,23 @@ mod tests {
             round_hours: 0.05,
             beta: vec![0.5, 0.25],
             episode_s: None,
+            all_branches: false,
             jobs: 0,
         }
+    }
+
+    #[test]
+    fn the_committed_dagger_configs_load_and_differ_in_the_branch_labels_alone() {
+        let root = crate::store::repo_root();
+        let load = |name: &str| {
+            let c = DaggerConfig::load(&root.join("configs/train").join(name)).unwrap();
+            let t = TrainConfig::load(&root.join(&c.train)).unwrap();
+            c.train_config(&t, c.rounds).unwrap();
+            c
+        };
+        let (plain, branches) = (load("dagger-cpu.toml"), load("dagger-cpu-branches.toml"));
+        assert!(!plain.all_branches && branches.all_branches);
+        assert_eq!(DaggerConfig { all_branches: false, ..branches }, plain);
     }
 
     #[test]

@@ -266,3 +266,52 @@ fn a_nan_control_fails_the_episode_with_a_reason() {
         e => panic!("expected a failure, got {e:?}"),
     }
 }
+
+#[test]
+fn the_expert_labels_every_way_through_a_junction_on_its_approach_and_only_the_command_elsewhere() {
+    use mjdrive::agents::expert::Expert;
+    let t = Arc::new(Town::resolve("town2").unwrap());
+    let net = &t.network;
+    let mut w = World::new(t.clone(), Weather::by_id(1).unwrap(), vec![]).unwrap();
+    // East along the south road, then left up the s1 -> m1 street (tests/planner.rs).
+    let at = |x: f64, y: f64, yaw: f64| mjdrive::plan::locate(net, v2(x, y), yaw.to_radians()).unwrap().0;
+    let spec = EpisodeSpec::new(at(20.0, -1.75, 0.0), at(81.75, 45.0, 90.0), TrafficCounts::NONE, 1);
+    let mut expert = Expert::new();
+    let mut ep = episode::Episode::reset(&mut w, None, &spec, &Rig::none(), true).unwrap();
+    let (mut approach, mut inside, mut follow) = (0, 0, 0);
+    let mut last_approach = None;
+    while ep.done().is_none() {
+        let obs = ep.obs();
+        let labels = expert.branch_labels(&obs).unwrap();
+        let defined: Vec<usize> = (0..4).filter(|&b| labels[b].is_some()).collect();
+        let on_connector = matches!(
+            net.lanes[obs.privileged.as_ref().unwrap().route.route.lanes[obs.privileged.as_ref().unwrap().route.idx]].kind,
+            mjdrive::town::network::LaneKind::Connector { .. }
+        );
+        match obs.command {
+            Command::Left if !on_connector => {
+                // The approach: the left turn and straight on, each on its own path.
+                assert_eq!(defined, vec![1, 3], "frame {}", obs.measurements.frame);
+                approach += 1;
+                last_approach = Some(labels);
+            }
+            Command::Left => {
+                assert_eq!(defined, vec![1], "inside the junction only its own way");
+                inside += 1;
+            }
+            Command::FollowLane => {
+                assert_eq!(defined, vec![0]);
+                follow += 1;
+            }
+            _ => {}
+        }
+        let c = expert.act(&obs).unwrap();
+        ep.step(c);
+    }
+    assert!(ep.done() == Some(&Ending::Success));
+    assert!(approach > 20 && inside > 5 && follow > 10, "{approach} {inside} {follow}");
+    // At the junction's edge the left turn steers left of straight on, and slows for it.
+    let l = last_approach.unwrap();
+    let (left, straight) = (l[1].unwrap(), l[3].unwrap());
+    assert!(left.steer < straight.steer - 0.05, "left {left:?} straight {straight:?}");
+}

@@ -1411,7 +1411,7 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
         std::fs::write(
             &p,
             format!(
-                "train = \"{}\"\nwarm_iters = 4\nrounds = 2\nround_iters = 4\nround_hours = 0.002\nbeta = [{beta}]\nepisode_s = 6.0\njobs = 1\n",
+                "train = \"{}\"\nwarm_iters = 4\nrounds = 2\nround_iters = 4\nround_hours = 0.002\nbeta = [{beta}]\nepisode_s = 6.0\nall_branches = true\njobs = 1\n",
                 train.display()
             ),
         )
@@ -1471,6 +1471,12 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
     for f in mjdrive::dataset::files(&m.join("rounds/r02/data")).unwrap() {
         let c = mjdrive::dataset::Chunk::read(&f).unwrap();
         assert_eq!(c.driver.len(), c.rows(), "{}", f.display());
+        // Every branch's labels (all_branches): the commanded one is the row's label.
+        assert_eq!(c.branches.len(), 12 * c.rows());
+        for row in 0..c.rows() {
+            let b = mjdrive::learn::net::branch_of(c.target(row, 24) as u8) as usize;
+            assert_eq!(&c.branches[row * 12 + b * 3..row * 12 + b * 3 + 3], &[0, 1, 2].map(|k| c.target(row, k))[..]);
+        }
         for row in (0..c.rows()).filter(|&r| c.camera[r] == 0) {
             let (label, applied) = (
                 [0, 1, 2].map(|k| c.target(row, k)),

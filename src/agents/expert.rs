@@ -100,6 +100,25 @@ impl Agent for Expert {
         let p = obs.privileged.as_ref().ok_or_else(|| AgentError("the expert is privileged: the episode gave it no world".into()))?;
         Ok(self.drive(obs, p.world, p.route))
     }
+
+    /// At a junction approach, the controller on each way through the junction (a copy
+    /// of it, so its own state is untouched), the route's own way included; elsewhere
+    /// the current command's control only.
+    fn branch_labels(&self, obs: &Observation) -> Option<super::BranchLabels> {
+        let p = obs.privileged.as_ref()?;
+        let net = &p.world.town.network;
+        let mut out: super::BranchLabels = [None; 4];
+        let branch = |c: crate::plan::Command| crate::learn::net::branch_of(c.code()) as usize;
+        // Past the horizon, so no alternative's goal slows the car.
+        for (command, tracker) in p.route.alternatives(net, HORIZON + 30.0) {
+            let o = Observation { measurements: obs.measurements, command, cameras: obs.cameras, privileged: None };
+            out[branch(command)] = Some(self.clone().drive(&o, p.world, &tracker));
+        }
+        if out[branch(obs.command)].is_none() {
+            out[branch(obs.command)] = Some(self.clone().drive(obs, p.world, p.route));
+        }
+        Some(out)
+    }
 }
 
 impl Expert {

@@ -20,13 +20,21 @@ pub struct Mixture<E: Agent, L: Agent> {
     pub learner: L,
     /// Probability that the expert's control is applied at a frame.
     pub beta: f64,
+    /// Label every branch the expert can tell (`Agent::branch_labels`), not only the
+    /// commanded one.
+    pub all_branches: bool,
     rng: Rng,
     last: Option<Label>,
 }
 
 impl<E: Agent, L: Agent> Mixture<E, L> {
     pub fn new(expert: E, learner: L, beta: f64, seed: u64) -> Mixture<E, L> {
-        Mixture { expert, learner, beta, rng: Rng::new(seed, 0x006d_6978_7475_7265), last: None }
+        Mixture { expert, learner, beta, all_branches: false, rng: Rng::new(seed, 0x006d_6978_7475_7265), last: None }
+    }
+
+    pub fn with_all_branches(mut self, on: bool) -> Mixture<E, L> {
+        self.all_branches = on;
+        self
     }
 }
 
@@ -46,7 +54,13 @@ impl<E: Agent, L: Agent> Agent for Mixture<E, L> {
         self.last = None;
     }
     fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
+        // Before the expert acts: each branch's control from the state it is in now.
+        let mut branches = if self.all_branches { self.expert.branch_labels(obs) } else { None };
         let clean = self.expert.act(obs)?;
+        if let Some(b) = branches.as_mut() {
+            // The commanded branch's label is the label.
+            b[crate::learn::net::branch_of(obs.command.code()) as usize] = Some(clean);
+        }
         let expert_drives = self.rng.unit() < self.beta;
         let applied = if expert_drives {
             clean
@@ -55,7 +69,7 @@ impl<E: Agent, L: Agent> Agent for Mixture<E, L> {
             let own = Observation { measurements: obs.measurements, command: obs.command, cameras: obs.cameras, privileged: None };
             self.learner.act(&own)?
         };
-        self.last = Some(Label { clean, noise: false, learner: !expert_drives });
+        self.last = Some(Label { clean, noise: false, learner: !expert_drives, branches });
         Ok(applied)
     }
     fn label(&self) -> Option<Label> {

@@ -108,6 +108,16 @@ pub trait Agent {
     fn label(&self) -> Option<Label> {
         None
     }
+    /// What this driver would do now under each command (indexed by CIL branch:
+    /// follow, left, right, straight), where a command has a path of its own: at a
+    /// junction approach each way through the junction, elsewhere the current command
+    /// only. None for drivers that cannot tell (every learned one). On-policy rounds
+    /// label every branch an image can supervise with it (`bench dagger`,
+    /// `all_branches`). Computed without changing the driver's state.
+    fn branch_labels(&self, obs: &Observation) -> Option<BranchLabels> {
+        let _ = obs;
+        None
+    }
     /// Model files this driver loaded (hashed into the results' provenance).
     fn models(&self) -> Vec<ModelFile> {
         vec![]
@@ -171,6 +181,9 @@ pub(crate) fn batch_results(r: Result<Vec<Control>, String>, n: usize) -> Vec<Re
 /// The largest batch the learned drivers take (`Agent::max_batch`).
 pub const MAX_BATCH: usize = 64;
 
+/// A control per CIL branch (follow, left, right, straight), where defined.
+pub type BranchLabels = [Option<Control>; 4];
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Label {
     pub clean: Control,
@@ -178,6 +191,9 @@ pub struct Label {
     /// The learner's control drove this frame, not the labelling driver's (on-policy
     /// rounds, `mixture::Mixture`).
     pub learner: bool,
+    /// The labelling driver's control under every command it can tell
+    /// (`Agent::branch_labels`), when asked for.
+    pub branches: Option<BranchLabels>,
 }
 
 /// A boxed or borrowed driver is a driver (the runner keeps `Box<dyn Agent>`, the
@@ -202,6 +218,9 @@ macro_rules! forward_agent {
             }
             fn label(&self) -> Option<Label> {
                 (**self).label()
+            }
+            fn branch_labels(&self, obs: &Observation) -> Option<BranchLabels> {
+                (**self).branch_labels(obs)
             }
             fn models(&self) -> Vec<ModelFile> {
                 (**self).models()

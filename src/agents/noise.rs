@@ -173,7 +173,7 @@ impl<A: Agent> Agent for Noisy<A> {
     fn act(&mut self, obs: &Observation) -> Result<Control, AgentError> {
         let clean = self.inner.act(obs)?;
         let (noisy, on) = self.noiser.apply(clean, obs.measurements.time, obs.measurements.forward_speed);
-        self.last = Some(Label { clean, noise: on, learner: false });
+        self.last = Some(Label { clean, noise: on, learner: false, branches: None });
         Ok(noisy)
     }
     fn rig(&self) -> Rig {
@@ -190,6 +190,9 @@ impl<A: Agent> Agent for Noisy<A> {
     }
     fn label(&self) -> Option<Label> {
         self.last
+    }
+    fn branch_labels(&self, obs: &Observation) -> Option<super::BranchLabels> {
+        self.inner.branch_labels(obs)
     }
 }
 

@@ -84,6 +84,10 @@ pub struct Chunk {
     /// Who drove each row's frame (`DRIVER_EXPERT`, `DRIVER_LEARNER`): on-policy rounds
     /// only; empty (and not written) in expert collections, whose files stay as they were.
     pub driver: Vec<u8>,
+    /// Every branch's label (follow, left, right, straight; steer, throttle, brake),
+    /// NaN where the expert could not tell (`branch_targets`, [n, 4, 3]): on-policy
+    /// rounds with `all_branches` only; empty (and not written) otherwise.
+    pub branches: Vec<f32>,
 }
 
 /// Values of the `driver` dataset.
@@ -132,6 +136,9 @@ impl Chunk {
         if !self.driver.is_empty() {
             ds!("driver", self.driver, (n,));
         }
+        if !self.branches.is_empty() {
+            ds!("branch_targets", self.branches, (n, 4, 3));
+        }
         let m = meta.as_bytes();
         ds!("meta", m, (m.len(),));
         Ok(())
@@ -174,6 +181,7 @@ impl Chunk {
             camera: get!("camera", u8, "uint8", vec![n]),
             trace: get!("trace", u32, "uint32", vec![n, 3]),
             driver: if f.link_exists("driver") { get!("driver", u8, "uint8", vec![n]) } else { vec![] },
+            branches: if f.link_exists("branch_targets") { get!("branch_targets", f32, "float32", vec![n, 4, 3]) } else { vec![] },
         })
     }
 
@@ -574,12 +582,13 @@ mod tests {
             camera: vec![0, 1, 2],
             trace: (0..n * 3).map(|i| i as u32).collect(),
             driver: vec![DRIVER_EXPERT, DRIVER_LEARNER, DRIVER_LEARNER],
+            branches: (0..n * 12).map(|i| i as f32 * 0.25 - 1.0).collect(),
         };
         let p = std::env::temp_dir().join(format!("mjdrive-chunk-{}.h5", std::process::id()));
         c.write(&p, "{}").unwrap();
         assert_eq!(Chunk::read(&p).unwrap(), c);
         // An expert collection's file has no `driver` dataset and reads back without one.
-        let expert = Chunk { driver: vec![], ..c.clone() };
+        let expert = Chunk { driver: vec![], branches: vec![], ..c.clone() };
         expert.write(&p, "{}").unwrap();
         assert!(!hdf5::File::open(&p).unwrap().link_exists("driver"));
         assert_eq!(Chunk::read(&p).unwrap(), expert);
@@ -624,6 +633,7 @@ mod tests {
             camera: vec![0, 0, 0, 0, 0, 0, 0, 1],
             trace: vec![0; n * 3],
             driver: vec![],
+            branches: vec![],
         };
         let d = std::env::temp_dir().join(format!("mjdrive-speed-bands-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);

@@ -32,6 +32,11 @@ pub struct Batch {
     pub speed: Tensor,
     pub targets: Tensor,
     pub branch: Tensor,
+    /// When the data label other branches than the commanded one (on-policy rounds with
+    /// `all_branches`): every branch's targets [N, 4, 3] and which are labelled [N, 4]
+    /// (the commanded branch always; rows without them are labelled there only).
+    pub branch_targets: Option<Tensor>,
+    pub branch_mask: Option<Tensor>,
 }
 
 impl Batch {
@@ -48,6 +53,8 @@ impl Batch {
             speed: self.speed.to_device(device),
             targets: self.targets.to_device(device),
             branch: self.branch.to_device(device),
+            branch_targets: mv(self.branch_targets),
+            branch_mask: mv(self.branch_mask),
         }
     }
 }
@@ -60,6 +67,8 @@ pub struct Loader {
     /// Per branch: (file, row).
     index: Vec<Vec<(u32, u32)>>,
     labels: Vec<Vec<Label>>,
+    /// Per file, its rows' `branch_targets` (12 values a row) where it has them.
+    branch_labels: Vec<Option<Vec<f32>>>,
     needs: Needs,
     rng: Rng,
     open: BTreeMap<u32, hdf5::File>,
@@ -80,6 +89,7 @@ impl Loader {
     pub fn open(files: &[PathBuf], needs: Needs, seed: u64) -> Result<Loader, DatasetError> {
         let mut index = vec![vec![]; BRANCHES as usize];
         let mut labels = vec![];
+        let mut branch_labels = vec![];
         for (fi, p) in files.iter().enumerate() {
             let f = hdf5::File::open(p).map_err(|e| fe(p, e))?;
             let t = f.dataset("targets").map_err(|e| fe(p, format!("dataset 'targets': {e}")))?;
@@ -99,6 +109,21 @@ impl Loader {
                 ls.push([row[col::STEER], row[col::GAS], row[col::BRAKE], row[col::SPEED]]);
             }
             labels.push(ls);
+            branch_labels.push(if f.link_exists("branch_targets") {
+                let d = f.dataset("branch_targets").map_err(|e| fe(p, format!("dataset 'branch_targets': {e}")))?;
+                let rows = v.len() / TARGETS;
+                if d.shape() != vec![rows, 4, 3] {
+                    return Err(DatasetError::Shape {
+                        path: p.display().to_string(),
+                        name: "branch_targets".into(),
+                        found: d.shape(),
+                        expected: vec![rows, 4, 3],
+                    });
+                }
+                Some(d.read_raw::<f32>().map_err(|e| fe(p, format!("reading 'branch_targets': {e}")))?)
+            } else {
+                None
+            });
         }
         if index.iter().all(|b| b.is_empty()) {
             return Err(DatasetError::File {
@@ -106,7 +131,16 @@ impl Loader {
                 msg: "no rows to train on".into(),
             });
         }
-        Ok(Loader { files: files.to_vec(), index, labels, needs, rng: Rng::new(seed, 0x6c6f_6164), open: BTreeMap::new(), uniform: false })
+        Ok(Loader {
+            files: files.to_vec(),
+            index,
+            labels,
+            branch_labels,
+            needs,
+            rng: Rng::new(seed, 0x6c6f_6164),
+            open: BTreeMap::new(),
+            uniform: false,
+        })
     }
 
     /// Leaves out the rows where the expert waits (`dataset::waits`). The rows where it
@@ -241,6 +275,9 @@ impl Loader {
         }
         let (mut rgb, mut depth, mut fine, mut seg) = (vec![], vec![], vec![], vec![]);
         let (mut speed, mut targets, mut branch) = (vec![], vec![], vec![]);
+        // Every branch's labels, when any file has them.
+        let all_branches = self.branch_labels.iter().any(Option::is_some);
+        let (mut branch_targets, mut branch_mask) = (vec![], vec![]);
         for &(b, fi, r) in &picks {
             if self.needs.rgb {
                 rgb.extend(self.read_row(fi, r, "rgb", 3)?);
@@ -258,6 +295,23 @@ impl Loader {
             targets.extend_from_slice(&l[..3]);
             speed.push(l[3]);
             branch.push(b as i64);
+            if all_branches {
+                let mut t = [0f32; 12];
+                let mut m = [0f32; 4];
+                if let Some(v) = &self.branch_labels[fi as usize] {
+                    for k in 0..4 {
+                        let x = &v[r as usize * 12 + k * 3..r as usize * 12 + k * 3 + 3];
+                        if x.iter().all(|y| y.is_finite()) {
+                            t[k * 3..k * 3 + 3].copy_from_slice(x);
+                            m[k] = 1.0;
+                        }
+                    }
+                }
+                t[b * 3..b * 3 + 3].copy_from_slice(&l[..3]);
+                m[b] = 1.0;
+                branch_targets.extend_from_slice(&t);
+                branch_mask.extend_from_slice(&m);
+            }
         }
         let n = n as i64;
         let img = |v: Vec<u8>, c: i64| {
@@ -278,6 +332,8 @@ impl Loader {
             speed: Tensor::from_slice(&speed).view([n, 1]),
             targets: Tensor::from_slice(&targets).view([n, 3]).to_kind(Kind::Float),
             branch: Tensor::from_slice(&branch),
+            branch_targets: all_branches.then(|| Tensor::from_slice(&branch_targets).view([n, 4, 3])),
+            branch_mask: all_branches.then(|| Tensor::from_slice(&branch_mask).view([n, 4])),
         })
     }
 }
@@ -339,6 +395,41 @@ mod tests {
         let mut a = Loader::open(&f, Needs { seg: true, ..Needs::default() }, 9).unwrap();
         let mut c = Loader::open(&f, Needs { seg: true, ..Needs::default() }, 9).unwrap();
         assert!(a.batch(16).unwrap().targets.equal(&c.batch(16).unwrap().targets));
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn rows_with_every_branchs_labels_supervise_each_one_and_other_rows_their_command_only() {
+        let d = std::env::temp_dir().join(format!("mjdrive-loader-branches-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        let plain = file(&d, "data_00000_000.h5", 6, &[2.0]);
+        // An on-policy file: commanded left (3); left and straight labelled, the others NaN.
+        let rich = d.join("data_00001_000.h5");
+        let mut c = Chunk::read(&file(&d, "tmp.h5", 6, &[3.0])).unwrap();
+        for r in 0..6 {
+            let mut b = [f32::NAN; 12];
+            b[3..6].copy_from_slice(&[c.target(r, col::STEER), 0.0, 0.0]);
+            b[9..12].copy_from_slice(&[0.5, 0.25, 0.0]);
+            c.branches.extend_from_slice(&b);
+        }
+        c.write(&rich, "{}").unwrap();
+        let mut l = Loader::open(&[plain.clone(), rich], Needs::default(), 1).unwrap();
+        let b = l.batch(8).unwrap();
+        let (mask, t) = (b.branch_mask.unwrap(), b.branch_targets.unwrap());
+        let branch: Vec<i64> = Vec::try_from(&b.branch).unwrap();
+        for (i, &k) in branch.iter().enumerate() {
+            let m: Vec<f32> = Vec::try_from(mask.get(i as i64)).unwrap();
+            if k == 0 {
+                assert_eq!(m, vec![1.0, 0.0, 0.0, 0.0], "a row without them: its command only");
+            } else {
+                assert_eq!(m, vec![0.0, 1.0, 0.0, 1.0]);
+                let straight: Vec<f32> = Vec::try_from(t.get(i as i64).get(3)).unwrap();
+                assert_eq!(straight, vec![0.5, 0.25, 0.0]);
+            }
+        }
+        // Data without them give no branch tensors (training's loss as before).
+        assert!(Loader::open(&[plain], Needs::default(), 1).unwrap().batch(4).unwrap().branch_mask.is_none());
         std::fs::remove_dir_all(&d).ok();
     }
 

@@ -276,8 +276,13 @@ fn loss(
     let images: Vec<Tensor> =
         v.towers.iter().map(|t| to_input(t, n, b.rgb.as_ref(), d, b.seg.as_ref())).collect::<Result<_, _>>().map_err(TrainError::Torch)?;
     let (actions, speed) = net.forward_t(&images, &b.speed, train);
-    let a = select(&actions, &b.branch);
-    let err = (a - &b.targets).abs().mean_dim([0i64].as_slice(), false, Kind::Float);
+    let err = match (&b.branch_targets, &b.branch_mask) {
+        // Every labelled branch of every row, each label weighing the same.
+        (Some(t), Some(m)) => {
+            ((&actions - t).abs() * m.unsqueeze(-1)).sum_dim_intlist([0i64, 1].as_slice(), false, Kind::Float) / m.sum(Kind::Float)
+        }
+        _ => (select(&actions, &b.branch) - &b.targets).abs().mean_dim([0i64].as_slice(), false, Kind::Float),
+    };
     let w = Tensor::from_slice(&cfg.loss_weights.map(|x| x as f32)).to_device(b.speed.device());
     let act = (&err * w).sum(Kind::Float);
     let sp = (speed - &b.speed / super::net::SPEED_NORM).abs().mean(Kind::Float);

@@ -271,6 +271,54 @@ impl RouteTracker {
         Command::FollowLane
     }
 
+    /// At a junction approach (the command is the next T-junction's manoeuvre and the
+    /// car has not yet entered it), a tracker for each way through that junction: the
+    /// route's lanes up to it, the connector of that manoeuvre, then onwards along the
+    /// first successor of each lane for at least `beyond` m, where its goal lies. The
+    /// route's own manoeuvre is among them. Empty anywhere else. What the expert would
+    /// do under each command (`Expert::branch_labels`) drives these.
+    pub fn alternatives(&self, net: &Network, beyond: f64) -> Vec<(Command, RouteTracker)> {
+        let lanes = &self.route.lanes;
+        if junction_turn(net, lanes[self.idx]).is_some() {
+            return vec![];
+        }
+        // The first T-junction connector ahead within the command distance.
+        let mut d = net.lanes[lanes[self.idx]].length - self.s;
+        let mut at = None;
+        for (k, &l) in lanes.iter().enumerate().skip(self.idx + 1) {
+            if d > COMMAND_DISTANCE {
+                break;
+            }
+            if junction_turn(net, l).is_some() {
+                at = Some(k);
+                break;
+            }
+            d += net.lanes[l].length;
+        }
+        let Some(k) = at else { return vec![] };
+        let entry = lanes[k - 1];
+        let mut out = vec![];
+        for &c in &net.lanes[entry].next {
+            let Some(turn) = junction_turn(net, c) else { continue };
+            let mut alt: Vec<usize> = lanes[self.idx..k].to_vec();
+            alt.push(c);
+            let mut ahead = 0.0;
+            let mut last = c;
+            while ahead < beyond {
+                let Some(&n) = net.lanes[last].next.first() else { break };
+                alt.push(n);
+                ahead += net.lanes[n].length;
+                last = n;
+            }
+            let goal = LanePos { lane: last, s: net.lanes[last].length };
+            let start = LanePos { lane: alt[0], s: self.s };
+            let length = alt.iter().map(|&l| net.lanes[l].length).sum::<f64>() - self.s;
+            let route = Route { lanes: alt, start, goal, length };
+            out.push((Command::of_turn(turn), RouteTracker { route, idx: 0, s: self.s, replans: 0 }));
+        }
+        out
+    }
+
     /// The route ahead of the car as lane slices: (lane, from s, to s), up to `horizon` m.
     pub fn ahead(&self, net: &Network, horizon: f64) -> Vec<(usize, f64, f64)> {
         let r = &self.route;
