@@ -535,23 +535,15 @@ pub fn collect(
     std::thread::scope(|sc| {
         for _ in 0..jobs.max(1) {
             sc.spawn(|| {
-                let agent = match cfg
+                // The expert (or the configured driver) and an on-policy round's learner.
+                let drivers = cfg
                     .agent
                     .parse::<crate::agents::spec::AgentSpec>()
                     .map_err(|e| e.to_string())
                     .and_then(|a| a.build(&Default::default()).map_err(|e| e.to_string()))
-                {
-                    Ok(a) => a,
-                    Err(msg) => {
-                        failure
-                            .lock()
-                            .expect("no worker panicked")
-                            .get_or_insert(CollectError::Io { path: out.display().to_string(), msg });
-                        return;
-                    }
-                };
-                let learner = match cfg.learner.as_ref().map(|op| learner_of(op, out)).transpose() {
-                    Ok(l) => l,
+                    .and_then(|a| Ok((a, cfg.learner.as_ref().map(|op| learner_of(op, out)).transpose()?)));
+                let (agent, learner) = match drivers {
+                    Ok(d) => d,
                     Err(msg) => {
                         failure
                             .lock()
