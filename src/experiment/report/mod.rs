@@ -224,7 +224,14 @@ pub fn write(cfg: &ExperimentConfig, config_path: &Path, out: &Path, plan: &Plan
         .collect();
     let done_walls: Vec<(&Work, f64)> = walls.iter().map(|(s, w)| (&s.work, *w)).collect();
     let (left_h, unpriced) = price_left(&left, &done_walls, suite.tasks.len());
-    if !complete {
+    if !complete && unpriced == left.len() {
+        // Nothing to price by yet: "about 0.0 h" would read as "almost done".
+        let _ = writeln!(
+            md,
+            "Left: {} stages, none of a kind already measured (no estimate until a stage of each kind is done).\n",
+            plan.stages.len() - n_done
+        );
+    } else if !complete {
         let _ = writeln!(
             md,
             "Left: {} stages, about {left_h:.1} h at the mean cost of finished stages of the same kind (a benchmark: of the same driver kind and \
