@@ -1405,13 +1405,13 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
     std::fs::write(&selected, format!("{train}\n[driving]\nsuite = \"{}\"\ntask = \"straight\"\nepisodes = 1\n", suite.display())).unwrap();
     let plain = d.join("plain.toml");
     std::fs::write(&plain, train).unwrap();
-    // Two rounds of episodes capped at 6 s: the first mostly the expert's, the second half the learner's.
+    // Two rounds of one episode capped at 6 s: the first mostly the expert's, the second half the learner's.
     let dagger_cfg = |name: &str, train: &Path, beta: &str| {
         let p = d.join(name);
         std::fs::write(
             &p,
             format!(
-                "train = \"{}\"\nwarm_iters = 4\nrounds = 2\nround_iters = 4\nround_hours = 0.002\nbeta = [{beta}]\nepisode_s = 6.0\nall_branches = true\njobs = 1\n",
+                "train = \"{}\"\nwarm_iters = 4\nrounds = 2\nround_iters = 4\nround_hours = 0.001\nbeta = [{beta}]\nepisode_s = 6.0\nall_branches = true\njobs = 1\n",
                 train.display()
             ),
         )
