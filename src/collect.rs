@@ -234,6 +234,16 @@ pub fn episode_plan(cfg: &CollectConfig, town: &Town, e: u64) -> (u32, crate::pl
     (weather, route, route_seed, noise, seed)
 }
 
+/// Camera `ci`'s steering label for the centre's `steer`: the left camera (yawed left)
+/// steers back right, + delta; the right camera - delta.
+fn side_steer(ci: usize, steer: f32, delta: f32) -> f32 {
+    match ci {
+        1 => (steer + delta).clamp(-1.0, 1.0),
+        2 => (steer - delta).clamp(-1.0, 1.0),
+        _ => steer,
+    }
+}
+
 /// The rows of one frame: three cameras, labels with the side correction.
 fn frame_rows(chunk: &mut Chunk, f: &FrameSample, episode: u64, weather: u32, cams: &[CameraMount], on_policy: bool, all_branches: bool) {
     let m = f.measurements;
@@ -252,11 +262,7 @@ fn frame_rows(chunk: &mut Chunk, f: &FrameSample, episode: u64, weather: u32, ca
         chunk.seg.extend_from_slice(&img.seg);
         debug_assert_eq!(img.seg.len(), n);
         // Left camera (yawed left) steers back right: + delta; right camera: - delta.
-        let steer = match ci {
-            1 => (clean.steer + delta).clamp(-1.0, 1.0),
-            2 => (clean.steer - delta).clamp(-1.0, 1.0),
-            _ => clean.steer,
-        };
+        let steer = side_steer(ci, clean.steer, delta);
         let mut t = [0f32; TARGETS];
         t[col::STEER] = steer;
         t[col::GAS] = clean.throttle;
@@ -297,14 +303,7 @@ fn frame_rows(chunk: &mut Chunk, f: &FrameSample, episode: u64, weather: u32, ca
         if let Some(b) = branches {
             // As the label: the side cameras' steering corrected; NaN where undefined.
             for c in b {
-                let v = c.map_or([f32::NAN; 3], |c| {
-                    let s = match ci {
-                        1 => (c.steer + delta).clamp(-1.0, 1.0),
-                        2 => (c.steer - delta).clamp(-1.0, 1.0),
-                        _ => c.steer,
-                    };
-                    [s, c.throttle, c.brake]
-                });
+                let v = c.map_or([f32::NAN; 3], |c| [side_steer(ci, c.steer, delta), c.throttle, c.brake]);
                 chunk.branches.extend_from_slice(&v);
             }
         }
@@ -376,13 +375,10 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
         }
         while chunk.rows() >= ROWS_PER_FILE {
             let rest = split_off(&mut chunk, ROWS_PER_FILE);
-            let name = format!("data_{e:05}_{:03}.h5", files.len());
-            let tmp = out.join(format!("{name}.partial"));
-            if let Err(x) = chunk.write(&tmp, &meta) {
-                err = Some(x.into());
+            match write_next(&chunk, out, e, &mut files, &meta) {
+                Ok(n) => frames += n,
+                Err(x) => err = Some(x),
             }
-            frames += chunk.camera.iter().filter(|&&c| c == 0).count();
-            files.push(name);
             chunk = rest;
         }
         ControlFlow::Continue(())
@@ -401,10 +397,7 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
         // Kept however it ended, up to where it stopped: the rows not yet in a file
         // too, so a crash after a few seconds still gives its frames.
         if chunk.rows() > 0 {
-            let name = format!("data_{e:05}_{:03}.h5", files.len());
-            chunk.write(&out.join(format!("{name}.partial")), &meta)?;
-            frames += chunk.camera.iter().filter(|&&c| c == 0).count();
-            files.push(name);
+            frames += write_next(&chunk, out, e, &mut files, &meta)?;
         }
         let ended = match &res.ending {
             episode::Ending::Success => "success".to_string(),
@@ -448,6 +441,18 @@ fn drive_episode(cfg: &CollectConfig, town: &Arc<Town>, out: &Path, w: &mut Work
         round: on_policy.map(|op| op.round),
         learner_frames: on_policy.map(|_| learner_frames),
     })
+}
+
+/// Writes `chunk` as episode `e`'s next file, under its temporary name (renamed when the
+/// episode is kept), and returns its frames (centre-camera rows).
+fn write_next(chunk: &Chunk, out: &Path, e: u64, files: &mut Vec<String>, meta: &str) -> Result<usize, CollectError> {
+    let name = format!("data_{e:05}_{:03}.h5", files.len());
+    // The name is recorded even if the write failed: the caller stops the episode, and
+    // the partial file is cleaned up with the others.
+    let written = chunk.write(&out.join(format!("{name}.partial")), meta);
+    files.push(name);
+    written?;
+    Ok(chunk.camera.iter().filter(|&&c| c == 0).count())
 }
 
 /// An on-policy round's learned driver: the recorded weights, refused if the file

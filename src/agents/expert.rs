@@ -111,8 +111,7 @@ impl Agent for Expert {
         let branch = |c: crate::plan::Command| crate::learn::net::branch_of(c.code()) as usize;
         // Past the horizon, so no alternative's goal slows the car.
         for (command, tracker) in p.route.alternatives(net, HORIZON + 30.0) {
-            let o = Observation { measurements: obs.measurements, command, cameras: obs.cameras, privileged: None };
-            out[branch(command)] = Some(self.clone().drive(&o, p.world, &tracker));
+            out[branch(command)] = Some(self.clone().drive(&obs.unprivileged(command), p.world, &tracker));
         }
         if out[branch(obs.command)].is_none() {
             out[branch(obs.command)] = Some(self.clone().drive(obs, p.world, p.route));

@@ -66,8 +66,7 @@ impl<E: Agent, L: Agent> Agent for Mixture<E, L> {
             clean
         } else {
             // The learner sees what any unprivileged driver sees.
-            let own = Observation { measurements: obs.measurements, command: obs.command, cameras: obs.cameras, privileged: None };
-            self.learner.act(&own)?
+            self.learner.act(&obs.unprivileged(obs.command))?
         };
         self.last = Some(Label { clean, noise: false, learner: !expert_drives, branches });
         Ok(applied)

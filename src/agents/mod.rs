@@ -40,6 +40,12 @@ impl Observation<'_> {
         self.cameras.iter().find(|c| c.camera == name)
     }
 
+    /// This observation under `command`, without the world and route: what an
+    /// unprivileged driver sees (a DAgger learner; the expert on another branch's route).
+    pub fn unprivileged(&self, command: Command) -> Observation<'_> {
+        Observation { measurements: self.measurements, command, cameras: self.cameras, privileged: None }
+    }
+
     /// The centre camera, which the learned drivers read (protocol: only it drives).
     pub fn centre(&self) -> Result<&CameraImages, AgentError> {
         self.camera("center").ok_or_else(|| AgentError("no centre camera image in the observation".into()))
