@@ -300,3 +300,65 @@ fn furniture_and_parked_cars_are_drawn_solid_and_count_as_other() {
     let same = (0..with.seg.len()).filter(|&i| !covered[i]).all(|i| with.seg[i] == without.seg[i] || with.seg[i] == SegClass::Other as u8);
     assert!(same, "furniture changed the classes of pixels it does not cover");
 }
+
+#[test]
+fn culling_the_scene_changes_no_pixel_of_any_camera_view_or_weather() {
+    // Traffic on, so that cars and walkers in and out of view are culled too; the sun
+    // weathers draw the shadow map (casters outside the view shade what is in it; the
+    // low sunset sun casts the longest shadows), heavy rain the transparent streaks and
+    // fog. Both renderers draw every image with segmentation, whose pass must leave
+    // nothing behind that changes the next colour pass.
+    let cams = CameraMount::protocol_set();
+    let traffic = mjdrive::actors::TrafficCounts { vehicles: 30, pedestrians: 50 };
+    let mut seen = (0, 0);
+    for town in ["town1", "town2"] {
+        let town = Arc::new(Town::resolve(town).unwrap());
+        for wid in [1, 6, 8] {
+            let weather = Weather::by_id(wid).unwrap();
+            let mut w = World::with_traffic(town.clone(), weather, cams.clone(), traffic).unwrap();
+            let mut culled = w.renderer().unwrap();
+            let mut whole = w.renderer().unwrap();
+            whole.set_culling(false);
+            for pose in [0, 3, 11] {
+                let p = w.pose(pose).unwrap();
+                w.reset_episode(p, pose as u64, traffic);
+                for _ in 0..20 {
+                    w.step(Control { throttle: 0.5, ..Control::default() }).unwrap();
+                }
+                for (i, _) in cams.iter().enumerate() {
+                    for view in [View::Network, View::Full { width: 400, height: 300 }] {
+                        let a = w.render(&mut culled, i, view, Want::ALL).unwrap();
+                        let b = w.render(&mut whole, i, view, Want::ALL).unwrap();
+                        let differ = |x: &[u8], y: &[u8]| x.iter().zip(y).filter(|(p, q)| p != q).count();
+                        assert!(
+                            a == b,
+                            "{} weather {wid} pose {pose} camera {i} {view:?}: {} rgb, {} class values and depth {} differ",
+                            town.name,
+                            differ(&a.rgb, &b.rgb),
+                            differ(&a.seg, &b.seg),
+                            if a.depth == b.depth { "does not" } else { "does" }
+                        );
+                    }
+                }
+            }
+            // The cull of a colour pass depends on the scene alone, not on the pass
+            // before it (a segmentation pass turns the shadow map off in the scene).
+            let kept = |r: &mut Renderer, w: &mut World, want: Want| {
+                let before = r.geoms_seen.1;
+                w.render(r, 0, View::Network, want).unwrap();
+                r.geoms_seen.1 - before
+            };
+            let after_colour = {
+                kept(&mut culled, &mut w, Want::RGBD);
+                kept(&mut culled, &mut w, Want::RGBD)
+            };
+            kept(&mut culled, &mut w, Want::ALL);
+            assert_eq!(kept(&mut culled, &mut w, Want::RGBD), after_colour, "weather {wid}: the cull after a segmentation pass");
+            seen = (seen.0 + culled.geoms_seen.0, seen.1 + culled.geoms_seen.1);
+            assert_eq!(whole.geoms_seen.0, whole.geoms_seen.1, "culling off drew every geom");
+        }
+    }
+    // Not vacuous: the cull drops a good share of the scene.
+    assert!(seen.1 * 10 < seen.0 * 9, "culling kept {} of {} scene geoms", seen.1, seen.0);
+    eprintln!("culling kept {} of {} scene geoms", seen.1, seen.0);
+}

@@ -1,6 +1,8 @@
 //! Offscreen rendering of RGB, metric depth and class segmentation through MuJoCo's
-//! `mjr_*` calls on an OSMesa context. Shadows and multisampling are off (5-10x faster
-//! on llvmpipe); fog is on only when the weather has fog.
+//! `mjr_*` calls on an OSMesa context. Multisampling is off; shadows are drawn where the
+//! model's sun casts them (the sun weathers) and fog only when the weather has fog. Each
+//! render culls the scene to what can reach a pixel (`Renderer::cull`,
+//! docs/benchmark.md "Culling").
 //!
 //! The network view (`View::Network`) renders straight at the CIL crop's field of view:
 //! the crop (rows 115-510 of 800x600) is anisotropically resized to 200x88, which a GL
@@ -11,6 +13,7 @@
 use super::camera::{CROP_BOTTOM, CROP_TOP, CameraMount, FULL_H, FULL_W, NET_H, NET_W, crop_tangents};
 use super::gl::{GlContext, GlError};
 use super::seg::{SegClass, class_table};
+use mujoco_rs::mujoco_c::{mjvGLCamera, mjvLight};
 use mujoco_rs::prelude::*;
 use mujoco_rs::wrappers::mj_model::traits::ModelType;
 
@@ -76,6 +79,10 @@ pub struct Renderer {
     depth_buf: Vec<f32>,
     /// Per geom: an rgba and emission that replace the model's in RGB (traffic lamps).
     colours: Vec<Option<([f32; 4], f32)>>,
+    /// Hand MuJoCo only the geoms that can reach a pixel (`cull`); off only to measure.
+    culling: bool,
+    /// Scene geoms before and after culling, summed over renders (for `bench perf`).
+    pub geoms_seen: (u64, u64),
     // Dropped last: the GL context must outlive everything MuJoCo made in it.
     gl: GlContext,
 }
@@ -124,6 +131,8 @@ impl Renderer {
             rgb_buf: vec![0; 3 * n],
             depth_buf: vec![0.0; n],
             colours: vec![None; model.ffi().ngeom as usize],
+            culling: true,
+            geoms_seen: (0, 0),
             gl,
         })
     }
@@ -136,6 +145,12 @@ impl Renderer {
                 *slot = Some((*rgba, *e));
             }
         }
+    }
+
+    /// Whether to cull the scene to what the camera and the sun's shadow map can see
+    /// (on by default; the images are the same either way, `tests/sensors.rs`).
+    pub fn set_culling(&mut self, on: bool) {
+        self.culling = on;
     }
 
     /// Fog and lamp colours from the world's state (`World::scene_state`).
@@ -174,7 +189,6 @@ impl Renderer {
         if view == View::Network {
             self.network_frustum(near, mount);
         }
-        self.recolour();
         {
             // SAFETY: flags are plain bytes indexed by mjtRndFlag.
             let f = &mut unsafe { self.scene.ffi_mut() }.flags;
@@ -185,6 +199,9 @@ impl Renderer {
             f[MjtRndFlag::mjRND_SEGMENT as usize] = 0;
             f[MjtRndFlag::mjRND_IDCOLOR as usize] = 0;
         }
+        // After the flags: whether the shadow map is drawn decides what it needs.
+        self.cull(w, h);
+        self.recolour();
         let vp = MjrRectangle { left: 0, bottom: 0, width: w as i32, height: h as i32 };
         let n = (w * h) as usize;
         let mut out = Images { width: w, height: h, ..Default::default() };
@@ -217,6 +234,7 @@ impl Renderer {
                 f[MjtRndFlag::mjRND_FOG as usize] = 0;
                 f[MjtRndFlag::mjRND_SHADOW as usize] = 0;
             }
+            self.cull(w, h);
             self.scene.render(&vp, &self.ctx);
             self.ctx.read_pixels(Some(&mut self.rgb_buf[..3 * n]), None, &vp).map_err(|e| SensorError::Read(e.to_string()))?;
             let sc = self.scene.ffi();
@@ -250,6 +268,53 @@ impl Renderer {
 }
 
 impl Renderer {
+    /// Drop the scene geoms that cannot reach a pixel of this `w` x `h` render, so that
+    /// MuJoCo's passes (colour; with the sun also the shadow map and the shadowed
+    /// colour pass) draw only what can be seen: a geom is kept when its bounding sphere
+    /// meets the camera's frustum, or, when a light casts shadows, the box its shadow
+    /// map covers (a caster outside the view can shade what is in it). Planes and
+    /// anything without a bound are kept. The kept geoms keep their order, and their
+    /// segmentation ids are renumbered to their new places, so every drawn pixel is
+    /// what the whole scene gives.
+    fn cull(&mut self, w: u32, h: u32) {
+        // SAFETY: the scene holds `ngeom` initialised geoms at `geoms`; they are only
+        // reordered within that range.
+        let sc = unsafe { self.scene.ffi_mut() };
+        let n = sc.ngeom as usize;
+        self.geoms_seen.0 += n as u64;
+        if !self.culling {
+            self.geoms_seen.1 += n as u64;
+            return;
+        }
+        let cam = View3::camera(&sc.camera[0], w, h);
+        let shadow_on = sc.flags[MjtRndFlag::mjRND_SHADOW as usize] != 0 && self.ctx.ffi().shadowFBO != 0;
+        let shadows: Vec<ShadowBox> = (0..sc.nlight as usize)
+            .filter(|&i| shadow_on && sc.lights[i].castshadow != 0)
+            .map(|i| ShadowBox::of(&sc.lights[i], self.ctx.ffi().shadowClip, &sc.camera[0]))
+            .collect();
+        let geoms = unsafe { std::slice::from_raw_parts_mut(sc.geoms, n) };
+        let mut kept = 0;
+        for i in 0..n {
+            let g = &geoms[i];
+            let r = g.modelrbound as f64;
+            let keep = g.type_ == MjtGeom::mjGEOM_PLANE as i32
+                || r.is_nan()
+                || r <= 0.0
+                || g.objtype != MjtObj::mjOBJ_GEOM as i32
+                || cam.meets(g.pos, r)
+                || shadows.iter().any(|s| s.meets(g.pos, r));
+            if keep {
+                if kept != i {
+                    geoms[kept] = geoms[i].clone();
+                }
+                geoms[kept].segid = kept as i32;
+                kept += 1;
+            }
+        }
+        sc.ngeom = kept as i32;
+        self.geoms_seen.1 += kept as u64;
+    }
+
     fn recolour(&mut self) {
         // SAFETY: the scene holds `ngeom` initialised geoms at `geoms`; only colours change.
         let sc = unsafe { self.scene.ffi_mut() };
@@ -276,6 +341,113 @@ impl Renderer {
             c.frustum_bottom = (near * (r_top - span)) as f32;
             c.frustum_center = 0.0;
         }
+    }
+}
+
+/// A perspective camera's frustum as `mjr_render` sets it up (`setView`): the half
+/// width is the scene's or, when that is 0, the viewport's aspect times the height.
+struct View3 {
+    pos: [f64; 3],
+    axes: [[f64; 3]; 3],
+    left: f64,
+    right: f64,
+    bottom: f64,
+    top: f64,
+    near: f64,
+    far: f64,
+}
+
+/// Slack (m) on every bound test, far above f32 rounding at town scale.
+const CULL_SLACK: f64 = 0.05;
+
+fn v3(a: [f32; 3]) -> [f64; 3] {
+    [a[0] as f64, a[1] as f64, a[2] as f64]
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+impl View3 {
+    fn camera(c: &mjvGLCamera, w: u32, h: u32) -> View3 {
+        let (fwd, up) = (v3(c.forward), v3(c.up));
+        let (top, bottom) = (c.frustum_top as f64, c.frustum_bottom as f64);
+        let half = if c.frustum_width != 0.0 { c.frustum_width as f64 } else { 0.5 * w as f64 / h as f64 * (top - bottom) };
+        let centre = c.frustum_center as f64;
+        View3 {
+            pos: v3(c.pos),
+            axes: [cross(fwd, up), up, fwd],
+            left: centre - half,
+            right: centre + half,
+            bottom,
+            top,
+            near: c.frustum_near as f64,
+            far: c.frustum_far as f64,
+        }
+    }
+
+    /// Whether the sphere at `p` of radius `r` may meet the frustum (a plane test per
+    /// side: conservative near the frustum's edges and corners, never wrong inside).
+    fn meets(&self, p: [f32; 3], r: f64) -> bool {
+        let d = sub(v3(p), self.pos);
+        let (x, y, z) = (dot(d, self.axes[0]), dot(d, self.axes[1]), dot(d, self.axes[2]));
+        let r = r + CULL_SLACK;
+        let n = self.near;
+        // Side planes through the eye: (edge, near) spans each one's direction.
+        let out = |a: f64, edge: f64, sign: f64| sign * (a * n - edge * z) / (n * n + edge * edge).sqrt() > r;
+        !(z < n - r
+            || z > self.far + r
+            || out(x, self.right, 1.0)
+            || out(x, self.left, -1.0)
+            || out(y, self.top, 1.0)
+            || out(y, self.bottom, -1.0))
+    }
+}
+
+/// The volume a directional light's shadow map covers (`mjr_render`: an orthographic
+/// box of half side `shadowClip` about the light's axis, between the camera's near and
+/// far distances along it), bounded by the cylinder around that box.
+struct ShadowBox {
+    pos: [f64; 3],
+    dir: [f64; 3],
+    radius: f64,
+    near: f64,
+    far: f64,
+    /// A spot light's map is a cone: everything is kept (none of the weathers has one).
+    spot: bool,
+}
+
+impl ShadowBox {
+    fn of(l: &mjvLight, clip: f32, cam: &mjvGLCamera) -> ShadowBox {
+        let dir = v3(l.dir);
+        let len = dot(dir, dir).sqrt().max(1e-12);
+        ShadowBox {
+            pos: v3(l.pos),
+            dir: [dir[0] / len, dir[1] / len, dir[2] / len],
+            radius: clip as f64 * std::f64::consts::SQRT_2,
+            near: cam.frustum_near as f64,
+            far: cam.frustum_far as f64,
+            spot: l.type_ != MjtLightType::mjLIGHT_DIRECTIONAL as i32,
+        }
+    }
+
+    fn meets(&self, p: [f32; 3], r: f64) -> bool {
+        if self.spot {
+            return true;
+        }
+        let d = sub(v3(p), self.pos);
+        let along = dot(d, self.dir);
+        let across = (dot(d, d) - along * along).max(0.0).sqrt();
+        let r = r + CULL_SLACK;
+        along >= self.near - r && along <= self.far + r && across <= self.radius + r
     }
 }
 
