@@ -272,6 +272,10 @@ impl Dagger {
             }
             if !rdir.join("trained.json").exists() {
                 self.train_round(r, on)?;
+                // The log and the curve grow with every round, so a run that is
+                // stopped (or still going) shows what it has done.
+                let rows = self.csv()?;
+                self.curve(&rows)?;
             }
         }
         let rows = self.csv()?;

@@ -1433,6 +1433,12 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
     let m = d.join("m");
     let killed = run(&with_selection, &m, &["--rounds", "1"], Some("dagger:drive"));
     assert!(!killed.status.success());
+    // The log has the rounds done before the kill (round 0 here).
+    let rounds_logged = |m: &Path| -> Vec<String> {
+        let csv = std::fs::read_to_string(m.join("dagger.csv")).unwrap_or_default();
+        csv.lines().skip(1).map(|l| l.split(',').next().unwrap_or("").to_string()).collect()
+    };
+    assert_eq!(rounds_logged(&m), vec!["0"]);
     ok(&run(&with_selection, &m, &["--rounds", "1"], None));
     assert!(!m.join("rounds/r02").exists());
     assert!(!run(&with_selection, &m, &[], Some("checkpoint:weights")).status.success());
