@@ -798,7 +798,7 @@ fn collect(
     let entries = collect(&cfg, out, jobs, &|done, _| bar.set_position(done as u64))?;
     bar.finish_and_clear();
     let wall = t0.elapsed().as_secs_f64();
-    let kept: Vec<_> = entries.iter().filter(|e| e.status == "kept").collect();
+    let kept: Vec<_> = entries.iter().filter(|e| e.is_kept()).collect();
     let frames: usize = kept.iter().map(|e| e.frames).sum();
     let s = mjdrive::dataset::stats(out)?;
     let driven: usize = entries.iter().map(|e| e.driven).sum();

@@ -352,7 +352,7 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
             };
             let k = s.episodes_per_noise.entry(e.noise.name().to_string()).or_default();
             k.episodes += 1;
-            k.kept += (e.status == "kept") as usize;
+            k.kept += e.is_kept() as usize;
         }
         for k in s.episodes_per_noise.values_mut() {
             k.share = k.kept as f64 / k.episodes.max(1) as f64;
@@ -527,7 +527,7 @@ pub struct EpisodeEntry {
     pub goal: [f64; 3],
     pub seed: u64,
     pub noise: NoiseKind,
-    /// "kept", or why the episode was dropped.
+    /// "kept" (in on-policy rounds "kept: ENDING"), or why the episode was dropped.
     pub status: String,
     pub frames: usize,
     /// Frames driven and rendered, kept or not.
@@ -539,6 +539,18 @@ pub struct EpisodeEntry {
     pub round: Option<u32>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learner_frames: Option<usize>,
+}
+
+impl EpisodeEntry {
+    /// Whether its frames are in the data: "kept" in expert collections, "kept: ENDING"
+    /// in on-policy rounds (which keep every episode, however it ended).
+    pub fn is_kept(&self) -> bool {
+        kept_status(&self.status)
+    }
+}
+
+fn kept_status(status: &str) -> bool {
+    status == "kept" || status.starts_with("kept: ")
 }
 
 /// The town a dataset was collected in: the `town` of its `collect.json` (written by
@@ -557,6 +569,14 @@ pub const BRAKE_DEADBAND: f64 = 0.1;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn stats_count_an_on_policy_rounds_episodes_as_kept() {
+        // Rounds keep every episode and say how it ended; the count once took only the
+        // expert collections' bare "kept" and showed a round as 0% kept.
+        assert!(kept_status("kept") && kept_status("kept: timeout") && kept_status("kept: collision"));
+        assert!(!kept_status("dropped: collision") && !kept_status("keptx"));
+    }
 
     #[test]
     fn a_brake_label_at_the_deadband_does_not_reach_the_car() {
