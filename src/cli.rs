@@ -682,7 +682,7 @@ pub(crate) enum DatasetCmd {
     /// the waiting frames that `skip_waiting` leaves out), and a check of every file (bad
     /// files are listed by name). --json: one object with frames, files, rows, hours,
     /// bytes, frames_per_command, frames_per_weather, noise_share, bad_files,
-    /// episodes_per_noise, frames_per_speed, pull_away. Exits non-zero when the folder has no
+    /// episodes_per_noise, frames_per_speed, pull_away, pull_away_per_command. Exits non-zero when the folder has no
     /// readable data file.
     Stats {
         /// Dataset folder.

@@ -876,7 +876,11 @@ fn dataset(cmd: DatasetCmd) -> Result<()> {
                         100.0 * b.kept_braking_share
                     );
                 }
-                println!("pull-away frames (standing still, the expert on the throttle): {}", s.pull_away);
+                println!(
+                    "pull-away frames (standing still, the expert on the throttle): {}; per command: {}",
+                    s.pull_away,
+                    s.pull_away_per_command.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", ")
+                );
                 for b in &s.bad_files {
                     println!("BAD FILE {b}");
                 }

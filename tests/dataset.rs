@@ -101,6 +101,8 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
         );
     }
     assert!(s.pull_away >= first.len(), "{} pull-away frames", s.pull_away);
+    // Per command: each episode's first frame counts under its own command.
+    assert_eq!(s.pull_away_per_command.values().sum::<usize>(), s.pull_away, "{:?}", s.pull_away_per_command);
     assert!(noisy_rows > 0 && s.noise_share > 0.0, "the seed's first episode has lateral noise");
     // About 0.17 at 35 km/h, capped at 0.3 when slow.
     assert!((side_correction(35.0 / 3.6) - 0.17).abs() < 0.01 && side_correction(0.0) == 0.3);

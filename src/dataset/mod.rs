@@ -301,6 +301,10 @@ pub struct Stats {
     /// Frames where the expert pulls away from a standstill (`pulls_away`): the state
     /// every benchmark episode starts in.
     pub pull_away: usize,
+    /// `pull_away` per command (2 follow, 3 left, 4 right, 5 straight): a branch that
+    /// never sees one learns to brake at rest, and an episode that starts on its
+    /// junction approach never sets off.
+    pub pull_away_per_command: std::collections::BTreeMap<String, usize>,
 }
 
 /// The expert pulls away: standing still (below `WAITING_SPEED`) with throttle and no
@@ -375,7 +379,11 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
                     *s.frames_per_command.entry(format!("{cmd}")).or_default() += 1;
                     *s.frames_per_weather.entry(format!("{}", c.trace[r * 3 + 2])).or_default() += 1;
                     noisy += (c.target(r, col::NOISE) > 0.5) as usize;
-                    labels.push((c.target(r, col::SPEED), c.target(r, col::GAS), c.target(r, col::BRAKE)));
+                    let (v, t, b) = (c.target(r, col::SPEED), c.target(r, col::GAS), c.target(r, col::BRAKE));
+                    labels.push((v, t, b));
+                    if pulls_away(v, t, b) {
+                        *s.pull_away_per_command.entry(format!("{cmd}")).or_default() += 1;
+                    }
                 }
             }
             Err(e) => s.bad_files.push(e.to_string()),
