@@ -479,6 +479,7 @@ fn train_cfg(iters: u64) -> TrainConfig {
         validation_rows: 8,
         seed: 3,
         skip_waiting: false,
+        waiting_share: None,
         speed_dropout: mjdrive::learn::net::SPEED_DROPOUT,
         driving: None,
     }

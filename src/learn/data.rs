@@ -143,14 +143,18 @@ impl Loader {
         })
     }
 
-    /// Leaves out the rows where the expert waits (`dataset::waits`). The rows where it
-    /// pulls away from standstill stay. No row left is an error.
-    pub fn without_waiting(mut self) -> Result<Loader, DatasetError> {
+    /// Leaves out the rows where the expert waits (`dataset::waits`) but a `share` of
+    /// them (0 to 1), chosen by a hash of the row's file name and row number, so the same
+    /// rows stay in every run and on every machine. The rows where it pulls away from
+    /// standstill stay. No row left is an error.
+    pub fn without_waiting(mut self, share: f64) -> Result<Loader, DatasetError> {
         let labels = &self.labels;
+        let names: Vec<String> =
+            self.files.iter().map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()).collect();
         for rows in &mut self.index {
             rows.retain(|&(f, r)| {
                 let [_, throttle, brake, speed] = labels[f as usize][r as usize];
-                !crate::dataset::waits(speed, throttle, brake)
+                !crate::dataset::waits(speed, throttle, brake) || kept_waiting(&names[f as usize], r, share)
             });
         }
         if self.index.iter().all(|b| b.is_empty()) {
@@ -338,6 +342,20 @@ impl Loader {
     }
 }
 
+/// Whether waiting row `row` of file `name` is among the `share` kept: its FNV-1a hash
+/// as a fraction of 2^64.
+fn kept_waiting(name: &str, row: u32, share: f64) -> bool {
+    if share <= 0.0 {
+        return false;
+    }
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in name.bytes().chain(row.to_le_bytes()) {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    (h as f64) < share * u64::MAX as f64
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -459,7 +477,7 @@ mod tests {
         });
         let all = Loader::open(std::slice::from_ref(&p), Needs::default(), 0).unwrap();
         assert_eq!(all.rows_per_branch(), [12, 0, 0, 0]);
-        let mut kept = all.without_waiting().unwrap();
+        let mut kept = all.without_waiting(0.0).unwrap();
         assert_eq!(kept.rows_per_branch(), [8, 0, 0, 0]);
         let b = kept.batch(200).unwrap();
         let s: Vec<f32> = Vec::try_from(b.speed.view([-1])).unwrap();
@@ -469,9 +487,37 @@ mod tests {
         // A dataset of waiting only has nothing left: an error naming the file.
         let only = file(&d, "data_00001_000.h5", 3, &[2.0]);
         relabel(&only, &|_| (0.0, 0.0, 1.0));
-        let e =
-            Loader::open(std::slice::from_ref(&only), Needs::default(), 0).unwrap().without_waiting().err().expect("refused").to_string();
+        let e = Loader::open(std::slice::from_ref(&only), Needs::default(), 0)
+            .unwrap()
+            .without_waiting(0.0)
+            .err()
+            .expect("refused")
+            .to_string();
         assert!(e.contains("data_00001_000.h5") && e.contains("skip_waiting"), "{e}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn a_share_of_the_waiting_rows_stays_and_the_same_rows_every_time() {
+        let d = std::env::temp_dir().join(format!("mjdrive-loader-share-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        // 200 rows, all waiting (standing, braking).
+        let p = file(&d, "data_00000_000.h5", 200, &[2.0]);
+        let f = hdf5::File::open_rw(&p).unwrap();
+        let t = f.dataset("targets").unwrap();
+        let mut v: Vec<f32> = t.read_raw().unwrap();
+        for row in v.chunks_exact_mut(TARGETS) {
+            (row[col::SPEED], row[col::GAS], row[col::BRAKE]) = (0.0, 0.0, 1.0);
+        }
+        t.write_raw(&v).unwrap();
+        drop(f);
+        let open = || Loader::open(std::slice::from_ref(&p), Needs::default(), 0).unwrap();
+        let quarter = open().without_waiting(0.25).unwrap().rows_per_branch()[0];
+        assert!((30..=70).contains(&quarter), "{quarter} of 200 waiting rows kept at a share of 0.25");
+        assert_eq!(open().without_waiting(0.25).unwrap().index, open().without_waiting(0.25).unwrap().index);
+        assert_eq!(open().without_waiting(1.0).unwrap().rows_per_branch()[0], 200);
+        assert!(open().without_waiting(0.0).is_err(), "none kept: nothing to train on");
         std::fs::remove_dir_all(&d).ok();
     }
 

@@ -39,6 +39,13 @@ pub struct TrainConfig {
     /// 2019). Off when absent, so configs without it keep their hashes.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub skip_waiting: bool,
+    /// With `skip_waiting`: the share (0 to 1) of the waiting rows kept all the same, a
+    /// fixed choice per row (`Loader::without_waiting`). Leaving all of them out teaches
+    /// the follow-lane and straight branches never to brake (none of their rows shows a
+    /// car that stays stopped: results/issue36-probes/stalls/). Absent: none kept, so
+    /// configs without it keep their hashes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub waiting_share: Option<f64>,
     /// Dropout after each layer of the speed-measurement path (0 to below 1). Absent: the
     /// protocol's 0.5 (`learn::net::SPEED_DROPOUT`), which kills the path at CPU scale
     /// (the network then cannot tell standing from cruising); the CPU configs set 0.
@@ -129,6 +136,14 @@ impl TrainConfig {
         let pos = |name: &str, ok: bool| if ok { Ok(()) } else { Err(format!("{name} must be > 0")) };
         if !(0.0..1.0).contains(&self.speed_dropout) {
             return Err(format!("speed_dropout must be in [0, 1), got {}", self.speed_dropout));
+        }
+        if let Some(w) = self.waiting_share {
+            if !(0.0..=1.0).contains(&w) {
+                return Err(format!("waiting_share must be in [0, 1], got {w}"));
+            }
+            if !self.skip_waiting {
+                return Err("waiting_share needs skip_waiting = true (without it every waiting row is kept)".into());
+            }
         }
         if !(0.0..=1.0).contains(&self.beta) {
             return Err(format!("beta must be in [0, 1], got {}", self.beta));
@@ -377,7 +392,7 @@ pub fn train_on(
     let nd = needs(variant);
     let open = |files: &[std::path::PathBuf], seed: u64| -> Result<Loader, TrainError> {
         let l = Loader::open(files, nd, seed)?;
-        Ok(if cfg.skip_waiting { l.without_waiting()? } else { l })
+        Ok(if cfg.skip_waiting { l.without_waiting(cfg.waiting_share.unwrap_or(0.0))? } else { l })
     };
     let mut loader = Prefetch::new(open(&train_files, cfg.seed)?, cfg.seed, cfg.batch);
     let mut val = if val_files.is_empty() { None } else { Some(open(&val_files, cfg.seed ^ 0x76616c)?) };
@@ -702,6 +717,7 @@ pub fn time_training(
         validation_rows: batch,
         seed: 0,
         skip_waiting: false,
+        waiting_share: None,
         speed_dropout: super::net::SPEED_DROPOUT,
         driving: None,
     };
@@ -757,5 +773,18 @@ mod tests {
         // Without validation losses, the earliest of equals.
         assert_eq!(best_row(&all_zero, &Default::default()).unwrap().iter, 400);
         assert!(best_row(&[], &vl).is_none());
+    }
+
+    #[test]
+    fn waiting_share_is_a_share_and_needs_skip_waiting() {
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/train/cil-experiment-cpu-2.toml")).unwrap();
+        let base: TrainConfig = toml::from_str(&text).unwrap();
+        assert!(base.validate().is_ok() && base.waiting_share.is_none());
+        // Absent, it leaves the config's serialisation (and so its hash) unchanged.
+        assert!(!toml::to_string(&base).unwrap().contains("waiting_share"));
+        let with = |w: f64, skip: bool| TrainConfig { waiting_share: Some(w), skip_waiting: skip, ..base.clone() }.validate();
+        assert!(with(0.25, true).is_ok());
+        assert!(with(1.5, true).unwrap_err().contains("waiting_share"));
+        assert!(with(0.25, false).unwrap_err().contains("skip_waiting"));
     }
 }
