@@ -362,6 +362,25 @@ mod tests {
     use crate::dataset::{Chunk, WAITING_SPEED};
 
     /// A file of `n` rows: row r's image bytes are all r, its command `cmds[r % len]`.
+    /// A fresh temporary folder for one test.
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("mjdrive-loader-{name}{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// Sets (speed, throttle, brake) of every row of a written file.
+    fn relabel(p: &Path, label: &dyn Fn(usize) -> (f32, f32, f32)) {
+        let f = hdf5::File::open_rw(p).unwrap();
+        let t = f.dataset("targets").unwrap();
+        let mut v: Vec<f32> = t.read_raw().unwrap();
+        for (r, row) in v.chunks_exact_mut(TARGETS).enumerate() {
+            (row[col::SPEED], row[col::GAS], row[col::BRAKE]) = label(r);
+        }
+        t.write_raw(&v).unwrap();
+    }
+
     fn file(dir: &Path, name: &str, n: usize, cmds: &[f32]) -> PathBuf {
         let px = H * W;
         let mut c = Chunk::default();
@@ -385,9 +404,7 @@ mod tests {
 
     #[test]
     fn batches_are_balanced_over_the_branches_present_and_images_match_labels() {
-        let d = std::env::temp_dir().join(format!("mjdrive-loader-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
+        let d = scratch("");
         // Follow lane, right and straight; no left turns at all.
         let f = vec![file(&d, "data_00000_000.h5", 40, &[2.0, 2.0, 2.0, 4.0, 5.0]), file(&d, "data_00001_000.h5", 10, &[0.0, 5.0])];
         let mut l = Loader::open(&f, Needs { rgb: true, depth: true, ..Needs::default() }, 3).unwrap();
@@ -418,9 +435,7 @@ mod tests {
 
     #[test]
     fn rows_with_every_branchs_labels_supervise_each_one_and_other_rows_their_command_only() {
-        let d = std::env::temp_dir().join(format!("mjdrive-loader-branches-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
+        let d = scratch("branches-");
         let plain = file(&d, "data_00000_000.h5", 6, &[2.0]);
         // An on-policy file: commanded left (3); left and straight labelled, the others NaN.
         let rich = d.join("data_00001_000.h5");
@@ -453,19 +468,7 @@ mod tests {
 
     #[test]
     fn skip_waiting_leaves_out_standstill_braking_rows_only() {
-        let d = std::env::temp_dir().join(format!("mjdrive-loader-wait-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        // Sets (speed, throttle, brake) of every row of a written file.
-        let relabel = |p: &Path, label: &dyn Fn(usize) -> (f32, f32, f32)| {
-            let f = hdf5::File::open_rw(p).unwrap();
-            let t = f.dataset("targets").unwrap();
-            let mut v: Vec<f32> = t.read_raw().unwrap();
-            for (r, row) in v.chunks_exact_mut(TARGETS).enumerate() {
-                (row[col::SPEED], row[col::GAS], row[col::BRAKE]) = label(r);
-            }
-            t.write_raw(&v).unwrap();
-        };
+        let d = scratch("wait-");
         let p = file(&d, "data_00000_000.h5", 12, &[2.0]);
         // Rows 0-3 wait (standing, braking), 4-5 pull away (standing, throttle), 6-7
         // brake while moving, the rest cruise.
@@ -499,19 +502,10 @@ mod tests {
 
     #[test]
     fn a_share_of_the_waiting_rows_stays_and_the_same_rows_every_time() {
-        let d = std::env::temp_dir().join(format!("mjdrive-loader-share-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
+        let d = scratch("share-");
         // 200 rows, all waiting (standing, braking).
         let p = file(&d, "data_00000_000.h5", 200, &[2.0]);
-        let f = hdf5::File::open_rw(&p).unwrap();
-        let t = f.dataset("targets").unwrap();
-        let mut v: Vec<f32> = t.read_raw().unwrap();
-        for row in v.chunks_exact_mut(TARGETS) {
-            (row[col::SPEED], row[col::GAS], row[col::BRAKE]) = (0.0, 0.0, 1.0);
-        }
-        t.write_raw(&v).unwrap();
-        drop(f);
+        relabel(&p, &|_| (0.0, 0.0, 1.0));
         let open = || Loader::open(std::slice::from_ref(&p), Needs::default(), 0).unwrap();
         let quarter = open().without_waiting(0.25).unwrap().rows_per_branch()[0];
         assert!((30..=70).contains(&quarter), "{quarter} of 200 waiting rows kept at a share of 0.25");
@@ -523,8 +517,7 @@ mod tests {
 
     #[test]
     fn an_unreadable_file_is_an_error_naming_it() {
-        let d = std::env::temp_dir().join(format!("mjdrive-loader-bad-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
+        let d = scratch("bad-");
         let p = d.join("data_00000_000.h5");
         std::fs::write(&p, b"garbage").unwrap();
         let e = Loader::open(&[p], Needs::default(), 0).err().expect("refused").to_string();

@@ -81,7 +81,8 @@ pub struct Renderer {
     colours: Vec<Option<([f32; 4], f32)>>,
     /// Hand MuJoCo only the geoms that can reach a pixel (`cull`); off only to measure.
     culling: bool,
-    /// Scene geoms before and after culling, summed over renders (for `bench perf`).
+    /// Scene geoms before and after culling, summed over renders (`benches/render.rs`
+    /// and the culling test read it).
     pub geoms_seen: (u64, u64),
     // Dropped last: the GL context must outlive everything MuJoCo made in it.
     gl: GlContext,
