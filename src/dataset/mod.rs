@@ -392,7 +392,7 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
     s.hours = s.frames as f64 / 36_000.0;
     s.noise_share = if s.frames > 0 { noisy as f64 / s.frames as f64 } else { 0.0 };
     s.frames_per_speed = speed_bands(&labels);
-    s.pull_away = labels.iter().filter(|&&(v, t, b)| pulls_away(v, t, b)).count();
+    s.pull_away = s.pull_away_per_command.values().sum();
     Ok(s)
 }
 
