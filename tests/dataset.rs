@@ -8,9 +8,12 @@ use std::process::{Command, Stdio};
 
 const ARGS: [&str; 10] = ["collect", "--town", "town2", "--hours", "0.0167", "--seed", "14", "--vehicles", "15", "--pedestrians"];
 
+/// Without the sun's shadows, which halve the time of this test's collections (measured
+/// 80 s against 39 s per collection on a 2-core AMD EPYC); a collection with them is
+/// made and checked in `a_collection_with_shadows_says_so_and_is_not_resumed_without_them`.
 fn collect_cmd(out: &Path) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_bench"));
-    c.args(ARGS).arg("30").arg("--out").arg(out);
+    c.args(ARGS).arg("30").arg("--no-shadows").arg("--out").arg(out);
     c
 }
 
@@ -197,8 +200,8 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
 }
 
 #[test]
-fn a_collection_without_shadows_says_so_and_is_not_resumed_with_them() {
-    let d = tmp("no-shadows");
+fn a_collection_with_shadows_says_so_and_is_not_resumed_without_them() {
+    let d = tmp("shadows");
     let args = |extra: &[&str]| -> Vec<String> {
         [
             "collect",
@@ -220,12 +223,14 @@ fn a_collection_without_shadows_says_so_and_is_not_resumed_with_them() {
         .map(|s| s.to_string())
         .collect()
     };
-    let out = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&["--no-shadows"])).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&[])).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("collect.json")).unwrap()).unwrap();
-    assert_eq!(manifest["shadows"], false);
-    let out = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&[])).output().unwrap();
+    assert_eq!(manifest["shadows"], true, "shadows are the default");
+    let s = dataset::stats(&d).unwrap();
+    assert!(s.bad_files.is_empty() && s.frames > 0, "{s:?}");
+    let out = Command::new(env!("CARGO_BIN_EXE_bench")).args(args(&["--no-shadows"])).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("shadows: false here, true asked"), "{err}");
+    assert!(!out.status.success() && err.contains("shadows: true here, false asked"), "{err}");
     std::fs::remove_dir_all(&d).ok();
 }

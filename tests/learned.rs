@@ -580,22 +580,7 @@ fn without_the_measurement_dropout_the_speed_input_stays_live_and_the_throttle_a
 fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_drives() {
     let d = tmp("cil");
     let data = d.join("data");
-    // Seed 209's first route is one of town 1's shortest (117 m): 134 frames, 2 files.
-    ok(&bench(&[
-        "collect",
-        "--town",
-        "town1",
-        "--hours",
-        "0.003",
-        "--seed",
-        "209",
-        "--vehicles",
-        "0",
-        "--pedestrians",
-        "0",
-        "--out",
-        data.to_str().unwrap(),
-    ]));
+    common::route_209_data(&data);
     let suite = short_suite(&d);
     let cfg = d.join("tiny.toml");
     std::fs::write(
@@ -1053,21 +1038,7 @@ fn fails_with(out: &std::process::Output, parts: &[&str]) {
 fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     let d = tmp("depth");
     let data = d.join("data");
-    ok(&bench(&[
-        "collect",
-        "--town",
-        "town1",
-        "--hours",
-        "0.003",
-        "--seed",
-        "209",
-        "--vehicles",
-        "0",
-        "--pedestrians",
-        "0",
-        "--out",
-        data.to_str().unwrap(),
-    ]));
+    common::route_209_data(&data);
     // The split holds out episodes by file name: name the second file an episode-9
     // file, so the one route gives training rows and held-out rows.
     std::fs::rename(data.join("data_00000_001.h5"), data.join("data_00009_000.h5")).unwrap();
@@ -1383,22 +1354,7 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
 fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_bitwise_after_kills() {
     let d = tmp("dagger");
     let data = d.join("data");
-    // Town 1, seed 209: one 117 m route, 134 frames of the expert.
-    ok(&bench(&[
-        "collect",
-        "--town",
-        "town1",
-        "--hours",
-        "0.003",
-        "--seed",
-        "209",
-        "--vehicles",
-        "0",
-        "--pedestrians",
-        "0",
-        "--out",
-        data.to_str().unwrap(),
-    ]));
+    common::route_209_data(&data);
     let suite = short_suite(&d);
     let train = "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 1\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 4\n\
                  checkpoint_every = 2\nvalidation_rows = 8\nseed = 2\n";

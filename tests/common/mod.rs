@@ -142,3 +142,37 @@ pub fn learnable_dataset(dir: &Path, episodes: u64) {
         (v, t)
     });
 }
+
+/// The expert's data on Town 1's route of seed 209 without traffic (one of the town's
+/// shortest, 117 m: 134 frames in two files), as `bench collect` writes it, copied into
+/// `dest` (which must not exist yet) for the caller to use or change. It is collected once
+/// per test binary, the first time a test asks, and the tests that ask share it: the
+/// three training tests of tests/learned.rs each collected it themselves.
+pub fn route_209_data(dest: &Path) {
+    static ONCE: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    let src = ONCE.get_or_init(|| {
+        let d = std::env::temp_dir().join(format!("mjdrive-route-209-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_bench"))
+            .args(["collect", "--town", "town1", "--hours", "0.003", "--seed", "209", "--vehicles", "0", "--pedestrians", "0", "--out"])
+            .arg(&d)
+            .output()
+            .expect("run bench collect");
+        assert!(out.status.success(), "bench collect: {}", String::from_utf8_lossy(&out.stderr));
+        d
+    });
+    copy_tree(src, dest);
+}
+
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let target = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_tree(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), &target).unwrap();
+        }
+    }
+}
