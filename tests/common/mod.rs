@@ -151,7 +151,8 @@ pub fn learnable_dataset(dir: &Path, episodes: u64) {
 pub fn route_209_data(dest: &Path) {
     static ONCE: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
     let src = ONCE.get_or_init(|| {
-        let d = std::env::temp_dir().join(format!("mjdrive-route-209-{}", std::process::id()));
+        // Under target/ (cargo's scratch folder for tests), where `cargo clean` removes it.
+        let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("route-209-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_bench"))
             .args(["collect", "--town", "town1", "--hours", "0.003", "--seed", "209", "--vehicles", "0", "--pedestrians", "0", "--out"])
