@@ -127,17 +127,14 @@ pub enum SuiteError {
 
 /// FNV-1a over the pairs' canonical text: stable across platforms and Rust versions.
 pub fn pairs_fingerprint(p: &TownPairs) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut text = String::new();
     for (name, list) in [("straight", &p.straight), ("one_turn", &p.one_turn), ("navigation", &p.navigation)] {
-        let mut text = format!("{name}:");
+        text.push_str(&format!("{name}:"));
         for q in list {
             text.push_str(&format!("{:?}{:?};", q.start, q.goal));
         }
-        for b in text.bytes() {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
     }
+    let h = crate::store::fnv(&text);
     format!("{h:016x}")
 }
 

@@ -348,11 +348,7 @@ fn kept_waiting(name: &str, row: u32, share: f64) -> bool {
     if share <= 0.0 {
         return false;
     }
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in name.bytes().chain(row.to_le_bytes()) {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
+    let h = crate::store::fnv_bytes(&[name.as_bytes(), &row.to_le_bytes()].concat());
     (h as f64) < share * u64::MAX as f64
 }
 
@@ -361,7 +357,6 @@ mod tests {
     use super::*;
     use crate::dataset::{Chunk, WAITING_SPEED};
 
-    /// A file of `n` rows: row r's image bytes are all r, its command `cmds[r % len]`.
     /// A fresh temporary folder for one test.
     fn scratch(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("mjdrive-loader-{name}{}", std::process::id()));
@@ -381,6 +376,7 @@ mod tests {
         t.write_raw(&v).unwrap();
     }
 
+    /// A file of `n` rows: row r's image bytes are all r, its command `cmds[r % len]`.
     fn file(dir: &Path, name: &str, n: usize, cmds: &[f32]) -> PathBuf {
         let px = H * W;
         let mut c = Chunk::default();
