@@ -481,6 +481,10 @@ fn train_cfg(iters: u64) -> TrainConfig {
         skip_waiting: false,
         waiting_share: None,
         speed_dropout: mjdrive::learn::net::SPEED_DROPOUT,
+        init: mjdrive::learn::net::Init::Torch,
+        lr_warmup: 0,
+        fc1_norm: false,
+        feature_norm: false,
         driving: None,
     }
 }
@@ -570,6 +574,50 @@ fn without_the_measurement_dropout_the_speed_input_stays_live_and_the_throttle_a
     // With the protocol's dropout the same run answers the speed far less (measured:
     // 52 live units and a throttle span of 0.10, against 57 and 0.46).
     assert!(protocol.2 < 0.5 * fixed.2, "the protocol's dropout: {protocol:?} vs {fixed:?}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// Regression for the blind perception head (issue 36, results/issue36-probes/init/): with
+/// the second CPU experiment's recipe (lr 1e-3 from the first step) Adam's first steps
+/// push most of perception fc1's units below zero on every frame within 25 iterations
+/// (3 of 512 live after 400 on the probe's collection), so no branch could see a light or
+/// a car ahead; the third experiment's recipe keeps them. Both train EF from scratch on
+/// the same real frames (route 209), at batch 16 for 25 iterations.
+#[test]
+fn the_cpu_recipe_keeps_the_perception_head_alive_where_the_old_one_lost_it() {
+    let _g = torch_rng();
+    tch::set_num_threads(1);
+    let d = tmp("fc1-alive");
+    let data = d.join("data");
+    common::route_209_data(&data);
+    let v = mjdrive::learn::net::Variant::parse("ef").unwrap();
+    let mut live = vec![];
+    // The third run: `fc1_norm` and `feature_norm`, whose batch norms a trained model must
+    // be rebuilt with.
+    for (name, fc1_norm) in [("cil-experiment-cpu-2", false), ("cil-experiment-cpu-3", false), ("cil-experiment-cpu-3", true)] {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/train").join(format!("{name}.toml"));
+        let base = TrainConfig::load(&path).unwrap();
+        let cfg = TrainConfig {
+            batch: 16,
+            iters: 25,
+            validate_every: 25,
+            checkpoint_every: 25,
+            validation_rows: 16,
+            driving: None,
+            fc1_norm: fc1_norm || base.fc1_norm,
+            feature_norm: fc1_norm || base.feature_norm,
+            ..base
+        };
+        let out = d.join(format!("{name}-{fc1_norm}"));
+        train(&v, &data, &cfg, &out, tch::Device::Cpu, None, &mut |_| {}, None).unwrap();
+        let m = mjdrive::agents::cil::Trained::with_weights(&out, &out.join("last.ot")).unwrap();
+        let units = mjdrive::learn::offline::unit_activity(&m, &data.join("data_00000_000.h5")).unwrap();
+        live.push(units.iter().find(|u| u.layer == "perception0.fc1").expect("perception0.fc1 in unit_activity").live);
+    }
+    eprintln!("perception fc1 live units of 512 after 25 iterations (cpu-2, cpu-3, cpu-3 with fc1_norm and feature_norm): {live:?}");
+    // Measured on this data: 105 and 409.
+    assert!(live[1] > 256 && live[1] >= 2 * live[0], "cpu-2 recipe: {}, cpu-3 recipe: {}", live[0], live[1]);
+    assert!(live[2] > 256, "fc1_norm: {}", live[2]);
     std::fs::remove_dir_all(&d).ok();
 }
 

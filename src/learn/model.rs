@@ -108,7 +108,7 @@ impl Trained {
         let spec: ModelSpec = serde_json::from_slice(&text).map_err(|e| me(&spec_path, format!("not a model description: {e}")))?;
         spec.variant.check().map_err(|e| me(&spec_path, e))?;
         let mut vs = nn::VarStore::new(tch::Device::Cpu);
-        let net = Net::new(&vs.root(), &spec.variant);
+        let net = Net::configured(&vs.root(), &spec.variant, crate::learn::net::SPEED_DROPOUT, spec.config.head_norm());
         let bytes = crate::learn::train::load_weights(&vs, weights, &spec.variant.name).map_err(|e| me(weights, e))?;
         vs.freeze();
         let mut files = vec![ModelFile::of(&spec_path, &text), ModelFile::of(weights, &bytes)];

@@ -138,20 +138,86 @@ pub const FEATURES: i64 = 8192;
 /// which the optimiser removes by switching the units off.
 pub const SPEED_DROPOUT: f64 = 0.5;
 
+/// How a network's trainable weights start (`TrainConfig::init`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Init {
+    /// tch's defaults: Kaiming-uniform weights, U(+-sqrt(6 / fan_in)), and biases
+    /// U(+-1/sqrt(fan_in)).
+    #[default]
+    Torch,
+    /// The released CIL model's (carla-simulator/imitation-learning's network file):
+    /// Glorot-uniform weights, U(+-sqrt(6 / (fan_in + fan_out))), and every bias 0.1.
+    /// Batch norm stays as tch builds it (scale U(0, 1), shift 0; the released model's
+    /// scale is 1). For perception fc1 the weights are nearly tch's (bound 0.026 against
+    /// 0.027); the 0.1 bias starts more units on the live side. On the speed input
+    /// (fan_in 1) tch's biases are U(-1, 1) and its weights reach 2.4, which starts about
+    /// a third of the path dead for every speed; Glorot's and 0.1 start all of it live
+    /// (results/issue36-probes/init/).
+    Xavier,
+}
+
+/// Re-draws the trainable weights of a freshly built network as `init` says (under the
+/// caller's `tch::manual_seed`; variables are visited in name order, so the draw is a
+/// function of the seed). `Init::Torch` leaves them as built.
+pub fn initialise(vs: &nn::VarStore, init: Init) {
+    if init == Init::Torch {
+        return;
+    }
+    let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+    vars.sort_by(|a, b| a.0.cmp(&b.0));
+    tch::no_grad(|| {
+        for (name, mut t) in vars {
+            let (layer, param) = name.rsplit_once('.').unwrap_or(("", name.as_str()));
+            let layer = layer.rsplit('.').next().unwrap_or(layer);
+            if layer.starts_with("bn") || !t.requires_grad() {
+                continue;
+            }
+            match (param, t.dim()) {
+                ("weight", d) if d >= 2 => {
+                    // Linear [out, in]; convolution [out, in, kh, kw]: fans scale by the kernel.
+                    let size = t.size();
+                    let field: i64 = size[2..].iter().product();
+                    let (fan_out, fan_in) = (size[0] * field, size[1] * field);
+                    let a = (6.0 / (fan_in + fan_out) as f64).sqrt();
+                    let _ = t.uniform_(-a, a);
+                }
+                ("bias", 1) => {
+                    let _ = t.fill_(0.1);
+                }
+                _ => {}
+            }
+        }
+    });
+}
+
 /// The speed normaliser of the released model (m/s).
 pub const SPEED_NORM: f64 = 25.0;
 pub const BRANCHES: i64 = 4;
+
+/// Normalisations of the perception head that the protocol does not have
+/// (`TrainConfig::feature_norm`, `TrainConfig::fc1_norm`). Each adds batch-norm state to
+/// the weights, so a trained model is rebuilt with its config's values.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct HeadNorm {
+    /// The flattened features standardised (batch norm without scale or shift) before fc1.
+    pub features: bool,
+    /// Batch norm on fc1's pre-activation.
+    pub fc1: bool,
+}
 
 /// The perception tower.
 #[derive(Debug)]
 pub struct Perception {
     convs: Vec<(nn::Conv2D, nn::BatchNorm)>,
+    feature_norm: Option<nn::BatchNorm>,
     fc1: nn::Linear,
+    fc1_norm: Option<nn::BatchNorm>,
     fc2: nn::Linear,
 }
 
 impl Perception {
-    pub fn new(p: &nn::Path, c_in: i64) -> Perception {
+    pub fn new(p: &nn::Path, c_in: i64, norm: HeadNorm) -> Perception {
         let mut convs = vec![];
         let mut c = c_in;
         for (k, &(ks, st, co)) in CONVS.iter().enumerate() {
@@ -163,7 +229,11 @@ impl Perception {
         }
         Perception {
             convs,
+            feature_norm: norm
+                .features
+                .then(|| nn::batch_norm1d(p / "bn_features", FEATURES, nn::BatchNormConfig { affine: false, ..Default::default() })),
             fc1: nn::linear(p / "fc1", FEATURES, 512, Default::default()),
+            fc1_norm: norm.fc1.then(|| nn::batch_norm1d(p / "bn_fc1", 512, Default::default())),
             fc2: nn::linear(p / "fc2", 512, 512, Default::default()),
         }
     }
@@ -185,7 +255,16 @@ impl Perception {
     /// name (`PREFIXfc1`, `PREFIXfc2`).
     fn forward_rec(&self, x: &Tensor, train: bool, prefix: &str, rec: &mut Recorder) -> Tensor {
         let f = self.features(x, train).flatten(1, -1);
-        let h = self.fc1.forward(&f).relu();
+        let f = match &self.feature_norm {
+            Some(bn) => bn.forward_t(&f, train),
+            None => f,
+        };
+        let h = self.fc1.forward(&f);
+        let h = match &self.fc1_norm {
+            Some(bn) => bn.forward_t(&h, train),
+            None => h,
+        }
+        .relu();
         rec(&format!("{prefix}fc1"), &h);
         let h = self.fc2.forward(&h.dropout(0.3, train)).relu();
         rec(&format!("{prefix}fc2"), &h);
@@ -228,9 +307,9 @@ pub struct Cil {
 }
 
 impl Cil {
-    pub fn new(p: &nn::Path, channels: &[i64], meas_drop: f64) -> Cil {
+    pub fn new(p: &nn::Path, channels: &[i64], meas_drop: f64, norm: HeadNorm) -> Cil {
         let towers: Vec<Perception> =
-            channels.iter().enumerate().map(|(k, &c)| Perception::new(&(p / format!("perception{k}")), c)).collect();
+            channels.iter().enumerate().map(|(k, &c)| Perception::new(&(p / format!("perception{k}")), c, norm)).collect();
         let pdim = 512 * towers.len() as i64;
         Cil {
             meas: mlp(&(p / "measurements"), &[1, 128, 128]),
@@ -327,17 +406,19 @@ impl Net {
     /// The network of `v` with the protocol's dropout everywhere (what inference uses:
     /// dropout acts only in training).
     pub fn new(p: &nn::Path, v: &Variant) -> Net {
-        Net::with_speed_dropout(p, v, SPEED_DROPOUT)
+        Net::configured(p, v, SPEED_DROPOUT, HeadNorm::default())
     }
 
     /// The network of `v` with dropout `speed_dropout` after each layer of the
-    /// measurement path (`TrainConfig::speed_dropout`).
-    pub fn with_speed_dropout(p: &nn::Path, v: &Variant, speed_dropout: f64) -> Net {
+    /// measurement path (`TrainConfig::speed_dropout`) and the perception heads'
+    /// normalisations `norm`.
+    pub fn configured(p: &nn::Path, v: &Variant, speed_dropout: f64, norm: HeadNorm) -> Net {
         let ch = v.channels();
         match v.fusion {
-            Fusion::Single | Fusion::Mid => Net::Cil(Cil::new(p, &ch, speed_dropout)),
+            Fusion::Single | Fusion::Mid => Net::Cil(Cil::new(p, &ch, speed_dropout, norm)),
             Fusion::Late => {
-                let nets: Vec<Cil> = ch.iter().enumerate().map(|(k, &c)| Cil::new(&(p / format!("cil{k}")), &[c], speed_dropout)).collect();
+                let nets: Vec<Cil> =
+                    ch.iter().enumerate().map(|(k, &c)| Cil::new(&(p / format!("cil{k}")), &[c], speed_dropout, norm)).collect();
                 let mix = (0..BRANCHES).map(|b| mlp(&(p / format!("mix{b}")), &[3 * nets.len() as i64, 32, 3])).collect();
                 Net::Late { nets, mix }
             }
@@ -558,6 +639,42 @@ impl Net {
 mod tests {
     use super::*;
 
+    #[test]
+    fn xavier_init_draws_glorot_weights_and_biases_of_one_tenth_and_leaves_batch_norm_as_built() {
+        let v = Variant::parse("ef").unwrap();
+        let build = |init: Init| {
+            tch::manual_seed(7);
+            let vs = nn::VarStore::new(tch::Device::Cpu);
+            let _net = Net::new(&vs.root(), &v);
+            initialise(&vs, init);
+            vs
+        };
+        let (vs, torch) = (build(Init::Xavier), build(Init::Torch));
+        let get = |vs: &nn::VarStore, name: &str| vs.variables()[name].shallow_clone();
+        let max = |t: &Tensor| t.abs().max().double_value(&[]);
+        // fc1: 8,192 -> 512; Glorot's bound is sqrt(6 / 8,704) = 0.0263, tch's Kaiming
+        // bound sqrt(6 / 8,192) = 0.0271, and tch's bias bound 1/sqrt(8,192) = 0.011.
+        let w = get(&vs, "perception0.fc1.weight");
+        assert!(max(&w) <= (6.0f64 / 8704.0).sqrt() && max(&w) > 0.99 * (6.0f64 / 8704.0).sqrt(), "{}", max(&w));
+        assert!(max(&get(&torch, "perception0.fc1.weight")) > (6.0f64 / 8704.0).sqrt());
+        assert!(max(&get(&torch, "perception0.fc1.bias")) <= 1.0 / 8192f64.sqrt());
+        // The speed input's first layer (fan_in 1): tch's weights reach sqrt(6) and its biases +-1.
+        assert!(max(&get(&vs, "measurements.fc0.weight")) <= (6.0f64 / 129.0).sqrt());
+        assert!(max(&get(&torch, "measurements.fc0.weight")) > 1.0);
+        // A convolution's fans count its kernel: conv0 of EF is 4 -> 32 channels, 5 x 5.
+        let a = (6.0 / ((4 + 32) * 25) as f64).sqrt();
+        let c = get(&vs, "perception0.conv0.weight");
+        assert!(max(&c) <= a && max(&c) > 0.9 * a);
+        for b in ["perception0.fc1.bias", "measurements.fc0.bias", "branch3.fc2.bias", "perception0.conv7.bias"] {
+            assert_eq!(get(&vs, b), Tensor::full([get(&vs, b).numel() as i64], 0.1, (Kind::Float, tch::Device::Cpu)), "{b}");
+        }
+        // Batch norm as tch builds it: scale U(0, 1), shift 0. (Other tests draw from
+        // torch's one generator meanwhile, so the draws themselves are not compared.)
+        let scale = get(&vs, "perception0.bn3.weight");
+        assert!(scale.min().double_value(&[]) >= 0.0 && max(&scale) <= 1.0 && max(&scale) > 0.5);
+        assert_eq!(max(&get(&vs, "perception0.bn3.bias")), 0.0);
+    }
+
     fn trainable(vs: &nn::VarStore) -> i64 {
         vs.trainable_variables().iter().map(|t| t.numel() as i64).sum()
     }
@@ -619,9 +736,40 @@ mod tests {
     }
 
     #[test]
+    fn head_norms_add_no_trainable_weights_but_fc1s_scale_and_shift_and_fc1_norm_keeps_units_live() {
+        for (name, towers) in [("ef", 1), ("mf", 2), ("lf", 2)] {
+            let v = Variant::parse(name).unwrap();
+            let vs = nn::VarStore::new(tch::Device::Cpu);
+            let _net = Net::configured(&vs.root(), &v, 0.0, HeadNorm { fc1: true, features: true });
+            assert_eq!(trainable(&vs), expected(&v) + towers * 2 * 512, "{name}");
+        }
+        // Whatever fc1's weights, about half its units fire on a training batch: none can
+        // fall below zero on every frame.
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let p = Perception::new(&vs.root(), 3, HeadNorm { fc1: true, features: false });
+        tch::no_grad(|| {
+            let _ = vs.variables()["fc1.bias"].shallow_clone().fill_(-100.0);
+        });
+        let mut live = 0;
+        let _ = p.forward_rec(&Tensor::rand([8, 3, 88, 200], (Kind::Float, tch::Device::Cpu)), true, "", &mut |layer, h| {
+            if layer == "fc1" {
+                live = h.gt(0.0).any_dim(0, false).sum(Kind::Int64).int64_value(&[]);
+            }
+        });
+        assert!(live > 400, "{live} of 512 live");
+        // feature_norm hands fc1 features of mean 0 and variance 1 over the batch.
+        let vs = nn::VarStore::new(tch::Device::Cpu);
+        let p = Perception::new(&vs.root(), 3, HeadNorm { fc1: false, features: true });
+        let x = Tensor::rand([8, 3, 88, 200], (Kind::Float, tch::Device::Cpu));
+        let f = p.feature_norm.as_ref().unwrap().forward_t(&p.features(&x, true).flatten(1, -1), true);
+        assert!(f.mean_dim(0, false, Kind::Float).abs().max().double_value(&[]) < 1e-4);
+        assert!(p.features(&x, true).min().double_value(&[]) >= 0.0 && f.min().double_value(&[]) < -0.5);
+    }
+
+    #[test]
     fn the_feature_map_of_an_88_by_200_input_is_8192_values() {
         let vs = nn::VarStore::new(tch::Device::Cpu);
-        let p = Perception::new(&vs.root(), 3);
+        let p = Perception::new(&vs.root(), 3, HeadNorm::default());
         let f = p.features(&Tensor::zeros([1, 3, 88, 200], (Kind::Float, tch::Device::Cpu)), false);
         assert_eq!(f.size(), vec![1, 256, 2, 16]);
         assert_eq!(f.flatten(1, -1).size()[1], FEATURES);

@@ -11,7 +11,7 @@ use super::data::{Loader, Needs};
 use super::depth::DepthModel;
 use super::fit::{Adam, Folder, Prefetch, check_schedule, halved, load_checked, load_config, save_tensors, timed_steps, torch};
 pub use super::fit::{TrainError, trained_to};
-use super::net::{Input, Net, Variant, select, to_input};
+use super::net::{Init, Input, Net, Variant, initialise, select, to_input};
 use crate::store::write_atomic;
 use std::path::Path;
 use tch::{Kind, Tensor, nn};
@@ -52,6 +52,31 @@ pub struct TrainConfig {
     /// Absent from a file when it is the protocol's, so older configs keep their hashes.
     #[serde(default = "protocol_speed_dropout", skip_serializing_if = "is_protocol_speed_dropout")]
     pub speed_dropout: f64,
+    /// How the weights start (`learn::net::Init`): `torch` (PyTorch's defaults) when
+    /// absent, so older configs keep their hashes; `xavier` is the released CIL model's,
+    /// which keeps the perception head alive at CPU scale (results/issue36-probes/init/).
+    #[serde(default, skip_serializing_if = "is_torch_init")]
+    pub init: Init,
+    /// Iterations over which the learning rate ramps linearly up to `lr` (iteration k of
+    /// the ramp, from 0, trains at lr x (k + 1) / lr_warmup). Adam's first steps are about
+    /// lr on every weight whatever the gradient's size; the ramp keeps them small while
+    /// its moment estimates settle. 0 (absent) is none.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub lr_warmup: u64,
+    /// Batch norm on each perception tower's fc1 pre-activation (not in the protocol,
+    /// whose fully connected layers have none): fc1 reads 8,192 non-negative features,
+    /// so one Adam step moves a unit's pre-activation on every frame alike, and at CPU
+    /// scale most units end below zero on every frame (results/issue36-probes/init/);
+    /// normalised over the batch, a unit cannot. Off when absent (older hashes hold).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub fc1_norm: bool,
+    /// Standardise the flattened features before fc1 (batch norm without scale or shift;
+    /// not in the protocol). The features are non-negative (BN+ReLU), so a step that
+    /// moves a whole row of fc1's weights alike moves the unit's pre-activation on every
+    /// frame alike, by lr x the features' sum; centred, those moves cancel and a unit's
+    /// mean is left to its bias. Off when absent (older hashes hold).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub feature_norm: bool,
     /// Model selection by driving: at each validation point the checkpoint drives the
     /// protocol's three validation sets and `best.ot` keeps the one of highest V_P.
     /// Absent: no driving validation, and `cil:` drives `last.ot`.
@@ -80,6 +105,14 @@ pub struct DrivingValidation {
     /// so their hashes and selections stay as they were.
     #[serde(default = "one", skip_serializing_if = "is_one")]
     pub lockstep: usize,
+}
+
+fn is_torch_init(x: &Init) -> bool {
+    *x == Init::Torch
+}
+
+fn is_zero(x: &u64) -> bool {
+    *x == 0
 }
 
 fn one() -> usize {
@@ -159,8 +192,15 @@ impl TrainConfig {
         Ok(())
     }
 
+    /// The learning rate of iteration `iter` (from 0): the halving schedule, times the
+    /// warm-up ramp while it lasts.
+    pub fn head_norm(&self) -> super::net::HeadNorm {
+        super::net::HeadNorm { features: self.feature_norm, fc1: self.fc1_norm }
+    }
+
     pub fn lr_at(&self, iter: u64) -> f64 {
-        halved(self.lr, self.lr_halve_every, iter)
+        let ramp = if iter < self.lr_warmup { (iter + 1) as f64 / self.lr_warmup as f64 } else { 1.0 };
+        halved(self.lr, self.lr_halve_every, iter) * ramp
     }
 }
 
@@ -398,7 +438,8 @@ pub fn train_on(
     let mut val = if val_files.is_empty() { None } else { Some(open(&val_files, cfg.seed ^ 0x76616c)?) };
     tch::manual_seed(cfg.seed as i64);
     let vs = nn::VarStore::new(device);
-    let net = Net::with_speed_dropout(&vs.root(), variant, cfg.speed_dropout);
+    let net = Net::configured(&vs.root(), variant, cfg.speed_dropout, cfg.head_norm());
+    initialise(&vs, cfg.init);
     let mut vars = vs.trainable_variables();
     let mut adam = Adam::new(&vars);
     let mut folder = Folder::open(
@@ -719,10 +760,14 @@ pub fn time_training(
         skip_waiting: false,
         waiting_share: None,
         speed_dropout: super::net::SPEED_DROPOUT,
+        init: Init::Torch,
+        lr_warmup: 0,
+        fc1_norm: false,
+        feature_norm: false,
         driving: None,
     };
     let vs = nn::VarStore::new(tch::Device::Cpu);
-    let net = Net::with_speed_dropout(&vs.root(), variant, cfg.speed_dropout);
+    let net = Net::configured(&vs.root(), variant, cfg.speed_dropout, cfg.head_norm());
     let train = timed_steps(Loader::open(files, needs(variant), 0)?, &vs, cfg.lr, batch, warmup, iters, |b| {
         Ok(loss(&net, variant, &cfg, b, None, true)?.0)
     })?;
@@ -773,6 +818,25 @@ mod tests {
         // Without validation losses, the earliest of equals.
         assert_eq!(best_row(&all_zero, &Default::default()).unwrap().iter, 400);
         assert!(best_row(&[], &vl).is_none());
+    }
+
+    #[test]
+    fn lr_warmup_ramps_up_to_the_schedule_and_absent_fields_keep_old_hashes() {
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/train/cil-experiment-cpu-2.toml")).unwrap();
+        let base: TrainConfig = toml::from_str(&text).unwrap();
+        assert_eq!((base.init, base.lr_warmup), (Init::Torch, 0));
+        let old = toml::to_string(&base).unwrap();
+        assert!(!old.contains("init") && !old.contains("lr_warmup"), "{old}");
+        assert_eq!(base.lr_at(0), base.lr);
+        let c = TrainConfig { lr: 1e-3, lr_halve_every: 300, lr_warmup: 100, init: Init::Xavier, ..base };
+        assert_eq!(c.lr_at(0), 1e-5);
+        assert!((c.lr_at(49) - 5e-4).abs() < 1e-15);
+        assert_eq!(c.lr_at(99), 1e-3);
+        assert_eq!(c.lr_at(100), 1e-3);
+        assert_eq!(c.lr_at(300), 5e-4);
+        let text = toml::to_string(&c).unwrap();
+        assert!(text.contains("init = \"xavier\"") && text.contains("lr_warmup = 100"), "{text}");
+        assert_eq!(toml::from_str::<TrainConfig>(&text).unwrap(), c);
     }
 
     #[test]
