@@ -485,6 +485,7 @@ fn train_cfg(iters: u64) -> TrainConfig {
         lr_warmup: 0,
         fc1_norm: false,
         feature_norm: false,
+        lr_fan_in: 0,
         driving: None,
     }
 }

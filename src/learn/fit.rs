@@ -326,6 +326,8 @@ pub(crate) fn save_tensors(named: &[(String, &Tensor)], path: &Path) -> Result<(
 pub(crate) struct Adam {
     m: Vec<Tensor>,
     v: Vec<Tensor>,
+    /// Each variable's learning rate as a multiple of the schedule's (`fan_in_scaled`).
+    scale: Vec<f64>,
 }
 
 const B1: f64 = 0.9;
@@ -336,12 +338,33 @@ const EPS: f64 = 1e-8;
 
 impl Adam {
     pub(crate) fn new(vars: &[Tensor]) -> Adam {
-        Adam { m: vars.iter().map(|t| t.zeros_like()).collect(), v: vars.iter().map(|t| t.zeros_like()).collect() }
+        Adam {
+            m: vars.iter().map(|t| t.zeros_like()).collect(),
+            v: vars.iter().map(|t| t.zeros_like()).collect(),
+            scale: vec![1.0; vars.len()],
+        }
+    }
+
+    /// Scales the learning rate of every fully connected weight matrix (2-D, [out, in])
+    /// whose fan-in exceeds `n` by n / fan-in (`TrainConfig::lr_fan_in`); 0 leaves all at 1.
+    /// An Adam step moves each weight by about lr whatever its gradient, so it moves a
+    /// unit's pre-activation by up to lr x the sum of its inputs: a wide layer moves
+    /// fan-in / n times as far as an n-wide one at the same lr.
+    pub(crate) fn fan_in_scaled(mut self, vars: &[Tensor], n: u64) -> Adam {
+        if n > 0 {
+            for (s, t) in self.scale.iter_mut().zip(vars) {
+                let size = t.size();
+                if size.len() == 2 && size[1] as u64 > n {
+                    *s = n as f64 / size[1] as f64;
+                }
+            }
+        }
+        self
     }
 
     /// One step at iteration `t` (1-based) with learning rate `lr`, in place as PyTorch's
     /// single-tensor Adam: m <- lerp(m, g, 1 - b1), v <- lerp(v, g^2, 1 - b2),
-    /// p <- p - lr / c1 * m / (sqrt(v) / sqrt(c2) + eps).
+    /// p <- p - lr / c1 * m / (sqrt(v) / sqrt(c2) + eps), lr times the variable's scale.
     pub(crate) fn step(&mut self, vars: &mut [Tensor], t: u64, lr: f64) {
         tch::no_grad(|| {
             let (c1, c2) = (1.0 - B1.powi(t as i32), 1.0 - B2.powi(t as i32));
@@ -353,7 +376,7 @@ impl Adam {
                 let _ = self.m[k].lerp_(&g, 1.0 - B1);
                 let _ = self.v[k].lerp_(&g.square(), 1.0 - B2);
                 let mut denom = self.v[k].sqrt();
-                let _ = denom.g_mul_scalar_(1.0 / c2.sqrt()).g_add_scalar_(EPS).g_mul_scalar_(-c1 / lr);
+                let _ = denom.g_mul_scalar_(1.0 / c2.sqrt()).g_add_scalar_(EPS).g_mul_scalar_(-c1 / (lr * self.scale[k]));
                 let _ = p.addcdiv_(&self.m[k], &denom);
                 let _ = g.zero_();
             }
@@ -428,4 +451,29 @@ pub(crate) fn mean_ms(n: usize, f: impl Fn()) -> f64 {
         f();
     }
     1000.0 * t.elapsed().as_secs_f64() / n as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::Kind;
+
+    #[test]
+    fn fan_in_scaling_slows_only_the_wide_fully_connected_weights() {
+        let shapes: [&[i64]; 5] = [&[4, 8192], &[4], &[4, 640], &[4, 1], &[4, 3, 5, 5]];
+        let mut vars: Vec<Tensor> =
+            shapes.iter().map(|s| Tensor::zeros(*s, (Kind::Float, tch::Device::Cpu)).set_requires_grad(true)).collect();
+        let mut adam = Adam::new(&vars).fan_in_scaled(&vars, 512);
+        assert_eq!(adam.scale, [512.0 / 8192.0, 1.0, 0.8, 1.0, 1.0]);
+        assert_eq!(Adam::new(&vars).fan_in_scaled(&vars, 0).scale, [1.0; 5]);
+        // Every gradient 1: Adam's first step moves each weight by lr times its scale.
+        for v in &vars {
+            v.sum(Kind::Float).backward();
+        }
+        adam.step(&mut vars, 1, 1e-3);
+        let moved: Vec<f64> = vars.iter().map(|v| -v.mean(Kind::Double).double_value(&[])).collect();
+        for (m, want) in moved.iter().zip([1e-3 / 16.0, 1e-3, 8e-4, 1e-3, 1e-3]) {
+            assert!((m - want).abs() < 1e-9, "moved {moved:?}");
+        }
+    }
 }

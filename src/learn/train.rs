@@ -77,6 +77,15 @@ pub struct TrainConfig {
     /// mean is left to its bias. Off when absent (older hashes hold).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub feature_norm: bool,
+    /// Adam's learning rate of each fully connected weight matrix of fan-in above N
+    /// scaled by N / fan-in (not in the protocol; 0, absent, is none, so older hashes
+    /// hold). Adam moves every weight by about lr per step, so a unit's pre-activation
+    /// moves by up to lr x the sum of its inputs: perception fc1 (8,192 non-negative
+    /// inputs) moves 16 times as far per step as a 512-wide layer, and its units die
+    /// (results/issue36-probes/init/). With N = 512 fc1 trains at lr / 16 and the joint
+    /// layer (640 inputs) at 0.8 lr; convolutions and biases keep lr.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub lr_fan_in: u64,
     /// Model selection by driving: at each validation point the checkpoint drives the
     /// protocol's three validation sets and `best.ot` keeps the one of highest V_P.
     /// Absent: no driving validation, and `cil:` drives `last.ot`.
@@ -192,12 +201,12 @@ impl TrainConfig {
         Ok(())
     }
 
-    /// The learning rate of iteration `iter` (from 0): the halving schedule, times the
-    /// warm-up ramp while it lasts.
     pub fn head_norm(&self) -> super::net::HeadNorm {
         super::net::HeadNorm { features: self.feature_norm, fc1: self.fc1_norm }
     }
 
+    /// The learning rate of iteration `iter` (from 0): the halving schedule, times the
+    /// warm-up ramp while it lasts.
     pub fn lr_at(&self, iter: u64) -> f64 {
         let ramp = if iter < self.lr_warmup { (iter + 1) as f64 / self.lr_warmup as f64 } else { 1.0 };
         halved(self.lr, self.lr_halve_every, iter) * ramp
@@ -441,7 +450,7 @@ pub fn train_on(
     let net = Net::configured(&vs.root(), variant, cfg.speed_dropout, cfg.head_norm());
     initialise(&vs, cfg.init);
     let mut vars = vs.trainable_variables();
-    let mut adam = Adam::new(&vars);
+    let mut adam = Adam::new(&vars).fan_in_scaled(&vars, cfg.lr_fan_in);
     let mut folder = Folder::open(
         out,
         &spec,
@@ -764,6 +773,7 @@ pub fn time_training(
         lr_warmup: 0,
         fc1_norm: false,
         feature_norm: false,
+        lr_fan_in: 0,
         driving: None,
     };
     let vs = nn::VarStore::new(tch::Device::Cpu);
@@ -826,16 +836,16 @@ mod tests {
         let base: TrainConfig = toml::from_str(&text).unwrap();
         assert_eq!((base.init, base.lr_warmup), (Init::Torch, 0));
         let old = toml::to_string(&base).unwrap();
-        assert!(!old.contains("init") && !old.contains("lr_warmup"), "{old}");
+        assert!(!old.contains("init") && !old.contains("lr_warmup") && !old.contains("lr_fan_in"), "{old}");
         assert_eq!(base.lr_at(0), base.lr);
-        let c = TrainConfig { lr: 1e-3, lr_halve_every: 300, lr_warmup: 100, init: Init::Xavier, ..base };
+        let c = TrainConfig { lr: 1e-3, lr_halve_every: 300, lr_warmup: 100, init: Init::Xavier, lr_fan_in: 512, ..base };
         assert_eq!(c.lr_at(0), 1e-5);
         assert!((c.lr_at(49) - 5e-4).abs() < 1e-15);
         assert_eq!(c.lr_at(99), 1e-3);
         assert_eq!(c.lr_at(100), 1e-3);
         assert_eq!(c.lr_at(300), 5e-4);
         let text = toml::to_string(&c).unwrap();
-        assert!(text.contains("init = \"xavier\"") && text.contains("lr_warmup = 100"), "{text}");
+        assert!(text.contains("init = \"xavier\"") && text.contains("lr_warmup = 100") && text.contains("lr_fan_in = 512"), "{text}");
         assert_eq!(toml::from_str::<TrainConfig>(&text).unwrap(), c);
     }
 
