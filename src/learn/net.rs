@@ -652,26 +652,28 @@ mod tests {
         let (vs, torch) = (build(Init::Xavier), build(Init::Torch));
         let get = |vs: &nn::VarStore, name: &str| vs.variables()[name].shallow_clone();
         let max = |t: &Tensor| t.abs().max().double_value(&[]);
+        // The weights are float32: a draw next to a bound may round to just past it.
+        let within = |x: f64, bound: f64| x <= bound * (1.0 + 1e-6);
         // fc1: 8,192 -> 512; Glorot's bound is sqrt(6 / 8,704) = 0.0263, tch's Kaiming
         // bound sqrt(6 / 8,192) = 0.0271, and tch's bias bound 1/sqrt(8,192) = 0.011.
         let w = get(&vs, "perception0.fc1.weight");
-        assert!(max(&w) <= (6.0f64 / 8704.0).sqrt() && max(&w) > 0.99 * (6.0f64 / 8704.0).sqrt(), "{}", max(&w));
+        assert!(within(max(&w), (6.0f64 / 8704.0).sqrt()) && max(&w) > 0.99 * (6.0f64 / 8704.0).sqrt(), "{}", max(&w));
         assert!(max(&get(&torch, "perception0.fc1.weight")) > (6.0f64 / 8704.0).sqrt());
-        assert!(max(&get(&torch, "perception0.fc1.bias")) <= 1.0 / 8192f64.sqrt());
+        assert!(within(max(&get(&torch, "perception0.fc1.bias")), 1.0 / 8192f64.sqrt()));
         // The speed input's first layer (fan_in 1): tch's weights reach sqrt(6) and its biases +-1.
-        assert!(max(&get(&vs, "measurements.fc0.weight")) <= (6.0f64 / 129.0).sqrt());
+        assert!(within(max(&get(&vs, "measurements.fc0.weight")), (6.0f64 / 129.0).sqrt()));
         assert!(max(&get(&torch, "measurements.fc0.weight")) > 1.0);
         // A convolution's fans count its kernel: conv0 of EF is 4 -> 32 channels, 5 x 5.
         let a = (6.0 / ((4 + 32) * 25) as f64).sqrt();
         let c = get(&vs, "perception0.conv0.weight");
-        assert!(max(&c) <= a && max(&c) > 0.9 * a);
+        assert!(within(max(&c), a) && max(&c) > 0.9 * a, "{}", max(&c));
         for b in ["perception0.fc1.bias", "measurements.fc0.bias", "branch3.fc2.bias", "perception0.conv7.bias"] {
             assert_eq!(get(&vs, b), Tensor::full([get(&vs, b).numel() as i64], 0.1, (Kind::Float, tch::Device::Cpu)), "{b}");
         }
         // Batch norm as tch builds it: scale U(0, 1), shift 0. (Other tests draw from
         // torch's one generator meanwhile, so the draws themselves are not compared.)
         let scale = get(&vs, "perception0.bn3.weight");
-        assert!(scale.min().double_value(&[]) >= 0.0 && max(&scale) <= 1.0 && max(&scale) > 0.5);
+        assert!(scale.min().double_value(&[]) >= 0.0 && within(max(&scale), 1.0) && max(&scale) > 0.5);
         assert_eq!(max(&get(&vs, "perception0.bn3.bias")), 0.0);
     }
 
