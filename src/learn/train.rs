@@ -55,13 +55,13 @@ pub struct TrainConfig {
     /// How the weights start (`learn::net::Init`): `torch` (PyTorch's defaults) when
     /// absent, so older configs keep their hashes; `xavier` is the released CIL model's,
     /// which keeps the perception head alive at CPU scale (results/issue36-probes/init/).
-    #[serde(default, skip_serializing_if = "is_torch_init")]
+    #[serde(default, skip_serializing_if = "is_default")]
     pub init: Init,
     /// Iterations over which the learning rate ramps linearly up to `lr` (iteration k of
     /// the ramp, from 0, trains at lr x (k + 1) / lr_warmup). Adam's first steps are about
     /// lr on every weight whatever the gradient's size; the ramp keeps them small while
     /// its moment estimates settle. 0 (absent) is none.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "is_default")]
     pub lr_warmup: u64,
     /// Batch norm on each perception tower's fc1 pre-activation (not in the protocol,
     /// whose fully connected layers have none): fc1 reads 8,192 non-negative features,
@@ -84,7 +84,7 @@ pub struct TrainConfig {
     /// inputs) moves 16 times as far per step as a 512-wide layer, and its units die
     /// (results/issue36-probes/init/). With N = 512 fc1 trains at lr / 16 and the joint
     /// layer (640 inputs) at 0.8 lr; convolutions and biases keep lr.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "is_default")]
     pub lr_fan_in: u64,
     /// Model selection by driving: at each validation point the checkpoint drives the
     /// protocol's three validation sets and `best.ot` keeps the one of highest V_P.
@@ -116,12 +116,10 @@ pub struct DrivingValidation {
     pub lockstep: usize,
 }
 
-fn is_torch_init(x: &Init) -> bool {
-    *x == Init::Torch
-}
-
-fn is_zero(x: &u64) -> bool {
-    *x == 0
+/// Leaves a field out of a config file when it has its default, so configs from before
+/// the field keep their hashes.
+fn is_default<T: Default + PartialEq>(x: &T) -> bool {
+    *x == T::default()
 }
 
 fn one() -> usize {
