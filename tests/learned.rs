@@ -1116,14 +1116,15 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     };
     let train_depth = |iters: &str| train_into(&depth, iters);
     ok(&train_depth("40"));
-    // Stopped at 20 and resumed: the same curve, as `bench train`'s.
+    // Stopped at 10 and resumed to 20: the first 20 rows of the 40-iteration curve, as
+    // `bench train`'s (the schedule does not depend on the run's length).
     let halves = d.join("halves");
+    ok(&train_into(&halves, "10"));
     ok(&train_into(&halves, "20"));
-    ok(&train_into(&halves, "40"));
     let losses = |dir: &Path| {
         std::fs::read_to_string(dir.join("log.csv")).unwrap().lines().map(|l| l.split(',').nth(1).unwrap().to_string()).collect::<Vec<_>>()
     };
-    assert_eq!(losses(&halves), losses(&depth), "a resumed depth run follows the same curve");
+    assert_eq!(losses(&halves)[..], losses(&depth)[..21], "a resumed depth run follows the same curve");
     let log = std::fs::read_to_string(depth.join("log.csv")).unwrap();
     let rows: Vec<Vec<String>> = log.lines().skip(1).map(|l| l.split(',').map(String::from).collect()).collect();
     assert_eq!(rows.len(), 40);
@@ -1295,15 +1296,15 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
 }
 
 /// The arguments of the golden EF runs: four new-town-weather episodes, two jobs.
-fn golden_run(model: &Path, out: &Path) -> Vec<String> {
+fn golden_run(model: &Path, out: &Path, tasks: &str, limit: &str) -> Vec<String> {
     let args = [
         "run",
         "--condition",
         "new-town-weather",
         "--tasks",
-        "straight,one-turn",
+        tasks,
         "--episodes-limit",
-        "2",
+        limit,
         "--jobs",
         "2",
         "--torch-threads",
@@ -1337,7 +1338,7 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     let model = root.join("results/paper-cpu/models/ef");
     let dir = root.join("tests/golden/learned-ef");
     let d = tmp("golden-ef");
-    let args = golden_run(&model, &d.join("run"));
+    let args = golden_run(&model, &d.join("run"), "straight,one-turn", "2");
     // Whatever pins or opt-out the caller's environment has: the defaults.
     let clean = |c: &mut Command| {
         for k in mjdrive::provenance::KERNEL_PINS.iter().chain([&mjdrive::provenance::NATIVE_KERNELS]) {
@@ -1389,10 +1390,15 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
         );
         return;
     }
-    // MJDRIVE_NATIVE_KERNELS=1 leaves the kernels to the CPU and the provenance says so.
+    // MJDRIVE_NATIVE_KERNELS=1 leaves the kernels to the CPU and the provenance says so
+    // (one episode: only the provenance is checked, and the golden's four take a minute).
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_bench"));
     clean(&mut cmd);
-    let native = cmd.args(golden_run(&model, &d.join("native"))).env(mjdrive::provenance::NATIVE_KERNELS, "1").output().expect("run bench");
+    let native = cmd
+        .args(golden_run(&model, &d.join("native"), "straight", "1"))
+        .env(mjdrive::provenance::NATIVE_KERNELS, "1")
+        .output()
+        .expect("run bench");
     ok(&native);
     let machine = mjdrive::bench::report::load(&d.join("native")).unwrap().provenance.machine;
     assert!(mjdrive::provenance::KERNEL_PINS.iter().all(|k| !machine.contains(k)), "{machine}");

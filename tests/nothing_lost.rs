@@ -40,6 +40,20 @@ fn fails_with(out: &Output, parts: &[&str]) -> String {
 const TINY: &str = "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 12\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = \
     4\ncheckpoint_every = 4\nvalidation_rows = 8\nseed = 5\n";
 
+/// Copies a folder with everything below it.
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let target = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), target).unwrap();
+        }
+    }
+}
+
 fn train_args(data: &Path, cfg: &Path, out: &Path) -> Vec<String> {
     [
         "train",
@@ -91,6 +105,11 @@ fn a_training_run_killed_at_any_point_of_a_checkpoint_resumes_to_the_uninterrupt
     // Every step of the checkpoint sequence, at the second checkpoint (iteration 8).
     // Before the journal, a kill after log.csv and before state.json left the new
     // weights with the old iteration, and the resumed run trained a different model.
+    // Each killed run starts from a copy of one stopped at the first checkpoint
+    // (iteration 4), so its first checkpoint is the one killed, and the eight runs do
+    // not each train iterations 1-4 again.
+    let base = d.join("base");
+    ok(&Command::new(env!("CARGO_BIN_EXE_bench")).args(train_args(&data, &cfg, &base)).args(["--iters", "4"]).output().unwrap());
     let points = [
         "checkpoint:weights",
         "checkpoint:adam",
@@ -103,13 +122,14 @@ fn a_training_run_killed_at_any_point_of_a_checkpoint_resumes_to_the_uninterrupt
     ];
     for p in points {
         let out = d.join(p.replace(':', "-"));
+        copy_dir(&base, &out);
         let killed = Command::new(env!("CARGO_BIN_EXE_bench"))
             .args(train_args(&data, &cfg, &out))
-            .env("MJDRIVE_FAILPOINT", format!("{p}@2"))
+            .env("MJDRIVE_FAILPOINT", format!("{p}@1"))
             .output()
             .unwrap();
         assert!(!killed.status.success(), "{p}: the failpoint aborts the run");
-        assert!(String::from_utf8_lossy(&killed.stderr).contains(&format!("failpoint {p}@2")), "{p}");
+        assert!(String::from_utf8_lossy(&killed.stderr).contains(&format!("failpoint {p}@1")), "{p}");
         let resumed = Command::new(env!("CARGO_BIN_EXE_bench")).args(train_args(&data, &cfg, &out)).output().unwrap();
         ok(&resumed);
         assert_eq!(curve(&whole), curve(&out), "{p}: the same curve");
