@@ -36,6 +36,24 @@ fn ok(out: &std::process::Output) {
     assert!(out.status.success(), "stdout: {}\nstderr: {}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
 }
 
+/// `bench run` of `suite`'s first straight episode of the training condition, driven by
+/// `agent` into `out`, then `extra`: the one-episode drive of the tests that train a
+/// model of their own.
+fn drive_one(suite: &Path, agent: &str, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["run", "--suite", suite.to_str().unwrap(), "--condition", "training", "--tasks", "straight"];
+    args.extend(["--episodes-limit", "1", "--agent", agent, "--out", out.to_str().unwrap()]);
+    args.extend_from_slice(extra);
+    bench(&args)
+}
+
+/// The results of a `drive_one` run, after checking that it drove its episode to an
+/// ending other than a failure.
+fn drove_one(out: &Path, agent: &str) -> mjdrive::bench::report::Results {
+    let recs = mjdrive::bench::runner::read_records(&out.join("episodes.jsonl")).unwrap();
+    assert!(recs.len() == 1 && !recs[0].ending.starts_with("failed"), "{agent}: {:?}", recs.iter().map(|r| &r.ending).collect::<Vec<_>>());
+    mjdrive::bench::report::load(out).unwrap()
+}
+
 fn ef_config() -> TsConfig {
     TsConfig { images: vec!["rgb".into(), "active_depth".into()], dtype: "uint8".into() }
 }
@@ -865,25 +883,8 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
             .enumerate()
     {
         let out = d.join(format!("drive{k}"));
-        ok(&bench(&[
-            "run",
-            "--suite",
-            suite.to_str().unwrap(),
-            "--condition",
-            "training",
-            "--tasks",
-            "straight",
-            "--episodes-limit",
-            "1",
-            "--agent",
-            &agent,
-            "--out",
-            out.to_str().unwrap(),
-        ]));
-        let recs = mjdrive::bench::runner::read_records(&out.join("episodes.jsonl")).unwrap();
-        assert_eq!(recs.len(), 1);
-        assert!(!recs[0].ending.starts_with("failed"), "{agent}: {}", recs[0].ending);
-        let res = mjdrive::bench::report::load(&out).unwrap();
+        ok(&drive_one(&suite, &agent, &out, &[]));
+        let res = drove_one(&out, &agent);
         assert!(!res.agent.privileged);
         assert_eq!(res.agent.name, agent);
         if agent.starts_with("cil") {
@@ -892,24 +893,8 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     }
 
     // A TorchScript module has no speed branch for the restart rule to read.
-    let (never, ts) = (d.join("never"), format!("torchscript:{}", pt.display()));
-    let args = [
-        "run",
-        "--suite",
-        suite.to_str().unwrap(),
-        "--condition",
-        "training",
-        "--tasks",
-        "straight",
-        "--episodes-limit",
-        "1",
-        "--out",
-        never.to_str().unwrap(),
-        "--avoid-stopping",
-        "--agent",
-        &ts,
-    ];
-    fails_with(&bench(&args), &["--avoid-stopping", "no speed branch"]);
+    let ts = format!("torchscript:{}", pt.display());
+    fails_with(&drive_one(&suite, &ts, &d.join("never"), &["--avoid-stopping"]), &["--avoid-stopping", "no speed branch"]);
 
     // A checkpoint of another variant, a truncated one: one-line errors naming the file.
     let rgb = d.join("rgb");
@@ -925,21 +910,7 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     std::fs::copy(model.join("model.json"), cut.join("model.json")).unwrap();
     std::fs::write(cut.join("last.ot"), &bytes[..bytes.len() / 2]).unwrap();
     for (dir, what) in [(&rgb, "variant 'rgb' needs"), (&cut, "not a checkpoint")] {
-        let out = bench(&[
-            "run",
-            "--suite",
-            suite.to_str().unwrap(),
-            "--condition",
-            "training",
-            "--tasks",
-            "straight",
-            "--episodes-limit",
-            "1",
-            "--agent",
-            &format!("cil:{}", dir.display()),
-            "--out",
-            d.join("never").to_str().unwrap(),
-        ]);
+        let out = drive_one(&suite, &format!("cil:{}", dir.display()), &d.join("never"), &[]);
         assert_eq!(out.status.code(), Some(1));
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains("last.ot") && err.contains(what) && err.trim().lines().count() == 1, "{err}");
@@ -1049,24 +1020,8 @@ fn a_d_fine_model_reads_unrounded_active_depth_in_training_and_driving_alike() {
     let suite = short_suite(&d);
     for (k, agent) in [format!("cil:{}", model.display()), format!("torchscript:{}", pt.display())].into_iter().enumerate() {
         let out = d.join(format!("drive{k}"));
-        ok(&bench(&[
-            "run",
-            "--suite",
-            suite.to_str().unwrap(),
-            "--condition",
-            "training",
-            "--tasks",
-            "straight",
-            "--episodes-limit",
-            "1",
-            "--agent",
-            &agent,
-            "--out",
-            out.to_str().unwrap(),
-        ]));
-        let recs = mjdrive::bench::runner::read_records(&out.join("episodes.jsonl")).unwrap();
-        assert!(recs.len() == 1 && !recs[0].ending.starts_with("failed"), "{agent}: {}", recs[0].ending);
-        let res = mjdrive::bench::report::load(&out).unwrap();
+        ok(&drive_one(&suite, &agent, &out, &[]));
+        let res = drove_one(&out, &agent);
         assert!(res.agent.rig.images.depth && !res.agent.rig.images.active_depth, "{agent}: {:?}", res.agent.rig.images);
     }
     std::fs::remove_dir_all(&d).ok();
@@ -1225,42 +1180,18 @@ fn the_depth_estimator_trains_scores_and_drives_est_ef() {
     let depth_pt = d.join("depth.pt");
     ok(&bench(&["export", "--model", depth.to_str().unwrap(), "-o", depth_pt.to_str().unwrap()]));
     let suite = short_suite(&d);
-    let run = |out: &str, extra: &[&str]| {
-        let agent = format!("cil:{}", est.display());
-        bench(
-            &[
-                &[
-                    "run",
-                    "--suite",
-                    suite.to_str().unwrap(),
-                    "--condition",
-                    "training",
-                    "--tasks",
-                    "straight",
-                    "--episodes-limit",
-                    "1",
-                    "--agent",
-                    &agent,
-                    "--out",
-                    d.join(out).to_str().unwrap(),
-                ],
-                extra,
-            ]
-            .concat(),
-        )
-    };
+    let agent = format!("cil:{}", est.display());
+    let run = |out: &str, extra: &[&str]| drive_one(&suite, &agent, &d.join(out), extra);
     let ts_depth = format!("torchscript:{}", depth_pt.display());
     for (out, extra) in [("own", vec![]), ("exported", vec!["--depth-model", ts_depth.as_str()])] {
         ok(&run(out, &extra));
-        let res = mjdrive::bench::report::load(&d.join(out)).unwrap();
+        let res = drove_one(&d.join(out), out);
         assert!(res.agent.rig.images.rgb && !res.agent.rig.images.active_depth && !res.agent.rig.images.depth, "{out}");
         assert!(
             res.agent.models.iter().any(|m| m.path.ends_with(if out == "own" { "depth/last.ot" } else { "depth.pt" })),
             "{out}: {:?}",
             res.agent.models
         );
-        let recs = mjdrive::bench::runner::read_records(&d.join(out).join("episodes.jsonl")).unwrap();
-        assert!(recs.len() == 1 && !recs[0].ending.starts_with("failed"), "{out}");
     }
     assert!(mjdrive::bench::report::load(&d.join("exported")).unwrap().agent.name.ends_with(&format!("+depth={ts_depth}")));
 
