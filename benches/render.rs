@@ -3,6 +3,10 @@
 //! heavy rain: the centre camera's 200 x 88 RGB + depth network view, and the three
 //! cameras, along a driven stretch of road with collect's traffic. Whole and culled
 //! runs alternate in short blocks, so a busy machine slows both alike.
+//! Then the shadow pass alone: the sun weather's centre camera (network view, culled)
+//! with shadow maps of other sizes and boxes of other extents against today's
+//! (`world::SHADOW_SIZE` texels over +-35 m), all rendered at every frame in rotating
+//! order, with how far each one's pixels are from today's.
 //! `cargo bench --bench render [-- TOWN [STEPS]]` (default town2, 200 steps). Prints
 //! one line per figure and the mean share of the scene's geoms the cull keeps.
 
@@ -62,5 +66,56 @@ fn main() {
                 g0 as f64 / (frames * cameras as f64)
             );
         }
+    }
+    shadow_pass(&town, &cams, traffic, noon, steps);
+}
+
+/// Frames/s of the centre camera's RGB + depth network view in `sun` with each shadow
+/// map (texels a side, box half-width in m), the first today's, and each one's distance
+/// from the first's pixels: the mean absolute difference over RGB (0-255) and the share
+/// of pixels with a channel more than 16 levels off.
+fn shadow_pass(town: &Arc<Town>, cams: &[CameraMount], traffic: TrafficCounts, sun: Weather, steps: usize) {
+    let size = mjdrive::world::SHADOW_SIZE;
+    let maps: [(u32, f32); 6] = [(size, 35.0), (size / 2, 35.0), (size / 4, 35.0), (size, 25.0), (size / 2, 25.0), (size / 2, 17.5)];
+    let mut w = World::with_traffic(town.clone(), sun, cams.to_vec(), traffic).expect("world");
+    let mut rs: Vec<_> = maps
+        .iter()
+        .map(|&(texels, half)| {
+            let mut r = w.renderer_with_shadow_size(texels).expect("renderer");
+            r.set_shadow_clip_m(half);
+            r
+        })
+        .collect();
+    assert!((rs[0].shadow_clip_m() - 35.0).abs() < 1e-3, "today's box is +-35 m, not {}", rs[0].shadow_clip_m());
+    let n = maps.len();
+    let (mut secs, mut abs, mut far, mut px) = (vec![0.0f64; n], vec![0.0f64; n], vec![0u64; n], 0u64);
+    let p = w.pose(3).expect("pose 3");
+    w.reset_episode(p, 0, traffic);
+    for frame in 0..steps {
+        let _ = w.step(Control { throttle: 0.4, steer: 0.0, brake: 0.0 });
+        let mut rgb: Vec<Vec<u8>> = vec![vec![]; n];
+        for j in 0..n {
+            let k = (j + frame) % n;
+            let t = Instant::now();
+            rgb[k] = std::hint::black_box(w.render(&mut rs[k], 0, View::Network, Want::RGBD).expect("render")).rgb;
+            secs[k] += t.elapsed().as_secs_f64();
+        }
+        for k in 0..n {
+            for (a, b) in rgb[0].chunks(3).zip(rgb[k].chunks(3)) {
+                let d: Vec<i32> = a.iter().zip(b).map(|(x, y)| (*x as i32 - *y as i32).abs()).collect();
+                abs[k] += d.iter().sum::<i32>() as f64 / 3.0;
+                far[k] += d.iter().any(|&x| x > 16) as u64;
+            }
+        }
+        px += (rgb[0].len() / 3) as u64;
+    }
+    for (k, (texels, half)) in maps.iter().enumerate() {
+        println!(
+            "shadow map {texels:5} texels over +-{half:4.1} m: {:7.1} frames/s (x{:.2}); pixels off today's: mean {:.2} levels, {:.2}% by more than 16",
+            steps as f64 / secs[k],
+            secs[0] / secs[k],
+            abs[k] / px as f64,
+            100.0 * far[k] as f64 / px as f64
+        );
     }
 }

@@ -264,6 +264,40 @@ fn the_sun_casts_shadows_in_the_sun_weathers_and_depth_and_classes_do_not_change
     assert!(mean_abs(&cloudy.rgb, &lit.rgb) > 5.0);
 }
 
+/// The shadow pass's probes (`cargo bench --bench render`) draw with other shadow maps:
+/// at Town 1's pose 4 at noon, a map of half the size still shades the road where
+/// today's does, a box too small to hold the buildings leaves it lit, and no map draws
+/// no shadow; depth and classes never change.
+#[test]
+fn shadow_maps_of_other_sizes_and_boxes_change_only_how_the_shadows_look() {
+    let noon = Weather::by_id(1).unwrap();
+    let mount = CameraMount::protocol("center", 0.0);
+    let mut w = world_at(noon, 4, vec![mount.clone()]);
+    let mut grab = |r: &mut Renderer| r.render(&mut w.data, 0, View::Network, Want::ALL, &mount).unwrap();
+    let mut today = Renderer::new(&w.model, false).unwrap();
+    assert!((today.shadow_clip_m() - 35.0).abs() < 1e-3, "the composed worlds' box is +-35 m: {}", today.shadow_clip_m());
+    let lit = grab(&mut today);
+    let half = grab(&mut Renderer::with_shadow_size(&w.model, false, mjdrive::world::SHADOW_SIZE / 2).unwrap());
+    let none = grab(&mut Renderer::with_shadow_size(&w.model, false, 0).unwrap());
+    let mut small = Renderer::new(&w.model, false).unwrap();
+    small.set_shadow_clip_m(1.0);
+    assert_eq!(small.shadow_clip_m(), 1.0);
+    let small = grab(&mut small);
+    for (name, im) in [("half", &half), ("none", &none), ("small", &small)] {
+        assert!(im.seg == lit.seg && im.depth == lit.depth, "{name}: the shadow map changed the classes or the depth");
+    }
+    let ground: Vec<usize> =
+        (0..lit.seg.len()).filter(|&i| lit.seg[i] == SegClass::Road as u8 || lit.seg[i] == SegClass::LaneLimit as u8).collect();
+    let darker =
+        |a: &Images, b: &Images| ground.iter().filter(|&&i| lum(&a.rgb[3 * i..3 * i + 3]) - lum(&b.rgb[3 * i..3 * i + 3]) > 15.0).count();
+    let shaded = darker(&none, &lit);
+    assert!(shaded * 10 > ground.len(), "no map: {shaded} of {} ground pixels lighter than today's", ground.len());
+    assert!(darker(&small, &lit) * 10 > ground.len(), "a 1 m box leaves lit the road that the 35 m one shades");
+    // Half the texels: the same shadows with coarser edges.
+    assert!(half.rgb != lit.rgb && mean_abs(&half.rgb, &lit.rgb) < 3.0, "half-size map: {:.2} levels off", mean_abs(&half.rgb, &lit.rgb));
+    assert!(darker(&none, &half) * 10 > shaded * 9, "the half-size map shades {} of the {shaded} pixels", darker(&none, &half));
+}
+
 #[test]
 fn furniture_and_parked_cars_are_drawn_solid_and_count_as_other() {
     let t = town1();

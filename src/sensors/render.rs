@@ -138,6 +138,30 @@ impl Renderer {
         })
     }
 
+    /// A renderer whose sun shadow map is `size` texels a side in place of the model's
+    /// `visual/quality/shadowsize` (`world::SHADOW_SIZE` in the sun weathers), for
+    /// measuring what the shadow pass costs at each size (`cargo bench --bench render`).
+    /// The context is made from a copy of the model; it keeps no pointer to it.
+    pub fn with_shadow_size(model: &MjModel, fog: bool, size: u32) -> Result<Renderer, SensorError> {
+        let mut m = model.clone();
+        // SAFETY: one plain field of the copy, read when the context is made from it.
+        unsafe { m.ffi_mut() }.vis.quality.shadowsize = size as i32;
+        Renderer::new(&m, fog)
+    }
+
+    /// The half-width (m) of the box around the car that the sun's shadow map covers:
+    /// the model's extent times `visual/map/shadowclip` (100 m x 0.35 in the composed
+    /// worlds). The cull reads it too, so casters outside a smaller box are dropped.
+    pub fn shadow_clip_m(&self) -> f32 {
+        self.ctx.ffi().shadowClip
+    }
+
+    /// Sets what `shadow_clip_m` reads, for the next frames.
+    pub fn set_shadow_clip_m(&mut self, metres: f32) {
+        // SAFETY: a plain field of the context, read by each shadowed render.
+        unsafe { self.ctx.ffi_mut() }.shadowClip = metres;
+    }
+
     /// Colours for some geoms in the RGB images from now on: (geom id, rgba, emission).
     /// The world's lamp states go through here (`World::lamp_colours`).
     pub fn set_geom_colours(&mut self, colours: &[(usize, [f32; 4], f32)]) {

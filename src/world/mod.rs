@@ -599,6 +599,12 @@ impl World {
         crate::sensors::render::Renderer::new(&self.model, self.weather.fog_end > 0.0)
     }
 
+    /// A renderer of this world whose sun shadow map is `size` texels a side
+    /// (`Renderer::with_shadow_size`).
+    pub fn renderer_with_shadow_size(&self, size: u32) -> Result<crate::sensors::render::Renderer, crate::sensors::render::SensorError> {
+        crate::sensors::render::Renderer::with_shadow_size(&self.model, self.weather.fog_end > 0.0, size)
+    }
+
     /// Renders world camera `camera` with the world's current fog and lamp state.
     pub fn render(
         &mut self,
