@@ -264,6 +264,37 @@ fn the_sun_casts_shadows_in_the_sun_weathers_and_depth_and_classes_do_not_change
     assert!(mean_abs(&cloudy.rgb, &lit.rgb) > 5.0);
 }
 
+/// A driver sees what the collection recorded: a camera's colour and depth images do not
+/// depend on what else the renderer drew before them (the other cameras, segmentation
+/// passes), in the sun (shadow map), heavy rain (streaks and fog) and at sunset. The
+/// collection draws every image of the three cameras; an EF driver the centre camera's
+/// RGB and depth alone.
+#[test]
+fn a_cameras_image_does_not_depend_on_the_other_images_drawn_in_the_frame() {
+    let cams = CameraMount::protocol_set();
+    let traffic = mjdrive::actors::TrafficCounts { vehicles: 30, pedestrians: 50 };
+    for wid in [1, 6, 8] {
+        let mut w = World::with_traffic(town1(), Weather::by_id(wid).unwrap(), cams.clone(), traffic).unwrap();
+        let (mut collect, mut drive) = (w.renderer().unwrap(), w.renderer().unwrap());
+        let p = w.pose(3).unwrap();
+        w.reset_episode(p, 3, traffic);
+        for step in 0..30 {
+            w.step(Control { throttle: 0.5, ..Control::default() }).unwrap();
+            if step % 10 != 9 {
+                continue;
+            }
+            let recorded: Vec<Images> = (0..cams.len()).map(|i| w.render(&mut collect, i, View::Network, Want::ALL).unwrap()).collect();
+            let seen = w.render(&mut drive, 0, View::Network, Want::RGBD).unwrap();
+            let differ = seen.rgb.iter().zip(&recorded[0].rgb).filter(|(a, b)| a != b).count();
+            assert!(
+                differ == 0 && seen.depth == recorded[0].depth,
+                "weather {wid}, step {step}: {differ} colour values differ (mean {:.2} levels) or the depth does",
+                mean_abs(&seen.rgb, &recorded[0].rgb)
+            );
+        }
+    }
+}
+
 /// The shadow pass's probes (`cargo bench --bench render`) draw with other shadow maps:
 /// at Town 1's pose 4 at noon, a map of half the size still shades the road where
 /// today's does, a box too small to hold the buildings leaves it lit, and no map draws
