@@ -40,20 +40,6 @@ fn fails_with(out: &Output, parts: &[&str]) -> String {
 const TINY: &str = "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 12\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = \
     4\ncheckpoint_every = 4\nvalidation_rows = 8\nseed = 5\n";
 
-/// Copies a folder with everything below it.
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let target = to.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &target);
-        } else {
-            std::fs::copy(e.path(), target).unwrap();
-        }
-    }
-}
-
 fn train_args(data: &Path, cfg: &Path, out: &Path) -> Vec<String> {
     [
         "train",
@@ -122,7 +108,7 @@ fn a_training_run_killed_at_any_point_of_a_checkpoint_resumes_to_the_uninterrupt
     ];
     for p in points {
         let out = d.join(p.replace(':', "-"));
-        copy_dir(&base, &out);
+        common::copy_tree(&base, &out);
         let killed = Command::new(env!("CARGO_BIN_EXE_bench"))
             .args(train_args(&data, &cfg, &out))
             .env("MJDRIVE_FAILPOINT", format!("{p}@1"))

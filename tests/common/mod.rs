@@ -165,7 +165,8 @@ pub fn route_209_data(dest: &Path) {
     copy_tree(src, dest);
 }
 
-fn copy_tree(from: &Path, to: &Path) {
+/// Copies a folder with everything below it.
+pub fn copy_tree(from: &Path, to: &Path) {
     std::fs::create_dir_all(to).unwrap();
     for e in std::fs::read_dir(from).unwrap() {
         let e = e.unwrap();
