@@ -101,8 +101,8 @@ fn shadow_pass(town: &Arc<Town>, cams: &[CameraMount], traffic: TrafficCounts, s
             secs[k] += t.elapsed().as_secs_f64();
         }
         for k in 0..n {
-            for (a, b) in rgb[0].chunks(3).zip(rgb[k].chunks(3)) {
-                let d: Vec<i32> = a.iter().zip(b).map(|(x, y)| (*x as i32 - *y as i32).abs()).collect();
+            for (a, b) in rgb[0].chunks_exact(3).zip(rgb[k].chunks_exact(3)) {
+                let d = [0, 1, 2].map(|c| (a[c] as i32 - b[c] as i32).abs());
                 abs[k] += d.iter().sum::<i32>() as f64 / 3.0;
                 far[k] += d.iter().any(|&x| x > 16) as u64;
             }

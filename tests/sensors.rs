@@ -214,6 +214,16 @@ fn lum(p: &[u8]) -> f64 {
     0.299 * p[0] as f64 + 0.587 * p[1] as f64 + 0.114 * p[2] as f64
 }
 
+/// The pixels of road and lane markings: where the buildings' shadows fall.
+fn ground(im: &Images) -> Vec<usize> {
+    (0..im.seg.len()).filter(|&i| im.seg[i] == SegClass::Road as u8 || im.seg[i] == SegClass::LaneLimit as u8).collect()
+}
+
+/// How many of `pixels` are more than 15 luminance levels lighter in `a` than in `b`.
+fn lighter(a: &Images, b: &Images, pixels: &[usize]) -> usize {
+    pixels.iter().filter(|&&i| lum(&a.rgb[3 * i..3 * i + 3]) - lum(&b.rgb[3 * i..3 * i + 3]) > 15.0).count()
+}
+
 /// Luminance spread (standard deviation) of the pixels of one class.
 fn spread(im: &Images, class: SegClass) -> f64 {
     let l: Vec<f64> = im.rgb.chunks_exact(3).zip(&im.seg).filter(|(_, s)| **s == class as u8).map(|(p, _)| lum(p)).collect();
@@ -252,9 +262,8 @@ fn the_sun_casts_shadows_in_the_sun_weathers_and_depth_and_classes_do_not_change
     };
     let noon = Weather::by_id(1).unwrap();
     let (lit, unlit) = (grab(noon), grab(noon.shadowed(false)));
-    let ground: Vec<usize> =
-        (0..lit.seg.len()).filter(|&i| lit.seg[i] == SegClass::Road as u8 || lit.seg[i] == SegClass::LaneLimit as u8).collect();
-    let darker = ground.iter().filter(|&&i| lum(&unlit.rgb[3 * i..3 * i + 3]) - lum(&lit.rgb[3 * i..3 * i + 3]) > 15.0).count();
+    let ground = ground(&lit);
+    let darker = lighter(&unlit, &lit, &ground);
     assert!(darker * 10 > ground.len(), "{darker} of {} ground pixels in shadow", ground.len());
     assert!(lit.seg == unlit.seg && lit.depth == unlit.depth, "shadows changed the classes or the depth");
     // Textures, wetness, shadows and fog are looks only: wet cloudy noon (no sun) has the
@@ -317,10 +326,8 @@ fn shadow_maps_of_other_sizes_and_boxes_change_only_how_the_shadows_look() {
     for (name, im) in [("half", &half), ("none", &none), ("small", &small)] {
         assert!(im.seg == lit.seg && im.depth == lit.depth, "{name}: the shadow map changed the classes or the depth");
     }
-    let ground: Vec<usize> =
-        (0..lit.seg.len()).filter(|&i| lit.seg[i] == SegClass::Road as u8 || lit.seg[i] == SegClass::LaneLimit as u8).collect();
-    let darker =
-        |a: &Images, b: &Images| ground.iter().filter(|&&i| lum(&a.rgb[3 * i..3 * i + 3]) - lum(&b.rgb[3 * i..3 * i + 3]) > 15.0).count();
+    let ground = ground(&lit);
+    let darker = |a: &Images, b: &Images| lighter(a, b, &ground);
     let shaded = darker(&none, &lit);
     assert!(shaded * 10 > ground.len(), "no map: {shaded} of {} ground pixels lighter than today's", ground.len());
     assert!(darker(&small, &lit) * 10 > ground.len(), "a 1 m box leaves lit the road that the 35 m one shades");
