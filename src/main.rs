@@ -881,6 +881,11 @@ fn dataset(cmd: DatasetCmd) -> Result<()> {
                     s.pull_away,
                     s.pull_away_per_command.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", ")
                 );
+                println!(
+                    "setting-off frames (below {} m/s, on the throttle) per command: {}",
+                    mjdrive::dataset::SETTING_OFF_SPEED,
+                    s.setting_off_per_command.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", ")
+                );
                 for b in &s.bad_files {
                     println!("BAD FILE {b}");
                 }

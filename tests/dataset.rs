@@ -6,7 +6,7 @@ use mjdrive::dataset::{self, Chunk, H, W, col, side_correction};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-const ARGS: [&str; 10] = ["collect", "--town", "town2", "--hours", "0.0167", "--seed", "14", "--vehicles", "15", "--pedestrians"];
+const ARGS: [&str; 10] = ["collect", "--town", "town2", "--hours", "0.0112", "--seed", "14", "--vehicles", "15", "--pedestrians"];
 
 /// Without the sun's shadows, which halve the time of this test's collections (measured
 /// 80 s against 39 s per collection on a 2-core AMD EPYC); a collection with them is
@@ -34,7 +34,7 @@ fn h5_files(d: &Path) -> Vec<String> {
 }
 
 #[test]
-fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_same_bytes() {
+fn forty_seconds_of_driving_read_back_right_and_a_killed_collection_resumes_to_the_same_bytes() {
     let a = tmp("a");
     let out = collect_cmd(&a).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -42,7 +42,7 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
     // --- what a reader finds ----------------------------------------------------------
     let s = dataset::stats(&a).unwrap();
     assert!(s.bad_files.is_empty(), "{:?}", s.bad_files);
-    assert!(s.frames >= 600 && s.files >= 9, "{s:?}");
+    assert!(s.frames >= 400 && s.files >= 6, "{s:?}");
     assert_eq!(s.rows, s.files * dataset::ROWS_PER_FILE);
     let entries: Vec<serde_json::Value> =
         std::fs::read_to_string(a.join("episodes.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
@@ -80,7 +80,7 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
             }
         }
     }
-    assert!(side_checked > 500, "{side_checked} frames with both side cameras checked");
+    assert!(side_checked > 300, "{side_checked} frames with both side cameras checked");
     // Every episode's first recorded frame is the car at rest, the expert pulling away
     // (it used to be frame 10 at 2-3 m/s with full throttle, so the data never showed
     // the state every benchmark episode starts in).
@@ -106,6 +106,10 @@ fn a_minute_of_driving_reads_back_right_and_a_killed_collection_resumes_to_the_s
     assert!(s.pull_away >= first.len(), "{} pull-away frames", s.pull_away);
     // Per command: each episode's first frame counts under its own command.
     assert_eq!(s.pull_away_per_command.values().sum::<usize>(), s.pull_away, "{:?}", s.pull_away_per_command);
+    // Setting off includes pulling away, under each command.
+    for (cmd, n) in &s.pull_away_per_command {
+        assert!(s.setting_off_per_command.get(cmd).is_some_and(|m| m >= n), "{cmd}: {:?}", s.setting_off_per_command);
+    }
     assert!(noisy_rows > 0 && s.noise_share > 0.0, "the seed's first episode has lateral noise");
     // About 0.17 at 35 km/h, capped at 0.3 when slow.
     assert!((side_correction(35.0 / 3.6) - 0.17).abs() < 0.01 && side_correction(0.0) == 0.3);

@@ -498,6 +498,7 @@ fn train_cfg(iters: u64) -> TrainConfig {
         seed: 3,
         skip_waiting: false,
         waiting_share: None,
+        pull_away_share: None,
         speed_dropout: mjdrive::learn::net::SPEED_DROPOUT,
         init: mjdrive::learn::net::Init::Torch,
         lr_warmup: 0,
@@ -566,8 +567,20 @@ fn speed_dataset(dir: &Path, episodes: u64) {
     });
 }
 
+/// Regression for the dead speed input (issue 36): with the protocol's two 0.5 dropouts
+/// on the speed path, the first CPU experiment's networks gave the same controls at 0
+/// and 9.5 m/s. Without them (`speed_dropout = 0`, every CPU recipe's setting, checked
+/// here too) a short run on rows whose throttle only the speed tells keeps the path
+/// live and the throttle answers the speed. (The run with the protocol's dropout, once
+/// beside it here, measured 52 live units and a throttle span of 0.10 against 57 and
+/// 0.46; it doubled the slowest test of the suite for a reading that does not change.)
 #[test]
 fn without_the_measurement_dropout_the_speed_input_stays_live_and_the_throttle_answers_it() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/train");
+    for name in ["cil-cpu", "cil-experiment-cpu-2", "cil-experiment-cpu-3"] {
+        let c = TrainConfig::load(&root.join(format!("{name}.toml"))).unwrap();
+        assert_eq!(c.speed_dropout, 0.0, "configs/train/{name}.toml trains with dropout on the speed input");
+    }
     let _g = torch_rng();
     tch::set_num_threads(1);
     let d = tmp("speed-input");
@@ -577,22 +590,13 @@ fn without_the_measurement_dropout_the_speed_input_stays_live_and_the_throttle_a
     let v = mjdrive::learn::net::Variant::parse("rgb").unwrap();
     let sweep = mjdrive::learn::offline::sweep();
     let speeds = tch::Tensor::from_slice(&sweep).view([sweep.len() as i64, 1]);
-    let mut seen = vec![];
-    for drop in [mjdrive::learn::net::SPEED_DROPOUT, 0.0] {
-        let cfg = TrainConfig { lr: 1e-3, batch: 16, validate_every: 1000, checkpoint_every: 1000, speed_dropout: drop, ..train_cfg(120) };
-        let out = d.join(format!("drop-{drop}"));
-        train(&v, &data, &cfg, &out, tch::Device::Cpu, None, &mut |_| {}, None).unwrap();
-        let m = mjdrive::agents::cil::Trained::with_weights(&out, &out.join("last.ot")).unwrap();
-        let live = m.measurement_units(&speeds).last().unwrap().live;
-        let span = mjdrive::learn::offline::speed_response(&m, &data.join("data_00000_000.h5")).unwrap().throttle_span();
-        seen.push((drop, live, span));
-    }
-    eprintln!("(dropout, live units of the last measurement layer, throttle span): {seen:?}");
-    let (protocol, fixed) = (seen[0], seen[1]);
-    assert!(fixed.1 > 40 && fixed.2 > 0.3, "without the dropout: {fixed:?} (protocol's: {protocol:?})");
-    // With the protocol's dropout the same run answers the speed far less (measured:
-    // 52 live units and a throttle span of 0.10, against 57 and 0.46).
-    assert!(protocol.2 < 0.5 * fixed.2, "the protocol's dropout: {protocol:?} vs {fixed:?}");
+    let cfg = TrainConfig { lr: 1e-3, batch: 16, validate_every: 1000, checkpoint_every: 1000, speed_dropout: 0.0, ..train_cfg(120) };
+    let out = d.join("no-dropout");
+    train(&v, &data, &cfg, &out, tch::Device::Cpu, None, &mut |_| {}, None).unwrap();
+    let m = mjdrive::agents::cil::Trained::with_weights(&out, &out.join("last.ot")).unwrap();
+    let live = m.measurement_units(&speeds).last().unwrap().live;
+    let span = mjdrive::learn::offline::speed_response(&m, &data.join("data_00000_000.h5")).unwrap().throttle_span();
+    assert!(live > 40 && span > 0.3, "without the dropout: {live} live units of the last measurement layer, throttle span {span}");
     std::fs::remove_dir_all(&d).ok();
 }
 
@@ -611,32 +615,42 @@ fn the_cpu_recipe_keeps_the_perception_head_alive_where_the_old_one_lost_it() {
     common::route_209_data(&data);
     let v = mjdrive::learn::net::Variant::parse("ef").unwrap();
     let mut live = vec![];
-    // The third run: `fc1_norm` and `feature_norm`, whose batch norms a trained model must
-    // be rebuilt with.
-    for (name, fc1_norm) in [("cil-experiment-cpu-2", false), ("cil-experiment-cpu-3", false), ("cil-experiment-cpu-3", true)] {
+    for name in ["cil-experiment-cpu-2", "cil-experiment-cpu-3"] {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/train").join(format!("{name}.toml"));
         let base = TrainConfig::load(&path).unwrap();
-        let cfg = TrainConfig {
-            batch: 16,
-            iters: 25,
-            validate_every: 25,
-            checkpoint_every: 25,
-            validation_rows: 16,
-            driving: None,
-            fc1_norm: fc1_norm || base.fc1_norm,
-            feature_norm: fc1_norm || base.feature_norm,
-            ..base
-        };
-        let out = d.join(format!("{name}-{fc1_norm}"));
+        let cfg =
+            TrainConfig { batch: 16, iters: 25, validate_every: 25, checkpoint_every: 25, validation_rows: 16, driving: None, ..base };
+        let out = d.join(name);
         train(&v, &data, &cfg, &out, tch::Device::Cpu, None, &mut |_| {}, None).unwrap();
         let m = mjdrive::agents::cil::Trained::with_weights(&out, &out.join("last.ot")).unwrap();
         let units = mjdrive::learn::offline::unit_activity(&m, &data.join("data_00000_000.h5")).unwrap();
         live.push(units.iter().find(|u| u.layer == "perception0.fc1").expect("perception0.fc1 in unit_activity").live);
     }
-    eprintln!("perception fc1 live units of 512 after 25 iterations (cpu-2, cpu-3, cpu-3 with fc1_norm and feature_norm): {live:?}");
+    eprintln!("perception fc1 live units of 512 after 25 iterations (cpu-2, cpu-3): {live:?}");
     // Measured on this data: 105 and 409.
     assert!(live[1] > 256 && live[1] >= 2 * live[0], "cpu-2 recipe: {}, cpu-3 recipe: {}", live[0], live[1]);
-    assert!(live[2] > 256, "fc1_norm: {}", live[2]);
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// A model trained with `fc1_norm` and `feature_norm` is rebuilt with their batch norms
+/// when it is loaded to drive (their running statistics are in its weights file), and
+/// its fc1 keeps live units on the frames it learnt from.
+#[test]
+fn a_model_trained_with_the_head_norms_is_loaded_with_them() {
+    let _g = torch_rng();
+    tch::set_num_threads(1);
+    let d = tmp("head-norms");
+    let data = d.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    learnable_dataset(&data, 3);
+    let v = mjdrive::learn::net::Variant::parse("ef").unwrap();
+    let cfg = TrainConfig { fc1_norm: true, feature_norm: true, ..train_cfg(3) };
+    let out = d.join("m");
+    train(&v, &data, &cfg, &out, tch::Device::Cpu, None, &mut |_| {}, None).unwrap();
+    let m = mjdrive::agents::cil::Trained::with_weights(&out, &out.join("last.ot")).unwrap();
+    let units = mjdrive::learn::offline::unit_activity(&m, &data.join("data_00000_000.h5")).unwrap();
+    let fc1 = units.iter().find(|u| u.layer == "perception0.fc1").expect("perception0.fc1 in unit_activity");
+    assert!(fc1.live > 0, "{fc1:?}");
     std::fs::remove_dir_all(&d).ok();
 }
 

@@ -305,12 +305,25 @@ pub struct Stats {
     /// never sees one learns to brake at rest, and an episode that starts on its
     /// junction approach never sets off.
     pub pull_away_per_command: std::collections::BTreeMap<String, usize>,
+    /// Frames where the expert sets off (`sets_off`: below 2 m/s on the throttle) per
+    /// command: the rows a `pull_away_share` draws from.
+    pub setting_off_per_command: std::collections::BTreeMap<String, usize>,
 }
 
 /// The expert pulls away: standing still (below `WAITING_SPEED`) with throttle and no
 /// more brake than throttle.
 pub fn pulls_away(speed: f32, throttle: f32, brake: f32) -> bool {
     speed < WAITING_SPEED && throttle > 0.0 && throttle >= brake
+}
+
+/// Top of the speeds (m/s) at which a frame counts as setting off (`sets_off`): the
+/// low bands of `SPEED_BANDS`, where a learned driver either gets going or stalls.
+pub const SETTING_OFF_SPEED: f32 = 2.0;
+
+/// The expert sets off or keeps getting going: below `SETTING_OFF_SPEED` with throttle
+/// and no more brake than throttle (`pulls_away` is its part at a standstill).
+pub fn sets_off(speed: f32, throttle: f32, brake: f32) -> bool {
+    speed < SETTING_OFF_SPEED && throttle > 0.0 && throttle >= brake
 }
 
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
@@ -383,6 +396,9 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
                     labels.push((v, t, b));
                     if pulls_away(v, t, b) {
                         *s.pull_away_per_command.entry(format!("{cmd}")).or_default() += 1;
+                    }
+                    if sets_off(v, t, b) {
+                        *s.setting_off_per_command.entry(format!("{cmd}")).or_default() += 1;
                     }
                 }
             }

@@ -74,6 +74,9 @@ pub struct Loader {
     open: BTreeMap<u32, hdf5::File>,
     /// Rows drawn uniformly instead of balanced over the branches.
     uniform: bool,
+    /// `with_pull_away_share`: the share of each branch's draws taken from its
+    /// setting-off rows, and those rows per branch (positions in `index[b]`).
+    pull_away: Option<(f64, Vec<Vec<usize>>)>,
 }
 
 /// Open files kept at once (each holds an HDF5 handle and its chunk cache).
@@ -140,6 +143,7 @@ impl Loader {
             rng: Rng::new(seed, 0x6c6f_6164),
             open: BTreeMap::new(),
             uniform: false,
+            pull_away: None,
         })
     }
 
@@ -164,6 +168,38 @@ impl Loader {
             });
         }
         Ok(self)
+    }
+
+    /// Takes a `share` (0 to 1) of each branch's draws from its setting-off rows
+    /// (`dataset::sets_off`: below 2 m/s with the throttle on), the rest from all its
+    /// rows as before. Every benchmark episode starts at rest, but at rest almost every
+    /// turn or straight-on row is the expert waiting at a red light, so those branches
+    /// keep 11-26 setting-off rows of thousands and learn not to throttle near a
+    /// junction (results/issue36-probes/init/). A branch with no such rows draws as
+    /// before. Call after `without_waiting`, whose rows it leaves out.
+    pub fn with_pull_away_share(mut self, share: f64) -> Loader {
+        let off: Vec<Vec<usize>> = self
+            .index
+            .iter()
+            .map(|rows| {
+                rows.iter()
+                    .enumerate()
+                    .filter(|(_, (f, r))| {
+                        let [_, throttle, brake, speed] = self.labels[*f as usize][*r as usize];
+                        crate::dataset::sets_off(speed, throttle, brake)
+                    })
+                    .map(|(i, _)| i)
+                    .collect()
+            })
+            .collect();
+        self.pull_away = Some((share, off));
+        self
+    }
+
+    /// Setting-off rows per branch (follow, left, right, straight), when
+    /// `with_pull_away_share` counted them.
+    pub fn pull_away_rows(&self) -> Option<[usize; 4]> {
+        self.pull_away.as_ref().map(|(_, off)| [0, 1, 2, 3].map(|b| off[b].len()))
     }
 
     /// Draws rows uniformly over all of them (the depth estimator: depth does not depend
@@ -272,7 +308,12 @@ impl Loader {
                 (b.expect("i < total"), i)
             } else {
                 let b = present[k % present.len()];
-                (b, self.rng.below(self.index[b].len()))
+                // The share's draw only when one is set: without it the stream (and every
+                // batch of older configs) stays as it was.
+                match &self.pull_away {
+                    Some((share, off)) if !off[b].is_empty() && self.rng.unit() < *share => (b, off[b][self.rng.below(off[b].len())]),
+                    _ => (b, self.rng.below(self.index[b].len())),
+                }
             };
             let (fi, r) = self.index[b][i];
             picks.push((b, fi, r));
@@ -508,6 +549,35 @@ mod tests {
         assert_eq!(open().without_waiting(0.25).unwrap().index, open().without_waiting(0.25).unwrap().index);
         assert_eq!(open().without_waiting(1.0).unwrap().rows_per_branch()[0], 200);
         assert!(open().without_waiting(0.0).is_err(), "none kept: nothing to train on");
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn a_pull_away_share_of_each_branchs_draws_sets_off() {
+        let d = scratch("pull-away-");
+        // Follow lane (even rows) and straight on (odd rows). Rows 0-5 set off, rows 6-7
+        // brake at 1 m/s, the other 192 cruise.
+        let p = file(&d, "data_00000_000.h5", 200, &[2.0, 5.0]);
+        relabel(&p, &|r| match r {
+            0..=5 => (r as f32 * 0.3, 1.0, 0.0),
+            6..=7 => (1.0, 0.0, 0.5),
+            _ => (8.0, 0.3, 0.0),
+        });
+        let open = || Loader::open(std::slice::from_ref(&p), Needs::default(), 4).unwrap();
+        let slow = |l: &mut Loader| -> [usize; 2] {
+            let b = l.batch(4000).unwrap();
+            let (s, k): (Vec<f32>, Vec<i64>) = (Vec::try_from(b.speed.view([-1])).unwrap(), Vec::try_from(&b.branch).unwrap());
+            [0, 3].map(|br| s.iter().zip(&k).filter(|&(&v, &x)| x == br && v < crate::dataset::SETTING_OFF_SPEED).count())
+        };
+        let mut shared = open().with_pull_away_share(0.25);
+        assert_eq!(shared.pull_away_rows(), Some([3, 0, 0, 3]));
+        assert_eq!(open().pull_away_rows(), None);
+        // 2,000 draws a branch: 25% of them set off, plus the 4 slow rows of 100 (3 set
+        // off, 1 brakes) that the plain draw finds 4% of the time.
+        let [follow, straight] = slow(&mut shared);
+        assert!((500..=650).contains(&straight) && (500..=700).contains(&follow), "{follow} {straight} of 2000");
+        let [follow, straight] = slow(&mut open());
+        assert!(follow < 150 && straight < 150, "without the share: {follow} {straight} of 2000");
         std::fs::remove_dir_all(&d).ok();
     }
 

@@ -46,6 +46,16 @@ pub struct TrainConfig {
     /// configs without it keep their hashes.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub waiting_share: Option<f64>,
+    /// The share (0 to 1) of each branch's draws taken from its rows of the expert
+    /// setting off, below 2 m/s with the throttle on (`Loader::with_pull_away_share`;
+    /// not in the paper). Every benchmark episode starts at rest, yet at rest the turn
+    /// and straight-on rows are 97-99% the expert waiting at a red light, so after
+    /// `skip_waiting` those branches keep 11-26 setting-off rows of thousands, learn
+    /// throttle 0 near junctions, and an episode that starts on a junction approach
+    /// never sets off (results/issue36-probes/init/). Absent: drawn as before, so
+    /// configs without it keep their hashes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pull_away_share: Option<f64>,
     /// Dropout after each layer of the speed-measurement path (0 to below 1). Absent: the
     /// protocol's 0.5 (`learn::net::SPEED_DROPOUT`), which kills the path at CPU scale
     /// (the network then cannot tell standing from cruising); the CPU configs set 0.
@@ -184,6 +194,11 @@ impl TrainConfig {
             if !self.skip_waiting {
                 return Err("waiting_share needs skip_waiting = true (without it every waiting row is kept)".into());
             }
+        }
+        if let Some(p) = self.pull_away_share
+            && !(0.0..=1.0).contains(&p)
+        {
+            return Err(format!("pull_away_share must be in [0, 1], got {p}"));
         }
         if !(0.0..=1.0).contains(&self.beta) {
             return Err(format!("beta must be in [0, 1], got {}", self.beta));
@@ -439,7 +454,11 @@ pub fn train_on(
     let nd = needs(variant);
     let open = |files: &[std::path::PathBuf], seed: u64| -> Result<Loader, TrainError> {
         let l = Loader::open(files, nd, seed)?;
-        Ok(if cfg.skip_waiting { l.without_waiting(cfg.waiting_share.unwrap_or(0.0))? } else { l })
+        let l = if cfg.skip_waiting { l.without_waiting(cfg.waiting_share.unwrap_or(0.0))? } else { l };
+        Ok(match cfg.pull_away_share {
+            Some(p) => l.with_pull_away_share(p),
+            None => l,
+        })
     };
     let mut loader = Prefetch::new(open(&train_files, cfg.seed)?, cfg.seed, cfg.batch);
     let mut val = if val_files.is_empty() { None } else { Some(open(&val_files, cfg.seed ^ 0x76616c)?) };
@@ -766,6 +785,7 @@ pub fn time_training(
         seed: 0,
         skip_waiting: false,
         waiting_share: None,
+        pull_away_share: None,
         speed_dropout: super::net::SPEED_DROPOUT,
         init: Init::Torch,
         lr_warmup: 0,
@@ -834,16 +854,31 @@ mod tests {
         let base: TrainConfig = toml::from_str(&text).unwrap();
         assert_eq!((base.init, base.lr_warmup), (Init::Torch, 0));
         let old = toml::to_string(&base).unwrap();
-        assert!(!old.contains("init") && !old.contains("lr_warmup") && !old.contains("lr_fan_in"), "{old}");
+        assert!(!old.contains("init") && !old.contains("lr_warmup") && !old.contains("lr_fan_in") && !old.contains("pull_away"), "{old}");
         assert_eq!(base.lr_at(0), base.lr);
-        let c = TrainConfig { lr: 1e-3, lr_halve_every: 300, lr_warmup: 100, init: Init::Xavier, lr_fan_in: 512, ..base };
+        let c = TrainConfig {
+            lr: 1e-3,
+            lr_halve_every: 300,
+            lr_warmup: 100,
+            init: Init::Xavier,
+            lr_fan_in: 512,
+            pull_away_share: Some(0.2),
+            ..base
+        };
         assert_eq!(c.lr_at(0), 1e-5);
         assert!((c.lr_at(49) - 5e-4).abs() < 1e-15);
         assert_eq!(c.lr_at(99), 1e-3);
         assert_eq!(c.lr_at(100), 1e-3);
         assert_eq!(c.lr_at(300), 5e-4);
         let text = toml::to_string(&c).unwrap();
-        assert!(text.contains("init = \"xavier\"") && text.contains("lr_warmup = 100") && text.contains("lr_fan_in = 512"), "{text}");
+        assert!(
+            text.contains("init = \"xavier\"")
+                && text.contains("lr_warmup = 100")
+                && text.contains("lr_fan_in = 512")
+                && text.contains("pull_away_share = 0.2"),
+            "{text}"
+        );
+        assert!(TrainConfig { pull_away_share: Some(1.5), ..c.clone() }.validate().unwrap_err().contains("pull_away_share"));
         assert_eq!(toml::from_str::<TrainConfig>(&text).unwrap(), c);
     }
 
