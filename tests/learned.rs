@@ -600,6 +600,15 @@ fn without_the_measurement_dropout_the_speed_input_stays_live_and_the_throttle_a
     std::fs::remove_dir_all(&d).ok();
 }
 
+/// Trains `v` into `out` and loads its last weights to drive: perception fc1's live
+/// units on the first file's frames (`learn::offline::unit_activity`).
+fn fc1_live_after_training(v: &mjdrive::learn::net::Variant, data: &Path, cfg: &TrainConfig, out: &Path) -> usize {
+    train(v, data, cfg, out, tch::Device::Cpu, None, &mut |_| {}, None).unwrap();
+    let m = mjdrive::agents::cil::Trained::with_weights(out, &out.join("last.ot")).unwrap();
+    let units = mjdrive::learn::offline::unit_activity(&m, &data.join("data_00000_000.h5")).unwrap();
+    units.iter().find(|u| u.layer == "perception0.fc1").expect("perception0.fc1 in unit_activity").live
+}
+
 /// Regression for the blind perception head (issue 36, results/issue36-probes/init/): with
 /// the second CPU experiment's recipe (lr 1e-3 from the first step) Adam's first steps
 /// push most of perception fc1's units below zero on every frame within 25 iterations
@@ -620,11 +629,7 @@ fn the_cpu_recipe_keeps_the_perception_head_alive_where_the_old_one_lost_it() {
         let base = TrainConfig::load(&path).unwrap();
         let cfg =
             TrainConfig { batch: 16, iters: 25, validate_every: 25, checkpoint_every: 25, validation_rows: 16, driving: None, ..base };
-        let out = d.join(name);
-        train(&v, &data, &cfg, &out, tch::Device::Cpu, None, &mut |_| {}, None).unwrap();
-        let m = mjdrive::agents::cil::Trained::with_weights(&out, &out.join("last.ot")).unwrap();
-        let units = mjdrive::learn::offline::unit_activity(&m, &data.join("data_00000_000.h5")).unwrap();
-        live.push(units.iter().find(|u| u.layer == "perception0.fc1").expect("perception0.fc1 in unit_activity").live);
+        live.push(fc1_live_after_training(&v, &data, &cfg, &d.join(name)));
     }
     eprintln!("perception fc1 live units of 512 after 25 iterations (cpu-2, cpu-3): {live:?}");
     // Measured on this data: 105 and 409.
@@ -645,12 +650,7 @@ fn a_model_trained_with_the_head_norms_is_loaded_with_them() {
     learnable_dataset(&data, 3);
     let v = mjdrive::learn::net::Variant::parse("ef").unwrap();
     let cfg = TrainConfig { fc1_norm: true, feature_norm: true, ..train_cfg(3) };
-    let out = d.join("m");
-    train(&v, &data, &cfg, &out, tch::Device::Cpu, None, &mut |_| {}, None).unwrap();
-    let m = mjdrive::agents::cil::Trained::with_weights(&out, &out.join("last.ot")).unwrap();
-    let units = mjdrive::learn::offline::unit_activity(&m, &data.join("data_00000_000.h5")).unwrap();
-    let fc1 = units.iter().find(|u| u.layer == "perception0.fc1").expect("perception0.fc1 in unit_activity");
-    assert!(fc1.live > 0, "{fc1:?}");
+    assert!(fc1_live_after_training(&v, &data, &cfg, &d.join("m")) > 0);
     std::fs::remove_dir_all(&d).ok();
 }
 
