@@ -831,6 +831,11 @@ fn kept_per_noise(s: &mjdrive::dataset::Stats) -> String {
         .join(", ")
 }
 
+/// A per-command count of `dataset stats` as "2: n, 3: n, ...".
+fn per_command(counts: &std::collections::BTreeMap<String, usize>) -> String {
+    counts.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", ")
+}
+
 fn dataset(cmd: DatasetCmd) -> Result<()> {
     match cmd {
         DatasetCmd::Stats { path, json, strict } => {
@@ -879,12 +884,12 @@ fn dataset(cmd: DatasetCmd) -> Result<()> {
                 println!(
                     "pull-away frames (standing still, the expert on the throttle): {}; per command: {}",
                     s.pull_away,
-                    s.pull_away_per_command.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", ")
+                    per_command(&s.pull_away_per_command)
                 );
                 println!(
                     "setting-off frames (below {} m/s, on the throttle) per command: {}",
                     mjdrive::dataset::SETTING_OFF_SPEED,
-                    s.setting_off_per_command.iter().map(|(k, v)| format!("{k}: {v}")).collect::<Vec<_>>().join(", ")
+                    per_command(&s.setting_off_per_command)
                 );
                 for b in &s.bad_files {
                     println!("BAD FILE {b}");

@@ -310,10 +310,9 @@ pub struct Stats {
     pub setting_off_per_command: std::collections::BTreeMap<String, usize>,
 }
 
-/// The expert pulls away: standing still (below `WAITING_SPEED`) with throttle and no
-/// more brake than throttle.
+/// The expert pulls away: standing still (below `WAITING_SPEED`) while it sets off.
 pub fn pulls_away(speed: f32, throttle: f32, brake: f32) -> bool {
-    speed < WAITING_SPEED && throttle > 0.0 && throttle >= brake
+    speed < WAITING_SPEED && sets_off(speed, throttle, brake)
 }
 
 /// Top of the speeds (m/s) at which a frame counts as setting off (`sets_off`): the
@@ -321,7 +320,8 @@ pub fn pulls_away(speed: f32, throttle: f32, brake: f32) -> bool {
 pub const SETTING_OFF_SPEED: f32 = 2.0;
 
 /// The expert sets off or keeps getting going: below `SETTING_OFF_SPEED` with throttle
-/// and no more brake than throttle (`pulls_away` is its part at a standstill).
+/// and no more brake than throttle (`pulls_away` is its part at a standstill, below
+/// `WAITING_SPEED`).
 pub fn sets_off(speed: f32, throttle: f32, brake: f32) -> bool {
     speed < SETTING_OFF_SPEED && throttle > 0.0 && throttle >= brake
 }

@@ -174,7 +174,7 @@ impl Loader {
     /// (`dataset::sets_off`: below 2 m/s with the throttle on), the rest from all its
     /// rows as before. Every benchmark episode starts at rest, but at rest almost every
     /// turn or straight-on row is the expert waiting at a red light, so those branches
-    /// keep 11-26 setting-off rows of thousands and learn not to throttle near a
+    /// keep 11-26 pull-away rows at rest of thousands and learn not to throttle near a
     /// junction (results/issue36-probes/init/). A branch with no such rows draws as
     /// before. Call after `without_waiting`, whose rows it leaves out.
     pub fn with_pull_away_share(mut self, share: f64) -> Loader {
@@ -198,7 +198,8 @@ impl Loader {
 
     /// Setting-off rows per branch (follow, left, right, straight), when
     /// `with_pull_away_share` counted them.
-    pub fn pull_away_rows(&self) -> Option<[usize; 4]> {
+    #[cfg(test)]
+    fn pull_away_rows(&self) -> Option<[usize; 4]> {
         self.pull_away.as_ref().map(|(_, off)| [0, 1, 2, 3].map(|b| off[b].len()))
     }
 

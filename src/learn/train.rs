@@ -50,7 +50,7 @@ pub struct TrainConfig {
     /// setting off, below 2 m/s with the throttle on (`Loader::with_pull_away_share`;
     /// not in the paper). Every benchmark episode starts at rest, yet at rest the turn
     /// and straight-on rows are 97-99% the expert waiting at a red light, so after
-    /// `skip_waiting` those branches keep 11-26 setting-off rows of thousands, learn
+    /// `skip_waiting` those branches keep 11-26 pull-away rows at rest of thousands, learn
     /// throttle 0 near junctions, and an episode that starts on a junction approach
     /// never sets off (results/issue36-probes/init/). Absent: drawn as before, so
     /// configs without it keep their hashes.
