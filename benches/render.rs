@@ -5,7 +5,8 @@
 //! runs alternate in short blocks, so a busy machine slows both alike.
 //! Then the shadow pass alone: the sun weather's centre camera (network view, culled)
 //! with shadow maps of other sizes and boxes of other extents against today's
-//! (`world::SHADOW_SIZE` texels over +-35 m), all rendered at every frame in rotating
+//! (`world::SHADOW_SIZE` texels over +-17.5 m; the second is the 1024 over +-35 m drawn
+//! before 2026-12-23), all rendered at every frame in rotating
 //! order, with how far each one's pixels are from today's.
 //! `cargo bench --bench render [-- TOWN [STEPS]]` (default town2, 200 steps). Prints
 //! one line per figure and the mean share of the scene's geoms the cull keeps.
@@ -76,7 +77,7 @@ fn main() {
 /// of pixels with a channel more than 16 levels off.
 fn shadow_pass(town: &Arc<Town>, cams: &[CameraMount], traffic: TrafficCounts, sun: Weather, steps: usize) {
     let size = mjdrive::world::SHADOW_SIZE;
-    let maps: [(u32, f32); 6] = [(size, 35.0), (size / 2, 35.0), (size / 4, 35.0), (size, 25.0), (size / 2, 25.0), (size / 2, 17.5)];
+    let maps: [(u32, f32); 5] = [(size, 17.5), (1024, 35.0), (size / 2, 17.5), (size, 35.0), (size / 2, 8.75)];
     let mut w = World::with_traffic(town.clone(), sun, cams.to_vec(), traffic).expect("world");
     let mut rs: Vec<_> = maps
         .iter()
@@ -86,7 +87,7 @@ fn shadow_pass(town: &Arc<Town>, cams: &[CameraMount], traffic: TrafficCounts, s
             r
         })
         .collect();
-    assert!((rs[0].shadow_clip_m() - 35.0).abs() < 1e-3, "today's box is +-35 m, not {}", rs[0].shadow_clip_m());
+    assert!((w.renderer().expect("renderer").shadow_clip_m() - 17.5).abs() < 1e-3, "today's box is +-17.5 m");
     let n = maps.len();
     let (mut secs, mut abs, mut far, mut px) = (vec![0.0f64; n], vec![0.0f64; n], vec![0u64; n], 0u64);
     let p = w.pose(3).expect("pose 3");

@@ -35,9 +35,26 @@ fn h5_files(d: &Path) -> Vec<String> {
 
 #[test]
 fn forty_seconds_of_driving_read_back_right_and_a_killed_collection_resumes_to_the_same_bytes() {
-    let a = tmp("a");
-    let out = collect_cmd(&a).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // The collection that is killed and resumed below runs beside the whole one: each
+    // keeps about one core busy, so the pair takes the time of one.
+    let (a, b) = (tmp("a"), tmp("b"));
+    let log = std::env::temp_dir().join(format!("mjdrive-data-a-{}.log", std::process::id()));
+    let mut whole = collect_cmd(&a).stdout(Stdio::null()).stderr(std::fs::File::create(&log).unwrap()).spawn().unwrap();
+    let mut child = collect_cmd(&b).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let t0 = std::time::Instant::now();
+    while std::fs::read_dir(&b).map_or(0, |d| d.filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with(".partial")).count())
+        < 3
+        && t0.elapsed().as_secs() < 120
+    {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let files_at_kill = h5_files(&b).len();
+    let resumed = collect_cmd(&b).output().unwrap();
+    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    assert!(whole.wait().unwrap().success(), "{}", std::fs::read_to_string(&log).unwrap_or_default());
+    std::fs::remove_file(&log).ok();
 
     // --- what a reader finds ----------------------------------------------------------
     let s = dataset::stats(&a).unwrap();
@@ -115,20 +132,7 @@ fn forty_seconds_of_driving_read_back_right_and_a_killed_collection_resumes_to_t
     assert!((side_correction(35.0 / 3.6) - 0.17).abs() < 0.01 && side_correction(0.0) == 0.3);
 
     // --- kill, resume: the same files, byte for byte -----------------------------------
-    let b = tmp("b");
-    let mut child = collect_cmd(&b).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
-    let t0 = std::time::Instant::now();
-    while std::fs::read_dir(&b).map_or(0, |d| d.filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with(".partial")).count())
-        < 3
-        && t0.elapsed().as_secs() < 120
-    {
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
-    assert!(h5_files(&b).len() < h5_files(&a).len(), "killed before the end");
-    let out = collect_cmd(&b).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(files_at_kill < h5_files(&a).len(), "killed before the end");
     assert_eq!(h5_files(&a), h5_files(&b));
     for f in h5_files(&a) {
         assert!(std::fs::read(a.join(&f)).unwrap() == std::fs::read(b.join(&f)).unwrap(), "{f} differs after resume");

@@ -44,7 +44,7 @@ fn tiny(d: &Path, iters: u64) -> PathBuf {
         d.join("train.toml"),
         format!(
             "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = {iters}\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = \
-            5\ncheckpoint_every = 5\nvalidation_rows = 8\nseed = 2\nskip_waiting = true\n\n[driving]\nsuite = \"{s}\"\ntask = \
+            10\ncheckpoint_every = 5\nvalidation_rows = 8\nseed = 2\nskip_waiting = true\n\n[driving]\nsuite = \"{s}\"\ntask = \
             \"straight\"\nepisodes = 1\n",
             s = suite.display()
         ),
@@ -177,7 +177,9 @@ fn the_experiment_runs_stage_by_stage_skips_what_is_done_and_refuses_a_changed_s
     // checkpoint, repeats as folders of their own, the depth estimator feeding est-d.
     let best: mjdrive::learn::train::Best =
         serde_json::from_str(&std::fs::read_to_string(out.join("train/ef/run0/best.json")).unwrap()).unwrap();
-    assert!([5, 10].contains(&best.iteration));
+    // One V_P drive per model, at the end (selection among checkpoints is
+    // `a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_drives`'s).
+    assert_eq!(best.iteration, 10);
     let res = mjdrive::bench::report::load(&out.join("bench/ef/new-town-weather/r0")).unwrap();
     assert_eq!(res.config.agent, format!("cil:{}", out.join("train/ef/run0").display()));
     assert!(!res.agent.privileged);

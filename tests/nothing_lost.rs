@@ -106,7 +106,8 @@ fn a_training_run_killed_at_any_point_of_a_checkpoint_resumes_to_the_uninterrupt
         "checkpoint:apply:log.csv",
         "checkpoint:curves",
     ];
-    for p in points {
+    // Two at a time: each run trains on one thread, so the two cores take a pair.
+    let check = |p: &str| {
         let out = d.join(p.replace(':', "-"));
         common::copy_tree(&base, &out);
         let killed = Command::new(env!("CARGO_BIN_EXE_bench"))
@@ -126,7 +127,12 @@ fn a_training_run_killed_at_any_point_of_a_checkpoint_resumes_to_the_uninterrupt
         }
         let state: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("state.json")).unwrap()).unwrap();
         assert_eq!(state["iter"], 12, "{p}");
-    }
+    };
+    std::thread::scope(|s| {
+        for half in points.chunks(points.len() / 2) {
+            s.spawn(|| half.iter().for_each(|p| check(p)));
+        }
+    });
     // A checkpoint file replaced by hand (another run's weights) is refused, naming it.
     let other = d.join("checkpoint-weights");
     let mut w: Vec<(String, Tensor)> = tensors(&other.join("last.ot")).into_iter().collect();

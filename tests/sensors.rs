@@ -315,7 +315,7 @@ fn shadow_maps_of_other_sizes_and_boxes_change_only_how_the_shadows_look() {
     let mut w = world_at(noon, 4, vec![mount.clone()]);
     let mut grab = |r: &mut Renderer| r.render(&mut w.data, 0, View::Network, Want::ALL, &mount).unwrap();
     let mut today = Renderer::new(&w.model, false).unwrap();
-    assert!((today.shadow_clip_m() - 35.0).abs() < 1e-3, "the composed worlds' box is +-35 m: {}", today.shadow_clip_m());
+    assert!((today.shadow_clip_m() - 17.5).abs() < 1e-3, "the composed worlds' box is +-17.5 m: {}", today.shadow_clip_m());
     let lit = grab(&mut today);
     let half = grab(&mut Renderer::with_shadow_size(&w.model, false, mjdrive::world::SHADOW_SIZE / 2).unwrap());
     let none = grab(&mut Renderer::with_shadow_size(&w.model, false, 0).unwrap());
@@ -330,7 +330,7 @@ fn shadow_maps_of_other_sizes_and_boxes_change_only_how_the_shadows_look() {
     let darker = |a: &Images, b: &Images| lighter(a, b, &ground);
     let shaded = darker(&none, &lit);
     assert!(shaded * 10 > ground.len(), "no map: {shaded} of {} ground pixels lighter than today's", ground.len());
-    assert!(darker(&small, &lit) * 10 > ground.len(), "a 1 m box leaves lit the road that the 35 m one shades");
+    assert!(darker(&small, &lit) * 10 > ground.len(), "a 1 m box leaves lit the road that the 17.5 m one shades");
     // Half the texels: the same shadows with coarser edges.
     assert!(half.rgb != lit.rgb && mean_abs(&half.rgb, &lit.rgb) < 3.0, "half-size map: {:.2} levels off", mean_abs(&half.rgb, &lit.rgb));
     assert!(darker(&none, &half) * 10 > shaded * 9, "the half-size map shades {} of the {shaded} pixels", darker(&none, &half));

@@ -150,7 +150,7 @@ impl Renderer {
     }
 
     /// The half-width (m) of the box around the car that the sun's shadow map covers:
-    /// the model's extent times `visual/map/shadowclip` (100 m x 0.35 in the composed
+    /// the model's extent times `visual/map/shadowclip` (100 m x 0.175 in the composed
     /// worlds). The cull reads it too, so casters outside a smaller box are dropped.
     pub fn shadow_clip_m(&self) -> f32 {
         self.ctx.ffi().shadowClip

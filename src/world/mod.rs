@@ -168,8 +168,10 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], cap
         "    <quality shadowsize=\"{}\" offsamples=\"0\" numslices=\"16\" numstacks=\"8\"/>",
         if w.shadows { SHADOW_SIZE } else { 0 }
     );
-    // shadowclip: the sun's shadow map covers +-35 m around the car (extent 100 m x 0.35).
-    let _ = writeln!(s, "    <map znear=\"0.001\" zfar=\"10\" shadowclip=\"0.35\"{fog}/>");
+    // shadowclip: the sun's shadow map covers +-17.5 m around the car (extent 100 m x
+    // 0.175): with `SHADOW_SIZE` that keeps a 6.8 cm texel, so the shadows near the car
+    // look as they did over +-35 m at 1024 texels, and the map has a quarter of the texels.
+    let _ = writeln!(s, "    <map znear=\"0.001\" zfar=\"10\" shadowclip=\"0.175\"{fog}/>");
     let _ = writeln!(s, "    <headlight ambient=\"{}\" diffuse=\"0 0 0\" specular=\"0 0 0\"/>", rgb(w.ambient));
     let _ = writeln!(s, "    <rgba fog=\"{} 1\" haze=\"{} 1\"/>", rgb(w.fog_rgb), rgb(w.sky_horizon));
     s.push_str("  </visual>\n  <include file=\"vehicle.xml\"/>\n  <asset>\n");
@@ -195,8 +197,11 @@ pub fn compose_mjcf(town: &Town, weather: &Weather, cameras: &[CameraMount], cap
 
 pub use crate::sensors::WEATHER_GROUP;
 
-/// Shadow map size (texels) of the sun weathers.
-pub const SHADOW_SIZE: u32 = 1024;
+/// Shadow map size (texels) of the sun weathers. 512 over +-17.5 m draws a sun frame
+/// 1.45 times as fast as 1024 over +-35 m did, with the same texel near the car; what
+/// changes is that shadows beyond 17.5 m are not drawn (0.7% of the network view's
+/// pixels off by more than 16 levels, `results/issue38-probes/shadows/`).
+pub const SHADOW_SIZE: u32 = 512;
 /// The sun's distance from the car (m) along its direction: above the tallest building.
 const SUN_DISTANCE: f64 = 80.0;
 
