@@ -101,62 +101,129 @@ fn clamped(w: usize, r: i32) -> Vec<Vec<usize>> {
     (0..w as i32).map(|x| (-r..=r).map(|dx| (x + dx).clamp(0, w as i32 - 1) as usize).collect()).collect()
 }
 
-/// The 5 x 5 median of every pixel, the same bits as `median`'s selection: a fixed
-/// network of min/max comparators (`median25_network`) run on a whole row at once (wire
-/// e of pixel x is its window's value e), which the compiler turns into vector min/max.
-/// It runs on every frame a depth-reading driver sees: 0.8 ms an image of 200 x 88
-/// against the selection's 2.9 (2-core AMD EPYC, `cargo bench --bench inference`).
+/// The 5 x 5 median of every pixel, the same bits as `median`'s selection, as fixed
+/// networks of min/max comparators run on a whole row at once (a wire is one value of
+/// every pixel's window), which the compiler turns into vector min/max. Each row first
+/// sorts its five-row column at every (clamped) x, once for the five windows that share
+/// it, then copies the window's 25 values out of the sorted columns as contiguous
+/// slices (wire `5 dx + r` is rank r of column x + dx - 2) and runs the comparators
+/// that the median still needs once its columns are sorted (`median25_network`). It
+/// runs on every frame a depth-reading driver sees, once per camera: 0.46 ms an image of
+/// 200 x 88 against 0.84 for the earlier network on unsorted windows gathered pixel by
+/// pixel (rendered images; the whole of `active_channel` 0.71-0.80 ms against
+/// 1.16-1.19 in `cargo bench --bench inference`; 2-core AMD EPYC with AVX2,
+/// results/issue38-probes/active-depth/).
 fn median5(d: &[f32], w: usize, h: usize) -> Vec<f32> {
-    let net = median25_network();
-    let cols = clamped(w, 2);
+    let (sort5, net) = median25_network();
+    let pw = w + 4;
+    // Each row clamped two pixels out on both sides, so that every window column is a
+    // plain offset into it.
+    let mut padded = vec![0u32; h * pw];
+    for (src, dst) in d.chunks_exact(w).zip(padded.chunks_exact_mut(pw)) {
+        for (x, v) in dst.iter_mut().enumerate() {
+            *v = src[x.saturating_sub(2).min(w - 1)].to_bits();
+        }
+    }
     let mut out = vec![0.0; w * h];
-    let mut wires = vec![0f32; 25 * w];
+    let mut cols = vec![0u32; 5 * pw];
+    let mut wires = vec![0u32; 25 * w];
     for y in 0..h as i32 {
-        let rows: [usize; 5] = std::array::from_fn(|k| (y + k as i32 - 2).clamp(0, h as i32 - 1) as usize * w);
+        for (k, col) in cols.chunks_exact_mut(pw).enumerate() {
+            let ry = (y + k as i32 - 2).clamp(0, h as i32 - 1) as usize;
+            col.copy_from_slice(&padded[ry * pw..(ry + 1) * pw]);
+        }
+        comparators(&mut cols, pw, sort5);
         for (e, wire) in wires.chunks_exact_mut(w).enumerate() {
-            let (ry, dx) = (rows[e / 5], e % 5);
-            for (x, v) in wire.iter_mut().enumerate() {
-                *v = d[ry + cols[x][dx]];
-            }
+            let (dx, r) = (e / 5, e % 5);
+            wire.copy_from_slice(&cols[r * pw + dx..r * pw + dx + w]);
         }
-        for &(i, j) in net {
-            // i < j: the two wires are disjoint slices.
-            let (lo, hi) = wires.split_at_mut(j as usize * w);
-            let (a, b) = (&mut lo[i as usize * w..(i as usize + 1) * w], &mut hi[..w]);
-            // min/max, not a compare and select, which compiles to branches; with no NaN
-            // (inpainted) they return one input's bits.
-            for (p, q) in a.iter_mut().zip(b.iter_mut()) {
-                let (u, v) = (*p, *q);
-                *p = u.min(v);
-                *q = u.max(v);
-            }
+        comparators(&mut wires, w, net);
+        for (o, m) in out[y as usize * w..(y as usize + 1) * w].iter_mut().zip(&wires[12 * w..13 * w]) {
+            *o = f32::from_bits(*m);
         }
-        out[y as usize * w..(y as usize + 1) * w].copy_from_slice(&wires[12 * w..13 * w]);
     }
     out
 }
 
-/// The comparators (min to the first wire, max to the second) that put the median of 25
-/// values on wire 12: Batcher's odd-even merge sort of 32 wires, less those that touch a
-/// wire past 24 (think of those as holding +inf: every comparator on them leaves them
-/// and the others as they are) and those that wire 12's value does not depend on.
-fn median25_network() -> &'static [(u8, u8)] {
-    static NET: std::sync::OnceLock<Vec<(u8, u8)>> = std::sync::OnceLock::new();
-    NET.get_or_init(|| {
-        let all: Vec<(u8, u8)> = batcher(32).into_iter().filter(|&(_, j)| j < 25).collect();
-        let mut needed = [false; 25];
-        needed[12] = true;
-        let mut keep: Vec<(u8, u8)> = Vec::new();
-        for &(i, j) in all.iter().rev() {
-            if needed[i as usize] || needed[j as usize] {
-                needed[i as usize] = true;
-                needed[j as usize] = true;
-                keep.push((i, j));
+/// Two wires: min to the first, max to the second.
+type Comparator = (u8, u8);
+
+/// Runs comparators (min to the first wire, max to the second) on wires of `n` lanes
+/// holding depths' bit patterns.
+fn comparators(wires: &mut [u32], n: usize, net: &[(u8, u8)]) {
+    for &(i, j) in net {
+        // i < j: the two wires are disjoint slices.
+        let (lo, hi) = wires.split_at_mut(j as usize * n);
+        let (a, b) = (&mut lo[i as usize * n..(i as usize + 1) * n], &mut hi[..n]);
+        // min/max of the bit patterns (positive depths order like their bits): one
+        // vector instruction each, no NaN case; a compare and select compiles to branches.
+        for (p, q) in a.iter_mut().zip(b.iter_mut()) {
+            let (u, v) = (*p, *q);
+            *p = u.min(v);
+            *q = u.max(v);
+        }
+    }
+}
+
+/// The comparators of `median5`: a sorting network of five wires (Batcher's of eight,
+/// less those that touch a wire past 4), and those that put the median of 25 values on
+/// wire 12 when wires 5c..5c+4 arrive sorted. The second is Batcher's odd-even merge
+/// sort of 32 wires less those that touch a wire past 24 (think of those as holding
+/// +inf), less each comparator that never exchanges when the columns arrive sorted (by
+/// the 0-1 principle it is enough to try every 0-1 input with sorted columns, 6^5 of
+/// them: a real input it exchanged would exchange the 0-1 input thresholded between the
+/// two values), less those that wire 12's value does not depend on: 85 comparators
+/// instead of 113.
+fn median25_network() -> (&'static [Comparator], &'static [Comparator]) {
+    static NETS: std::sync::OnceLock<(Vec<Comparator>, Vec<Comparator>)> = std::sync::OnceLock::new();
+    let (a, b) = NETS.get_or_init(|| {
+        let sort5: Vec<(u8, u8)> = batcher(8).into_iter().filter(|&(_, j)| j < 5).collect();
+        let mut inputs: Vec<u32> = Vec::with_capacity(7776);
+        for code in 0..7776u32 {
+            // Column c holds its ones on its top k_c wires.
+            let (mut bits, mut rest) = (0u32, code);
+            for c in 0..5 {
+                let k = rest % 6;
+                rest /= 6;
+                for r in 5 - k..5 {
+                    bits |= 1 << (5 * c + r);
+                }
+            }
+            inputs.push(bits);
+        }
+        let mut swapping: Vec<(u8, u8)> = Vec::new();
+        for (i, j) in batcher(32).into_iter().filter(|&(_, j)| j < 25) {
+            let (bi, bj) = (1u32 << i, 1u32 << j);
+            let mut used = false;
+            for x in inputs.iter_mut() {
+                if *x & bi != 0 && *x & bj == 0 {
+                    *x ^= bi | bj;
+                    used = true;
+                }
+            }
+            if used {
+                swapping.push((i, j));
             }
         }
-        keep.reverse();
-        keep
-    })
+        (sort5, needed_for(&swapping, 12))
+    });
+    (a, b)
+}
+
+/// The comparators of `net` that the final value of wire `target` depends on.
+fn needed_for(net: &[(u8, u8)], target: usize) -> Vec<(u8, u8)> {
+    let mut needed = [false; 32];
+    needed[target] = true;
+    let mut keep: Vec<(u8, u8)> = Vec::new();
+    for &(i, j) in net.iter().rev() {
+        if needed[i as usize] || needed[j as usize] {
+            needed[i as usize] = true;
+            needed[j as usize] = true;
+            keep.push((i, j));
+        }
+    }
+    keep.reverse();
+    keep
 }
 
 /// Batcher's odd-even merge sort network on `n` (a power of two) wires, in order.
@@ -258,6 +325,40 @@ mod tests {
             }
             assert_eq!(v, sorted);
         }
+    }
+
+    #[test]
+    fn column_sort_then_network_selects_the_median_of_every_01_window() {
+        // By the 0-1 principle a min/max network that puts the median of every 0-1 input
+        // on wire 12 does so for every input; all 2^25 of them, 64 at a time (input n
+        // sets wire k to bit k of n).
+        let (sort5, net) = median25_network();
+        let low: [u64; 6] = std::array::from_fn(|k| (0..64u64).filter(|m| m >> k & 1 == 1).fold(0, |w, m| w | 1 << m));
+        for chunk in 0u64..1 << 19 {
+            let mut wires: [u64; 25] = std::array::from_fn(|k| {
+                if k < 6 {
+                    low[k]
+                } else if chunk >> (k - 6) & 1 == 1 {
+                    !0
+                } else {
+                    0
+                }
+            });
+            for c in 0..5 {
+                for &(i, j) in sort5 {
+                    let (a, b) = (wires[5 * c + i as usize], wires[5 * c + j as usize]);
+                    (wires[5 * c + i as usize], wires[5 * c + j as usize]) = (a & b, a | b);
+                }
+            }
+            for &(i, j) in net {
+                let (a, b) = (wires[i as usize], wires[j as usize]);
+                (wires[i as usize], wires[j as usize]) = (a & b, a | b);
+            }
+            let ones = chunk.count_ones();
+            let want = (0..64u64).filter(|m| ones + m.count_ones() >= 13).fold(0, |w, m| w | 1 << m);
+            assert_eq!(wires[12], want, "inputs {} to {}", chunk << 6, (chunk << 6) + 63);
+        }
+        assert_eq!(net.len(), 85);
     }
 
     #[test]
