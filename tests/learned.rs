@@ -1303,14 +1303,7 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     }
     let gold = mjdrive::bench::report::load_file(&dir.join("pinned.json")).unwrap();
     assert_eq!(gold.config.agent, "cil:results/paper-cpu/models/ef", "pinned.json: made with another model");
-    let verified: Vec<String> = std::fs::read_to_string(dir.join("verified-on.txt"))
-        .unwrap()
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty() && !l.starts_with('#'))
-        .map(String::from)
-        .collect();
-    assert!(!verified.is_empty());
+    let verified = common::verified_kinds(&dir.join("verified-on.txt"));
     let kind = mjdrive::provenance::cpu_kind();
     let diff = mjdrive::bench::report::diff(&gold.results, &res.results);
     if diff.is_empty() {

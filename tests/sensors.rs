@@ -434,3 +434,92 @@ fn culling_the_scene_changes_no_pixel_of_any_camera_view_or_weather() {
     assert!(seen.1 * 10 < seen.0 * 9, "culling kept {} of {} scene geoms", seen.1, seen.0);
     eprintln!("culling kept {} of {} scene geoms", seen.1, seen.0);
 }
+
+/// FNV-1a, 64 bits: enough to tell two frames' bits apart, and the same on every machine.
+fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> String {
+    let h = bytes.into_iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
+    format!("{h:016x}")
+}
+
+/// The bits of rendered frames against `tests/golden/render-bits/frames.json`: every
+/// camera's network view (RGB bytes, raw depth's f32 bits, classes, the active-depth
+/// channel) in Town 1 and Town 2 at pose 3, under the sun's shadows and under rain. A
+/// learned driver sees these pixels, so a CPU kind on which llvmpipe draws other bits
+/// drives a learned model its own way whatever libtorch's kernel pins do: the pinned
+/// learned golden differs on an Intel Xeon (docs/benchmark.md), and this test tells
+/// whether the renderer is why. `verified-on.txt` lists the CPU kinds on which the
+/// hashes were reproduced; there a difference fails. On another kind a difference is
+/// reported and passes, as the learned golden does. After an intended change to how
+/// anything looks: `MJDRIVE_BLESS_RENDER=1 cargo test --release --test sensors
+/// rendered_frames` rewrites frames.json.
+#[test]
+fn rendered_frames_have_the_golden_bits_on_the_cpu_kinds_they_were_checked_on() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/render-bits");
+    let mut got = serde_json::Map::new();
+    for (town, weather) in [("town1", 1), ("town1", 14), ("town2", 1), ("town2", 6)] {
+        let mut w =
+            World::new(Arc::new(Town::resolve(town).unwrap()), Weather::by_id(weather).unwrap(), CameraMount::protocol_set()).unwrap();
+        let p = w.pose(3).unwrap();
+        w.reset(p);
+        for _ in 0..5 {
+            w.step(Control::default()).unwrap();
+        }
+        let mut r = w.renderer().unwrap();
+        for (i, cam) in CameraMount::protocol_set().iter().enumerate() {
+            let im = w.render(&mut r, i, View::Network, Want::ALL).unwrap();
+            let ad = mjdrive::sensors::depth::active_channel(&im.depth, im.width as usize, im.height as usize);
+            got.insert(
+                format!("{town}-pose3-w{weather}-{}", cam.name),
+                serde_json::json!({
+                    "rgb": fnv1a(im.rgb.iter().copied()),
+                    "depth": fnv1a(im.depth.iter().flat_map(|v| v.to_bits().to_le_bytes())),
+                    "seg": fnv1a(im.seg.iter().copied()),
+                    "active_depth": fnv1a(ad),
+                }),
+            );
+        }
+    }
+    let file = dir.join("frames.json");
+    if std::env::var("MJDRIVE_BLESS_RENDER").is_ok_and(|v| v == "1") {
+        std::fs::write(&file, serde_json::to_string_pretty(&got).unwrap() + "\n").unwrap();
+        eprintln!("wrote {} on {}", file.display(), mjdrive::provenance::cpu_kind());
+        return;
+    }
+    let gold: serde_json::Map<String, serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    assert_eq!(gold.keys().collect::<Vec<_>>(), got.keys().collect::<Vec<_>>(), "{}: other frames", file.display());
+    let mut moved = vec![];
+    for (frame, h) in &got {
+        for (what, v) in h.as_object().unwrap() {
+            if gold[frame][what] != *v {
+                moved.push(format!("{frame} {what}"));
+            }
+        }
+    }
+    let verified = common::verified_kinds(&dir.join("verified-on.txt"));
+    let kind = mjdrive::provenance::cpu_kind();
+    if moved.is_empty() {
+        if !verified.contains(&kind) {
+            eprintln!(
+                "note: the rendered frames have the golden bits on {kind} too; add that line to {}",
+                dir.join("verified-on.txt").display()
+            );
+        }
+    } else if verified.contains(&kind) {
+        panic!(
+            "{} of {} images differ from {} on {kind}, a kind they were reproduced on; first {}",
+            moved.len(),
+            4 * got.len(),
+            file.display(),
+            moved[0]
+        );
+    } else {
+        eprintln!(
+            "note: {kind} is a CPU kind the rendered frames were never checked on ({}); {} of {} images differ (first {}): llvmpipe draws other bits \
+                here, so learned drivers see other pixels on this kind; not a failure of the code under test",
+            verified.join(", "),
+            moved.len(),
+            4 * got.len(),
+            moved[0]
+        );
+    }
+}

@@ -178,3 +178,17 @@ pub fn copy_tree(from: &Path, to: &Path) {
         }
     }
 }
+
+/// The CPU kinds listed in a golden's `verified-on.txt` (one a line, `#` comments): the
+/// kinds on which the golden was reproduced, where a difference from it fails.
+pub fn verified_kinds(file: &Path) -> Vec<String> {
+    let kinds: Vec<String> = std::fs::read_to_string(file)
+        .unwrap_or_else(|e| panic!("{}: {e}", file.display()))
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .map(String::from)
+        .collect();
+    assert!(!kinds.is_empty(), "{}: no CPU kind", file.display());
+    kinds
+}
