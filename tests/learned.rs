@@ -36,6 +36,23 @@ fn ok(out: &std::process::Output) {
     assert!(out.status.success(), "stdout: {}\nstderr: {}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
 }
 
+/// `bench` with the kernel pins (or their opt-out) of the caller's environment removed:
+/// what the goldens check is `bench`'s defaults.
+fn bench_with_default_kernels() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_bench"));
+    for k in mjdrive::provenance::KERNEL_PINS.iter().chain([&mjdrive::provenance::NATIVE_KERNELS]) {
+        c.env_remove(k);
+    }
+    c
+}
+
+/// `bench cil-eval` of every row of `data`, one torch thread, as JSON.
+fn cil_eval_all_args(model: &Path, data: &Path) -> Vec<String> {
+    ["cil-eval", "--model", model.to_str().unwrap(), "--data", data.to_str().unwrap(), "--rows", "all", "--threads", "1", "--json"]
+        .map(String::from)
+        .to_vec()
+}
+
 /// `bench run` of `suite`'s first straight episode of the training condition, driven by
 /// `agent` into `out`, then `extra`: the one-episode drive of the tests that train a
 /// model of their own.
@@ -735,18 +752,7 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     // Offline scoring: `bench cil-eval` gives the figures of the driver run frame by frame
     // on the recorded camera images (batch 1, through the closed loop's input path), and
     // its speed bands count what `dataset stats` counts.
-    let eval = bench(&[
-        "cil-eval",
-        "--model",
-        model.to_str().unwrap(),
-        "--data",
-        data.to_str().unwrap(),
-        "--rows",
-        "all",
-        "--threads",
-        "1",
-        "--json",
-    ]);
+    let eval = Command::new(env!("CARGO_BIN_EXE_bench")).args(cil_eval_all_args(&model, &data)).output().expect("run bench");
     ok(&eval);
     let e: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
     let stats = bench(&["dataset", "stats", data.to_str().unwrap(), "--json"]);
@@ -1277,6 +1283,79 @@ fn golden_run(model: &Path, out: &Path, tasks: &str, limit: &str) -> Vec<String>
 /// kernels (oneDNN and ATen capped at AVX2), but only a run on that CPU shows it. After
 /// an intended change: `bench run` with these arguments and copy its results.json over
 /// `pinned.json`.
+/// The committed EF model scored offline (`bench cil-eval`, one torch thread, kernels
+/// pinned by `bench`) on fixed textured frames made here, not rendered, against
+/// `tests/golden/learned-ef-offline/scores.json`: the errors overall and per branch,
+/// and the controls of every branch at four speeds, to the last bit. With the render
+/// golden (tests/sensors.rs) it splits the driving golden's CPU-kind question in two: a
+/// kind that draws the golden pixels but misses this one computes the network itself
+/// differently (libtorch's kernels), one that matches both must differ elsewhere.
+/// `verified-on.txt` lists the kinds where it was reproduced (there a difference
+/// fails); elsewhere a difference is reported and passes. After an intended change:
+/// `MJDRIVE_BLESS_OFFLINE=1 cargo test --release --test learned offline_scores`.
+#[test]
+fn the_committed_ef_models_offline_scores_have_the_golden_bits_on_verified_cpu_kinds() {
+    use mjdrive::dataset::{Chunk, H, TARGETS, W, col};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = root.join("tests/golden/learned-ef-offline");
+    let d = tmp("offline-golden");
+    let data = d.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    // 24 frames of seeded noise over a brightness ramp, every command, speeds 0-11 m/s.
+    let mut rng = 0x2545_f491_4f6c_dd1du64;
+    let mut byte = |base: usize| {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        (base + (rng % 64) as usize).min(255) as u8
+    };
+    let mut c = Chunk::default();
+    for r in 0..24usize {
+        for i in 0..H * W {
+            let ramp = 40 + 120 * (i % W) / W + 40 * (i / W) / H;
+            for _ in 0..3 {
+                c.rgb.push(byte(ramp));
+            }
+            c.depth.push(byte(ramp / 2));
+        }
+        c.depth_m.extend(std::iter::repeat_n(0u16, H * W));
+        c.seg.extend(std::iter::repeat_n(0u8, H * W));
+        let mut t = [0f32; TARGETS];
+        t[col::STEER] = 0.1;
+        t[col::GAS] = 0.5;
+        t[col::SPEED] = (r % 12) as f32;
+        t[col::COMMAND] = [2.0, 3.0, 4.0, 5.0][r % 4];
+        c.targets.extend_from_slice(&t);
+        c.camera.push(0);
+        c.trace.extend_from_slice(&[0, r as u32, 1]);
+    }
+    c.write(&data.join("data_00000_000.h5"), "{}").unwrap();
+    let model = root.join("results/paper-cpu/models/ef");
+    let out = bench_with_default_kernels().args(cil_eval_all_args(&model, &data)).output().expect("run bench");
+    ok(&out);
+    let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(e["frames"], 24);
+    // (speed_response's frame names the file, under this run's temporary folder.)
+    let response = serde_json::json!({"speeds": e["speed_response"]["speeds"], "per_branch": e["speed_response"]["per_branch"]});
+    assert!(response["per_branch"].as_array().is_some_and(|b| b.len() == 4), "{}", e["speed_response"]);
+    let got = serde_json::json!({"mae": e["mae"], "per_branch": e["per_branch"], "speed_response": response});
+    let file = dir.join("scores.json");
+    if std::env::var("MJDRIVE_BLESS_OFFLINE").is_ok_and(|v| v == "1") {
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(&file, serde_json::to_string_pretty(&got).unwrap() + "\n").unwrap();
+        eprintln!("wrote {} on {}", file.display(), mjdrive::provenance::cpu_kind());
+        return;
+    }
+    let gold: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+    let moved: Vec<String> = ["mae", "per_branch", "speed_response"].into_iter().filter(|k| gold[k] != got[k]).map(String::from).collect();
+    common::cpu_kind_verdict(
+        &dir.join("verified-on.txt"),
+        &format!("the committed EF model's offline scores ({})", file.display()),
+        &moved,
+        "libtorch computes the network otherwise on this kind, on the same inputs",
+    );
+}
+
 #[test]
 fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -1284,15 +1363,7 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     let dir = root.join("tests/golden/learned-ef");
     let d = tmp("golden-ef");
     let args = golden_run(&model, &d.join("run"), "straight,one-turn", "2");
-    // Whatever pins or opt-out the caller's environment has: the defaults.
-    let clean = |c: &mut Command| {
-        for k in mjdrive::provenance::KERNEL_PINS.iter().chain([&mjdrive::provenance::NATIVE_KERNELS]) {
-            c.env_remove(k);
-        }
-    };
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_bench"));
-    clean(&mut cmd);
-    let out = cmd.args(&args).output().expect("run bench");
+    let out = bench_with_default_kernels().args(&args).output().expect("run bench");
     ok(&out);
     let res = mjdrive::bench::report::load(&d.join("run")).unwrap();
     assert!(!res.agent.privileged);
@@ -1330,9 +1401,7 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     }
     // MJDRIVE_NATIVE_KERNELS=1 leaves the kernels to the CPU and the provenance says so
     // (one episode: only the provenance is checked, and the golden's four take a minute).
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_bench"));
-    clean(&mut cmd);
-    let native = cmd
+    let native = bench_with_default_kernels()
         .args(golden_run(&model, &d.join("native"), "straight", "1"))
         .env(mjdrive::provenance::NATIVE_KERNELS, "1")
         .output()

@@ -495,31 +495,10 @@ fn rendered_frames_have_the_golden_bits_on_the_cpu_kinds_they_were_checked_on() 
             }
         }
     }
-    let verified = common::verified_kinds(&dir.join("verified-on.txt"));
-    let kind = mjdrive::provenance::cpu_kind();
-    if moved.is_empty() {
-        if !verified.contains(&kind) {
-            eprintln!(
-                "note: the rendered frames have the golden bits on {kind} too; add that line to {}",
-                dir.join("verified-on.txt").display()
-            );
-        }
-    } else if verified.contains(&kind) {
-        panic!(
-            "{} of {} images differ from {} on {kind}, a kind they were reproduced on; first {}",
-            moved.len(),
-            4 * got.len(),
-            file.display(),
-            moved[0]
-        );
-    } else {
-        eprintln!(
-            "note: {kind} is a CPU kind the rendered frames were never checked on ({}); {} of {} images differ (first {}): llvmpipe draws other bits \
-                here, so learned drivers see other pixels on this kind; not a failure of the code under test",
-            verified.join(", "),
-            moved.len(),
-            4 * got.len(),
-            moved[0]
-        );
-    }
+    common::cpu_kind_verdict(
+        &dir.join("verified-on.txt"),
+        &format!("the rendered frames ({}, {} images)", file.display(), 4 * got.len()),
+        &moved,
+        "llvmpipe draws other bits on this kind, so learned drivers see other pixels",
+    );
 }

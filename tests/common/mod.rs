@@ -192,3 +192,26 @@ pub fn verified_kinds(file: &Path) -> Vec<String> {
     assert!(!kinds.is_empty(), "{}: no CPU kind", file.display());
     kinds
 }
+
+/// The verdict of a golden whose bits may depend on the CPU kind, given `moved` (what
+/// differs from it): on a kind listed in `verified_on` a difference fails; on another
+/// kind it is reported with `meaning` (what it says about that kind) and passes, and a
+/// match there asks for the kind to be listed. `what` names the golden.
+pub fn cpu_kind_verdict(verified_on: &Path, what: &str, moved: &[String], meaning: &str) {
+    let verified = verified_kinds(verified_on);
+    let kind = mjdrive::provenance::cpu_kind();
+    if moved.is_empty() {
+        if !verified.contains(&kind) {
+            eprintln!("note: {what} has the golden bits on {kind} too; add that line to {}", verified_on.display());
+        }
+    } else if verified.contains(&kind) {
+        panic!("{what}: {} differ on {kind}, a kind it was reproduced on; first {}", moved.len(), moved[0]);
+    } else {
+        eprintln!(
+            "note: {kind} is a CPU kind {what} was never checked on ({}); {} differ (first {}): {meaning}; not a failure of the code under test",
+            verified.join(", "),
+            moved.len(),
+            moved[0]
+        );
+    }
+}
