@@ -435,10 +435,9 @@ fn culling_the_scene_changes_no_pixel_of_any_camera_view_or_weather() {
     eprintln!("culling kept {} of {} scene geoms", seen.1, seen.0);
 }
 
-/// FNV-1a, 64 bits: enough to tell two frames' bits apart, and the same on every machine.
-fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> String {
-    let h = bytes.into_iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
-    format!("{h:016x}")
+/// A bit pattern's hash as the golden stores it (`store::fnv_bytes`, FNV-1a 64).
+fn hash(bytes: &[u8]) -> String {
+    format!("{:016x}", mjdrive::store::fnv_bytes(bytes))
 }
 
 /// The bits of rendered frames against `tests/golden/render-bits/frames.json`: every
@@ -471,10 +470,10 @@ fn rendered_frames_have_the_golden_bits_on_the_cpu_kinds_they_were_checked_on() 
             got.insert(
                 format!("{town}-pose3-w{weather}-{}", cam.name),
                 serde_json::json!({
-                    "rgb": fnv1a(im.rgb.iter().copied()),
-                    "depth": fnv1a(im.depth.iter().flat_map(|v| v.to_bits().to_le_bytes())),
-                    "seg": fnv1a(im.seg.iter().copied()),
-                    "active_depth": fnv1a(ad),
+                    "rgb": hash(&im.rgb),
+                    "depth": hash(&im.depth.iter().flat_map(|v| v.to_bits().to_le_bytes()).collect::<Vec<u8>>()),
+                    "seg": hash(&im.seg),
+                    "active_depth": hash(&ad),
                 }),
             );
         }
@@ -487,9 +486,10 @@ fn rendered_frames_have_the_golden_bits_on_the_cpu_kinds_they_were_checked_on() 
     }
     let gold: serde_json::Map<String, serde_json::Value> = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
     assert_eq!(gold.keys().collect::<Vec<_>>(), got.keys().collect::<Vec<_>>(), "{}: other frames", file.display());
-    let mut moved = vec![];
+    let (mut moved, mut images) = (vec![], 0);
     for (frame, h) in &got {
         for (what, v) in h.as_object().unwrap() {
+            images += 1;
             if gold[frame][what] != *v {
                 moved.push(format!("{frame} {what}"));
             }
@@ -497,7 +497,7 @@ fn rendered_frames_have_the_golden_bits_on_the_cpu_kinds_they_were_checked_on() 
     }
     common::cpu_kind_verdict(
         &dir.join("verified-on.txt"),
-        &format!("the rendered frames ({}, {} images)", file.display(), 4 * got.len()),
+        &format!("the rendered frames ({}, {images} images)", file.display()),
         &moved,
         "llvmpipe draws other bits on this kind, so learned drivers see other pixels",
     );

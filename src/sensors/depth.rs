@@ -150,7 +150,7 @@ type Comparator = (u8, u8);
 
 /// Runs comparators (min to the first wire, max to the second) on wires of `n` lanes
 /// holding depths' bit patterns.
-fn comparators(wires: &mut [u32], n: usize, net: &[(u8, u8)]) {
+fn comparators(wires: &mut [u32], n: usize, net: &[Comparator]) {
     for &(i, j) in net {
         // i < j: the two wires are disjoint slices.
         let (lo, hi) = wires.split_at_mut(j as usize * n);
@@ -177,7 +177,7 @@ fn comparators(wires: &mut [u32], n: usize, net: &[(u8, u8)]) {
 fn median25_network() -> (&'static [Comparator], &'static [Comparator]) {
     static NETS: std::sync::OnceLock<(Vec<Comparator>, Vec<Comparator>)> = std::sync::OnceLock::new();
     let (a, b) = NETS.get_or_init(|| {
-        let sort5: Vec<(u8, u8)> = batcher(8).into_iter().filter(|&(_, j)| j < 5).collect();
+        let sort5: Vec<Comparator> = batcher(8).into_iter().filter(|&(_, j)| j < 5).collect();
         let mut inputs: Vec<u32> = Vec::with_capacity(7776);
         for code in 0..7776u32 {
             // Column c holds its ones on its top k_c wires.
@@ -191,7 +191,7 @@ fn median25_network() -> (&'static [Comparator], &'static [Comparator]) {
             }
             inputs.push(bits);
         }
-        let mut swapping: Vec<(u8, u8)> = Vec::new();
+        let mut swapping: Vec<Comparator> = Vec::new();
         for (i, j) in batcher(32).into_iter().filter(|&(_, j)| j < 25) {
             let (bi, bj) = (1u32 << i, 1u32 << j);
             let mut used = false;
@@ -211,10 +211,10 @@ fn median25_network() -> (&'static [Comparator], &'static [Comparator]) {
 }
 
 /// The comparators of `net` that the final value of wire `target` depends on.
-fn needed_for(net: &[(u8, u8)], target: usize) -> Vec<(u8, u8)> {
+fn needed_for(net: &[Comparator], target: usize) -> Vec<Comparator> {
     let mut needed = [false; 32];
     needed[target] = true;
-    let mut keep: Vec<(u8, u8)> = Vec::new();
+    let mut keep: Vec<Comparator> = Vec::new();
     for &(i, j) in net.iter().rev() {
         if needed[i as usize] || needed[j as usize] {
             needed[i as usize] = true;
@@ -227,7 +227,7 @@ fn needed_for(net: &[(u8, u8)], target: usize) -> Vec<(u8, u8)> {
 }
 
 /// Batcher's odd-even merge sort network on `n` (a power of two) wires, in order.
-fn batcher(n: usize) -> Vec<(u8, u8)> {
+fn batcher(n: usize) -> Vec<Comparator> {
     let mut out = Vec::new();
     let mut p = 1;
     while p < n {
