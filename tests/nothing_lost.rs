@@ -129,7 +129,7 @@ fn a_training_run_killed_at_any_point_of_a_checkpoint_resumes_to_the_uninterrupt
         assert_eq!(state["iter"], 12, "{p}");
     };
     std::thread::scope(|s| {
-        for half in points.chunks(points.len() / 2) {
+        for half in points.chunks(points.len().div_ceil(2)) {
             s.spawn(|| half.iter().for_each(|p| check(p)));
         }
     });
