@@ -752,7 +752,7 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     // Offline scoring: `bench cil-eval` gives the figures of the driver run frame by frame
     // on the recorded camera images (batch 1, through the closed loop's input path), and
     // its speed bands count what `dataset stats` counts.
-    let eval = Command::new(env!("CARGO_BIN_EXE_bench")).args(cil_eval_all_args(&model, &data)).output().expect("run bench");
+    let eval = bench(&cil_eval_all_args(&model, &data).iter().map(String::as_str).collect::<Vec<_>>());
     ok(&eval);
     let e: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
     let stats = bench(&["dataset", "stats", data.to_str().unwrap(), "--json"]);
@@ -1270,19 +1270,6 @@ fn golden_run(model: &Path, out: &Path, tasks: &str, limit: &str) -> Vec<String>
     v
 }
 
-/// The committed EF model of the CPU-scale experiment (`results/paper-cpu/models/ef`,
-/// half precision) drives four new-town-weather episodes and must reproduce the golden
-/// results: a change to rendering, the network code, the driver's post-processing or the
-/// loop that moves learned driving fails here, not only one that moves the expert.
-/// `bench` pins libtorch's kernels at AVX2 (`perf::pin_kernels`), so that one golden
-/// holds on every x86-64 CPU with AVX2; unpinned, an Intel Xeon, an AVX2 EPYC and an
-/// AVX-512 EPYC drove this model three ways. `verified-on.txt` lists the CPU kinds on
-/// which the pinned run was seen to reproduce the golden: there a difference fails. On a
-/// kind never checked, a difference is reported (what differs, and how to add the kind)
-/// and passes: the pins are documented to give the same bits (MKL's CBWR) or run the same
-/// kernels (oneDNN and ATen capped at AVX2), but only a run on that CPU shows it. After
-/// an intended change: `bench run` with these arguments and copy its results.json over
-/// `pinned.json`.
 /// The committed EF model scored offline (`bench cil-eval`, one torch thread, kernels
 /// pinned by `bench`) on fixed textured frames made here, not rendered, against
 /// `tests/golden/learned-ef-offline/scores.json`: the errors overall and per branch,
@@ -1356,6 +1343,19 @@ fn the_committed_ef_models_offline_scores_have_the_golden_bits_on_verified_cpu_k
     );
 }
 
+/// The committed EF model of the CPU-scale experiment (`results/paper-cpu/models/ef`,
+/// half precision) drives four new-town-weather episodes and must reproduce the golden
+/// results: a change to rendering, the network code, the driver's post-processing or the
+/// loop that moves learned driving fails here, not only one that moves the expert.
+/// `bench` pins libtorch's kernels at AVX2 (`perf::pin_kernels`), so that one golden
+/// holds on every x86-64 CPU with AVX2; unpinned, an Intel Xeon, an AVX2 EPYC and an
+/// AVX-512 EPYC drove this model three ways. `verified-on.txt` lists the CPU kinds on
+/// which the pinned run was seen to reproduce the golden: there a difference fails. On a
+/// kind never checked, a difference is reported (what differs, and how to add the kind)
+/// and passes: the pins are documented to give the same bits (MKL's CBWR) or run the same
+/// kernels (oneDNN and ATen capped at AVX2), but only a run on that CPU shows it. After
+/// an intended change: `bench run` with these arguments and copy its results.json over
+/// `pinned.json`.
 #[test]
 fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -1374,29 +1374,14 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     }
     let gold = mjdrive::bench::report::load_file(&dir.join("pinned.json")).unwrap();
     assert_eq!(gold.config.agent, "cil:results/paper-cpu/models/ef", "pinned.json: made with another model");
-    let verified = common::verified_kinds(&dir.join("verified-on.txt"));
-    let kind = mjdrive::provenance::cpu_kind();
     let diff = mjdrive::bench::report::diff(&gold.results, &res.results);
-    if diff.is_empty() {
-        if !verified.contains(&kind) {
-            eprintln!("note: the pinned golden holds on {kind} too; add that line to {}", dir.join("verified-on.txt").display());
-        }
-    } else if verified.contains(&kind) {
-        panic!(
-            "the pinned run on {machine} differs from pinned.json (made on {}, reproduced on this kind before) in {} metrics, first {}",
-            gold.provenance.machine,
-            diff.len(),
-            diff[0]
-        );
-    } else {
-        eprintln!(
-            "note: {kind} is a CPU kind the pinned golden was never checked on ({}), and its pinned run differs in {} metrics (first {}): the AVX2 \
-                pins do not make this kind drive as those; not a failure of the code under test. The run is kept in {}",
-            verified.join(", "),
-            diff.len(),
-            diff[0],
-            d.display()
-        );
+    let held = common::cpu_kind_verdict(
+        &dir.join("verified-on.txt"),
+        &format!("the pinned run against pinned.json (made on {})", gold.provenance.machine),
+        &diff,
+        &format!("the AVX2 pins do not make this kind drive as those; the run is kept in {}", d.display()),
+    );
+    if !held {
         return;
     }
     // MJDRIVE_NATIVE_KERNELS=1 leaves the kernels to the CPU and the provenance says so

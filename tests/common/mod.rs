@@ -196,8 +196,9 @@ pub fn verified_kinds(file: &Path) -> Vec<String> {
 /// The verdict of a golden whose bits may depend on the CPU kind, given `moved` (what
 /// differs from it): on a kind listed in `verified_on` a difference fails; on another
 /// kind it is reported with `meaning` (what it says about that kind) and passes, and a
-/// match there asks for the kind to be listed. `what` names the golden.
-pub fn cpu_kind_verdict(verified_on: &Path, what: &str, moved: &[String], meaning: &str) {
+/// match there asks for the kind to be listed. `what` names the golden. Returns whether
+/// the golden held (false only for a reported difference on an unlisted kind).
+pub fn cpu_kind_verdict(verified_on: &Path, what: &str, moved: &[String], meaning: &str) -> bool {
     let verified = verified_kinds(verified_on);
     let kind = mjdrive::provenance::cpu_kind();
     if moved.is_empty() {
@@ -213,5 +214,7 @@ pub fn cpu_kind_verdict(verified_on: &Path, what: &str, moved: &[String], meanin
             moved.len(),
             moved[0]
         );
+        return false;
     }
+    true
 }
