@@ -242,6 +242,45 @@ fn the_experts_labels_do_not_alternate_throttle_and_brake() {
     assert!(per_1000 < 50.0, "{switches} throttle/brake switches in {frames} frames ({per_1000:.0} per 1,000)");
 }
 
+#[test]
+fn the_experts_brake_for_a_turn_is_one_level_from_the_commands_onset() {
+    // The planned profile coasted inside the band from the command's onset and braked
+    // in proportion to the excess from about 24 m: on new-town-weather one-turn, 42% of
+    // the turn rows at 8.5-12 m/s had throttle and 46% no brake, the rest braked at
+    // 0.1-0.2, and the learner, fitting their median, entered turns at 8 m/s against the
+    // expert's 3. Braking at the one deceleration that reaches the turn speed at the
+    // junction gives a single level from the onset on.
+    use mjdrive::agents::expert::TURN;
+    let t = Arc::new(Town::resolve("town2").unwrap());
+    let ids: Vec<u64> = (0..12).collect();
+    let eps = mjdrive::bench::bar::run(
+        t,
+        Weather::by_id(1).unwrap(),
+        TrafficCounts::NONE,
+        mjdrive::agents::noise::NoiseKind::None,
+        &ids,
+        2,
+        &|_| {},
+    )
+    .unwrap();
+    let rows: Vec<(f32, f32)> = eps
+        .iter()
+        .flat_map(|e| e.result.log.iter())
+        .filter(|r| (r.command == 3 || r.command == 4) && r.speed > TURN + 1.0 && r.speed < 12.0)
+        .map(|r| (r.throttle, r.brake))
+        .collect();
+    assert!(rows.len() > 100, "only {} turn-approach rows in 12 routes", rows.len());
+    let n = rows.len() as f64;
+    let throttle = rows.iter().filter(|r| r.0 > 0.0).count() as f64 / n;
+    let mut brake: Vec<f32> = rows.iter().map(|r| r.1).collect();
+    brake.sort_by(f32::total_cmp);
+    let (p10, p50, p90) = (brake[brake.len() / 10], brake[brake.len() / 2], brake[9 * brake.len() / 10]);
+    assert!(throttle < 0.05, "{:.0}% of {} turn-approach rows have throttle", 100.0 * throttle, rows.len());
+    let coasting = rows.iter().filter(|r| r.1 == 0.0).count() as f64 / n;
+    assert!(coasting < 0.05, "{:.0}% of {} turn-approach rows have no brake", 100.0 * coasting, rows.len());
+    assert!(p90 - p10 < 0.2, "turn-approach brake p10 {p10:.2}, median {p50:.2}, p90 {p90:.2} over {} rows", rows.len());
+}
+
 /// Returns NaN steering from frame 10 on.
 struct Broken(u32);
 impl Agent for Broken {

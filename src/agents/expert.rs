@@ -7,7 +7,7 @@ use super::{Agent, AgentError, Observation};
 use crate::actors::vehicles::{is_turn, junction_entry};
 use crate::actors::{Body2, LightState};
 use crate::town::geom::{V2, point_at, seg_point_dist};
-use crate::town::network::Network;
+use crate::town::network::{LaneKind, Network, NodeKind, Turn};
 use crate::world::{Control, VehicleParams};
 
 /// Target speeds (m/s).
@@ -141,12 +141,24 @@ impl Expert {
 
         // --- speed target ---------------------------------------------------------------
         let mut vt: f64 = CRUISE;
+        // A left or right turn at a T-junction is slowed for from the moment the command
+        // names it, at the one deceleration that reaches the turn speed at the junction
+        // (below). Bends outside junctions keep the planned profile: the command there
+        // is "follow lane" and the road ahead shows the bend.
+        let junction = route.next_junction(net);
+        let turn_ahead = match junction {
+            Some((Turn::Left | Turn::Right, d)) => Some(d),
+            _ => None,
+        };
+        if turn_ahead == Some(0.0) {
+            vt = vt.min(TURN);
+        }
         let mut d = -route.s;
         for &l in route.route.lanes.iter().skip(route.idx) {
             if d > HORIZON {
                 break;
             }
-            if is_turn(net, l) {
+            if is_turn(net, l) && !is_t_junction(net, l) {
                 vt = vt.min((TURN * TURN + 2.0 * PLAN_DECEL * d.max(0.0)).sqrt());
             }
             d += net.lanes[l].length;
@@ -215,7 +227,6 @@ impl Expert {
         }
         // Near the goal: arrive, then stop.
         vt = vt.min(stop_at(remaining + 1.5, 0.0).max(1.0));
-        self.target_speed = vt;
 
         // --- Speed control ----------------------------------------------------------------
         // Throttle modulates speed (PI with a feed-forward of the target); a little over
@@ -227,12 +238,42 @@ impl Expert {
         // behind a car, towards a light, a walker or the goal (a target below the road
         // speed) and at low targets the brake comes in at 0.3 m/s over, as before, so
         // following and stopping stay as safe and precise as they were.
+        //
+        // Approaching a turn at a T-junction faster than the turn speed, the expert
+        // brakes at the deceleration that reaches it at the junction, a_req = (v^2 -
+        // TURN^2) / 2d, recomputed each step: on that path a_req stays constant, so the
+        // brake label is one level from the command's onset to the junction, a function of
+        // the command and the speed that an L1 regressor can fit. The profile it replaced
+        // (coast inside the band from 33 m, then brake in proportion to the excess from
+        // about 24 m) split the turn rows above 5 m/s between coasting and braking at the
+        // same speed, and the learner, fitting their median, entered turns at 8 m/s
+        // against the expert's 3 (results/issue36-probes/full-budget/).
+        let mut road_speed = road_speed;
+        let braking_for_turn = match turn_ahead {
+            Some(d) if d > 0.0 => {
+                road_speed = road_speed.min(TURN);
+                (v > TURN + TURN_SLACK).then(|| {
+                    let a_req = (v * v - TURN * TURN) / (2.0 * (d - TURN_AT).max(1.0));
+                    ((a_req - COAST_DECEL) / BRAKE_DECEL).clamp(0.0, 1.0)
+                })
+            }
+            _ => None,
+        };
+        if braking_for_turn.is_none() {
+            vt = vt.min(road_speed);
+        }
+        self.target_speed = if braking_for_turn.is_some() { vt.min(TURN) } else { vt };
         let err = vt - v;
         let band = if vt >= COAST_FROM && vt >= road_speed - 1e-9 { COAST_BAND } else { 0.3 };
         let mut c = Control { steer: steer as f32, throttle: 0.0, brake: 0.0 };
         if vt < 0.2 && v < 0.5 {
             self.integral = 0.0;
             c.brake = 1.0;
+        } else if let Some(b) = braking_for_turn {
+            // Something ahead that needs more (a light, a car, a walker) still gets it.
+            self.integral *= 0.9;
+            let more = if err < -band { 0.25 * (-err - band + 0.3) } else { 0.0 };
+            c.brake = b.max(more).clamp(0.0, 1.0) as f32;
         } else if err >= -band {
             self.integral = (self.integral + err * 0.1).clamp(0.0, 4.0);
             c.throttle = (0.3 * err + 0.08 * self.integral + 0.02 * vt).clamp(0.0, 1.0) as f32;
@@ -243,6 +284,21 @@ impl Expert {
         c
     }
 }
+
+/// A connector at a T-junction (not a bend).
+fn is_t_junction(net: &Network, lane: usize) -> bool {
+    matches!(net.lanes[lane].kind, LaneKind::Connector { node, .. } if net.nodes[node].kind == NodeKind::TJunction)
+}
+
+/// Braking for a turn aims to reach `TURN` this far (m) before the junction's connector,
+/// and ends within `TURN_SLACK` (m/s) of it, where coasting takes over.
+const TURN_AT: f64 = 1.0;
+const TURN_SLACK: f64 = 0.5;
+/// The ego car's deceleration (m/s^2) per unit brake (3,600 N m of brake torque on
+/// 0.34 m wheels against about 1,530 kg: 6.9; 6.7-7.5 measured on Town 2 stops) and
+/// when coasting at 5-11 m/s (drag and rolling resistance: 0.1-0.17).
+const BRAKE_DECEL: f64 = 6.9;
+const COAST_DECEL: f64 = 0.15;
 
 /// Over the target by up to this much (m/s) the expert coasts instead of braking, when
 /// the target is the road's own speed and at least `COAST_FROM` (not a stop).

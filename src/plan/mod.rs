@@ -254,9 +254,21 @@ impl RouteTracker {
         if self.remaining(net) <= goal_radius {
             return Command::ReachGoal;
         }
+        match self.next_junction(net) {
+            Some((t, _)) => Command::of_turn(t),
+            None => Command::FollowLane,
+        }
+    }
+
+    /// The manoeuvre of the T-junction the command names (the one the car is in, or the
+    /// next one along the route closer than `COMMAND_DISTANCE`) and the distance to its
+    /// connector (m, 0 inside it); `None` where the command is "follow lane". The
+    /// expert's slowing for a turn starts from this, so it starts with the command the
+    /// learner is given.
+    pub fn next_junction(&self, net: &Network) -> Option<(Turn, f64)> {
         let lanes = &self.route.lanes;
         if let Some(t) = junction_turn(net, lanes[self.idx]) {
-            return Command::of_turn(t);
+            return Some((t, 0.0));
         }
         let mut d = net.lanes[lanes[self.idx]].length - self.s;
         for &l in &lanes[self.idx + 1..] {
@@ -264,11 +276,11 @@ impl RouteTracker {
                 break;
             }
             if let Some(t) = junction_turn(net, l) {
-                return Command::of_turn(t);
+                return Some((t, d));
             }
             d += net.lanes[l].length;
         }
-        Command::FollowLane
+        None
     }
 
     /// At a junction approach (the command is the next T-junction's manoeuvre and the
