@@ -679,11 +679,12 @@ impl CameraArg {
 pub(crate) enum DatasetCmd {
     /// Hours, frames, frames per command and weather, noise share, the share of episodes
     /// kept per noise kind, the expert's throttle and brake labels per speed band (with
-    /// the waiting frames that `skip_waiting` leaves out), and a check of every file (bad
-    /// files are listed by name). --json: one object with frames, files, rows, hours,
-    /// bytes, frames_per_command, frames_per_weather, noise_share, bad_files,
-    /// episodes_per_noise, frames_per_speed, pull_away, pull_away_per_command. Exits non-zero when the folder has no
-    /// readable data file.
+    /// the waiting frames that `skip_waiting` leaves out), over all frames and over the
+    /// turn frames, and a check of every file (bad files are listed by name). --json:
+    /// one object with frames, files, rows, hours, bytes, frames_per_command,
+    /// frames_per_weather, noise_share, bad_files, episodes_per_noise, frames_per_speed,
+    /// turn_frames_per_speed, pull_away, pull_away_per_command. Exits non-zero when the
+    /// folder has no readable data file.
     Stats {
         /// Dataset folder.
         path: PathBuf,

@@ -870,17 +870,21 @@ fn dataset(cmd: DatasetCmd) -> Result<()> {
                         (brake > {})",
                     mjdrive::learn::net::BRAKE_DEADBAND
                 );
-                for b in &s.frames_per_speed {
+                let band_line = |b: &mjdrive::dataset::SpeedBand| {
                     println!(
-                        "  {:>7}: {:>7} frames, {:>6} waiting; throttle {:.3}, brake {:.3}, braking {:.0}%",
+                        "  {:>7}: {:>7} frames, {:>6} waiting; throttle {:.3} (on in {:.0}%), brake {:.3}, braking {:.0}%",
                         b.band,
                         b.frames,
                         b.waiting,
                         b.kept_throttle_mean,
+                        100.0 * b.kept_throttle_share,
                         b.kept_brake_mean,
                         100.0 * b.kept_braking_share
-                    );
-                }
+                    )
+                };
+                s.frames_per_speed.iter().for_each(band_line);
+                println!("the same over the turn frames (commands 3 and 4):");
+                s.turn_frames_per_speed.iter().for_each(band_line);
                 println!(
                     "pull-away frames (standing still, the expert on the throttle): {}; per command: {}",
                     s.pull_away,

@@ -236,6 +236,9 @@ pub struct SpeedBand {
     pub kept_throttle_mean: f64,
     pub kept_brake_mean: f64,
     pub kept_braking_share: f64,
+    /// The share of those frames on the throttle: beside the braking share it shows
+    /// labels split between two answers at one speed, whose median an L1 fit learns.
+    pub kept_throttle_share: f64,
 }
 
 /// The speed band (index into `SPEED_BANDS`, the open last band included) of a speed.
@@ -250,7 +253,7 @@ pub fn speed_band_name(i: usize) -> String {
 }
 
 fn speed_bands(labels: &[(f32, f32, f32)]) -> Vec<SpeedBand> {
-    let mut sums = vec![(0usize, 0usize, 0.0f64, 0.0f64, 0usize); SPEED_BANDS.len() + 1];
+    let mut sums = vec![(0usize, 0usize, 0.0f64, 0.0f64, 0usize, 0usize); SPEED_BANDS.len() + 1];
     for &(v, throttle, brake) in labels {
         let b = &mut sums[speed_band(v)];
         b.0 += 1;
@@ -260,11 +263,12 @@ fn speed_bands(labels: &[(f32, f32, f32)]) -> Vec<SpeedBand> {
             b.2 += throttle as f64;
             b.3 += brake as f64;
             b.4 += brakes(brake) as usize;
+            b.5 += (throttle > 0.0) as usize;
         }
     }
     sums.iter()
         .enumerate()
-        .map(|(i, &(frames, waiting, throttle, brake, braking))| {
+        .map(|(i, &(frames, waiting, throttle, brake, braking, on_throttle))| {
             let kept = (frames - waiting).max(1) as f64;
             SpeedBand {
                 band: speed_band_name(i),
@@ -273,6 +277,7 @@ fn speed_bands(labels: &[(f32, f32, f32)]) -> Vec<SpeedBand> {
                 kept_throttle_mean: throttle / kept,
                 kept_brake_mean: brake / kept,
                 kept_braking_share: braking as f64 / kept,
+                kept_throttle_share: on_throttle as f64 / kept,
             }
         })
         .collect()
@@ -298,6 +303,9 @@ pub struct Stats {
     /// The expert's throttle and brake labels by speed band (`SPEED_BANDS`): what a
     /// network is taught near a standstill, with and without the waiting frames.
     pub frames_per_speed: Vec<SpeedBand>,
+    /// The same over the turn frames (commands 3 and 4): how the expert slows for a
+    /// turn, the labels a junction branch learns braking from.
+    pub turn_frames_per_speed: Vec<SpeedBand>,
     /// Frames where the expert pulls away from a standstill (`pulls_away`): the state
     /// every benchmark episode starts in.
     pub pull_away: usize,
@@ -377,6 +385,7 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
     }
     let mut noisy = 0;
     let mut labels = vec![];
+    let mut turn_labels = vec![];
     for p in files(dir)? {
         s.bytes += std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
         match Chunk::read(&p) {
@@ -394,6 +403,9 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
                     noisy += (c.target(r, col::NOISE) > 0.5) as usize;
                     let (v, t, b) = (c.target(r, col::SPEED), c.target(r, col::GAS), c.target(r, col::BRAKE));
                     labels.push((v, t, b));
+                    if cmd == 3 || cmd == 4 {
+                        turn_labels.push((v, t, b));
+                    }
                     if pulls_away(v, t, b) {
                         *s.pull_away_per_command.entry(format!("{cmd}")).or_default() += 1;
                     }
@@ -408,6 +420,7 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
     s.hours = s.frames as f64 / 36_000.0;
     s.noise_share = if s.frames > 0 { noisy as f64 / s.frames as f64 } else { 0.0 };
     s.frames_per_speed = speed_bands(&labels);
+    s.turn_frames_per_speed = speed_bands(&turn_labels);
     s.pull_away = s.pull_away_per_command.values().sum();
     Ok(s)
 }
@@ -668,6 +681,8 @@ mod tests {
         for (r, &(v, g, b)) in labels.iter().enumerate() {
             (targets[r * TARGETS + col::SPEED], targets[r * TARGETS + col::GAS], targets[r * TARGETS + col::BRAKE]) = (v, g, b);
         }
+        // The 3 and 9 m/s frames are turn frames.
+        (targets[5 * TARGETS + col::COMMAND], targets[6 * TARGETS + col::COMMAND]) = (4.0, 3.0);
         let c = Chunk {
             rgb: vec![0; n * px * 3],
             targets,
@@ -693,6 +708,10 @@ mod tests {
         assert_eq!((b[1].kept_brake_mean, b[1].kept_braking_share), (0.6f32 as f64, 1.0));
         assert_eq!(b[4].kept_braking_share, 0.0, "a 0.05 brake never reaches the car");
         assert_eq!(b[2], SpeedBand { band: "0.5-1".into(), ..SpeedBand::default() }, "an empty band has zeros, not NaN");
+        assert_eq!((b[0].kept_throttle_share, b[5].kept_throttle_share), (1.0, 1.0));
+        let t = &st.turn_frames_per_speed;
+        assert_eq!(t.iter().map(|b| b.frames).collect::<Vec<_>>(), [0, 0, 0, 0, 1, 1]);
+        assert_eq!((t[4].kept_throttle_share, t[5].kept_throttle_share, t[5].kept_throttle_mean), (1.0, 1.0, 0.4f32 as f64));
         std::fs::remove_dir_all(&d).ok();
     }
 
