@@ -281,6 +281,29 @@ fn the_experts_brake_for_a_turn_is_one_level_from_the_commands_onset() {
     assert!(p90 - p10 < 0.2, "turn-approach brake p10 {p10:.2}, median {p50:.2}, p90 {p90:.2} over {} rows", rows.len());
 }
 
+#[test]
+fn a_car_ahead_in_a_turn_approach_is_braked_for_from_03_over_its_target() {
+    // The first version of the turn braking gave a car ahead (a target under the road's
+    // own speed but over the turn speed) the coasting band of 1.2 m/s: under collect's
+    // longitudinal noise (throttle on while it brakes) the expert then rear-ended the car
+    // waiting at the junction on Town 1 routes 9, 48 and 52, clean before and after.
+    let t = Arc::new(Town::resolve("town1").unwrap());
+    let traffic = TrafficCounts { vehicles: 30, pedestrians: 50 };
+    let eps = mjdrive::bench::bar::run(
+        t,
+        Weather::by_id(1).unwrap(),
+        traffic,
+        mjdrive::agents::noise::NoiseKind::Longitudinal,
+        &[9, 48, 52],
+        2,
+        &|_| {},
+    )
+    .unwrap();
+    for e in &eps {
+        assert!(e.clean(), "route {}: {:?}, events {:?}", e.route, e.result.ending, e.events);
+    }
+}
+
 /// Returns NaN steering from frame 10 on.
 struct Broken(u32);
 impl Agent for Broken {

@@ -248,7 +248,7 @@ impl Expert {
         // about 24 m) split the turn rows above 5 m/s between coasting and braking at the
         // same speed, and the learner, fitting their median, entered turns at 8 m/s
         // against the expert's 3 (results/issue36-probes/full-budget/).
-        let mut road_speed = road_speed;
+        let (own_speed, mut road_speed) = (road_speed, road_speed);
         let braking_for_turn = match turn_ahead {
             Some(d) if d > 0.0 => {
                 road_speed = road_speed.min(TURN);
@@ -270,9 +270,10 @@ impl Expert {
             self.integral = 0.0;
             c.brake = 1.0;
         } else if let Some(b) = braking_for_turn {
-            // Something ahead that needs more (a light, a car, a walker) still gets it.
+            // Something ahead that needs more (a light, a car, a walker: a target under
+            // the road's own) still gets it, from 0.3 m/s over as elsewhere.
             self.integral *= 0.9;
-            let more = if err < -band { 0.25 * (-err - band + 0.3) } else { 0.0 };
+            let more = if vt < own_speed - 1e-9 && err < -0.3 { 0.25 * -err } else { 0.0 };
             c.brake = b.max(more).clamp(0.0, 1.0) as f32;
         } else if err >= -band {
             self.integral = (self.integral + err * 0.1).clamp(0.0, 4.0);
