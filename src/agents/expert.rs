@@ -6,8 +6,9 @@
 use super::{Agent, AgentError, Observation};
 use crate::actors::vehicles::{is_turn, junction_entry};
 use crate::actors::{Body2, LightState};
+use crate::plan::junction_turn;
 use crate::town::geom::{V2, point_at, seg_point_dist};
-use crate::town::network::{LaneKind, Network, NodeKind, Turn};
+use crate::town::network::{Network, Turn};
 use crate::world::{Control, VehicleParams};
 
 /// Target speeds (m/s).
@@ -145,8 +146,7 @@ impl Expert {
         // names it, at the one deceleration that reaches the turn speed at the junction
         // (below). Bends outside junctions keep the planned profile: the command there
         // is "follow lane" and the road ahead shows the bend.
-        let junction = route.next_junction(net);
-        let turn_ahead = match junction {
+        let turn_ahead = match route.next_junction(net) {
             Some((Turn::Left | Turn::Right, d)) => Some(d),
             _ => None,
         };
@@ -158,7 +158,7 @@ impl Expert {
             if d > HORIZON {
                 break;
             }
-            if is_turn(net, l) && !is_t_junction(net, l) {
+            if is_turn(net, l) && junction_turn(net, l).is_none() {
                 vt = vt.min((TURN * TURN + 2.0 * PLAN_DECEL * d.max(0.0)).sqrt());
             }
             d += net.lanes[l].length;
@@ -284,11 +284,6 @@ impl Expert {
         }
         c
     }
-}
-
-/// A connector at a T-junction (not a bend).
-fn is_t_junction(net: &Network, lane: usize) -> bool {
-    matches!(net.lanes[lane].kind, LaneKind::Connector { node, .. } if net.nodes[node].kind == NodeKind::TJunction)
 }
 
 /// Braking for a turn aims to reach `TURN` this far (m) before the junction's connector,

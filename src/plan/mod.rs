@@ -176,7 +176,7 @@ pub fn route(net: &Network, start: LanePos, goal: LanePos) -> Result<Route, Plan
 }
 
 /// The node of a T-junction connector, if `lane` is one.
-fn junction_turn(net: &Network, lane: usize) -> Option<Turn> {
+pub(crate) fn junction_turn(net: &Network, lane: usize) -> Option<Turn> {
     match net.lanes[lane].kind {
         LaneKind::Connector { node, turn, .. } if net.nodes[node].kind == NodeKind::TJunction => Some(turn),
         _ => None,
@@ -266,17 +266,22 @@ impl RouteTracker {
     /// expert's slowing for a turn starts from this, so it starts with the command the
     /// learner is given.
     pub fn next_junction(&self, net: &Network) -> Option<(Turn, f64)> {
+        self.junction_ahead(net).map(|(_, t, d)| (t, d))
+    }
+
+    /// `next_junction` with the index in the route's lanes of that junction's connector.
+    fn junction_ahead(&self, net: &Network) -> Option<(usize, Turn, f64)> {
         let lanes = &self.route.lanes;
         if let Some(t) = junction_turn(net, lanes[self.idx]) {
-            return Some((t, 0.0));
+            return Some((self.idx, t, 0.0));
         }
         let mut d = net.lanes[lanes[self.idx]].length - self.s;
-        for &l in &lanes[self.idx + 1..] {
+        for (k, &l) in lanes.iter().enumerate().skip(self.idx + 1) {
             if d > COMMAND_DISTANCE {
                 break;
             }
             if let Some(t) = junction_turn(net, l) {
-                return Some((t, d));
+                return Some((k, t, d));
             }
             d += net.lanes[l].length;
         }
@@ -291,23 +296,8 @@ impl RouteTracker {
     /// do under each command (`Expert::branch_labels`) drives these.
     pub fn alternatives(&self, net: &Network, beyond: f64) -> Vec<(Command, RouteTracker)> {
         let lanes = &self.route.lanes;
-        if junction_turn(net, lanes[self.idx]).is_some() {
-            return vec![];
-        }
-        // The first T-junction connector ahead within the command distance.
-        let mut d = net.lanes[lanes[self.idx]].length - self.s;
-        let mut at = None;
-        for (k, &l) in lanes.iter().enumerate().skip(self.idx + 1) {
-            if d > COMMAND_DISTANCE {
-                break;
-            }
-            if junction_turn(net, l).is_some() {
-                at = Some(k);
-                break;
-            }
-            d += net.lanes[l].length;
-        }
-        let Some(k) = at else { return vec![] };
+        // The first T-junction connector ahead within the command distance, not yet entered.
+        let Some((k, _, _)) = self.junction_ahead(net).filter(|&(k, _, _)| k > self.idx) else { return vec![] };
         let entry = lanes[k - 1];
         let mut out = vec![];
         for &c in &net.lanes[entry].next {
