@@ -27,7 +27,7 @@
 use crate::bench::select;
 use crate::collect::{self, CollectConfig, OnPolicy};
 use crate::learn::net::Variant;
-use crate::learn::train::{self, DrivingScore, LogRow, TrainConfig, TrainError};
+use crate::learn::train::{self, DrivingScore, LogRow, LrStep, TrainConfig, TrainError};
 use crate::store::write_atomic;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -61,6 +61,12 @@ pub struct DaggerConfig {
     /// Workers of the rounds' drives; 0 is one per core.
     #[serde(default)]
     pub jobs: usize,
+    /// The learning rate of the rounds' training (the training config's `lr_step` from
+    /// `warm_iters` on). Absent: the warm start's rate goes on, which at the CPU
+    /// recipes' 1e-3 swung run L's V_P from 40 to 15 in one round
+    /// (results/issue37-probes/dagger-l/).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub round_lr: Option<f64>,
 }
 
 impl DaggerConfig {
@@ -79,6 +85,11 @@ impl DaggerConfig {
             && !(e.is_finite() && e > 0.0)
         {
             return Err(format!("episode_s must be > 0, got {e}"));
+        }
+        if let Some(lr) = self.round_lr
+            && !(lr.is_finite() && lr > 0.0)
+        {
+            return Err(format!("round_lr must be > 0, got {lr}"));
         }
         if self.beta.is_empty() {
             return Err("beta: give at least one value (the expert's share of the applied controls, per round)".into());
@@ -110,7 +121,12 @@ impl DaggerConfig {
                 self.warm_iters, self.round_iters
             ));
         }
-        Ok(TrainConfig { iters: self.end_of(r), ..base.clone() })
+        let lr_step = match (self.round_lr, base.lr_step) {
+            (None, step) => step,
+            (Some(lr), None) => Some(LrStep { at: self.warm_iters, lr }),
+            (Some(_), Some(_)) => return Err("round_lr: the training config has an lr_step of its own; give one of them".into()),
+        };
+        Ok(TrainConfig { iters: self.end_of(r), lr_step, ..base.clone() })
     }
 }
 
@@ -311,6 +327,10 @@ impl Dagger {
         let mut old: train::ModelSpec = read_json(&spec_path).map_err(|e| io(&spec_path, e))?;
         let cfg = self.config.train_config(&self.train, 0).map_err(DaggerError::Config)?;
         old.config.iters = cfg.iters;
+        // The rounds' rate starts at warm_iters, where the warm start stopped.
+        if old.config.lr_step.is_none() {
+            old.config.lr_step = cfg.lr_step;
+        }
         let want = train::ModelSpec {
             variant: self.variant.clone(),
             config: cfg.clone(),
@@ -656,6 +676,7 @@ mod tests {
             episode_s: None,
             all_branches: false,
             jobs: 0,
+            round_lr: None,
         }
     }
 
@@ -671,6 +692,9 @@ mod tests {
         let (plain, branches) = (load("dagger-cpu.toml"), load("dagger-cpu-branches.toml"));
         assert!(!plain.all_branches && branches.all_branches);
         assert_eq!(DaggerConfig { all_branches: false, ..branches }, plain);
+        // The fourth experiment's: its warm start's recipe, the rounds at their own rate.
+        let four = load("dagger-cpu-4.toml");
+        assert_eq!((four.train.as_str(), four.round_lr), ("configs/train/cil-experiment-cpu-4.toml", Some(2e-4)));
     }
 
     #[test]
@@ -684,6 +708,14 @@ mod tests {
         )
         .unwrap();
         assert_eq!(c.train_config(&base, 2).unwrap().iters, 800);
+        // round_lr: the training's rate from the warm start's end on, in every round's
+        // config alike (the folder's description does not change between rounds).
+        assert_eq!(c.train_config(&base, 2).unwrap().lr_step, None);
+        let fine = DaggerConfig { round_lr: Some(2e-4), ..cfg() };
+        let step = Some(LrStep { at: 400, lr: 2e-4 });
+        assert_eq!((fine.train_config(&base, 0).unwrap().lr_step, fine.train_config(&base, 3).unwrap().lr_step), (step, step));
+        let own = TrainConfig { lr_step: Some(LrStep { at: 10, lr: 1e-4 }), ..base.clone() };
+        assert!(fine.train_config(&own, 1).unwrap_err().contains("round_lr"));
         let odd = DaggerConfig { round_iters: 300, ..cfg() };
         assert!(odd.train_config(&base, 1).unwrap_err().contains("validate_every (200)"));
         for (bad, what) in [
@@ -692,6 +724,7 @@ mod tests {
             (DaggerConfig { round_hours: 0.0, ..cfg() }, "round_hours"),
             (DaggerConfig { warm_iters: 0, ..cfg() }, "warm_iters"),
             (DaggerConfig { episode_s: Some(f64::NAN), ..cfg() }, "episode_s"),
+            (DaggerConfig { round_lr: Some(-1e-4), ..cfg() }, "round_lr"),
         ] {
             assert!(bad.validate().unwrap_err().contains(what), "{what}");
         }

@@ -522,6 +522,7 @@ fn train_cfg(iters: u64) -> TrainConfig {
         fc1_norm: false,
         feature_norm: false,
         lr_fan_in: 0,
+        lr_step: None,
         driving: None,
     }
 }
@@ -1526,5 +1527,74 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
     assert_eq!(refused.status.code(), Some(1));
     let err = String::from_utf8_lossy(&refused.stderr);
     assert!(err.lines().any(|l| l.starts_with("error:") && l.contains("holds another dagger run") && l.contains("config.beta")), "{err}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn dagger_round_lr_trains_the_rounds_at_their_own_rate_and_leaves_the_warm_start_as_it_was() {
+    let d = tmp("dagger-round-lr");
+    let data = d.join("data");
+    common::route_209_data(&data);
+    let plain = d.join("plain.toml");
+    std::fs::write(
+        &plain,
+        "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 1\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 4\n\
+         checkpoint_every = 2\nvalidation_rows = 8\nseed = 2\n",
+    )
+    .unwrap();
+    let bc = d.join("bc");
+    let train = |out: &Path, cfg: &Path, iters: &str| {
+        bench(
+            &["train", "--model", "ef", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap()]
+                .into_iter()
+                .chain(["--iters", iters, "--out", out.to_str().unwrap(), "--threads", "1"])
+                .collect::<Vec<_>>(),
+        )
+    };
+    ok(&train(&bc, &plain, "4"));
+    std::fs::write(bc.join("stage.wall"), "60").unwrap();
+    let before = std::fs::read_to_string(bc.join("log.csv")).unwrap();
+    let cfg = d.join("fine.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "train = \"{}\"\nwarm_iters = 4\nrounds = 1\nround_iters = 4\nround_hours = 0.001\nbeta = [0.5]\nepisode_s = 6.0\njobs = 1\n\
+             round_lr = 5e-5\n",
+            plain.display()
+        ),
+    )
+    .unwrap();
+    let w = d.join("w");
+    ok(&bench(&[
+        "dagger",
+        "--model",
+        "ef",
+        "--data",
+        data.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        w.to_str().unwrap(),
+        "--threads",
+        "1",
+        "--warm-start",
+        bc.to_str().unwrap(),
+    ]));
+    // The log's lr column (the eighth): the warm start's rows as they were, the round's
+    // four at round_lr.
+    let log = std::fs::read_to_string(w.join("log.csv")).unwrap();
+    assert!(log.starts_with(&before), "the warm start's rows changed:\n{log}");
+    let lrs: Vec<(u64, f64)> =
+        log.lines().skip(1).map(|l| l.split(',').collect::<Vec<_>>()).map(|f| (f[0].parse().unwrap(), f[7].parse().unwrap())).collect();
+    assert_eq!(lrs, vec![(1, 2e-4), (2, 2e-4), (3, 2e-4), (4, 2e-4), (5, 5e-5), (6, 5e-5), (7, 5e-5), (8, 5e-5)], "{log}");
+    let spec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(w.join("model.json")).unwrap()).unwrap();
+    assert_eq!(spec["config"]["lr_step"], serde_json::json!({"at": 4, "lr": 5e-5}));
+    // A step inside iterations already trained is another run: refused, naming the field.
+    let early = d.join("early.toml");
+    std::fs::write(&early, format!("{}\n[lr_step]\nat = 2\nlr = 5e-5\n", std::fs::read_to_string(&plain).unwrap())).unwrap();
+    let refused = train(&bc, &early, "8");
+    assert!(!refused.status.success());
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(err.contains("holds another model") && err.contains("lr_step"), "{err}");
     std::fs::remove_dir_all(&d).ok();
 }

@@ -96,11 +96,26 @@ pub struct TrainConfig {
     /// layer (640 inputs) at 0.8 lr; convolutions and biases keep lr.
     #[serde(default, skip_serializing_if = "is_default")]
     pub lr_fan_in: u64,
+    /// From iteration `at` on the learning rate is `lr` in place of the config's (the
+    /// halving goes on by the same iterations). `bench dagger` sets it from its
+    /// `round_lr`: the rounds fine-tune a network that has converged at the warm start's
+    /// rate, and at 1e-3 its driving swings between checkpoints as far as the rounds'
+    /// data move it (results/issue37-probes/). Absent: one rate (older hashes hold).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lr_step: Option<LrStep>,
     /// Model selection by driving: at each validation point the checkpoint drives the
     /// protocol's three validation sets and `best.ot` keeps the one of highest V_P.
     /// Absent: no driving validation, and `cil:` drives `last.ot`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub driving: Option<DrivingValidation>,
+}
+
+/// `TrainConfig::lr_step`: the learning rate from an iteration on.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LrStep {
+    pub at: u64,
+    pub lr: f64,
 }
 
 /// How the validation drives run (protocol section 8: 25 episodes a set).
@@ -200,6 +215,11 @@ impl TrainConfig {
         {
             return Err(format!("pull_away_share must be in [0, 1], got {p}"));
         }
+        if let Some(s) = self.lr_step
+            && !(s.lr.is_finite() && s.lr > 0.0)
+        {
+            return Err(format!("lr_step.lr must be > 0, got {}", s.lr));
+        }
         if !(0.0..=1.0).contains(&self.beta) {
             return Err(format!("beta must be in [0, 1], got {}", self.beta));
         }
@@ -218,11 +238,15 @@ impl TrainConfig {
         super::net::HeadNorm { features: self.feature_norm, fc1: self.fc1_norm }
     }
 
-    /// The learning rate of iteration `iter` (from 0): the halving schedule, times the
-    /// warm-up ramp while it lasts.
+    /// The learning rate of iteration `iter` (from 0): the halving schedule of `lr` (of
+    /// `lr_step`'s from its iteration), times the warm-up ramp while it lasts.
     pub fn lr_at(&self, iter: u64) -> f64 {
         let ramp = if iter < self.lr_warmup { (iter + 1) as f64 / self.lr_warmup as f64 } else { 1.0 };
-        halved(self.lr, self.lr_halve_every, iter) * ramp
+        let lr = match self.lr_step {
+            Some(s) if iter >= s.at => s.lr,
+            _ => self.lr,
+        };
+        halved(lr, self.lr_halve_every, iter) * ramp
     }
 }
 
@@ -468,12 +492,21 @@ pub fn train_on(
     initialise(&vs, cfg.init);
     let mut vars = vs.trainable_variables();
     let mut adam = Adam::new(&vars).fan_in_scaled(&vars, cfg.lr_fan_in);
+    let trained = trained_to(out);
     let mut folder = Folder::open(
         out,
         &spec,
         LOG_HEADER,
         |old: &mut ModelSpec| {
             old.config.iters = cfg.iters;
+            // A learning-rate step added where the folder stopped (a dagger run's rounds
+            // after its warm start) changes none of the iterations already trained.
+            if old.config.lr_step.is_none()
+                && let Some(s) = cfg.lr_step
+                && s.at >= trained
+            {
+                old.config.lr_step = Some(s);
+            }
             // More rounds' folders after the same ones continue the same run.
             if spec.extra_data.starts_with(&old.extra_data) {
                 old.extra_data = spec.extra_data.clone();
@@ -792,6 +825,7 @@ pub fn time_training(
         fc1_norm: false,
         feature_norm: false,
         lr_fan_in: 0,
+        lr_step: None,
         driving: None,
     };
     let vs = nn::VarStore::new(tch::Device::Cpu);
@@ -870,6 +904,11 @@ mod tests {
         assert_eq!(c.lr_at(99), 1e-3);
         assert_eq!(c.lr_at(100), 1e-3);
         assert_eq!(c.lr_at(300), 5e-4);
+        // A step: the rate before it is the schedule's, after it the step's, halved on.
+        let stepped = TrainConfig { lr_step: Some(LrStep { at: 200, lr: 2e-4 }), ..c.clone() };
+        assert_eq!((stepped.lr_at(199), stepped.lr_at(200), stepped.lr_at(300)), (1e-3, 2e-4, 1e-4));
+        assert!(TrainConfig { lr_step: Some(LrStep { at: 200, lr: 0.0 }), ..c.clone() }.validate().unwrap_err().contains("lr_step.lr"));
+        assert!(!old.contains("lr_step") && toml::to_string(&stepped).unwrap().contains("[lr_step]"));
         let text = toml::to_string(&c).unwrap();
         assert!(
             text.contains("init = \"xavier\"")
