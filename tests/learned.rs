@@ -1398,14 +1398,18 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     std::fs::remove_dir_all(&d).ok();
 }
 
+/// The training config of the dagger tests' rounds: 4 iterations of warm start, rounds
+/// of 4, a validation point at each round's end (`iters` is set by the rounds).
+const DAGGER_TRAIN: &str = "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 1\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\n\
+                            validate_every = 4\ncheckpoint_every = 2\nvalidation_rows = 8\nseed = 2\n";
+
 #[test]
 fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_bitwise_after_kills() {
     let d = tmp("dagger");
     let data = d.join("data");
     common::route_209_data(&data);
     let suite = short_suite(&d);
-    let train = "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 1\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 4\n\
-                 checkpoint_every = 2\nvalidation_rows = 8\nseed = 2\n";
+    let train = DAGGER_TRAIN;
     let selected = d.join("selected.toml");
     std::fs::write(&selected, format!("{train}\n[driving]\nsuite = \"{}\"\ntask = \"straight\"\nepisodes = 1\n", suite.display())).unwrap();
     let plain = d.join("plain.toml");
@@ -1536,12 +1540,7 @@ fn dagger_round_lr_trains_the_rounds_at_their_own_rate_and_leaves_the_warm_start
     let data = d.join("data");
     common::route_209_data(&data);
     let plain = d.join("plain.toml");
-    std::fs::write(
-        &plain,
-        "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 1\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = 4\n\
-         checkpoint_every = 2\nvalidation_rows = 8\nseed = 2\n",
-    )
-    .unwrap();
+    std::fs::write(&plain, DAGGER_TRAIN).unwrap();
     let bc = d.join("bc");
     let train = |out: &Path, cfg: &Path, iters: &str| {
         bench(
