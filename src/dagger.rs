@@ -67,6 +67,13 @@ pub struct DaggerConfig {
     /// (results/issue37-probes/dagger-l/).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub round_lr: Option<f64>,
+    /// Validation episodes per set for the rounds' checkpoints (from round 1), in place
+    /// of the training config's `[driving] episodes`; the warm start keeps its own. At
+    /// the CPU recipes' 5 a set V_P (15 one-turn episodes) ranked round 1 above rounds
+    /// 2-4, which drive new-town-weather one-turn 16-28 points better
+    /// (results/issue37-probes/dagger-4/). Absent: the training config's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub select_episodes: Option<usize>,
 }
 
 impl DaggerConfig {
@@ -90,6 +97,9 @@ impl DaggerConfig {
             && !(lr.is_finite() && lr > 0.0)
         {
             return Err(format!("round_lr must be > 0, got {lr}"));
+        }
+        if self.select_episodes == Some(0) {
+            return Err("select_episodes must be > 0".into());
         }
         if self.beta.is_empty() {
             return Err("beta: give at least one value (the expert's share of the applied controls, per round)".into());
@@ -126,7 +136,16 @@ impl DaggerConfig {
             (Some(lr), None) => Some(LrStep { at: self.warm_iters, lr }),
             (Some(_), Some(_)) => return Err("round_lr: the training config has an lr_step of its own; give one of them".into()),
         };
-        Ok(TrainConfig { iters: self.end_of(r), lr_step, ..base.clone() })
+        let mut driving = base.driving.clone();
+        if let Some(n) = self.select_episodes
+            && r >= 1
+        {
+            match driving.as_mut() {
+                Some(d) => d.episodes = n,
+                None => return Err("select_episodes: the training config has no [driving] table to select by".into()),
+            }
+        }
+        Ok(TrainConfig { iters: self.end_of(r), lr_step, driving, ..base.clone() })
     }
 }
 
@@ -273,7 +292,9 @@ impl Dagger {
     /// Runs the warm start and every round not yet done; returns `dagger.csv`'s rows.
     pub fn run(&self, on: &(dyn Fn(Event) + Sync)) -> Result<Vec<CsvRow>, DaggerError> {
         self.config.validate().map_err(DaggerError::Config)?;
-        self.config.train_config(&self.train, 0).map_err(|m| DaggerError::Config(format!("{}: {m}", self.config.train)))?;
+        for r in [0, 1] {
+            self.config.train_config(&self.train, r).map_err(|m| DaggerError::Config(format!("{}: {m}", self.config.train)))?;
+        }
         let base = CollectConfig::of_dataset(&self.data)?;
         if let Some(src) = &self.warm_start {
             self.adopt(src)?;
@@ -677,6 +698,7 @@ mod tests {
             all_branches: false,
             jobs: 0,
             round_lr: None,
+            select_episodes: None,
         }
     }
 
@@ -695,6 +717,9 @@ mod tests {
         // The fourth experiment's: its warm start's recipe, the rounds at their own rate.
         let four = load("dagger-cpu-4.toml");
         assert_eq!((four.train.as_str(), four.round_lr), ("configs/train/cil-experiment-cpu-4.toml", Some(2e-4)));
+        let four_branches = load("dagger-cpu-4-branches.toml");
+        assert!(four_branches.all_branches);
+        assert_eq!(DaggerConfig { all_branches: false, ..four_branches }, four);
     }
 
     #[test]
@@ -716,6 +741,14 @@ mod tests {
         assert_eq!((fine.train_config(&base, 0).unwrap().lr_step, fine.train_config(&base, 3).unwrap().lr_step), (step, step));
         let own = TrainConfig { lr_step: Some(LrStep { at: 10, lr: 1e-4 }), ..base.clone() };
         assert!(fine.train_config(&own, 1).unwrap_err().contains("round_lr"));
+        // select_episodes: the rounds' validation episodes; the warm start keeps its own.
+        let sel = DaggerConfig { select_episodes: Some(17), ..cfg() };
+        assert!(sel.train_config(&base, 1).unwrap_err().contains("no [driving] table"));
+        let driving = train::DrivingValidation { suite: "validation".into(), task: "one-turn".into(), episodes: 5, jobs: 0, lockstep: 1 };
+        let driven = TrainConfig { driving: Some(driving), ..base.clone() };
+        let episodes = |r: u32| sel.train_config(&driven, r).unwrap().driving.unwrap().episodes;
+        assert_eq!((episodes(0), episodes(1), episodes(3)), (5, 17, 17));
+        assert_eq!(cfg().train_config(&driven, 3).unwrap().driving, driven.driving);
         let odd = DaggerConfig { round_iters: 300, ..cfg() };
         assert!(odd.train_config(&base, 1).unwrap_err().contains("validate_every (200)"));
         for (bad, what) in [
@@ -725,6 +758,7 @@ mod tests {
             (DaggerConfig { warm_iters: 0, ..cfg() }, "warm_iters"),
             (DaggerConfig { episode_s: Some(f64::NAN), ..cfg() }, "episode_s"),
             (DaggerConfig { round_lr: Some(-1e-4), ..cfg() }, "round_lr"),
+            (DaggerConfig { select_episodes: Some(0), ..cfg() }, "select_episodes"),
         ] {
             assert!(bad.validate().unwrap_err().contains(what), "{what}");
         }

@@ -1414,20 +1414,23 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
     std::fs::write(&selected, format!("{train}\n[driving]\nsuite = \"{}\"\ntask = \"straight\"\nepisodes = 1\n", suite.display())).unwrap();
     let plain = d.join("plain.toml");
     std::fs::write(&plain, train).unwrap();
-    // Two rounds of one episode capped at 6 s: the first mostly the expert's, the second half the learner's.
-    let dagger_cfg = |name: &str, train: &Path, beta: &str| {
+    // Two rounds of one episode capped at 6 s: the first mostly the expert's, the second
+    // half the learner's. With selection, the rounds' checkpoints drive 2 validation
+    // episodes a set (`select_episodes`), the warm start's its training config's 1.
+    let dagger_cfg = |name: &str, train: &Path, beta: &str, extra: &str| {
         let p = d.join(name);
         std::fs::write(
             &p,
             format!(
-                "train = \"{}\"\nwarm_iters = 4\nrounds = 2\nround_iters = 4\nround_hours = 0.001\nbeta = [{beta}]\nepisode_s = 6.0\nall_branches = true\njobs = 1\n",
+                "train = \"{}\"\nwarm_iters = 4\nrounds = 2\nround_iters = 4\nround_hours = 0.001\nbeta = [{beta}]\nepisode_s = 6.0\nall_branches = true\njobs = 1\n{extra}",
                 train.display()
             ),
         )
         .unwrap();
         p
     };
-    let (with_selection, without) = (dagger_cfg("d1.toml", &selected, "0.9, 0.5"), dagger_cfg("d2.toml", &plain, "0.9, 0.5"));
+    let with_selection = dagger_cfg("d1.toml", &selected, "0.9, 0.5", "select_episodes = 2\n");
+    let without = dagger_cfg("d2.toml", &plain, "0.9, 0.5", "");
     let run = |cfg: &Path, out: &Path, extra: &[&str], failpoint: Option<&str>| {
         let mut c = Command::new(env!("CARGO_BIN_EXE_bench"));
         c.args(["dagger", "--model", "ef", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
@@ -1469,6 +1472,17 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
     // Every round's checkpoint was driven on the validation pairs; the best is kept.
     let vals: Vec<u64> = mjdrive::learn::train::validation_rows(&m).unwrap().iter().map(|r| r.iter).collect();
     assert_eq!(vals, vec![4, 8, 12]);
+    let episodes: Vec<Vec<usize>> =
+        mjdrive::learn::train::validation_rows(&m).unwrap().iter().map(|r| r.score.sets.iter().map(|s| s.2).collect()).collect();
+    assert_eq!(episodes, vec![vec![1; 3], vec![2; 3], vec![2; 3]], "select_episodes from round 1 on");
+    // Without a [driving] table there is nothing for select_episodes to set: refused at once.
+    let nothing = dagger_cfg("d4.toml", &plain, "0.9, 0.5", "select_episodes = 2\n");
+    let refused = run(&nothing, &d.join("n"), &[], None);
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("select_episodes: the training config has no [driving] table"),
+        "{refused:?}"
+    );
+    assert!(!d.join("n/last.ot").exists());
     assert!(m.join("best.ot").exists() && m.join("dagger.png").exists());
     let csv = std::fs::read_to_string(m.join("dagger.csv")).unwrap();
     let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
@@ -1526,7 +1540,7 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
     let csv = std::fs::read_to_string(w.join("dagger.csv")).unwrap();
     assert!(csv.lines().nth(1).unwrap().starts_with("0,,4,") && csv.lines().nth(1).unwrap().ends_with(",0.5000"), "{csv}");
     // The folder refuses another run's settings, naming the field.
-    let other = dagger_cfg("d3.toml", &selected, "0.9, 0.4");
+    let other = dagger_cfg("d3.toml", &selected, "0.9, 0.4", "select_episodes = 2\n");
     let refused = run(&other, &m, &[], None);
     assert_eq!(refused.status.code(), Some(1));
     let err = String::from_utf8_lossy(&refused.stderr);

@@ -507,6 +507,14 @@ pub fn train_on(
             {
                 old.config.lr_step = Some(s);
             }
+            // So do other validation episodes per set from here on (a dagger run's
+            // `select_episodes` from its first round): selection never touches the
+            // weights, and validation.csv gives each point's episodes.
+            if let (Some(o), Some(n)) = (old.config.driving.as_mut(), cfg.driving.as_ref())
+                && (DrivingValidation { episodes: n.episodes, ..o.clone() }) == *n
+            {
+                o.episodes = n.episodes;
+            }
             // More rounds' folders after the same ones continue the same run.
             if spec.extra_data.starts_with(&old.extra_data) {
                 old.extra_data = spec.extra_data.clone();
