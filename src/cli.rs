@@ -572,6 +572,21 @@ pub(crate) enum Cmd {
         #[arg(short, long, default_value = "model.pt")]
         out: PathBuf,
     },
+    /// Keep a trained CIL model folder's checkpoint as a half-precision `cil:` folder to
+    /// commit (best.ot in half precision, model.json, best.json, source.txt with the
+    /// FNV-1a of the full-precision checkpoint): half the size, and it drives as the
+    /// full-precision folder does up to float16 rounding of the weights.
+    Keep {
+        /// Model folder (`bench train --out` or `bench dagger --out`).
+        #[arg(long)]
+        model: PathBuf,
+        /// Checkpoint to keep (default: the one `cil:` drives, best.ot else last.ot).
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Output folder (made; must not hold a model already).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Inspect a dataset: statistics and file checks, contact sheets.
     Dataset {
         #[command(subcommand)]

@@ -364,6 +364,28 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
+        Cmd::Keep { model, checkpoint, out } => {
+            anyhow::ensure!(
+                !out.join("best.ot").exists() && !out.join("last.ot").exists(),
+                "--out {}: holds a model already; keep into a new folder",
+                out.display()
+            );
+            // Loading checks the weights against model.json before anything is written.
+            let t = mjdrive::agents::cil::Trained::at(&model, checkpoint.as_deref())?;
+            let bytes = std::fs::read(&t.weights).with_context(|| t.weights.display().to_string())?;
+            let source = format!("{:016x}", mjdrive::store::fnv_bytes(&bytes));
+            let size = mjdrive::learn::model::keep_half(&model, &t.weights, &out, &source)?;
+            let kept = mjdrive::agents::cil::Trained::open(&out)?;
+            println!(
+                "wrote {} ({:.1} MB, half precision of {} with FNV-1a {source}, variant '{}'): drive it with --agent cil:{}",
+                out.display(),
+                size as f64 / 1e6,
+                t.weights.display(),
+                kept.variant().name,
+                out.display()
+            );
+            Ok(())
+        }
         Cmd::TorchscriptExample { net, images, dtype, seed, out } => {
             use mjdrive::agents::torchscript::{ExampleNet, TsConfig, example_module};
             let cfg = TsConfig { images: images.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect(), dtype };

@@ -1611,3 +1611,58 @@ fn dagger_round_lr_trains_the_rounds_at_their_own_rate_and_leaves_the_warm_start
     assert!(err.contains("holds another model") && err.contains("lr_step"), "{err}");
     std::fs::remove_dir_all(&d).ok();
 }
+
+/// `bench keep`: a checkpoint of a trained folder becomes a half-precision `cil:` folder
+/// (what the results commit), its weights the source's rounded to float16 and its
+/// source named by hash; a folder holding a model and a corrupt checkpoint are refused
+/// in one line naming the path.
+#[test]
+fn bench_keep_writes_a_half_precision_cil_folder_of_the_chosen_checkpoint() {
+    use tch::{Kind, Tensor};
+    let d = tmp("keep");
+    let data = d.join("data");
+    common::route_209_data(&data);
+    let cfg = d.join("t.toml");
+    std::fs::write(&cfg, DAGGER_TRAIN).unwrap();
+    let m = d.join("m");
+    ok(&bench(
+        &["train", "--model", "ef", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap(), "--iters", "4"]
+            .into_iter()
+            .chain(["--out", m.to_str().unwrap(), "--threads", "1"])
+            .collect::<Vec<_>>(),
+    ));
+    let ck = m.join("last.ot");
+    let kept = d.join("kept");
+    let keep = |out: &Path, ck: &Path| {
+        bench(&["keep", "--model", m.to_str().unwrap(), "--checkpoint", ck.to_str().unwrap(), "--out", out.to_str().unwrap()])
+    };
+    ok(&keep(&kept, &ck));
+    let hash = format!("{:016x}", mjdrive::store::fnv_bytes(&std::fs::read(&ck).unwrap()));
+    assert_eq!(std::fs::read_to_string(kept.join("source.txt")).unwrap(), hash);
+    assert_eq!(std::fs::read(kept.join("model.json")).unwrap(), std::fs::read(m.join("model.json")).unwrap());
+    let (full, half) = (Tensor::load_multi(&ck).unwrap(), Tensor::load_multi(kept.join("best.ot")).unwrap());
+    assert_eq!(full.len(), half.len());
+    let half: std::collections::BTreeMap<String, Tensor> = half.into_iter().collect();
+    for (name, t) in &full {
+        let h = &half[name];
+        if t.is_floating_point() {
+            assert_eq!(h.kind(), Kind::Half, "{name}");
+            assert!(h.to_kind(Kind::Float).equal(&t.to_kind(Kind::Half).to_kind(Kind::Float)), "{name}: not the source rounded to float16");
+        } else {
+            assert!(h.equal(t), "{name}");
+        }
+    }
+    let size = |p: &Path| std::fs::metadata(p).unwrap().len() as f64;
+    assert!(size(&kept.join("best.ot")) < 0.6 * size(&ck));
+    // The kept folder drives: cil-eval loads it as `cil:` does.
+    ok(&bench(&["cil-eval", "--model", kept.to_str().unwrap(), "--data", data.to_str().unwrap(), "--rows", "all", "--threads", "1"]));
+    let again = keep(&kept, &ck);
+    assert!(!again.status.success() && String::from_utf8_lossy(&again.stderr).contains("holds a model already"), "{again:?}");
+    let bad = d.join("bad.ot");
+    std::fs::write(&bad, b"not a checkpoint").unwrap();
+    let refused = keep(&d.join("k2"), &bad);
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success() && err.contains("bad.ot") && err.lines().count() <= 2, "{err}");
+    assert!(!d.join("k2/best.ot").exists());
+    std::fs::remove_dir_all(&d).ok();
+}

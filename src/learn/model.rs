@@ -62,6 +62,28 @@ pub fn driving_checkpoint(dir: &Path) -> Result<PathBuf, ModelError> {
         .ok_or_else(|| me(dir, "no checkpoint (best.ot or last.ot): not a trained model folder (bench train --out)"))
 }
 
+/// Keeps checkpoint `ck` of model folder `src` in `dst` as a `cil:` folder to commit:
+/// `best.ot` in half precision (`train::write_half`: half the size, driven as float32),
+/// `src`'s model.json and best.json, and `source.txt` with `source`, the FNV-1a of the
+/// full-precision weights it came from. Returns best.ot's size in bytes.
+pub fn keep_half(src: &Path, ck: &Path, dst: &Path, source: &str) -> Result<u64, ModelError> {
+    let file = |p: &Path, e: &dyn std::fmt::Display| me(p, e.to_string());
+    std::fs::create_dir_all(dst).map_err(|e| file(dst, &e))?;
+    let tmp = dst.join("best.ot.tmp");
+    let size = super::train::write_half(ck, &tmp).map_err(|e| file(ck, &e))?;
+    std::fs::rename(&tmp, dst.join("best.ot")).map_err(|e| file(dst, &e))?;
+    for name in ["model.json", "best.json"] {
+        let from = src.join(name);
+        if name == "best.json" && !from.exists() {
+            continue;
+        }
+        let bytes = std::fs::read(&from).map_err(|e| file(&from, &e))?;
+        crate::store::write_atomic(&dst.join(name), &bytes).map_err(|e| file(dst, &e))?;
+    }
+    crate::store::write_atomic(&dst.join("source.txt"), source.as_bytes()).map_err(|e| file(dst, &e))?;
+    Ok(size)
+}
+
 /// A trained CIL network in evaluation mode.
 pub struct Trained {
     pub dir: PathBuf,

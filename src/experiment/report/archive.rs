@@ -127,9 +127,7 @@ pub(crate) fn keep_models(cfg: &ExperimentConfig, out: &Path, dir: &Path) -> Res
         let stamped = std::fs::read_to_string(&stamp).ok();
         let source = if kept_now.as_deref() == Some(source.as_str()) { stamped.clone().unwrap_or(source) } else { source };
         if stamped.as_deref() != Some(source.as_str()) {
-            std::fs::create_dir_all(&dst).map_err(|e| ExperimentError::Config(format!("{}: {e}", dst.display())))?;
-            let size =
-                crate::learn::train::write_half(&ck, &dst.join("best.ot.tmp")).map_err(|e| ExperimentError::Config(e.to_string()))?;
+            let size = crate::learn::model::keep_half(&src, &ck, &dst, &source).map_err(|e| ExperimentError::Config(e.to_string()))?;
             if size as f64 > cfg.report.max_model_mb * 1e6 {
                 let _ = std::fs::remove_dir_all(&dst);
                 lines.push(format!(
@@ -141,13 +139,6 @@ pub(crate) fn keep_models(cfg: &ExperimentConfig, out: &Path, dir: &Path) -> Res
                 ));
                 continue;
             }
-            std::fs::rename(dst.join("best.ot.tmp"), dst.join("best.ot"))
-                .map_err(|e| ExperimentError::Config(format!("{}: {e}", dst.display())))?;
-            copy_into(&src.join("model.json"), &dst.join("model.json"))?;
-            if src.join("best.json").exists() {
-                copy_into(&src.join("best.json"), &dst.join("best.json"))?;
-            }
-            write_atomic(&stamp, source.as_bytes())?;
         }
         let size = std::fs::metadata(dst.join("best.ot")).map(|x| x.len()).unwrap_or(0);
         lines.push(format!(
