@@ -156,6 +156,18 @@ pub enum YAxis {
     Fixed(f64, f64),
 }
 
+/// An x-axis tick label: whole numbers over a wide axis (iterations), two decimals
+/// without trailing zeros over a narrow one, where ticks fall between whole numbers
+/// (dagger.png's compute hours: 1.2-4 h read "2, 2, 3, 3" with whole numbers).
+fn x_tick(x: f64, span: f64) -> String {
+    if span >= 20.0 {
+        return format!("{x:.0}");
+    }
+    let s = format!("{x:.2}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s == "-0" { "0".into() } else { s.into() }
+}
+
 pub fn lines(title: &str, x_label: &str, y_label: &str, series: &[Series], y: YAxis, (w, h): (u32, u32)) -> Result<RgbImage, ChartError> {
     let log_y = y == YAxis::Log;
     let mut buf = vec![255u8; (w * h * 3) as usize];
@@ -192,7 +204,7 @@ pub fn lines(title: &str, x_label: &str, y_label: &str, series: &[Series], y: YA
                     .configure_mesh()
                     .x_desc(x_label)
                     .y_desc(y_label)
-                    .x_label_formatter(&|x| format!("{x:.0}"))
+                    .x_label_formatter(&|x| x_tick(*x, x1 - x0))
                     .y_label_formatter(&|y| if y.abs() >= 10.0 || *y == 0.0 { format!("{y:.0}") } else { format!("{y:.2}") })
                     .label_style(font(13.0))
                     .axis_desc_style(font(14.0))
@@ -249,4 +261,19 @@ pub fn save(img: &RgbImage, path: &std::path::Path) -> Result<(), ChartError> {
     let tmp = path.with_extension("partial.png");
     img.save(&tmp).map_err(|e| err(format!("{}: {e}", tmp.display())))?;
     std::fs::rename(&tmp, path).map_err(|e| err(format!("{}: {e}", path.display())))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::x_tick;
+
+    #[test]
+    fn narrow_x_axes_label_their_ticks_with_the_decimals_that_tell_them_apart() {
+        // dagger.png's compute axis (1.2-4 h) used to read "2, 2, 3, 3".
+        let labels: Vec<String> = [1.5, 2.0, 2.25, 2.5, 3.75].iter().map(|&x| x_tick(x, 2.8)).collect();
+        assert_eq!(labels, ["1.5", "2", "2.25", "2.5", "3.75"]);
+        assert_eq!((x_tick(-0.001, 2.0), x_tick(0.0, 2.0)), ("0".to_string(), "0".to_string()));
+        // Iterations stay whole numbers.
+        assert_eq!((x_tick(400.0, 2000.0), x_tick(1250.4, 2000.0)), ("400".to_string(), "1250".to_string()));
+    }
 }
