@@ -1271,6 +1271,11 @@ fn golden_run(model: &Path, out: &Path, tasks: &str, limit: &str) -> Vec<String>
     v
 }
 
+/// The committed EF model the learned goldens guard: the DAgger run's (issue 37), chosen
+/// by 50 validation episodes, which drives (results/dagger-cpu-4/), in place of the first
+/// CPU experiment's, which stalled in most episodes (results/paper-cpu/).
+const GOLDEN_EF: &str = "results/dagger-cpu-4/models/ef";
+
 /// The committed EF model scored offline (`bench cil-eval`, one torch thread, kernels
 /// pinned by `bench`) on fixed textured frames made here, not rendered, against
 /// `tests/golden/learned-ef-offline/scores.json`: the errors overall and per branch,
@@ -1318,7 +1323,7 @@ fn the_committed_ef_models_offline_scores_have_the_golden_bits_on_verified_cpu_k
         c.trace.extend_from_slice(&[0, r as u32, 1]);
     }
     c.write(&data.join("data_00000_000.h5"), "{}").unwrap();
-    let model = root.join("results/paper-cpu/models/ef");
+    let model = root.join(GOLDEN_EF);
     let out = bench_with_default_kernels().args(cil_eval_all_args(&model, &data)).output().expect("run bench");
     ok(&out);
     let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -1344,8 +1349,7 @@ fn the_committed_ef_models_offline_scores_have_the_golden_bits_on_verified_cpu_k
     );
 }
 
-/// The committed EF model of the CPU-scale experiment (`results/paper-cpu/models/ef`,
-/// half precision) drives four new-town-weather episodes and must reproduce the golden
+/// The committed EF model (`GOLDEN_EF`, half precision) drives four new-town-weather episodes and must reproduce the golden
 /// results: a change to rendering, the network code, the driver's post-processing or the
 /// loop that moves learned driving fails here, not only one that moves the expert.
 /// `bench` pins libtorch's kernels at AVX2 (`perf::pin_kernels`), so that one golden
@@ -1360,7 +1364,7 @@ fn the_committed_ef_models_offline_scores_have_the_golden_bits_on_verified_cpu_k
 #[test]
 fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let model = root.join("results/paper-cpu/models/ef");
+    let model = root.join(GOLDEN_EF);
     let dir = root.join("tests/golden/learned-ef");
     let d = tmp("golden-ef");
     let args = golden_run(&model, &d.join("run"), "straight,one-turn", "2");
@@ -1374,7 +1378,7 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
         assert!(machine.contains(&format!("{k}={v}")), "the run is not pinned ({k}={v}): {machine}");
     }
     let gold = mjdrive::bench::report::load_file(&dir.join("pinned.json")).unwrap();
-    assert_eq!(gold.config.agent, "cil:results/paper-cpu/models/ef", "pinned.json: made with another model");
+    assert_eq!(gold.config.agent, format!("cil:{GOLDEN_EF}"), "pinned.json: made with another model");
     let diff = mjdrive::bench::report::diff(&gold.results, &res.results);
     let held = common::cpu_kind_verdict(
         &dir.join("verified-on.txt"),
