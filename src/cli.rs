@@ -291,7 +291,9 @@ pub(crate) enum Cmd {
         /// folder made with shadows refuses to resume without).
         #[arg(long)]
         no_shadows: bool,
-        /// Benchmark repeats (the paper ran 3).
+        /// Benchmark repeats (the paper ran 3). A folder of the whole plan (no
+        /// --episodes-limit, no --shard) run with fewer repeats goes on with the ones it
+        /// lacks, keeping the episodes driven; fewer than its own are refused.
         #[arg(long, default_value_t = 1)]
         repeats: u32,
         /// Worker threads (default: all cores). Results do not depend on it.

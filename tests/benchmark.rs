@@ -361,3 +361,80 @@ fn report_compares_runs_with_the_paper() {
     let line = text.lines().find(|l| l.starts_with("new-town-weather") && l.contains("navigation-dynamic")).unwrap();
     assert!(line.contains("100.0 +- 0.0") && line.contains("46.7 +- 6.4"), "{line}");
 }
+
+/// The suite with one pair per task in Town 2 (so new-town-weather's whole plan is 2
+/// episodes a repeat), under a version and pairs hash of its own.
+fn one_pair_suite(name: &str) -> PathBuf {
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/corl2017.toml")).unwrap();
+    let suite: Suite = toml::from_str(&text).unwrap();
+    let mut p = suite.towns["town2"].clone();
+    p.straight.truncate(1);
+    p.one_turn.truncate(1);
+    p.navigation.truncate(1);
+    p.pairs_hash = mjdrive::bench::suite::pairs_fingerprint(&p);
+    let block = text.find("[towns.town2]").unwrap();
+    let text = format!("{}{}", &text[..block], mjdrive::bench::suite::pairs_toml("town2", &p))
+        .replace("version = \"corl2017-mjdrive-2\"", "version = \"one-pair-test\"");
+    let d = tmp(name);
+    std::fs::create_dir_all(&d).unwrap();
+    let path = d.join("suite.toml");
+    std::fs::write(&path, text).unwrap();
+    Suite::resolve(path.to_str().unwrap()).unwrap();
+    path
+}
+
+#[test]
+fn more_repeats_continue_a_run_of_the_whole_plan_and_keep_the_repeats_driven() {
+    let suite = one_pair_suite("repeats-suite");
+    let d = tmp("repeats");
+    let run = |out: &Path, repeats: &str, extra: &[&str]| {
+        let mut a = vec!["run", "--suite", suite.to_str().unwrap(), "--condition", "new-town-weather", "--tasks", "straight"];
+        a.extend(["--repeats", repeats, "--jobs", "2", "--out", out.to_str().unwrap()]);
+        a.extend(extra);
+        bench(&a)
+    };
+    let grown = d.join("grown");
+    ok(&run(&grown, "1", &[]));
+    let first = read_records(&grown.join("episodes.jsonl")).unwrap();
+    assert_eq!(first.len(), 2);
+    let logs = |recs: &[mjdrive::bench::runner::EpisodeRecord]| -> Vec<Vec<u8>> {
+        recs.iter().map(|r| std::fs::read(grown.join("frames").join(format!("{}.csv", r.id.key()))).unwrap()).collect()
+    };
+    let (first_logs, first_mtimes): (Vec<Vec<u8>>, Vec<std::time::SystemTime>) = (
+        logs(&first),
+        first
+            .iter()
+            .map(|r| std::fs::metadata(grown.join("frames").join(format!("{}.csv", r.id.key()))).unwrap().modified().unwrap())
+            .collect(),
+    );
+    ok(&run(&grown, "2", &[]));
+    let recs = read_records(&grown.join("episodes.jsonl")).unwrap();
+    assert_eq!(recs.len(), 4);
+    // The first repeat's episodes are kept, not driven again: the same records (renumbered
+    // in the grown plan, where repeats are innermost) and the same frame logs, unwritten.
+    let mut kept: Vec<_> = recs.iter().filter(|r| r.id.repeat == 0).cloned().collect();
+    assert_eq!(kept.iter().map(|r| r.index).collect::<Vec<_>>(), vec![0, 2]);
+    kept.iter_mut().zip(&first).for_each(|(k, f)| k.index = f.index);
+    assert_eq!(kept, first);
+    assert_eq!(logs(&first), first_logs);
+    for (r, t) in first.iter().zip(&first_mtimes) {
+        assert_eq!(&std::fs::metadata(grown.join("frames").join(format!("{}.csv", r.id.key()))).unwrap().modified().unwrap(), t);
+    }
+    assert_eq!(results(&grown).config.repeats, 2);
+    // The same as two repeats in one go.
+    let fresh = d.join("fresh");
+    ok(&run(&fresh, "2", &[]));
+    assert_eq!(results(&fresh).results, results(&grown).results);
+    // Fewer repeats than the folder's would drop episodes; under a limit other repeats
+    // change which episodes the plan holds: both refused, naming the field.
+    for (out, repeats, extra) in [(&grown, "1", vec![]), (&d.join("limited"), "2", vec!["--episodes-limit", "1"])] {
+        if !extra.is_empty() {
+            ok(&run(out, "1", &extra));
+        }
+        let refused = run(out, repeats, &extra);
+        let err = String::from_utf8_lossy(&refused.stderr);
+        assert!(!refused.status.success() && err.contains("repeats"), "{err}");
+    }
+    std::fs::remove_dir_all(&d).ok();
+    std::fs::remove_dir_all(suite.parent().unwrap()).ok();
+}

@@ -324,7 +324,16 @@ impl RunDir {
         match std::fs::read_to_string(&manifest) {
             Ok(text) => {
                 let old: RunConfig = serde_json::from_str(&text).map_err(|e| io(&manifest, e))?;
-                if &old != cfg {
+                // More repeats continue a run of the whole plan: an episode depends on
+                // its id alone, so the repeats driven stay as they are. (Under a limit
+                // or a shard, other repeats change which episodes the plan holds.)
+                let grown = cfg.repeats > old.repeats
+                    && old.episodes_limit.is_none()
+                    && old.shard.is_none()
+                    && RunConfig { repeats: cfg.repeats, ..old.clone() } == *cfg;
+                if grown {
+                    write_atomic(&manifest, serde_json::to_string_pretty(cfg).map_err(|e| io(&manifest, e))?.as_bytes())?;
+                } else if &old != cfg {
                     let mut what = crate::store::field_differences(&old, cfg).join("; ");
                     if old.suite_version == cfg.suite_version && old.suite_hash != cfg.suite_hash {
                         what.push_str(" (another suite with the same version)");
@@ -359,12 +368,17 @@ impl RunDir {
         let (keep, lost): (Vec<EpisodeRecord>, Vec<EpisodeRecord>) =
             have.into_iter().partition(|r| absent.contains(&r.id.key()) || self.frames_path(&r.id).exists());
         if !lost.is_empty() {
-            let path = self.dir.join("episodes.jsonl");
-            let text: String =
-                keep.iter().map(|r| serde_json::to_string(r).map(|l| l + "\n")).collect::<Result<_, _>>().map_err(|e| io(&path, e))?;
-            write_atomic(&path, text.as_bytes())?;
+            self.write_records(&keep)?;
         }
         Ok(keep)
+    }
+
+    /// Replaces `episodes.jsonl` with `recs`, atomically.
+    pub fn write_records(&self, recs: &[EpisodeRecord]) -> Result<(), RunError> {
+        let path = self.dir.join("episodes.jsonl");
+        let text: String =
+            recs.iter().map(|r| serde_json::to_string(r).map(|l| l + "\n")).collect::<Result<_, _>>().map_err(|e| io(&path, e))?;
+        Ok(write_atomic(&path, text.as_bytes())?)
     }
 
     pub fn frames_path(&self, id: &EpisodeId) -> PathBuf {

@@ -169,7 +169,23 @@ pub fn run_with(
     progress: &(dyn Fn(usize, usize, usize) + Sync),
 ) -> Result<Vec<EpisodeRecord>, RunError> {
     let planned = plan(suite, cfg)?;
-    let have = run.kept_records()?;
+    let mut have = run.kept_records()?;
+    // Kept records are matched to the plan by id: a run grown by repeats numbers its
+    // plan anew (repeats are innermost), and a record has the index of the plan it was
+    // driven in, which the reports sort by.
+    let index_of: BTreeMap<String, usize> = planned.iter().map(|(k, id)| (id.key(), *k)).collect();
+    let mut renumbered = false;
+    for r in &mut have {
+        if let Some(&k) = index_of.get(&r.id.key())
+            && k != r.index
+        {
+            r.index = k;
+            renumbered = true;
+        }
+    }
+    if renumbered {
+        run.write_records(&have)?;
+    }
     let done: BTreeSet<usize> = have.iter().map(|r| r.index).collect();
     let todo: Vec<(usize, EpisodeId)> = planned.iter().filter(|(k, _)| !done.contains(k)).cloned().collect();
     // Towns are loaded once; each worker builds its worlds on first use.
@@ -286,9 +302,9 @@ pub fn run_folder(
     let cfg = &RunConfig { model_hashes: info.models.iter().map(|m| m.fnv1a64.clone()).collect(), batch, ..cfg.clone() };
     let dir = RunDir::open(out, cfg)?;
     let planned = plan(suite, cfg)?.len();
-    let before: BTreeSet<usize> = dir.kept_records()?.iter().map(|r| r.index).collect();
+    let before: BTreeSet<String> = dir.kept_records()?.iter().map(|r| r.id.key()).collect();
     let records = run_with(suite, cfg, &dir, jobs, &|| make_agent(&spec, opts), progress)?;
     let results = super::report::finish(out, suite, cfg, planned, &records, &info)?;
-    let frames_now = records.iter().filter(|r| !before.contains(&r.index)).map(|r| r.frames).sum();
+    let frames_now = records.iter().filter(|r| !before.contains(&r.id.key())).map(|r| r.frames).sum();
     Ok(FolderRun { results, records, before: before.len(), frames_now })
 }
