@@ -372,8 +372,7 @@ fn run(cli: Cli) -> Result<()> {
             );
             // Loading checks the weights against model.json before anything is written.
             let t = mjdrive::agents::cil::Trained::at(&model, checkpoint.as_deref())?;
-            let bytes = std::fs::read(&t.weights).with_context(|| t.weights.display().to_string())?;
-            let source = format!("{:016x}", mjdrive::store::fnv_bytes(&bytes));
+            let source = t.weights_hash().to_string();
             let size = mjdrive::learn::model::keep_half(&model, &t.weights, &out, &source)?;
             let kept = mjdrive::agents::cil::Trained::open(&out)?;
             println!(

@@ -1407,6 +1407,26 @@ fn the_committed_ef_model_drives_the_one_golden_with_kernels_pinned_at_avx2() {
 const DAGGER_TRAIN: &str = "lr = 2e-4\nlr_halve_every = 1000\nbatch = 8\niters = 1\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\n\
                             validate_every = 4\ncheckpoint_every = 2\nvalidation_rows = 8\nseed = 2\n";
 
+/// `bench train --model ef` on `data` with `cfg` for `iters` iterations into `out`, on
+/// one thread: the small trained folders the dagger and keep tests start from.
+fn bench_train_ef(data: &Path, cfg: &Path, iters: &str, out: &Path) -> std::process::Output {
+    bench(&[
+        "train",
+        "--model",
+        "ef",
+        "--data",
+        data.to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+        "--iters",
+        iters,
+        "--out",
+        out.to_str().unwrap(),
+        "--threads",
+        "1",
+    ])
+}
+
 #[test]
 fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_bitwise_after_kills() {
     let d = tmp("dagger");
@@ -1527,12 +1547,7 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
     assert!(expert_rows > 0 && learner_rows > 0 && learner_differs > 0, "{expert_rows} {learner_rows} {learner_differs}");
     // Round 0 from a finished training of the same recipe, its recorded wall time its compute.
     let bc = d.join("bc");
-    ok(&bench(
-        &["train", "--model", "ef", "--data", data.to_str().unwrap(), "--config", plain.to_str().unwrap()]
-            .into_iter()
-            .chain(["--iters", "4", "--out", bc.to_str().unwrap(), "--threads", "1"])
-            .collect::<Vec<_>>(),
-    ));
+    ok(&bench_train_ef(&data, &plain, "4", &bc));
     let w = d.join("w");
     let warm = |src: &Path| run(&without, &w, &["--rounds", "0", "--warm-start", src.to_str().unwrap()], None);
     let no_wall = warm(&bc);
@@ -1560,15 +1575,7 @@ fn dagger_round_lr_trains_the_rounds_at_their_own_rate_and_leaves_the_warm_start
     let plain = d.join("plain.toml");
     std::fs::write(&plain, DAGGER_TRAIN).unwrap();
     let bc = d.join("bc");
-    let train = |out: &Path, cfg: &Path, iters: &str| {
-        bench(
-            &["train", "--model", "ef", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap()]
-                .into_iter()
-                .chain(["--iters", iters, "--out", out.to_str().unwrap(), "--threads", "1"])
-                .collect::<Vec<_>>(),
-        )
-    };
-    ok(&train(&bc, &plain, "4"));
+    ok(&bench_train_ef(&data, &plain, "4", &bc));
     std::fs::write(bc.join("stage.wall"), "60").unwrap();
     let before = std::fs::read_to_string(bc.join("log.csv")).unwrap();
     let cfg = d.join("fine.toml");
@@ -1609,7 +1616,7 @@ fn dagger_round_lr_trains_the_rounds_at_their_own_rate_and_leaves_the_warm_start
     // A step inside iterations already trained is another run: refused, naming the field.
     let early = d.join("early.toml");
     std::fs::write(&early, format!("{}\n[lr_step]\nat = 2\nlr = 5e-5\n", std::fs::read_to_string(&plain).unwrap())).unwrap();
-    let refused = train(&bc, &early, "8");
+    let refused = bench_train_ef(&data, &early, "8", &bc);
     assert!(!refused.status.success());
     let err = String::from_utf8_lossy(&refused.stderr);
     assert!(err.contains("holds another model") && err.contains("lr_step"), "{err}");
@@ -1629,12 +1636,7 @@ fn bench_keep_writes_a_half_precision_cil_folder_of_the_chosen_checkpoint() {
     let cfg = d.join("t.toml");
     std::fs::write(&cfg, DAGGER_TRAIN).unwrap();
     let m = d.join("m");
-    ok(&bench(
-        &["train", "--model", "ef", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap(), "--iters", "4"]
-            .into_iter()
-            .chain(["--out", m.to_str().unwrap(), "--threads", "1"])
-            .collect::<Vec<_>>(),
-    ));
+    ok(&bench_train_ef(&data, &cfg, "4", &m));
     let ck = m.join("last.ot");
     let kept = d.join("kept");
     let keep = |out: &Path, ck: &Path| {

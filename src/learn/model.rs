@@ -243,6 +243,12 @@ impl Trained {
         &self.files
     }
 
+    /// The FNV-1a 64 of the checkpoint's bytes, as loaded (`files` holds model.json, then
+    /// the checkpoint, then any estimator's files).
+    pub fn weights_hash(&self) -> &str {
+        &self.files[1].fnv1a64
+    }
+
     /// Parameters of the network.
     pub fn parameters(&self) -> usize {
         self.vs.variables().values().map(|t| t.numel()).sum()
