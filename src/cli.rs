@@ -548,7 +548,9 @@ pub(crate) enum Cmd {
         #[arg(long)]
         threads: Option<usize>,
         /// Print one JSON object (keys: model, checkpoint, variant, data, rows,
-        /// avoid_stopping, frames, mae, per_branch, per_speed, speed_path, speed_response,
+        /// avoid_stopping, frames, mae, per_branch, per_speed, bend_frames, bend_mae,
+        /// bend_per_speed (the follow-lane frames approaching a bend; null without the
+        /// dataset's town), speed_path, speed_response,
         /// unit_activity, models, git_revision, libtorch, machine; per_speed rows: band, frames, waiting,
         /// label_throttle_mean, label_braking_share, throttle_mean, braking_share,
         /// waiting_braking_share; speed_path and unit_activity rows: layer, live, units
@@ -700,7 +702,10 @@ pub(crate) enum DatasetCmd {
     /// turn frames, and a check of every file (bad files are listed by name). --json:
     /// one object with frames, files, rows, hours, bytes, frames_per_command,
     /// frames_per_weather, noise_share, bad_files, episodes_per_noise, frames_per_speed,
-    /// turn_frames_per_speed, pull_away, pull_away_per_command. Exits non-zero when the
+    /// turn_frames_per_speed, pull_away, pull_away_per_command, setting_off_per_command,
+    /// bend_frames, bend_share_of_follow, bend_frames_per_speed (the follow-lane frames
+    /// approaching or on a bend outside a junction; null where the folder does not say
+    /// its town). Exits non-zero when the
     /// folder has no readable data file.
     Stats {
         /// Dataset folder.

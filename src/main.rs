@@ -290,7 +290,7 @@ fn run(cli: Cli) -> Result<()> {
                 "{:<8} {:>7} {:>7} {:>10} {:>10} {:>10} {:>10} {:>12}",
                 "band", "frames", "waiting", "thr. exp.", "thr. net", "brake exp.", "brake net", "waiting net"
             );
-            for b in &e.per_speed {
+            let band_row = |b: &mjdrive::learn::offline::BandEval| {
                 println!(
                     "{:<8} {:>7} {:>7} {:>10.3} {:>10.3} {:>9.0}% {:>9.0}% {:>11.0}%",
                     b.band,
@@ -301,7 +301,19 @@ fn run(cli: Cli) -> Result<()> {
                     100.0 * b.label_braking_share,
                     100.0 * b.braking_share,
                     100.0 * b.waiting_braking_share
+                )
+            };
+            e.per_speed.iter().for_each(band_row);
+            if let (Some(n), Some(m)) = (e.bend_frames, e.bend_mae) {
+                println!(
+                    "bend frames (follow lane, a corner within {} m or on it): {n}; steer MAE {:.4}, throttle MAE {:.4}, brake MAE {:.4}; per speed \
+                        band:",
+                    mjdrive::plan::BEND_ZONE,
+                    m.steer,
+                    m.throttle,
+                    m.brake
                 );
+                e.bend_per_speed.iter().filter(|b| b.frames > 0).for_each(band_row);
             }
             let units: Vec<String> = e.speed_path.iter().map(|l| format!("{} {}/{}", l.layer, l.live, l.units)).collect();
             println!(
@@ -916,6 +928,14 @@ fn dataset(cmd: DatasetCmd) -> Result<()> {
                     mjdrive::dataset::SETTING_OFF_SPEED,
                     per_command(&s.setting_off_per_command)
                 );
+                if let (Some(n), Some(share)) = (s.bend_frames, s.bend_share_of_follow) {
+                    println!(
+                        "bend frames (follow lane, a corner within {} m or on it): {n}, {:.1}% of follow-lane frames; by speed band:",
+                        mjdrive::plan::BEND_ZONE,
+                        100.0 * share
+                    );
+                    s.bend_frames_per_speed.iter().filter(|b| b.frames > 0).for_each(band_line);
+                }
                 for b in &s.bad_files {
                     println!("BAD FILE {b}");
                 }

@@ -316,6 +316,14 @@ pub struct Stats {
     /// Frames where the expert sets off (`sets_off`: below 2 m/s on the throttle) per
     /// command: the rows a `pull_away_share` draws from.
     pub setting_off_per_command: std::collections::BTreeMap<String, usize>,
+    /// Follow-lane frames approaching or on a bend outside a junction
+    /// (`plan::bend_ahead`), with their labels by speed band, and their share of the
+    /// follow-lane frames: only the image tells a learned driver to slow there (the
+    /// rows a `bend_share` draws from). `None` when the folder does not say its town
+    /// (no `collect.json`).
+    pub bend_frames: Option<usize>,
+    pub bend_share_of_follow: Option<f64>,
+    pub bend_frames_per_speed: Vec<SpeedBand>,
 }
 
 /// The expert pulls away: standing still (below `WAITING_SPEED`) while it sets off.
@@ -386,6 +394,8 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
     let mut noisy = 0;
     let mut labels = vec![];
     let mut turn_labels = vec![];
+    let network = collected_network(dir)?;
+    let (mut bend_labels, mut follow) = (vec![], 0usize);
     for p in files(dir)? {
         s.bytes += std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
         match Chunk::read(&p) {
@@ -406,6 +416,14 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
                     if cmd == 3 || cmd == 4 {
                         turn_labels.push((v, t, b));
                     }
+                    if let Some(net) = &network
+                        && cmd == 2
+                    {
+                        follow += 1;
+                        if row_bend_ahead(net, &c.targets[r * TARGETS..(r + 1) * TARGETS]).is_some() {
+                            bend_labels.push((v, t, b));
+                        }
+                    }
                     if pulls_away(v, t, b) {
                         *s.pull_away_per_command.entry(format!("{cmd}")).or_default() += 1;
                     }
@@ -422,7 +440,36 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
     s.frames_per_speed = speed_bands(&labels);
     s.turn_frames_per_speed = speed_bands(&turn_labels);
     s.pull_away = s.pull_away_per_command.values().sum();
+    if network.is_some() {
+        s.bend_frames = Some(bend_labels.len());
+        s.bend_share_of_follow = Some(bend_labels.len() as f64 / follow.max(1) as f64);
+        s.bend_frames_per_speed = speed_bands(&bend_labels);
+    }
     Ok(s)
+}
+
+/// The road network of the town a dataset was collected in, when its `collect.json`
+/// says (`None` without one: a folder of copied files). A town named there that does
+/// not load is an error naming the manifest: the folder was collected elsewhere.
+pub fn collected_network(dir: &Path) -> Result<Option<crate::town::network::Network>, DatasetError> {
+    if !dir.join("collect.json").exists() {
+        return Ok(None);
+    }
+    let name = collected_town(dir)?;
+    // The manifest keeps the path it was collected from; a clone elsewhere finds the
+    // town by its name.
+    let town = crate::town::Town::resolve(&name).or_else(|e| {
+        let stem = Path::new(&name).file_stem().and_then(|s| s.to_str()).unwrap_or(&name).to_string();
+        crate::town::Town::resolve(&stem).map_err(|_| e)
+    });
+    town.map(|t| Some(t.network)).map_err(|e| fe(&dir.join("collect.json"), format!("town '{name}': {e}")))
+}
+
+/// `plan::bend_ahead` at a row's recorded pose (`targets`' position and heading).
+pub fn row_bend_ahead(net: &crate::town::network::Network, targets: &[f32]) -> Option<f64> {
+    let p = crate::town::geom::v2(targets[col::POS_X] as f64, targets[col::POS_Y] as f64);
+    let yaw = (targets[col::ORIENT_X + 1] as f64).atan2(targets[col::ORIENT_X] as f64);
+    crate::plan::bend_ahead(net, p, yaw)
 }
 
 /// A contact sheet: rows `index..index+count` (over all files in name order), each as

@@ -77,6 +77,10 @@ pub struct Loader {
     /// `with_pull_away_share`: the share of each branch's draws taken from its
     /// setting-off rows, and those rows per branch (positions in `index[b]`).
     pull_away: Option<(f64, Vec<Vec<usize>>)>,
+    /// `with_bend_share`: the share of the follow-lane branch's draws taken from its
+    /// rows approaching or on a bend, and those rows per branch (positions in `index[b]`;
+    /// only follow lane has any).
+    bends: Option<(f64, Vec<Vec<usize>>)>,
 }
 
 /// Open files kept at once (each holds an HDF5 handle and its chunk cache).
@@ -144,6 +148,7 @@ impl Loader {
             open: BTreeMap::new(),
             uniform: false,
             pull_away: None,
+            bends: None,
         })
     }
 
@@ -194,6 +199,47 @@ impl Loader {
             .collect();
         self.pull_away = Some((share, off));
         self
+    }
+
+    /// Takes a `share` (0 to 1) of the follow-lane branch's draws from its rows
+    /// approaching or on a bend outside a junction (`dataset::row_bend_ahead`, in the
+    /// town each file's folder names in its `collect.json`). There the command stays
+    /// "follow lane" and the expert slows from its plan, so only the image says to brake,
+    /// and a plain draw gives such rows 6-12% of the branch: round 6 of the CPU DAgger
+    /// run braked in none of the 139 bend frames of its own next round, where the expert
+    /// braked in 78% (results/issue37-probes/bends/). Call after `without_waiting`. With
+    /// no bend row (`bend_rows`) it draws as before.
+    pub fn with_bend_share(mut self, share: f64) -> Result<Loader, DatasetError> {
+        let mut nets: BTreeMap<PathBuf, Option<crate::town::network::Network>> = BTreeMap::new();
+        let mut bend_rows: Vec<std::collections::BTreeSet<u32>> = vec![Default::default(); self.files.len()];
+        for (fi, p) in self.files.iter().enumerate() {
+            let dir = p.parent().unwrap_or(Path::new(".")).to_path_buf();
+            if !nets.contains_key(&dir) {
+                nets.insert(dir.clone(), crate::dataset::collected_network(&dir)?);
+            }
+            let Some(net) = &nets[&dir] else { continue };
+            let f = hdf5::File::open(p).map_err(|e| fe(p, e))?;
+            let v: Vec<f32> = f.dataset("targets").and_then(|t| t.read_raw()).map_err(|e| fe(p, format!("reading 'targets': {e}")))?;
+            for (r, row) in v.chunks_exact(TARGETS).enumerate() {
+                if row[col::COMMAND] as u8 == crate::plan::Command::FollowLane.code() && crate::dataset::row_bend_ahead(net, row).is_some()
+                {
+                    bend_rows[fi].insert(r as u32);
+                }
+            }
+        }
+        let rows: Vec<Vec<usize>> = self
+            .index
+            .iter()
+            .map(|rows| rows.iter().enumerate().filter(|(_, (f, r))| bend_rows[*f as usize].contains(r)).map(|(i, _)| i).collect())
+            .collect();
+        self.bends = Some((share, rows));
+        Ok(self)
+    }
+
+    /// Bend rows per branch (follow, left, right, straight), when `with_bend_share`
+    /// counted them.
+    pub fn bend_rows(&self) -> Option<[usize; 4]> {
+        self.bends.as_ref().map(|(_, rows)| [0, 1, 2, 3].map(|b| rows[b].len()))
     }
 
     /// Setting-off rows per branch (follow, left, right, straight), when
@@ -311,8 +357,15 @@ impl Loader {
                 let b = present[k % present.len()];
                 // The share's draw only when one is set: without it the stream (and every
                 // batch of older configs) stays as it was.
-                match &self.pull_away {
-                    Some((share, off)) if !off[b].is_empty() && self.rng.unit() < *share => (b, off[b][self.rng.below(off[b].len())]),
+                let bend = match &self.bends {
+                    Some((share, rows)) if !rows[b].is_empty() && self.rng.unit() < *share => Some(rows[b][self.rng.below(rows[b].len())]),
+                    _ => None,
+                };
+                match (bend, &self.pull_away) {
+                    (Some(i), _) => (b, i),
+                    (None, Some((share, off))) if !off[b].is_empty() && self.rng.unit() < *share => {
+                        (b, off[b][self.rng.below(off[b].len())])
+                    }
                     _ => (b, self.rng.below(self.index[b].len())),
                 }
             };
@@ -579,6 +632,50 @@ mod tests {
         assert!((500..=650).contains(&straight) && (500..=700).contains(&follow), "{follow} {straight} of 2000");
         let [follow, straight] = slow(&mut open());
         assert!(follow < 150 && straight < 150, "without the share: {follow} {straight} of 2000");
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn a_bend_share_of_the_follow_lane_draws_comes_from_rows_before_a_corner() {
+        let d = scratch("bends-");
+        let town = crate::town::Town::resolve("town1").unwrap();
+        let net = &town.network;
+        let corner = (0..net.lanes.len()).find(|&l| crate::plan::is_corner(net, l)).unwrap();
+        let from = net.lanes[corner].prev[0];
+        let (at, dir) = crate::town::geom::point_at(&net.lanes[from].pts, net.lanes[from].length - 20.0);
+        // 200 follow-lane rows: rows 0-9 20 m before a corner, the rest off the lane graph.
+        let p = file(&d, "data_00000_000.h5", 200, &[2.0]);
+        {
+            let f = hdf5::File::open_rw(&p).unwrap();
+            let t = f.dataset("targets").unwrap();
+            let mut v: Vec<f32> = t.read_raw().unwrap();
+            for (r, row) in v.chunks_exact_mut(TARGETS).enumerate() {
+                let (x, y) = if r < 10 { (at.x, at.y) } else { (-1e4, -1e4) };
+                (row[col::POS_X], row[col::POS_Y]) = (x as f32, y as f32);
+                (row[col::ORIENT_X], row[col::ORIENT_X + 1]) = (dir.x as f32, dir.y as f32);
+            }
+            t.write_raw(&v).unwrap();
+        }
+        let open = || Loader::open(std::slice::from_ref(&p), Needs::default(), 5).unwrap();
+        // No collect.json: the folder does not say its town, so no row is a bend row.
+        assert_eq!(open().with_bend_share(0.5).unwrap().bend_rows(), Some([0, 0, 0, 0]));
+        std::fs::write(d.join("collect.json"), r#"{"town": "town1"}"#).unwrap();
+        let mut shared = open().with_bend_share(0.5).unwrap();
+        assert_eq!(shared.bend_rows(), Some([10, 0, 0, 0]));
+        // `dataset stats` counts the same frames.
+        let stats = crate::dataset::stats(&d).unwrap();
+        assert_eq!((stats.bend_frames, stats.bend_share_of_follow), (Some(10), Some(0.05)));
+        // The bend rows carry steer labels below 0.1 (row / 100).
+        let bends = |l: &mut Loader| {
+            Vec::<f32>::try_from(l.batch(2000).unwrap().targets.select(1, 0)).unwrap().iter().filter(|&&s| s < 0.1).count()
+        };
+        let (with, without) = (bends(&mut shared), bends(&mut open()));
+        // Half the draws plus 5% of the other half; 5% without the share.
+        assert!((950..=1150).contains(&with), "{with} of 2000 with a share of 0.5");
+        assert!(without < 160, "{without} of 2000 without the share");
+        std::fs::write(d.join("collect.json"), r#"{"town": "no-such-town"}"#).unwrap();
+        let e = open().with_bend_share(0.5).err().expect("an unknown town is refused").to_string();
+        assert!(e.contains("collect.json") && e.contains("no-such-town"), "{e}");
         std::fs::remove_dir_all(&d).ok();
     }
 

@@ -10,7 +10,7 @@
 //! score of the benchmark.
 
 use super::model::Trained;
-use crate::dataset::{self, Chunk, H, W, col};
+use crate::dataset::{self, Chunk, H, TARGETS, W, col};
 use crate::learn::net::{LayerUnits, branch_of};
 use crate::provenance::ModelFile;
 use std::path::{Path, PathBuf};
@@ -97,6 +97,12 @@ pub struct CilEval {
     pub mae: Errors,
     pub per_branch: Vec<BranchEval>,
     pub per_speed: Vec<BandEval>,
+    /// The follow-lane frames approaching or on a bend outside a junction
+    /// (`dataset::row_bend_ahead`): their count, errors and speed bands. Only the image
+    /// tells the network to slow there. `None` when the dataset does not say its town.
+    pub bend_frames: Option<usize>,
+    pub bend_mae: Option<Errors>,
+    pub bend_per_speed: Vec<BandEval>,
     /// The measurement path's live units per layer over 0-12 m/s (`SWEEP`): a dead
     /// speed input shows as 0 live units in its last layer.
     pub speed_path: Vec<LayerUnits>,
@@ -207,6 +213,8 @@ pub struct Scored {
     pub speed: f32,
     pub label: [f32; 3],
     pub control: [f32; 3],
+    /// A follow-lane frame approaching or on a bend (`dataset::row_bend_ahead`).
+    pub bend: bool,
 }
 
 const BRANCH_NAMES: [&str; 4] = ["follow", "left", "right", "straight"];
@@ -253,7 +261,7 @@ pub fn tally(frames: &[Scored]) -> (Errors, Vec<BranchEval>, Vec<BandEval>) {
 const BATCH: usize = 50;
 
 /// The network's post-processed controls on the centre-camera rows of one data file.
-fn score_file(model: &Trained, p: &Path, restart: bool) -> Result<Vec<Scored>, String> {
+fn score_file(model: &Trained, p: &Path, restart: bool, net: Option<&crate::town::network::Network>) -> Result<Vec<Scored>, String> {
     let c = Chunk::read(p).map_err(|e| e.to_string())?;
     let centre: Vec<usize> = (0..c.rows()).filter(|&r| c.camera[r] == 0).collect();
     let mut out = Vec::with_capacity(centre.len());
@@ -270,11 +278,15 @@ fn score_file(model: &Trained, p: &Path, restart: bool) -> Result<Vec<Scored>, S
             if control.iter().any(|v| !v.is_finite()) {
                 return Err(format!("{}: row {r}: the network gave a non-finite control {control:?}", p.display()));
             }
+            let command = c.target(r, col::COMMAND) as u8;
+            let bend = command == crate::plan::Command::FollowLane.code()
+                && net.is_some_and(|n| dataset::row_bend_ahead(n, &c.targets[r * TARGETS..(r + 1) * TARGETS]).is_some());
             out.push(Scored {
-                command: c.target(r, col::COMMAND) as u8,
+                command,
                 speed: speed[k],
                 label: [c.target(r, col::STEER), c.target(r, col::GAS), c.target(r, col::BRAKE)],
                 control,
+                bend,
             });
         }
     }
@@ -299,12 +311,15 @@ pub fn evaluate(
     if files.is_empty() {
         return Err(format!("{}: no {} episodes to score (every 10th episode, from episode 9, is held out)", data.display(), rows.name()));
     }
+    let net = dataset::collected_network(data).map_err(|e| e.to_string())?;
     let mut frames = vec![];
     for (k, f) in files.iter().enumerate() {
-        frames.extend(score_file(model, f, restart)?);
+        frames.extend(score_file(model, f, restart, net.as_ref())?);
         progress(k + 1, files.len());
     }
     let (mae, per_branch, per_speed) = tally(&frames);
+    let bends: Vec<Scored> = frames.iter().filter(|f| f.bend).copied().collect();
+    let (bend_mae, _, bend_per_speed) = tally(&bends);
     let sweep = sweep();
     let speed_path = model.measurement_units(&Tensor::from_slice(&sweep).view([sweep.len() as i64, 1]));
     let speed_response = speed_response(model, &files[0])?;
@@ -320,6 +335,9 @@ pub fn evaluate(
         mae,
         per_branch,
         per_speed,
+        bend_frames: net.as_ref().map(|_| bends.len()),
+        bend_mae: net.as_ref().map(|_| bend_mae),
+        bend_per_speed: if net.is_some() { bend_per_speed } else { vec![] },
         speed_path,
         speed_response,
         unit_activity,
@@ -335,7 +353,7 @@ mod tests {
     use super::*;
 
     fn f(command: u8, speed: f32, label: [f32; 3], control: [f32; 3]) -> Scored {
-        Scored { command, speed, label, control }
+        Scored { command, speed, label, control, bend: false }
     }
 
     #[test]

@@ -56,6 +56,12 @@ pub struct TrainConfig {
     /// configs without it keep their hashes.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pull_away_share: Option<f64>,
+    /// The share (0 to 1) of the follow-lane branch's draws taken from its rows
+    /// approaching or on a bend outside a junction (`Loader::with_bend_share`; not in the
+    /// paper): there only the image tells the network to slow. Absent: drawn as before,
+    /// so configs without it keep their hashes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bend_share: Option<f64>,
     /// Dropout after each layer of the speed-measurement path (0 to below 1). Absent: the
     /// protocol's 0.5 (`learn::net::SPEED_DROPOUT`), which kills the path at CPU scale
     /// (the network then cannot tell standing from cruising); the CPU configs set 0.
@@ -214,6 +220,11 @@ impl TrainConfig {
             && !(0.0..=1.0).contains(&p)
         {
             return Err(format!("pull_away_share must be in [0, 1], got {p}"));
+        }
+        if let Some(p) = self.bend_share
+            && !(0.0..=1.0).contains(&p)
+        {
+            return Err(format!("bend_share must be in [0, 1], got {p}"));
         }
         if let Some(s) = self.lr_step
             && !(s.lr.is_finite() && s.lr > 0.0)
@@ -479,12 +490,25 @@ pub fn train_on(
     let open = |files: &[std::path::PathBuf], seed: u64| -> Result<Loader, TrainError> {
         let l = Loader::open(files, nd, seed)?;
         let l = if cfg.skip_waiting { l.without_waiting(cfg.waiting_share.unwrap_or(0.0))? } else { l };
-        Ok(match cfg.pull_away_share {
+        let l = match cfg.pull_away_share {
             Some(p) => l.with_pull_away_share(p),
+            None => l,
+        };
+        Ok(match cfg.bend_share {
+            Some(p) => l.with_bend_share(p)?,
             None => l,
         })
     };
-    let mut loader = Prefetch::new(open(&train_files, cfg.seed)?, cfg.seed, cfg.batch);
+    let train_loader = open(&train_files, cfg.seed)?;
+    // A share with no row to draw would change nothing: say so instead of training as
+    // if it had.
+    if let Some([0, 0, 0, 0]) = train_loader.bend_rows() {
+        return Err(TrainError::Config(format!(
+            "bend_share: no follow-lane training row approaches a bend (or no data folder's collect.json names its town): {}",
+            train_files.first().map_or("(no files)".into(), |p| p.display().to_string())
+        )));
+    }
+    let mut loader = Prefetch::new(train_loader, cfg.seed, cfg.batch);
     let mut val = if val_files.is_empty() { None } else { Some(open(&val_files, cfg.seed ^ 0x76616c)?) };
     tch::manual_seed(cfg.seed as i64);
     let vs = nn::VarStore::new(device);
@@ -827,6 +851,7 @@ pub fn time_training(
         skip_waiting: false,
         waiting_share: None,
         pull_away_share: None,
+        bend_share: None,
         speed_dropout: super::net::SPEED_DROPOUT,
         init: Init::Torch,
         lr_warmup: 0,

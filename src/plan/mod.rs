@@ -183,6 +183,42 @@ pub(crate) fn junction_turn(net: &Network, lane: usize) -> Option<Turn> {
     }
 }
 
+/// Whether `lane` is the connector of a corner (a node of two roads): a bend outside
+/// any junction, where the command stays "follow lane".
+pub fn is_corner(net: &Network, lane: usize) -> bool {
+    matches!(net.lanes[lane].kind, LaneKind::Connector { node, .. } if net.nodes[node].kind == NodeKind::Corner)
+}
+
+/// How far ahead (m) a bend counts as approached (`bend_ahead`): the expert slows from
+/// cruise to its turn speed over about 26 m (at 1.5 m/s^2), and this covers it.
+pub const BEND_ZONE: f64 = 30.0;
+
+/// The distance (m) along the lane graph from a car at `p` heading `yaw` to the next
+/// corner (`is_corner`; 0 on it), when it lies within `BEND_ZONE` and no junction comes
+/// first. The image is all a learned driver has here: its command is "follow lane",
+/// while the expert slows from its plan. `None` off the lane graph, too far, or past a
+/// branching lane (a T-junction, where the command names the turn).
+pub fn bend_ahead(net: &Network, p: V2, yaw: f64) -> Option<f64> {
+    let (at, _) = locate(net, p, yaw)?;
+    if is_corner(net, at.lane) {
+        return Some(0.0);
+    }
+    let mut d = net.lanes[at.lane].length - at.s;
+    let mut lane = at.lane;
+    while d <= BEND_ZONE {
+        let [next] = net.lanes[lane].next[..] else { return None };
+        if is_corner(net, next) {
+            return Some(d.max(0.0));
+        }
+        if matches!(net.lanes[next].kind, LaneKind::Connector { .. }) {
+            return None;
+        }
+        d += net.lanes[next].length;
+        lane = next;
+    }
+    None
+}
+
 /// Follows the car along its route: progress, remaining distance, command, re-planning.
 #[derive(Debug, Clone)]
 pub struct RouteTracker {
@@ -376,5 +412,36 @@ mod tests {
             assert_eq!(Command::from_code(c.code()), Some(c));
         }
         assert_eq!(Command::from_code(1), None);
+    }
+
+    #[test]
+    fn a_bend_is_approached_on_the_lane_before_a_corner_and_never_before_a_junction() {
+        let town = Town::resolve("town1").unwrap();
+        let net = &town.network;
+        let corners: Vec<usize> = (0..net.lanes.len()).filter(|&l| is_corner(net, l)).collect();
+        // Two lanes (one each way) through each of Town 1's four corners.
+        assert_eq!(corners.len(), 2 * net.corners());
+        for &c in &corners {
+            let (mid, dir) = point_at(&net.lanes[c].pts, net.lanes[c].length / 2.0);
+            assert_eq!(bend_ahead(net, mid, dir.angle()), Some(0.0));
+            // 20 m before the corner on its incoming road lane.
+            let from = net.lanes[c].prev[0];
+            let len = net.lanes[from].length;
+            let (p, d) = point_at(&net.lanes[from].pts, len - 20.0);
+            let got = bend_ahead(net, p, d.angle()).expect("20 m before a corner");
+            assert!((got - 20.0).abs() < 0.5, "{got}");
+            // Heading the other way there, the car is on the other lane, leaving the corner.
+            let back = bend_ahead(net, p, d.angle() + std::f64::consts::PI);
+            assert!(back.is_none_or(|b| b > 20.0), "{back:?}");
+        }
+        // Before every T-junction connector: no bend (the command names the turn).
+        for (l, lane) in net.lanes.iter().enumerate() {
+            if junction_turn(net, l).is_some() {
+                let from = lane.prev[0];
+                let len = net.lanes[from].length;
+                let (p, d) = point_at(&net.lanes[from].pts, len - 5.0);
+                assert_eq!(bend_ahead(net, p, d.angle()), None, "lane {from} before junction connector {l}");
+            }
+        }
     }
 }
