@@ -74,6 +74,13 @@ pub struct DaggerConfig {
     /// (results/issue37-probes/dagger-4/). Absent: the training config's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub select_episodes: Option<usize>,
+    /// The rounds' training (from round 1) draws this share of its follow-lane rows from
+    /// those approaching or on a bend outside a junction (`TrainConfig::bend_share`, from
+    /// `warm_iters` on); the warm start keeps its own draw. Round 6 of the CPU run braked
+    /// in none of the bend frames of its next round, where the expert braked in 78%
+    /// (results/issue37-probes/bends/). Absent: drawn as the training config says.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bend_share: Option<f64>,
 }
 
 impl DaggerConfig {
@@ -97,6 +104,11 @@ impl DaggerConfig {
             && !(lr.is_finite() && lr > 0.0)
         {
             return Err(format!("round_lr must be > 0, got {lr}"));
+        }
+        if let Some(p) = self.bend_share
+            && !(0.0..=1.0).contains(&p)
+        {
+            return Err(format!("bend_share must be in [0, 1], got {p}"));
         }
         if self.select_episodes == Some(0) {
             return Err("select_episodes must be > 0".into());
@@ -145,7 +157,16 @@ impl DaggerConfig {
                 None => return Err("select_episodes: the training config has no [driving] table to select by".into()),
             }
         }
-        Ok(TrainConfig { iters: self.end_of(r), lr_step, driving, ..base.clone() })
+        let (bend_share, bend_share_from) = match self.bend_share {
+            Some(_) if base.bend_share.is_some() => {
+                return Err("bend_share: the training config has a bend_share of its own; give one of them".into());
+            }
+            // In every round's config alike, as round_lr: the iterations before
+            // warm_iters never draw it.
+            Some(p) => (Some(p), self.warm_iters),
+            None => (base.bend_share, base.bend_share_from),
+        };
+        Ok(TrainConfig { iters: self.end_of(r), lr_step, driving, bend_share, bend_share_from, ..base.clone() })
     }
 }
 
@@ -351,6 +372,10 @@ impl Dagger {
         // The rounds' rate starts at warm_iters, where the warm start stopped.
         if old.config.lr_step.is_none() {
             old.config.lr_step = cfg.lr_step;
+        }
+        // So does the rounds' bend share.
+        if old.config.bend_share.is_none() && cfg.bend_share_from == cfg.iters {
+            (old.config.bend_share, old.config.bend_share_from) = (cfg.bend_share, cfg.bend_share_from);
         }
         let want = train::ModelSpec {
             variant: self.variant.clone(),
@@ -699,11 +724,12 @@ mod tests {
             jobs: 0,
             round_lr: None,
             select_episodes: None,
+            bend_share: None,
         }
     }
 
     #[test]
-    fn the_committed_dagger_configs_load_and_differ_in_the_branch_labels_alone() {
+    fn the_committed_dagger_configs_load_and_differ_in_the_branch_labels_or_bend_share_alone() {
         let root = crate::store::repo_root();
         let load = |name: &str| {
             let c = DaggerConfig::load(&root.join("configs/train").join(name)).unwrap();
@@ -719,7 +745,10 @@ mod tests {
         assert_eq!((four.train.as_str(), four.round_lr), ("configs/train/cil-experiment-cpu-4.toml", Some(2e-4)));
         let four_branches = load("dagger-cpu-4-branches.toml");
         assert!(four_branches.all_branches);
-        assert_eq!(DaggerConfig { all_branches: false, ..four_branches }, four);
+        assert_eq!(DaggerConfig { all_branches: false, ..four_branches }, four.clone());
+        let four_bends = load("dagger-cpu-4-bends.toml");
+        assert_eq!(four_bends.bend_share, Some(0.25));
+        assert_eq!(DaggerConfig { bend_share: None, ..four_bends }, four);
     }
 
     #[test]
@@ -749,6 +778,15 @@ mod tests {
         let episodes = |r: u32| sel.train_config(&driven, r).unwrap().driving.unwrap().episodes;
         assert_eq!((episodes(0), episodes(1), episodes(3)), (5, 17, 17));
         assert_eq!(cfg().train_config(&driven, 3).unwrap().driving, driven.driving);
+        // bend_share: the rounds' draw from warm_iters on, in every round's config alike.
+        let bends = DaggerConfig { bend_share: Some(0.25), ..cfg() };
+        for r in [0, 2] {
+            let t = bends.train_config(&base, r).unwrap();
+            assert_eq!((t.bend_share, t.bend_share_from), (Some(0.25), 400));
+        }
+        let own = TrainConfig { bend_share: Some(0.1), ..base.clone() };
+        assert!(bends.train_config(&own, 1).unwrap_err().contains("bend_share"));
+        assert!(DaggerConfig { bend_share: Some(1.5), ..cfg() }.validate().unwrap_err().contains("bend_share"));
         let odd = DaggerConfig { round_iters: 300, ..cfg() };
         assert!(odd.train_config(&base, 1).unwrap_err().contains("validate_every (200)"));
         for (bad, what) in [

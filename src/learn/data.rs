@@ -78,9 +78,11 @@ pub struct Loader {
     /// setting-off rows, and those rows per branch (positions in `index[b]`).
     pull_away: Option<(f64, Vec<Vec<usize>>)>,
     /// `with_bend_share`: the share of the follow-lane branch's draws taken from its
-    /// rows approaching or on a bend, and those rows per branch (positions in `index[b]`;
-    /// only follow lane has any).
-    bends: Option<(f64, Vec<Vec<usize>>)>,
+    /// rows approaching or on a bend from an iteration on, and those rows per branch
+    /// (positions in `index[b]`; only follow lane has any).
+    bends: Option<(f64, u64, Vec<Vec<usize>>)>,
+    /// The iteration of the last `reseed`.
+    iteration: u64,
 }
 
 /// Open files kept at once (each holds an HDF5 handle and its chunk cache).
@@ -149,6 +151,7 @@ impl Loader {
             uniform: false,
             pull_away: None,
             bends: None,
+            iteration: 0,
         })
     }
 
@@ -207,9 +210,11 @@ impl Loader {
     /// "follow lane" and the expert slows from its plan, so only the image says to brake,
     /// and a plain draw gives such rows 6-12% of the branch: round 6 of the CPU DAgger
     /// run braked in none of the 139 bend frames of its own next round, where the expert
-    /// braked in 78% (results/issue37-probes/bends/). Call after `without_waiting`. With
-    /// no bend row (`bend_rows`) it draws as before.
-    pub fn with_bend_share(mut self, share: f64) -> Result<Loader, DatasetError> {
+    /// braked in 78% (results/issue37-probes/bends/). The share applies to the batches
+    /// of iterations from `from` on (`reseed`'s iteration; a dagger run's rounds after its
+    /// warm start). Call after `without_waiting`. With no bend row (`bend_rows`) it draws
+    /// as before.
+    pub fn with_bend_share(mut self, share: f64, from: u64) -> Result<Loader, DatasetError> {
         let mut nets: BTreeMap<PathBuf, Option<crate::town::network::Network>> = BTreeMap::new();
         let mut bend_rows: Vec<std::collections::BTreeSet<u32>> = vec![Default::default(); self.files.len()];
         for (fi, p) in self.files.iter().enumerate() {
@@ -232,14 +237,14 @@ impl Loader {
             .iter()
             .map(|rows| rows.iter().enumerate().filter(|(_, (f, r))| bend_rows[*f as usize].contains(r)).map(|(i, _)| i).collect())
             .collect();
-        self.bends = Some((share, rows));
+        self.bends = Some((share, from, rows));
         Ok(self)
     }
 
     /// Bend rows per branch (follow, left, right, straight), when `with_bend_share`
     /// counted them.
     pub fn bend_rows(&self) -> Option<[usize; 4]> {
-        self.bends.as_ref().map(|(_, rows)| [0, 1, 2, 3].map(|b| rows[b].len()))
+        self.bends.as_ref().map(|(_, _, rows)| [0, 1, 2, 3].map(|b| rows[b].len()))
     }
 
     /// Setting-off rows per branch (follow, left, right, straight), when
@@ -260,6 +265,7 @@ impl Loader {
     /// iteration draws the same batches as one that never stopped.
     pub fn reseed(&mut self, seed: u64, iteration: u64) {
         self.rng = Rng::new(seed, 0x6c6f_6164_0000_0000 ^ iteration);
+        self.iteration = iteration;
     }
 
     /// Rows per branch (follow, left, right, straight).
@@ -358,7 +364,9 @@ impl Loader {
                 // The share's draw only when one is set: without it the stream (and every
                 // batch of older configs) stays as it was.
                 let bend = match &self.bends {
-                    Some((share, rows)) if !rows[b].is_empty() && self.rng.unit() < *share => Some(rows[b][self.rng.below(rows[b].len())]),
+                    Some((share, from, rows)) if self.iteration >= *from && !rows[b].is_empty() && self.rng.unit() < *share => {
+                        Some(rows[b][self.rng.below(rows[b].len())])
+                    }
                     _ => None,
                 };
                 match (bend, &self.pull_away) {
@@ -658,9 +666,9 @@ mod tests {
         }
         let open = || Loader::open(std::slice::from_ref(&p), Needs::default(), 5).unwrap();
         // No collect.json: the folder does not say its town, so no row is a bend row.
-        assert_eq!(open().with_bend_share(0.5).unwrap().bend_rows(), Some([0, 0, 0, 0]));
+        assert_eq!(open().with_bend_share(0.5, 0).unwrap().bend_rows(), Some([0, 0, 0, 0]));
         std::fs::write(d.join("collect.json"), r#"{"town": "town1"}"#).unwrap();
-        let mut shared = open().with_bend_share(0.5).unwrap();
+        let mut shared = open().with_bend_share(0.5, 0).unwrap();
         assert_eq!(shared.bend_rows(), Some([10, 0, 0, 0]));
         // `dataset stats` counts the same frames.
         let stats = crate::dataset::stats(&d).unwrap();
@@ -673,8 +681,15 @@ mod tests {
         // Half the draws plus 5% of the other half; 5% without the share.
         assert!((950..=1150).contains(&with), "{with} of 2000 with a share of 0.5");
         assert!(without < 160, "{without} of 2000 without the share");
+        // From iteration 100 on: the batches before it draw as without the share.
+        let mut later = open().with_bend_share(0.5, 100).unwrap();
+        later.reseed(5, 99);
+        let before = bends(&mut later);
+        later.reseed(5, 100);
+        let after = bends(&mut later);
+        assert!(before < 160 && (950..=1150).contains(&after), "{before} before iteration 100, {after} from it");
         std::fs::write(d.join("collect.json"), r#"{"town": "no-such-town"}"#).unwrap();
-        let e = open().with_bend_share(0.5).err().expect("an unknown town is refused").to_string();
+        let e = open().with_bend_share(0.5, 0).err().expect("an unknown town is refused").to_string();
         assert!(e.contains("collect.json") && e.contains("no-such-town"), "{e}");
         std::fs::remove_dir_all(&d).ok();
     }

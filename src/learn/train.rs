@@ -62,6 +62,10 @@ pub struct TrainConfig {
     /// so configs without it keep their hashes.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bend_share: Option<f64>,
+    /// The iteration from which `bend_share` applies: a dagger run's rounds after its
+    /// warm start (`DaggerConfig::bend_share`). Absent: 0, from the start.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub bend_share_from: u64,
     /// Dropout after each layer of the speed-measurement path (0 to below 1). Absent: the
     /// protocol's 0.5 (`learn::net::SPEED_DROPOUT`), which kills the path at CPU scale
     /// (the network then cannot tell standing from cruising); the CPU configs set 0.
@@ -495,7 +499,7 @@ pub fn train_on(
             None => l,
         };
         Ok(match cfg.bend_share {
-            Some(p) => l.with_bend_share(p)?,
+            Some(p) => l.with_bend_share(p, cfg.bend_share_from)?,
             None => l,
         })
     };
@@ -530,6 +534,10 @@ pub fn train_on(
                 && s.at >= trained
             {
                 old.config.lr_step = Some(s);
+            }
+            // So does a bend share from where the folder stopped on.
+            if old.config.bend_share.is_none() && cfg.bend_share.is_some() && cfg.bend_share_from >= trained {
+                (old.config.bend_share, old.config.bend_share_from) = (cfg.bend_share, cfg.bend_share_from);
             }
             // So do other validation episodes per set from here on (a dagger run's
             // `select_episodes` from its first round): selection never touches the
@@ -852,6 +860,7 @@ pub fn time_training(
         waiting_share: None,
         pull_away_share: None,
         bend_share: None,
+        bend_share_from: 0,
         speed_dropout: super::net::SPEED_DROPOUT,
         init: Init::Torch,
         lr_warmup: 0,
