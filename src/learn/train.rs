@@ -525,33 +525,7 @@ pub fn train_on(
         out,
         &spec,
         LOG_HEADER,
-        |old: &mut ModelSpec| {
-            old.config.iters = cfg.iters;
-            // A learning-rate step added where the folder stopped (a dagger run's rounds
-            // after its warm start) changes none of the iterations already trained.
-            if old.config.lr_step.is_none()
-                && let Some(s) = cfg.lr_step
-                && s.at >= trained
-            {
-                old.config.lr_step = Some(s);
-            }
-            // So does a bend share from where the folder stopped on.
-            if old.config.bend_share.is_none() && cfg.bend_share.is_some() && cfg.bend_share_from >= trained {
-                (old.config.bend_share, old.config.bend_share_from) = (cfg.bend_share, cfg.bend_share_from);
-            }
-            // So do other validation episodes per set from here on (a dagger run's
-            // `select_episodes` from its first round): selection never touches the
-            // weights, and validation.csv gives each point's episodes.
-            if let (Some(o), Some(n)) = (old.config.driving.as_mut(), cfg.driving.as_ref())
-                && (DrivingValidation { episodes: n.episodes, ..o.clone() }) == *n
-            {
-                o.episodes = n.episodes;
-            }
-            // More rounds' folders after the same ones continue the same run.
-            if spec.extra_data.starts_with(&old.extra_data) {
-                old.extra_data = spec.extra_data.clone();
-            }
-        },
+        |old: &mut ModelSpec| continues(old, &spec, &cfg, trained),
         &vs,
         &mut adam,
         |vs, w| load_weights(vs, w, &variant.name),
@@ -903,9 +877,74 @@ pub fn write_half(src: &Path, dst: &Path) -> Result<u64, TrainError> {
     std::fs::metadata(dst).map(|m| m.len()).map_err(|e| ck(dst, e.to_string()))
 }
 
+/// Brings a folder's recorded spec (`old`) up to `spec` where the difference changes
+/// none of the `trained` iterations already in the folder, so the run continues; any
+/// other difference stays and the folder is refused as another run's.
+fn continues(old: &mut ModelSpec, spec: &ModelSpec, cfg: &TrainConfig, trained: u64) {
+    old.config.iters = cfg.iters;
+    // A learning-rate step added where the folder stopped (a dagger run's rounds
+    // after its warm start) changes none of the iterations already trained.
+    if old.config.lr_step.is_none()
+        && let Some(s) = cfg.lr_step
+        && s.at >= trained
+    {
+        old.config.lr_step = Some(s);
+    }
+    // So does a bend share from where the folder stopped on.
+    if old.config.bend_share.is_none() && cfg.bend_share.is_some() && cfg.bend_share_from >= trained {
+        (old.config.bend_share, old.config.bend_share_from) = (cfg.bend_share, cfg.bend_share_from);
+    }
+    // So do other validation episodes per set from here on (a dagger run's
+    // `select_episodes` from its first round): selection never touches the
+    // weights, and validation.csv gives each point's episodes.
+    if let (Some(o), Some(n)) = (old.config.driving.as_mut(), cfg.driving.as_ref())
+        && (DrivingValidation { episodes: n.episodes, ..o.clone() }) == *n
+    {
+        o.episodes = n.episodes;
+    }
+    // More rounds' folders after the same ones continue the same run.
+    if spec.extra_data.starts_with(&old.extra_data) {
+        old.extra_data = spec.extra_data.clone();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bend_share_or_rate_step_added_where_the_folder_stopped_continues_the_run_and_not_before() {
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/train/cil-experiment-cpu-4.toml")).unwrap();
+        let base: TrainConfig = toml::from_str(&text).unwrap();
+        let spec = |config: TrainConfig| ModelSpec {
+            variant: Variant::parse("ef").unwrap(),
+            config,
+            data: "d".into(),
+            extra_data: vec![],
+            depth_model: None,
+        };
+        let rounds = TrainConfig {
+            iters: 2400,
+            bend_share: Some(0.25),
+            bend_share_from: 2000,
+            lr_step: Some(LrStep { at: 2000, lr: 2e-4 }),
+            ..base.clone()
+        };
+        let want = spec(rounds.clone());
+        // Stopped at 2,000: both start where it stopped.
+        let mut old = spec(TrainConfig { iters: 2000, ..base.clone() });
+        continues(&mut old, &want, &rounds, 2000);
+        assert_eq!(old, want);
+        // Stopped at 2,400 with neither: 400 iterations drew without them, another run.
+        let mut old = spec(TrainConfig { iters: 2400, ..base.clone() });
+        continues(&mut old, &want, &rounds, 2400);
+        assert_ne!(old.config.bend_share, want.config.bend_share);
+        assert_ne!(old.config.lr_step, want.config.lr_step);
+        // A different share is never taken over.
+        let mut old = spec(TrainConfig { iters: 2000, bend_share: Some(0.1), bend_share_from: 2000, ..base.clone() });
+        continues(&mut old, &want, &rounds, 2000);
+        assert_eq!(old.config.bend_share, Some(0.1));
+    }
 
     #[test]
     fn ties_of_v_p_go_to_the_lowest_validation_loss_then_the_earliest() {
@@ -930,7 +969,14 @@ mod tests {
         let base: TrainConfig = toml::from_str(&text).unwrap();
         assert_eq!((base.init, base.lr_warmup), (Init::Torch, 0));
         let old = toml::to_string(&base).unwrap();
-        assert!(!old.contains("init") && !old.contains("lr_warmup") && !old.contains("lr_fan_in") && !old.contains("pull_away"), "{old}");
+        assert!(
+            !old.contains("init")
+                && !old.contains("lr_warmup")
+                && !old.contains("lr_fan_in")
+                && !old.contains("pull_away")
+                && !old.contains("bend"),
+            "{old}"
+        );
         assert_eq!(base.lr_at(0), base.lr);
         let c = TrainConfig {
             lr: 1e-3,
