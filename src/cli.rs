@@ -551,7 +551,8 @@ pub(crate) enum Cmd {
         /// avoid_stopping, frames, mae, per_branch, per_speed, bend_frames, bend_mae,
         /// bend_per_speed (the follow-lane frames approaching a bend; null without the
         /// dataset's town), speed_path, speed_response,
-        /// unit_activity, models, git_revision, libtorch, machine; per_speed rows: band, frames, waiting,
+        /// unit_activity, models, git_revision, libtorch, machine; per_branch rows: branch,
+        /// frames, mae, label_braking_share, braking_share (over the moving frames); per_speed rows: band, frames, waiting,
         /// label_throttle_mean, label_braking_share, throttle_mean, braking_share,
         /// waiting_braking_share; speed_path and unit_activity rows: layer, live, units
         /// (unit_activity: every fully connected ReLU layer over up to 200 centre-camera

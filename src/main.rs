@@ -277,11 +277,29 @@ fn run(cli: Cli) -> Result<()> {
                 e.frames,
                 if avoid_stopping { ", with avoid_stopping" } else { "" }
             );
-            println!("{:<10} {:>7} {:>10} {:>10} {:>10}", "branch", "frames", "steer MAE", "thr. MAE", "brake MAE");
+            println!(
+                "{:<10} {:>7} {:>10} {:>10} {:>10} {:>11} {:>10}",
+                "branch", "frames", "steer MAE", "thr. MAE", "brake MAE", "brake exp.", "brake net"
+            );
             println!("{:<10} {:>7} {:>10.4} {:>10.4} {:>10.4}", "all", e.frames, e.mae.steer, e.mae.throttle, e.mae.brake);
             for b in &e.per_branch {
-                println!("{:<10} {:>7} {:>10.4} {:>10.4} {:>10.4}", b.branch, b.frames, b.mae.steer, b.mae.throttle, b.mae.brake);
+                println!(
+                    "{:<10} {:>7} {:>10.4} {:>10.4} {:>10.4} {:>10.0}% {:>9.0}%{}",
+                    b.branch,
+                    b.frames,
+                    b.mae.steer,
+                    b.mae.throttle,
+                    b.mae.brake,
+                    100.0 * b.label_braking_share,
+                    100.0 * b.braking_share,
+                    if b.label_braking_share > 0.05 && b.braking_share == 0.0 {
+                        " (DEAD BRAKE: never brakes where the expert does)"
+                    } else {
+                        ""
+                    }
+                );
             }
+            println!("(brake exp. and net: the share of the branch's moving frames that brake)");
             println!(
                 "per speed band (m/s); throttle and braking over the frames where the expert does not wait, then the network's braking where it \
                     waits:"

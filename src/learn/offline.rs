@@ -62,6 +62,12 @@ pub struct BranchEval {
     pub branch: String,
     pub frames: usize,
     pub mae: Errors,
+    /// Over the branch's moving frames (above `dataset::WAITING_SPEED`): the share where
+    /// the expert brakes (`dataset::brakes`) and where the network's brake survives the
+    /// post-processing. A branch whose network share is 0 where the expert's is not has
+    /// a dead brake: it cannot slow for a car or a bend.
+    pub label_braking_share: f64,
+    pub braking_share: f64,
 }
 
 /// One speed band. Braking: a label for which `dataset::brakes` holds (as `dataset stats` counts
@@ -232,7 +238,15 @@ pub fn tally(frames: &[Scored]) -> (Errors, Vec<BranchEval>, Vec<BandEval>) {
     let per_branch = (0..4)
         .map(|b| {
             let of: Vec<&Scored> = frames.iter().filter(|f| branch_of(f.command) == b as i64).collect();
-            BranchEval { branch: BRANCH_NAMES[b].into(), frames: of.len(), mae: errors(&of) }
+            let moving: Vec<&&Scored> = of.iter().filter(|f| f.speed >= dataset::WAITING_SPEED).collect();
+            let share = |p: &dyn Fn(&Scored) -> bool| moving.iter().filter(|f| p(f)).count() as f64 / moving.len().max(1) as f64;
+            BranchEval {
+                branch: BRANCH_NAMES[b].into(),
+                frames: of.len(),
+                mae: errors(&of),
+                label_braking_share: share(&|f| dataset::brakes(f.label[2])),
+                braking_share: share(&|f| f.control[2] > 0.0),
+            }
         })
         .collect();
     let label_brakes = |f: &Scored| dataset::brakes(f.label[2]);
@@ -378,6 +392,15 @@ mod tests {
             vec![("follow", 2), ("left", 1), ("right", 1), ("straight", 1)]
         );
         assert!(close(branches[3].mae.steer, 0.2));
+        // Braking over the moving frames: right's one frame brakes inside the deadband
+        // (not braking) and its network does not brake; none of follow's frames moves.
+        assert_eq!((branches[2].label_braking_share, branches[2].braking_share), (0.0, 0.0));
+        assert_eq!((branches[0].label_braking_share, branches[0].braking_share), (0.0, 0.0));
+        // A follow branch that never brakes where the expert does, at cruise.
+        let (_, dead, _) = tally(&[f(2, 8.0, [0.0, 0.0, 0.5], [0.0, 0.2, 0.0]), f(2, 8.0, [0.0, 0.0, 0.4], [0.0, 0.1, 0.0])]);
+        assert_eq!((dead[0].label_braking_share, dead[0].braking_share), (1.0, 0.0));
+        let (_, live, _) = tally(&[f(2, 8.0, [0.0, 0.0, 0.5], [0.0, 0.0, 0.3]), f(2, 8.0, [0.0, 0.3, 0.0], [0.0, 0.3, 0.0])]);
+        assert_eq!((live[0].label_braking_share, live[0].braking_share), (0.5, 0.5));
         assert_eq!(bands.len(), dataset::SPEED_BANDS.len() + 1);
         assert_eq!(bands.iter().map(|b| b.frames).sum::<usize>(), frames.len());
         let still = &bands[0];
