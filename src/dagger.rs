@@ -81,6 +81,13 @@ pub struct DaggerConfig {
     /// (results/issue37-probes/bends/). Absent: drawn as the training config says.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bend_share: Option<f64>,
+    /// The rounds' training (from `warm_iters` on, as `bend_share`) tops each branch's
+    /// draws up to this share of rows where the expert brakes while moving
+    /// (`TrainConfig::braking_share`). The follow-lane branch of every CPU model so far
+    /// brakes in none of its frames, where the expert brakes in 7-9%
+    /// (results/issue37-probes/bends/). Absent: drawn as the training config says.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub braking_share: Option<f64>,
 }
 
 impl DaggerConfig {
@@ -105,10 +112,12 @@ impl DaggerConfig {
         {
             return Err(format!("round_lr must be > 0, got {lr}"));
         }
-        if let Some(p) = self.bend_share
-            && !(0.0..=1.0).contains(&p)
-        {
-            return Err(format!("bend_share must be in [0, 1], got {p}"));
+        for (name, share) in [("bend_share", self.bend_share), ("braking_share", self.braking_share)] {
+            if let Some(p) = share
+                && !(0.0..1.0).contains(&p)
+            {
+                return Err(format!("{name} must be in [0, 1), got {p}"));
+            }
         }
         if self.select_episodes == Some(0) {
             return Err("select_episodes must be > 0".into());
@@ -157,16 +166,26 @@ impl DaggerConfig {
                 None => return Err("select_episodes: the training config has no [driving] table to select by".into()),
             }
         }
-        let (bend_share, bend_share_from) = match self.bend_share {
-            Some(_) if base.bend_share.is_some() => {
-                return Err("bend_share: the training config has a bend_share of its own; give one of them".into());
-            }
-            // In every round's config alike, as round_lr: the iterations before
-            // warm_iters never draw it.
-            Some(p) => (Some(p), self.warm_iters),
-            None => (base.bend_share, base.bend_share_from),
+        // The rounds' draws, in every round's config alike, as round_lr: the iterations
+        // before warm_iters never draw them.
+        let round_share = |name: &str, own: Option<f64>, from: u64, ours: Option<f64>| match ours {
+            Some(_) if own.is_some() => Err(format!("{name}: the training config has a {name} of its own; give one of them")),
+            Some(p) => Ok((Some(p), self.warm_iters)),
+            None => Ok((own, from)),
         };
-        Ok(TrainConfig { iters: self.end_of(r), lr_step, driving, bend_share, bend_share_from, ..base.clone() })
+        let (bend_share, bend_share_from) = round_share("bend_share", base.bend_share, base.bend_share_from, self.bend_share)?;
+        let (braking_share, braking_share_from) =
+            round_share("braking_share", base.braking_share, base.braking_share_from, self.braking_share)?;
+        Ok(TrainConfig {
+            iters: self.end_of(r),
+            lr_step,
+            driving,
+            bend_share,
+            bend_share_from,
+            braking_share,
+            braking_share_from,
+            ..base.clone()
+        })
     }
 }
 
@@ -373,9 +392,12 @@ impl Dagger {
         if old.config.lr_step.is_none() {
             old.config.lr_step = cfg.lr_step;
         }
-        // So does the rounds' bend share.
+        // So do the rounds' draw shares.
         if old.config.bend_share.is_none() && cfg.bend_share_from == cfg.iters {
             (old.config.bend_share, old.config.bend_share_from) = (cfg.bend_share, cfg.bend_share_from);
+        }
+        if old.config.braking_share.is_none() && cfg.braking_share_from == cfg.iters {
+            (old.config.braking_share, old.config.braking_share_from) = (cfg.braking_share, cfg.braking_share_from);
         }
         let want = train::ModelSpec {
             variant: self.variant.clone(),
@@ -725,11 +747,12 @@ mod tests {
             round_lr: None,
             select_episodes: None,
             bend_share: None,
+            braking_share: None,
         }
     }
 
     #[test]
-    fn the_committed_dagger_configs_load_and_differ_in_the_branch_labels_or_bend_share_alone() {
+    fn the_committed_dagger_configs_load_and_differ_from_dagger_cpu_in_one_field_each() {
         let root = crate::store::repo_root();
         let load = |name: &str| {
             let c = DaggerConfig::load(&root.join("configs/train").join(name)).unwrap();
@@ -748,7 +771,10 @@ mod tests {
         assert_eq!(DaggerConfig { all_branches: false, ..four_branches }, four.clone());
         let four_bends = load("dagger-cpu-4-bends.toml");
         assert_eq!(four_bends.bend_share, Some(0.25));
-        assert_eq!(DaggerConfig { bend_share: None, ..four_bends }, four);
+        assert_eq!(DaggerConfig { bend_share: None, ..four_bends }, four.clone());
+        let four_brakes = load("dagger-cpu-4-brakes.toml");
+        assert_eq!(four_brakes.braking_share, Some(0.3));
+        assert_eq!(DaggerConfig { braking_share: None, ..four_brakes }, four);
     }
 
     #[test]
@@ -787,6 +813,10 @@ mod tests {
         let own = TrainConfig { bend_share: Some(0.1), ..base.clone() };
         assert!(bends.train_config(&own, 1).unwrap_err().contains("bend_share"));
         assert!(DaggerConfig { bend_share: Some(1.5), ..cfg() }.validate().unwrap_err().contains("bend_share"));
+        let brakes = DaggerConfig { braking_share: Some(0.3), ..cfg() };
+        let t = brakes.train_config(&base, 1).unwrap();
+        assert_eq!((t.braking_share, t.braking_share_from, t.bend_share), (Some(0.3), 400, None));
+        assert!(DaggerConfig { braking_share: Some(1.0), ..cfg() }.validate().unwrap_err().contains("braking_share"));
         let odd = DaggerConfig { round_iters: 300, ..cfg() };
         assert!(odd.train_config(&base, 1).unwrap_err().contains("validate_every (200)"));
         for (bad, what) in [

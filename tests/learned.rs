@@ -518,6 +518,8 @@ fn train_cfg(iters: u64) -> TrainConfig {
         pull_away_share: None,
         bend_share: None,
         bend_share_from: 0,
+        braking_share: None,
+        braking_share_from: 0,
         speed_dropout: mjdrive::learn::net::SPEED_DROPOUT,
         init: mjdrive::learn::net::Init::Torch,
         lr_warmup: 0,

@@ -81,6 +81,9 @@ pub struct Loader {
     /// rows approaching or on a bend from an iteration on, and those rows per branch
     /// (positions in `index[b]`; only follow lane has any).
     bends: Option<(f64, u64, Vec<Vec<usize>>)>,
+    /// `with_braking_share`: per branch the probability of a draw from its moving
+    /// braking rows, from an iteration on, and those rows per branch.
+    braking: Option<([f64; 4], u64, Vec<Vec<usize>>)>,
     /// The iteration of the last `reseed`.
     iteration: u64,
 }
@@ -151,6 +154,7 @@ impl Loader {
             uniform: false,
             pull_away: None,
             bends: None,
+            braking: None,
             iteration: 0,
         })
     }
@@ -239,6 +243,41 @@ impl Loader {
             .collect();
         self.bends = Some((share, from, rows));
         Ok(self)
+    }
+
+    /// Tops each branch's draws up to a `share` (0 to 1) of rows where the expert brakes
+    /// while moving (`dataset::brakes`, above `WAITING_SPEED`), from iteration `from` on:
+    /// a branch whose rows brake less often draws the difference from them, one that
+    /// brakes more often draws as before. The follow-lane rows brake in 7% of paper-cpu-4's
+    /// moving frames (for a car, a walker or a bend), and an L1 regressor then learns a
+    /// brake that never passes the deadband: every CPU model's follow-lane branch brakes in
+    /// none of its frames (results/issue37-probes/bends/). Call after `without_waiting`.
+    pub fn with_braking_share(mut self, share: f64, from: u64) -> Loader {
+        let rows: Vec<Vec<usize>> = self
+            .index
+            .iter()
+            .map(|rows| {
+                rows.iter()
+                    .enumerate()
+                    .filter(|(_, (f, r))| {
+                        let [_, _, brake, speed] = self.labels[*f as usize][*r as usize];
+                        speed >= crate::dataset::WAITING_SPEED && crate::dataset::brakes(brake)
+                    })
+                    .map(|(i, _)| i)
+                    .collect()
+            })
+            .collect();
+        let p = [0, 1, 2, 3].map(|b| {
+            let natural = rows[b].len() as f64 / self.index[b].len().max(1) as f64;
+            if rows[b].is_empty() || natural >= share { 0.0 } else { (share - natural) / (1.0 - natural) }
+        });
+        self.braking = Some((p, from, rows));
+        self
+    }
+
+    /// Moving braking rows per branch, when `with_braking_share` counted them.
+    pub fn braking_rows(&self) -> Option<[usize; 4]> {
+        self.braking.as_ref().map(|(_, _, rows)| [0, 1, 2, 3].map(|b| rows[b].len()))
     }
 
     /// Bend rows per branch (follow, left, right, straight), when `with_bend_share`
@@ -369,6 +408,12 @@ impl Loader {
                     }
                     _ => None,
                 };
+                let bend = bend.or_else(|| match &self.braking {
+                    Some((p, from, rows)) if self.iteration >= *from && p[b] > 0.0 && self.rng.unit() < p[b] => {
+                        Some(rows[b][self.rng.below(rows[b].len())])
+                    }
+                    _ => None,
+                });
                 match (bend, &self.pull_away) {
                     (Some(i), _) => (b, i),
                     (None, Some((share, off))) if !off[b].is_empty() && self.rng.unit() < *share => {
@@ -691,6 +736,32 @@ mod tests {
         std::fs::write(d.join("collect.json"), r#"{"town": "no-such-town"}"#).unwrap();
         let e = open().with_bend_share(0.5, 0).err().expect("an unknown town is refused").to_string();
         assert!(e.contains("collect.json") && e.contains("no-such-town"), "{e}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn a_braking_share_tops_up_the_branches_that_brake_less_and_leaves_the_others() {
+        let d = scratch("braking-");
+        // Follow lane (even rows) brakes at 8 m/s in rows 0-9 (5 of its 100); straight on
+        // (odd rows) in rows 1 mod 4 and rows 3 and 7 (52 of 100). The rest cruise.
+        let p = file(&d, "data_00000_000.h5", 200, &[2.0, 5.0]);
+        relabel(&p, &|r| if r < 10 || (r % 2 == 1 && r % 4 == 1) { (8.0, 0.0, 0.5) } else { (8.0, 0.3, 0.0) });
+        let open = || Loader::open(std::slice::from_ref(&p), Needs::default(), 6).unwrap();
+        let braking = |l: &mut Loader| -> [usize; 2] {
+            let b = l.batch(4000).unwrap();
+            let (t, k): (Vec<f32>, Vec<i64>) = (Vec::try_from(b.targets.select(1, 2)).unwrap(), Vec::try_from(&b.branch).unwrap());
+            [0, 3].map(|br| t.iter().zip(&k).filter(|&(&x, &y)| y == br && x > 0.1).count())
+        };
+        let mut shared = open().with_braking_share(0.3, 0);
+        assert_eq!(shared.braking_rows(), Some([5, 0, 0, 52]));
+        let [follow, straight] = braking(&mut shared);
+        // Of 2,000 draws a branch: follow lane topped up to 30%, straight on left at 50%.
+        assert!((520..=680).contains(&follow) && (900..=1100).contains(&straight), "{follow} {straight} of 2000");
+        let [follow, straight] = braking(&mut open());
+        assert!(follow < 160 && (900..=1100).contains(&straight), "without the share: {follow} {straight} of 2000");
+        // Standing rows never count as braking rows.
+        relabel(&p, &|_| (0.0, 0.0, 1.0));
+        assert_eq!(open().with_braking_share(0.3, 0).braking_rows(), Some([0, 0, 0, 0]));
         std::fs::remove_dir_all(&d).ok();
     }
 

@@ -66,6 +66,15 @@ pub struct TrainConfig {
     /// warm start (`DaggerConfig::bend_share`). Absent: 0, from the start.
     #[serde(default, skip_serializing_if = "is_default")]
     pub bend_share_from: u64,
+    /// Each branch's draws topped up to this share (0 to 1) of rows where the expert
+    /// brakes while moving (`Loader::with_braking_share`; not in the paper), from
+    /// `braking_share_from` on (0 when absent). At the data's 7% the follow-lane branch
+    /// learns a brake that never reaches the car. Absent: drawn as before, so configs
+    /// without it keep their hashes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub braking_share: Option<f64>,
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub braking_share_from: u64,
     /// Dropout after each layer of the speed-measurement path (0 to below 1). Absent: the
     /// protocol's 0.5 (`learn::net::SPEED_DROPOUT`), which kills the path at CPU scale
     /// (the network then cannot tell standing from cruising); the CPU configs set 0.
@@ -225,10 +234,12 @@ impl TrainConfig {
         {
             return Err(format!("pull_away_share must be in [0, 1], got {p}"));
         }
-        if let Some(p) = self.bend_share
-            && !(0.0..=1.0).contains(&p)
-        {
-            return Err(format!("bend_share must be in [0, 1], got {p}"));
+        for (name, share) in [("bend_share", self.bend_share), ("braking_share", self.braking_share)] {
+            if let Some(p) = share
+                && !(0.0..1.0).contains(&p)
+            {
+                return Err(format!("{name} must be in [0, 1), got {p}"));
+            }
         }
         if let Some(s) = self.lr_step
             && !(s.lr.is_finite() && s.lr > 0.0)
@@ -498,6 +509,10 @@ pub fn train_on(
             Some(p) => l.with_pull_away_share(p),
             None => l,
         };
+        let l = match cfg.braking_share {
+            Some(p) => l.with_braking_share(p, cfg.braking_share_from),
+            None => l,
+        };
         Ok(match cfg.bend_share {
             Some(p) => l.with_bend_share(p, cfg.bend_share_from)?,
             None => l,
@@ -525,7 +540,7 @@ pub fn train_on(
         out,
         &spec,
         LOG_HEADER,
-        |old: &mut ModelSpec| continues(old, &spec, &cfg, trained),
+        |old: &mut ModelSpec| continues(old, &spec, cfg, trained),
         &vs,
         &mut adam,
         |vs, w| load_weights(vs, w, &variant.name),
@@ -835,6 +850,8 @@ pub fn time_training(
         pull_away_share: None,
         bend_share: None,
         bend_share_from: 0,
+        braking_share: None,
+        braking_share_from: 0,
         speed_dropout: super::net::SPEED_DROPOUT,
         init: Init::Torch,
         lr_warmup: 0,
@@ -890,9 +907,12 @@ fn continues(old: &mut ModelSpec, spec: &ModelSpec, cfg: &TrainConfig, trained: 
     {
         old.config.lr_step = Some(s);
     }
-    // So does a bend share from where the folder stopped on.
+    // So does a bend or braking share from where the folder stopped on.
     if old.config.bend_share.is_none() && cfg.bend_share.is_some() && cfg.bend_share_from >= trained {
         (old.config.bend_share, old.config.bend_share_from) = (cfg.bend_share, cfg.bend_share_from);
+    }
+    if old.config.braking_share.is_none() && cfg.braking_share.is_some() && cfg.braking_share_from >= trained {
+        (old.config.braking_share, old.config.braking_share_from) = (cfg.braking_share, cfg.braking_share_from);
     }
     // So do other validation episodes per set from here on (a dagger run's
     // `select_episodes` from its first round): selection never touches the
@@ -927,6 +947,8 @@ mod tests {
             iters: 2400,
             bend_share: Some(0.25),
             bend_share_from: 2000,
+            braking_share: Some(0.3),
+            braking_share_from: 2000,
             lr_step: Some(LrStep { at: 2000, lr: 2e-4 }),
             ..base.clone()
         };
@@ -940,6 +962,7 @@ mod tests {
         continues(&mut old, &want, &rounds, 2400);
         assert_ne!(old.config.bend_share, want.config.bend_share);
         assert_ne!(old.config.lr_step, want.config.lr_step);
+        assert_ne!(old.config.braking_share, want.config.braking_share);
         // A different share is never taken over.
         let mut old = spec(TrainConfig { iters: 2000, bend_share: Some(0.1), bend_share_from: 2000, ..base.clone() });
         continues(&mut old, &want, &rounds, 2000);
