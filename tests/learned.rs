@@ -769,6 +769,15 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
         e["per_branch"].as_array().unwrap().iter().map(|b| b["frames"].as_u64().unwrap()).sum::<u64>(),
         s["frames"].as_u64().unwrap()
     );
+    // Both find the same follow-lane frames before a bend, in the town of collect.json,
+    // and give each branch's braking over its moving frames.
+    assert!(s["bend_frames"].is_u64(), "{}", s["bend_frames"]);
+    assert_eq!(e["bend_frames"], s["bend_frames"]);
+    for b in e["per_branch"].as_array().unwrap() {
+        for k in ["label_braking_share", "braking_share"] {
+            assert!((0.0..=1.0).contains(&b[k].as_f64().unwrap()), "{k} of {}", b["branch"]);
+        }
+    }
     // The speed input's health: both measurement layers and the controls at four speeds
     // for every command.
     let layers: Vec<(String, u64, u64)> = e["speed_path"]
