@@ -465,10 +465,15 @@ pub fn collected_network(dir: &Path) -> Result<Option<crate::town::network::Netw
     town.map(|t| Some(t.network)).map_err(|e| fe(&dir.join("collect.json"), format!("town '{name}': {e}")))
 }
 
-/// `plan::bend_ahead` at a row's recorded pose (`targets`' position and heading).
-pub fn row_bend_ahead(net: &crate::town::network::Network, targets: &[f32]) -> Option<f64> {
+/// A row's recorded pose: `targets`' position and heading (rad).
+pub fn row_pose(targets: &[f32]) -> (crate::town::geom::V2, f64) {
     let p = crate::town::geom::v2(targets[col::POS_X] as f64, targets[col::POS_Y] as f64);
-    let yaw = (targets[col::ORIENT_X + 1] as f64).atan2(targets[col::ORIENT_X] as f64);
+    (p, (targets[col::ORIENT_X + 1] as f64).atan2(targets[col::ORIENT_X] as f64))
+}
+
+/// `plan::bend_ahead` at a row's recorded pose.
+pub fn row_bend_ahead(net: &crate::town::network::Network, targets: &[f32]) -> Option<f64> {
+    let (p, yaw) = row_pose(targets);
     crate::plan::bend_ahead(net, p, yaw)
 }
 

@@ -67,6 +67,10 @@ pub struct Loader {
     /// Per branch: (file, row).
     index: Vec<Vec<(u32, u32)>>,
     labels: Vec<Vec<Label>>,
+    /// Per file, the pose (`dataset::row_pose`) of each follow-lane row, `None` for
+    /// the others: what `with_bend_share` looks for a bend from, kept so it need not
+    /// read the files again.
+    follow_poses: Vec<Vec<Option<(crate::town::geom::V2, f64)>>>,
     /// Per file, its rows' `branch_targets` (12 values a row) where it has them.
     branch_labels: Vec<Option<Vec<f32>>>,
     needs: Needs,
@@ -101,6 +105,7 @@ impl Loader {
     pub fn open(files: &[PathBuf], needs: Needs, seed: u64) -> Result<Loader, DatasetError> {
         let mut index = vec![vec![]; BRANCHES as usize];
         let mut labels = vec![];
+        let mut follow_poses = vec![];
         let mut branch_labels = vec![];
         for (fi, p) in files.iter().enumerate() {
             let f = hdf5::File::open(p).map_err(|e| fe(p, e))?;
@@ -115,12 +120,16 @@ impl Loader {
             }
             let v: Vec<f32> = t.read_raw().map_err(|e| fe(p, format!("reading 'targets': {e}")))?;
             let mut ls = vec![];
+            let mut poses = vec![];
             for (r, row) in v.chunks_exact(TARGETS).enumerate() {
                 let b = branch_of(row[col::COMMAND] as u8) as usize;
                 index[b].push((fi as u32, r as u32));
                 ls.push([row[col::STEER], row[col::GAS], row[col::BRAKE], row[col::SPEED]]);
+                let follow = row[col::COMMAND] as u8 == crate::plan::Command::FollowLane.code();
+                poses.push(follow.then(|| crate::dataset::row_pose(row)));
             }
             labels.push(ls);
+            follow_poses.push(poses);
             branch_labels.push(if f.link_exists("branch_targets") {
                 let d = f.dataset("branch_targets").map_err(|e| fe(p, format!("dataset 'branch_targets': {e}")))?;
                 let rows = v.len() / TARGETS;
@@ -147,6 +156,7 @@ impl Loader {
             files: files.to_vec(),
             index,
             labels,
+            follow_poses,
             branch_labels,
             needs,
             rng: Rng::new(seed, 0x6c6f_6164),
@@ -190,22 +200,21 @@ impl Loader {
     /// junction (results/issue36-probes/init/). A branch with no such rows draws as
     /// before. Call after `without_waiting`, whose rows it leaves out.
     pub fn with_pull_away_share(mut self, share: f64) -> Loader {
-        let off: Vec<Vec<usize>> = self
-            .index
-            .iter()
-            .map(|rows| {
-                rows.iter()
-                    .enumerate()
-                    .filter(|(_, (f, r))| {
-                        let [_, throttle, brake, speed] = self.labels[*f as usize][*r as usize];
-                        crate::dataset::sets_off(speed, throttle, brake)
-                    })
-                    .map(|(i, _)| i)
-                    .collect()
-            })
-            .collect();
+        let off = self.positions(|f, r| {
+            let [_, throttle, brake, speed] = self.labels[f][r];
+            crate::dataset::sets_off(speed, throttle, brake)
+        });
         self.pull_away = Some((share, off));
         self
+    }
+
+    /// Per branch, the positions in `index[b]` of the rows (file, row) that `keep` holds
+    /// for: the rows a draw share draws from.
+    fn positions(&self, keep: impl Fn(usize, usize) -> bool) -> Vec<Vec<usize>> {
+        self.index
+            .iter()
+            .map(|rows| rows.iter().enumerate().filter(|(_, (f, r))| keep(*f as usize, *r as usize)).map(|(i, _)| i).collect())
+            .collect()
     }
 
     /// Takes a `share` (0 to 1) of the follow-lane branch's draws from its rows
@@ -219,28 +228,21 @@ impl Loader {
     /// warm start). Call after `without_waiting`. With no bend row (`bend_rows`) it draws
     /// as before.
     pub fn with_bend_share(mut self, share: f64, from: u64) -> Result<Loader, DatasetError> {
+        // The town of each file's folder, read once per folder.
         let mut nets: BTreeMap<PathBuf, Option<crate::town::network::Network>> = BTreeMap::new();
-        let mut bend_rows: Vec<std::collections::BTreeSet<u32>> = vec![Default::default(); self.files.len()];
-        for (fi, p) in self.files.iter().enumerate() {
+        let mut file_net = Vec::with_capacity(self.files.len());
+        for p in &self.files {
             let dir = p.parent().unwrap_or(Path::new(".")).to_path_buf();
             if !nets.contains_key(&dir) {
-                nets.insert(dir.clone(), crate::dataset::collected_network(&dir)?);
+                let net = crate::dataset::collected_network(&dir)?;
+                nets.insert(dir.clone(), net);
             }
-            let Some(net) = &nets[&dir] else { continue };
-            let f = hdf5::File::open(p).map_err(|e| fe(p, e))?;
-            let v: Vec<f32> = f.dataset("targets").and_then(|t| t.read_raw()).map_err(|e| fe(p, format!("reading 'targets': {e}")))?;
-            for (r, row) in v.chunks_exact(TARGETS).enumerate() {
-                if row[col::COMMAND] as u8 == crate::plan::Command::FollowLane.code() && crate::dataset::row_bend_ahead(net, row).is_some()
-                {
-                    bend_rows[fi].insert(r as u32);
-                }
-            }
+            file_net.push(dir);
         }
-        let rows: Vec<Vec<usize>> = self
-            .index
-            .iter()
-            .map(|rows| rows.iter().enumerate().filter(|(_, (f, r))| bend_rows[*f as usize].contains(r)).map(|(i, _)| i).collect())
-            .collect();
+        let rows = self.positions(|f, r| match (&nets[&file_net[f]], self.follow_poses[f][r]) {
+            (Some(net), Some((p, yaw))) => crate::plan::bend_ahead(net, p, yaw).is_some(),
+            _ => false,
+        });
         self.bends = Some((share, from, rows));
         Ok(self)
     }
@@ -253,20 +255,10 @@ impl Loader {
     /// brake that never passes the deadband: every CPU model's follow-lane branch brakes in
     /// none of its frames (results/issue37-probes/bends/). Call after `without_waiting`.
     pub fn with_braking_share(mut self, share: f64, from: u64) -> Loader {
-        let rows: Vec<Vec<usize>> = self
-            .index
-            .iter()
-            .map(|rows| {
-                rows.iter()
-                    .enumerate()
-                    .filter(|(_, (f, r))| {
-                        let [_, _, brake, speed] = self.labels[*f as usize][*r as usize];
-                        speed >= crate::dataset::WAITING_SPEED && crate::dataset::brakes(brake)
-                    })
-                    .map(|(i, _)| i)
-                    .collect()
-            })
-            .collect();
+        let rows = self.positions(|f, r| {
+            let [_, _, brake, speed] = self.labels[f][r];
+            speed >= crate::dataset::WAITING_SPEED && crate::dataset::brakes(brake)
+        });
         let p = [0, 1, 2, 3].map(|b| {
             let natural = rows[b].len() as f64 / self.index[b].len().max(1) as f64;
             if rows[b].is_empty() || natural >= share { 0.0 } else { (share - natural) / (1.0 - natural) }
