@@ -27,7 +27,7 @@
 use crate::bench::select;
 use crate::collect::{self, CollectConfig, OnPolicy};
 use crate::learn::net::Variant;
-use crate::learn::train::{self, DrivingScore, LogRow, LrStep, TrainConfig, TrainError};
+use crate::learn::train::{self, DrivingScore, LogRow, LossStep, LrStep, TrainConfig, TrainError};
 use crate::store::write_atomic;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -88,6 +88,13 @@ pub struct DaggerConfig {
     /// (results/issue37-probes/bends/). Absent: drawn as the training config says.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub braking_share: Option<f64>,
+    /// The L1 terms' weights (steer, throttle, brake) of the rounds' training (the
+    /// training config's `loss_step` from `warm_iters` on, as `round_lr`). At the
+    /// protocol's brake weight of 0.05 the follow-lane head's brake stays at 0.001-0.007
+    /// where the expert brakes, through ten rounds (results/issue37-probes/bends/).
+    /// Absent: the training config's `loss_weights` go on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub round_loss_weights: Option<[f64; 3]>,
 }
 
 impl DaggerConfig {
@@ -118,6 +125,11 @@ impl DaggerConfig {
             {
                 return Err(format!("{name} must be in [0, 1), got {p}"));
             }
+        }
+        if let Some(w) = self.round_loss_weights
+            && w.iter().any(|w| !w.is_finite() || *w < 0.0)
+        {
+            return Err(format!("round_loss_weights must be finite and >= 0, got {w:?}"));
         }
         if self.select_episodes == Some(0) {
             return Err("select_episodes must be > 0".into());
@@ -157,6 +169,13 @@ impl DaggerConfig {
             (Some(lr), None) => Some(LrStep { at: self.warm_iters, lr }),
             (Some(_), Some(_)) => return Err("round_lr: the training config has an lr_step of its own; give one of them".into()),
         };
+        let loss_step = match (self.round_loss_weights, base.loss_step) {
+            (None, step) => step,
+            (Some(weights), None) => Some(LossStep { at: self.warm_iters, weights }),
+            (Some(_), Some(_)) => {
+                return Err("round_loss_weights: the training config has a loss_step of its own; give one of them".into());
+            }
+        };
         let mut driving = base.driving.clone();
         if let Some(n) = self.select_episodes
             && r >= 1
@@ -179,6 +198,7 @@ impl DaggerConfig {
         Ok(TrainConfig {
             iters: self.end_of(r),
             lr_step,
+            loss_step,
             driving,
             bend_share,
             bend_share_from,
@@ -391,6 +411,9 @@ impl Dagger {
         // The rounds' rate starts at warm_iters, where the warm start stopped.
         if old.config.lr_step.is_none() {
             old.config.lr_step = cfg.lr_step;
+        }
+        if old.config.loss_step.is_none() {
+            old.config.loss_step = cfg.loss_step;
         }
         // So do the rounds' draw shares.
         if old.config.bend_share.is_none() && cfg.bend_share_from == cfg.iters {
@@ -748,6 +771,7 @@ mod tests {
             select_episodes: None,
             bend_share: None,
             braking_share: None,
+            round_loss_weights: None,
         }
     }
 
@@ -774,7 +798,10 @@ mod tests {
         assert_eq!(DaggerConfig { bend_share: None, ..four_bends }, four.clone());
         let four_brakes = load("dagger-cpu-4-brakes.toml");
         assert_eq!(four_brakes.braking_share, Some(0.3));
-        assert_eq!(DaggerConfig { braking_share: None, ..four_brakes }, four);
+        assert_eq!(DaggerConfig { braking_share: None, ..four_brakes.clone() }, four);
+        let heavy = load("dagger-cpu-4-brakes-heavy.toml");
+        assert_eq!(heavy.round_loss_weights, Some([0.5, 0.45, 0.45]));
+        assert_eq!(DaggerConfig { round_loss_weights: None, ..heavy }, four_brakes);
     }
 
     #[test]
@@ -796,6 +823,16 @@ mod tests {
         assert_eq!((fine.train_config(&base, 0).unwrap().lr_step, fine.train_config(&base, 3).unwrap().lr_step), (step, step));
         let own = TrainConfig { lr_step: Some(LrStep { at: 10, lr: 1e-4 }), ..base.clone() };
         assert!(fine.train_config(&own, 1).unwrap_err().contains("round_lr"));
+        // round_loss_weights: as round_lr, the weights from the warm start's end on.
+        let heavy = DaggerConfig { round_loss_weights: Some([0.5, 0.45, 0.45]), ..cfg() };
+        let step = Some(LossStep { at: 400, weights: [0.5, 0.45, 0.45] });
+        assert_eq!((heavy.train_config(&base, 0).unwrap().loss_step, heavy.train_config(&base, 3).unwrap().loss_step), (step, step));
+        assert_eq!(heavy.train_config(&base, 3).unwrap().loss_weights_at(399), base.loss_weights);
+        let own = TrainConfig { loss_step: Some(LossStep { at: 10, weights: [1.0; 3] }), ..base.clone() };
+        assert!(heavy.train_config(&own, 1).unwrap_err().contains("round_loss_weights"));
+        assert!(
+            DaggerConfig { round_loss_weights: Some([0.5, -0.1, 0.4]), ..cfg() }.validate().unwrap_err().contains("round_loss_weights")
+        );
         // select_episodes: the rounds' validation episodes; the warm start keeps its own.
         let sel = DaggerConfig { select_episodes: Some(17), ..cfg() };
         assert!(sel.train_config(&base, 1).unwrap_err().contains("no [driving] table"));

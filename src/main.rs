@@ -301,6 +301,18 @@ fn run(cli: Cli) -> Result<()> {
             }
             println!("(brake exp. and net: the share of the branch's moving frames that brake)");
             println!(
+                "where the expert brakes while moving, the head before the post-processing (brake, throttle, brake past the deadband):"
+            );
+            for b in e.per_branch.iter().filter(|b| b.label_braking_share > 0.0) {
+                println!(
+                    "{:<10} raw brake {:>7.3}  raw throttle {:>7.3}  past the deadband {:>4.0}%",
+                    b.branch,
+                    b.raw_brake_when_expert_brakes,
+                    b.raw_throttle_when_expert_brakes,
+                    100.0 * b.raw_brake_past_deadband_share
+                );
+            }
+            println!(
                 "per speed band (m/s); throttle and braking over the frames where the expert does not wait, then the network's braking where it \
                     waits:"
             );

@@ -527,6 +527,7 @@ fn train_cfg(iters: u64) -> TrainConfig {
         feature_norm: false,
         lr_fan_in: 0,
         lr_step: None,
+        loss_step: None,
         driving: None,
     }
 }

@@ -178,6 +178,11 @@ impl Trained {
         tch::no_grad(|| self.net.act(&self.spec.variant, images, speed, command, restart))
     }
 
+    /// `act` with the head's output before the post-processing (`Net::act_parts`).
+    pub fn act_parts(&self, images: &Tensor, speed: &Tensor, command: &Tensor, restart: bool) -> (Tensor, Tensor) {
+        tch::no_grad(|| self.net.act_parts(&self.spec.variant, images, speed, command, restart))
+    }
+
     /// Live units of every fully connected ReLU layer (`Net::unit_activity`) over the
     /// stacked images `images` [N, C, 88, 200] at speeds `speed` [N, 1] m/s.
     pub fn unit_activity(&self, images: &Tensor, speed: &Tensor) -> Vec<crate::learn::net::LayerUnits> {

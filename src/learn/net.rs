@@ -626,12 +626,20 @@ impl Net {
     /// dataset's codes (2 follow, 3 left, 4 right, 5 straight, 0 goal). In tensor
     /// operations throughout, so the same function is traced for export.
     pub fn act(&self, v: &Variant, x: &Tensor, speed: &Tensor, command: &Tensor, restart: bool) -> Tensor {
+        self.act_parts(v, x, speed, command, restart).1
+    }
+
+    /// `act` with the commanded branch's head output before `postprocess` (after
+    /// `avoid_stopping` when `restart`): a brake that never reaches the car shows there
+    /// as just under the deadband, below the throttle, or far from either.
+    pub fn act_parts(&self, v: &Variant, x: &Tensor, speed: &Tensor, command: &Tensor, restart: bool) -> (Tensor, Tensor) {
         let (actions, predicted) = self.forward_t(&v.towers_of_stacked(x), speed, false);
         // branch_of in tensor form: 3, 4, 5 -> 1, 2, 3; 2 and 0 -> 0.
         let b = (command - 2).clamp(0, 3);
         let a = select(&actions, &b);
         let a = if restart { avoid_stopping(&a, &predicted, speed) } else { a };
-        postprocess(&a, speed)
+        let post = postprocess(&a, speed);
+        (a, post)
     }
 }
 

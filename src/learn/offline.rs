@@ -68,6 +68,13 @@ pub struct BranchEval {
     /// a dead brake: it cannot slow for a car or a bend.
     pub label_braking_share: f64,
     pub braking_share: f64,
+    /// Over the moving frames where the expert brakes: the head's mean brake and throttle
+    /// before the post-processing, and the share whose brake passes the deadband. A dead
+    /// brake with a raw brake just under `BRAKE_DEADBAND` needs a nudge; one far below it,
+    /// or under its own throttle (which zeroes it), has not learnt when to brake at all.
+    pub raw_brake_when_expert_brakes: f64,
+    pub raw_throttle_when_expert_brakes: f64,
+    pub raw_brake_past_deadband_share: f64,
 }
 
 /// One speed band. Braking: a label for which `dataset::brakes` holds (as `dataset stats` counts
@@ -219,6 +226,8 @@ pub struct Scored {
     pub speed: f32,
     pub label: [f32; 3],
     pub control: [f32; 3],
+    /// The commanded branch's output before the post-processing (`Net::act_parts`).
+    pub raw: [f32; 3],
     /// A follow-lane frame approaching or on a bend (`dataset::row_bend_ahead`).
     pub bend: bool,
 }
@@ -240,12 +249,19 @@ pub fn tally(frames: &[Scored]) -> (Errors, Vec<BranchEval>, Vec<BandEval>) {
             let of: Vec<&Scored> = frames.iter().filter(|f| branch_of(f.command) == b as i64).collect();
             let moving: Vec<&&Scored> = of.iter().filter(|f| f.speed >= dataset::WAITING_SPEED).collect();
             let share = |p: &dyn Fn(&Scored) -> bool| moving.iter().filter(|f| p(f)).count() as f64 / moving.len().max(1) as f64;
+            let braking: Vec<&&&Scored> = moving.iter().filter(|f| dataset::brakes(f.label[2])).collect();
+            let n = braking.len().max(1) as f64;
+            // Folded from +0: an empty sum of f64 is -0, which reads oddly in the JSON.
+            let raw_mean = |k: usize| braking.iter().fold(0.0, |a, f| a + f.raw[k] as f64) / n;
             BranchEval {
                 branch: BRANCH_NAMES[b].into(),
                 frames: of.len(),
                 mae: errors(&of),
                 label_braking_share: share(&|f| dataset::brakes(f.label[2])),
                 braking_share: share(&|f| f.control[2] > 0.0),
+                raw_brake_when_expert_brakes: raw_mean(2),
+                raw_throttle_when_expert_brakes: raw_mean(1),
+                raw_brake_past_deadband_share: braking.iter().filter(|f| dataset::brakes(f.raw[2])).count() as f64 / n,
             }
         })
         .collect();
@@ -285,8 +301,11 @@ fn score_file(model: &Trained, p: &Path, restart: bool, net: Option<&crate::town
         let x = model.rows_input(&rgb, &depth, &seg).map_err(|m| format!("{}: {m}", p.display()))?;
         let speed: Vec<f32> = rows.iter().map(|&r| c.target(r, col::SPEED)).collect();
         let command: Vec<i64> = rows.iter().map(|&r| c.target(r, col::COMMAND) as i64).collect();
-        let a = model.act(&x, &Tensor::from_slice(&speed).view([n, 1]), &Tensor::from_slice(&command), restart);
-        let a: Vec<f32> = Vec::try_from(a.flatten(0, -1)).map_err(|e| format!("{}: reading the controls: {e}", p.display()))?;
+        let (raw, a) = model.act_parts(&x, &Tensor::from_slice(&speed).view([n, 1]), &Tensor::from_slice(&command), restart);
+        let read = |t: Tensor| -> Result<Vec<f32>, String> {
+            Vec::try_from(t.flatten(0, -1)).map_err(|e| format!("{}: reading the controls: {e}", p.display()))
+        };
+        let (raw, a) = (read(raw)?, read(a)?);
         for (k, &r) in rows.iter().enumerate() {
             let control = [a[k * 3], a[k * 3 + 1], a[k * 3 + 2]];
             if control.iter().any(|v| !v.is_finite()) {
@@ -300,6 +319,7 @@ fn score_file(model: &Trained, p: &Path, restart: bool, net: Option<&crate::town
                 speed: speed[k],
                 label: [c.target(r, col::STEER), c.target(r, col::GAS), c.target(r, col::BRAKE)],
                 control,
+                raw: [raw[k * 3], raw[k * 3 + 1], raw[k * 3 + 2]],
                 bend,
             });
         }
@@ -367,7 +387,7 @@ mod tests {
     use super::*;
 
     fn f(command: u8, speed: f32, label: [f32; 3], control: [f32; 3]) -> Scored {
-        Scored { command, speed, label, control, bend: false }
+        Scored { command, speed, label, control, raw: control, bend: false }
     }
 
     #[test]
@@ -401,6 +421,17 @@ mod tests {
         assert_eq!((dead[0].label_braking_share, dead[0].braking_share), (1.0, 0.0));
         let (_, live, _) = tally(&[f(2, 8.0, [0.0, 0.0, 0.5], [0.0, 0.0, 0.3]), f(2, 8.0, [0.0, 0.3, 0.0], [0.0, 0.3, 0.0])]);
         assert_eq!((live[0].label_braking_share, live[0].braking_share), (0.5, 0.5));
+        // The head's brake before the post-processing, over the frames where the expert
+        // brakes: one just under the deadband, one past it but zeroed by a larger throttle.
+        let raw = |label: [f32; 3], raw: [f32; 3]| Scored { raw, ..f(2, 8.0, label, [0.0, raw[1], 0.0]) };
+        let (_, under, _) = tally(&[
+            raw([0.0, 0.0, 0.5], [0.0, 0.05, 0.08]),
+            raw([0.0, 0.0, 0.4], [0.0, 0.35, 0.2]),
+            raw([0.0, 0.3, 0.0], [0.0, 0.3, 0.9]),
+        ]);
+        assert_eq!(under[0].braking_share, 0.0);
+        assert!(close(under[0].raw_brake_when_expert_brakes, 0.14) && close(under[0].raw_throttle_when_expert_brakes, 0.2));
+        assert!(close(under[0].raw_brake_past_deadband_share, 0.5), "{:?}", under[0]);
         assert_eq!(bands.len(), dataset::SPEED_BANDS.len() + 1);
         assert_eq!(bands.iter().map(|b| b.frames).sum::<usize>(), frames.len());
         let still = &bands[0];

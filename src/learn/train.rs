@@ -122,6 +122,14 @@ pub struct TrainConfig {
     /// data move it (results/issue37-probes/). Absent: one rate (older hashes hold).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lr_step: Option<LrStep>,
+    /// From iteration `at` on the L1 terms weigh `weights` in place of `loss_weights`.
+    /// `bench dagger` sets it from its `round_loss_weights`. At the protocol's 0.05 the
+    /// brake's gradient into the shared layers is a ninth of the throttle's, and the
+    /// follow-lane head's brake stays at 0.001-0.007 on the frames where the expert
+    /// brakes, far under the 0.1 deadband (results/issue37-probes/bends/). Absent: one
+    /// set of weights (older hashes hold).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub loss_step: Option<LossStep>,
     /// Model selection by driving: at each validation point the checkpoint drives the
     /// protocol's three validation sets and `best.ot` keeps the one of highest V_P.
     /// Absent: no driving validation, and `cil:` drives `last.ot`.
@@ -135,6 +143,15 @@ pub struct TrainConfig {
 pub struct LrStep {
     pub at: u64,
     pub lr: f64,
+}
+
+/// `TrainConfig::loss_step`: the L1 terms' weights (steer, throttle, brake) from an
+/// iteration on.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LossStep {
+    pub at: u64,
+    pub weights: [f64; 3],
 }
 
 /// How the validation drives run (protocol section 8: 25 episodes a set).
@@ -252,6 +269,11 @@ impl TrainConfig {
         if self.loss_weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
             return Err("loss_weights must be finite and >= 0".into());
         }
+        if let Some(s) = self.loss_step
+            && s.weights.iter().any(|w| !w.is_finite() || *w < 0.0)
+        {
+            return Err(format!("loss_step.weights must be finite and >= 0, got {:?}", s.weights));
+        }
         // The task's name is the benchmark's to check (`bench::select::load_train_config`).
         if let Some(d) = &self.driving {
             pos("driving.episodes", d.episodes > 0)?;
@@ -273,6 +295,15 @@ impl TrainConfig {
             _ => self.lr,
         };
         halved(lr, self.lr_halve_every, iter) * ramp
+    }
+
+    /// The L1 terms' weights of iteration `iter` (from 0): `loss_step`'s from its
+    /// iteration on, `loss_weights` before.
+    pub fn loss_weights_at(&self, iter: u64) -> [f64; 3] {
+        match self.loss_step {
+            Some(s) if iter >= s.at => s.weights,
+            _ => self.loss_weights,
+        }
     }
 }
 
@@ -382,6 +413,7 @@ fn loss(
     net: &Net,
     v: &Variant,
     cfg: &TrainConfig,
+    weights: [f64; 3],
     b: &super::data::Batch,
     depth: Option<&DepthModel>,
     train: bool,
@@ -410,7 +442,7 @@ fn loss(
         }
         _ => (select(&actions, &b.branch) - &b.targets).abs().mean_dim([0i64].as_slice(), false, Kind::Float),
     };
-    let w = Tensor::from_slice(&cfg.loss_weights.map(|x| x as f32)).to_device(b.speed.device());
+    let w = Tensor::from_slice(&weights.map(|x| x as f32)).to_device(b.speed.device());
     let act = (&err * w).sum(Kind::Float);
     let sp = (speed - &b.speed / super::net::SPEED_NORM).abs().mean(Kind::Float);
     let total = act * cfg.beta + &sp * (1.0 - cfg.beta);
@@ -564,7 +596,7 @@ pub fn train_on(
         // Seeded by the iteration: batches and dropout do not depend on where a run resumed.
         tch::manual_seed((cfg.seed ^ iter.wrapping_mul(0x9e37_79b9)) as i64);
         let b = loader.get(iter, (iter + 1 < cfg.iters).then_some(iter + 1))?.to_device(device);
-        let (l, parts) = loss(&net, variant, cfg, &b, depth, true)?;
+        let (l, parts) = loss(&net, variant, cfg, cfg.loss_weights_at(iter), &b, depth, true)?;
         l.backward();
         iter += 1;
         let lr = cfg.lr_at(iter - 1);
@@ -587,7 +619,8 @@ pub fn train_on(
         if validation_point && let Some(v) = val.as_mut() {
             v.reseed(cfg.seed ^ 0x76616c, 0);
             let vb = v.batch(cfg.validation_rows)?.to_device(device);
-            let (vl, _) = tch::no_grad(|| loss(&net, variant, cfg, &vb, depth, false))?;
+            // Weighed as the iteration just trained was, so a loss step shows as a step.
+            let (vl, _) = tch::no_grad(|| loss(&net, variant, cfg, cfg.loss_weights_at(iter - 1), &vb, depth, false))?;
             row.val_loss = Some(vl.double_value(&[]));
         }
         folder.log(&row.csv());
@@ -859,12 +892,13 @@ pub fn time_training(
         feature_norm: false,
         lr_fan_in: 0,
         lr_step: None,
+        loss_step: None,
         driving: None,
     };
     let vs = nn::VarStore::new(tch::Device::Cpu);
     let net = Net::configured(&vs.root(), variant, cfg.speed_dropout, cfg.head_norm());
     let train = timed_steps(Loader::open(files, needs(variant), 0)?, &vs, cfg.lr, batch, warmup, iters, |b| {
-        Ok(loss(&net, variant, &cfg, b, None, true)?.0)
+        Ok(loss(&net, variant, &cfg, cfg.loss_weights, b, None, true)?.0)
     })?;
     let mut alone = Loader::open(files, needs(variant), 1)?;
     let t1 = std::time::Instant::now();
@@ -907,6 +941,13 @@ fn continues(old: &mut ModelSpec, spec: &ModelSpec, cfg: &TrainConfig, trained: 
     {
         old.config.lr_step = Some(s);
     }
+    // So does a loss-weight step.
+    if old.config.loss_step.is_none()
+        && let Some(s) = cfg.loss_step
+        && s.at >= trained
+    {
+        old.config.loss_step = Some(s);
+    }
     // So does a bend or braking share from where the folder stopped on.
     if old.config.bend_share.is_none() && cfg.bend_share.is_some() && cfg.bend_share_from >= trained {
         (old.config.bend_share, old.config.bend_share_from) = (cfg.bend_share, cfg.bend_share_from);
@@ -933,7 +974,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_bend_share_or_rate_step_added_where_the_folder_stopped_continues_the_run_and_not_before() {
+    fn a_draw_share_rate_or_loss_step_added_where_the_folder_stopped_continues_the_run_and_not_before() {
         let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/train/cil-experiment-cpu-4.toml")).unwrap();
         let base: TrainConfig = toml::from_str(&text).unwrap();
         let spec = |config: TrainConfig| ModelSpec {
@@ -950,6 +991,7 @@ mod tests {
             braking_share: Some(0.3),
             braking_share_from: 2000,
             lr_step: Some(LrStep { at: 2000, lr: 2e-4 }),
+            loss_step: Some(LossStep { at: 2000, weights: [0.5, 0.45, 0.45] }),
             ..base.clone()
         };
         let want = spec(rounds.clone());
@@ -963,6 +1005,7 @@ mod tests {
         assert_ne!(old.config.bend_share, want.config.bend_share);
         assert_ne!(old.config.lr_step, want.config.lr_step);
         assert_ne!(old.config.braking_share, want.config.braking_share);
+        assert_ne!(old.config.loss_step, want.config.loss_step);
         // A different share is never taken over.
         let mut old = spec(TrainConfig { iters: 2000, bend_share: Some(0.1), bend_share_from: 2000, ..base.clone() });
         continues(&mut old, &want, &rounds, 2000);
@@ -1020,6 +1063,12 @@ mod tests {
         assert_eq!((stepped.lr_at(199), stepped.lr_at(200), stepped.lr_at(300)), (1e-3, 2e-4, 1e-4));
         assert!(TrainConfig { lr_step: Some(LrStep { at: 200, lr: 0.0 }), ..c.clone() }.validate().unwrap_err().contains("lr_step.lr"));
         assert!(!old.contains("lr_step") && toml::to_string(&stepped).unwrap().contains("[lr_step]"));
+        // A loss step: the protocol's weights before it, the step's from its iteration.
+        let weighed = TrainConfig { loss_step: Some(LossStep { at: 200, weights: [0.5, 0.45, 0.45] }), ..c.clone() };
+        assert_eq!((weighed.loss_weights_at(199), weighed.loss_weights_at(200)), (c.loss_weights, [0.5, 0.45, 0.45]));
+        let bad = TrainConfig { loss_step: Some(LossStep { at: 200, weights: [0.5, f64::NAN, 0.45] }), ..c.clone() };
+        assert!(bad.validate().unwrap_err().contains("loss_step.weights"));
+        assert!(!old.contains("loss_step") && toml::to_string(&weighed).unwrap().contains("[loss_step]"));
         let text = toml::to_string(&c).unwrap();
         assert!(
             text.contains("init = \"xavier\"")
