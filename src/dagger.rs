@@ -795,13 +795,16 @@ mod tests {
         assert_eq!(DaggerConfig { all_branches: false, ..four_branches }, four.clone());
         let four_bends = load("dagger-cpu-4-bends.toml");
         assert_eq!(four_bends.bend_share, Some(0.25));
-        assert_eq!(DaggerConfig { bend_share: None, ..four_bends }, four.clone());
+        assert_eq!(DaggerConfig { bend_share: None, ..four_bends.clone() }, four.clone());
         let four_brakes = load("dagger-cpu-4-brakes.toml");
         assert_eq!(four_brakes.braking_share, Some(0.3));
         assert_eq!(DaggerConfig { braking_share: None, ..four_brakes.clone() }, four);
         let heavy = load("dagger-cpu-4-brakes-heavy.toml");
         assert_eq!(heavy.round_loss_weights, Some([0.5, 0.45, 0.45]));
-        assert_eq!(DaggerConfig { round_loss_weights: None, ..heavy }, four_brakes);
+        assert_eq!(DaggerConfig { round_loss_weights: None, ..heavy.clone() }, four_brakes);
+        let both = load("dagger-cpu-4-brakes-heavy-bends.toml");
+        assert_eq!(both.bend_share, four_bends.bend_share);
+        assert_eq!(DaggerConfig { bend_share: None, ..both }, heavy);
     }
 
     #[test]
