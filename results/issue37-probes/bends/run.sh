@@ -55,6 +55,25 @@ for r in $(seq 1 "$rounds"); do
         python3 "$here/branch_braking.py" "$diag" "$run:$run/checkpoints/iter_$iter.ot" > "$got.part"
         mv "$got.part" "$got"
     fi
+    # The round's checkpoint drives the validation suite's 50 new-town-weather one-turn
+    # episodes (never the benchmark's), the measure that chose dagger-4's round.
+    m="experiments/probes/dagger-4-$name-$((2000 + 400 * r))"
+    if [ ! -f "$m-val/results.json" ] || ! grep -q '"complete": true' "$m-val/results.json"; then
+        mkdir -p "$m"
+        cp "$run/model.json" "$m/model.json"
+        cp "$run/checkpoints/iter_$iter.ot" "$m/best.ot"
+        $bench run --suite validation --condition new-town-weather --tasks one-turn --agent "cil:$m" --jobs 2 --out "$m-val"
+    fi
+    python3 - "$m-val/results.json" "$r" "$((2000 + 400 * r))" "$here/$name-validation.csv" <<'PY'
+import json, os, sys
+path, rnd, it, csv = sys.argv[1:]
+res = json.load(open(path))["results"][0]
+rows = open(csv).read().splitlines()[1:] if os.path.exists(csv) else []
+rows = [x for x in rows if x.split(",")[0] != rnd] + [f"{rnd},{it},{res['successes']},{res['episodes']}"]
+rows.sort(key=lambda x: int(x.split(",")[0]))
+open(csv + ".part", "w").write("round,iteration,validation_nw_one_turn_successes,episodes\n" + "\n".join(rows) + "\n")
+os.replace(csv + ".part", csv)
+PY
     kept="$here/$name-round$r-branch-braking-town2.csv"
     if [ -f "$kept" ]; then
         # Round 1's committed table predates the bend columns: compare the columns both have.
