@@ -39,8 +39,8 @@ if [ ! -f "$diag/collect.json" ]; then
     mv "$diag.part" "$diag"
 fi
 
-run="experiments/probes/dagger-4-${stem#dagger-cpu-4-}"
 name="${stem#dagger-cpu-4-}"
+run="experiments/probes/dagger-4-$name"
 warm=()
 [ -d "$run" ] || warm=(--warm-start experiments/paper-cpu-4/train/ef/run0)
 mkdir -p experiments/probes/measure
@@ -49,7 +49,10 @@ for r in $(seq 1 "$rounds"); do
     $bench dagger --model ef --data experiments/paper-cpu-4/data --config "configs/train/$stem.toml" \
         --out "$run" --rounds "$r" --threads 2 "${warm[@]}"
     warm=()
-    iter=$(printf '%07d' $((2000 + 400 * r)))
+    # Round r ends at iteration warm_iters + r * round_iters: 2,000 and 400 in every
+    # dagger-cpu-4 config.
+    it=$((2000 + 400 * r))
+    iter=$(printf '%07d' "$it")
     got="experiments/probes/measure/$name-round$r-branch-braking-town2.csv"
     if [ ! -f "$got" ]; then
         python3 "$here/branch_braking.py" "$diag" "$run:$run/checkpoints/iter_$iter.ot" > "$got.part"
@@ -57,14 +60,14 @@ for r in $(seq 1 "$rounds"); do
     fi
     # The round's checkpoint drives the validation suite's 50 new-town-weather one-turn
     # episodes (never the benchmark's), the measure that chose dagger-4's round.
-    m="experiments/probes/dagger-4-$name-$((2000 + 400 * r))"
+    m="$run-$it"
     if [ ! -f "$m-val/results.json" ] || ! grep -q '"complete": true' "$m-val/results.json"; then
         mkdir -p "$m"
         cp "$run/model.json" "$m/model.json"
         cp "$run/checkpoints/iter_$iter.ot" "$m/best.ot"
         $bench run --suite validation --condition new-town-weather --tasks one-turn --agent "cil:$m" --jobs 2 --out "$m-val"
     fi
-    python3 - "$m-val/results.json" "$r" "$((2000 + 400 * r))" "$here/$name-validation.csv" <<'PY'
+    python3 - "$m-val/results.json" "$r" "$it" "$here/$name-validation.csv" <<'PY'
 import json, os, sys
 path, rnd, it, csv = sys.argv[1:]
 res = json.load(open(path))["results"][0]
