@@ -126,10 +126,8 @@ impl DaggerConfig {
                 return Err(format!("{name} must be in [0, 1), got {p}"));
             }
         }
-        if let Some(w) = self.round_loss_weights
-            && w.iter().any(|w| !w.is_finite() || *w < 0.0)
-        {
-            return Err(format!("round_loss_weights must be finite and >= 0, got {w:?}"));
+        if let Some(w) = self.round_loss_weights {
+            crate::learn::train::check_loss_weights("round_loss_weights", w)?;
         }
         if self.select_episodes == Some(0) {
             return Err("select_episodes must be > 0".into());

@@ -266,13 +266,9 @@ impl TrainConfig {
         if !(0.0..=1.0).contains(&self.beta) {
             return Err(format!("beta must be in [0, 1], got {}", self.beta));
         }
-        if self.loss_weights.iter().any(|w| !w.is_finite() || *w < 0.0) {
-            return Err("loss_weights must be finite and >= 0".into());
-        }
-        if let Some(s) = self.loss_step
-            && s.weights.iter().any(|w| !w.is_finite() || *w < 0.0)
-        {
-            return Err(format!("loss_step.weights must be finite and >= 0, got {:?}", s.weights));
+        check_loss_weights("loss_weights", self.loss_weights)?;
+        if let Some(s) = self.loss_step {
+            check_loss_weights("loss_step.weights", s.weights)?;
         }
         // The task's name is the benchmark's to check (`bench::select::load_train_config`).
         if let Some(d) = &self.driving {
@@ -969,6 +965,15 @@ fn continues(old: &mut ModelSpec, spec: &ModelSpec, cfg: &TrainConfig, trained: 
     }
 }
 
+/// The check every set of L1 weights passes, wherever a config gives one (`loss_weights`,
+/// `loss_step.weights`, dagger's `round_loss_weights`): a negative weight would reward error.
+pub fn check_loss_weights(name: &str, w: [f64; 3]) -> Result<(), String> {
+    if w.iter().any(|w| !w.is_finite() || *w < 0.0) {
+        return Err(format!("{name} must be finite and >= 0, got {w:?}"));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1068,6 +1073,8 @@ mod tests {
         assert_eq!((weighed.loss_weights_at(199), weighed.loss_weights_at(200)), (c.loss_weights, [0.5, 0.45, 0.45]));
         let bad = TrainConfig { loss_step: Some(LossStep { at: 200, weights: [0.5, f64::NAN, 0.45] }), ..c.clone() };
         assert!(bad.validate().unwrap_err().contains("loss_step.weights"));
+        let negative = TrainConfig { loss_weights: [0.5, -0.45, 0.05], ..c.clone() };
+        assert!(negative.validate().unwrap_err().starts_with("loss_weights must be finite and >= 0"));
         assert!(!old.contains("loss_step") && toml::to_string(&weighed).unwrap().contains("[loss_step]"));
         let text = toml::to_string(&c).unwrap();
         assert!(
