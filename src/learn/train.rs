@@ -929,27 +929,16 @@ pub fn write_half(src: &Path, dst: &Path) -> Result<u64, TrainError> {
 /// other difference stays and the folder is refused as another run's.
 fn continues(old: &mut ModelSpec, spec: &ModelSpec, cfg: &TrainConfig, trained: u64) {
     old.config.iters = cfg.iters;
-    // A learning-rate step added where the folder stopped (a dagger run's rounds
-    // after its warm start) changes none of the iterations already trained.
-    if old.config.lr_step.is_none()
-        && let Some(s) = cfg.lr_step
-        && s.at >= trained
-    {
-        old.config.lr_step = Some(s);
+    // A learning-rate or loss-weight step added where the folder stopped (a dagger
+    // run's rounds after its warm start) changes none of the iterations already
+    // trained; so does a bend or braking share from where the folder stopped on.
+    adopt_from(&mut old.config.lr_step, cfg.lr_step, cfg.lr_step.map_or(0, |s| s.at), trained);
+    adopt_from(&mut old.config.loss_step, cfg.loss_step, cfg.loss_step.map_or(0, |s| s.at), trained);
+    if adopt_from(&mut old.config.bend_share, cfg.bend_share, cfg.bend_share_from, trained) {
+        old.config.bend_share_from = cfg.bend_share_from;
     }
-    // So does a loss-weight step.
-    if old.config.loss_step.is_none()
-        && let Some(s) = cfg.loss_step
-        && s.at >= trained
-    {
-        old.config.loss_step = Some(s);
-    }
-    // So does a bend or braking share from where the folder stopped on.
-    if old.config.bend_share.is_none() && cfg.bend_share.is_some() && cfg.bend_share_from >= trained {
-        (old.config.bend_share, old.config.bend_share_from) = (cfg.bend_share, cfg.bend_share_from);
-    }
-    if old.config.braking_share.is_none() && cfg.braking_share.is_some() && cfg.braking_share_from >= trained {
-        (old.config.braking_share, old.config.braking_share_from) = (cfg.braking_share, cfg.braking_share_from);
+    if adopt_from(&mut old.config.braking_share, cfg.braking_share, cfg.braking_share_from, trained) {
+        old.config.braking_share_from = cfg.braking_share_from;
     }
     // So do other validation episodes per set from here on (a dagger run's
     // `select_episodes` from its first round): selection never touches the
@@ -963,6 +952,17 @@ fn continues(old: &mut ModelSpec, spec: &ModelSpec, cfg: &TrainConfig, trained: 
     if spec.extra_data.starts_with(&old.extra_data) {
         old.extra_data = spec.extra_data.clone();
     }
+}
+
+/// Takes `new` into a folder's `old` setting when the folder had none and `new` acts
+/// only from iteration `from` on, at or after the `trained` iterations: those stay as
+/// they were trained. Says whether it did.
+fn adopt_from<T>(old: &mut Option<T>, new: Option<T>, from: u64, trained: u64) -> bool {
+    if old.is_none() && new.is_some() && from >= trained {
+        *old = new;
+        return true;
+    }
+    false
 }
 
 /// The check every set of L1 weights passes, wherever a config gives one (`loss_weights`,
