@@ -406,20 +406,10 @@ impl Dagger {
         let mut old: train::ModelSpec = read_json(&spec_path).map_err(|e| io(&spec_path, e))?;
         let cfg = self.config.train_config(&self.train, 0).map_err(DaggerError::Config)?;
         old.config.iters = cfg.iters;
-        // The rounds' rate starts at warm_iters, where the warm start stopped.
-        if old.config.lr_step.is_none() {
-            old.config.lr_step = cfg.lr_step;
-        }
-        if old.config.loss_step.is_none() {
-            old.config.loss_step = cfg.loss_step;
-        }
-        // So do the rounds' draw shares.
-        if old.config.bend_share.is_none() && cfg.bend_share_from == cfg.iters {
-            (old.config.bend_share, old.config.bend_share_from) = (cfg.bend_share, cfg.bend_share_from);
-        }
-        if old.config.braking_share.is_none() && cfg.braking_share_from == cfg.iters {
-            (old.config.braking_share, old.config.braking_share_from) = (cfg.braking_share, cfg.braking_share_from);
-        }
+        // The rounds' rate, loss weights and draw shares start at warm_iters, where the
+        // warm start stopped; one that starts earlier would have changed iterations the
+        // folder trained without it, and stays a difference.
+        train::adopt_later_steps(&mut old.config, &cfg, cfg.iters);
         let want = train::ModelSpec {
             variant: self.variant.clone(),
             config: cfg.clone(),
@@ -803,6 +793,57 @@ mod tests {
         let both = load("dagger-cpu-4-brakes-heavy-bends.toml");
         assert_eq!(both.bend_share, four_bends.bend_share);
         assert_eq!(DaggerConfig { bend_share: None, ..both }, heavy);
+    }
+
+    #[test]
+    fn a_warm_start_is_refused_when_the_config_steps_its_rate_before_warm_iters_and_taken_from_there_on() {
+        let base: TrainConfig = toml::from_str(
+            "lr = 1e-3\nlr_halve_every = 50000\nbatch = 120\niters = 7\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = \
+             200\ncheckpoint_every = 100\nvalidation_rows = 8\nseed = 0\n",
+        )
+        .unwrap();
+        let dir = std::env::temp_dir().join(format!("mjdrive-warm-adopt-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let (src, data) = (dir.join("warm"), dir.join("data"));
+        std::fs::create_dir_all(&src).unwrap();
+        let variant = Variant::parse("ef").unwrap();
+        // The warm start trained to warm_iters (400) with neither step nor share.
+        let warm = train::ModelSpec {
+            variant: variant.clone(),
+            config: TrainConfig { iters: 400, ..base.clone() },
+            data: crate::store::repo_relative(&data),
+            extra_data: vec![],
+            depth_model: None,
+        };
+        std::fs::write(src.join("model.json"), serde_json::to_string(&warm).unwrap()).unwrap();
+        let run = |train: TrainConfig, config: DaggerConfig, out: &str| {
+            Dagger {
+                variant: variant.clone(),
+                data: data.clone(),
+                config,
+                train,
+                out: dir.join(out),
+                device: tch::Device::Cpu,
+                warm_start: Some(src.clone()),
+            }
+            .adopt(&src)
+            .unwrap_err()
+            .to_string()
+        };
+        // A step at 200 would have changed iterations 200-399, which the folder
+        // trained at the base rate: another run's folder.
+        let early = TrainConfig { lr_step: Some(LrStep { at: 200, lr: 2e-4 }), ..base.clone() };
+        let e = run(early, cfg(), "early");
+        assert!(e.contains("not this run's behaviour cloning") && e.contains("lr_step"), "{e}");
+        let early = TrainConfig { bend_share: Some(0.2), bend_share_from: 200, ..base.clone() };
+        let e = run(early, cfg(), "early-share");
+        assert!(e.contains("not this run's behaviour cloning") && e.contains("bend_share"), "{e}");
+        // From warm_iters on (round_lr, round_loss_weights, the rounds' shares) it is
+        // this run's: the check goes on to the folder's trained iterations (none here).
+        let rounds = DaggerConfig { round_lr: Some(2e-4), round_loss_weights: Some([0.5, 0.45, 0.45]), braking_share: Some(0.3), ..cfg() };
+        let e = run(base.clone(), rounds, "rounds");
+        assert!(e.contains("trained to iteration 0, the config's warm_iters is 400"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

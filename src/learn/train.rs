@@ -929,17 +929,7 @@ pub fn write_half(src: &Path, dst: &Path) -> Result<u64, TrainError> {
 /// other difference stays and the folder is refused as another run's.
 fn continues(old: &mut ModelSpec, spec: &ModelSpec, cfg: &TrainConfig, trained: u64) {
     old.config.iters = cfg.iters;
-    // A learning-rate or loss-weight step added where the folder stopped (a dagger
-    // run's rounds after its warm start) changes none of the iterations already
-    // trained; so does a bend or braking share from where the folder stopped on.
-    adopt_from(&mut old.config.lr_step, cfg.lr_step, cfg.lr_step.map_or(0, |s| s.at), trained);
-    adopt_from(&mut old.config.loss_step, cfg.loss_step, cfg.loss_step.map_or(0, |s| s.at), trained);
-    if adopt_from(&mut old.config.bend_share, cfg.bend_share, cfg.bend_share_from, trained) {
-        old.config.bend_share_from = cfg.bend_share_from;
-    }
-    if adopt_from(&mut old.config.braking_share, cfg.braking_share, cfg.braking_share_from, trained) {
-        old.config.braking_share_from = cfg.braking_share_from;
-    }
+    adopt_later_steps(&mut old.config, cfg, trained);
     // So do other validation episodes per set from here on (a dagger run's
     // `select_episodes` from its first round): selection never touches the
     // weights, and validation.csv gives each point's episodes.
@@ -951,6 +941,23 @@ fn continues(old: &mut ModelSpec, spec: &ModelSpec, cfg: &TrainConfig, trained: 
     // More rounds' folders after the same ones continue the same run.
     if spec.extra_data.starts_with(&old.extra_data) {
         old.extra_data = spec.extra_data.clone();
+    }
+}
+
+/// Takes into a folder's recorded config (`old`) the steps and draw shares of `cfg`
+/// that act only from the `trained` iterations on: a learning-rate or loss-weight step
+/// added where the folder stopped (a dagger run's rounds after its warm start) changes
+/// none of the iterations already trained, nor does a bend or braking share from there
+/// on. One that would have acted earlier stays out, so the folder is refused as another
+/// run's. `bench train` resuming and `bench dagger --warm-start` both go through here.
+pub(crate) fn adopt_later_steps(old: &mut TrainConfig, cfg: &TrainConfig, trained: u64) {
+    adopt_from(&mut old.lr_step, cfg.lr_step, cfg.lr_step.map_or(0, |s| s.at), trained);
+    adopt_from(&mut old.loss_step, cfg.loss_step, cfg.loss_step.map_or(0, |s| s.at), trained);
+    if adopt_from(&mut old.bend_share, cfg.bend_share, cfg.bend_share_from, trained) {
+        old.bend_share_from = cfg.bend_share_from;
+    }
+    if adopt_from(&mut old.braking_share, cfg.braking_share, cfg.braking_share_from, trained) {
+        old.braking_share_from = cfg.braking_share_from;
     }
 }
 
