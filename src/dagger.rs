@@ -763,6 +763,15 @@ mod tests {
         }
     }
 
+    /// A training config validating every 200 iterations, as `cfg()`'s rounds need.
+    fn base_train() -> TrainConfig {
+        toml::from_str(
+            "lr = 1e-3\nlr_halve_every = 50000\nbatch = 120\niters = 7\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = \
+             200\ncheckpoint_every = 100\nvalidation_rows = 8\nseed = 0\n",
+        )
+        .unwrap()
+    }
+
     #[test]
     fn the_committed_dagger_configs_load_and_differ_from_dagger_cpu_in_one_field_each() {
         let root = crate::store::repo_root();
@@ -797,11 +806,7 @@ mod tests {
 
     #[test]
     fn a_warm_start_is_refused_when_the_config_steps_its_rate_before_warm_iters_and_taken_from_there_on() {
-        let base: TrainConfig = toml::from_str(
-            "lr = 1e-3\nlr_halve_every = 50000\nbatch = 120\niters = 7\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = \
-             200\ncheckpoint_every = 100\nvalidation_rows = 8\nseed = 0\n",
-        )
-        .unwrap();
+        let base = base_train();
         let dir = std::env::temp_dir().join(format!("mjdrive-warm-adopt-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         let (src, data) = (dir.join("warm"), dir.join("data"));
@@ -851,11 +856,7 @@ mod tests {
         let c = cfg();
         assert_eq!((c.beta_of(1), c.beta_of(2), c.beta_of(7)), (0.5, 0.25, 0.25));
         assert_eq!((c.end_of(0), c.end_of(1), c.end_of(3)), (400, 600, 1000));
-        let base: TrainConfig = toml::from_str(
-            "lr = 1e-3\nlr_halve_every = 50000\nbatch = 120\niters = 7\nloss_weights = [0.5, 0.45, 0.05]\nbeta = 0.95\nvalidate_every = \
-             200\ncheckpoint_every = 100\nvalidation_rows = 8\nseed = 0\n",
-        )
-        .unwrap();
+        let base = base_train();
         assert_eq!(c.train_config(&base, 2).unwrap().iters, 800);
         // round_lr: the training's rate from the warm start's end on, in every round's
         // config alike (the folder's description does not change between rounds).

@@ -930,9 +930,9 @@ pub fn write_half(src: &Path, dst: &Path) -> Result<u64, TrainError> {
 fn continues(old: &mut ModelSpec, spec: &ModelSpec, cfg: &TrainConfig, trained: u64) {
     old.config.iters = cfg.iters;
     adopt_later_steps(&mut old.config, cfg, trained);
-    // So do other validation episodes per set from here on (a dagger run's
-    // `select_episodes` from its first round): selection never touches the
-    // weights, and validation.csv gives each point's episodes.
+    // Other validation episodes per set from here on (a dagger run's
+    // `select_episodes` from its first round) change none of them either: selection
+    // never touches the weights, and validation.csv gives each point's episodes.
     if let (Some(o), Some(n)) = (old.config.driving.as_mut(), cfg.driving.as_ref())
         && (DrivingValidation { episodes: n.episodes, ..o.clone() }) == *n
     {

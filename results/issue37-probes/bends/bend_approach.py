@@ -33,7 +33,7 @@ def braking(rs, k):
 
 
 print("episode,hit_x,hit_y,who,v0,v10,v20,v30,v40,braking_frames,frames,max_brake,expert_gap_m")
-totals = {"learner": [0, 0, 0.0], "expert": [0, 0, 0.0]}
+totals = {"learner": [0, 0], "expert": [0, 0]}
 for line in open(run + "/episodes.jsonl"):
     e = json.loads(line)
     if e["success"]:
@@ -59,8 +59,9 @@ for line in open(run + "/episodes.jsonl"):
     for who, rs, n, g in (("learner", rows, k, ""), ("expert", er, j, f"{gap:.1f}")):
         v, (nb, nf, mb) = speeds_before(rs, n), braking(rs, n)
         t = totals[who]
-        t[0] += nb; t[1] += nf; t[2] += v[0]
+        t[0] += nb
+        t[1] += nf
         print(f"{name},{x:.1f},{y:.1f},{who}," + ",".join(f"{s:.2f}" for s in v) + f",{nb},{nf},{mb:.3f},{g}")
-for who, (nb, nf, v) in totals.items():
+for who, (nb, nf) in totals.items():
     if nf:
         print(f"# {who}: braking on {nb} of {nf} frames ({100 * nb / nf:.0f}%) over the 5 s before the points", file=sys.stderr)
