@@ -95,6 +95,13 @@ pub struct DaggerConfig {
     /// Absent: the training config's `loss_weights` go on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub round_loss_weights: Option<[f64; 3]>,
+    /// The rounds' training (from `warm_iters` on, as `bend_share`) gives this share of
+    /// each batch's rows a drawn speed input, their steer trained and their throttle and
+    /// brake left out (`TrainConfig::speed_jitter`): the learner reaches corners faster
+    /// than the expert ever did, and its heads steer less the faster they think they go
+    /// (results/issue37-probes/bends/). Absent: the training config's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_jitter: Option<f64>,
 }
 
 impl DaggerConfig {
@@ -119,7 +126,7 @@ impl DaggerConfig {
         {
             return Err(format!("round_lr must be > 0, got {lr}"));
         }
-        for (name, share) in [("bend_share", self.bend_share), ("braking_share", self.braking_share)] {
+        for (name, share) in [("bend_share", self.bend_share), ("braking_share", self.braking_share), ("speed_jitter", self.speed_jitter)] {
             if let Some(p) = share
                 && !(0.0..1.0).contains(&p)
             {
@@ -193,6 +200,7 @@ impl DaggerConfig {
         let (bend_share, bend_share_from) = round_share("bend_share", base.bend_share, base.bend_share_from, self.bend_share)?;
         let (braking_share, braking_share_from) =
             round_share("braking_share", base.braking_share, base.braking_share_from, self.braking_share)?;
+        let (speed_jitter, speed_jitter_from) = round_share("speed_jitter", base.speed_jitter, base.speed_jitter_from, self.speed_jitter)?;
         Ok(TrainConfig {
             iters: self.end_of(r),
             lr_step,
@@ -202,6 +210,8 @@ impl DaggerConfig {
             bend_share_from,
             braking_share,
             braking_share_from,
+            speed_jitter,
+            speed_jitter_from,
             ..base.clone()
         })
     }
@@ -760,6 +770,7 @@ mod tests {
             bend_share: None,
             braking_share: None,
             round_loss_weights: None,
+            speed_jitter: None,
         }
     }
 
@@ -897,6 +908,14 @@ mod tests {
         let t = brakes.train_config(&base, 1).unwrap();
         assert_eq!((t.braking_share, t.braking_share_from, t.bend_share), (Some(0.3), 400, None));
         assert!(DaggerConfig { braking_share: Some(1.0), ..cfg() }.validate().unwrap_err().contains("braking_share"));
+        let jitter = DaggerConfig { speed_jitter: Some(0.25), ..cfg() };
+        let t = jitter.train_config(&base, 1).unwrap();
+        assert_eq!(
+            (t.speed_jitter, t.speed_jitter_from, t.speed_jitter_at(399), t.speed_jitter_at(400)),
+            (Some(0.25), 400, None, Some(0.25))
+        );
+        assert!(jitter.train_config(&TrainConfig { speed_jitter: Some(0.1), ..base.clone() }, 1).unwrap_err().contains("speed_jitter"));
+        assert!(DaggerConfig { speed_jitter: Some(-0.1), ..cfg() }.validate().unwrap_err().contains("speed_jitter"));
         let odd = DaggerConfig { round_iters: 300, ..cfg() };
         assert!(odd.train_config(&base, 1).unwrap_err().contains("validate_every (200)"));
         for (bad, what) in [

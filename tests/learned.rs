@@ -520,6 +520,8 @@ fn train_cfg(iters: u64) -> TrainConfig {
         bend_share_from: 0,
         braking_share: None,
         braking_share_from: 0,
+        speed_jitter: None,
+        speed_jitter_from: 0,
         speed_dropout: mjdrive::learn::net::SPEED_DROPOUT,
         init: mjdrive::learn::net::Init::Torch,
         lr_warmup: 0,
@@ -1467,8 +1469,10 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
         .unwrap();
         p
     };
-    let with_selection = dagger_cfg("d1.toml", &selected, "0.9, 0.5", "select_episodes = 2\n");
-    let without = dagger_cfg("d2.toml", &plain, "0.9, 0.5", "");
+    // The rounds' speed jitter on: its draws, every branch's labels with its row weights,
+    // resume bitwise after the kills as the rest does.
+    let with_selection = dagger_cfg("d1.toml", &selected, "0.9, 0.5", "select_episodes = 2\nspeed_jitter = 0.5\n");
+    let without = dagger_cfg("d2.toml", &plain, "0.9, 0.5", "speed_jitter = 0.5\n");
     let run = |cfg: &Path, out: &Path, extra: &[&str], failpoint: Option<&str>| {
         let mut c = Command::new(env!("CARGO_BIN_EXE_bench"));
         c.args(["dagger", "--model", "ef", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
@@ -1573,7 +1577,7 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
     let csv = std::fs::read_to_string(w.join("dagger.csv")).unwrap();
     assert!(csv.lines().nth(1).unwrap().starts_with("0,,4,") && csv.lines().nth(1).unwrap().ends_with(",0.5000"), "{csv}");
     // The folder refuses another run's settings, naming the field.
-    let other = dagger_cfg("d3.toml", &selected, "0.9, 0.4", "select_episodes = 2\n");
+    let other = dagger_cfg("d3.toml", &selected, "0.9, 0.4", "select_episodes = 2\nspeed_jitter = 0.5\n");
     let refused = run(&other, &m, &[], None);
     assert_eq!(refused.status.code(), Some(1));
     let err = String::from_utf8_lossy(&refused.stderr);
@@ -1597,7 +1601,7 @@ fn dagger_round_lr_trains_the_rounds_at_their_own_rate_and_leaves_the_warm_start
         &cfg,
         format!(
             "train = \"{}\"\nwarm_iters = 4\nrounds = 1\nround_iters = 4\nround_hours = 0.001\nbeta = [0.5]\nepisode_s = 6.0\njobs = 1\n\
-             round_lr = 5e-5\n",
+             round_lr = 5e-5\nspeed_jitter = 0.5\n",
             plain.display()
         ),
     )
@@ -1627,6 +1631,8 @@ fn dagger_round_lr_trains_the_rounds_at_their_own_rate_and_leaves_the_warm_start
     assert_eq!(lrs, vec![(1, 2e-4), (2, 2e-4), (3, 2e-4), (4, 2e-4), (5, 5e-5), (6, 5e-5), (7, 5e-5), (8, 5e-5)], "{log}");
     let spec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(w.join("model.json")).unwrap()).unwrap();
     assert_eq!(spec["config"]["lr_step"], serde_json::json!({"at": 4, "lr": 5e-5}));
+    // The rounds' speed jitter, as round_lr, from the warm start's end on.
+    assert_eq!((&spec["config"]["speed_jitter"], &spec["config"]["speed_jitter_from"]), (&serde_json::json!(0.5), &serde_json::json!(4)));
     // A step inside iterations already trained is another run: refused, naming the field.
     let early = d.join("early.toml");
     std::fs::write(&early, format!("{}\n[lr_step]\nat = 2\nlr = 5e-5\n", std::fs::read_to_string(&plain).unwrap())).unwrap();

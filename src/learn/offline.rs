@@ -116,6 +116,12 @@ pub struct CilEval {
     pub bend_frames: Option<usize>,
     pub bend_mae: Option<Errors>,
     pub bend_per_speed: Vec<BandEval>,
+    /// The follow-lane head's steering on the bend frames with its speed input set to
+    /// each of `RESPONSE_SPEEDS`, beside the expert's: a head that steers the bend at the
+    /// speed the expert took it but not at cruise (a state the data hardly show: the
+    /// expert slows before a bend) sweeps wide when the car arrives fast. Empty without
+    /// the dataset's town.
+    pub bend_steer_response: Vec<BendSteer>,
     /// The measurement path's live units per layer over 0-12 m/s (`SWEEP`): a dead
     /// speed input shows as 0 live units in its last layer.
     pub speed_path: Vec<LayerUnits>,
@@ -131,6 +137,18 @@ pub struct CilEval {
     pub git_revision: String,
     pub libtorch: String,
     pub machine: String,
+}
+
+/// `CilEval::bend_steer_response` at one speed input.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct BendSteer {
+    pub speed: f32,
+    /// Mean |steer| of the expert's labels and of the network's post-processed steer.
+    pub label_abs_steer: f64,
+    pub abs_steer: f64,
+    /// Mean of |network steer| / |label| over the frames whose label steers 0.2 or more:
+    /// 1 steers the bend as the expert did, under 1 under-steers it.
+    pub steer_ratio: f64,
 }
 
 /// Speeds (m/s) of the measurement-path sweep: 0 to 12 in steps of 0.1.
@@ -230,6 +248,9 @@ pub struct Scored {
     pub raw: [f32; 3],
     /// A follow-lane frame approaching or on a bend (`dataset::row_bend_ahead`).
     pub bend: bool,
+    /// On a bend frame, the network's steer with the speed input at each of
+    /// `RESPONSE_SPEEDS`; zeros elsewhere.
+    pub bend_steer_at: [f32; RESPONSE_SPEEDS.len()],
 }
 
 const BRANCH_NAMES: [&str; 4] = ["follow", "left", "right", "straight"];
@@ -287,6 +308,23 @@ pub fn tally(frames: &[Scored]) -> (Errors, Vec<BranchEval>, Vec<BandEval>) {
     (errors(&all), per_branch, per_speed)
 }
 
+/// `CilEval::bend_steer_response` over scored bend frames.
+pub fn bend_steer(bends: &[Scored]) -> Vec<BendSteer> {
+    let n = bends.len().max(1) as f64;
+    let steering: Vec<&Scored> = bends.iter().filter(|f| f.label[0].abs() >= 0.2).collect();
+    RESPONSE_SPEEDS
+        .iter()
+        .enumerate()
+        .map(|(j, &speed)| BendSteer {
+            speed,
+            label_abs_steer: bends.iter().map(|f| f.label[0].abs() as f64).sum::<f64>() / n,
+            abs_steer: bends.iter().map(|f| f.bend_steer_at[j].abs() as f64).sum::<f64>() / n,
+            steer_ratio: steering.iter().map(|f| (f.bend_steer_at[j] / f.label[0]).abs() as f64).sum::<f64>()
+                / steering.len().max(1) as f64,
+        })
+        .collect()
+}
+
 /// Rows scored per forward pass: keeps memory flat.
 const BATCH: usize = 50;
 
@@ -306,14 +344,33 @@ fn score_file(model: &Trained, p: &Path, restart: bool, net: Option<&crate::town
             Vec::try_from(t.flatten(0, -1)).map_err(|e| format!("{}: reading the controls: {e}", p.display()))
         };
         let (raw, a) = (read(raw)?, read(a)?);
+        let bend_at = |r: usize| {
+            c.target(r, col::COMMAND) as u8 == crate::plan::Command::FollowLane.code()
+                && net.is_some_and(|n| dataset::row_bend_ahead(n, &c.targets[r * TARGETS..(r + 1) * TARGETS]).is_some())
+        };
+        // The bend rows again at every response speed: one pass per speed over them.
+        let bend_rows: Vec<usize> = (0..rows.len()).filter(|&k| bend_at(rows[k])).collect();
+        let mut steer_at = vec![[0f32; RESPONSE_SPEEDS.len()]; rows.len()];
+        if !bend_rows.is_empty() {
+            let idx = Tensor::from_slice(&bend_rows.iter().map(|&k| k as i64).collect::<Vec<_>>());
+            let xb = x.index_select(0, &idx);
+            let m = bend_rows.len();
+            for (j, &v) in RESPONSE_SPEEDS.iter().enumerate() {
+                let sp = Tensor::from_slice(&vec![v; m]).view([m as i64, 1]);
+                let cmd = Tensor::from_slice(&vec![crate::plan::Command::FollowLane.code() as i64; m]);
+                let b = read(model.act_parts(&xb, &sp, &cmd, restart).1)?;
+                for (i, &k) in bend_rows.iter().enumerate() {
+                    steer_at[k][j] = b[i * 3];
+                }
+            }
+        }
         for (k, &r) in rows.iter().enumerate() {
             let control = [a[k * 3], a[k * 3 + 1], a[k * 3 + 2]];
             if control.iter().any(|v| !v.is_finite()) {
                 return Err(format!("{}: row {r}: the network gave a non-finite control {control:?}", p.display()));
             }
             let command = c.target(r, col::COMMAND) as u8;
-            let bend = command == crate::plan::Command::FollowLane.code()
-                && net.is_some_and(|n| dataset::row_bend_ahead(n, &c.targets[r * TARGETS..(r + 1) * TARGETS]).is_some());
+            let bend = bend_at(r);
             out.push(Scored {
                 command,
                 speed: speed[k],
@@ -321,6 +378,7 @@ fn score_file(model: &Trained, p: &Path, restart: bool, net: Option<&crate::town
                 control,
                 raw: [raw[k * 3], raw[k * 3 + 1], raw[k * 3 + 2]],
                 bend,
+                bend_steer_at: steer_at[k],
             });
         }
     }
@@ -354,6 +412,7 @@ pub fn evaluate(
     let (mae, per_branch, per_speed) = tally(&frames);
     let bends: Vec<Scored> = frames.iter().filter(|f| f.bend).copied().collect();
     let (bend_mae, _, bend_per_speed) = tally(&bends);
+    let bend_steer_response = bend_steer(&bends);
     let sweep = sweep();
     let speed_path = model.measurement_units(&Tensor::from_slice(&sweep).view([sweep.len() as i64, 1]));
     let speed_response = speed_response(model, &files[0])?;
@@ -372,6 +431,7 @@ pub fn evaluate(
         bend_frames: net.as_ref().map(|_| bends.len()),
         bend_mae: net.as_ref().map(|_| bend_mae),
         bend_per_speed: if net.is_some() { bend_per_speed } else { vec![] },
+        bend_steer_response: if net.is_some() { bend_steer_response } else { vec![] },
         speed_path,
         speed_response,
         unit_activity,
@@ -387,7 +447,25 @@ mod tests {
     use super::*;
 
     fn f(command: u8, speed: f32, label: [f32; 3], control: [f32; 3]) -> Scored {
-        Scored { command, speed, label, control, raw: control, bend: false }
+        Scored { command, speed, label, control, raw: control, bend: false, bend_steer_at: [0.0; RESPONSE_SPEEDS.len()] }
+    }
+
+    #[test]
+    fn a_head_that_steers_a_bend_less_at_cruise_shows_in_the_bend_steer_response() {
+        // Two bend frames the expert steers 0.4 and 0.1; the head steers them fully at
+        // rest and 5 m/s, at half at 9.5 m/s.
+        let at = |full: f32| [full, full, full, full / 2.0];
+        let frames = [
+            Scored { bend: true, bend_steer_at: at(0.4), ..f(2, 5.0, [0.4, 0.0, 0.0], [0.4, 0.0, 0.0]) },
+            Scored { bend: true, bend_steer_at: at(-0.1), ..f(2, 5.0, [-0.1, 0.0, 0.0], [-0.1, 0.0, 0.0]) },
+        ];
+        let r = bend_steer(&frames);
+        assert_eq!(r.iter().map(|b| b.speed).collect::<Vec<_>>(), RESPONSE_SPEEDS.to_vec());
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-6;
+        assert!(r.iter().all(|b| close(b.label_abs_steer, 0.25)), "{r:?}");
+        assert!(close(r[2].abs_steer, 0.25) && close(r[2].steer_ratio, 1.0), "{r:?}");
+        // The ratio is over the frames steering 0.2 or more: the 0.4 one.
+        assert!(close(r[3].abs_steer, 0.125) && close(r[3].steer_ratio, 0.5), "{r:?}");
     }
 
     #[test]

@@ -75,6 +75,19 @@ pub struct TrainConfig {
     pub braking_share: Option<f64>,
     #[serde(default, skip_serializing_if = "is_default")]
     pub braking_share_from: u64,
+    /// The share (0 to 1) of each batch's rows whose speed input is drawn uniformly from
+    /// 0 to `SPEED_JITTER_MAX` m/s, from `speed_jitter_from` on (not in the paper). Those
+    /// rows train the steer only: their throttle and brake labels belong to the real
+    /// speed. The expert's steer is the road's geometry (pure pursuit), nearly the same
+    /// at any speed, but it always slows before a bend, so no row shows a bend at cruise
+    /// and the heads learn "fast, so steer little": on the Town 2 bend frames dagger-4's
+    /// follow head steers 0.52 of the expert's with its speed input at 9.5 m/s, 0.70 at
+    /// 5, and a learner that reaches a corner fast sweeps wide onto the sidewalk
+    /// (results/issue37-probes/bends/). Absent: none (older hashes hold).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_jitter: Option<f64>,
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub speed_jitter_from: u64,
     /// Dropout after each layer of the speed-measurement path (0 to below 1). Absent: the
     /// protocol's 0.5 (`learn::net::SPEED_DROPOUT`), which kills the path at CPU scale
     /// (the network then cannot tell standing from cruising); the CPU configs set 0.
@@ -251,7 +264,7 @@ impl TrainConfig {
         {
             return Err(format!("pull_away_share must be in [0, 1], got {p}"));
         }
-        for (name, share) in [("bend_share", self.bend_share), ("braking_share", self.braking_share)] {
+        for (name, share) in [("bend_share", self.bend_share), ("braking_share", self.braking_share), ("speed_jitter", self.speed_jitter)] {
             if let Some(p) = share
                 && !(0.0..1.0).contains(&p)
             {
@@ -291,6 +304,11 @@ impl TrainConfig {
             _ => self.lr,
         };
         halved(lr, self.lr_halve_every, iter) * ramp
+    }
+
+    /// `speed_jitter`'s share at iteration `iter` (from 0): none before its iteration.
+    pub fn speed_jitter_at(&self, iter: u64) -> Option<f64> {
+        self.speed_jitter.filter(|_| iter >= self.speed_jitter_from)
     }
 
     /// The L1 terms' weights of iteration `iter` (from 0): `loss_step`'s from its
@@ -404,12 +422,34 @@ fn needs(v: &Variant) -> Needs {
     }
 }
 
-/// Loss terms of a batch: (total, steer, throttle, brake, speed).
+/// `TrainConfig::speed_jitter`'s speeds are drawn from 0 to this (m/s): the range
+/// `bench cil-eval` sweeps the speed input over.
+pub const SPEED_JITTER_MAX: f64 = 12.0;
+
+/// `TrainConfig::speed_jitter` on a batch's speeds `speed` [N, 1]: the speed input, and
+/// the per-row weights [N, 3] of the (steer, throttle, brake) terms, 0 on the throttle
+/// and brake of a jittered row. Drawn from torch's generator, which the training loop
+/// seeds by the iteration.
+fn jittered(speed: &Tensor, share: f64) -> (Tensor, Tensor) {
+    let n = speed.size()[0];
+    let dev = speed.device();
+    let cpu = (Kind::Float, tch::Device::Cpu);
+    let jit = Tensor::rand([n, 1], cpu).lt(share).to_device(dev);
+    let drawn = (Tensor::rand([n, 1], cpu) * SPEED_JITTER_MAX).to_device(dev);
+    let input = drawn.where_self(&jit, speed);
+    let keep = jit.logical_not().to_kind(Kind::Float);
+    (input, Tensor::cat(&[keep.ones_like(), keep.shallow_clone(), keep], 1))
+}
+
+/// Loss terms of a batch: (total, steer, throttle, brake, speed). `jitter`: the share of
+/// rows given a drawn speed input (`TrainConfig::speed_jitter`), or none.
+#[allow(clippy::too_many_arguments)]
 fn loss(
     net: &Net,
     v: &Variant,
     cfg: &TrainConfig,
     weights: [f64; 3],
+    jitter: Option<f64>,
     b: &super::data::Batch,
     depth: Option<&DepthModel>,
     train: bool,
@@ -430,13 +470,24 @@ fn loss(
     let d = estimated.as_ref().or(b.depth.as_ref());
     let images: Vec<Tensor> =
         v.towers.iter().map(|t| to_input(t, n, b.rgb.as_ref(), d, b.seg.as_ref())).collect::<Result<_, _>>().map_err(TrainError::Torch)?;
-    let (actions, speed) = net.forward_t(&images, &b.speed, train);
-    let err = match (&b.branch_targets, &b.branch_mask) {
+    let jitter = jitter.map(|p| jittered(&b.speed, p));
+    let (actions, speed) = net.forward_t(&images, jitter.as_ref().map_or(&b.speed, |j| &j.0), train);
+    let err = match (&b.branch_targets, &b.branch_mask, &jitter) {
         // Every labelled branch of every row, each label weighing the same.
-        (Some(t), Some(m)) => {
+        (Some(t), Some(m), None) => {
             ((&actions - t).abs() * m.unsqueeze(-1)).sum_dim_intlist([0i64, 1].as_slice(), false, Kind::Float) / m.sum(Kind::Float)
         }
-        _ => (select(&actions, &b.branch) - &b.targets).abs().mean_dim([0i64].as_slice(), false, Kind::Float),
+        (Some(t), Some(m), Some((_, keep))) => {
+            let w = m.unsqueeze(-1) * keep.unsqueeze(1);
+            let dims = [0i64, 1];
+            ((&actions - t).abs() * &w).sum_dim_intlist(dims.as_slice(), false, Kind::Float)
+                / w.sum_dim_intlist(dims.as_slice(), false, Kind::Float).clamp_min(1.0)
+        }
+        (_, _, None) => (select(&actions, &b.branch) - &b.targets).abs().mean_dim([0i64].as_slice(), false, Kind::Float),
+        (_, _, Some((_, keep))) => {
+            ((select(&actions, &b.branch) - &b.targets).abs() * keep).sum_dim_intlist([0i64].as_slice(), false, Kind::Float)
+                / keep.sum_dim_intlist([0i64].as_slice(), false, Kind::Float).clamp_min(1.0)
+        }
     };
     let w = Tensor::from_slice(&weights.map(|x| x as f32)).to_device(b.speed.device());
     let act = (&err * w).sum(Kind::Float);
@@ -592,7 +643,7 @@ pub fn train_on(
         // Seeded by the iteration: batches and dropout do not depend on where a run resumed.
         tch::manual_seed((cfg.seed ^ iter.wrapping_mul(0x9e37_79b9)) as i64);
         let b = loader.get(iter, (iter + 1 < cfg.iters).then_some(iter + 1))?.to_device(device);
-        let (l, parts) = loss(&net, variant, cfg, cfg.loss_weights_at(iter), &b, depth, true)?;
+        let (l, parts) = loss(&net, variant, cfg, cfg.loss_weights_at(iter), cfg.speed_jitter_at(iter), &b, depth, true)?;
         l.backward();
         iter += 1;
         let lr = cfg.lr_at(iter - 1);
@@ -616,7 +667,8 @@ pub fn train_on(
             v.reseed(cfg.seed ^ 0x76616c, 0);
             let vb = v.batch(cfg.validation_rows)?.to_device(device);
             // Weighed as the iteration just trained was, so a loss step shows as a step.
-            let (vl, _) = tch::no_grad(|| loss(&net, variant, cfg, cfg.loss_weights_at(iter - 1), &vb, depth, false))?;
+            // At the real speeds: the validation loss measures the driver.
+            let (vl, _) = tch::no_grad(|| loss(&net, variant, cfg, cfg.loss_weights_at(iter - 1), None, &vb, depth, false))?;
             row.val_loss = Some(vl.double_value(&[]));
         }
         folder.log(&row.csv());
@@ -881,6 +933,8 @@ pub fn time_training(
         bend_share_from: 0,
         braking_share: None,
         braking_share_from: 0,
+        speed_jitter: None,
+        speed_jitter_from: 0,
         speed_dropout: super::net::SPEED_DROPOUT,
         init: Init::Torch,
         lr_warmup: 0,
@@ -894,7 +948,7 @@ pub fn time_training(
     let vs = nn::VarStore::new(tch::Device::Cpu);
     let net = Net::configured(&vs.root(), variant, cfg.speed_dropout, cfg.head_norm());
     let train = timed_steps(Loader::open(files, needs(variant), 0)?, &vs, cfg.lr, batch, warmup, iters, |b| {
-        Ok(loss(&net, variant, &cfg, cfg.loss_weights, b, None, true)?.0)
+        Ok(loss(&net, variant, &cfg, cfg.loss_weights, cfg.speed_jitter_at(0), b, None, true)?.0)
     })?;
     let mut alone = Loader::open(files, needs(variant), 1)?;
     let t1 = std::time::Instant::now();
@@ -959,6 +1013,9 @@ pub(crate) fn adopt_later_steps(old: &mut TrainConfig, cfg: &TrainConfig, traine
     if adopt_from(&mut old.braking_share, cfg.braking_share, cfg.braking_share_from, trained) {
         old.braking_share_from = cfg.braking_share_from;
     }
+    if adopt_from(&mut old.speed_jitter, cfg.speed_jitter, cfg.speed_jitter_from, trained) {
+        old.speed_jitter_from = cfg.speed_jitter_from;
+    }
 }
 
 /// Takes `new` into a folder's `old` setting when the folder had none and `new` acts
@@ -1002,6 +1059,8 @@ mod tests {
             bend_share_from: 2000,
             braking_share: Some(0.3),
             braking_share_from: 2000,
+            speed_jitter: Some(0.25),
+            speed_jitter_from: 2000,
             lr_step: Some(LrStep { at: 2000, lr: 2e-4 }),
             loss_step: Some(LossStep { at: 2000, weights: [0.5, 0.45, 0.45] }),
             ..base.clone()
@@ -1018,10 +1077,39 @@ mod tests {
         assert_ne!(old.config.lr_step, want.config.lr_step);
         assert_ne!(old.config.braking_share, want.config.braking_share);
         assert_ne!(old.config.loss_step, want.config.loss_step);
+        assert_ne!(old.config.speed_jitter, want.config.speed_jitter);
         // A different share is never taken over.
         let mut old = spec(TrainConfig { iters: 2000, bend_share: Some(0.1), bend_share_from: 2000, ..base.clone() });
         continues(&mut old, &want, &rounds, 2000);
         assert_eq!(old.config.bend_share, Some(0.1));
+    }
+
+    #[test]
+    fn speed_jitter_draws_the_speed_of_a_share_of_rows_and_trains_only_their_steer() {
+        // A real speed outside the drawn range tells the jittered rows apart.
+        let speed = Tensor::full([4000, 1], 20.0, (Kind::Float, tch::Device::Cpu));
+        let draw = || {
+            tch::manual_seed(11);
+            let (input, w) = jittered(&speed, 0.25);
+            (Vec::<f32>::try_from(input.flatten(0, -1)).unwrap(), Vec::<f32>::try_from(w.flatten(0, -1)).unwrap())
+        };
+        let (input, w) = draw();
+        let mut drawn = vec![];
+        for (k, &v) in input.iter().enumerate() {
+            let row = &w[k * 3..k * 3 + 3];
+            if v == 20.0 {
+                assert_eq!(row, [1.0, 1.0, 1.0], "row {k} kept its speed: every term trains");
+            } else {
+                assert!((0.0..=SPEED_JITTER_MAX as f32).contains(&v), "row {k}: drawn speed {v}");
+                assert_eq!(row, [1.0, 0.0, 0.0], "row {k} was given a drawn speed: its throttle and brake labels do not hold");
+                drawn.push(v);
+            }
+        }
+        let share = drawn.len() as f64 / input.len() as f64;
+        assert!((0.22..0.28).contains(&share), "{share} of the rows jittered, asked 0.25");
+        let (lo, hi) = drawn.iter().fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+        assert!(lo < 0.5 && hi > 11.5, "drawn speeds span {lo}..{hi}");
+        assert_eq!(draw(), (input, w), "the same seed draws the same rows and speeds");
     }
 
     #[test]
