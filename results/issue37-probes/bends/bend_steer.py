@@ -4,16 +4,13 @@
 and speed: mean |steer| of the expert and of the network, and the network's steer as a
 share of the expert's on the frames steering 0.2 or more. Usage:
 bend_steer.py DATA MODEL[:CHECKPOINT]... > out.csv (scored with --rows all)."""
-import json, subprocess, sys
+import sys
+from cil_eval import scored
 
 data, models = sys.argv[1], sys.argv[2:]
 print("model,checkpoint,data,bend_frames,speed_input,label_abs_steer,net_abs_steer,steer_ratio")
 for m in models:
-    model, _, ck = m.partition(":")
-    cmd = ["target/release/bench", "cil-eval", "--model", model, "--data", data, "--rows", "all", "--threads", "1", "--json"]
-    if ck:
-        cmd += ["--checkpoint", ck]
-    e = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1])
+    e = scored(data, m)
     for b in e["bend_steer_response"]:
         print(f"{e['model']},{e['checkpoint']},{data},{e['bend_frames']},{b['speed']},{b['label_abs_steer']:.3f},"
               f"{b['abs_steer']:.3f},{b['steer_ratio']:.3f}", flush=True)

@@ -5,18 +5,15 @@ post-processing where the expert brakes), one CSV row per model and branch; the 
 rows also carry the bend frames' braking and throttle (bend_per_speed over every band), and
 every row ends with the branch's steer and throttle errors. Usage:
 branch_braking.py DATA MODEL[:CHECKPOINT]... > out.csv (scored with --rows all)."""
-import json, subprocess, sys
+import sys
+from cil_eval import scored
 
 data, models = sys.argv[1], sys.argv[2:]
 print("model,checkpoint,data,branch,frames,brake_mae,label_braking_share,net_braking_share,"
       "raw_brake_when_expert_brakes,raw_throttle_when_expert_brakes,raw_brake_past_deadband_share,"
       "bend_frames,bend_label_braking,bend_net_braking,bend_label_throttle,bend_net_throttle,steer_mae,throttle_mae")
 for m in models:
-    model, _, ck = m.partition(":")
-    cmd = ["target/release/bench", "cil-eval", "--model", model, "--data", data, "--rows", "all", "--threads", "1", "--json"]
-    if ck:
-        cmd += ["--checkpoint", ck]
-    e = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1])
+    e = scored(data, m)
     bands = [x for x in e.get("bend_per_speed", []) if x["frames"] > x["waiting"]]
     kept = sum(x["frames"] - x["waiting"] for x in bands)
     over = lambda k: sum(x[k] * (x["frames"] - x["waiting"]) for x in bands) / max(kept, 1)
