@@ -426,30 +426,42 @@ fn needs(v: &Variant) -> Needs {
 /// `bench cil-eval` sweeps the speed input over.
 pub const SPEED_JITTER_MAX: f64 = 12.0;
 
+/// The `crate::rng` stream of `TrainConfig::speed_jitter`'s draws.
+const JITTER_STREAM: u64 = 0x6a69_7474;
+
 /// `TrainConfig::speed_jitter` on a batch's speeds `speed` [N, 1]: the speed input, and
 /// the per-row weights [N, 3] of the (steer, throttle, brake) terms, 0 on the throttle
-/// and brake of a jittered row. Drawn from torch's generator, which the training loop
-/// seeds by the iteration.
-fn jittered(speed: &Tensor, share: f64) -> (Tensor, Tensor) {
-    let n = speed.size()[0];
+/// and brake of a jittered row. Drawn from the project's seeded stream for `seed` (the
+/// run's seed and the iteration), never from torch's global generator: the draws are the
+/// same whatever else draws from torch, on any thread or device.
+fn jittered(speed: &Tensor, share: f64, seed: u64) -> (Tensor, Tensor) {
+    let n = speed.size()[0] as usize;
+    let mut rng = crate::rng::Rng::new(seed, JITTER_STREAM);
+    let (mut jit, mut drawn, mut keep) = (vec![false; n], vec![0f32; n], vec![1f32; 3 * n]);
+    for k in 0..n {
+        jit[k] = rng.chance(share);
+        drawn[k] = rng.uniform(0.0, SPEED_JITTER_MAX) as f32;
+        if jit[k] {
+            keep[3 * k + 1] = 0.0;
+            keep[3 * k + 2] = 0.0;
+        }
+    }
     let dev = speed.device();
-    let cpu = (Kind::Float, tch::Device::Cpu);
-    let jit = Tensor::rand([n, 1], cpu).lt(share).to_device(dev);
-    let drawn = (Tensor::rand([n, 1], cpu) * SPEED_JITTER_MAX).to_device(dev);
-    let input = drawn.where_self(&jit, speed);
-    let keep = jit.logical_not().to_kind(Kind::Float);
-    (input, Tensor::cat(&[keep.ones_like(), keep.shallow_clone(), keep], 1))
+    let jit = Tensor::from_slice(&jit).view([n as i64, 1]).to_device(dev);
+    let input = Tensor::from_slice(&drawn).view([n as i64, 1]).to_device(dev).where_self(&jit, speed);
+    (input, Tensor::from_slice(&keep).view([n as i64, 3]).to_device(dev))
 }
 
 /// Loss terms of a batch: (total, steer, throttle, brake, speed). `jitter`: the share of
-/// rows given a drawn speed input (`TrainConfig::speed_jitter`), or none.
+/// rows given a drawn speed input (`TrainConfig::speed_jitter`) and the seed of its
+/// draws, or none.
 #[allow(clippy::too_many_arguments)]
 fn loss(
     net: &Net,
     v: &Variant,
     cfg: &TrainConfig,
     weights: [f64; 3],
-    jitter: Option<f64>,
+    jitter: Option<(f64, u64)>,
     b: &super::data::Batch,
     depth: Option<&DepthModel>,
     train: bool,
@@ -470,7 +482,7 @@ fn loss(
     let d = estimated.as_ref().or(b.depth.as_ref());
     let images: Vec<Tensor> =
         v.towers.iter().map(|t| to_input(t, n, b.rgb.as_ref(), d, b.seg.as_ref())).collect::<Result<_, _>>().map_err(TrainError::Torch)?;
-    let jitter = jitter.map(|p| jittered(&b.speed, p));
+    let jitter = jitter.map(|(p, seed)| jittered(&b.speed, p, seed));
     let (actions, speed) = net.forward_t(&images, jitter.as_ref().map_or(&b.speed, |j| &j.0), train);
     let err = match (&b.branch_targets, &b.branch_mask, &jitter) {
         // Every labelled branch of every row, each label weighing the same.
@@ -643,7 +655,8 @@ pub fn train_on(
         // Seeded by the iteration: batches and dropout do not depend on where a run resumed.
         tch::manual_seed((cfg.seed ^ iter.wrapping_mul(0x9e37_79b9)) as i64);
         let b = loader.get(iter, (iter + 1 < cfg.iters).then_some(iter + 1))?.to_device(device);
-        let (l, parts) = loss(&net, variant, cfg, cfg.loss_weights_at(iter), cfg.speed_jitter_at(iter), &b, depth, true)?;
+        let jitter = cfg.speed_jitter_at(iter).map(|p| (p, cfg.seed ^ iter.wrapping_mul(0x9e37_79b9)));
+        let (l, parts) = loss(&net, variant, cfg, cfg.loss_weights_at(iter), jitter, &b, depth, true)?;
         l.backward();
         iter += 1;
         let lr = cfg.lr_at(iter - 1);
@@ -948,7 +961,7 @@ pub fn time_training(
     let vs = nn::VarStore::new(tch::Device::Cpu);
     let net = Net::configured(&vs.root(), variant, cfg.speed_dropout, cfg.head_norm());
     let train = timed_steps(Loader::open(files, needs(variant), 0)?, &vs, cfg.lr, batch, warmup, iters, |b| {
-        Ok(loss(&net, variant, &cfg, cfg.loss_weights, cfg.speed_jitter_at(0), b, None, true)?.0)
+        Ok(loss(&net, variant, &cfg, cfg.loss_weights, cfg.speed_jitter_at(0).map(|p| (p, cfg.seed)), b, None, true)?.0)
     })?;
     let mut alone = Loader::open(files, needs(variant), 1)?;
     let t1 = std::time::Instant::now();
@@ -1089,8 +1102,7 @@ mod tests {
         // A real speed outside the drawn range tells the jittered rows apart.
         let speed = Tensor::full([4000, 1], 20.0, (Kind::Float, tch::Device::Cpu));
         let draw = || {
-            tch::manual_seed(11);
-            let (input, w) = jittered(&speed, 0.25);
+            let (input, w) = jittered(&speed, 0.25, 11);
             (Vec::<f32>::try_from(input.flatten(0, -1)).unwrap(), Vec::<f32>::try_from(w.flatten(0, -1)).unwrap())
         };
         let (input, w) = draw();
@@ -1109,7 +1121,12 @@ mod tests {
         assert!((0.22..0.28).contains(&share), "{share} of the rows jittered, asked 0.25");
         let (lo, hi) = drawn.iter().fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
         assert!(lo < 0.5 && hi > 11.5, "drawn speeds span {lo}..{hi}");
+        // Torch's own generator, moved between the draws, changes nothing.
+        tch::manual_seed(5);
+        let _ = Tensor::rand([64], (Kind::Float, tch::Device::Cpu));
         assert_eq!(draw(), (input, w), "the same seed draws the same rows and speeds");
+        let (other, _) = jittered(&speed, 0.25, 12);
+        assert_ne!(Vec::<f32>::try_from(other.flatten(0, -1)).unwrap(), draw().0, "another iteration draws other rows");
     }
 
     #[test]
