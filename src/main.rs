@@ -344,12 +344,12 @@ fn run(cli: Cli) -> Result<()> {
                     m.brake
                 );
                 e.bend_per_speed.iter().filter(|b| b.frames > 0).for_each(band_row);
-                let at: Vec<String> = e
-                    .bend_steer_response
-                    .iter()
-                    .map(|b| format!("{} m/s {:.3} (ratio {:.2})", b.speed, b.abs_steer, b.steer_ratio))
-                    .collect();
                 if let Some(b) = e.bend_steer_response.first() {
+                    let at: Vec<String> = e
+                        .bend_steer_response
+                        .iter()
+                        .map(|b| format!("{} m/s {:.3} (ratio {:.2})", b.speed, b.abs_steer, b.steer_ratio))
+                        .collect();
                     println!("bend steer |mean| with the speed input set to: {}; the expert's {:.3}", at.join(", "), b.label_abs_steer);
                 }
             }

@@ -312,12 +312,13 @@ pub fn tally(frames: &[Scored]) -> (Errors, Vec<BranchEval>, Vec<BandEval>) {
 pub fn bend_steer(bends: &[Scored]) -> Vec<BendSteer> {
     let n = bends.len().max(1) as f64;
     let steering: Vec<&Scored> = bends.iter().filter(|f| f.label[0].abs() >= 0.2).collect();
+    let label_abs_steer = bends.iter().map(|f| f.label[0].abs() as f64).sum::<f64>() / n;
     RESPONSE_SPEEDS
         .iter()
         .enumerate()
         .map(|(j, &speed)| BendSteer {
             speed,
-            label_abs_steer: bends.iter().map(|f| f.label[0].abs() as f64).sum::<f64>() / n,
+            label_abs_steer,
             abs_steer: bends.iter().map(|f| f.bend_steer_at[j].abs() as f64).sum::<f64>() / n,
             steer_ratio: steering.iter().map(|f| (f.bend_steer_at[j] / f.label[0]).abs() as f64).sum::<f64>()
                 / steering.len().max(1) as f64,
@@ -348,8 +349,9 @@ fn score_file(model: &Trained, p: &Path, restart: bool, net: Option<&crate::town
             c.target(r, col::COMMAND) as u8 == crate::plan::Command::FollowLane.code()
                 && net.is_some_and(|n| dataset::row_bend_ahead(n, &c.targets[r * TARGETS..(r + 1) * TARGETS]).is_some())
         };
+        let bend: Vec<bool> = rows.iter().map(|&r| bend_at(r)).collect();
         // The bend rows again at every response speed: one pass per speed over them.
-        let bend_rows: Vec<usize> = (0..rows.len()).filter(|&k| bend_at(rows[k])).collect();
+        let bend_rows: Vec<usize> = (0..rows.len()).filter(|&k| bend[k]).collect();
         let mut steer_at = vec![[0f32; RESPONSE_SPEEDS.len()]; rows.len()];
         if !bend_rows.is_empty() {
             let idx = Tensor::from_slice(&bend_rows.iter().map(|&k| k as i64).collect::<Vec<_>>());
@@ -370,14 +372,13 @@ fn score_file(model: &Trained, p: &Path, restart: bool, net: Option<&crate::town
                 return Err(format!("{}: row {r}: the network gave a non-finite control {control:?}", p.display()));
             }
             let command = c.target(r, col::COMMAND) as u8;
-            let bend = bend_at(r);
             out.push(Scored {
                 command,
                 speed: speed[k],
                 label: [c.target(r, col::STEER), c.target(r, col::GAS), c.target(r, col::BRAKE)],
                 control,
                 raw: [raw[k * 3], raw[k * 3 + 1], raw[k * 3 + 2]],
-                bend,
+                bend: bend[k],
                 bend_steer_at: steer_at[k],
             });
         }

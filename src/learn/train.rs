@@ -484,6 +484,8 @@ fn loss(
         v.towers.iter().map(|t| to_input(t, n, b.rgb.as_ref(), d, b.seg.as_ref())).collect::<Result<_, _>>().map_err(TrainError::Torch)?;
     let jitter = jitter.map(|(p, seed)| jittered(&b.speed, p, seed));
     let (actions, speed) = net.forward_t(&images, jitter.as_ref().map_or(&b.speed, |j| &j.0), train);
+    // Without the jitter, the expressions from before it: a run or golden that never
+    // jitters keeps its bits (a mean is not bitwise a sum over a sum of ones).
     let err = match (&b.branch_targets, &b.branch_mask, &jitter) {
         // Every labelled branch of every row, each label weighing the same.
         (Some(t), Some(m), None) => {
@@ -652,10 +654,12 @@ pub fn train_on(
     let mut rows = vec![];
     while iter < cfg.iters {
         let t0 = std::time::Instant::now();
-        // Seeded by the iteration: batches and dropout do not depend on where a run resumed.
-        tch::manual_seed((cfg.seed ^ iter.wrapping_mul(0x9e37_79b9)) as i64);
+        // Seeded by the iteration: batches, dropout and the speed jitter do not depend on
+        // where a run resumed.
+        let iter_seed = cfg.seed ^ iter.wrapping_mul(0x9e37_79b9);
+        tch::manual_seed(iter_seed as i64);
         let b = loader.get(iter, (iter + 1 < cfg.iters).then_some(iter + 1))?.to_device(device);
-        let jitter = cfg.speed_jitter_at(iter).map(|p| (p, cfg.seed ^ iter.wrapping_mul(0x9e37_79b9)));
+        let jitter = cfg.speed_jitter_at(iter).map(|p| (p, iter_seed));
         let (l, parts) = loss(&net, variant, cfg, cfg.loss_weights_at(iter), jitter, &b, depth, true)?;
         l.backward();
         iter += 1;
@@ -961,7 +965,7 @@ pub fn time_training(
     let vs = nn::VarStore::new(tch::Device::Cpu);
     let net = Net::configured(&vs.root(), variant, cfg.speed_dropout, cfg.head_norm());
     let train = timed_steps(Loader::open(files, needs(variant), 0)?, &vs, cfg.lr, batch, warmup, iters, |b| {
-        Ok(loss(&net, variant, &cfg, cfg.loss_weights, cfg.speed_jitter_at(0).map(|p| (p, cfg.seed)), b, None, true)?.0)
+        Ok(loss(&net, variant, &cfg, cfg.loss_weights, None, b, None, true)?.0)
     })?;
     let mut alone = Loader::open(files, needs(variant), 1)?;
     let t1 = std::time::Instant::now();
