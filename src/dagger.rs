@@ -88,6 +88,12 @@ pub struct DaggerConfig {
     /// (results/issue37-probes/bends/). Absent: drawn as the training config says.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub braking_share: Option<f64>,
+    /// The rounds' training (from `warm_iters` on, as `bend_share`) tops each branch's
+    /// draws up to this share of rows of frames where the expert steers hard
+    /// (`TrainConfig::steer_share`): the learners steer corners at about 0.7 of the
+    /// expert's (results/issue37-probes/bends/). Absent: drawn as the training config says.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steer_share: Option<f64>,
     /// The L1 terms' weights (steer, throttle, brake) of the rounds' training (the
     /// training config's `loss_step` from `warm_iters` on, as `round_lr`). At the
     /// protocol's brake weight of 0.05 the follow-lane head's brake stays at 0.001-0.007
@@ -126,7 +132,12 @@ impl DaggerConfig {
         {
             return Err(format!("round_lr must be > 0, got {lr}"));
         }
-        for (name, share) in [("bend_share", self.bend_share), ("braking_share", self.braking_share), ("speed_jitter", self.speed_jitter)] {
+        for (name, share) in [
+            ("bend_share", self.bend_share),
+            ("braking_share", self.braking_share),
+            ("steer_share", self.steer_share),
+            ("speed_jitter", self.speed_jitter),
+        ] {
             if let Some(p) = share
                 && !(0.0..1.0).contains(&p)
             {
@@ -200,6 +211,7 @@ impl DaggerConfig {
         let (bend_share, bend_share_from) = round_share("bend_share", base.bend_share, base.bend_share_from, self.bend_share)?;
         let (braking_share, braking_share_from) =
             round_share("braking_share", base.braking_share, base.braking_share_from, self.braking_share)?;
+        let (steer_share, steer_share_from) = round_share("steer_share", base.steer_share, base.steer_share_from, self.steer_share)?;
         let (speed_jitter, speed_jitter_from) = round_share("speed_jitter", base.speed_jitter, base.speed_jitter_from, self.speed_jitter)?;
         Ok(TrainConfig {
             iters: self.end_of(r),
@@ -210,6 +222,8 @@ impl DaggerConfig {
             bend_share_from,
             braking_share,
             braking_share_from,
+            steer_share,
+            steer_share_from,
             speed_jitter,
             speed_jitter_from,
             ..base.clone()
@@ -769,6 +783,7 @@ mod tests {
             select_episodes: None,
             bend_share: None,
             braking_share: None,
+            steer_share: None,
             round_loss_weights: None,
             speed_jitter: None,
         }
@@ -813,6 +828,9 @@ mod tests {
         let both = load("dagger-cpu-4-brakes-heavy-bends.toml");
         assert_eq!(both.bend_share, four_bends.bend_share);
         assert_eq!(DaggerConfig { bend_share: None, ..both }, heavy);
+        let steering = load("dagger-cpu-4-brakes-heavy-steer.toml");
+        assert_eq!(steering.steer_share, Some(0.3));
+        assert_eq!(DaggerConfig { steer_share: None, ..steering }, heavy);
     }
 
     #[test]
@@ -908,6 +926,12 @@ mod tests {
         let t = brakes.train_config(&base, 1).unwrap();
         assert_eq!((t.braking_share, t.braking_share_from, t.bend_share), (Some(0.3), 400, None));
         assert!(DaggerConfig { braking_share: Some(1.0), ..cfg() }.validate().unwrap_err().contains("braking_share"));
+        let steering = DaggerConfig { steer_share: Some(0.3), ..cfg() };
+        let t = steering.train_config(&base, 2).unwrap();
+        assert_eq!((t.steer_share, t.steer_share_from, t.braking_share), (Some(0.3), 400, None));
+        let own = TrainConfig { steer_share: Some(0.1), ..base.clone() };
+        assert!(steering.train_config(&own, 1).unwrap_err().contains("steer_share"));
+        assert!(DaggerConfig { steer_share: Some(1.0), ..cfg() }.validate().unwrap_err().contains("steer_share"));
         let jitter = DaggerConfig { speed_jitter: Some(0.25), ..cfg() };
         let t = jitter.train_config(&base, 1).unwrap();
         assert_eq!(

@@ -520,6 +520,8 @@ fn train_cfg(iters: u64) -> TrainConfig {
         bend_share_from: 0,
         braking_share: None,
         braking_share_from: 0,
+        steer_share: None,
+        steer_share_from: 0,
         speed_jitter: None,
         speed_jitter_from: 0,
         speed_dropout: mjdrive::learn::net::SPEED_DROPOUT,
@@ -1469,10 +1471,10 @@ fn bench_dagger_rounds_label_the_learners_states_select_every_round_and_resume_b
         .unwrap();
         p
     };
-    // The rounds' speed jitter on: its draws, every branch's labels with its row weights,
-    // resume bitwise after the kills as the rest does.
-    let with_selection = dagger_cfg("d1.toml", &selected, "0.9, 0.5", "select_episodes = 2\nspeed_jitter = 0.5\n");
-    let without = dagger_cfg("d2.toml", &plain, "0.9, 0.5", "speed_jitter = 0.5\n");
+    // The rounds' speed jitter and steer share on: their draws, every branch's labels
+    // with its row weights, resume bitwise after the kills as the rest does.
+    let with_selection = dagger_cfg("d1.toml", &selected, "0.9, 0.5", "select_episodes = 2\nspeed_jitter = 0.5\nsteer_share = 0.3\n");
+    let without = dagger_cfg("d2.toml", &plain, "0.9, 0.5", "speed_jitter = 0.5\nsteer_share = 0.3\n");
     let run = |cfg: &Path, out: &Path, extra: &[&str], failpoint: Option<&str>| {
         let mut c = Command::new(env!("CARGO_BIN_EXE_bench"));
         c.args(["dagger", "--model", "ef", "--data", data.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
@@ -1601,7 +1603,7 @@ fn dagger_round_lr_trains_the_rounds_at_their_own_rate_and_leaves_the_warm_start
         &cfg,
         format!(
             "train = \"{}\"\nwarm_iters = 4\nrounds = 1\nround_iters = 4\nround_hours = 0.001\nbeta = [0.5]\nepisode_s = 6.0\njobs = 1\n\
-             round_lr = 5e-5\nspeed_jitter = 0.5\n",
+             round_lr = 5e-5\nspeed_jitter = 0.5\nsteer_share = 0.3\n",
             plain.display()
         ),
     )
@@ -1633,6 +1635,7 @@ fn dagger_round_lr_trains_the_rounds_at_their_own_rate_and_leaves_the_warm_start
     assert_eq!(spec["config"]["lr_step"], serde_json::json!({"at": 4, "lr": 5e-5}));
     // The rounds' speed jitter, as round_lr, from the warm start's end on.
     assert_eq!((&spec["config"]["speed_jitter"], &spec["config"]["speed_jitter_from"]), (&serde_json::json!(0.5), &serde_json::json!(4)));
+    assert_eq!((&spec["config"]["steer_share"], &spec["config"]["steer_share_from"]), (&serde_json::json!(0.3), &serde_json::json!(4)));
     // A step inside iterations already trained is another run: refused, naming the field.
     let early = d.join("early.toml");
     std::fs::write(&early, format!("{}\n[lr_step]\nat = 2\nlr = 5e-5\n", std::fs::read_to_string(&plain).unwrap())).unwrap();

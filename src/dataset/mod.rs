@@ -57,6 +57,18 @@ pub fn side_correction(speed_ms: f64) -> f64 {
     (6.0 * (6.0 * theta / (v + 0.05)).atan() / std::f64::consts::PI).min(0.3)
 }
 
+/// The expert's steer of a row's frame, as its centre camera's label: a side camera's
+/// row less its correction (`side_correction` at the row's speed). Where the side
+/// label was clamped at +-1 it gives the clamp less the correction.
+pub fn centre_steer(targets: &[f32]) -> f32 {
+    let delta = side_correction(targets[col::SPEED] as f64) as f32;
+    match targets[col::CAMERA] as u8 {
+        1 => targets[col::STEER] - delta,
+        2 => targets[col::STEER] + delta,
+        _ => targets[col::STEER],
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     #[error("{path}: {msg}")]

@@ -59,8 +59,16 @@ impl Batch {
     }
 }
 
-/// Labels of one row, kept in memory: (steer, throttle, brake, speed).
-type Label = [f32; 4];
+/// Labels of one row, kept in memory: (steer, throttle, brake, speed, the frame's
+/// centre-camera steer).
+type Label = [f32; 5];
+
+/// The expert's |steer| (centre camera) from which a moving frame is a steering row
+/// (`Loader::with_steer_share`): a corner or a turn, where the follow-lane head steers
+/// 0.7 of the expert's at the expert's speed and half of it at cruise
+/// (results/issue37-probes/bends/). A side camera's correction alone is 0.17 at cruise,
+/// so its rows are judged by their frame's centre steer.
+pub const STEER_ROW_MIN: f32 = 0.2;
 
 pub struct Loader {
     files: Vec<PathBuf>,
@@ -88,6 +96,8 @@ pub struct Loader {
     /// `with_braking_share`: per branch the probability of a draw from its moving
     /// braking rows, from an iteration on, and those rows per branch.
     braking: Option<([f64; 4], u64, Vec<Vec<usize>>)>,
+    /// `with_steer_share`: as `braking`, for the steering rows.
+    steering: Option<([f64; 4], u64, Vec<Vec<usize>>)>,
     /// The iteration of the last `reseed`.
     iteration: u64,
 }
@@ -124,7 +134,7 @@ impl Loader {
             for (r, row) in v.chunks_exact(TARGETS).enumerate() {
                 let b = branch_of(row[col::COMMAND] as u8) as usize;
                 index[b].push((fi as u32, r as u32));
-                ls.push([row[col::STEER], row[col::GAS], row[col::BRAKE], row[col::SPEED]]);
+                ls.push([row[col::STEER], row[col::GAS], row[col::BRAKE], row[col::SPEED], crate::dataset::centre_steer(row)]);
                 let follow = row[col::COMMAND] as u8 == crate::plan::Command::FollowLane.code();
                 poses.push(follow.then(|| crate::dataset::row_pose(row)));
             }
@@ -165,6 +175,7 @@ impl Loader {
             pull_away: None,
             bends: None,
             braking: None,
+            steering: None,
             iteration: 0,
         })
     }
@@ -179,7 +190,7 @@ impl Loader {
             self.files.iter().map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()).collect();
         for rows in &mut self.index {
             rows.retain(|&(f, r)| {
-                let [_, throttle, brake, speed] = labels[f as usize][r as usize];
+                let [_, throttle, brake, speed, _] = labels[f as usize][r as usize];
                 !crate::dataset::waits(speed, throttle, brake) || kept_waiting(&names[f as usize], r, share)
             });
         }
@@ -201,7 +212,7 @@ impl Loader {
     /// before. Call after `without_waiting`, whose rows it leaves out.
     pub fn with_pull_away_share(mut self, share: f64) -> Loader {
         let off = self.positions(|f, r| {
-            let [_, throttle, brake, speed] = self.labels[f][r];
+            let [_, throttle, brake, speed, _] = self.labels[f][r];
             crate::dataset::sets_off(speed, throttle, brake)
         });
         self.pull_away = Some((share, off));
@@ -256,15 +267,43 @@ impl Loader {
     /// none of its frames (results/issue37-probes/bends/). Call after `without_waiting`.
     pub fn with_braking_share(mut self, share: f64, from: u64) -> Loader {
         let rows = self.positions(|f, r| {
-            let [_, _, brake, speed] = self.labels[f][r];
+            let [_, _, brake, speed, _] = self.labels[f][r];
             speed >= crate::dataset::WAITING_SPEED && crate::dataset::brakes(brake)
         });
-        let p = [0, 1, 2, 3].map(|b| {
+        self.braking = Some((self.top_up(&rows, share), from, rows));
+        self
+    }
+
+    /// Tops each branch's draws up to a `share` (0 to 1) of steering rows, from iteration
+    /// `from` on, as `with_braking_share` does for braking rows: rows of frames above
+    /// `SETTING_OFF_SPEED` where the expert's centre-camera |steer| is `STEER_ROW_MIN` or
+    /// more, with their side cameras. Every CPU model steers the Town 2 corners at about
+    /// 0.7 of the expert's at the expert's own speed, and neither the rounds, the brake
+    /// weight, the bend share nor a speed jitter moved it: about 5% of the follow-lane
+    /// rows steer that hard, and an L1 regressor fits them loosely
+    /// (results/issue37-probes/bends/). Drawn after the bend and braking shares. Call
+    /// after `without_waiting`.
+    pub fn with_steer_share(mut self, share: f64, from: u64) -> Loader {
+        let rows = self.positions(|f, r| {
+            let [_, _, _, speed, centre] = self.labels[f][r];
+            speed >= crate::dataset::SETTING_OFF_SPEED && centre.abs() >= STEER_ROW_MIN
+        });
+        self.steering = Some((self.top_up(&rows, share), from, rows));
+        self
+    }
+
+    /// Per branch, the probability of a draw from `rows` that brings their share of the
+    /// branch's draws up to `share`; 0 where they are that common already, or absent.
+    fn top_up(&self, rows: &[Vec<usize>], share: f64) -> [f64; 4] {
+        [0, 1, 2, 3].map(|b| {
             let natural = rows[b].len() as f64 / self.index[b].len().max(1) as f64;
             if rows[b].is_empty() || natural >= share { 0.0 } else { (share - natural) / (1.0 - natural) }
-        });
-        self.braking = Some((p, from, rows));
-        self
+        })
+    }
+
+    /// Steering rows per branch, when `with_steer_share` counted them.
+    pub fn steer_rows(&self) -> Option<[usize; 4]> {
+        self.steering.as_ref().map(|(_, _, rows)| [0, 1, 2, 3].map(|b| rows[b].len()))
     }
 
     /// Moving braking rows per branch, when `with_braking_share` counted them.
@@ -401,6 +440,12 @@ impl Loader {
                     _ => None,
                 };
                 let bend = bend.or_else(|| match &self.braking {
+                    Some((p, from, rows)) if self.iteration >= *from && p[b] > 0.0 && self.rng.unit() < p[b] => {
+                        Some(rows[b][self.rng.below(rows[b].len())])
+                    }
+                    _ => None,
+                });
+                let bend = bend.or_else(|| match &self.steering {
                     Some((p, from, rows)) if self.iteration >= *from && p[b] > 0.0 && self.rng.unit() < p[b] => {
                         Some(rows[b][self.rng.below(rows[b].len())])
                     }
@@ -754,6 +799,57 @@ mod tests {
         // Standing rows never count as braking rows.
         relabel(&p, &|_| (0.0, 0.0, 1.0));
         assert_eq!(open().with_braking_share(0.3, 0).braking_rows(), Some([0, 0, 0, 0]));
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn a_steer_share_tops_up_the_branches_with_frames_that_steer_hard_judged_by_the_centre_camera() {
+        let d = scratch("steering-");
+        // Follow lane (even rows) at 8 m/s: rows 0-8 steer 0.3 (5 rows); row 10 is a left
+        // camera on a straight (its label is the side correction alone, 0.21 at 8 m/s),
+        // row 12 a right camera in a corner (centre -0.3), row 14 steers 0.5 at 1 m/s.
+        // Straight on (odd rows): rows 1 mod 4 steer -0.25 (50 of 100).
+        let p = file(&d, "data_00000_000.h5", 200, &[2.0, 5.0]);
+        let delta = crate::dataset::side_correction(8.0) as f32;
+        assert!(delta > STEER_ROW_MIN, "the side correction alone passes the threshold: {delta}");
+        {
+            let f = hdf5::File::open_rw(&p).unwrap();
+            let t = f.dataset("targets").unwrap();
+            let mut v: Vec<f32> = t.read_raw().unwrap();
+            for (r, row) in v.chunks_exact_mut(TARGETS).enumerate() {
+                let (steer, camera, speed) = match r {
+                    0..=8 if r % 2 == 0 => (0.3, 0.0, 8.0),
+                    10 => (delta, 1.0, 8.0),
+                    12 => (-0.3 - delta, 2.0, 8.0),
+                    14 => (0.5, 0.0, 1.0),
+                    _ if r % 4 == 1 => (-0.25, 0.0, 8.0),
+                    _ => (0.0, 0.0, 8.0),
+                };
+                (row[col::STEER], row[col::CAMERA], row[col::SPEED], row[col::GAS]) = (steer, camera, speed, 0.3);
+            }
+            t.write_raw(&v).unwrap();
+        }
+        let open = || Loader::open(std::slice::from_ref(&p), Needs::default(), 8).unwrap();
+        let steering = |l: &mut Loader| -> [usize; 2] {
+            let b = l.batch(4000).unwrap();
+            let (t, k): (Vec<f32>, Vec<i64>) = (Vec::try_from(b.targets.select(1, 0)).unwrap(), Vec::try_from(&b.branch).unwrap());
+            [0, 3].map(|br| t.iter().zip(&k).filter(|&(&s, &y)| y == br && s.abs() >= 0.25 && s != 0.5).count())
+        };
+        let mut shared = open().with_steer_share(0.3, 0);
+        assert_eq!(shared.steer_rows(), Some([6, 0, 0, 50]));
+        let [follow, straight] = steering(&mut shared);
+        // Of 2,000 draws a branch: follow lane topped up to 30% (6% natural), straight
+        // on left at its 50%.
+        assert!((520..=680).contains(&follow) && (900..=1100).contains(&straight), "{follow} {straight} of 2000");
+        let [follow, straight] = steering(&mut open());
+        assert!(follow < 180 && (900..=1100).contains(&straight), "without the share: {follow} {straight} of 2000");
+        // From iteration 100 on: the batches before it draw as without the share.
+        let mut later = open().with_steer_share(0.3, 100);
+        later.reseed(8, 99);
+        let [before, _] = steering(&mut later);
+        later.reseed(8, 100);
+        let [after, _] = steering(&mut later);
+        assert!(before < 180 && (520..=680).contains(&after), "{before} before iteration 100, {after} from it");
         std::fs::remove_dir_all(&d).ok();
     }
 

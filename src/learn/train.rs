@@ -75,6 +75,15 @@ pub struct TrainConfig {
     pub braking_share: Option<f64>,
     #[serde(default, skip_serializing_if = "is_default")]
     pub braking_share_from: u64,
+    /// Each branch's draws topped up to this share (0 to 1) of rows of frames where the
+    /// expert steers hard while moving (`Loader::with_steer_share`; not in the paper),
+    /// from `steer_share_from` on (0 when absent). Every CPU model steers the corners at
+    /// about 0.7 of the expert's at its speed (results/issue37-probes/bends/). Absent:
+    /// drawn as before, so configs without it keep their hashes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steer_share: Option<f64>,
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub steer_share_from: u64,
     /// The share (0 to 1) of each batch's rows whose speed input is drawn uniformly from
     /// 0 to `SPEED_JITTER_MAX` m/s, from `speed_jitter_from` on (not in the paper). Those
     /// rows train the steer only: their throttle and brake labels belong to the real
@@ -264,7 +273,12 @@ impl TrainConfig {
         {
             return Err(format!("pull_away_share must be in [0, 1], got {p}"));
         }
-        for (name, share) in [("bend_share", self.bend_share), ("braking_share", self.braking_share), ("speed_jitter", self.speed_jitter)] {
+        for (name, share) in [
+            ("bend_share", self.bend_share),
+            ("braking_share", self.braking_share),
+            ("steer_share", self.steer_share),
+            ("speed_jitter", self.speed_jitter),
+        ] {
             if let Some(p) = share
                 && !(0.0..1.0).contains(&p)
             {
@@ -606,6 +620,10 @@ pub fn train_on(
             Some(p) => l.with_braking_share(p, cfg.braking_share_from),
             None => l,
         };
+        let l = match cfg.steer_share {
+            Some(p) => l.with_steer_share(p, cfg.steer_share_from),
+            None => l,
+        };
         Ok(match cfg.bend_share {
             Some(p) => l.with_bend_share(p, cfg.bend_share_from)?,
             None => l,
@@ -617,6 +635,13 @@ pub fn train_on(
     if let Some([0, 0, 0, 0]) = train_loader.bend_rows() {
         return Err(TrainError::Config(format!(
             "bend_share: no follow-lane training row approaches a bend (or no data folder's collect.json names its town): {}",
+            train_files.first().map_or("(no files)".into(), |p| p.display().to_string())
+        )));
+    }
+    if let Some([0, 0, 0, 0]) = train_loader.steer_rows() {
+        return Err(TrainError::Config(format!(
+            "steer_share: no moving training row steers {} or more: {}",
+            super::data::STEER_ROW_MIN,
             train_files.first().map_or("(no files)".into(), |p| p.display().to_string())
         )));
     }
@@ -950,6 +975,8 @@ pub fn time_training(
         bend_share_from: 0,
         braking_share: None,
         braking_share_from: 0,
+        steer_share: None,
+        steer_share_from: 0,
         speed_jitter: None,
         speed_jitter_from: 0,
         speed_dropout: super::net::SPEED_DROPOUT,
@@ -1029,6 +1056,9 @@ pub(crate) fn adopt_later_steps(old: &mut TrainConfig, cfg: &TrainConfig, traine
     }
     if adopt_from(&mut old.braking_share, cfg.braking_share, cfg.braking_share_from, trained) {
         old.braking_share_from = cfg.braking_share_from;
+    }
+    if adopt_from(&mut old.steer_share, cfg.steer_share, cfg.steer_share_from, trained) {
+        old.steer_share_from = cfg.steer_share_from;
     }
     if adopt_from(&mut old.speed_jitter, cfg.speed_jitter, cfg.speed_jitter_from, trained) {
         old.speed_jitter_from = cfg.speed_jitter_from;

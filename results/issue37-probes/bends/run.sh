@@ -13,7 +13,7 @@ cd "$(dirname "${BASH_SOURCE[0]}")/../../.."
 stem="${1:-dagger-cpu-4-brakes-heavy}"
 rounds="${2:-8}"
 here=results/issue37-probes/bends
-bench=target/release/bench
+bench="${BENCH:-target/release/bench}"
 [ -x "$bench" ] || cargo build --release --locked
 log() { echo "[$(date -u +%FT%TZ)] $*"; }
 
@@ -77,6 +77,12 @@ rows.sort(key=lambda x: int(x.split(",")[0]))
 open(csv + ".part", "w").write("round,iteration,validation_nw_one_turn_successes,episodes\n" + "\n".join(rows) + "\n")
 os.replace(csv + ".part", csv)
 PY
+    # The follow head's steer on the Town 2 bend frames at four speed inputs (1 min).
+    steer="$here/$name-round$r-bend-steer-town2.csv"
+    if [ ! -f "$steer" ]; then
+        python3 "$here/bend_steer.py" "$diag" "$run:$run/checkpoints/iter_$iter.ot" > "$steer.part"
+        mv "$steer.part" "$steer"
+    fi
     kept="$here/$name-round$r-branch-braking-town2.csv"
     if [ -f "$kept" ]; then
         # Round 1's committed table predates the bend columns: compare the columns both have.
