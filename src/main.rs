@@ -353,6 +353,19 @@ fn run(cli: Cli) -> Result<()> {
                     println!("bend steer |mean| with the speed input set to: {}; the expert's {:.3}", at.join(", "), b.label_abs_steer);
                 }
             }
+            if let Some(b) = e.turn_steer_response.first() {
+                let at: Vec<String> = e
+                    .turn_steer_response
+                    .iter()
+                    .map(|b| format!("{} m/s {:.3} (ratio {:.2})", b.speed, b.abs_steer, b.steer_ratio))
+                    .collect();
+                println!(
+                    "turn steer |mean| on {} moving turn frames with the speed input set to: {}; the expert's {:.3}",
+                    e.turn_frames,
+                    at.join(", "),
+                    b.label_abs_steer
+                );
+            }
             let units: Vec<String> = e.speed_path.iter().map(|l| format!("{} {}/{}", l.layer, l.live, l.units)).collect();
             println!(
                 "speed input: live units over 0-12 m/s: {}{}",

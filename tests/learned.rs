@@ -783,6 +783,11 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
             assert!((0.0..=1.0).contains(&b[k].as_f64().unwrap()), "{k} of {}", b["branch"]);
         }
     }
+    // The turn heads' steer at four speed inputs: route 209 is straight, so it has no
+    // turn frame and no figures (the Town 2 tables of results/issue37-probes/bends/ have).
+    let turn_branches: u64 = e["per_branch"].as_array().unwrap()[1..3].iter().map(|b| b["frames"].as_u64().unwrap()).sum();
+    assert_eq!((e["turn_frames"].as_u64(), turn_branches), (Some(0), 0));
+    assert_eq!(e["turn_steer_response"], serde_json::json!([]));
     // The speed input's health: both measurement layers and the controls at four speeds
     // for every command.
     let layers: Vec<(String, u64, u64)> = e["speed_path"]

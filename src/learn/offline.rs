@@ -122,6 +122,14 @@ pub struct CilEval {
     /// expert slows before a bend) sweeps wide when the car arrives fast. Empty without
     /// the dataset's town.
     pub bend_steer_response: Vec<BendSteer>,
+    /// Moving frames under a turn command (left or right: the junction's approach and
+    /// the turn itself).
+    pub turn_frames: usize,
+    /// As `bend_steer_response`, on the turn frames with their commanded head: the
+    /// turn-command failures of the CPU learners enter the turn at 7 m/s and steer
+    /// 0.1-0.2 where the expert, at 4 m/s, steers 0.3-0.4 (results/issue37-probes/bends/).
+    /// Empty without turn frames.
+    pub turn_steer_response: Vec<BendSteer>,
     /// The measurement path's live units per layer over 0-12 m/s (`SWEEP`): a dead
     /// speed input shows as 0 live units in its last layer.
     pub speed_path: Vec<LayerUnits>,
@@ -248,9 +256,11 @@ pub struct Scored {
     pub raw: [f32; 3],
     /// A follow-lane frame approaching or on a bend (`dataset::row_bend_ahead`).
     pub bend: bool,
-    /// On a bend frame, the network's steer with the speed input at each of
-    /// `RESPONSE_SPEEDS`; zeros elsewhere.
-    pub bend_steer_at: [f32; RESPONSE_SPEEDS.len()],
+    /// A moving frame under a turn command (left or right).
+    pub turn: bool,
+    /// On a bend or turn frame, the commanded head's steer with the speed input at each
+    /// of `RESPONSE_SPEEDS`; zeros elsewhere.
+    pub steer_at: [f32; RESPONSE_SPEEDS.len()],
 }
 
 const BRANCH_NAMES: [&str; 4] = ["follow", "left", "right", "straight"];
@@ -308,8 +318,9 @@ pub fn tally(frames: &[Scored]) -> (Errors, Vec<BranchEval>, Vec<BandEval>) {
     (errors(&all), per_branch, per_speed)
 }
 
-/// `CilEval::bend_steer_response` over scored bend frames.
-pub fn bend_steer(bends: &[Scored]) -> Vec<BendSteer> {
+/// `CilEval::bend_steer_response` over scored bend frames (and `turn_steer_response`
+/// over turn frames).
+pub fn steer_response(bends: &[Scored]) -> Vec<BendSteer> {
     let n = bends.len().max(1) as f64;
     let steering: Vec<&Scored> = bends.iter().filter(|f| f.label[0].abs() >= 0.2).collect();
     let label_abs_steer = bends.iter().map(|f| f.label[0].abs() as f64).sum::<f64>() / n;
@@ -319,11 +330,16 @@ pub fn bend_steer(bends: &[Scored]) -> Vec<BendSteer> {
         .map(|(j, &speed)| BendSteer {
             speed,
             label_abs_steer,
-            abs_steer: bends.iter().map(|f| f.bend_steer_at[j].abs() as f64).sum::<f64>() / n,
-            steer_ratio: steering.iter().map(|f| (f.bend_steer_at[j] / f.label[0]).abs() as f64).sum::<f64>()
-                / steering.len().max(1) as f64,
+            abs_steer: bends.iter().map(|f| f.steer_at[j].abs() as f64).sum::<f64>() / n,
+            steer_ratio: steering.iter().map(|f| (f.steer_at[j] / f.label[0]).abs() as f64).sum::<f64>() / steering.len().max(1) as f64,
         })
         .collect()
+}
+
+/// A frame of `CilEval::turn_steer_response`: moving under a turn command.
+pub fn is_turn_frame(command: u8, speed: f32) -> bool {
+    use crate::plan::Command;
+    (command == Command::Left.code() || command == Command::Right.code()) && speed >= dataset::WAITING_SPEED
 }
 
 /// Rows scored per forward pass: keeps memory flat.
@@ -350,18 +366,20 @@ fn score_file(model: &Trained, p: &Path, restart: bool, net: Option<&crate::town
                 && net.is_some_and(|n| dataset::row_bend_ahead(n, &c.targets[r * TARGETS..(r + 1) * TARGETS]).is_some())
         };
         let bend: Vec<bool> = rows.iter().map(|&r| bend_at(r)).collect();
-        // The bend rows again at every response speed: one pass per speed over them.
-        let bend_rows: Vec<usize> = (0..rows.len()).filter(|&k| bend[k]).collect();
+        let turn: Vec<bool> = (0..rows.len()).map(|k| is_turn_frame(command[k] as u8, speed[k])).collect();
+        // The bend and turn rows again at every response speed, under their own command:
+        // one pass per speed over them.
+        let probed: Vec<usize> = (0..rows.len()).filter(|&k| bend[k] || turn[k]).collect();
         let mut steer_at = vec![[0f32; RESPONSE_SPEEDS.len()]; rows.len()];
-        if !bend_rows.is_empty() {
-            let idx = Tensor::from_slice(&bend_rows.iter().map(|&k| k as i64).collect::<Vec<_>>());
+        if !probed.is_empty() {
+            let idx = Tensor::from_slice(&probed.iter().map(|&k| k as i64).collect::<Vec<_>>());
             let xb = x.index_select(0, &idx);
-            let m = bend_rows.len();
+            let cmd = Tensor::from_slice(&probed.iter().map(|&k| command[k]).collect::<Vec<_>>());
+            let m = probed.len();
             for (j, &v) in RESPONSE_SPEEDS.iter().enumerate() {
                 let sp = Tensor::from_slice(&vec![v; m]).view([m as i64, 1]);
-                let cmd = Tensor::from_slice(&vec![crate::plan::Command::FollowLane.code() as i64; m]);
                 let b = read(model.act_parts(&xb, &sp, &cmd, restart).1)?;
-                for (i, &k) in bend_rows.iter().enumerate() {
+                for (i, &k) in probed.iter().enumerate() {
                     steer_at[k][j] = b[i * 3];
                 }
             }
@@ -379,7 +397,8 @@ fn score_file(model: &Trained, p: &Path, restart: bool, net: Option<&crate::town
                 control,
                 raw: [raw[k * 3], raw[k * 3 + 1], raw[k * 3 + 2]],
                 bend: bend[k],
-                bend_steer_at: steer_at[k],
+                turn: turn[k],
+                steer_at: steer_at[k],
             });
         }
     }
@@ -413,7 +432,11 @@ pub fn evaluate(
     let (mae, per_branch, per_speed) = tally(&frames);
     let bends: Vec<Scored> = frames.iter().filter(|f| f.bend).copied().collect();
     let (bend_mae, _, bend_per_speed) = tally(&bends);
-    let bend_steer_response = bend_steer(&bends);
+    let bend_steer_response = steer_response(&bends);
+    let turns: Vec<Scored> = frames.iter().filter(|f| f.turn).copied().collect();
+    // No turn frames, no figures (a bend response without bends is zeros, kept so for
+    // the committed tables).
+    let turn_steer_response = if turns.is_empty() { vec![] } else { steer_response(&turns) };
     let sweep = sweep();
     let speed_path = model.measurement_units(&Tensor::from_slice(&sweep).view([sweep.len() as i64, 1]));
     let speed_response = speed_response(model, &files[0])?;
@@ -433,6 +456,8 @@ pub fn evaluate(
         bend_mae: net.as_ref().map(|_| bend_mae),
         bend_per_speed: if net.is_some() { bend_per_speed } else { vec![] },
         bend_steer_response: if net.is_some() { bend_steer_response } else { vec![] },
+        turn_frames: turns.len(),
+        turn_steer_response,
         speed_path,
         speed_response,
         unit_activity,
@@ -448,7 +473,15 @@ mod tests {
     use super::*;
 
     fn f(command: u8, speed: f32, label: [f32; 3], control: [f32; 3]) -> Scored {
-        Scored { command, speed, label, control, raw: control, bend: false, bend_steer_at: [0.0; RESPONSE_SPEEDS.len()] }
+        Scored { command, speed, label, control, raw: control, bend: false, turn: false, steer_at: [0.0; RESPONSE_SPEEDS.len()] }
+    }
+
+    #[test]
+    fn turn_frames_are_the_moving_ones_under_a_turn_command() {
+        use crate::plan::Command;
+        assert!(is_turn_frame(Command::Left.code(), 4.0) && is_turn_frame(Command::Right.code(), dataset::WAITING_SPEED));
+        assert!(!is_turn_frame(Command::Left.code(), 0.0), "waiting at the junction");
+        assert!(!is_turn_frame(Command::Straight.code(), 4.0) && !is_turn_frame(Command::FollowLane.code(), 4.0));
     }
 
     #[test]
@@ -457,10 +490,10 @@ mod tests {
         // rest and 5 m/s, at half at 9.5 m/s.
         let at = |full: f32| [full, full, full, full / 2.0];
         let frames = [
-            Scored { bend: true, bend_steer_at: at(0.4), ..f(2, 5.0, [0.4, 0.0, 0.0], [0.4, 0.0, 0.0]) },
-            Scored { bend: true, bend_steer_at: at(-0.1), ..f(2, 5.0, [-0.1, 0.0, 0.0], [-0.1, 0.0, 0.0]) },
+            Scored { bend: true, steer_at: at(0.4), ..f(2, 5.0, [0.4, 0.0, 0.0], [0.4, 0.0, 0.0]) },
+            Scored { bend: true, steer_at: at(-0.1), ..f(2, 5.0, [-0.1, 0.0, 0.0], [-0.1, 0.0, 0.0]) },
         ];
-        let r = bend_steer(&frames);
+        let r = steer_response(&frames);
         assert_eq!(r.iter().map(|b| b.speed).collect::<Vec<_>>(), RESPONSE_SPEEDS.to_vec());
         let close = |a: f64, b: f64| (a - b).abs() < 1e-6;
         assert!(r.iter().all(|b| close(b.label_abs_steer, 0.25)), "{r:?}");
