@@ -344,27 +344,12 @@ fn run(cli: Cli) -> Result<()> {
                     m.brake
                 );
                 e.bend_per_speed.iter().filter(|b| b.frames > 0).for_each(band_row);
-                if let Some(b) = e.bend_steer_response.first() {
-                    let at: Vec<String> = e
-                        .bend_steer_response
-                        .iter()
-                        .map(|b| format!("{} m/s {:.3} (ratio {:.2})", b.speed, b.abs_steer, b.steer_ratio))
-                        .collect();
-                    println!("bend steer |mean| with the speed input set to: {}; the expert's {:.3}", at.join(", "), b.label_abs_steer);
+                if let Some(line) = steer_response_line(&e.bend_steer_response) {
+                    println!("bend steer |mean| with the speed input set to: {line}");
                 }
             }
-            if let Some(b) = e.turn_steer_response.first() {
-                let at: Vec<String> = e
-                    .turn_steer_response
-                    .iter()
-                    .map(|b| format!("{} m/s {:.3} (ratio {:.2})", b.speed, b.abs_steer, b.steer_ratio))
-                    .collect();
-                println!(
-                    "turn steer |mean| on {} moving turn frames with the speed input set to: {}; the expert's {:.3}",
-                    e.turn_frames,
-                    at.join(", "),
-                    b.label_abs_steer
-                );
+            if let Some(line) = steer_response_line(&e.turn_steer_response) {
+                println!("turn steer |mean| on {} moving turn frames with the speed input set to: {line}", e.turn_frames);
             }
             let units: Vec<String> = e.speed_path.iter().map(|l| format!("{} {}/{}", l.layer, l.live, l.units)).collect();
             println!(
@@ -1090,4 +1075,12 @@ fn town(cmd: TownCmd) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// `cil-eval`'s steer response at each speed input, then the expert's mean |steer|;
+/// `None` when nothing was measured.
+fn steer_response_line(r: &[mjdrive::learn::offline::BendSteer]) -> Option<String> {
+    let first = r.first()?;
+    let at: Vec<String> = r.iter().map(|b| format!("{} m/s {:.3} (ratio {:.2})", b.speed, b.abs_steer, b.steer_ratio)).collect();
+    Some(format!("{}; the expert's {:.3}", at.join(", "), first.label_abs_steer))
 }
