@@ -5,7 +5,8 @@ collision) came under follow-lane at 7.5 m/s or more while turning (first_hits.p
 class), the speed at 0, 10, 20, 30 and 40 m of path before the hit point, and the frames
 with the brake past the 0.1 deadband (and the largest brake) over the 5 s before it; then
 the same for EXPERT_DIR's drive of the same episode (`bench run --agent expert` on the
-same suite, condition and task) at its frame nearest to that point.
+same suite, condition and task) at its frame nearest to that point. On stderr: the
+braking share and how far before the points each first braked (the median).
     python3 bend_approach.py RUN_DIR EXPERT_DIR"""
 import csv, json, math, sys
 
@@ -27,6 +28,18 @@ def speeds_before(rs, k):
     return out
 
 
+def brake_onset(rs, k, reach=60.0):
+    # Path distance before frame k of the earliest frame braking past the deadband within
+    # `reach` m of it: where the car began to slow for the corner (0: it never braked).
+    s, n, onset = 0.0, k, 0.0
+    while n > 0 and s < reach:
+        if float(rs[n]["brake"]) > 0.1:
+            onset = s
+        s += math.hypot(float(rs[n]["x"]) - float(rs[n - 1]["x"]), float(rs[n]["y"]) - float(rs[n - 1]["y"]))
+        n -= 1
+    return onset
+
+
 def braking(rs, k):
     w = rs[max(0, k - 50):k + 1]
     return sum(float(q["brake"]) > 0.1 for q in w), len(w), max(float(q["brake"]) for q in w)
@@ -34,6 +47,7 @@ def braking(rs, k):
 
 print("episode,hit_x,hit_y,who,v0,v10,v20,v30,v40,braking_frames,frames,max_brake,expert_gap_m")
 totals = {"learner": [0, 0], "expert": [0, 0]}
+onsets = {"learner": [], "expert": []}
 for line in open(run + "/episodes.jsonl"):
     e = json.loads(line)
     if e["success"]:
@@ -61,7 +75,13 @@ for line in open(run + "/episodes.jsonl"):
         t = totals[who]
         t[0] += nb
         t[1] += nf
+        onsets[who].append(brake_onset(rs, n))
         print(f"{name},{x:.1f},{y:.1f},{who}," + ",".join(f"{s:.2f}" for s in v) + f",{nb},{nf},{mb:.3f},{g}")
 for who, (nb, nf) in totals.items():
     if nf:
         print(f"# {who}: braking on {nb} of {nf} frames ({100 * nb / nf:.0f}%) over the 5 s before the points", file=sys.stderr)
+for who, o in onsets.items():
+    if o:
+        o = sorted(o)
+        print(f"# {who}: first brake past the deadband a median {o[len(o) // 2]:.0f} m before the points "
+              f"(within 60 m; {sum(x == 0 for x in o)} of {len(o)} never braked)", file=sys.stderr)
