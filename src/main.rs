@@ -1079,7 +1079,7 @@ fn town(cmd: TownCmd) -> Result<()> {
 
 /// `cil-eval`'s steer response at each speed input, then the expert's mean |steer|;
 /// `None` when nothing was measured.
-fn steer_response_line(r: &[mjdrive::learn::offline::BendSteer]) -> Option<String> {
+fn steer_response_line(r: &[mjdrive::learn::offline::SteerResponse]) -> Option<String> {
     let first = r.first()?;
     let at: Vec<String> = r.iter().map(|b| format!("{} m/s {:.3} (ratio {:.2})", b.speed, b.abs_steer, b.steer_ratio)).collect();
     Some(format!("{}; the expert's {:.3}", at.join(", "), first.label_abs_steer))

@@ -93,13 +93,26 @@ pub struct Loader {
     /// rows approaching or on a bend from an iteration on, and those rows per branch
     /// (positions in `index[b]`; only follow lane has any).
     bends: Option<(f64, u64, Vec<Vec<usize>>)>,
-    /// `with_braking_share`: per branch the probability of a draw from its moving
-    /// braking rows, from an iteration on, and those rows per branch.
-    braking: Option<([f64; 4], u64, Vec<Vec<usize>>)>,
-    /// `with_steer_share`: as `braking`, for the steering rows.
-    steering: Option<([f64; 4], u64, Vec<Vec<usize>>)>,
+    /// `with_braking_share`: its moving braking rows.
+    braking: Option<TopUp>,
+    /// `with_steer_share`: its steering rows.
+    steering: Option<TopUp>,
     /// The iteration of the last `reseed`.
     iteration: u64,
+}
+
+/// A share that tops each branch's draws up with some of its rows, from an iteration
+/// on: per branch the probability of a draw from those rows (`Loader::top_up`), the
+/// iteration, and the rows per branch (positions in `index[b]`).
+type TopUp = ([f64; 4], u64, Vec<Vec<usize>>);
+
+/// A row of branch `b` drawn by `top`, when it is set, acts at `iteration` and wins its
+/// draw.
+fn top_up_draw(rng: &mut Rng, iteration: u64, top: &Option<TopUp>, b: usize) -> Option<usize> {
+    match top {
+        Some((p, from, rows)) if iteration >= *from && p[b] > 0.0 && rng.unit() < p[b] => Some(rows[b][rng.below(rows[b].len())]),
+        _ => None,
+    }
 }
 
 /// Open files kept at once (each holds an HDF5 handle and its chunk cache).
@@ -439,19 +452,10 @@ impl Loader {
                     }
                     _ => None,
                 };
-                let bend = bend.or_else(|| match &self.braking {
-                    Some((p, from, rows)) if self.iteration >= *from && p[b] > 0.0 && self.rng.unit() < p[b] => {
-                        Some(rows[b][self.rng.below(rows[b].len())])
-                    }
-                    _ => None,
-                });
-                let bend = bend.or_else(|| match &self.steering {
-                    Some((p, from, rows)) if self.iteration >= *from && p[b] > 0.0 && self.rng.unit() < p[b] => {
-                        Some(rows[b][self.rng.below(rows[b].len())])
-                    }
-                    _ => None,
-                });
-                match (bend, &self.pull_away) {
+                let drawn = bend
+                    .or_else(|| top_up_draw(&mut self.rng, self.iteration, &self.braking, b))
+                    .or_else(|| top_up_draw(&mut self.rng, self.iteration, &self.steering, b));
+                match (drawn, &self.pull_away) {
                     (Some(i), _) => (b, i),
                     (None, Some((share, off))) if !off[b].is_empty() && self.rng.unit() < *share => {
                         (b, off[b][self.rng.below(off[b].len())])
@@ -550,15 +554,20 @@ mod tests {
         d
     }
 
-    /// Sets (speed, throttle, brake) of every row of a written file.
-    fn relabel(p: &Path, label: &dyn Fn(usize) -> (f32, f32, f32)) {
+    /// Edits the targets of every row of a written file in place: `edit(row, targets)`.
+    fn edit_targets(p: &Path, edit: &dyn Fn(usize, &mut [f32])) {
         let f = hdf5::File::open_rw(p).unwrap();
         let t = f.dataset("targets").unwrap();
         let mut v: Vec<f32> = t.read_raw().unwrap();
         for (r, row) in v.chunks_exact_mut(TARGETS).enumerate() {
-            (row[col::SPEED], row[col::GAS], row[col::BRAKE]) = label(r);
+            edit(r, row);
         }
         t.write_raw(&v).unwrap();
+    }
+
+    /// Sets (speed, throttle, brake) of every row of a written file.
+    fn relabel(p: &Path, label: &dyn Fn(usize) -> (f32, f32, f32)) {
+        edit_targets(p, &|r, row| (row[col::SPEED], row[col::GAS], row[col::BRAKE]) = label(r));
     }
 
     /// A file of `n` rows: row r's image bytes are all r, its command `cmds[r % len]`.
@@ -735,17 +744,11 @@ mod tests {
         let (at, dir) = crate::town::geom::point_at(&net.lanes[from].pts, net.lanes[from].length - 20.0);
         // 200 follow-lane rows: rows 0-9 20 m before a corner, the rest off the lane graph.
         let p = file(&d, "data_00000_000.h5", 200, &[2.0]);
-        {
-            let f = hdf5::File::open_rw(&p).unwrap();
-            let t = f.dataset("targets").unwrap();
-            let mut v: Vec<f32> = t.read_raw().unwrap();
-            for (r, row) in v.chunks_exact_mut(TARGETS).enumerate() {
-                let (x, y) = if r < 10 { (at.x, at.y) } else { (-1e4, -1e4) };
-                (row[col::POS_X], row[col::POS_Y]) = (x as f32, y as f32);
-                (row[col::ORIENT_X], row[col::ORIENT_X + 1]) = (dir.x as f32, dir.y as f32);
-            }
-            t.write_raw(&v).unwrap();
-        }
+        edit_targets(&p, &|r, row| {
+            let (x, y) = if r < 10 { (at.x, at.y) } else { (-1e4, -1e4) };
+            (row[col::POS_X], row[col::POS_Y]) = (x as f32, y as f32);
+            (row[col::ORIENT_X], row[col::ORIENT_X + 1]) = (dir.x as f32, dir.y as f32);
+        });
         let open = || Loader::open(std::slice::from_ref(&p), Needs::default(), 5).unwrap();
         // No collect.json: the folder does not say its town, so no row is a bend row.
         assert_eq!(open().with_bend_share(0.5, 0).unwrap().bend_rows(), Some([0, 0, 0, 0]));
@@ -812,23 +815,17 @@ mod tests {
         let p = file(&d, "data_00000_000.h5", 200, &[2.0, 5.0]);
         let delta = crate::dataset::side_correction(8.0) as f32;
         assert!(delta > STEER_ROW_MIN, "the side correction alone passes the threshold: {delta}");
-        {
-            let f = hdf5::File::open_rw(&p).unwrap();
-            let t = f.dataset("targets").unwrap();
-            let mut v: Vec<f32> = t.read_raw().unwrap();
-            for (r, row) in v.chunks_exact_mut(TARGETS).enumerate() {
-                let (steer, camera, speed) = match r {
-                    0..=8 if r % 2 == 0 => (0.3, 0.0, 8.0),
-                    10 => (delta, 1.0, 8.0),
-                    12 => (-0.3 - delta, 2.0, 8.0),
-                    14 => (0.5, 0.0, 1.0),
-                    _ if r % 4 == 1 => (-0.25, 0.0, 8.0),
-                    _ => (0.0, 0.0, 8.0),
-                };
-                (row[col::STEER], row[col::CAMERA], row[col::SPEED], row[col::GAS]) = (steer, camera, speed, 0.3);
-            }
-            t.write_raw(&v).unwrap();
-        }
+        edit_targets(&p, &|r, row| {
+            let (steer, camera, speed) = match r {
+                0..=8 if r % 2 == 0 => (0.3, 0.0, 8.0),
+                10 => (delta, 1.0, 8.0),
+                12 => (-0.3 - delta, 2.0, 8.0),
+                14 => (0.5, 0.0, 1.0),
+                _ if r % 4 == 1 => (-0.25, 0.0, 8.0),
+                _ => (0.0, 0.0, 8.0),
+            };
+            (row[col::STEER], row[col::CAMERA], row[col::SPEED], row[col::GAS]) = (steer, camera, speed, 0.3);
+        });
         let open = || Loader::open(std::slice::from_ref(&p), Needs::default(), 8).unwrap();
         let steering = |l: &mut Loader| -> [usize; 2] {
             let b = l.batch(4000).unwrap();

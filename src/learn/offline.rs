@@ -121,7 +121,7 @@ pub struct CilEval {
     /// speed the expert took it but not at cruise (a state the data hardly show: the
     /// expert slows before a bend) sweeps wide when the car arrives fast. Empty without
     /// the dataset's town.
-    pub bend_steer_response: Vec<BendSteer>,
+    pub bend_steer_response: Vec<SteerResponse>,
     /// Moving frames under a turn command (left or right: the junction's approach and
     /// the turn itself).
     pub turn_frames: usize,
@@ -129,7 +129,7 @@ pub struct CilEval {
     /// turn-command failures of the CPU learners enter the turn at 7 m/s and steer
     /// 0.1-0.2 where the expert, at 4 m/s, steers 0.3-0.4 (results/issue37-probes/bends/).
     /// Empty without turn frames.
-    pub turn_steer_response: Vec<BendSteer>,
+    pub turn_steer_response: Vec<SteerResponse>,
     /// The measurement path's live units per layer over 0-12 m/s (`SWEEP`): a dead
     /// speed input shows as 0 live units in its last layer.
     pub speed_path: Vec<LayerUnits>,
@@ -147,15 +147,15 @@ pub struct CilEval {
     pub machine: String,
 }
 
-/// `CilEval::bend_steer_response` at one speed input.
+/// `CilEval::bend_steer_response` or `turn_steer_response` at one speed input.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct BendSteer {
+pub struct SteerResponse {
     pub speed: f32,
     /// Mean |steer| of the expert's labels and of the network's post-processed steer.
     pub label_abs_steer: f64,
     pub abs_steer: f64,
     /// Mean of |network steer| / |label| over the frames whose label steers 0.2 or more:
-    /// 1 steers the bend as the expert did, under 1 under-steers it.
+    /// 1 steers the bend or turn as the expert did, under 1 under-steers it.
     pub steer_ratio: f64,
 }
 
@@ -318,19 +318,19 @@ pub fn tally(frames: &[Scored]) -> (Errors, Vec<BranchEval>, Vec<BandEval>) {
     (errors(&all), per_branch, per_speed)
 }
 
-/// `CilEval::bend_steer_response` over scored bend frames (and `turn_steer_response`
-/// over turn frames).
-pub fn steer_response(bends: &[Scored]) -> Vec<BendSteer> {
-    let n = bends.len().max(1) as f64;
-    let steering: Vec<&Scored> = bends.iter().filter(|f| f.label[0].abs() >= 0.2).collect();
-    let label_abs_steer = bends.iter().map(|f| f.label[0].abs() as f64).sum::<f64>() / n;
+/// `CilEval::bend_steer_response` over scored bend frames, or `turn_steer_response`
+/// over turn frames.
+pub fn steer_response(frames: &[Scored]) -> Vec<SteerResponse> {
+    let n = frames.len().max(1) as f64;
+    let steering: Vec<&Scored> = frames.iter().filter(|f| f.label[0].abs() >= 0.2).collect();
+    let label_abs_steer = frames.iter().map(|f| f.label[0].abs() as f64).sum::<f64>() / n;
     RESPONSE_SPEEDS
         .iter()
         .enumerate()
-        .map(|(j, &speed)| BendSteer {
+        .map(|(j, &speed)| SteerResponse {
             speed,
             label_abs_steer,
-            abs_steer: bends.iter().map(|f| f.steer_at[j].abs() as f64).sum::<f64>() / n,
+            abs_steer: frames.iter().map(|f| f.steer_at[j].abs() as f64).sum::<f64>() / n,
             steer_ratio: steering.iter().map(|f| (f.steer_at[j] / f.label[0]).abs() as f64).sum::<f64>() / steering.len().max(1) as f64,
         })
         .collect()

@@ -632,18 +632,18 @@ pub fn train_on(
     let train_loader = open(&train_files, cfg.seed)?;
     // A share with no row to draw would change nothing: say so instead of training as
     // if it had.
-    if let Some([0, 0, 0, 0]) = train_loader.bend_rows() {
-        return Err(TrainError::Config(format!(
-            "bend_share: no follow-lane training row approaches a bend (or no data folder's collect.json names its town): {}",
-            train_files.first().map_or("(no files)".into(), |p| p.display().to_string())
-        )));
-    }
-    if let Some([0, 0, 0, 0]) = train_loader.steer_rows() {
-        return Err(TrainError::Config(format!(
-            "steer_share: no moving training row steers {} or more: {}",
-            super::data::STEER_ROW_MIN,
-            train_files.first().map_or("(no files)".into(), |p| p.display().to_string())
-        )));
+    let steers = format!("steer_share: no moving training row steers {} or more", super::data::STEER_ROW_MIN);
+    for (rows, what) in [
+        (
+            train_loader.bend_rows(),
+            "bend_share: no follow-lane training row approaches a bend (or no data folder's collect.json names its town)",
+        ),
+        (train_loader.steer_rows(), steers.as_str()),
+    ] {
+        if let Some([0, 0, 0, 0]) = rows {
+            let first = train_files.first().map_or("(no files)".into(), |p| p.display().to_string());
+            return Err(TrainError::Config(format!("{what}: {first}")));
+        }
     }
     let mut loader = Prefetch::new(train_loader, cfg.seed, cfg.batch);
     let mut val = if val_files.is_empty() { None } else { Some(open(&val_files, cfg.seed ^ 0x76616c)?) };
