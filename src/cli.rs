@@ -552,7 +552,7 @@ pub(crate) enum Cmd {
         /// bend_per_speed (the follow-lane frames approaching a bend; null without the
         /// dataset's town), bend_steer_response (rows: speed, label_abs_steer, abs_steer,
         /// steer_ratio: the follow head's steer on those frames with the speed input set
-        /// to 0, 2, 5, 9.5 m/s; empty without the town), turn_frames and
+        /// to 0, 2, 5, 9.5 m/s; empty without the town), bend_per_distance (rows: band (m to the corner: 0, 0-10, 10-20, 20-30), frames, speed_mean, label_braking_share, label_brake_mean, label_throttle_mean, braking_share, raw_brake_mean, throttle_mean; empty without the town), turn_frames and
         /// turn_steer_response (the same on the moving turn-left and turn-right frames, with
         /// their commanded head), speed_path, speed_response,
         /// unit_activity, models, git_revision, libtorch, machine; per_branch rows: branch,

@@ -27,7 +27,7 @@
 use crate::bench::select;
 use crate::collect::{self, CollectConfig, OnPolicy};
 use crate::learn::net::Variant;
-use crate::learn::train::{self, DrivingScore, LogRow, LossStep, LrStep, TrainConfig, TrainError};
+use crate::learn::train::{self, BrakeLoss, DrivingScore, LogRow, LossStep, LrStep, TrainConfig, TrainError};
 use crate::store::write_atomic;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -101,6 +101,12 @@ pub struct DaggerConfig {
     /// Absent: the training config's `loss_weights` go on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub round_loss_weights: Option<[f64; 3]>,
+    /// `l2`: the rounds' brake term is the squared error (`TrainConfig::loss_step`'s
+    /// `brake`; with `round_loss_weights`, whose step it joins). On a round's own data the
+    /// expert brakes on a minority of the frames before a corner, and the follow head's
+    /// L1 brake there is their median, none (results/issue37-probes/bends/). Absent: L1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub round_brake_loss: Option<BrakeLoss>,
     /// The rounds' training (from `warm_iters` on, as `bend_share`) gives this share of
     /// each batch's rows a drawn speed input, their steer trained and their throttle and
     /// brake left out (`TrainConfig::speed_jitter`): the learner reaches corners faster
@@ -147,6 +153,9 @@ impl DaggerConfig {
         if let Some(w) = self.round_loss_weights {
             crate::learn::train::check_loss_weights("round_loss_weights", w)?;
         }
+        if self.round_brake_loss.is_some() && self.round_loss_weights.is_none() {
+            return Err("round_brake_loss needs round_loss_weights: the two make the rounds' loss step".into());
+        }
         if self.select_episodes == Some(0) {
             return Err("select_episodes must be > 0".into());
         }
@@ -187,7 +196,7 @@ impl DaggerConfig {
         };
         let loss_step = match (self.round_loss_weights, base.loss_step) {
             (None, step) => step,
-            (Some(weights), None) => Some(LossStep { at: self.warm_iters, weights }),
+            (Some(weights), None) => Some(LossStep { at: self.warm_iters, weights, brake: self.round_brake_loss.unwrap_or_default() }),
             (Some(_), Some(_)) => {
                 return Err("round_loss_weights: the training config has a loss_step of its own; give one of them".into());
             }
@@ -785,6 +794,7 @@ mod tests {
             braking_share: None,
             steer_share: None,
             round_loss_weights: None,
+            round_brake_loss: None,
             speed_jitter: None,
         }
     }
@@ -830,7 +840,10 @@ mod tests {
         assert_eq!(DaggerConfig { bend_share: None, ..both }, heavy);
         let steering = load("dagger-cpu-4-brakes-heavy-steer.toml");
         assert_eq!(steering.steer_share, Some(0.3));
-        assert_eq!(DaggerConfig { steer_share: None, ..steering }, heavy);
+        assert_eq!(DaggerConfig { steer_share: None, ..steering.clone() }, heavy);
+        let squared = load("dagger-cpu-4-brakes-heavy-steer-l2.toml");
+        assert_eq!((squared.round_brake_loss, squared.round_loss_weights), (Some(BrakeLoss::L2), Some([0.5, 0.45, 0.9])));
+        assert_eq!(DaggerConfig { round_brake_loss: None, round_loss_weights: steering.round_loss_weights, ..squared }, steering);
     }
 
     #[test]
@@ -897,10 +910,16 @@ mod tests {
         assert!(fine.train_config(&own, 1).unwrap_err().contains("round_lr"));
         // round_loss_weights: as round_lr, the weights from the warm start's end on.
         let heavy = DaggerConfig { round_loss_weights: Some([0.5, 0.45, 0.45]), ..cfg() };
-        let step = Some(LossStep { at: 400, weights: [0.5, 0.45, 0.45] });
+        let step = Some(LossStep { at: 400, weights: [0.5, 0.45, 0.45], brake: BrakeLoss::L1 });
         assert_eq!((heavy.train_config(&base, 0).unwrap().loss_step, heavy.train_config(&base, 3).unwrap().loss_step), (step, step));
+        // round_brake_loss joins that step, and needs it.
+        let squared = DaggerConfig { round_brake_loss: Some(BrakeLoss::L2), ..heavy.clone() };
+        assert_eq!(squared.train_config(&base, 1).unwrap().brake_loss_at(400), BrakeLoss::L2);
+        assert_eq!(squared.train_config(&base, 1).unwrap().brake_loss_at(399), BrakeLoss::L1);
+        let alone = DaggerConfig { round_brake_loss: Some(BrakeLoss::L2), ..cfg() };
+        assert!(alone.validate().unwrap_err().starts_with("round_brake_loss needs round_loss_weights"));
         assert_eq!(heavy.train_config(&base, 3).unwrap().loss_weights_at(399), base.loss_weights);
-        let own = TrainConfig { loss_step: Some(LossStep { at: 10, weights: [1.0; 3] }), ..base.clone() };
+        let own = TrainConfig { loss_step: Some(LossStep { at: 10, weights: [1.0; 3], brake: BrakeLoss::L1 }), ..base.clone() };
         assert!(heavy.train_config(&own, 1).unwrap_err().contains("round_loss_weights"));
         assert!(
             DaggerConfig { round_loss_weights: Some([0.5, -0.1, 0.4]), ..cfg() }.validate().unwrap_err().contains("round_loss_weights")

@@ -347,6 +347,21 @@ fn run(cli: Cli) -> Result<()> {
                 if let Some(line) = steer_response_line(&e.bend_steer_response) {
                     println!("bend steer |mean| with the speed input set to: {line}");
                 }
+                println!(
+                    "bend frames by distance to the corner (m): frames, speed, expert brakes % (mean brake), network brakes % (raw brake):"
+                );
+                for b in e.bend_per_distance.iter().filter(|b| b.frames > 0) {
+                    println!(
+                        "  {:>5}: {:>5} {:>5.2} m/s  {:>5.1}% ({:.3})  {:>5.1}% ({:.3})",
+                        b.band,
+                        b.frames,
+                        b.speed_mean,
+                        100.0 * b.label_braking_share,
+                        b.label_brake_mean,
+                        100.0 * b.braking_share,
+                        b.raw_brake_mean
+                    );
+                }
             }
             if let Some(line) = steer_response_line(&e.turn_steer_response) {
                 println!("turn steer |mean| on {} moving turn frames with the speed input set to: {line}", e.turn_frames);

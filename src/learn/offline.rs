@@ -122,6 +122,14 @@ pub struct CilEval {
     /// expert slows before a bend) sweeps wide when the car arrives fast. Empty without
     /// the dataset's town.
     pub bend_steer_response: Vec<SteerResponse>,
+    /// The bend frames by their distance to the corner (`BEND_DISTANCE_BANDS`): where
+    /// the expert brakes and where the network does. The CPU learners reach the corners
+    /// of their failed episodes at 7.9 m/s where the expert takes them at 5.2, having
+    /// started to brake 13-29 m before them where the expert starts 33-40 m before
+    /// (results/issue37-probes/bends/): a brake learnt late along the approach shows
+    /// here as a network share under the expert's in the far bands. Empty without the
+    /// dataset's town.
+    pub bend_per_distance: Vec<DistanceBand>,
     /// Moving frames under a turn command (left or right: the junction's approach and
     /// the turn itself).
     pub turn_frames: usize,
@@ -145,6 +153,71 @@ pub struct CilEval {
     pub git_revision: String,
     pub libtorch: String,
     pub machine: String,
+}
+
+/// Bands of the distance (m) to the corner of `CilEval::bend_per_distance`: on the
+/// corner (0), then up to each bound, the last ending at `plan::BEND_ZONE`.
+pub const BEND_DISTANCE_BANDS: [f32; 3] = [10.0, 20.0, 30.0];
+
+/// `CilEval::bend_per_distance`: the moving bend frames of one distance band.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DistanceBand {
+    /// "0" (on the corner), "0-10", "10-20", "20-30".
+    pub band: String,
+    pub frames: usize,
+    pub speed_mean: f64,
+    /// The expert's braking share (`dataset::brakes`) and mean brake and throttle.
+    pub label_braking_share: f64,
+    pub label_brake_mean: f64,
+    pub label_throttle_mean: f64,
+    /// The network's: braking share after the post-processing, its brake before it
+    /// (the head's own output, deadband or not), and its throttle after it.
+    pub braking_share: f64,
+    pub raw_brake_mean: f64,
+    pub throttle_mean: f64,
+}
+
+/// The band of `BEND_DISTANCE_BANDS` a corner `d` m ahead falls in (0: on it).
+fn distance_band(d: f32) -> usize {
+    if d <= 0.0 {
+        return 0;
+    }
+    1 + BEND_DISTANCE_BANDS.iter().position(|&b| d <= b).unwrap_or(BEND_DISTANCE_BANDS.len() - 1)
+}
+
+fn distance_band_name(i: usize) -> String {
+    match i {
+        0 => "0".into(),
+        1 => format!("0-{}", BEND_DISTANCE_BANDS[0]),
+        _ => format!("{}-{}", BEND_DISTANCE_BANDS[i - 2], BEND_DISTANCE_BANDS[i - 1]),
+    }
+}
+
+/// `CilEval::bend_per_distance` over scored bend frames (every band listed, an empty
+/// one with zeros); the frames waiting (`dataset::waits`) are left out.
+pub fn per_distance(frames: &[Scored]) -> Vec<DistanceBand> {
+    (0..=BEND_DISTANCE_BANDS.len())
+        .map(|i| {
+            let of: Vec<&Scored> = frames
+                .iter()
+                .filter(|f| f.bend_ahead.is_some_and(|d| distance_band(d) == i) && !dataset::waits(f.speed, f.label[1], f.label[2]))
+                .collect();
+            let n = of.len().max(1) as f64;
+            let mean = |v: &dyn Fn(&Scored) -> f32| of.iter().fold(0.0, |a, f| a + v(f) as f64) / n;
+            let share = |p: &dyn Fn(&Scored) -> bool| of.iter().filter(|f| p(f)).count() as f64 / n;
+            DistanceBand {
+                band: distance_band_name(i),
+                frames: of.len(),
+                speed_mean: mean(&|f| f.speed),
+                label_braking_share: share(&|f| dataset::brakes(f.label[2])),
+                label_brake_mean: mean(&|f| f.label[2]),
+                label_throttle_mean: mean(&|f| f.label[1]),
+                braking_share: share(&|f| f.control[2] > 0.0),
+                raw_brake_mean: mean(&|f| f.raw[2]),
+                throttle_mean: mean(&|f| f.control[1]),
+            }
+        })
+        .collect()
 }
 
 /// `CilEval::bend_steer_response` or `turn_steer_response` at one speed input.
@@ -254,8 +327,9 @@ pub struct Scored {
     pub control: [f32; 3],
     /// The commanded branch's output before the post-processing (`Net::act_parts`).
     pub raw: [f32; 3],
-    /// A follow-lane frame approaching or on a bend (`dataset::row_bend_ahead`).
-    pub bend: bool,
+    /// On a follow-lane frame approaching or on a bend, the distance (m) to the corner
+    /// (`dataset::row_bend_ahead`; 0 on it).
+    pub bend_ahead: Option<f32>,
     /// A moving frame under a turn command (left or right).
     pub turn: bool,
     /// On a bend or turn frame, the commanded head's steer with the speed input at each
@@ -362,10 +436,11 @@ fn score_file(model: &Trained, p: &Path, restart: bool, net: Option<&crate::town
         };
         let (raw, a) = (read(raw)?, read(a)?);
         let bend_at = |r: usize| {
-            c.target(r, col::COMMAND) as u8 == crate::plan::Command::FollowLane.code()
-                && net.is_some_and(|n| dataset::row_bend_ahead(n, &c.targets[r * TARGETS..(r + 1) * TARGETS]).is_some())
+            let follow = c.target(r, col::COMMAND) as u8 == crate::plan::Command::FollowLane.code();
+            net.filter(|_| follow).and_then(|n| dataset::row_bend_ahead(n, &c.targets[r * TARGETS..(r + 1) * TARGETS])).map(|d| d as f32)
         };
-        let bend: Vec<bool> = rows.iter().map(|&r| bend_at(r)).collect();
+        let ahead: Vec<Option<f32>> = rows.iter().map(|&r| bend_at(r)).collect();
+        let bend: Vec<bool> = ahead.iter().map(Option::is_some).collect();
         let turn: Vec<bool> = (0..rows.len()).map(|k| is_turn_frame(command[k] as u8, speed[k])).collect();
         // The bend and turn rows again at every response speed, under their own command:
         // one pass per speed over them.
@@ -396,7 +471,7 @@ fn score_file(model: &Trained, p: &Path, restart: bool, net: Option<&crate::town
                 label: [c.target(r, col::STEER), c.target(r, col::GAS), c.target(r, col::BRAKE)],
                 control,
                 raw: [raw[k * 3], raw[k * 3 + 1], raw[k * 3 + 2]],
-                bend: bend[k],
+                bend_ahead: ahead[k],
                 turn: turn[k],
                 steer_at: steer_at[k],
             });
@@ -430,9 +505,10 @@ pub fn evaluate(
         progress(k + 1, files.len());
     }
     let (mae, per_branch, per_speed) = tally(&frames);
-    let bends: Vec<Scored> = frames.iter().filter(|f| f.bend).copied().collect();
+    let bends: Vec<Scored> = frames.iter().filter(|f| f.bend_ahead.is_some()).copied().collect();
     let (bend_mae, _, bend_per_speed) = tally(&bends);
     let bend_steer_response = steer_response(&bends);
+    let bend_per_distance = per_distance(&bends);
     let turns: Vec<Scored> = frames.iter().filter(|f| f.turn).copied().collect();
     // No turn frames, no figures (a bend response without bends is zeros, kept so for
     // the committed tables).
@@ -456,6 +532,7 @@ pub fn evaluate(
         bend_mae: net.as_ref().map(|_| bend_mae),
         bend_per_speed: if net.is_some() { bend_per_speed } else { vec![] },
         bend_steer_response: if net.is_some() { bend_steer_response } else { vec![] },
+        bend_per_distance: if net.is_some() { bend_per_distance } else { vec![] },
         turn_frames: turns.len(),
         turn_steer_response,
         speed_path,
@@ -473,7 +550,7 @@ mod tests {
     use super::*;
 
     fn f(command: u8, speed: f32, label: [f32; 3], control: [f32; 3]) -> Scored {
-        Scored { command, speed, label, control, raw: control, bend: false, turn: false, steer_at: [0.0; RESPONSE_SPEEDS.len()] }
+        Scored { command, speed, label, control, raw: control, bend_ahead: None, turn: false, steer_at: [0.0; RESPONSE_SPEEDS.len()] }
     }
 
     #[test]
@@ -485,13 +562,37 @@ mod tests {
     }
 
     #[test]
+    fn a_brake_learnt_late_on_the_approach_shows_in_the_far_distance_bands() {
+        // The expert brakes 0.25 from 25 m out; the network only from 8 m, and gives a
+        // raw 0.05 (under the deadband, so no brake after the post-processing) at 25 m.
+        let at =
+            |d: f32, label: [f32; 3], control: [f32; 3], raw: [f32; 3]| Scored { bend_ahead: Some(d), raw, ..f(2, 7.0, label, control) };
+        let frames = [
+            at(25.0, [0.0, 0.0, 0.25], [0.0, 0.3, 0.0], [0.0, 0.3, 0.05]),
+            at(15.0, [0.0, 0.0, 0.25], [0.0, 0.3, 0.0], [0.0, 0.3, 0.07]),
+            at(8.0, [0.0, 0.0, 0.25], [0.0, 0.0, 0.3], [0.0, 0.0, 0.3]),
+            at(0.0, [0.0, 0.2, 0.0], [0.0, 0.2, 0.0], [0.0, 0.2, 0.0]),
+            // Waiting on the corner (behind a car): left out.
+            Scored { bend_ahead: Some(0.0), ..f(2, 0.0, [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]) },
+        ];
+        let b = per_distance(&frames);
+        assert_eq!(b.iter().map(|b| b.band.as_str()).collect::<Vec<_>>(), ["0", "0-10", "10-20", "20-30"]);
+        assert_eq!(b.iter().map(|b| b.frames).collect::<Vec<_>>(), [1, 1, 1, 1]);
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-6;
+        assert!(close(b[3].label_braking_share, 1.0) && close(b[3].braking_share, 0.0) && close(b[3].raw_brake_mean, 0.05), "{b:?}");
+        assert!(close(b[1].braking_share, 1.0) && close(b[1].label_brake_mean, 0.25), "{b:?}");
+        assert!(close(b[0].label_braking_share, 0.0) && close(b[0].throttle_mean, 0.2) && close(b[0].speed_mean, 7.0), "{b:?}");
+        assert_eq!((distance_band(10.0), distance_band(10.01), distance_band(30.0)), (1, 2, 3), "a bound belongs to the nearer band");
+    }
+
+    #[test]
     fn a_head_that_steers_a_bend_less_at_cruise_shows_in_the_bend_steer_response() {
         // Two bend frames the expert steers 0.4 and 0.1; the head steers them fully at
         // rest and 5 m/s, at half at 9.5 m/s.
         let at = |full: f32| [full, full, full, full / 2.0];
         let frames = [
-            Scored { bend: true, steer_at: at(0.4), ..f(2, 5.0, [0.4, 0.0, 0.0], [0.4, 0.0, 0.0]) },
-            Scored { bend: true, steer_at: at(-0.1), ..f(2, 5.0, [-0.1, 0.0, 0.0], [-0.1, 0.0, 0.0]) },
+            Scored { bend_ahead: Some(5.0), steer_at: at(0.4), ..f(2, 5.0, [0.4, 0.0, 0.0], [0.4, 0.0, 0.0]) },
+            Scored { bend_ahead: Some(5.0), steer_at: at(-0.1), ..f(2, 5.0, [-0.1, 0.0, 0.0], [-0.1, 0.0, 0.0]) },
         ];
         let r = steer_response(&frames);
         assert_eq!(r.iter().map(|b| b.speed).collect::<Vec<_>>(), RESPONSE_SPEEDS.to_vec());

@@ -168,12 +168,30 @@ pub struct LrStep {
 }
 
 /// `TrainConfig::loss_step`: the L1 terms' weights (steer, throttle, brake) from an
-/// iteration on.
+/// iteration on, and the brake term's kind.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LossStep {
     pub at: u64,
     pub weights: [f64; 3],
+    /// `l2`: the brake's term is the mean squared error from `at` on. Absent: L1, as
+    /// before (older hashes hold).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub brake: BrakeLoss,
+}
+
+/// The brake's loss term. An L1 regressor learns the median of the labels it cannot
+/// tell apart, a squared error their mean. On a DAgger round's data the expert brakes
+/// on 21-38% of the follow-lane frames 0-20 m before a corner (it brakes only where the
+/// learner is above its speed profile), so the median there is no brake, while the
+/// learners reach the failed corners 2.7 m/s faster than the expert
+/// (results/issue37-probes/bends/).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BrakeLoss {
+    #[default]
+    L1,
+    L2,
 }
 
 /// How the validation drives run (protocol section 8: 25 episodes a set).
@@ -333,6 +351,15 @@ impl TrainConfig {
             _ => self.loss_weights,
         }
     }
+
+    /// The brake term's kind at iteration `iter`: `loss_step`'s from its iteration on,
+    /// L1 before.
+    pub fn brake_loss_at(&self, iter: u64) -> BrakeLoss {
+        match self.loss_step {
+            Some(s) if iter >= s.at => s.brake,
+            _ => BrakeLoss::L1,
+        }
+    }
 }
 
 /// What a model folder was made from; a resume with other settings is refused.
@@ -468,13 +495,15 @@ fn jittered(speed: &Tensor, share: f64, seed: u64) -> (Tensor, Tensor) {
 
 /// Loss terms of a batch: (total, steer, throttle, brake, speed). `jitter`: the share of
 /// rows given a drawn speed input (`TrainConfig::speed_jitter`) and the seed of its
-/// draws, or none.
+/// draws, or none. With `brake` L2 the brake's term (and its reported part) is the
+/// squared error.
 #[allow(clippy::too_many_arguments)]
 fn loss(
     net: &Net,
     v: &Variant,
     cfg: &TrainConfig,
     weights: [f64; 3],
+    brake: BrakeLoss,
     jitter: Option<(f64, u64)>,
     b: &super::data::Batch,
     depth: Option<&DepthModel>,
@@ -498,22 +527,23 @@ fn loss(
         v.towers.iter().map(|t| to_input(t, n, b.rgb.as_ref(), d, b.seg.as_ref())).collect::<Result<_, _>>().map_err(TrainError::Torch)?;
     let jitter = jitter.map(|(p, seed)| jittered(&b.speed, p, seed));
     let (actions, speed) = net.forward_t(&images, jitter.as_ref().map_or(&b.speed, |j| &j.0), train);
+    let dist = |a: &Tensor, t: &Tensor| distances(a, t, brake);
     // Without the jitter, the expressions from before it: a run or golden that never
     // jitters keeps its bits (a mean is not bitwise a sum over a sum of ones).
     let err = match (&b.branch_targets, &b.branch_mask, &jitter) {
         // Every labelled branch of every row, each label weighing the same.
         (Some(t), Some(m), None) => {
-            ((&actions - t).abs() * m.unsqueeze(-1)).sum_dim_intlist([0i64, 1].as_slice(), false, Kind::Float) / m.sum(Kind::Float)
+            (dist(&actions, t) * m.unsqueeze(-1)).sum_dim_intlist([0i64, 1].as_slice(), false, Kind::Float) / m.sum(Kind::Float)
         }
         (Some(t), Some(m), Some((_, keep))) => {
             let w = m.unsqueeze(-1) * keep.unsqueeze(1);
             let dims = [0i64, 1];
-            ((&actions - t).abs() * &w).sum_dim_intlist(dims.as_slice(), false, Kind::Float)
+            (dist(&actions, t) * &w).sum_dim_intlist(dims.as_slice(), false, Kind::Float)
                 / w.sum_dim_intlist(dims.as_slice(), false, Kind::Float).clamp_min(1.0)
         }
-        (_, _, None) => (select(&actions, &b.branch) - &b.targets).abs().mean_dim([0i64].as_slice(), false, Kind::Float),
+        (_, _, None) => dist(&select(&actions, &b.branch), &b.targets).mean_dim([0i64].as_slice(), false, Kind::Float),
         (_, _, Some((_, keep))) => {
-            ((select(&actions, &b.branch) - &b.targets).abs() * keep).sum_dim_intlist([0i64].as_slice(), false, Kind::Float)
+            (dist(&select(&actions, &b.branch), &b.targets) * keep).sum_dim_intlist([0i64].as_slice(), false, Kind::Float)
                 / keep.sum_dim_intlist([0i64].as_slice(), false, Kind::Float).clamp_min(1.0)
         }
     };
@@ -523,6 +553,20 @@ fn loss(
     let total = act * cfg.beta + &sp * (1.0 - cfg.beta);
     let e: Vec<f32> = Vec::try_from(err.detach().to_device(tch::Device::Cpu)).map_err(torch)?;
     Ok((total, [e[0] as f64, e[1] as f64, e[2] as f64, sp.double_value(&[])]))
+}
+
+/// The per-element error of actions `a` against targets `t` (steer, throttle, brake
+/// last): absolute, the brake's squared under `BrakeLoss::L2`. Under L1 the expression
+/// from before the squared brake, so its runs keep their bits.
+fn distances(a: &Tensor, t: &Tensor, brake: BrakeLoss) -> Tensor {
+    let d = a - t;
+    match brake {
+        BrakeLoss::L1 => d.abs(),
+        BrakeLoss::L2 => {
+            let sq = Tensor::from_slice(&[0f32, 0.0, 1.0]).to_device(d.device());
+            d.abs() * (1.0 - &sq) + d.square() * sq
+        }
+    }
 }
 
 /// Loads the weights file `path` into `vs`, checking every name and shape (tch's
@@ -685,7 +729,7 @@ pub fn train_on(
         tch::manual_seed(iter_seed as i64);
         let b = loader.get(iter, (iter + 1 < cfg.iters).then_some(iter + 1))?.to_device(device);
         let jitter = cfg.speed_jitter_at(iter).map(|p| (p, iter_seed));
-        let (l, parts) = loss(&net, variant, cfg, cfg.loss_weights_at(iter), jitter, &b, depth, true)?;
+        let (l, parts) = loss(&net, variant, cfg, cfg.loss_weights_at(iter), cfg.brake_loss_at(iter), jitter, &b, depth, true)?;
         l.backward();
         iter += 1;
         let lr = cfg.lr_at(iter - 1);
@@ -710,7 +754,9 @@ pub fn train_on(
             let vb = v.batch(cfg.validation_rows)?.to_device(device);
             // Weighed as the iteration just trained was, so a loss step shows as a step.
             // At the real speeds: the validation loss measures the driver.
-            let (vl, _) = tch::no_grad(|| loss(&net, variant, cfg, cfg.loss_weights_at(iter - 1), None, &vb, depth, false))?;
+            let (vl, _) = tch::no_grad(|| {
+                loss(&net, variant, cfg, cfg.loss_weights_at(iter - 1), cfg.brake_loss_at(iter - 1), None, &vb, depth, false)
+            })?;
             row.val_loss = Some(vl.double_value(&[]));
         }
         folder.log(&row.csv());
@@ -992,7 +1038,7 @@ pub fn time_training(
     let vs = nn::VarStore::new(tch::Device::Cpu);
     let net = Net::configured(&vs.root(), variant, cfg.speed_dropout, cfg.head_norm());
     let train = timed_steps(Loader::open(files, needs(variant), 0)?, &vs, cfg.lr, batch, warmup, iters, |b| {
-        Ok(loss(&net, variant, &cfg, cfg.loss_weights, None, b, None, true)?.0)
+        Ok(loss(&net, variant, &cfg, cfg.loss_weights, BrakeLoss::L1, None, b, None, true)?.0)
     })?;
     let mut alone = Loader::open(files, needs(variant), 1)?;
     let t1 = std::time::Instant::now();
@@ -1090,6 +1136,27 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_squared_brake_term_squares_the_brake_error_alone_and_its_optimum_is_the_labels_mean() {
+        let a = Tensor::from_slice(&[0.1f32, 0.5, 0.1, -0.2, 0.0, 0.4]).view([2, 3]);
+        let t = Tensor::from_slice(&[0.3f32, 0.2, 0.0, 0.0, 0.0, 0.0]).view([2, 3]);
+        let read = |x: Tensor| Vec::<f32>::try_from(x.flatten(0, -1)).unwrap();
+        let close = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(x, y)| (x - y).abs() < 1e-6);
+        assert!(close(&read(distances(&a, &t, BrakeLoss::L1)), &[0.2, 0.3, 0.1, 0.2, 0.0, 0.4]));
+        assert!(close(&read(distances(&a, &t, BrakeLoss::L2)), &[0.2, 0.3, 0.01, 0.2, 0.0, 0.16]));
+        // Labels of a brake the network cannot tell apart: 0 on 7 frames, 0.3 on 3. The
+        // L1 term is least at the median (no brake), the squared one at the mean (0.09).
+        let labels = Tensor::from_slice(&[0f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.3, 0.3, 0.3]).view([10, 1]);
+        let mean_at = |b: f32, kind: BrakeLoss| {
+            let a = Tensor::from_slice(&[0f32, 0.0, b]).view([1, 3]).expand([10, 3], false);
+            let t = Tensor::cat(&[Tensor::zeros([10, 2], (Kind::Float, tch::Device::Cpu)), labels.shallow_clone()], 1);
+            distances(&a, &t, kind).mean(Kind::Float).double_value(&[])
+        };
+        let best =
+            |kind: BrakeLoss| (0..=30).map(|i| i as f32 / 100.0).min_by(|&x, &y| mean_at(x, kind).total_cmp(&mean_at(y, kind))).unwrap();
+        assert_eq!((best(BrakeLoss::L1), best(BrakeLoss::L2)), (0.0, 0.09));
+    }
+
+    #[test]
     fn a_draw_share_rate_or_loss_step_added_where_the_folder_stopped_continues_the_run_and_not_before() {
         let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/train/cil-experiment-cpu-4.toml")).unwrap();
         let base: TrainConfig = toml::from_str(&text).unwrap();
@@ -1109,7 +1176,7 @@ mod tests {
             speed_jitter: Some(0.25),
             speed_jitter_from: 2000,
             lr_step: Some(LrStep { at: 2000, lr: 2e-4 }),
-            loss_step: Some(LossStep { at: 2000, weights: [0.5, 0.45, 0.45] }),
+            loss_step: Some(LossStep { at: 2000, weights: [0.5, 0.45, 0.45], brake: BrakeLoss::L1 }),
             ..base.clone()
         };
         let want = spec(rounds.clone());
@@ -1215,9 +1282,17 @@ mod tests {
         assert!(TrainConfig { lr_step: Some(LrStep { at: 200, lr: 0.0 }), ..c.clone() }.validate().unwrap_err().contains("lr_step.lr"));
         assert!(!old.contains("lr_step") && toml::to_string(&stepped).unwrap().contains("[lr_step]"));
         // A loss step: the protocol's weights before it, the step's from its iteration.
-        let weighed = TrainConfig { loss_step: Some(LossStep { at: 200, weights: [0.5, 0.45, 0.45] }), ..c.clone() };
+        let step = LossStep { at: 200, weights: [0.5, 0.45, 0.45], brake: BrakeLoss::L1 };
+        let weighed = TrainConfig { loss_step: Some(step), ..c.clone() };
         assert_eq!((weighed.loss_weights_at(199), weighed.loss_weights_at(200)), (c.loss_weights, [0.5, 0.45, 0.45]));
-        let bad = TrainConfig { loss_step: Some(LossStep { at: 200, weights: [0.5, f64::NAN, 0.45] }), ..c.clone() };
+        // The brake's squared term from the step's iteration; an L1 step writes no kind.
+        let squared = TrainConfig { loss_step: Some(LossStep { brake: BrakeLoss::L2, ..step }), ..c.clone() };
+        assert_eq!(
+            (squared.brake_loss_at(199), squared.brake_loss_at(200), weighed.brake_loss_at(200)),
+            (BrakeLoss::L1, BrakeLoss::L2, BrakeLoss::L1)
+        );
+        assert!(toml::to_string(&squared).unwrap().contains("brake = \"l2\"") && !toml::to_string(&weighed).unwrap().contains("brake ="));
+        let bad = TrainConfig { loss_step: Some(LossStep { weights: [0.5, f64::NAN, 0.45], ..step }), ..c.clone() };
         assert!(bad.validate().unwrap_err().contains("loss_step.weights"));
         let negative = TrainConfig { loss_weights: [0.5, -0.45, 0.05], ..c.clone() };
         assert!(negative.validate().unwrap_err().starts_with("loss_weights must be finite and >= 0"));
