@@ -778,6 +778,10 @@ fn a_cil_model_trained_on_collected_data_is_selected_by_driving_exported_and_dri
     // and give each branch's braking over its moving frames.
     assert!(s["bend_frames"].is_u64(), "{}", s["bend_frames"]);
     assert_eq!(e["bend_frames"], s["bend_frames"]);
+    // The same frames by distance to the corner: four bands, the waiting frames left out.
+    let bands = e["bend_per_distance"].as_array().unwrap();
+    assert_eq!(bands.iter().map(|b| b["band"].as_str().unwrap()).collect::<Vec<_>>(), ["0", "0-10", "10-20", "20-30"]);
+    assert!(bands.iter().map(|b| b["frames"].as_u64().unwrap()).sum::<u64>() <= e["bend_frames"].as_u64().unwrap());
     for b in e["per_branch"].as_array().unwrap() {
         for k in ["label_braking_share", "braking_share"] {
             assert!((0.0..=1.0).contains(&b[k].as_f64().unwrap()), "{k} of {}", b["branch"]);

@@ -123,12 +123,13 @@ pub struct CilEval {
     /// the dataset's town.
     pub bend_steer_response: Vec<SteerResponse>,
     /// The bend frames by their distance to the corner (`BEND_DISTANCE_BANDS`): where
-    /// the expert brakes and where the network does. The CPU learners reach the corners
-    /// of their failed episodes at 7.9 m/s where the expert takes them at 5.2, having
-    /// started to brake 13-29 m before them where the expert starts 33-40 m before
-    /// (results/issue37-probes/bends/): a brake learnt late along the approach shows
-    /// here as a network share under the expert's in the far bands. Empty without the
-    /// dataset's town.
+    /// the expert brakes and where the network does, and both throttles. The CPU
+    /// learners hit something on 55-100% of their passes through Town 2's corners, the
+    /// expert on none: in weather 14 they brake too little before the corner, in weather
+    /// 4 they throttle inside it, where the expert coasts (results/issue37-probes/bends/).
+    /// A brake learnt late shows as a network share under the expert's in the far bands,
+    /// the throttle inside as a network throttle over the expert's 0 on the corner.
+    /// Empty without the dataset's town.
     pub bend_per_distance: Vec<DistanceBand>,
     /// Moving frames under a turn command (left or right: the junction's approach and
     /// the turn itself).
@@ -182,6 +183,8 @@ fn distance_band(d: f32) -> usize {
     if d <= 0.0 {
         return 0;
     }
+    // `plan::bend_ahead` gives nothing past BEND_ZONE, the last bound; were it to, the
+    // last band would hold it.
     1 + BEND_DISTANCE_BANDS.iter().position(|&b| d <= b).unwrap_or(BEND_DISTANCE_BANDS.len() - 1)
 }
 
