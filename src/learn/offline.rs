@@ -443,11 +443,10 @@ fn score_file(model: &Trained, p: &Path, restart: bool, net: Option<&crate::town
             net.filter(|_| follow).and_then(|n| dataset::row_bend_ahead(n, &c.targets[r * TARGETS..(r + 1) * TARGETS])).map(|d| d as f32)
         };
         let ahead: Vec<Option<f32>> = rows.iter().map(|&r| bend_at(r)).collect();
-        let bend: Vec<bool> = ahead.iter().map(Option::is_some).collect();
         let turn: Vec<bool> = (0..rows.len()).map(|k| is_turn_frame(command[k] as u8, speed[k])).collect();
         // The bend and turn rows again at every response speed, under their own command:
         // one pass per speed over them.
-        let probed: Vec<usize> = (0..rows.len()).filter(|&k| bend[k] || turn[k]).collect();
+        let probed: Vec<usize> = (0..rows.len()).filter(|&k| ahead[k].is_some() || turn[k]).collect();
         let mut steer_at = vec![[0f32; RESPONSE_SPEEDS.len()]; rows.len()];
         if !probed.is_empty() {
             let idx = Tensor::from_slice(&probed.iter().map(|&k| k as i64).collect::<Vec<_>>());

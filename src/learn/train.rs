@@ -346,19 +346,18 @@ impl TrainConfig {
     /// The L1 terms' weights of iteration `iter` (from 0): `loss_step`'s from its
     /// iteration on, `loss_weights` before.
     pub fn loss_weights_at(&self, iter: u64) -> [f64; 3] {
-        match self.loss_step {
-            Some(s) if iter >= s.at => s.weights,
-            _ => self.loss_weights,
-        }
+        self.loss_step_at(iter).map_or(self.loss_weights, |s| s.weights)
     }
 
     /// The brake term's kind at iteration `iter`: `loss_step`'s from its iteration on,
     /// L1 before.
     pub fn brake_loss_at(&self, iter: u64) -> BrakeLoss {
-        match self.loss_step {
-            Some(s) if iter >= s.at => s.brake,
-            _ => BrakeLoss::L1,
-        }
+        self.loss_step_at(iter).map_or(BrakeLoss::L1, |s| s.brake)
+    }
+
+    /// `loss_step` once iteration `iter` has reached it.
+    fn loss_step_at(&self, iter: u64) -> Option<LossStep> {
+        self.loss_step.filter(|s| iter >= s.at)
     }
 }
 
