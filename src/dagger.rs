@@ -843,7 +843,10 @@ mod tests {
         assert_eq!(DaggerConfig { steer_share: None, ..steering.clone() }, heavy);
         let squared = load("dagger-cpu-4-brakes-heavy-steer-l2.toml");
         assert_eq!((squared.round_brake_loss, squared.round_loss_weights), (Some(BrakeLoss::L2), Some([0.5, 0.45, 0.9])));
-        assert_eq!(DaggerConfig { round_brake_loss: None, round_loss_weights: steering.round_loss_weights, ..squared }, steering);
+        assert_eq!(DaggerConfig { round_brake_loss: None, round_loss_weights: steering.round_loss_weights, ..squared.clone() }, steering);
+        let moving = load("dagger-cpu-4-brakes-heavy-steer-l2m.toml");
+        assert_eq!(moving.round_brake_loss, Some(BrakeLoss::L2Moving));
+        assert_eq!(DaggerConfig { round_brake_loss: Some(BrakeLoss::L2), ..moving }, squared);
     }
 
     #[test]

@@ -174,8 +174,9 @@ pub struct LrStep {
 pub struct LossStep {
     pub at: u64,
     pub weights: [f64; 3],
-    /// `l2`: the brake's term is the mean squared error from `at` on. Absent: L1, as
-    /// before (older hashes hold).
+    /// `l2`: the brake's term is the mean squared error from `at` on; `l2-moving`: the
+    /// same on the rows at or above the setting-off speed. Absent: L1, as before (older
+    /// hashes hold).
     #[serde(default, skip_serializing_if = "is_default")]
     pub brake: BrakeLoss,
 }
@@ -186,12 +187,20 @@ pub struct LossStep {
 /// learner is above its speed profile), so the median there is no brake, while the
 /// learners reach the failed corners 2.7 m/s faster than the expert
 /// (results/issue37-probes/bends/).
+///
+/// `L2Moving` squares it only on the rows whose measured speed is at least
+/// `SETTING_OFF_SPEED` and keeps L1 below: the squared term on every row (round 2 of
+/// dagger-cpu-4-brakes-heavy-steer-l2) stalled 11 of 50 validation episodes, because
+/// near rest the expert either holds the brake or pulls away, and the mean of the two is
+/// a brake over the deadband.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum BrakeLoss {
     #[default]
     L1,
     L2,
+    #[serde(rename = "l2-moving")]
+    L2Moving,
 }
 
 /// How the validation drives run (protocol section 8: 25 episodes a set).
@@ -526,7 +535,12 @@ fn loss(
         v.towers.iter().map(|t| to_input(t, n, b.rgb.as_ref(), d, b.seg.as_ref())).collect::<Result<_, _>>().map_err(TrainError::Torch)?;
     let jitter = jitter.map(|(p, seed)| jittered(&b.speed, p, seed));
     let (actions, speed) = net.forward_t(&images, jitter.as_ref().map_or(&b.speed, |j| &j.0), train);
-    let dist = |a: &Tensor, t: &Tensor| distances(a, t, brake);
+    let squared = squared_rows(brake, &b.speed);
+    let dist = |a: &Tensor, t: &Tensor| {
+        // The branch-label errors are [n, branches, 3]: the rows' [n, 1] goes to [n, 1, 1].
+        let rows = squared.as_ref().map(|m| if t.dim() == 3 && m.dim() == 2 { m.unsqueeze(1) } else { m.shallow_clone() });
+        distances(a, t, rows.as_ref())
+    };
     // Without the jitter, the expressions from before it: a run or golden that never
     // jitters keeps its bits (a mean is not bitwise a sum over a sum of ones).
     let err = match (&b.branch_targets, &b.branch_mask, &jitter) {
@@ -554,15 +568,27 @@ fn loss(
     Ok((total, [e[0] as f64, e[1] as f64, e[2] as f64, sp.double_value(&[])]))
 }
 
-/// The per-element error of actions `a` against targets `t` (steer, throttle, brake
-/// last): absolute, the brake's squared under `BrakeLoss::L2`. Under L1 the expression
-/// from before the squared brake, so its runs keep their bits.
-fn distances(a: &Tensor, t: &Tensor, brake: BrakeLoss) -> Tensor {
-    let d = a - t;
+/// Where the brake's error is squared: none under L1; every row under L2 (a scalar 1);
+/// under L2Moving [n, 1], 1 on the rows whose measured speed `speed` ([n, 1], m/s) is at
+/// least `SETTING_OFF_SPEED`.
+fn squared_rows(brake: BrakeLoss, speed: &Tensor) -> Option<Tensor> {
     match brake {
-        BrakeLoss::L1 => d.abs(),
-        BrakeLoss::L2 => {
-            let sq = Tensor::from_slice(&[0f32, 0.0, 1.0]).to_device(d.device());
+        BrakeLoss::L1 => None,
+        BrakeLoss::L2 => Some(Tensor::ones([1], (Kind::Float, speed.device()))),
+        BrakeLoss::L2Moving => Some(speed.ge(crate::dataset::SETTING_OFF_SPEED as f64).to_kind(Kind::Float)),
+    }
+}
+
+/// The per-element error of actions `a` against targets `t` (steer, throttle, brake
+/// last): absolute, with the brake's squared where `squared` (broadcastable to `t`, from
+/// `squared_rows`) is 1. With none, the expression from before the squared brake, so the
+/// L1 runs keep their bits.
+fn distances(a: &Tensor, t: &Tensor, squared: Option<&Tensor>) -> Tensor {
+    let d = a - t;
+    match squared {
+        None => d.abs(),
+        Some(rows) => {
+            let sq = Tensor::from_slice(&[0f32, 0.0, 1.0]).to_device(d.device()) * rows;
             d.abs() * (1.0 - &sq) + d.square() * sq
         }
     }
@@ -1140,15 +1166,21 @@ mod tests {
         let t = Tensor::from_slice(&[0.3f32, 0.2, 0.0, 0.0, 0.0, 0.0]).view([2, 3]);
         let read = |x: Tensor| Vec::<f32>::try_from(x.flatten(0, -1)).unwrap();
         let close = |x: &[f32], y: &[f32]| x.iter().zip(y).all(|(x, y)| (x - y).abs() < 1e-6);
-        assert!(close(&read(distances(&a, &t, BrakeLoss::L1)), &[0.2, 0.3, 0.1, 0.2, 0.0, 0.4]));
-        assert!(close(&read(distances(&a, &t, BrakeLoss::L2)), &[0.2, 0.3, 0.01, 0.2, 0.0, 0.16]));
+        let speed = Tensor::from_slice(&[5f32, 0.5]).view([2, 1]);
+        let dist = |kind| distances(&a, &t, squared_rows(kind, &speed).as_ref());
+        assert!(close(&read(dist(BrakeLoss::L1)), &[0.2, 0.3, 0.1, 0.2, 0.0, 0.4]));
+        assert!(close(&read(dist(BrakeLoss::L2)), &[0.2, 0.3, 0.01, 0.2, 0.0, 0.16]));
+        // The moving row (5 m/s) squared, the one near rest (0.5 m/s) left L1.
+        assert!(close(&read(dist(BrakeLoss::L2Moving)), &[0.2, 0.3, 0.01, 0.2, 0.0, 0.4]));
         // Labels of a brake the network cannot tell apart: 0 on 7 frames, 0.3 on 3. The
         // L1 term is least at the median (no brake), the squared one at the mean (0.09).
         let labels = Tensor::from_slice(&[0f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.3, 0.3, 0.3]).view([10, 1]);
         let mean_at = |b: f32, kind: BrakeLoss| {
             let a = Tensor::from_slice(&[0f32, 0.0, b]).view([1, 3]).expand([10, 3], false);
             let t = Tensor::cat(&[Tensor::zeros([10, 2], (Kind::Float, tch::Device::Cpu)), labels.shallow_clone()], 1);
-            distances(&a, &t, kind).mean(Kind::Float).double_value(&[])
+            distances(&a, &t, squared_rows(kind, &Tensor::full([10, 1], 5.0, (Kind::Float, tch::Device::Cpu))).as_ref())
+                .mean(Kind::Float)
+                .double_value(&[])
         };
         let best =
             |kind: BrakeLoss| (0..=30).map(|i| i as f32 / 100.0).min_by(|&x, &y| mean_at(x, kind).total_cmp(&mean_at(y, kind))).unwrap();
