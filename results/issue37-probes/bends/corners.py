@@ -5,14 +5,22 @@ enters the corner (the first frame within ENTRY m of the node), its lowest speed
 its largest brake in the 30 m before, and whether it hit something static there (within
 PASS m of the node; first_hits.py's rule: over 0.3 m onto a sidewalk, or a static collision). Failures alone (bend_approach.py) do not say how
 often a corner is taken well; this counts both.
-Usage: corners.py RUN_DIR [RUN_DIR...] > out.csv; a summary per run goes to stderr."""
-import csv, glob, math, os, statistics, sys
+With --town FILE the corners are that town's c_* nodes (towns/town1.toml has four, of
+the same 12 m radius), for runs in the training town.
+Usage: corners.py [--town FILE] RUN_DIR [RUN_DIR...] > out.csv; a summary per run goes to stderr."""
+import csv, glob, math, os, statistics, sys, tomllib
 
-CORNERS = {"c_sw": (0.0, 0.0), "c_se": (240.0, 0.0), "c_ne": (240.0, 180.0), "c_nw": (0.0, 180.0)}
+args = sys.argv[1:]
+town = "towns/town2.toml"
+if args[:1] == ["--town"]:
+    town, args = args[1], args[2:]
+with open(town, "rb") as f:
+    CORNERS = {n["id"]: (n["x"], n["y"]) for n in tomllib.load(f)["nodes"] if n["id"].startswith("c_")}
+assert len(CORNERS) == 4, f"{town}: expected four c_* corner nodes, found {sorted(CORNERS)}"
 ENTRY, PASS, BEFORE = 14.0, 20.0, 30.0
 
 print("run,episode,corner,entry_speed,min_speed,max_brake_before,hit")
-for run in sys.argv[1:]:
+for run in args:
     rows_out = []
     for path in sorted(glob.glob(os.path.join(run, "frames", "*.navigation.*.csv"))):
         ep = os.path.basename(path).split(".navigation.")[1].removesuffix(".csv")
