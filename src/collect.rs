@@ -176,6 +176,11 @@ pub struct OnPolicy {
     /// only the commanded one.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub all_branches: bool,
+    /// The share of the round's episodes on a corner route (`plan::corner_route`: from
+    /// the approach of a corner through it) in place of a random route. Absent: none,
+    /// and the plans of the rounds before it hold.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub corner_starts: Option<f64>,
 }
 
 fn yes() -> bool {
@@ -218,7 +223,14 @@ pub fn episode_plan(cfg: &CollectConfig, town: &Town, e: u64) -> (u32, crate::pl
     let weather = cfg.weathers[(e % cfg.weathers.len() as u64) as usize];
     let mut rng = Rng::new(cfg.seed, fnv(&format!("collect/{e}")));
     let route_seed = rng.below(1 << 30) as u64;
-    let route = crate::plan::random_route(town, route_seed, 100.0);
+    // The corner draw is a stream of its own, so the other draws (and every plan without
+    // corner starts) keep their values.
+    let corner =
+        cfg.learner.as_ref().and_then(|l| l.corner_starts).filter(|&p| Rng::new(cfg.seed, fnv(&format!("collect/{e}/corner"))).unit() < p);
+    let route = match corner.and_then(|_| crate::plan::corner_route(town, route_seed, 100.0)) {
+        Some(r) => r,
+        None => crate::plan::random_route(town, route_seed, 100.0),
+    };
     let u = rng.unit();
     let noise = if cfg.learner.is_some() {
         // The learner's own mistakes are the perturbations of an on-policy round.
@@ -619,4 +631,53 @@ pub fn collect(
         write_atomic(&index, text.as_bytes()).map_err(|e| io(&index, e))?;
     }
     Ok(m.into_values().collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn round(corner_starts: Option<f64>) -> CollectConfig {
+        CollectConfig {
+            town: "town1".into(),
+            weathers: vec![1, 3, 6, 8],
+            hours: 0.1,
+            seed: 5,
+            traffic: TrafficCounts::NONE,
+            agent: "expert".into(),
+            shadows: true,
+            learner: Some(OnPolicy {
+                model: "m".into(),
+                weights: "w.ot".into(),
+                weights_hash: "0".into(),
+                beta: 0.5,
+                round: 1,
+                episode_s: Some(60.0),
+                all_branches: false,
+                corner_starts,
+            }),
+        }
+    }
+
+    #[test]
+    fn corner_starts_put_that_share_of_a_rounds_episodes_on_a_corner_approach_and_leave_the_other_plans_as_they_were() {
+        let town = Town::resolve("town1").unwrap();
+        let net = &town.network;
+        let plans = |c| (0..200).map(|e| episode_plan(&round(c), &town, e)).collect::<Vec<_>>();
+        let (none, zero, half) = (plans(None), plans(Some(0.0)), plans(Some(0.5)));
+        assert_eq!(none, zero);
+        let on_corner = |r: &crate::plan::Route| r.lanes.get(1).is_some_and(|&l| crate::plan::is_corner(net, l));
+        let mut moved = 0;
+        for (a, b) in none.iter().zip(&half) {
+            // Weather, route seed, noise and episode seed are the same draws.
+            assert_eq!((a.0, a.2, a.3, a.4), (b.0, b.2, b.3, b.4));
+            if a.1 != b.1 {
+                assert!(on_corner(&b.1), "{b:?}");
+                moved += 1;
+            }
+        }
+        // About half (binomial, 200 draws: 100 +- 7), none of them by chance a corner route already.
+        assert!((75..=125).contains(&moved), "{moved} of 200 on corner routes");
+        assert!(none.iter().filter(|p| on_corner(&p.1)).count() < 40);
+    }
 }

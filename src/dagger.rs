@@ -114,6 +114,14 @@ pub struct DaggerConfig {
     /// (results/issue37-probes/bends/). Absent: the training config's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed_jitter: Option<f64>,
+    /// The share of a round's episodes that start 40-80 m before one of the training
+    /// town's corners and drive through it (`plan::corner_route`) instead of on a random
+    /// route. A random Town 1 route passes a corner half the time, often after its first
+    /// collision has ended the episode, and 6-12% of a round's follow-lane frames are
+    /// within 30 m of a corner, while the learners hit something on 55-100% of their
+    /// Town 2 corner passes (results/issue37-probes/bends/). Absent: random routes only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub corner_starts: Option<f64>,
 }
 
 impl DaggerConfig {
@@ -143,6 +151,7 @@ impl DaggerConfig {
             ("braking_share", self.braking_share),
             ("steer_share", self.steer_share),
             ("speed_jitter", self.speed_jitter),
+            ("corner_starts", self.corner_starts),
         ] {
             if let Some(p) = share
                 && !(0.0..1.0).contains(&p)
@@ -553,6 +562,7 @@ impl Dagger {
                 round: r,
                 episode_s: self.config.episode_s,
                 all_branches: self.config.all_branches,
+                corner_starts: self.config.corner_starts,
             }),
             hours: self.config.round_hours,
             seed: round_seed(self.train.seed, r),
@@ -796,6 +806,7 @@ mod tests {
             round_loss_weights: None,
             round_brake_loss: None,
             speed_jitter: None,
+            corner_starts: None,
         }
     }
 
@@ -844,6 +855,9 @@ mod tests {
         let squared = load("dagger-cpu-4-brakes-heavy-steer-l2.toml");
         assert_eq!((squared.round_brake_loss, squared.round_loss_weights), (Some(BrakeLoss::L2), Some([0.5, 0.45, 0.9])));
         assert_eq!(DaggerConfig { round_brake_loss: None, round_loss_weights: steering.round_loss_weights, ..squared.clone() }, steering);
+        let corners = load("dagger-cpu-4-brakes-heavy-corners.toml");
+        assert_eq!(corners.corner_starts, Some(0.5));
+        assert_eq!(DaggerConfig { corner_starts: None, ..corners }, heavy);
         let moving = load("dagger-cpu-4-brakes-heavy-steer-l2m.toml");
         assert_eq!(moving.round_brake_loss, Some(BrakeLoss::L2Moving));
         assert_eq!(DaggerConfig { round_brake_loss: Some(BrakeLoss::L2), ..moving }, squared);

@@ -402,9 +402,65 @@ pub fn random_route(town: &Town, index: u64, min_len: f64) -> Route {
     }
 }
 
+/// How far before a corner (m, along its incoming road lane) a `corner_route` starts:
+/// from rest the expert reaches cruise in about 30 m and then brakes over the last 26 m
+/// (`BEND_ZONE`), so the whole approach is driven.
+pub const CORNER_START: (f64, f64) = (40.0, 80.0);
+
+/// Random corner route number `index`: it starts on the road lane into one of the
+/// town's corners (`is_corner`), `CORNER_START` m before it (within the lane), and goes
+/// through that corner to a random goal at least `min_len` m away. An on-policy round's
+/// episode ends at its first collision, and a random route reaches a corner late or
+/// never (Town 1: half of them pass one, after 0-500 m), so few rounds see the learner
+/// in a bend. Seeded by the town's seed and `index` alone; `None` when the town has no
+/// corner.
+pub fn corner_route(town: &Town, index: u64, min_len: f64) -> Option<Route> {
+    let net = &town.network;
+    let corners: Vec<usize> = (0..net.lanes.len()).filter(|&l| is_corner(net, l)).collect();
+    if corners.is_empty() {
+        return None;
+    }
+    let mut rng = Rng::new(town.spec.seed ^ 0x636f_726e_6572, index);
+    loop {
+        let c = corners[rng.below(corners.len())];
+        let from = net.lanes[c].prev[0];
+        let len = net.lanes[from].length;
+        let s = (len - rng.uniform(CORNER_START.0, CORNER_START.1)).max(5.0_f64.min(len / 2.0));
+        let b = random_lane_pos(net, &mut rng, 5.0);
+        if let Ok(r) = route(net, LanePos { lane: from, s }, b)
+            && r.length >= min_len
+            && r.lanes.get(1) == Some(&c)
+        {
+            return Some(r);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_corner_route_starts_on_a_corners_approach_and_goes_through_it_in_both_towns() {
+        for name in ["town1", "town2"] {
+            let town = Town::resolve(name).unwrap();
+            let net = &town.network;
+            let mut seen = std::collections::BTreeSet::new();
+            for i in 0..200 {
+                let r = corner_route(&town, i, 100.0).unwrap();
+                assert_eq!(corner_route(&town, i, 100.0).as_ref(), Some(&r), "{name} route {i} is not seeded");
+                assert!(is_corner(net, r.lanes[1]) && r.length >= 100.0, "{name} route {i}: {r:?}");
+                // The distance to the corner, as the expert's bend zone measures it.
+                let (p, d) = point_at(&net.lanes[r.start.lane].pts, r.start.s);
+                let ahead = net.lanes[r.start.lane].length - r.start.s;
+                assert!((CORNER_START.0 - 1e-9..=CORNER_START.1 + 1e-9).contains(&ahead), "{name} route {i}: {ahead} m before");
+                assert!(bend_ahead(net, p, d.angle()).is_none_or(|b| (b - ahead).abs() < 0.5));
+                seen.insert(r.lanes[1]);
+            }
+            // Every corner lane (two through each of the four corners) is drawn.
+            assert_eq!(seen.len(), 2 * net.corners(), "{name}");
+        }
+    }
 
     #[test]
     fn command_codes_round_trip() {
