@@ -224,13 +224,17 @@ pub fn episode_plan(cfg: &CollectConfig, town: &Town, e: u64) -> (u32, crate::pl
     let mut rng = Rng::new(cfg.seed, fnv(&format!("collect/{e}")));
     let route_seed = rng.below(1 << 30) as u64;
     // The corner draw is a stream of its own, so the other draws (and every plan without
-    // corner starts) keep their values.
-    let corner =
-        cfg.learner.as_ref().and_then(|l| l.corner_starts).filter(|&p| Rng::new(cfg.seed, fnv(&format!("collect/{e}/corner"))).unit() < p);
-    let route = match corner.and_then(|_| crate::plan::corner_route(town, route_seed, 100.0)) {
-        Some(r) => r,
-        None => crate::plan::random_route(town, route_seed, 100.0),
-    };
+    // corner starts) keep their values. In a town without corners
+    // `corner_route` has none to give, and the random route stands.
+    let corner = cfg
+        .learner
+        .as_ref()
+        .and_then(|l| l.corner_starts)
+        .is_some_and(|p| Rng::new(cfg.seed, fnv(&format!("collect/{e}/corner"))).unit() < p);
+    let route = corner
+        .then(|| crate::plan::corner_route(town, route_seed, 100.0))
+        .flatten()
+        .unwrap_or_else(|| crate::plan::random_route(town, route_seed, 100.0));
     let u = rng.unit();
     let noise = if cfg.learner.is_some() {
         // The learner's own mistakes are the perturbations of an on-policy round.

@@ -403,16 +403,15 @@ pub fn random_route(town: &Town, index: u64, min_len: f64) -> Route {
 }
 
 /// How far before a corner (m, along its incoming road lane) a `corner_route` starts:
-/// from rest the expert reaches cruise in about 30 m and then brakes over the last 26 m
-/// (`BEND_ZONE`), so the whole approach is driven.
+/// beyond `BEND_ZONE`, so the car is moving before the approach begins and the whole
+/// approach is driven.
 pub const CORNER_START: (f64, f64) = (40.0, 80.0);
 
 /// Random corner route number `index`: it starts on the road lane into one of the
 /// town's corners (`is_corner`), `CORNER_START` m before it (within the lane), and goes
 /// through that corner to a random goal at least `min_len` m away. An on-policy round's
 /// episode ends at its first collision, and a random route reaches a corner late or
-/// never (Town 1: half of them pass one, after 0-500 m), so few rounds see the learner
-/// in a bend. Seeded by the town's seed and `index` alone; `None` when the town has no
+/// never (about half of Town 1's pass one), so few rounds see the learner in a bend. Seeded by the town's seed and `index` alone; `None` when the town has no
 /// corner.
 pub fn corner_route(town: &Town, index: u64, min_len: f64) -> Option<Route> {
     let net = &town.network;
